@@ -1,0 +1,235 @@
+/*
+ * fmi2_shim.c - FMI 2.0 Co-Simulation forwarding layer around pythonfmu's binary.
+ *
+ * Built into every FMU of this project as binaries/linux64/<modelIdentifier>.so; the
+ * pythonfmu binary it wraps ships beside it as <modelIdentifier>_pythonfmu.so.
+ *
+ * Why it exists:
+ *  1. pythonfmu 0.7 cannot return fmi2Error from Python: an exception becomes fmi2Fatal
+ *     (the instance is destroyed) and a do_step returning False becomes fmi2Discard.
+ *     Our slaves log an error-level message and fail the call instead; this shim records
+ *     the worst status logged during each call and returns at least fmi2Error when an
+ *     error was logged, so that any FMI master sees fmi2Error with the message.
+ *  2. pythonfmu's binary leaves the Python C-API symbols undefined. Inside a Python
+ *     process they exist already; in any other host the shim first loads libpython
+ *     with RTLD_GLOBAL (from $SERVO_FMU_LIBPYTHON, else the library of the Python that
+ *     built the FMU, compiled in as SHIM_LIBPYTHON, else the soname alone).
+ *
+ * Every other call is forwarded unchanged; the component handed to the host is a small
+ * struct holding the inner component and the host's callbacks.
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#ifndef SHIM_LIBPYTHON
+#define SHIM_LIBPYTHON "libpython3.so"
+#endif
+#ifndef SHIM_LIBPYTHON_SONAME
+#define SHIM_LIBPYTHON_SONAME "libpython3.so"
+#endif
+
+#define EXPORT __attribute__((visibility("default")))
+
+typedef void* fmi2Component;
+typedef void* fmi2ComponentEnvironment;
+typedef void* fmi2FMUstate;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Integer;
+typedef int fmi2Boolean;
+typedef char fmi2Char;
+typedef const fmi2Char* fmi2String;
+typedef char fmi2Byte;
+
+typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
+typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
+typedef enum { fmi2DoStepStatus, fmi2PendingStatus, fmi2LastSuccessfulTime, fmi2Terminated } fmi2StatusKind;
+
+typedef void (*fmi2CallbackLogger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String, ...);
+typedef void* (*fmi2CallbackAllocateMemory)(size_t, size_t);
+typedef void (*fmi2CallbackFreeMemory)(void*);
+typedef void (*fmi2StepFinished)(fmi2ComponentEnvironment, fmi2Status);
+
+typedef struct {
+    fmi2CallbackLogger logger;
+    fmi2CallbackAllocateMemory allocateMemory;
+    fmi2CallbackFreeMemory freeMemory;
+    fmi2StepFinished stepFinished;
+    fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
+
+typedef struct {
+    fmi2Component inner;
+    fmi2CallbackFunctions host;
+    fmi2CallbackFunctions mine;
+    fmi2Status worst; /* worst status logged by the inner FMU during the current call */
+    int host_logging;  /* whether the host asked for (debug) logging */
+} Shim;
+
+/* ------------------------------------------------------------ inner library */
+static void* inner_lib = NULL;
+
+static int ensure_python(void)
+{
+    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL) return 1;
+    const char* env = getenv("SERVO_FMU_LIBPYTHON");
+    const char* candidates[] = { env, SHIM_LIBPYTHON, SHIM_LIBPYTHON_SONAME };
+    for (size_t i = 0; i < sizeof candidates / sizeof candidates[0]; i++) {
+        if (candidates[i] && *candidates[i] && dlopen(candidates[i], RTLD_NOW | RTLD_GLOBAL)) return 1;
+    }
+    return 0;
+}
+
+static void* inner_symbol(const char* name)
+{
+    if (inner_lib == NULL) {
+        Dl_info info;
+        if (!dladdr((void*)&inner_symbol, &info) || info.dli_fname == NULL) return NULL;
+        size_t n = strlen(info.dli_fname);
+        char* path = malloc(n + 16);
+        if (!path) return NULL;
+        memcpy(path, info.dli_fname, n + 1);
+        char* dot = strrchr(path, '.');
+        if (dot == NULL || strchr(dot, '/') != NULL) dot = path + n;
+        strcpy(dot, "_pythonfmu.so");
+        ensure_python();
+        inner_lib = dlopen(path, RTLD_NOW | RTLD_LOCAL | RTLD_DEEPBIND);
+        free(path);
+        if (inner_lib == NULL) return NULL;
+    }
+    return dlsym(inner_lib, name);
+}
+
+#define INNER(type, name) static type p_##name = NULL; \
+    if (p_##name == NULL) p_##name = (type)inner_symbol(#name);
+
+/* ---------------------------------------------------------------- logging */
+static void shim_logger(fmi2ComponentEnvironment env, fmi2String instanceName, fmi2Status status,
+                        fmi2String category, fmi2String message, ...)
+{
+    Shim* s = (Shim*)env;
+    char text[4096];
+    char escaped[8192];
+    va_list ap;
+    va_start(ap, message);
+    vsnprintf(text, sizeof text, message ? message : "", ap);
+    va_end(ap);
+    /* The host's logger treats the message as a format string: escape '%'. */
+    size_t j = 0;
+    for (size_t i = 0; text[i] && j + 2 < sizeof escaped; i++) {
+        if (text[i] == '%') escaped[j++] = '%';
+        escaped[j++] = text[i];
+    }
+    escaped[j] = '\0';
+    if (status > s->worst && status <= fmi2Fatal) s->worst = status;
+    /* Warnings and errors always reach the host; other messages only if it asked for logging. */
+    if (s->host.logger && (s->host_logging || status >= fmi2Warning))
+        s->host.logger(s->host.componentEnvironment, instanceName, status, category, escaped);
+}
+
+static fmi2Status settle(Shim* s, fmi2Status r)
+{
+    if (s->worst >= fmi2Error && r < fmi2Error) return fmi2Error;
+    return r;
+}
+
+/* --------------------------------------------------------------- functions */
+EXPORT const char* fmi2GetTypesPlatform(void) { return "default"; }
+EXPORT const char* fmi2GetVersion(void) { return "2.0"; }
+
+EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String guid,
+                                     fmi2String resourceLocation, const fmi2CallbackFunctions* functions,
+                                     fmi2Boolean visible, fmi2Boolean loggingOn)
+{
+    typedef fmi2Component (*fn)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions*,
+                                fmi2Boolean, fmi2Boolean);
+    if (functions == NULL) return NULL;
+    INNER(fn, fmi2Instantiate);
+    if (p_fmi2Instantiate == NULL) {
+        if (functions->logger)
+            functions->logger(functions->componentEnvironment, instanceName, fmi2Fatal, "logStatusFatal",
+                              "cannot load the pythonfmu binary or libpython: %s "
+                              "(set SERVO_FMU_LIBPYTHON to the path of libpython)", dlerror());
+        return NULL;
+    }
+    Shim* s = calloc(1, sizeof(Shim));
+    if (!s) return NULL;
+    s->host = *functions;
+    s->mine = *functions;
+    s->mine.logger = shim_logger;
+    s->mine.componentEnvironment = s;
+    s->worst = fmi2OK;
+    s->host_logging = loggingOn;
+    /* The inner FMU always logs, so that the shim sees every error it reports. */
+    s->inner = p_fmi2Instantiate(instanceName, fmuType, guid, resourceLocation, &s->mine, visible, 1);
+    if (s->inner == NULL) { free(s); return NULL; }
+    return s;
+}
+
+EXPORT void fmi2FreeInstance(fmi2Component c)
+{
+    typedef void (*fn)(fmi2Component);
+    Shim* s = (Shim*)c;
+    if (!s) return;
+    INNER(fn, fmi2FreeInstance);
+    if (p_fmi2FreeInstance) p_fmi2FreeInstance(s->inner);
+    free(s);
+}
+
+
+#define FORWARD_INNER(name, params, args) \
+    EXPORT fmi2Status name params { \
+        typedef fmi2Status (*fn) params; \
+        Shim* s = (Shim*)c; \
+        if (!s) return fmi2Error; \
+        INNER(fn, name); \
+        if (p_##name == NULL) return fmi2Error; \
+        s->worst = fmi2OK; \
+        c = s->inner; \
+        return settle(s, p_##name args); \
+    }
+
+EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[])
+{
+    /* Recorded here only: switching the inner FMU's logging off would hide its errors. */
+    Shim* s = (Shim*)c;
+    if (!s) return fmi2Error;
+    s->host_logging = on;
+    (void)n;
+    (void)cats;
+    return fmi2OK;
+}
+
+FORWARD_INNER(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real start, fmi2Boolean stopDef, fmi2Real stop), (c, tolDef, tol, start, stopDef, stop))
+FORWARD_INNER(fmi2EnterInitializationMode, (fmi2Component c), (c))
+FORWARD_INNER(fmi2ExitInitializationMode, (fmi2Component c), (c))
+FORWARD_INNER(fmi2Terminate, (fmi2Component c), (c))
+FORWARD_INNER(fmi2Reset, (fmi2Component c), (c))
+FORWARD_INNER(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v))
+FORWARD_INNER(fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), (c, vr, n, v))
+FORWARD_INNER(fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (c, vr, n, v))
+FORWARD_INNER(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (c, vr, n, v))
+FORWARD_INNER(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (c, vr, n, v))
+FORWARD_INNER(fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), (c, vr, n, v))
+FORWARD_INNER(fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), (c, vr, n, v))
+FORWARD_INNER(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]), (c, vr, n, v))
+FORWARD_INNER(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate* st), (c, st))
+FORWARD_INNER(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate st), (c, st))
+FORWARD_INNER(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate* st), (c, st))
+FORWARD_INNER(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate st, size_t* size), (c, st, size))
+FORWARD_INNER(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate st, fmi2Byte bytes[], size_t size), (c, st, bytes, size))
+FORWARD_INNER(fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate* st), (c, bytes, size, st))
+FORWARD_INNER(fmi2GetDirectionalDerivative, (fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]), (c, u, nu, z, nz, dv, dz))
+FORWARD_INNER(fmi2SetRealInputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], const fmi2Real v[]), (c, vr, n, order, v))
+FORWARD_INNER(fmi2GetRealOutputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], fmi2Real v[]), (c, vr, n, order, v))
+FORWARD_INNER(fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior), (c, t, h, noSetPrior))
+FORWARD_INNER(fmi2CancelStep, (fmi2Component c), (c))
+FORWARD_INNER(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status* v), (c, k, v))
+FORWARD_INNER(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real* v), (c, k, v))
+FORWARD_INNER(fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer* v), (c, k, v))
+FORWARD_INNER(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean* v), (c, k, v))
+FORWARD_INNER(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String* v), (c, k, v))

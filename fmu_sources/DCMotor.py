@@ -1,0 +1,51 @@
+"""DCMotor FMU: armature-controlled DC motor with LuGre friction and a load torque.
+
+Thin FMI wrapper around :mod:`fmu_sources.servo.plant_model`; see DESIGN.md section 2.
+"""
+from pythonfmu.default_experiment import DefaultExperiment
+
+from fmu_sources.servo.fmi_slave import InvalidValue, Port, ServoSlave
+from fmu_sources.servo.plant_model import (INITIAL_STATE_PARAMETERS, INTEGRATOR_PARAMETERS,
+                                           PLANT_PARAMETERS, PlantParams, advance, outputs)
+
+
+class DCMotor(ServoSlave):
+    """DC servo motor, LuGre friction, external load torque (continuous, RK4 inside doStep)."""
+
+    PARAMETERS = PLANT_PARAMETERS + INITIAL_STATE_PARAMETERS + INTEGRATOR_PARAMETERS
+    INPUTS = (
+        Port("u", "V", "armature voltage"),
+        Port("T_load", "N.m", "external load torque (opposes positive motion when positive)"),
+    )
+    OUTPUTS = (
+        Port("theta", "rad", "shaft angle", depends_on=()),
+        Port("omega", "rad/s", "shaft angular velocity", depends_on=()),
+        Port("i_a", "A", "armature current (algebraic in u when L = 0)", depends_on=("u",)),
+        Port("T_friction", "N.m", "LuGre friction torque consistent with the state", depends_on=()),
+    )
+    DESCRIPTION = (
+        "Armature-controlled DC motor with LuGre dynamic friction and an external load torque: "
+        "L di_a/dt = u - R i_a - K_b omega; J domega/dt = K_m i_a - beta omega - T_load - T_friction; "
+        "dtheta/dt = omega; dz/dt = omega - sigma0 |omega| z / g(omega), g = F_c + (F_s - F_c) exp(-(omega/v_s)^2); "
+        "T_friction = sigma0 z + sigma1 dz/dt + sigma2 omega. L = 0 selects the reduced model. "
+        "Integrated inside doStep by RK4 with internal steps of at most max_substep. "
+        "Runs in any FMI 2.0 master whose process provides the Python runtime with numpy (pythonfmu)."
+    )
+    DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
+
+    def initialize_state(self):
+        values = self.parameter_values()
+        self.params = PlantParams.from_mapping(values)
+        ia0 = values["i_a0"] if self.params.L > 0.0 else 0.0
+        self.state = {"x": (values["theta0"], values["omega0"], ia0, values["z0"])}
+
+    def update_outputs(self):
+        self.theta, self.omega, self.i_a, self.T_friction = outputs(self.state["x"], self.u, self.params)
+
+    def advance(self, t, h):
+        x = advance(self.state["x"], self.u, self.T_load, h, self.params, self.max_substep)
+        if not all(v == v and abs(v) != float("inf") for v in x):
+            raise InvalidValue(f"DCMotor: state became non-finite during the step from t = {t:.9g} s "
+                               f"(theta, omega, i_a, z = {x})")
+        self.state["x"] = x
+        self.update_outputs()

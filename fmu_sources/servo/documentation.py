@@ -1,0 +1,52 @@
+"""Render an FMU's ``documentation/index.html`` from its metadata tables.
+
+The page is generated from the same :class:`~.parameters.Parameter` and
+:class:`~.fmi_slave.Port` tables that register the FMI variables, so it cannot drift
+from the modelDescription.
+"""
+from __future__ import annotations
+
+from html import escape
+
+
+def _table(headers, rows) -> str:
+    head = "".join(f"<th>{escape(h)}</th>" for h in headers)
+    body = "".join("<tr>" + "".join(f"<td>{escape(str(c))}</td>" for c in row) + "</tr>" for row in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def render(slave_class) -> str:
+    """HTML page describing ``slave_class`` (a :class:`~.fmi_slave.ServoSlave` subclass)."""
+    name = slave_class.__name__
+    params = [(p.name, p.unit, f"{p.default:g}", p.range_text(), p.description, p.source)
+              for p in slave_class.PARAMETERS]
+    inputs = [(p.name, p.unit, p.description) for p in slave_class.INPUTS]
+    outputs = [(p.name, p.unit, p.description,
+                "all inputs" if p.depends_on is None else (", ".join(p.depends_on) or "none (state only)"))
+               for p in slave_class.OUTPUTS]
+    equations = "".join(f"<li><code>{escape(line)}</code></li>" for line in getattr(slave_class, "EQUATIONS", ()))
+    de = slave_class.DEFAULT_EXPERIMENT
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{escape(name)}</title>
+<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #999;padding:2px 6px;text-align:left}}</style></head>
+<body>
+<h1>{escape(name)}</h1>
+<p>{escape(slave_class.DESCRIPTION)}</p>
+<h2>Equations</h2><ul>{equations}</ul>
+<h2>Inputs</h2>{_table(("name", "unit", "description"), inputs)}
+<h2>Outputs</h2>{_table(("name", "unit", "description", "direct dependency on"), outputs)}
+<h2>Parameters</h2>{_table(("name", "unit", "default", "allowed range", "description", "source"), params)}
+<h2>Default experiment</h2>
+<p>start {de.start_time} s, stop {de.stop_time} s, communication step {de.step_size} s.</p>
+<h2>Run-time requirements</h2>
+<p>Built with pythonfmu: the importing process must provide a CPython runtime (the
+version the FMU was built with) with <code>numpy</code> importable. Inside a Python
+process (fmpy, libcosimpy) nothing more is needed; other hosts see the project's README,
+section "Using the FMUs in other tools".</p>
+<h2>Errors</h2>
+<p>A parameter outside its allowed range makes <code>fmi2ExitInitializationMode</code>
+return fmi2Error; a NaN or infinite input makes <code>fmi2DoStep</code> return fmi2Error.
+Both log a message naming the variable, its value, the allowed range or the time.</p>
+</body></html>
+"""

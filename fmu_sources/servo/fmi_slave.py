@@ -1,0 +1,273 @@
+"""Thin FMI 2.0 Co-Simulation wrapper shared by the project's FMUs.
+
+:class:`ServoSlave` turns tables of metadata into a pythonfmu ``Fmi2Slave``:
+
+* every :class:`~.parameters.Parameter` of ``PARAMETERS`` becomes a fixed parameter with
+  unit, description, start value and (inclusive) min/max;
+* every :class:`Port` of ``INPUTS`` and ``OUTPUTS`` becomes a continuous input or output;
+* :meth:`to_xml` completes what pythonfmu 0.7 leaves out of the modelDescription:
+  ``UnitDefinitions``, the ``unit`` of every Real, ``dependencies`` of the outputs,
+  ``InitialUnknowns``, a GUID derived from the interface (stable across builds) and no
+  build timestamp (unless ``SOURCE_DATE_EPOCH`` is set).
+
+Error contract, valid in any FMI master: parameters are checked when initialisation
+ends and inputs when a step starts. A problem is logged with status ``fmi2Error`` and
+a message naming the variable, its value, the allowed range and the time; the call
+then fails. (pythonfmu's own binary cannot return fmi2Error from Python; the build
+wraps it in a small C shim that turns a call during which the slave logged an error
+into fmi2Error, see ``cosim/fmi_shim.c``.) After a failure every further ``do_step``
+fails too, so no master can continue on invalid values.
+
+Output semantics: :meth:`update_outputs` computes the outputs from the internal state
+and the current inputs. It runs lazily when an output is read after an input was set,
+and at the start of each step, so outputs that depend directly on inputs (a sampled
+controller's ``u``, the reduced plant's current) are consistent with the inputs at ``t``.
+:meth:`advance` moves the state from ``t`` to ``t + h``; it leaves the outputs as the
+FMU wants them read after the step: a plant refreshes them at ``t + h``, a sampled-data
+controller keeps the values it computed at ``t`` (held over the step).
+
+Subclasses implement :meth:`initialize_state`, :meth:`advance` and :meth:`update_outputs`. Their internal state is kept in
+``self.state`` (a dict of floats and lists of floats) so that it can be saved and restored
+as a whole.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import time
+import uuid
+from dataclasses import dataclass
+from typing import Optional, Sequence
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Status
+
+from .parameters import Parameter
+from .units import base_unit_attributes
+
+_GUID_NAMESPACE = uuid.UUID("6b3c2a64-6f1e-4d3c-9a57-5e1f0c7a9b21")
+
+
+@dataclass(frozen=True)
+class Port:
+    """An input or output of an FMU.
+
+    ``depends_on`` (outputs only) lists the inputs the output depends on directly
+    (``()`` for an output computed from internal state alone, ``None`` for all inputs);
+    it becomes the ``dependencies`` attribute of ModelStructure/Outputs.
+    """
+
+    name: str
+    unit: str
+    description: str
+    start: float = 0.0
+    depends_on: Optional[tuple] = None
+
+
+class InvalidValue(Exception):
+    """Raised inside the slave for a value out of its allowed range."""
+
+
+class ServoSlave(Fmi2Slave):
+    """Base class of the project's FMUs (see the module docstring for the contract)."""
+
+    PARAMETERS: Sequence[Parameter] = ()
+    INPUTS: Sequence[Port] = ()
+    OUTPUTS: Sequence[Port] = ()
+    DESCRIPTION: str = ""
+    DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
+
+    author = "servo-cosim developers"
+    license = "MIT"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.description = self.DESCRIPTION
+        self.default_experiment = self.DEFAULT_EXPERIMENT
+        self.failure: Optional[str] = None
+        self.time = 0.0
+        self.state: dict = {}
+        self._dirty = True
+        self._initialized = False
+        for p in self.PARAMETERS:
+            setattr(self, p.name, p.default)
+            self.register_variable(Real(p.name, causality=Fmi2Causality.parameter,
+                                        variability=Fmi2Variability.fixed,
+                                        description=self._describe(p.description, p.source)))
+        for port in self.INPUTS:
+            setattr(self, port.name, port.start)
+            self.register_variable(Real(port.name, causality=Fmi2Causality.input,
+                                        variability=Fmi2Variability.continuous,
+                                        description=port.description,
+                                        setter=self._input_setter(port.name)))
+        for port in self.OUTPUTS:
+            setattr(self, port.name, port.start)
+            self.register_variable(Real(port.name, causality=Fmi2Causality.output,
+                                        variability=Fmi2Variability.continuous,
+                                        description=port.description,
+                                        getter=self._output_getter(port.name)))
+        self.guid = self._interface_guid()
+
+    # ----------------------------------------------------------------- variables
+    @staticmethod
+    def _describe(description: str, source: str) -> str:
+        return description if source in ("", "chosen") else f"{description} ({source})"
+
+    def _input_setter(self, name):
+        def setter(value):
+            setattr(self, name, value)
+            self._dirty = True
+        return setter
+
+    def _output_getter(self, name):
+        def getter():
+            if self._dirty and self._initialized and self.failure is None:
+                self._refresh_outputs()
+            return getattr(self, name)
+        return getter
+
+    def _refresh_outputs(self):
+        self._dirty = False
+        self.update_outputs()
+
+    def parameter_values(self) -> dict:
+        """Current parameter values by name."""
+        return {p.name: float(getattr(self, p.name)) for p in self.PARAMETERS}
+
+    def input_values(self) -> dict:
+        """Current input values by name."""
+        return {p.name: float(getattr(self, p.name)) for p in self.INPUTS}
+
+    # ------------------------------------------------------------- FMI callbacks
+    def exit_initialization_mode(self):
+        try:
+            self.check_parameters()
+            self.initialize_state()
+            self._initialized = True
+            self._refresh_outputs()
+        except InvalidValue as exc:
+            self.fail(str(exc))
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self.failure is not None:
+            self.log(f"{self.modelName}: cannot step after an earlier failure: {self.failure}",
+                     Fmi2Status.error)
+            return False
+        try:
+            self.check_inputs(current_time)
+            if self._dirty:
+                self._refresh_outputs()
+            self.advance(current_time, step_size)
+        except InvalidValue as exc:
+            self.fail(str(exc))
+            return False
+        self.time = current_time + step_size
+        self._dirty = False
+        return True
+
+    def fail(self, message: str) -> None:
+        """Record a failure and log it with status fmi2Error."""
+        self.failure = message
+        self.log(message, Fmi2Status.error)
+
+    # --------------------------------------------------------------- checks
+    def check_parameters(self) -> None:
+        """Raise :class:`InvalidValue` naming every parameter out of its range."""
+        problems = [msg for p in self.PARAMETERS if (msg := p.check(getattr(self, p.name)))]
+        problems += self.check_parameter_relations()
+        if problems:
+            raise InvalidValue(f"{self.modelName}: " + "; ".join(problems))
+
+    def check_parameter_relations(self) -> list:
+        """Checks that involve several parameters; subclasses override. Returns messages."""
+        return []
+
+    def check_inputs(self, t: float) -> None:
+        """Raise :class:`InvalidValue` if an input is NaN or infinite."""
+        for port in self.INPUTS:
+            value = getattr(self, port.name)
+            if not math.isfinite(value):
+                raise InvalidValue(f"{self.modelName}: input {port.name} = {value} at t = {t:.9g} s "
+                                   "is not finite")
+
+    # ------------------------------------------------------------ model hooks
+    def initialize_state(self) -> None:
+        """Set ``self.state`` from the parameters (end of initialisation)."""
+
+    def advance(self, t: float, h: float) -> None:
+        """Advance the internal state from ``t`` to ``t + h`` with the inputs held."""
+        raise NotImplementedError
+
+    def update_outputs(self) -> None:
+        """Compute the outputs from the internal state and the current inputs."""
+
+    # -------------------------------------------------------- model description
+    def _interface_guid(self) -> str:
+        """A GUID derived from model name and interface: stable across builds."""
+        h = hashlib.sha256(self.modelName.encode())
+        for v in self.vars.values():
+            h.update(repr((v.name, str(v.causality), str(v.variability))).encode())
+        for port in tuple(self.INPUTS) + tuple(self.OUTPUTS):
+            h.update(port.unit.encode())
+        for p in self.PARAMETERS:
+            h.update(repr((p.name, p.unit, p.default)).encode())
+        return str(uuid.uuid5(_GUID_NAMESPACE, h.hexdigest()))
+
+    def _units_by_name(self) -> dict:
+        units = {p.name: p.unit for p in self.PARAMETERS}
+        units.update({p.name: p.unit for p in tuple(self.INPUTS) + tuple(self.OUTPUTS)})
+        return units
+
+    def to_xml(self, model_options: dict = dict()) -> Element:
+        root = super().to_xml(model_options)
+        epoch = os.environ.get("SOURCE_DATE_EPOCH")
+        if epoch:
+            root.set("generationDateAndTime",
+                     time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(int(epoch))))
+        else:
+            root.attrib.pop("generationDateAndTime", None)
+        units = self._units_by_name()
+        params = {p.name: p for p in self.PARAMETERS}
+
+        # UnitDefinitions go right after the CoSimulation element.
+        unit_defs = Element("UnitDefinitions")
+        for unit in sorted({u for u in units.values() if u}):
+            unit_el = SubElement(unit_defs, "Unit", {"name": unit})
+            base = base_unit_attributes(unit)
+            if base:
+                SubElement(unit_el, "BaseUnit", base)
+        cs_index = list(root).index(root.find("CoSimulation"))
+        root.insert(cs_index + 1, unit_defs)
+
+        index_of = {}
+        for i, sv in enumerate(root.find("ModelVariables"), start=1):
+            name = sv.get("name")
+            index_of[name] = i
+            real = sv.find("Real")
+            if real is None:
+                continue
+            if units.get(name):
+                real.set("unit", units[name])
+            p = params.get(name)
+            if p is not None:
+                if p.xml_min is not None:
+                    real.set("min", f"{p.xml_min:.16g}")
+                if p.xml_max is not None:
+                    real.set("max", f"{p.xml_max:.16g}")
+
+        structure = root.find("ModelStructure")
+        for child in list(structure):
+            structure.remove(child)
+        outputs = SubElement(structure, "Outputs")
+        initial = SubElement(structure, "InitialUnknowns")
+        for port in self.OUTPUTS:
+            attrs = {"index": str(index_of[port.name])}
+            if port.depends_on is not None:
+                attrs["dependencies"] = " ".join(str(index_of[n]) for n in port.depends_on)
+            SubElement(outputs, "Unknown", attrs)
+            # At initialisation every output may depend on parameters and inputs.
+            SubElement(initial, "Unknown", {"index": str(index_of[port.name])})
+        return root

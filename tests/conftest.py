@@ -1,0 +1,108 @@
+"""Shared fixtures: FMUs built once per test session, and a small fmpy driver.
+
+The driver talks to the FMUs through fmpy's FMI 2.0 API only (independent of the
+project's master), so tests see what any FMI master sees: statuses and log messages.
+"""
+from __future__ import annotations
+
+import shutil
+import tempfile
+from ctypes import byref
+from pathlib import Path
+
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.fmi1 import calloc, free
+
+from cosim.build import build_fmu
+
+STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+
+@pytest.fixture(scope="session")
+def fmu_path(tmp_path_factory):
+    """``fmu_path("DCMotor")`` -> path of that FMU, built once per session."""
+    out = tmp_path_factory.mktemp("fmus")
+    cache = {}
+
+    def get(model: str) -> Path:
+        if model not in cache:
+            cache[model] = build_fmu(model, out)
+        return cache[model]
+
+    return get
+
+
+class FmuDriver:
+    """Drive one FMI 2.0 co-simulation instance with fmpy and keep its log messages."""
+
+    def __init__(self, path, instance_name="instance", logging_on=False):
+        self.path = Path(path)
+        self.md = read_model_description(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self._dir = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="fmu_test_"))
+        self.messages = []  # (status name, message)
+
+        def log(env, name, status, category, message):
+            self.messages.append((STATUS[status], message.decode("utf-8", "replace")))
+
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(log)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(byref(self._callbacks))
+        except Exception:  # pragma: no cover - the proxy only formats printf arguments
+            pass
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=instance_name)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+        self._open = True
+
+    def initialize(self, parameters=None, inputs=None, start_time=0.0):
+        """Setup, set parameters and inputs in initialisation mode, exit it."""
+        self.fmu.setupExperiment(startTime=start_time)
+        self.fmu.enterInitializationMode()
+        self.set({**(parameters or {}), **(inputs or {})})
+        self.fmu.exitInitializationMode()
+
+    def set(self, values: dict):
+        if values:
+            self.fmu.setReal([self.vr[k] for k in values], [float(v) for v in values.values()])
+
+    def get(self, names):
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def step(self, t, h):
+        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+
+    def close(self):
+        if self._open:
+            self._open = False
+            try:
+                self.fmu.terminate()
+            except FMICallException:
+                pass
+            self.fmu.freeInstance()
+            shutil.rmtree(self._dir, ignore_errors=True)
+
+
+@pytest.fixture
+def driver():
+    """``driver(path, ...)`` opens an :class:`FmuDriver`; all are closed after the test."""
+    opened = []
+
+    def open_(path, **kwargs):
+        d = FmuDriver(path, **kwargs)
+        opened.append(d)
+        return d
+
+    yield open_
+    for d in opened:
+        d.close()

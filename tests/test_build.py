@@ -1,0 +1,67 @@
+"""build_fmus.py: reproducible, self-describing FMUs that pass fmpy's validation."""
+import hashlib
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import pytest
+from fmpy.validation import validate_fmu
+
+from cosim.build import build_fmu, built_digest, discover_models, source_digest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def sha256(path):
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def test_build_is_reproducible(tmp_path, fmu_path):
+    first = fmu_path("DCMotor")
+    second = build_fmu("DCMotor", tmp_path)
+    assert sha256(first) == sha256(second)
+
+
+def test_model_description_is_complete(fmu_path):
+    path = fmu_path("DCMotor")
+    assert validate_fmu(str(path)) == []
+    with zipfile.ZipFile(path) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+        names = set(zf.namelist())
+    assert "generationDateAndTime" not in root.attrib
+    defined = {u.get("name") for u in root.find("UnitDefinitions")}
+    for sv in root.find("ModelVariables"):
+        assert sv.get("description"), sv.get("name")
+        real = sv.find("Real")
+        assert real.get("unit") in defined, sv.get("name")
+    structure = root.find("ModelStructure")
+    outputs = [u.get("index") for u in structure.find("Outputs")]
+    initial = [u.get("index") for u in structure.find("InitialUnknowns")]
+    assert outputs == initial and len(outputs) == 4
+    assert "documentation/index.html" in names
+    assert "binaries/linux64/DCMotor.so" in names and "binaries/linux64/DCMotor_pythonfmu.so" in names
+    # the shared package is bundled under a name unique to the model and the sources
+    bundled = {n.split("/")[1] for n in names if n.startswith("resources/servo_")}
+    assert len(bundled) == 1 and bundled.pop().startswith("servo_dcmotor_")
+    assert built_digest(path) == source_digest(discover_models()["DCMotor"])
+
+
+def test_guid_is_fixed_across_builds(tmp_path, fmu_path):
+    def guid(p):
+        with zipfile.ZipFile(p) as zf:
+            return ET.fromstring(zf.read("modelDescription.xml")).get("guid")
+    assert guid(fmu_path("DCMotor")) == guid(build_fmu("DCMotor", tmp_path))
+
+
+def test_build_script_cli(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "DCMotor", "--out", str(out)],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "DCMotor.fmu").is_file()
+    bad = subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "NoSuchModel", "--out", str(out)],
+                         capture_output=True, text=True, cwd=tmp_path)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().count("\n") == 0 and "NoSuchModel" in bad.stderr and "DCMotor" in bad.stderr

@@ -1,0 +1,143 @@
+"""Physics of the plant as plain functions, against known analytic results."""
+import math
+
+import numpy as np
+import pytest
+
+from fmu_sources.servo import lugre
+from fmu_sources.servo.parameters import validate
+from fmu_sources.servo.plant_model import (PLANT_PARAMETERS, PlantParams, advance, derivatives,
+                                           friction, outputs)
+
+P = PlantParams()
+
+
+def run(p, u, T_load, duration, h=1e-3, x0=(0.0, 0.0, 0.0, 0.0)):
+    x = x0
+    xs = [x]
+    for _ in range(int(round(duration / h))):
+        x = advance(x, u, T_load, h, p, max_substep=1e-4)
+        xs.append(x)
+    return np.asarray(xs)
+
+
+@pytest.mark.parametrize("v", [-1.0, -0.05, -0.004, 0.002, 0.01, 0.3, 2.0])
+def test_lugre_steady_state_at_constant_velocity(v):
+    """At constant v the bristle settles and T_f -> sgn(v) g(v) + sigma2 v."""
+    z = 0.0
+    dt = 1e-5
+    for _ in range(int(2.0 / dt)):  # explicit Euler on dz/dt; rate sigma0 |v| / g < 1/dt
+        g = lugre.stribeck(v, P.F_c, P.F_s, P.v_s)
+        z += dt * lugre.bristle_rate(v, z, P.sigma0, g)
+    expected = math.copysign(lugre.stribeck(v, P.F_c, P.F_s, P.v_s), v) + P.sigma2 * v
+    if abs(v) * P.sigma0 / P.F_c * 2.0 > 20:  # settled: more than 20 time constants g / (sigma0 |v|)
+        assert friction(v, z, P) == pytest.approx(expected, rel=1e-6)
+    assert lugre.steady_state_friction(v, P.F_c, P.F_s, P.v_s, P.sigma2) == pytest.approx(expected)
+    z_ss = lugre.steady_state_bristle(v, P.F_c, P.F_s, P.v_s, P.sigma0)
+    assert friction(v, z_ss, P) == pytest.approx(expected, rel=1e-12)
+
+
+def test_stribeck_curve_limits():
+    assert lugre.stribeck(0.0, 2.5, 2.3, 0.01) == pytest.approx(2.3)
+    assert lugre.stribeck(1.0, 2.5, 2.3, 0.01) == pytest.approx(2.5)
+    assert lugre.stribeck(0.01, 2.5, 2.3, 0.01) == pytest.approx(2.5 - 0.2 * math.exp(-1.0))
+
+
+def test_presliding_stiffness_is_sigma0():
+    """A tiny torque at rest deflects the shaft by T / sigma0 (presliding spring)."""
+    torque = 1e-3  # N.m, far below breakaway: the |omega| z / g term is negligible
+    u = torque * P.R / P.K_m
+    xs = run(P, u, 0.0, duration=8.0)
+    theta_end = xs[-1, 0]
+    assert abs(xs[-1, 1]) < 1e-8
+    assert theta_end == pytest.approx(torque / P.sigma0, rel=2e-3)
+    # and the friction balances the motor torque
+    assert outputs(tuple(xs[-1]), u, P)[3] == pytest.approx(torque, rel=1e-4)
+
+
+@pytest.mark.parametrize("load", [1.0, 2.0, -2.2])
+def test_load_below_breakaway_does_not_slide(load):
+    """|T_load| < min(F_c, F_s): the shaft only deflects in presliding and comes to rest."""
+    xs = run(P, 0.0, load, duration=5.0)
+    assert np.max(np.abs(xs[:, 0])) < 0.05  # presliding deflection, no gross motion
+    assert abs(xs[-1, 1]) < 1e-6
+    assert abs(xs[-1, 0] - xs[-1000, 0]) < 1e-6  # at rest over the last second: no creep
+    # settles where the bristles carry the load: sigma0 z = -T_load
+    assert P.sigma0 * xs[-1, 3] == pytest.approx(-load, rel=1e-3)
+
+
+def test_load_above_breakaway_slides():
+    xs = run(P, 0.0, 3.0, duration=2.0)
+    assert xs[-1, 1] < -0.1 and xs[-1, 0] < -0.1
+
+
+def _frictionless(**kw):
+    # sigma0 tiny and no damping terms: friction below 1e-9 N.m over the run.
+    return PlantParams(sigma0=1e-12, sigma1=0.0, sigma2=0.0, **kw)
+
+
+def test_reduced_motor_without_friction_matches_closed_form():
+    """L = 0: omega' = -a omega + b u, so omega = (b u / a)(1 - e^{-a t})."""
+    p = _frictionless(L=0.0)
+    a, b, _, _ = p.reduced_coefficients()
+    u, T = 2.0, 3.0
+    xs = run(p, u, 0.0, duration=T)
+    t = np.arange(len(xs)) * 1e-3
+    w_ss = b * u / a
+    omega = w_ss * (1 - np.exp(-a * t))
+    theta = w_ss * (t - (1 - np.exp(-a * t)) / a)
+    assert np.max(np.abs(xs[:, 1] - omega)) < 1e-10
+    assert np.max(np.abs(xs[:, 0] - theta)) < 1e-10
+
+
+def test_full_motor_without_friction_matches_closed_form():
+    """L > 0: the (omega, i_a) step response of the 2nd-order linear motor, in closed form."""
+    p = _frictionless()
+    u = 1.5
+    A = np.array([[-p.beta / p.J, p.K_m / p.J], [-p.K_b / p.L, -p.R / p.L]])
+    bvec = np.array([0.0, u / p.L])
+    x_ss = -np.linalg.solve(A, bvec)
+    lam, V = np.linalg.eig(A)  # two real, distinct eigenvalues for these parameters
+    assert np.all(np.isreal(lam))
+    lam, V = lam.real, V.real
+    c = np.linalg.solve(V, -x_ss)  # x(0) = 0
+    xs = run(p, u, 0.0, duration=0.5)
+    t = np.arange(len(xs)) * 1e-3
+    modes = np.exp(np.outer(t, lam)) * c
+    x = x_ss + modes @ V.T
+    theta = x_ss[0] * t + ((np.exp(np.outer(t, lam)) - 1) / lam * c) @ V[0]
+    assert np.max(np.abs(xs[:, 1] - x[:, 0])) < 1e-7
+    # the current transient (L/R = 0.2 ms) is resolved by 0.1 ms RK4 steps to 1e-4 relative
+    assert np.max(np.abs(xs[:, 2] - x[:, 1])) < 1e-4 * np.max(np.abs(x[:, 1]))
+    assert np.max(np.abs(xs[:, 0] - theta)) < 1e-9
+
+
+def test_reduced_coefficients_of_defaults():
+    a, b, c, d = P.reduced_coefficients()
+    assert a == pytest.approx((0.01 * 0.5 + 1.0) / 0.5)
+    assert b == pytest.approx(2.0)
+    assert c == d == 1.0
+
+
+def test_derivative_terms():
+    x = (0.1, 0.02, 1.5, 0.003)
+    u, TL = 4.0, 0.7
+    dth, dom, di, dz = derivatives(x, u, TL, P)
+    g = 2.5 - 0.2 * math.exp(-4.0)
+    zdot = 0.02 - 260 * 0.02 * 0.003 / g
+    Tf = 260 * 0.003 + 2.5 * zdot + 2.5 * 0.02
+    assert dth == 0.02
+    assert dz == pytest.approx(zdot)
+    assert dom == pytest.approx(1.0 * 1.5 - 0.01 * 0.02 - 0.7 - Tf)
+    assert di == pytest.approx((4.0 - 0.5 * 1.5 - 1.0 * 0.02) / 1e-4)
+
+
+def test_parameter_table_ranges():
+    names = [p.name for p in PLANT_PARAMETERS]
+    assert names == ["R", "L", "K_m", "K_b", "J", "beta", "sigma0", "sigma1", "sigma2", "F_c", "F_s", "v_s"]
+    bad = validate(PLANT_PARAMETERS, {"R": 0.0, "L": -1e-3, "J": -1.0, "v_s": 0.0, "F_c": 0.0, "K_m": 2.0})
+    assert len(bad) == 5
+    assert any("R = 0" in m and "R > 0" in m for m in bad)
+    assert any("L = -0.001" in m and "L >= 0" in m for m in bad)
+    assert validate(PLANT_PARAMETERS, {p.name: p.default for p in PLANT_PARAMETERS}) == []
+    assert PlantParams.from_mapping({p.name: p.default for p in PLANT_PARAMETERS}) == P
