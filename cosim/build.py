@@ -214,7 +214,8 @@ def ensure_fmus(names: Iterable[str], fmu_dir: Optional[Path] = None) -> dict:
     result = {}
     for name in names:
         if name not in models:
-            raise BuildError(f"unknown built-in model {name!r}; known: {', '.join(models)}")
+            from .errors import ConfigError
+            raise ConfigError(f"unknown built-in model {name!r}; known: {', '.join(models)}")
         fmu = fmu_dir / f"{name}.fmu"
         if not fmu.exists() or built_digest(fmu) != source_digest(models[name]):
             build_fmu(name, fmu_dir, models[name])

@@ -150,6 +150,8 @@ class ServoSlave(Fmi2Slave):
             self._refresh_outputs()
         except InvalidValue as exc:
             self.fail(str(exc))
+        except Exception as exc:  # a bug must not become fmi2Fatal (pythonfmu destroys the instance)
+            self.fail(f"{self.modelName}: {type(exc).__name__} during initialisation: {exc}")
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.failure is not None:
@@ -163,6 +165,9 @@ class ServoSlave(Fmi2Slave):
             self.advance(current_time, step_size)
         except InvalidValue as exc:
             self.fail(str(exc))
+            return False
+        except Exception as exc:  # a bug must not become fmi2Fatal (pythonfmu destroys the instance)
+            self.fail(f"{self.modelName}: {type(exc).__name__} in the step from t = {current_time:.9g} s: {exc}")
             return False
         self.time = current_time + step_size
         self._dirty = False

@@ -1,0 +1,215 @@
+"""The ``cosim`` command line: build the FMUs, run a co-simulation, compare controllers.
+
+Exit codes: 0 success; 1 a run failed (results up to the failure are kept); 2 input
+refused before anything ran (one line on stderr); 130 interrupted by Ctrl-C.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import sys
+import time
+from pathlib import Path
+
+from .build import BuildError
+from .errors import ConfigError, SimulationError
+
+CONTROLLERS = {"afsmc": "AFSMC", "smc": "SMC", "pid": "PID"}
+SUMMARY_KEYS = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
+                "friction_nrmse", "load_nrmse", "lumped_nrmse")
+QUIET_SECONDS = 2.0  # runs shorter than this print no progress
+
+
+def _controller_fmu(value: str) -> str:
+    key = value.lower()
+    if key in CONTROLLERS:
+        return CONTROLLERS[key]
+    path = Path(value)
+    if path.suffix.lower() != ".fmu":
+        raise ConfigError(f"--controller {value!r}: expected one of {', '.join(CONTROLLERS)} or a file ending in .fmu")
+    if not path.is_file():
+        raise ConfigError(f"--controller {value!r}: FMU file not found")
+    return str(path.resolve())
+
+
+def _fmu_file(option: str, value: str) -> str:
+    path = Path(value)
+    if not path.is_file():
+        raise ConfigError(f"{option} {value!r}: FMU file not found")
+    return str(path.resolve())
+
+
+def _experiment_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--system", metavar="FILE", help="system description (TOML or JSON); default: the paper scenario")
+    p.add_argument("--plant", metavar="FILE.fmu", help="plant FMU to use instead of DCMotor (same interface)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="INSTANCE.NAME=VALUE",
+                   help="set a parameter, e.g. plant.sigma0=300 (repeatable)")
+    p.add_argument("--stop-time", type=float, metavar="SECONDS", help="stop time [s]")
+    p.add_argument("--step", type=float, metavar="SECONDS", help="communication step [s]")
+    p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), help="coupling algorithm")
+    p.add_argument("--fmu-dir", type=Path, metavar="DIR",
+                   help="where built-in FMUs are built and cached (default: $COSIM_FMU_DIR or ~/.cache/servo-cosim/fmus)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cosim", description=(
+        "Co-simulation of a DC servo motor (LuGre friction) with an adaptive fuzzy sliding-mode "
+        "controller, as FMI 2.0 co-simulation FMUs."))
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    b = sub.add_parser("build", help="build and validate the FMUs (same as python build_fmus.py)",
+                       description="Build every FMU in fmu_sources/ (or those named), post-process and validate them.")
+    b.add_argument("models", nargs="*", help="models to build (default: all)")
+    b.add_argument("--out", "-o", default="build/fmus", help="output folder (default: build/fmus)")
+
+    r = sub.add_parser("run", help="run a co-simulation (default: the paper scenario with AFSMC)",
+                       description="Run a co-simulation and write results.csv, metrics.json, system.json and figures.")
+    _experiment_options(r)
+    r.add_argument("--controller", metavar="afsmc|smc|pid|FILE.fmu", help="controller (default: afsmc)")
+    r.add_argument("--out", type=Path, metavar="DIR", help="run folder (default: runs/<controller>-<time>)")
+
+    c = sub.add_parser("compare", help="run AFSMC, SMC and PID on the same scenario and tabulate the measures",
+                       description="Run each controller on the same scenario; write comparison.csv/.md and overlay figures.")
+    _experiment_options(c)
+    c.add_argument("--controllers", default="afsmc,smc,pid", metavar="LIST",
+                   help="comma-separated controllers (afsmc, smc, pid or .fmu files); default afsmc,smc,pid")
+    c.add_argument("--out", type=Path, default=Path("runs/compare"), metavar="DIR",
+                   help="output folder (default: runs/compare)")
+    return parser
+
+
+def _load_system(args):
+    from .system import load_builtin_system, load_system
+
+    system = load_system(args.system) if args.system else load_builtin_system("paper")
+    if args.stop_time is not None:
+        system.stop_time = args.stop_time
+    if args.step is not None:
+        system.step = args.step
+    if args.algorithm:
+        system.algorithm = args.algorithm
+    if args.plant:
+        if "plant" not in system.instances:
+            raise ConfigError(f"--plant: the system has no instance named 'plant' (instances: {', '.join(system.instances)})")
+        system.instances["plant"].fmu = _fmu_file("--plant", args.plant)
+    return system
+
+
+def _prepare(system, sets, fmu_dir):
+    """Apply ``--set`` and check everything that can be checked before a run.
+
+    Resolves (and if needed builds) the FMUs and checks every name of the system, the
+    ``--set`` parameters included, against their modelDescriptions; ConfigError otherwise.
+    """
+    from .master import load_models
+    from .system import override
+
+    system = override(system, sets)
+    load_models(system, fmu_dir=fmu_dir)
+    return system
+
+
+class Progress:
+    """Progress on stderr for runs longer than QUIET_SECONDS; silent otherwise."""
+
+    def __init__(self, label=""):
+        self.label = label
+        self.start = time.perf_counter()
+        self.shown = False
+
+    def __call__(self, k, n, t):
+        elapsed = time.perf_counter() - self.start
+        if elapsed < QUIET_SECONDS or k == 0:
+            return
+        left = elapsed * (n - k) / k
+        print(f"\r{self.label}t = {t:8.3f} s  {100.0 * k / n:5.1f} %  about {left:5.0f} s left",
+              end="", file=sys.stderr, flush=True)
+        self.shown = True
+
+    def done(self):
+        if self.shown:
+            print(file=sys.stderr)
+
+
+def _summary(metrics: dict) -> str:
+    parts = []
+    for key in SUMMARY_KEYS:
+        v = metrics.get(key)
+        if v is not None:
+            parts.append(f"  {key:20s} {v:.4g}")
+    return "\n".join(parts)
+
+
+def _cmd_build(args) -> int:
+    from .build import main as build_main
+    return build_main([*args.models, "--out", str(args.out)])
+
+
+def _cmd_run(args) -> int:
+    from .master import run_system
+
+    system = _load_system(args)
+    controller = None
+    if args.controller:
+        if "controller" not in system.instances:
+            raise ConfigError("--controller: the system has no instance named 'controller'")
+        controller = _controller_fmu(args.controller)
+        from .compare import with_controller
+        system = with_controller(system, controller)
+    system = _prepare(system, args.sets, args.fmu_dir)
+    label = (args.controller or "afsmc").lower() if not (args.controller or "").endswith(".fmu") else Path(args.controller).stem
+    out = args.out or Path("runs") / f"{label}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+    progress = Progress()
+    try:
+        result = run_system(system, out, fmu_dir=args.fmu_dir, progress=progress, figures=not args.no_figures)
+    finally:
+        progress.done()
+    print(f"run folder: {result.run_dir}")
+    print(f"steps: {result.steps}, co-simulation loop {result.wall_time_s:.2f} s")
+    print(_summary(result.metrics))
+    return 0
+
+
+def _cmd_compare(args) -> int:
+    from .compare import compare_controllers, with_controller
+
+    system = _load_system(args)
+    labels = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not labels:
+        raise ConfigError("--controllers: empty list")
+    controllers = {}
+    for c in labels:
+        controllers[c.lower() if c.lower() in CONTROLLERS else Path(c).stem] = _controller_fmu(c)
+    for fmu in controllers.values():
+        _prepare(with_controller(system, fmu), args.sets, args.fmu_dir)
+    from .system import override
+    compare_controllers(override(system, args.sets), controllers, args.out, fmu_dir=args.fmu_dir,
+                        progress_factory=lambda label: Progress(f"{label}: "),
+                        figures=not args.no_figures)
+    print((args.out / "comparison.md").read_text(), end="")
+    print(f"written: {args.out / 'comparison.csv'}, {args.out / 'comparison.md'}")
+    return 0
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare}
+    try:
+        return handlers[args.command](args)
+    except ConfigError as exc:
+        print(f"cosim: error: {exc}", file=sys.stderr)
+        return 2
+    except SimulationError as exc:
+        print(f"cosim: run failed: {exc}", file=sys.stderr)
+        return 1
+    except BuildError as exc:
+        print(f"cosim: build failed: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("cosim: interrupted; results up to the last complete row are kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

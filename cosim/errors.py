@@ -1,0 +1,50 @@
+"""Exceptions of the co-simulation master.
+
+Contract:
+  * ``ConfigError(message)`` -- the system description (file, Python API or a ``--set``
+    override) is invalid. ``str(err)`` is ONE line that says what is wrong and, where a
+    name is unknown, lists the valid names and the nearest match.
+  * ``SimulationError(message, ...)`` -- an FMU call failed or produced a non-finite
+    value during a run. ``str(err)`` names the instance, the FMI function, the status,
+    the communication time t_k and ends with the FMU's last log lines. The structured
+    fields are available as attributes for programmatic use.
+"""
+
+from __future__ import annotations
+
+import difflib
+from typing import Iterable, Sequence
+
+
+class CosimError(Exception):
+    """Base class of all errors raised on purpose by the master."""
+
+
+class ConfigError(CosimError, ValueError):
+    """Invalid system description; the message is a single line."""
+
+    def __init__(self, message: str):
+        super().__init__(" ".join(str(message).split("\n")))
+
+
+class SimulationError(CosimError, RuntimeError):
+    """A run failed. Attributes: instance, function, status, time, log_lines."""
+
+    def __init__(self, message: str, *, instance: str | None = None,
+                 function: str | None = None, status: str | None = None,
+                 time: float | None = None, log_lines: Sequence[str] = ()):
+        super().__init__(message)
+        self.instance = instance
+        self.function = function
+        self.status = status
+        self.time = time
+        self.log_lines = list(log_lines)
+
+
+def suggest(name: str, valid: Iterable[str]) -> str:
+    """Return ' (valid: a, b, c; did you mean 'x'?)' for an unknown ``name``."""
+    valid = list(valid)
+    listed = ", ".join(valid) if valid else "none"
+    close = difflib.get_close_matches(name, valid, n=1, cutoff=0.5)
+    hint = f"; did you mean '{close[0]}'?" if close else ""
+    return f" (valid: {listed}{hint})"

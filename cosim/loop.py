@@ -1,0 +1,263 @@
+"""Fixed-step co-simulation algorithms (Gauss-Seidel and Jacobi) with recording.
+
+Contract of ``CoSimulation(system, models, instances, recorder).run(progress)``:
+
+* Time grid: t_k = start + k*h for the integer k = 0..N, N = round((stop-start)/h).
+* Initialisation: every instance is instantiated and set up (start, stop), enters
+  initialisation mode and gets its parameters; then, in passes over the step order,
+  each instance's inputs are set (sources at t_0; connected inputs from the producers'
+  values known so far, else the input's start value) and its outputs are read, until a
+  pass changes no output (at most n_instances+1 passes: initial values propagate through
+  chains and cycles). Then all exit initialisation mode and all outputs are read again
+  (the values "after step -1").
+* Gauss-Seidel step k, for each instance in ``order``: set inputs (sources at t_k,
+  connected inputs from the producers' latest values), read the feedthrough outputs,
+  doStep(t_k, h), read all outputs (the latest values used downstream in the same step
+  and by everyone in step k+1).
+* Jacobi step k: all inputs are built from the values after step k-1 (+ sources at t_k)
+  and set, feedthrough outputs are read, then every instance does doStep(t_k, h), then
+  all outputs are read.
+* Recording: row k holds t_k, every input as set for the step [t_k, t_k+h) and every
+  output as it reads at t_k once those inputs are set (feedthrough outputs read before
+  doStep; non-feedthrough outputs = the values after step k-1). Row N is produced after
+  the last step by setting the inputs once more (no doStep). Columns: ``time``, then per
+  instance in system declaration order its inputs then its outputs, each in
+  modelDescription order, named ``<instance>.<variable>``. Inputs fed by nothing are
+  set to their modelDescription start value (0 if none).
+* Step order (``derive_order``): the explicit ``order`` if given; otherwise a
+  topological sort of the connection graph restricted to edges whose source output has
+  direct feedthrough; ties are broken by declaration order, and a cycle is broken by
+  taking the first remaining instance in declaration order.
+* Any FMI failure raises ``SimulationError``; ``self.k`` then holds the failing step.
+  Rows completed before it are committed to the recorder (the caller closes it).
+"""
+
+from __future__ import annotations
+
+import time as _time
+from typing import Callable, Mapping
+
+import numpy as np
+
+from .fmu_loader import FmuInstance, ModelInfo
+from .recorder import CsvRecorder
+from .system import System, split_ref
+
+ProgressFn = Callable[[int, int, float], None]   # (k, N, t_k)
+
+
+def derive_order(system: System, models: Mapping[str, ModelInfo]) -> list[str]:
+    """Gauss-Seidel order (see module docstring)."""
+    if system.order is not None:
+        return list(system.order)
+    names = list(system.instances)
+    succ: dict[str, set[str]] = {n: set() for n in names}
+    indeg = {n: 0 for n in names}
+    for c in system.connections:
+        src, out = split_ref(c.source)
+        dst, _ = split_ref(c.target)
+        if src != dst and models[src].feedthrough.get(out, True) and dst not in succ[src]:
+            succ[src].add(dst)
+            indeg[dst] += 1
+    order: list[str] = []
+    remaining = list(names)
+    while remaining:
+        ready = [n for n in remaining if indeg[n] == 0]
+        pick = ready[0] if ready else remaining[0]   # cycle: declaration order breaks it
+        remaining.remove(pick)
+        order.append(pick)
+        for d in succ[pick]:
+            if d in remaining:
+                indeg[d] -= 1
+    return order
+
+
+def _start_value(info: ModelInfo, name: str) -> float:
+    md = info.description
+    if md is not None:
+        for v in md.modelVariables:
+            if v.name == name and v.start not in (None, ""):
+                try:
+                    return float(v.start)
+                except (TypeError, ValueError):
+                    return 0.0
+    return 0.0
+
+
+class _Inst:
+    """Per-instance wiring for the loop."""
+
+    def __init__(self, fmu: FmuInstance, info: ModelInfo, in_off: int, out_off: int):
+        self.fmu = fmu
+        self.info = info
+        self.n_in = len(info.inputs)
+        self.n_out = len(info.outputs)
+        self.in_cols = slice(in_off, in_off + self.n_in)
+        self.out_off = out_off
+        ft = np.array([info.feedthrough[o] for o in info.outputs], dtype=bool)
+        self.ft_idx = np.flatnonzero(ft)
+        self.nft_idx = np.flatnonzero(~ft)
+        self.ft_cols = out_off + self.ft_idx
+        self.nft_cols = out_off + self.nft_idx
+        self.default_in = np.array([_start_value(info, n) for n in info.inputs])
+        self.latest = np.array([_start_value(info, n) for n in info.outputs])
+        self.conn: list[tuple[int, "_Inst", int]] = []     # (input idx, producer, output idx)
+        self.src: list[tuple[int, int]] = []               # (input idx, source-row idx)
+        self.known = False                                   # outputs read at least once
+
+
+class CoSimulation:
+    def __init__(self, system: System, models: Mapping[str, ModelInfo],
+                 instances: Mapping[str, FmuInstance], recorder: CsvRecorder | None = None,
+                 block_rows: int = 500):
+        self.system = system
+        self.models = models
+        self.N = system.n_steps
+        self.h = system.step
+        self.k = 0
+        self.wall_time_s = 0.0
+        self.order = derive_order(system, models)
+        self.recorder = recorder
+        self.block = max(1, int(block_rows))
+        self.columns = ["time"]
+        self.insts: dict[str, _Inst] = {}
+        col = 1
+        for name in system.instances:
+            info = models[name]
+            self.insts[name] = _Inst(instances[name], info, col, col + len(info.inputs))
+            self.columns += [f"{name}.{v}" for v in info.inputs + info.outputs]
+            col += len(info.inputs) + len(info.outputs)
+        for c in system.connections:
+            pi, pv = split_ref(c.source)
+            ci, cv = split_ref(c.target)
+            prod = self.insts[pi]
+            self.insts[ci].conn.append((models[ci].inputs.index(cv), prod, models[pi].outputs.index(pv)))
+        self.signals = []   # (signal, order) per source row
+        for s in system.sources:
+            sig = s.make(system.base_dir)
+            for tgt, order in s.targets.items():
+                ii, iv = split_ref(tgt)
+                self.insts[ii].src.append((models[ii].inputs.index(iv), len(self.signals)))
+                self.signals.append((sig, int(order)))
+        self._src_block = np.zeros((len(self.signals), 0))
+        self._src_k0 = 0
+
+    # ------------------------------------------------------------------ helpers
+    def t(self, k: int) -> float:
+        return self.system.start_time + k * self.h
+
+    def _sources_at(self, k: int) -> np.ndarray:
+        """Source values at t_k, evaluated vectorised for blocks of steps."""
+        j = k - self._src_k0
+        if j < 0 or j >= self._src_block.shape[1]:
+            self._src_k0 = k
+            ks = np.arange(k, min(k + self.block, self.N + 1))
+            ts = self.system.start_time + ks * self.h
+            self._src_block = np.array([np.asarray(sig.value(ts, o), dtype=float) for sig, o in self.signals]
+                                       ).reshape(len(self.signals), len(ks))
+            j = 0
+        return self._src_block[:, j]
+
+    def _inputs(self, inst: _Inst, src: np.ndarray, init: bool = False) -> np.ndarray:
+        u = inst.default_in.copy()
+        for i, prod, o in inst.conn:
+            if not init or prod.known:
+                u[i] = prod.latest[o]
+        for i, r in inst.src:
+            u[i] = src[r]
+        return u
+
+    def _set_and_record(self, inst: _Inst, u: np.ndarray, row: np.ndarray | None) -> None:
+        """Set inputs, read feedthrough outputs, fill the instance's part of the row."""
+        inst.fmu.set_inputs(u)
+        if len(inst.ft_idx):
+            y = inst.fmu.get_outputs()
+            inst.latest[inst.ft_idx] = y[inst.ft_idx]
+        if row is not None:
+            row[inst.in_cols] = u
+            row[inst.out_off:inst.out_off + inst.n_out] = inst.latest
+
+    # ------------------------------------------------------------------ phases
+    def initialise(self) -> None:
+        s = self.system
+        for inst in self.insts.values():
+            inst.fmu.instantiate(s.start_time, s.stop_time)
+        for inst in self.insts.values():
+            inst.fmu.enter_initialization()
+        src = self._sources_at(0)
+        for name in self.order:
+            self.insts[name].fmu.set_parameters(s.instances[name].parameters)
+        for _ in range(len(self.insts) + 1):      # propagate initial values to a fixed point
+            changed = False
+            for name in self.order:
+                inst = self.insts[name]
+                inst.fmu.set_inputs(self._inputs(inst, src, init=True))
+                y = inst.fmu.get_outputs()
+                changed = changed or not inst.known or not np.array_equal(y, inst.latest)
+                inst.latest = y
+                inst.known = True
+            if not changed:
+                break
+        for inst in self.insts.values():
+            inst.fmu.exit_initialization()
+        for inst in self.insts.values():
+            inst.latest = inst.fmu.get_outputs()
+
+    def _row(self, k: int) -> np.ndarray | None:
+        if self.recorder is None:
+            return None
+        row = self.recorder.next_row()
+        row[0] = self.t(k)
+        return row
+
+    def _commit(self) -> None:
+        if self.recorder is not None:
+            self.recorder.commit()
+
+    def step_gauss_seidel(self, k: int, do_step: bool = True) -> None:
+        t = self.t(k)
+        src = self._sources_at(k)
+        row = self._row(k)
+        for name in self.order:
+            inst = self.insts[name]
+            inst.fmu.time = t
+            self._set_and_record(inst, self._inputs(inst, src), row)
+            if do_step:
+                inst.fmu.do_step(t, self.h)
+                inst.latest = inst.fmu.get_outputs()
+        self._commit()
+
+    def step_jacobi(self, k: int, do_step: bool = True) -> None:
+        t = self.t(k)
+        src = self._sources_at(k)
+        row = self._row(k)
+        us = {name: self._inputs(inst, src) for name, inst in self.insts.items()}
+        for name, inst in self.insts.items():
+            inst.fmu.time = t
+            self._set_and_record(inst, us[name], row)
+        if do_step:
+            for inst in self.insts.values():
+                inst.fmu.do_step(t, self.h)
+            for inst in self.insts.values():
+                inst.latest = inst.fmu.get_outputs()
+        self._commit()
+
+    def run(self, progress: ProgressFn | None = None) -> int:
+        """Initialise, do N steps, record N+1 rows; returns N. wall_time_s = loop only."""
+        self.initialise()
+        step = self.step_gauss_seidel if self.system.algorithm == "gauss-seidel" else self.step_jacobi
+        every = max(1, self.N // 100)
+        t0 = _time.perf_counter()
+        try:
+            for k in range(self.N):
+                self.k = k
+                step(k)
+                if progress is not None and k % every == 0:
+                    progress(k, self.N, self.t(k))
+            self.k = self.N
+            step(self.N, do_step=False)
+        finally:
+            self.wall_time_s = _time.perf_counter() - t0
+        if progress is not None:
+            progress(self.N, self.N, self.t(self.N))
+        return self.N

@@ -1,0 +1,167 @@
+"""The co-simulation master: run a System and write its run folder.
+
+Public API (the CLI calls these):
+
+* ``resolve_fmus(system, resolver=None, fmu_dir=None) -> dict[instance, Path]``
+  Path-type instances are used as given (relative to the system file). Built-in model
+  names are resolved with ``resolver(names, fmu_dir) -> dict[name, Path]``; the default
+  resolver is ``cosim.build.ensure_fmus`` (imported only when needed).
+* ``load_models(system, resolver=None, fmu_dir=None) -> dict[instance, ModelInfo]``
+  resolves, reads every modelDescription and checks the system against them
+  (``ConfigError`` with one line on any problem). Use it for a "check" command or to
+  validate ``--set`` names early (``cosim.system.override(system, sets, models)``).
+* ``run_system(system, out_dir, *, resolver=None, fmu_dir=None, progress=None,
+  figures=True, block_rows=500) -> RunResult``
+  Writes into ``out_dir`` (created): ``system.json`` (the system, FMU paths resolved),
+  ``results.csv`` (streamed, see cosim.loop), ``metrics.json`` and, if ``figures``, the
+  figures PNG. ``progress(k, N, t_k)`` is called about 100 times per run.
+
+Failure: a ``SimulationError`` (FMI call failed, non-finite output) or a
+``KeyboardInterrupt`` ends the run; results.csv keeps every complete row before the
+failing step, metrics.json gets ``"status": "failed"`` and ``"message"``, every FMU is
+terminated/freed and its temp dir removed, then the exception is re-raised (the CLI
+should print the message and exit 1, or 130 for KeyboardInterrupt). ``ConfigError``
+is raised before anything is simulated (the run folder is then not created).
+
+metrics.json keys: the measures of the metrics spec (cosim.metrics) at top level, and
+``status``, ``message`` (failed only), ``wall_time_s`` (the stepping loop alone),
+``steps``, ``step``, ``start_time``, ``stop_time``, ``algorithm``, ``order``,
+``fmus`` ({instance: {fmu, path, sha256, model_name}}) and ``controller`` (path of the
+FMU of the instance named "controller", if any).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+from .errors import ConfigError, SimulationError
+from .fmu_loader import FmuInstance, ModelInfo, check_system
+from .loop import CoSimulation, ProgressFn, derive_order
+from .metrics import compute_metrics, json_safe
+from .recorder import CsvRecorder
+from .system import System
+
+Resolver = Callable[[list[str], Any], Mapping[str, Path]]
+
+
+@dataclass
+class RunResult:
+    run_dir: Path
+    status: str                       # "ok" | "failed"
+    steps: int
+    wall_time_s: float
+    metrics: dict[str, Any] = field(default_factory=dict)
+    message: str = ""
+
+
+def _default_resolver(names: list[str], fmu_dir: Any) -> Mapping[str, Path]:
+    from .build import ensure_fmus   # written by the build module; imported lazily
+    return ensure_fmus(names, fmu_dir)
+
+
+def resolve_fmus(system: System, resolver: Resolver | None = None, fmu_dir: Any = None) -> dict[str, Path]:
+    paths: dict[str, Path] = {}
+    builtin = []
+    for name in system.instances:
+        p = system.fmu_path(name)
+        if p is None:
+            builtin.append(system.instances[name].fmu)
+        else:
+            if not p.is_file():
+                raise ConfigError(f"instance '{name}': FMU file not found: {p}")
+            paths[name] = p
+    if builtin:
+        wanted = list(dict.fromkeys(builtin))
+        resolved = (resolver or _default_resolver)(wanted, fmu_dir)
+        for name, spec in system.instances.items():
+            if name in paths:
+                continue
+            if spec.fmu not in resolved:
+                raise ConfigError(f"instance '{name}': built-in model '{spec.fmu}' could not be resolved"
+                                  f" (resolver returned: {', '.join(resolved) or 'nothing'})")
+            paths[name] = Path(resolved[spec.fmu]).resolve()
+    return {n: paths[n] for n in system.instances}
+
+
+def load_models(system: System, resolver: Resolver | None = None, fmu_dir: Any = None) -> dict[str, ModelInfo]:
+    system.validate()
+    paths = resolve_fmus(system, resolver, fmu_dir)
+    models = {name: ModelInfo.read(p) for name, p in paths.items()}
+    check_system(system, models)
+    return models
+
+
+def _run_info(system: System, models: Mapping[str, ModelInfo]) -> dict[str, Any]:
+    info: dict[str, Any] = {
+        "steps": system.n_steps, "step": system.step, "start_time": system.start_time,
+        "stop_time": system.stop_time, "algorithm": system.algorithm,
+        "order": derive_order(system, models),
+        "fmus": {n: {"fmu": system.instances[n].fmu, "path": str(m.path), "sha256": m.sha256,
+                     "model_name": m.model_name} for n, m in models.items()},
+    }
+    if "controller" in models:
+        info["controller"] = str(models["controller"].path)
+    return info
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(json_safe(data), indent=2) + "\n")
+    tmp.replace(path)
+
+
+def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None = None,
+               fmu_dir: Any = None, progress: ProgressFn | None = None, figures: bool = True,
+               block_rows: int = 500) -> RunResult:
+    models = load_models(system, resolver, fmu_dir)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    run_sys = System(**{**system.__dict__})
+    run_sys.instances = {n: type(s)(str(models[n].path), dict(s.parameters)) for n, s in system.instances.items()}
+    run_sys.to_json(out / "system.json")
+    info = _run_info(system, models)
+    metrics_path = out / "metrics.json"
+    (out / "metrics.json").unlink(missing_ok=True)
+
+    instances: dict[str, FmuInstance] = {}
+    recorder = None
+    sim = None
+    failure: BaseException | None = None
+    message = ""
+    try:
+        for name, m in models.items():
+            instances[name] = FmuInstance(name, m)
+        sim = CoSimulation(system, models, instances, block_rows=block_rows)
+        recorder = CsvRecorder(out / "results.csv", sim.columns, block_rows)
+        sim.recorder = recorder
+        sim.run(progress)
+    except SimulationError as e:
+        failure, message = e, str(e)
+    except KeyboardInterrupt as e:
+        t = system.time(sim.k) if sim is not None else system.start_time
+        failure, message = e, f"interrupted at t={t!r} s"
+    finally:
+        if recorder is not None:
+            try:
+                recorder.close()
+            except Exception:
+                pass
+        for inst in instances.values():
+            inst.close()
+
+    steps = sim.k if sim is not None else 0
+    wall = sim.wall_time_s if sim is not None else 0.0
+    if failure is not None:
+        data = {"status": "failed", "message": message, "wall_time_s": wall, "steps_done": steps, **info}
+        _write_json(metrics_path, data)
+        raise failure
+    measures = compute_metrics(system.metrics, out / "results.csv")
+    data = {**measures, "status": "ok", "wall_time_s": wall, **info}
+    _write_json(metrics_path, data)
+    if figures and system.figures:
+        from .plots import make_figures
+        make_figures(system.figures, out / "results.csv", out)
+    return RunResult(run_dir=out, status="ok", steps=steps, wall_time_s=wall, metrics=json_safe(data))

@@ -1,0 +1,506 @@
+"""System description: FMU instances, connections, signal sources, experiment, metrics, figures.
+
+Contract:
+  * A ``System`` is plain data. Build it with the dataclasses, with ``system_from_dict``
+    (the schema below) or with ``load_system(path)`` (TOML or JSON of that schema).
+    ``System.to_dict()`` / ``to_json()`` give back the same schema (``system.json``).
+  * ``System.validate()`` runs every check that needs no FMU (experiment, names of
+    instances, inputs fed twice, order) and raises ``ConfigError`` with one line.
+    Checks that need the FMUs' modelDescription (variable names, causality, type,
+    parameter names) are in ``cosim.fmu_loader.check_system``.
+  * ``override(system, ["inst.name=value", ...])`` returns a copy with parameters set.
+
+Schema (keys; everything is SI, times in s)::
+
+    name = "..."                    # optional, free text
+    start_time = 0.0                # [s], default 0
+    stop_time = 10.0                # [s], required, > start_time
+    step = 1e-3                     # communication step h [s]; (stop-start)/h integer
+    algorithm = "gauss-seidel"      # or "jacobi"
+    order = ["controller", "plant"] # optional Gauss-Seidel order (all instances)
+    [instances.<name>]
+    fmu = "DCMotor"                 # built-in model name, or a path to an .fmu file
+    parameters = { R = 0.5 }        # parameter name -> number (bool for Boolean)
+    connections = [ { from = "plant.theta", to = "controller.theta" } ]  # or [["a.y","b.u"]]
+    [[sources]]
+    kind = "sine"                   # sine | step | ramp | constant | table (cosim.signals)
+    amplitude = 0.05                # ... fields of the kind
+    targets = { "controller.theta_ref" = 0, "controller.omega_ref" = 1 }  # input -> derivative order
+    [metrics]  (see cosim.metrics)  and  [[figures]]  (see cosim.plots)
+
+Relative paths (fmu files, table files) are relative to the system file's folder.
+Instance names may not contain '.'; in "inst.var" the part after the first '.' is the
+variable name.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from .errors import ConfigError, suggest
+from .signals import make_signal
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+STEP_REL_TOL = 1e-9
+
+
+def is_fmu_path(fmu: str) -> bool:
+    """True if ``fmu`` names a file (ends with .fmu or contains a path separator)."""
+    return fmu.lower().endswith(".fmu") or "/" in fmu or "\\" in fmu
+
+
+def split_ref(ref: str, what: str = "variable reference") -> tuple[str, str]:
+    """Split "inst.var" at the first '.'; ConfigError if malformed."""
+    if not isinstance(ref, str) or "." not in ref or ref.startswith(".") or ref.endswith("."):
+        raise ConfigError(f"malformed {what} {ref!r}: expected 'instance.variable'")
+    inst, var = ref.split(".", 1)
+    return inst.strip(), var.strip()
+
+
+@dataclass
+class InstanceSpec:
+    """One FMU instance: ``fmu`` = built-in model name or .fmu path; parameter values."""
+    fmu: str
+    parameters: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Connection:
+    """Output ``source`` ("inst.out") feeds input ``target`` ("inst.in")."""
+    source: str
+    target: str
+
+
+@dataclass
+class Source:
+    """A signal (``spec``: dict with ``kind`` and its fields, see cosim.signals) feeding
+    ``targets``: input "inst.var" -> derivative order 0/1/2 of the signal."""
+    spec: dict[str, Any]
+    targets: dict[str, int]
+
+    def make(self, base_dir: Path | None = None):
+        return make_signal(self.spec, base_dir)
+
+
+@dataclass
+class EstimateSpec:
+    estimate: str
+    truth: str
+
+
+@dataclass
+class MetricsSpec:
+    """Which columns the generic metrics use (see cosim.metrics)."""
+    window_start: float = 0.0
+    tracking: tuple[str, str] | None = None          # (actual, reference)
+    control: str | None = None
+    estimates: dict[str, EstimateSpec] = field(default_factory=dict)
+
+    def columns(self) -> list[str]:
+        cols = list(self.tracking or ())
+        if self.control:
+            cols.append(self.control)
+        for e in self.estimates.values():
+            cols += [e.estimate, e.truth]
+        return cols
+
+
+@dataclass
+class SeriesSpec:
+    """A plotted series: ``column`` or ``expr`` ("a.x - b.y" or a single column)."""
+    label: str
+    column: str | None = None
+    expr: str | None = None
+
+    def operands(self) -> tuple[str, str | None]:
+        """(column, subtracted column or None)."""
+        text = self.column if self.column is not None else self.expr
+        if text is None:
+            raise ConfigError(f"series {self.label!r}: needs 'column' or 'expr'")
+        parts = [p.strip() for p in text.split(" - ")] if " - " in text else [text.strip()]
+        if len(parts) > 2 or not all(parts) or (self.column is not None and len(parts) != 1):
+            raise ConfigError(f"series {self.label!r}: expression {text!r} must be a column or 'a.x - b.y'")
+        for p in parts:
+            split_ref(p, "column")
+        return parts[0], (parts[1] if len(parts) == 2 else None)
+
+
+@dataclass
+class FigureSpec:
+    file: str
+    series: list[SeriesSpec]
+    title: str = ""
+    ylabel: str = ""
+
+
+@dataclass
+class System:
+    """A complete co-simulation scenario (see module docstring for the schema)."""
+    instances: dict[str, InstanceSpec]
+    stop_time: float
+    step: float
+    connections: list[Connection] = field(default_factory=list)
+    sources: list[Source] = field(default_factory=list)
+    start_time: float = 0.0
+    algorithm: str = "gauss-seidel"
+    order: list[str] | None = None
+    metrics: MetricsSpec | None = None
+    figures: list[FigureSpec] = field(default_factory=list)
+    name: str = ""
+    base_dir: Path | None = None
+
+    # ------------------------------------------------------------------ experiment
+    @property
+    def n_steps(self) -> int:
+        """N = round((stop-start)/h); validate() guarantees it is exact within 1e-9."""
+        return int(round((self.stop_time - self.start_time) / self.step))
+
+    def time(self, k):
+        """t_k = start + k*h, from the integer k (never accumulated)."""
+        return self.start_time + k * self.step
+
+    def fmu_path(self, name: str) -> Path | None:
+        """Absolute path of a path-type instance, None for a built-in model name."""
+        fmu = self.instances[name].fmu
+        if not is_fmu_path(fmu):
+            return None
+        p = Path(fmu).expanduser()
+        if not p.is_absolute() and self.base_dir is not None:
+            p = Path(self.base_dir) / p
+        return p.resolve()
+
+    # ------------------------------------------------------------------ validation
+    def validate(self) -> "System":
+        """Structural checks (no FMU needed); returns self; ConfigError on failure."""
+        for key in ("start_time", "stop_time", "step"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ConfigError(f"{key} must be a finite number, got {v!r}")
+        if self.step <= 0:
+            raise ConfigError(f"step must be > 0, got {self.step!r}")
+        if self.stop_time <= self.start_time:
+            raise ConfigError(f"stop_time ({self.stop_time!r}) must be greater than start_time ({self.start_time!r})")
+        span = self.stop_time - self.start_time
+        n = round(span / self.step)
+        if n < 1 or abs(n * self.step - span) > STEP_REL_TOL * span:
+            raise ConfigError(
+                f"stop_time - start_time = {span!r} s is not an integer multiple of step = {self.step!r} s "
+                f"(within {STEP_REL_TOL:g} relative); choose stop_time = start_time + N*step")
+        if self.algorithm not in ALGORITHMS:
+            raise ConfigError(f"unknown algorithm {self.algorithm!r}{suggest(str(self.algorithm), ALGORITHMS)}")
+        if not self.instances:
+            raise ConfigError("system has no instances")
+        names = list(self.instances)
+        for name, spec in self.instances.items():
+            if not isinstance(name, str) or not name or "." in name:
+                raise ConfigError(f"instance name {name!r} must be a non-empty string without '.'")
+            if not isinstance(spec.fmu, str) or not spec.fmu:
+                raise ConfigError(f"instance '{name}': 'fmu' must be a model name or an .fmu path")
+            for p, v in spec.parameters.items():
+                _check_param_value(name, p, v)
+        if self.order is not None:
+            for o in self.order:
+                if o not in self.instances:
+                    raise ConfigError(f"order names unknown instance {o!r}{suggest(str(o), names)}")
+            if sorted(self.order) != sorted(names):
+                missing = [n for n in names if n not in self.order]
+                raise ConfigError(f"order must list every instance exactly once (missing: {', '.join(missing) or 'none'}; given: {', '.join(self.order)})")
+        fed: dict[str, str] = {}
+        for c in self.connections:
+            self._check_ref(c.source, "connection source")
+            self._check_ref(c.target, "connection target")
+            if c.target in fed:
+                raise ConfigError(f"input {c.target} is fed twice: by {fed[c.target]} and by connection from {c.source}")
+            fed[c.target] = f"connection from {c.source}"
+        for i, s in enumerate(self.sources):
+            s.make(self.base_dir)
+            if not s.targets:
+                raise ConfigError(f"source #{i + 1} ({s.spec.get('kind')}) has no targets")
+            for tgt, order in s.targets.items():
+                self._check_ref(tgt, "source target")
+                if isinstance(order, bool) or order not in (0, 1, 2):
+                    raise ConfigError(f"source #{i + 1} target {tgt}: derivative order must be 0, 1 or 2, got {order!r}")
+                if tgt in fed:
+                    raise ConfigError(f"input {tgt} is fed twice: by {fed[tgt]} and by source #{i + 1} ({s.spec.get('kind')})")
+                fed[tgt] = f"source #{i + 1} ({s.spec.get('kind')})"
+        for col in self.referenced_columns():
+            self._check_ref(col, "column")
+        if self.metrics is not None and not math.isfinite(self.metrics.window_start):
+            raise ConfigError("metrics.window_start must be finite")
+        files = [f.file for f in self.figures]
+        for f in self.figures:
+            if files.count(f.file) > 1:
+                raise ConfigError(f"figure file {f.file!r} is declared twice")
+            if not f.file.lower().endswith(".png") or "/" in f.file or "\\" in f.file:
+                raise ConfigError(f"figure file {f.file!r} must be a plain name ending in .png")
+            if not f.series:
+                raise ConfigError(f"figure {f.file!r} has no series")
+        return self
+
+    def referenced_columns(self) -> list[str]:
+        """Columns named by the metrics and figures specs."""
+        cols = self.metrics.columns() if self.metrics else []
+        for f in self.figures:
+            for s in f.series:
+                a, b = s.operands()
+                cols += [a] + ([b] if b else [])
+        return cols
+
+    def _check_ref(self, ref: str, what: str) -> None:
+        inst, _ = split_ref(ref, what)
+        if inst not in self.instances:
+            raise ConfigError(f"{what} {ref!r}: unknown instance '{inst}'{suggest(inst, self.instances)}")
+
+    # ------------------------------------------------------------------ serialisation
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data in the file schema; file paths made absolute when base_dir is known."""
+        d: dict[str, Any] = {}
+        if self.name:
+            d["name"] = self.name
+        d.update(start_time=self.start_time, stop_time=self.stop_time, step=self.step,
+                 algorithm=self.algorithm)
+        if self.order is not None:
+            d["order"] = list(self.order)
+        d["instances"] = {}
+        for n, spec in self.instances.items():
+            p = self.fmu_path(n)
+            d["instances"][n] = {"fmu": str(p) if p is not None else spec.fmu,
+                                 "parameters": dict(spec.parameters)}
+        d["connections"] = [{"from": c.source, "to": c.target} for c in self.connections]
+        d["sources"] = []
+        for s in self.sources:
+            sd = dict(s.spec)
+            if sd.get("kind") == "table" and self.base_dir is not None and not Path(sd["file"]).is_absolute():
+                sd["file"] = str((Path(self.base_dir) / sd["file"]).resolve())
+            sd["targets"] = dict(s.targets)
+            d["sources"].append(sd)
+        if self.metrics is not None:
+            m = self.metrics
+            md: dict[str, Any] = {"window_start": m.window_start}
+            if m.tracking:
+                md["tracking"] = {"actual": m.tracking[0], "reference": m.tracking[1]}
+            if m.control:
+                md["control"] = m.control
+            if m.estimates:
+                md["estimates"] = {k: {"estimate": e.estimate, "truth": e.truth} for k, e in m.estimates.items()}
+            d["metrics"] = md
+        d["figures"] = []
+        for f in self.figures:
+            series = []
+            for s in f.series:
+                sd = {"label": s.label}
+                if s.column is not None:
+                    sd["column"] = s.column
+                else:
+                    sd["expr"] = s.expr
+                series.append(sd)
+            d["figures"].append({"file": f.file, "title": f.title, "ylabel": f.ylabel, "series": series})
+        return d
+
+    def to_json(self, path: str | Path | None = None) -> str:
+        """JSON text of ``to_dict()``; also written to ``path`` if given."""
+        text = json.dumps(self.to_dict(), indent=2) + "\n"
+        if path is not None:
+            Path(path).write_text(text)
+        return text
+
+
+def _check_param_value(inst: str, name: str, v: Any) -> None:
+    if isinstance(v, bool):
+        return
+    if not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ConfigError(f"instance '{inst}': parameter '{name}' must be a finite number or a boolean, got {v!r}")
+
+
+# ---------------------------------------------------------------------- loading
+_TOP_KEYS = {"name", "start_time", "stop_time", "step", "algorithm", "order", "instances",
+             "connections", "sources", "metrics", "figures"}
+
+
+def _expect(cond: bool, msg: str) -> None:
+    if not cond:
+        raise ConfigError(msg)
+
+
+def _keys(d: Mapping, allowed: set[str], where: str) -> None:
+    _expect(isinstance(d, Mapping), f"{where} must be a table/object, got {type(d).__name__}")
+    for k in d:
+        if k not in allowed:
+            raise ConfigError(f"{where}: unknown key '{k}'{suggest(str(k), sorted(allowed))}")
+
+
+def _str(v: Any, where: str) -> str:
+    _expect(isinstance(v, str) and v != "", f"{where} must be a non-empty string, got {v!r}")
+    return v
+
+
+def _number(v: Any, where: str) -> float:
+    _expect(not isinstance(v, bool) and isinstance(v, (int, float)), f"{where} must be a number, got {v!r}")
+    return float(v)
+
+
+def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -> System:
+    """Build and validate a System from data of the file schema."""
+    _keys(d, _TOP_KEYS, "system")
+    _expect("instances" in d, "system: 'instances' is required")
+    _expect("stop_time" in d, "system: 'stop_time' is required")
+    _expect("step" in d, "system: 'step' is required")
+    instances: dict[str, InstanceSpec] = {}
+    _expect(isinstance(d["instances"], Mapping), "system: 'instances' must be a table of name -> {fmu, parameters}")
+    for name, spec in d["instances"].items():
+        _keys(spec, {"fmu", "parameters"}, f"instance '{name}'")
+        _expect("fmu" in spec, f"instance '{name}': 'fmu' (model name or .fmu path) is required")
+        params = spec.get("parameters", {})
+        _expect(isinstance(params, Mapping), f"instance '{name}': 'parameters' must be a table")
+        instances[str(name)] = InstanceSpec(_str(spec["fmu"], f"instance '{name}' fmu"), dict(params))
+    connections = []
+    raw_conns = d.get("connections", [])
+    _expect(isinstance(raw_conns, list), "system: 'connections' must be a list")
+    for c in raw_conns:
+        if isinstance(c, Mapping):
+            _keys(c, {"from", "to"}, "connection")
+            _expect("from" in c and "to" in c, f"connection {dict(c)!r} needs 'from' and 'to'")
+            connections.append(Connection(_str(c["from"], "connection 'from'"), _str(c["to"], "connection 'to'")))
+        elif isinstance(c, (list, tuple)) and len(c) == 2:
+            connections.append(Connection(_str(c[0], "connection source"), _str(c[1], "connection target")))
+        else:
+            raise ConfigError(f"connection {c!r} must be {{from = 'a.y', to = 'b.u'}} or ['a.y', 'b.u']")
+    sources = []
+    raw_src = d.get("sources", [])
+    _expect(isinstance(raw_src, list), "system: 'sources' must be a list of tables")
+    for i, s in enumerate(raw_src):
+        _expect(isinstance(s, Mapping), f"source #{i + 1} must be a table")
+        spec = {k: v for k, v in s.items() if k != "targets"}
+        tg = s.get("targets")
+        if isinstance(tg, (list, tuple)):
+            tg = {t: 0 for t in tg}
+        elif isinstance(tg, str):
+            tg = {tg: 0}
+        _expect(isinstance(tg, Mapping) and len(tg) > 0, f"source #{i + 1}: 'targets' must list inputs ('inst.var' = order)")
+        sources.append(Source(spec, {str(k): v for k, v in tg.items()}))
+    metrics = None
+    if "metrics" in d:
+        m = d["metrics"]
+        _keys(m, {"window_start", "tracking", "control", "estimates"}, "metrics")
+        tracking = None
+        if "tracking" in m:
+            _keys(m["tracking"], {"actual", "reference"}, "metrics.tracking")
+            _expect("actual" in m["tracking"] and "reference" in m["tracking"], "metrics.tracking needs 'actual' and 'reference'")
+            tracking = (_str(m["tracking"]["actual"], "metrics.tracking.actual"),
+                        _str(m["tracking"]["reference"], "metrics.tracking.reference"))
+        est = {}
+        ests = m.get("estimates", {})
+        _expect(isinstance(ests, Mapping), "metrics.estimates must be a table")
+        for k, e in ests.items():
+            _keys(e, {"estimate", "truth"}, f"metrics.estimates.{k}")
+            _expect("estimate" in e and "truth" in e, f"metrics.estimates.{k} needs 'estimate' and 'truth'")
+            est[str(k)] = EstimateSpec(_str(e["estimate"], f"metrics.estimates.{k}.estimate"),
+                                       _str(e["truth"], f"metrics.estimates.{k}.truth"))
+        metrics = MetricsSpec(window_start=_number(m.get("window_start", 0.0), "metrics.window_start"),
+                              tracking=tracking,
+                              control=_str(m["control"], "metrics.control") if "control" in m else None,
+                              estimates=est)
+    figures = []
+    raw_figs = d.get("figures", [])
+    _expect(isinstance(raw_figs, list), "system: 'figures' must be a list of tables")
+    for f in raw_figs:
+        _keys(f, {"file", "title", "ylabel", "series"}, "figure")
+        _expect("file" in f, "figure: 'file' is required")
+        series = []
+        _expect(isinstance(f.get("series"), list), f"figure {f['file']!r}: 'series' must be a list")
+        for s in f["series"]:
+            _keys(s, {"column", "expr", "label"}, f"figure {f['file']!r} series")
+            _expect(("column" in s) != ("expr" in s), f"figure {f['file']!r}: each series needs exactly one of 'column' or 'expr'")
+            col = s.get("column", s.get("expr"))
+            label = s.get("label", col)
+            series.append(SeriesSpec(label=str(label), column=s.get("column"), expr=s.get("expr")))
+        figures.append(FigureSpec(file=_str(f["file"], "figure file"), series=series,
+                                  title=str(f.get("title", "")), ylabel=str(f.get("ylabel", ""))))
+    order = d.get("order")
+    if order is not None:
+        _expect(isinstance(order, list) and all(isinstance(o, str) for o in order), "order must be a list of instance names")
+    algorithm = d.get("algorithm", "gauss-seidel")
+    system = System(instances=instances, connections=connections, sources=sources,
+                    start_time=_number(d.get("start_time", 0.0), "start_time"),
+                    stop_time=_number(d["stop_time"], "stop_time"), step=_number(d["step"], "step"),
+                    algorithm=algorithm, order=list(order) if order is not None else None,
+                    metrics=metrics, figures=figures, name=str(d.get("name", "")),
+                    base_dir=Path(base_dir) if base_dir is not None else None)
+    return system.validate()
+
+
+def _toml_loads(text: str) -> dict:
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+    return tomllib.loads(text)
+
+
+def load_system(path: str | Path) -> System:
+    """Load a system file: .json is JSON, anything else TOML. ConfigError on any problem."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ConfigError(f"cannot read system file {path}: {e.strerror or e}")
+    try:
+        data = json.loads(text) if path.suffix.lower() == ".json" else _toml_loads(text)
+    except Exception as e:  # json.JSONDecodeError, tomllib.TOMLDecodeError
+        raise ConfigError(f"{path}: invalid {'JSON' if path.suffix.lower() == '.json' else 'TOML'}: {e}")
+    try:
+        return system_from_dict(data, base_dir=path.resolve().parent)
+    except ConfigError as e:
+        raise ConfigError(f"{path.name}: {e}") from None
+
+
+def load_builtin_system(name: str = "paper") -> System:
+    """Load a system shipped in the package (cosim/systems/<name>.toml)."""
+    from importlib import resources
+    files = resources.files("cosim") / "systems"
+    res = files / f"{name}.toml"
+    if not res.is_file():
+        avail = sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
+        raise ConfigError(f"no built-in system {name!r}{suggest(name, avail)}")
+    with resources.as_file(res) as p:
+        return load_system(p)
+
+
+def override(system: System, sets: list[str], models: Mapping[str, Any] | None = None) -> System:
+    """Return a copy of ``system`` with ``"instance.name=value"`` parameter overrides.
+
+    Checks: syntax, known instance, value a finite float (or true/false). If ``models``
+    (instance -> cosim.fmu_loader.ModelInfo) is given, the parameter name is checked now;
+    otherwise it is checked against the modelDescription when the run starts
+    (``cosim.fmu_loader.check_system``), with the same message.
+    """
+    new = copy.deepcopy(system)
+    for s in sets:
+        if not isinstance(s, str) or "=" not in s:
+            raise ConfigError(f"--set {s!r}: expected 'instance.parameter=value'")
+        lhs, rhs = s.split("=", 1)
+        inst, pname = split_ref(lhs.strip(), "--set target")
+        if inst not in new.instances:
+            raise ConfigError(f"--set {s!r}: unknown instance '{inst}'{suggest(inst, new.instances)}")
+        text = rhs.strip()
+        if text.lower() in ("true", "false"):
+            value: Any = text.lower() == "true"
+        else:
+            try:
+                value = float(text)
+            except ValueError:
+                raise ConfigError(f"--set {s!r}: value {text!r} is not a number") from None
+            if not math.isfinite(value):
+                raise ConfigError(f"--set {s!r}: value {text!r} is not finite")
+        if models is not None and inst in models:
+            valid = models[inst].parameter_names
+            if pname not in valid:
+                raise ConfigError(f"--set {s!r}: instance '{inst}' has no parameter '{pname}'{suggest(pname, valid)}")
+        new.instances[inst].parameters[pname] = value
+    return new
