@@ -122,41 +122,68 @@ def derivatives(x: tuple, u: float, T_load: float, p: PlantParams) -> tuple:
     return omega, domega, di, zdot
 
 
-def substeps(h: float, max_substep: float) -> int:
-    """Number of equal internal steps so that none exceeds ``max_substep``."""
-    return max(1, math.ceil(h / max_substep - 1e-9))
+#: Largest product (internal step) x (fastest local rate) that :func:`advance` allows.
+#: RK4 is stable up to 2.78 on the negative real axis; 0.5 keeps it accurate too.
+STEP_RATE_PRODUCT = 0.5
+
+
+def rate_limits(p: PlantParams) -> tuple:
+    """(base_rate [1/s], bristle_gain [1/rad]) bounding the model's fastest local rates.
+
+    ``base_rate`` covers the electrical pole R/L, the viscous and back-emf damping and
+    the presliding oscillation sqrt(sigma0/J); the bristle dynamics add a rate
+    ``bristle_gain * |omega|`` (their Jacobian sigma0 |omega| / g, amplified by the
+    bristle damping sigma1 / J in the mechanical equation).
+    """
+    damping = p.beta + p.sigma1 + p.sigma2 + (p.K_m * p.K_b / p.R if p.L == 0.0 else 0.0)
+    rates = [damping / p.J, math.sqrt(p.sigma0 / p.J)]
+    if p.L > 0.0:
+        rates.append(p.R / p.L)
+    g_min = min(p.F_c, p.F_s)
+    bristle_gain = p.sigma0 / g_min * (1.0 + p.sigma1 / p.J)
+    return max(rates), bristle_gain
 
 
 def advance(x: tuple, u: float, T_load: float, h: float, p: PlantParams,
             max_substep: float) -> tuple:
     """Integrate the plant over ``h`` seconds with ``u`` and ``T_load`` held constant.
 
-    Classical 4th-order Runge-Kutta on ``n = substeps(h, max_substep)`` equal internal
-    steps. The internal step, not the communication step, sets the accuracy: with the
-    default 0.1 ms (half the electrical time constant L/R = 0.2 ms, well inside RK4's
-    stability limit 2.78 L/R) the position error against a tight-tolerance Radau
-    reference is about 1e-8 rad over seconds of stick-slip motion, at any
-    communication step (measured by ``benchmarks/plant_accuracy.py`` and
-    ``tests/test_plant_reference.py``). Velocity reversals make the right-hand side
-    non-smooth (``|omega|``), which lowers the observed order to about 2 there; the
-    small internal step keeps that error far below the tolerances.
+    Classical 4th-order Runge-Kutta on internal steps no longer than ``max_substep``
+    nor than ``STEP_RATE_PRODUCT / rate`` for the fastest local rate of the model
+    (:func:`rate_limits`, re-evaluated at every internal step from the velocity), so
+    the integration stays stable and accurate for any parameter set and any
+    communication step; the interval left is always split into equal parts.
+
+    With the defaults the internal step is 0.1 ms (half the electrical time constant
+    L/R = 0.2 ms): the position error against a tight-tolerance Radau reference is about
+    3e-10 rad over 10 s of stick-slip motion at communication steps of 0.1, 1 and 10 ms
+    (``tests/test_plant_reference.py``, ``benchmarks/plant_accuracy.py``). Velocity
+    reversals make the right-hand side non-smooth (``|omega|``), which lowers the
+    observed order to about 2 there; the small internal step keeps that error far
+    below the tolerances.
     """
-    n = substeps(h, max_substep)
-    dt = h / n
-    half = 0.5 * dt
-    sixth = dt / 6.0
+    base_rate, bristle_gain = rate_limits(p)
+    dt_max = min(max_substep, STEP_RATE_PRODUCT / base_rate)
     th, om, ia, z = x
     f = derivatives
-    for _ in range(n):
+    remaining = h
+    while True:
+        rate_dt = STEP_RATE_PRODUCT / (bristle_gain * abs(om)) if om != 0.0 else dt_max
+        n_left = max(1, math.ceil(remaining / min(dt_max, rate_dt) - 1e-9))
+        dt = remaining / n_left
+        half = 0.5 * dt
         a0, a1, a2, a3 = f((th, om, ia, z), u, T_load, p)
         b0, b1, b2, b3 = f((th + half * a0, om + half * a1, ia + half * a2, z + half * a3), u, T_load, p)
         c0, c1, c2, c3 = f((th + half * b0, om + half * b1, ia + half * b2, z + half * b3), u, T_load, p)
         d0, d1, d2, d3 = f((th + dt * c0, om + dt * c1, ia + dt * c2, z + dt * c3), u, T_load, p)
+        sixth = dt / 6.0
         th += sixth * (a0 + 2.0 * (b0 + c0) + d0)
         om += sixth * (a1 + 2.0 * (b1 + c1) + d1)
         ia += sixth * (a2 + 2.0 * (b2 + c2) + d2)
         z += sixth * (a3 + 2.0 * (b3 + c3) + d3)
-    return th, om, ia, z
+        if n_left == 1:
+            return th, om, ia, z
+        remaining -= dt
 
 
 def outputs(x: tuple, u: float, p: PlantParams) -> tuple:
