@@ -50,3 +50,22 @@ return fmi2Error; a NaN or infinite input makes <code>fmi2DoStep</code> return f
 Both log a message naming the variable, its value, the allowed range or the time.</p>
 </body></html>
 """
+
+
+def markdown_parameter_table(parameters) -> str:
+    """Markdown table of a parameter table (name, unit, default, range, description, source)."""
+    lines = ["| name | unit | default | allowed range | description | source |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for p in parameters:
+        lines.append(f"| `{p.name}` | {p.unit or '-'} | {p.default:g} | {p.range_text()} | "
+                     f"{p.description} | {p.source} |")
+    return "\n".join(lines) + "\n"
+
+
+def markdown_ports_table(inputs, outputs) -> str:
+    """Markdown table of the inputs and outputs of an FMU."""
+    lines = ["| variable | causality | unit | description |", "| --- | --- | --- | --- |"]
+    for kind, ports in (("input", inputs), ("output", outputs)):
+        for port in ports:
+            lines.append(f"| `{port.name}` | {kind} | {port.unit or '-'} | {port.description} |")
+    return "\n".join(lines) + "\n"

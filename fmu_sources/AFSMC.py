@@ -1,0 +1,67 @@
+"""AFSMC FMU: the paper's adaptive fuzzy sliding-mode position controller (DESIGN.md section 3).
+
+Thin FMI wrapper around :mod:`fmu_sources.servo.control_laws` (``afsmc_evaluate`` /
+``afsmc_advance``); parameters and ports from :mod:`fmu_sources.servo.controller_parameters`.
+"""
+from fmu_sources.servo.control_laws import afsmc_advance, afsmc_evaluate, afsmc_initial_state
+from fmu_sources.servo.controller_parameters import (AFSMC_PARAMETERS, CONTROLLER_INPUTS,
+                                                     afsmc_config, controller_outputs,
+                                                     relation_problems)
+from fmu_sources.servo.fmi_slave import InvalidValue, ServoSlave
+
+OUTPUT_NAMES = ("u", "s", "f_hat", "T_friction_hat", "T_load_hat")
+
+
+class AFSMC(ServoSlave):
+    """Adaptive fuzzy sliding-mode controller, sampled: u computed at t and held over [t, t+h)."""
+
+    PARAMETERS = AFSMC_PARAMETERS
+    INPUTS = CONTROLLER_INPUTS
+    OUTPUTS = controller_outputs(estimates=True)
+    EQUATIONS = (
+        "e = theta - theta_ref, de = omega - omega_ref, s = de + lambda e, alpha_r = alpha_ref - lambda de",
+        "u = sat_u_max((a omega + f_hat + alpha_r - K_d s - w sw(s)) / b), sw = sgn (phi = 0) or sat(s/phi)",
+        "f_hat = theta_F^T xi_F(omega, zeta) + theta_L^T xi_L(theta)  (normalised Gaussian products, eq. 1-4)",
+        "zeta: bristle state, dzeta/dtheta = (1 - sgn(dtheta) zeta)/z_c, driven by the measured displacement",
+        "theta_L(t+h) = theta_L - (h/eta) s xi_L;  theta_F(t+h) = theta_F - (h friction_rate/eta) s xi_F,odd",
+        "T_friction_hat = theta_F^T xi_F / d,  T_load_hat = theta_L^T xi_L / d  (c = d = 1/J)",
+    )
+    DESCRIPTION = (
+        "Adaptive fuzzy sliding-mode position controller of a DC motor (paper eq. 12-21, 28 as corrected in "
+        "DESIGN.md): sliding surface s = de + lambda e, equivalent control from the reduced model (a, b), "
+        "fuzzy compensation f_hat of the lumped term c T_load + d T_friction with the Lyapunov adaptive law "
+        "dtheta/dt = -(1/eta) s xi, reaching term K_d s + w sgn(s). The compensation is split by structure: "
+        "a friction part, a fuzzy system of (omega, zeta) with odd consequents, where zeta in [-1, 1] is an "
+        "internal bristle (presliding) state driven by the measured shaft displacement (friction's memory), "
+        "and a load part, a fuzzy system of theta; the friction rules adapt friction_rate times slower so that "
+        "the load part claims the component both can represent (measured in docs/controller_design.md). "
+        "Sampled-data: inputs sampled at t, u held over [t, t+h), weights integrated exactly for held s and "
+        "xi. Options (off by default): boundary layer phi, sigma-modification, projection theta_max, voltage "
+        "limit u_max with adaptation anti-windup (the gradient step is dropped while u is saturated and the "
+        "step would push further into saturation)."
+    )
+
+    def check_parameter_relations(self):
+        values = self.parameter_values()
+        problems = relation_problems(values)
+        rules = int(values["n_omega"]) * int(values["n_zeta"])
+        if rules > 225:
+            problems.append(f"n_omega * n_zeta = {rules} friction rules exceeds 225")
+        return problems
+
+    def initialize_state(self):
+        self.config = afsmc_config(self.parameter_values())
+        self.state = {"law": afsmc_initial_state(self.config), "held": {}}
+
+    def update_outputs(self):
+        try:
+            sample = afsmc_evaluate(self.config, self.state["law"], self.theta_ref, self.omega_ref,
+                                    self.alpha_ref, self.theta, self.omega)
+        except FloatingPointError as exc:
+            raise InvalidValue(f"AFSMC: {exc} at t = {self.time:.9g} s") from exc
+        self.state["held"] = sample
+        for name in OUTPUT_NAMES:
+            setattr(self, name, sample[name])
+
+    def advance(self, t, h):
+        self.state["law"] = afsmc_advance(self.config, self.state["law"], self.state["held"], h)

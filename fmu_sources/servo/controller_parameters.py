@@ -1,0 +1,154 @@
+"""Parameter and port tables of the controllers (AFSMC, SMC, PID): the one source of truth.
+
+The FMU scripts register their variables from these tables, the range checks come from
+them and the documentation is rendered from them. Model coefficients ``a``, ``b``, ``d``
+default to the values implied by the plant's defaults
+(:meth:`~.plant_model.PlantParams.reduced_coefficients`), so they are defined once.
+
+Values marked "measured" are design choices justified by ``benchmarks/controller_design.py``
+(numbers in docs/controller_design.md).
+"""
+from __future__ import annotations
+
+import math
+
+from .control_laws import AfsmcConfig, PidConfig, pid_tuning
+from .fmi_slave import Port
+from .fuzzy import GaussianGrid
+from .parameters import Parameter, finite, nonnegative, positive
+from .plant_model import PlantParams
+
+_PLANT = PlantParams()
+A_DEFAULT, B_DEFAULT, C_DEFAULT, D_DEFAULT = _PLANT.reduced_coefficients()
+#: Presliding displacement implied by the plant defaults, F_c / sigma0 [rad].
+Z_C_DEFAULT = _PLANT.F_c / _PLANT.sigma0
+
+#: Measured bound of |f| = |c T_load + d T_friction| on the paper scenario [rad/s2]
+#: (benchmarks/controller_design.py, "smc" section: 12.6) and the margin applied to it.
+F_BOUND_MEASURED = 12.6
+SMC_MARGIN = 1.5
+SMC_W_DEFAULT = 20.0  # >= SMC_MARGIN * F_BOUND_MEASURED = 18.9, rounded up
+
+#: PID tuning: triple closed-loop pole at -PID_OMEGA_0, derivative filter at N omega_0.
+PID_OMEGA_0 = 80.0
+PID_N = 10.0
+_PID = pid_tuning(A_DEFAULT, B_DEFAULT, PID_OMEGA_0, PID_N)
+
+_MODEL = "value implied by the plant defaults (PlantParams().reduced_coefficients())"
+
+CONTROLLER_INPUTS = (
+    Port("theta_ref", "rad", "reference shaft angle"),
+    Port("omega_ref", "rad/s", "reference angular velocity (derivative of theta_ref)"),
+    Port("alpha_ref", "rad/s2", "reference angular acceleration (derivative of omega_ref)"),
+    Port("theta", "rad", "measured shaft angle"),
+    Port("omega", "rad/s", "measured shaft angular velocity"),
+)
+
+
+def controller_outputs(estimates: bool, s_text: str = "sliding variable s = de + lambda e") -> tuple:
+    """The five outputs of every controller (all depend directly on the inputs)."""
+    tail = "" if estimates else " (always 0: this controller has no estimator)"
+    return (
+        Port("u", "V", "armature voltage command, held over the step"),
+        Port("s", "rad/s", s_text),
+        Port("f_hat", "rad/s2", "estimate of the lumped term f = c T_load + d T_friction" + tail),
+        Port("T_friction_hat", "N.m", "friction part of the fuzzy compensation, in torque" + tail),
+        Port("T_load_hat", "N.m", "load part of the fuzzy compensation, in torque" + tail),
+    )
+
+
+def _count(name, default, high, description) -> Parameter:
+    return Parameter(name, "1", float(default), description + " (integer)", low=1.0, high=float(high))
+
+
+SLIDING_PARAMETERS = (
+    positive("K_d", "1/s", 10.0, "reaching-law gain: ds/dt = -K_d s - w sw(s)", source="paper"),
+    positive("lambda", "1/s", 20.0, "sliding-surface slope: s = de + lambda e", source="paper"),
+    finite("a", "1/s", A_DEFAULT, "reduced model: domega/dt = -a omega + b u - f; " + _MODEL),
+    finite("b", "rad/(V.s2)", B_DEFAULT, "reduced model input gain (must be nonzero); " + _MODEL),
+    nonnegative("phi", "rad/s", 0.0, "boundary layer: sw(s) = sat(s/phi); 0 = off, sgn(s) as in the paper"),
+    nonnegative("u_max", "V", 0.0, "voltage limit |u| <= u_max; 0 = off"),
+)
+
+AFSMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
+    nonnegative("w", "rad/s2", 1.5, "switching gain of the reaching law", source="paper"),
+) + SLIDING_PARAMETERS[1:] + (
+    positive("d", "1/(kg.m2)", D_DEFAULT, "reduced model: f = c T_load + d T_friction with c = d = 1/J; "
+             "converts the fuzzy parts to N.m; " + _MODEL),
+    positive("eta", "s2", 1e-4, "learning rate of the adaptive law dtheta/dt = -(1/eta) s xi (load rules)",
+             source="paper"),
+    Parameter("friction_rate", "1", 0.3, "adaptation gain of the friction rules relative to the load rules: "
+              "eta_F = eta / friction_rate (1 = uniform eta; measured choice)", low=0.0, high=10.0,
+              low_inclusive=False),
+    nonnegative("sigma_mod", "1/s", 0.0, "sigma-modification (leakage) of the adaptive law; 0 = off"),
+    nonnegative("theta_max", "rad/s2", 0.0, "projection bound |theta_i| <= theta_max of every rule consequent; 0 = off"),
+    positive("z_c", "rad", Z_C_DEFAULT, "presliding displacement of the internal bristle state "
+             "dzeta/dtheta = (1 - sgn(dtheta) zeta)/z_c; default F_c/sigma0 of the plant defaults"),
+    _count("n_omega", 7, 15, "friction rules: memberships of omega, evenly spaced on [-omega_span, omega_span]"),
+    positive("omega_span", "rad/s", 0.4, "friction rules: half-range of the omega memberships"),
+    _count("n_zeta", 5, 15, "friction rules: memberships of the bristle state zeta, evenly spaced on [-1, 1]"),
+    _count("n_theta", 9, 25, "load rules: memberships of theta, evenly spaced on [-theta_span, theta_span]"),
+    positive("theta_span", "rad", 0.06, "load rules: half-range of the theta memberships"),
+    positive("mf_overlap", "1", 0.8, "Gaussian width of every membership / spacing of the centres"),
+)
+
+SMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
+    nonnegative("w", "rad/s2", SMC_W_DEFAULT,
+                f"switching gain; default >= {SMC_MARGIN:g} x the measured bound {F_BOUND_MEASURED:g} of |f| "
+                "on the paper scenario, rounded up (measured choice)"),
+) + SLIDING_PARAMETERS[1:]
+
+PID_PARAMETERS = (
+    nonnegative("K_p", "V/rad", _PID["K_p"], f"proportional gain (triple pole at -{PID_OMEGA_0:g} rad/s)"),
+    nonnegative("K_i", "V/(rad.s)", _PID["K_i"], "integral gain"),
+    nonnegative("K_der", "V.s/rad", _PID["K_der"], "derivative gain, acting on the measured velocity error"),
+    positive("T_f", "s", _PID["T_f"], f"derivative filter time constant (1/({PID_N:g} omega_0))"),
+    positive("T_t", "s", _PID["T_t"], "anti-windup back-calculation time constant (sqrt(T_i T_d))"),
+    nonnegative("u_max", "V", 0.0, "voltage limit |u| <= u_max, with anti-windup; 0 = off"),
+    Parameter("k_ff", "1", 1.0, "reference feedforward gain: u_ff = k_ff (alpha_ref + a omega_ref)/b; 0 = off",
+              low=0.0, high=1.0),
+    finite("a", "1/s", A_DEFAULT, "reduced model coefficient used by the feedforward; " + _MODEL),
+    finite("b", "rad/(V.s2)", B_DEFAULT, "reduced model input gain used by the feedforward (nonzero); " + _MODEL),
+)
+
+COUNT_NAMES = ("n_omega", "n_zeta", "n_theta")
+
+
+def relation_problems(values: dict) -> list:
+    """Checks involving the kind of value or several parameters; returns messages."""
+    problems = []
+    if "b" in values and values["b"] == 0.0:
+        problems.append("parameter b = 0 rad/(V.s2) is out of range; allowed range: b != 0 (u = .../b)")
+    for name in COUNT_NAMES:
+        if name in values and math.isfinite(values[name]) and values[name] != round(values[name]):
+            problems.append(f"parameter {name} = {values[name]:g} is not an integer")
+    return problems
+
+
+def afsmc_config(values: dict, adaptive: bool = True) -> AfsmcConfig:
+    """:class:`AfsmcConfig` from a parameter mapping (the FMU's values, or defaults)."""
+    v = dict(values)
+    if adaptive:
+        ov = v["mf_overlap"]
+        friction = GaussianGrid.uniform([(-v["omega_span"], v["omega_span"]), (-1.0, 1.0)],
+                                        [int(v["n_omega"]), int(v["n_zeta"])], ov)
+        load = GaussianGrid.uniform([(-v["theta_span"], v["theta_span"])], [int(v["n_theta"])], ov)
+    else:
+        friction = load = GaussianGrid((), ())
+    return AfsmcConfig(K_d=v["K_d"], w=v["w"], lam=v["lambda"], eta=v.get("eta", 1.0), a=v["a"], b=v["b"],
+                       d=v.get("d", 1.0), friction_grid=friction, load_grid=load,
+                       z_c=v.get("z_c", 1.0), friction_odd=True,
+                       friction_rate=v.get("friction_rate", 1.0), phi=v["phi"],
+                       sigma_mod=v.get("sigma_mod", 0.0), theta_max=v.get("theta_max", 0.0),
+                       u_max=v["u_max"], adaptive=adaptive)
+
+
+def pid_config(values: dict) -> PidConfig:
+    """:class:`PidConfig` from a parameter mapping."""
+    return PidConfig(**{k: float(values[k]) for k in ("K_p", "K_i", "K_der", "T_f", "T_t", "u_max",
+                                                      "k_ff", "a", "b")})
+
+
+def defaults_of(table) -> dict:
+    """Parameter name -> default value."""
+    return {p.name: p.default for p in table}

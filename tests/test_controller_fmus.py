@@ -1,0 +1,179 @@
+"""The controller FMUs (AFSMC, SMC, PID) built by cosim.build, exercised in fmpy.
+
+Checks: the build validates them (build_fmu raises otherwise); the modelDescription
+carries the tables' units, ranges and direct dependencies; out-of-range parameters make
+fmi2ExitInitializationMode and NaN inputs make fmi2DoStep return fmi2Error with a clear
+logged message; the sampled-data semantics (u held over the step); the state is JSON.
+"""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import pytest
+from fmpy import extract, read_model_description
+from ctypes import byref
+
+from fmpy import fmi2
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.logging import addLoggerProxy
+
+from cosim.build import build_fmu
+from fmu_sources.servo.controller_parameters import (AFSMC_PARAMETERS, CONTROLLER_INPUTS, PID_PARAMETERS,
+                                                     SMC_PARAMETERS)
+
+CONTROLLERS = ("AFSMC", "SMC", "PID")
+TABLES = {"AFSMC": AFSMC_PARAMETERS, "SMC": SMC_PARAMETERS, "PID": PID_PARAMETERS}
+OUTPUTS = ("u", "s", "f_hat", "T_friction_hat", "T_load_hat")
+
+
+@pytest.fixture(scope="session")
+def controller_fmus(tmp_path_factory):
+    out = tmp_path_factory.mktemp("controller_fmus")
+    return {m: build_fmu(m, out) for m in CONTROLLERS}
+
+
+class Instance:
+    """An fmpy FMU2Slave with a logger that keeps the messages."""
+
+    def __init__(self, path, parameters=None):
+        self.md = read_model_description(str(path))
+        self.dir = extract(str(path))
+        self.refs = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="ctrl")
+        self.messages = []
+
+        def logger(env, name, status, category, message):
+            self.messages.append((status, message.decode(errors="replace")))
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2.defaultCallbacks.allocateMemory
+        cb.freeMemory = fmi2.defaultCallbacks.freeMemory
+        addLoggerProxy(byref(cb))  # formats the variadic message before calling ``logger``
+        self._cb = cb
+        self.fmu.instantiate(callbacks=cb, loggingOn=True)
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        for name, value in (parameters or {}).items():
+            self.set(name, value)
+
+    def set(self, name, value):
+        self.fmu.setReal([self.refs[name]], [value])
+
+    def get(self, name):
+        return self.fmu.getReal([self.refs[name]])[0]
+
+    def close(self):
+        try:
+            self.fmu.terminate()
+        except Exception:
+            pass
+        try:
+            self.fmu.freeInstance()
+        except Exception:
+            pass
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+    def error_text(self):
+        return " | ".join(m for status, m in self.messages if status >= 3)
+
+
+@pytest.mark.parametrize("model", CONTROLLERS)
+def test_interface_matches_tables(controller_fmus, model):
+    md = read_model_description(str(controller_fmus[model]))
+    by_name = {v.name: v for v in md.modelVariables}
+    for p in TABLES[model]:
+        v = by_name[p.name]
+        assert v.causality == "parameter" and v.variability == "fixed"
+        assert (v.unit or "") == p.unit
+        assert float(v.start) == pytest.approx(p.default)
+    inputs = [v.name for v in md.modelVariables if v.causality == "input"]
+    outputs = [v.name for v in md.modelVariables if v.causality == "output"]
+    assert inputs == [p.name for p in CONTROLLER_INPUTS]
+    assert outputs == list(OUTPUTS)
+    assert by_name["u"].unit == "V" and by_name["T_load_hat"].unit == "N.m" and by_name["f_hat"].unit == "rad/s2"
+    # outputs depend directly on (all) the inputs
+    for out in md.outputs:
+        assert out.dependencies is None or len(out.dependencies) == 0 or \
+            {d.name for d in out.dependencies} == set(inputs)
+
+
+BAD_PARAMETERS = [
+    ("AFSMC", "eta", 0.0, "eta"), ("AFSMC", "lambda", -1.0, "lambda"), ("AFSMC", "b", 0.0, "b != 0"),
+    ("AFSMC", "n_theta", 2.5, "not an integer"), ("AFSMC", "K_d", math.nan, "K_d"),
+    ("SMC", "w", -1.0, "w"), ("SMC", "b", 0.0, "b != 0"),
+    ("PID", "T_f", 0.0, "T_f"), ("PID", "k_ff", 2.0, "k_ff"),
+]
+
+
+@pytest.mark.parametrize("model,name,value,fragment", BAD_PARAMETERS)
+def test_out_of_range_parameter_fails_initialization(controller_fmus, model, name, value, fragment):
+    inst = Instance(controller_fmus[model], {name: value})
+    try:
+        with pytest.raises(FMICallException) as info:
+            inst.fmu.exitInitializationMode()
+        assert info.value.status == 3  # fmi2Error
+        text = inst.error_text()
+        assert name in text and fragment in text, text
+        assert "range" in text or "integer" in text, text
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("model", CONTROLLERS)
+def test_nan_input_fails_step(controller_fmus, model):
+    inst = Instance(controller_fmus[model])
+    try:
+        inst.fmu.exitInitializationMode()
+        inst.fmu.doStep(0.0, 1e-3)
+        inst.set("omega", math.nan)
+        with pytest.raises(FMICallException) as info:
+            inst.fmu.doStep(1e-3, 1e-3)
+        assert info.value.status == 3
+        text = inst.error_text()
+        assert "omega" in text and "not finite" in text and "t = 0.001" in text, text
+        with pytest.raises(FMICallException):  # no master can continue after the failure
+            inst.fmu.doStep(2e-3, 1e-3)
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("model", CONTROLLERS)
+def test_output_is_sampled_and_held(controller_fmus, model):
+    """u reflects the inputs set at t, stays held after doStep, and the estimates of the baselines are 0."""
+    inst = Instance(controller_fmus[model])
+    try:
+        inst.fmu.exitInitializationMode()
+        inst.set("theta_ref", 0.01)
+        u0 = inst.get("u")
+        assert u0 != 0.0  # direct feedthrough: responds to the input at t
+        inst.fmu.doStep(0.0, 1e-3)
+        assert inst.get("u") == u0  # held over the step, not recomputed
+        inst.set("theta", 0.005)
+        assert inst.get("u") != u0  # new sample after new inputs
+        if model != "AFSMC":
+            assert inst.get("f_hat") == inst.get("T_friction_hat") == inst.get("T_load_hat") == 0.0
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("model", CONTROLLERS)
+def test_state_is_json(model):
+    """The full internal state (weights, filters, held sample) is plain JSON data."""
+    import importlib
+    cls = getattr(importlib.import_module(f"fmu_sources.{model}"), model)
+    slave = cls(instance_name="x")
+    slave.exit_initialization_mode()
+    slave.theta_ref, slave.omega_ref, slave._dirty = 0.02, 0.1, True
+    for k in range(5):
+        assert slave.do_step(k * 1e-3, 1e-3)
+        slave.theta, slave._dirty = 0.001 * k, True
+    restored = json.loads(json.dumps(slave.state))
+    assert restored == slave.state
+    assert "law" in restored and "held" in restored and "u" in restored["held"]
+    if model == "AFSMC":
+        assert any(v != 0.0 for v in restored["law"]["theta_L"])

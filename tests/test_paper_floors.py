@@ -1,0 +1,162 @@
+"""Paper-scenario floors (DESIGN.md sections 4-5), measured with the built FMUs in fmpy.
+
+Each controller FMU is run against the plant FMU (DCMotor) by a minimal fmpy loop at a
+1 ms step for 10 s: the controller samples the plant outputs and the reference at t, its
+u is applied to the plant over [t, t+h), and each row is recorded at t. The measures of
+DESIGN.md section 5 are computed over t >= 2 s by the small numpy helpers below.
+"""
+from __future__ import annotations
+
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from cosim.build import build_fmu
+
+W = 2.0 * math.pi
+H = 1e-3
+T_END = 10.0
+WINDOW = 2.0
+COLUMNS = ("time", "theta", "theta_ref", "u", "T_friction", "T_load", "T_friction_hat", "T_load_hat",
+           "s", "f_hat")
+
+
+def reference(t: float) -> tuple:
+    """theta_ref = 0.05 sin(2 pi t) [rad] and its exact derivatives."""
+    return 0.05 * math.sin(W * t), 0.05 * W * math.cos(W * t), -0.05 * W * W * math.sin(W * t)
+
+
+def load_torque(t: float) -> float:
+    """T_load = 10 sin(2 pi t) [N.m]."""
+    return 10.0 * math.sin(W * t)
+
+
+def _open(path, name):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(path))
+    unzipdir = extract(str(path))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName=name)
+    refs = {v.name: v.valueReference for v in md.modelVariables}
+    return fmu, refs, unzipdir
+
+
+def run_pair(plant_fmu, controller_fmu, t_end=T_END, h=H, controller_parameters=None) -> dict:
+    """Run plant and controller with fmpy; return the recorded columns as arrays."""
+    plant, pr, pdir = _open(plant_fmu, "plant")
+    ctrl, cr, cdir = _open(controller_fmu, "controller")
+    try:
+        for fmu in (plant, ctrl):
+            fmu.instantiate()
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+        for name, value in (controller_parameters or {}).items():
+            ctrl.setReal([cr[name]], [value])
+        for fmu in (plant, ctrl):
+            fmu.exitInitializationMode()
+        c_in = [cr[n] for n in ("theta_ref", "omega_ref", "alpha_ref", "theta", "omega")]
+        c_out = [cr[n] for n in ("u", "T_friction_hat", "T_load_hat", "s", "f_hat")]
+        p_out = [pr[n] for n in ("theta", "omega", "T_friction")]
+        p_in = [pr["u"], pr["T_load"]]
+        n = int(round(t_end / h))
+        rows = np.empty((n + 1, len(COLUMNS)))
+        for k in range(n + 1):
+            t = k * h
+            theta, omega, t_fric = plant.getReal(p_out)
+            r = reference(t)
+            ctrl.setReal(c_in, [r[0], r[1], r[2], theta, omega])
+            if k < n:
+                ctrl.doStep(t, h)
+            u, tf_hat, tl_hat, s, f_hat = ctrl.getReal(c_out)
+            tl = load_torque(t)
+            rows[k] = (t, theta, r[0], u, t_fric, tl, tf_hat, tl_hat, s, f_hat)
+            if k < n:
+                plant.setReal(p_in, [u, tl])
+                plant.doStep(t, h)
+        return {name: rows[:, i] for i, name in enumerate(COLUMNS)}
+    finally:
+        for fmu, d in ((plant, pdir), (ctrl, cdir)):
+            try:
+                fmu.terminate()
+                fmu.freeInstance()
+            except Exception:
+                pass
+            shutil.rmtree(d, ignore_errors=True)
+
+
+def _rms(x):
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def measures(run: dict, window: float = WINDOW) -> dict:
+    """The measures of DESIGN.md section 5 over t >= window."""
+    m = run["time"] >= window - 1e-9
+    r = {k: v[m] for k, v in run.items()}
+    err = r["theta"] - r["theta_ref"]
+    est = r["T_friction_hat"] + r["T_load_hat"]
+    true = r["T_friction"] + r["T_load"]
+    return {
+        "rms_tracking_error": _rms(err),
+        "max_tracking_error": float(np.max(np.abs(err))),
+        "control_tv_per_s": float(np.sum(np.abs(np.diff(r["u"])))) / (r["time"][-1] - window),
+        "friction_nrmse": _rms(r["T_friction_hat"] - r["T_friction"]) / _rms(r["T_friction"]),
+        "load_nrmse": _rms(r["T_load_hat"] - r["T_load"]) / _rms(r["T_load"]),
+        "lumped_nrmse": _rms(est - true) / _rms(true),
+        "max_abs_f": float(np.max(np.abs(true))),  # |c T_load + d T_friction| with c = d = 1/J = 1
+    }
+
+
+@pytest.fixture(scope="session")
+def paper_fmus(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper_fmus")
+    return {m: build_fmu(m, out) for m in ("DCMotor", "AFSMC", "SMC", "PID")}
+
+
+@pytest.fixture(scope="session")
+def paper_results(paper_fmus):
+    return {c: measures(run_pair(paper_fmus["DCMotor"], paper_fmus[c])) for c in ("AFSMC", "SMC", "PID")}
+
+
+def test_afsmc_tracks_within_floor(paper_results):
+    assert paper_results["AFSMC"]["rms_tracking_error"] <= 5e-4
+
+
+def test_afsmc_estimates_within_floors(paper_results):
+    m = paper_results["AFSMC"]
+    assert m["lumped_nrmse"] <= 0.15
+    assert m["load_nrmse"] <= 0.25
+    assert m["friction_nrmse"] <= 0.5
+
+
+def test_afsmc_chatters_far_less_than_smc(paper_results):
+    a, s = paper_results["AFSMC"], paper_results["SMC"]
+    assert a["control_tv_per_s"] <= s["control_tv_per_s"] / 10.0
+    assert s["rms_tracking_error"] >= a["rms_tracking_error"]
+
+
+def test_baselines_report_no_estimates_and_pid_tracks(paper_results):
+    for name in ("SMC", "PID"):
+        assert paper_results[name]["lumped_nrmse"] == pytest.approx(1.0)
+    # the tuned PID is a sound baseline: it tracks the paper scenario stably
+    assert paper_results["PID"]["max_tracking_error"] < 5e-3
+
+
+def test_smc_gain_dominates_measured_bound(paper_results):
+    """The SMC default gain is at least SMC_MARGIN x the measured bound of |f| (J = 1: f = T_L + T_f)."""
+    from fmu_sources.servo.controller_parameters import F_BOUND_MEASURED, SMC_MARGIN, SMC_W_DEFAULT
+    from fmu_sources.servo.plant_model import PlantParams
+    assert PlantParams().J == 1.0
+    measured = paper_results["AFSMC"]["max_abs_f"]
+    assert F_BOUND_MEASURED == pytest.approx(measured, rel=0.02)
+    assert SMC_W_DEFAULT >= SMC_MARGIN * measured
+
+
+def test_print_measures(paper_results, capsys):
+    """Not a check: prints the measured table (pytest -s shows it)."""
+    with capsys.disabled():
+        for name, m in paper_results.items():
+            print(f"\n{name}: " + ", ".join(f"{k}={v:.4g}" for k, v in m.items()))
