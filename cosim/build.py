@@ -108,6 +108,11 @@ def _model_class(model: str):
     return cls
 
 
+def _c_string(text: str) -> str:
+    """A C string literal for ``text`` (for -D definitions)."""
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
 def compile_shim(out: Path) -> Path:
     """Compile the FMI shim into ``out`` with the system C compiler."""
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
@@ -116,8 +121,12 @@ def compile_shim(out: Path) -> Path:
     libdir = sysconfig.get_config_var("LIBDIR") or ""
     soname = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
     libpython = os.path.join(libdir, soname) if libdir and soname else soname
+    paths = sysconfig.get_paths()
+    pythonpath = os.pathsep.join(dict.fromkeys([paths["purelib"], paths["platlib"]]))
+    defines = {"SHIM_LIBPYTHON": libpython, "SHIM_LIBPYTHON_SONAME": soname,
+               "SHIM_PYTHONHOME": sys.base_prefix, "SHIM_PYTHONPATH": pythonpath}
     cmd = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall",
-           f'-DSHIM_LIBPYTHON="{libpython}"', f'-DSHIM_LIBPYTHON_SONAME="{soname}"',
+           *(f"-D{k}={_c_string(v)}" for k, v in defines.items()),
            "-o", str(out), str(SHIM_SOURCE), "-ldl"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
@@ -184,7 +193,7 @@ def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Op
         try:
             raw = FmuBuilder.build_FMU(staged_script, dest=tmp / "raw", project_files=[package_dir],
                                        documentation_folder=docs,
-                                       canGetAndSetFMUstate=False, canSerializeFMUstate=False)
+                                       canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         finally:
             _purge_modules([model, package_dir.name])
             while str(stage) in sys.path:

@@ -17,7 +17,7 @@ from .errors import ConfigError, SimulationError
 CONTROLLERS = {"afsmc": "AFSMC", "smc": "SMC", "pid": "PID"}
 SUMMARY_KEYS = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
                 "friction_nrmse", "load_nrmse", "lumped_nrmse")
-QUIET_SECONDS = 2.0  # runs shorter than this print no progress
+QUIET_SECONDS = 3.0  # runs shorter than this print no progress
 
 
 def _controller_fmu(value: str) -> str:
@@ -76,6 +76,17 @@ def _parser() -> argparse.ArgumentParser:
                    help="comma-separated controllers (afsmc, smc, pid or .fmu files); default afsmc,smc,pid")
     c.add_argument("--out", type=Path, default=Path("runs/compare"), metavar="DIR",
                    help="output folder (default: runs/compare)")
+
+    e = sub.add_parser("export-ssp", help="write the system of a run as an SSP 1.0 archive (FMUs included)",
+                       description=(
+                           "Write the system that 'cosim run' with the same options would run as an SSP 1.0 "
+                           "archive: SystemStructure.ssd with parameter values, the FMUs under resources/, the "
+                           "signal sources as signal FMUs, start/stop time in DefaultExperiment and the step as "
+                           "libcosim reads it. Run it with 'cosim run --system FILE.ssp' or in libcosim "
+                           "(CosimExecution.from_ssp_file)."))
+    e.add_argument("file", type=Path, metavar="FILE.ssp", help="archive to write")
+    _experiment_options(e)
+    e.add_argument("--controller", metavar="afsmc|smc|pid|FILE.fmu", help="controller (default: afsmc)")
     return parser
 
 
@@ -111,21 +122,31 @@ def _prepare(system, sets, fmu_dir):
 
 
 class Progress:
-    """Progress on stderr for runs longer than QUIET_SECONDS; silent otherwise."""
+    """Progress on stderr for runs longer than QUIET_SECONDS; silent otherwise.
+
+    On a terminal the line is rewritten in place; otherwise a line is printed at every
+    quarter of the run, so logs stay readable.
+    """
 
     def __init__(self, label=""):
         self.label = label
         self.start = time.perf_counter()
         self.shown = False
+        self.tty = sys.stderr.isatty()
+        self.next_quarter = 1
 
     def __call__(self, k, n, t):
         elapsed = time.perf_counter() - self.start
         if elapsed < QUIET_SECONDS or k == 0:
             return
         left = elapsed * (n - k) / k
-        print(f"\r{self.label}t = {t:8.3f} s  {100.0 * k / n:5.1f} %  about {left:5.0f} s left",
-              end="", file=sys.stderr, flush=True)
-        self.shown = True
+        text = f"{self.label}t = {t:8.3f} s  {100.0 * k / n:5.1f} %  about {left:4.0f} s left"
+        if self.tty:
+            print(f"\r{text}", end="", file=sys.stderr, flush=True)
+            self.shown = True
+        elif 4 * k >= self.next_quarter * n:
+            print(text, file=sys.stderr, flush=True)
+            self.next_quarter = 4 * k // n + 1
 
     def done(self):
         if self.shown:
@@ -192,9 +213,30 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_export_ssp(args) -> int:
+    from .build import ensure_fmus
+    from .master import resolve_fmus
+    from .ssp import export_ssp, signal_models
+
+    if args.file.suffix.lower() != ".ssp":
+        raise ConfigError(f"export-ssp: {str(args.file)!r} must end in .ssp")
+    system = _load_system(args)
+    if args.controller:
+        if "controller" not in system.instances:
+            raise ConfigError("--controller: the system has no instance named 'controller'")
+        from .compare import with_controller
+        system = with_controller(system, _controller_fmu(args.controller))
+    system = _prepare(system, args.sets, args.fmu_dir)
+    paths = resolve_fmus(system, fmu_dir=args.fmu_dir)
+    signals = ensure_fmus(signal_models(system), args.fmu_dir)
+    out = export_ssp(system, paths, signals, args.file)
+    print(f"written: {out} ({len(system.instances)} FMU instances, {len(system.sources)} signal sources)")
+    return 0
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare}
+    handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp}
     try:
         return handlers[args.command](args)
     except ConfigError as exc:

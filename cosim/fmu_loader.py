@@ -154,16 +154,53 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
                 raise ConfigError(f"parameter {inst}.{p} has type {t}: only Real, Integer and Boolean parameters can be set")
 
 
+# One logger and one pair of memory callbacks for the whole process, never freed: fmpy's
+# printf proxy (fmpy.logging.addLoggerProxy) keeps the LAST logger it was given in a C
+# static, and an FMU may call its callbacks after the Python object that created them is
+# gone; per-instance ctypes thunks then become dangling pointers (heap corruption seen
+# at process exit). Messages reach the right instance through componentEnvironment.
+_LOG_SINKS: dict = {}
+_CALLBACK_THUNKS: dict = {}
+
+
+def _dispatch_log(env, instance_name, status, category, message) -> None:
+    sink = _LOG_SINKS.get(env or 0)
+    if sink is not None:
+        sink(env, instance_name, status, category, message)
+
+
+def _callbacks_for(sink):
+    """fmi2CallbackFunctions whose logger reaches ``sink``; returns (callbacks, key)."""
+    from fmpy.fmi2 import (calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+    if not _CALLBACK_THUNKS:
+        _CALLBACK_THUNKS["logger"] = fmi2CallbackLoggerTYPE(_dispatch_log)
+        _CALLBACK_THUNKS["allocate"] = fmi2CallbackAllocateMemoryTYPE(calloc)
+        _CALLBACK_THUNKS["free"] = fmi2CallbackFreeMemoryTYPE(free)
+    key = id(sink)
+    _LOG_SINKS[key] = sink
+    cb = fmi2CallbackFunctions()
+    cb.logger = _CALLBACK_THUNKS["logger"]
+    cb.allocateMemory = _CALLBACK_THUNKS["allocate"]
+    cb.freeMemory = _CALLBACK_THUNKS["free"]
+    cb.componentEnvironment = key
+    try:
+        from fmpy.logging import addLoggerProxy
+        addLoggerProxy(byref(cb))
+    except Exception:  # pragma: no cover - the proxy only formats variadic messages
+        pass
+    return cb, key
+
+
 class FmuInstance:
     """One running FMU instance (see module docstring)."""
 
     def __init__(self, name: str, info: ModelInfo):
         import fmpy
-        from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE,
-                               fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                               fmi2CallbackLoggerTYPE, free)
+        from fmpy.fmi2 import FMU2Slave
         self.name = name
         self.info = info
+        self._log_key = None
         self.log: collections.deque[str] = collections.deque(maxlen=LOG_LINES_KEPT)
         self.time = float("nan")          # current communication time, for messages
         self._instantiated = False
@@ -179,15 +216,7 @@ class FmuInstance:
             self._remove_dir()
             raise SimulationError(f"instance '{name}': cannot load {info.path}: {e}", instance=name,
                                   function="load") from e
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(self._on_log)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-            addLoggerProxy(byref(cb))
-        except Exception:  # pragma: no cover - the proxy only formats variadic messages
-            pass
+        cb, self._log_key = _callbacks_for(self._on_log)
         self._callbacks = cb  # keep alive as long as the instance
         # value-reference arrays and buffers for fast get/set of the recorded variables
         self.in_vr = self._vr_array(info.inputs)
@@ -300,4 +329,5 @@ class FmuInstance:
                 pass
             self._instantiated = False
         self.slave = None
+        _LOG_SINKS.pop(self._log_key, None)
         self._remove_dir()

@@ -444,8 +444,12 @@ def _toml_loads(text: str) -> dict:
 
 
 def load_system(path: str | Path) -> System:
-    """Load a system file: .json is JSON, anything else TOML. ConfigError on any problem."""
+    """Load a system file: .json is JSON, .ssp an SSP 1.0 archive (cosim.ssp), anything
+    else TOML. ConfigError on any problem."""
     path = Path(path)
+    if path.suffix.lower() == ".ssp":
+        from .ssp import import_ssp
+        return import_ssp(path)
     try:
         text = path.read_text()
     except OSError as e:

@@ -7,17 +7,15 @@ from __future__ import annotations
 
 import shutil
 import tempfile
-from ctypes import byref
 from pathlib import Path
 
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-from fmpy.fmi1 import calloc, free
+from fmpy.fmi2 import FMU2Slave
 
 from cosim.build import build_fmu
+from fmi_callbacks import make_callbacks
 
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
@@ -47,18 +45,7 @@ class FmuDriver:
         self._dir = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="fmu_test_"))
         self.messages = []  # (status name, message)
 
-        def log(env, name, status, category, message):
-            self.messages.append((STATUS[status], message.decode("utf-8", "replace")))
-
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(log)
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-            addLoggerProxy(byref(self._callbacks))
-        except Exception:  # pragma: no cover - the proxy only formats printf arguments
-            pass
+        self._callbacks = make_callbacks(lambda status, msg: self.messages.append((STATUS[status], msg)))
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=instance_name)

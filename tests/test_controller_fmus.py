@@ -13,14 +13,11 @@ import shutil
 
 import pytest
 from fmpy import extract, read_model_description
-from ctypes import byref
-
-from fmpy import fmi2
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-from fmpy.logging import addLoggerProxy
+from fmpy.fmi2 import FMU2Slave
 
 from cosim.build import build_fmu
+from fmi_callbacks import make_callbacks
 from fmu_sources.servo.controller_parameters import (AFSMC_PARAMETERS, CONTROLLER_INPUTS, PID_PARAMETERS,
                                                      SMC_PARAMETERS)
 
@@ -46,14 +43,7 @@ class Instance:
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="ctrl")
         self.messages = []
 
-        def logger(env, name, status, category, message):
-            self.messages.append((status, message.decode(errors="replace")))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2.defaultCallbacks.allocateMemory
-        cb.freeMemory = fmi2.defaultCallbacks.freeMemory
-        addLoggerProxy(byref(cb))  # formats the variadic message before calling ``logger``
+        cb = make_callbacks(lambda status, message: self.messages.append((status, message)))
         self._cb = cb
         self.fmu.instantiate(callbacks=cb, loggingOn=True)
         self.fmu.setupExperiment(startTime=0.0)

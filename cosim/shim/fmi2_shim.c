@@ -13,7 +13,10 @@
  *  2. pythonfmu's binary leaves the Python C-API symbols undefined. Inside a Python
  *     process they exist already; in any other host the shim first loads libpython
  *     with RTLD_GLOBAL (from $SERVO_FMU_LIBPYTHON, else the library of the Python that
- *     built the FMU, compiled in as SHIM_LIBPYTHON, else the soname alone).
+ *     built the FMU, compiled in as SHIM_LIBPYTHON, else the soname alone). So that the
+ *     interpreter it embeds finds its standard library and the packages the FMU imports
+ *     (numpy), it sets PYTHONHOME and PYTHONPATH, when the host has not, to those of the
+ *     environment that built the FMU (SHIM_PYTHONHOME, SHIM_PYTHONPATH).
  *
  * Every other call is forwarded unchanged; the component handed to the host is a small
  * struct holding the inner component and the host's callbacks.
@@ -30,6 +33,12 @@
 #endif
 #ifndef SHIM_LIBPYTHON_SONAME
 #define SHIM_LIBPYTHON_SONAME "libpython3.so"
+#endif
+#ifndef SHIM_PYTHONHOME
+#define SHIM_PYTHONHOME ""
+#endif
+#ifndef SHIM_PYTHONPATH
+#define SHIM_PYTHONPATH ""
 #endif
 
 #define EXPORT __attribute__((visibility("default")))
@@ -73,9 +82,16 @@ typedef struct {
 /* ------------------------------------------------------------ inner library */
 static void* inner_lib = NULL;
 
+static void default_env(const char* name, const char* value)
+{
+    if (value[0] != '\0' && getenv(name) == NULL) setenv(name, value, 0);
+}
+
 static int ensure_python(void)
 {
     if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL) return 1;
+    default_env("PYTHONHOME", SHIM_PYTHONHOME);
+    default_env("PYTHONPATH", SHIM_PYTHONPATH);
     const char* env = getenv("SERVO_FMU_LIBPYTHON");
     const char* candidates[] = { env, SHIM_LIBPYTHON, SHIM_LIBPYTHON_SONAME };
     for (size_t i = 0; i < sizeof candidates / sizeof candidates[0]; i++) {

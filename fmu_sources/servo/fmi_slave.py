@@ -33,8 +33,10 @@ as a whole.
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import os
+import sys
 import time
 import uuid
 from dataclasses import dataclass
@@ -48,6 +50,9 @@ from pythonfmu.enums import Fmi2Status
 from .parameters import Parameter
 from .units import base_unit_attributes
 
+#: appended to a modelDescription description that does not say what the FMU needs
+RUNTIME_REQUIREMENTS = (f"Run-time requirements: a CPython {sys.version_info.major}.{sys.version_info.minor} "
+                        "runtime in the importing process (pythonfmu) with numpy importable.")
 _GUID_NAMESPACE = uuid.UUID("6b3c2a64-6f1e-4d3c-9a57-5e1f0c7a9b21")
 
 
@@ -96,13 +101,14 @@ class ServoSlave(Fmi2Slave):
             setattr(self, p.name, p.default)
             self.register_variable(Real(p.name, causality=Fmi2Causality.parameter,
                                         variability=Fmi2Variability.fixed,
-                                        description=self._describe(p.description, p.source)))
+                                        description=self._describe(p.description, p.source),
+                                        setter=self._marking_setter(p.name)))
         for port in self.INPUTS:
             setattr(self, port.name, port.start)
             self.register_variable(Real(port.name, causality=Fmi2Causality.input,
                                         variability=Fmi2Variability.continuous,
                                         description=port.description,
-                                        setter=self._input_setter(port.name)))
+                                        setter=self._marking_setter(port.name)))
         for port in self.OUTPUTS:
             setattr(self, port.name, port.start)
             self.register_variable(Real(port.name, causality=Fmi2Causality.output,
@@ -116,7 +122,8 @@ class ServoSlave(Fmi2Slave):
     def _describe(description: str, source: str) -> str:
         return description if source in ("", "chosen") else f"{description} ({source})"
 
-    def _input_setter(self, name):
+    def _marking_setter(self, name):
+        """Setter that marks the outputs as needing a recomputation."""
         def setter(value):
             setattr(self, name, value)
             self._dirty = True
@@ -124,10 +131,27 @@ class ServoSlave(Fmi2Slave):
 
     def _output_getter(self, name):
         def getter():
-            if self._dirty and self._initialized and self.failure is None:
-                self._refresh_outputs()
+            if self._dirty and self.failure is None:
+                if self._initialized:
+                    self._refresh_outputs()
+                else:
+                    self._initialization_outputs()
             return getattr(self, name)
         return getter
+
+    def _initialization_outputs(self):
+        """Outputs read in Initialization Mode (FMI 2.0 InitialUnknowns): computed from the
+        current parameters and inputs, provisionally (the state is initialised again when
+        initialisation ends). Masters such as libcosim take the values read here as the
+        values at the start time. If the parameters are not valid yet, the outputs keep
+        their previous values (errors are reported by fmi2ExitInitializationMode)."""
+        try:
+            self.check_parameters()
+            self.initialize_state()
+            self.update_outputs()
+            self._dirty = False
+        except Exception:
+            pass
 
     def _refresh_outputs(self):
         self._dirty = False
@@ -177,6 +201,33 @@ class ServoSlave(Fmi2Slave):
         """Record a failure and log it with status fmi2Error."""
         self.failure = message
         self.log(message, Fmi2Status.error)
+
+    # ------------------------------------------------------------- FMU state
+    def _get_fmu_state(self) -> dict:
+        """Snapshot of the complete instance: every variable, ``self.state``, time, flags.
+
+        A deep copy made of JSON types only, so that pythonfmu can serialise it
+        (fmi2SerializeFMUstate) and later changes of the instance do not alter it.
+        """
+        snapshot = {
+            "variables": {v.name: getattr(self, v.local_name) for v in self.vars.values()},
+            "state": self.state, "time": self.time, "failure": self.failure,
+            "dirty": self._dirty, "initialized": self._initialized,
+        }
+        return json.loads(json.dumps(snapshot))
+
+    def _set_fmu_state(self, snapshot: dict) -> None:
+        """Restore a snapshot of :meth:`_get_fmu_state` (also into a fresh instance)."""
+        snapshot = json.loads(json.dumps(snapshot))
+        for name, value in snapshot["variables"].items():
+            setattr(self, name, value)
+        self._initialized = bool(snapshot["initialized"])
+        if self._initialized:
+            self.initialize_state()  # objects derived from the parameters
+        self.state = snapshot["state"]
+        self.time = snapshot["time"]
+        self.failure = snapshot["failure"]
+        self._dirty = bool(snapshot["dirty"])
 
     # --------------------------------------------------------------- checks
     def check_parameters(self) -> None:
@@ -228,6 +279,8 @@ class ServoSlave(Fmi2Slave):
 
     def to_xml(self, model_options: dict = dict()) -> Element:
         root = super().to_xml(model_options)
+        if "Python" not in (root.get("description") or ""):
+            root.set("description", (root.get("description", "") + " " + RUNTIME_REQUIREMENTS).strip())
         epoch = os.environ.get("SOURCE_DATE_EPOCH")
         if epoch:
             root.set("generationDateAndTime",
