@@ -41,6 +41,8 @@ def _fmu_file(option: str, value: str) -> str:
 
 def _experiment_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--system", metavar="FILE", help="system description (TOML or JSON); default: the paper scenario")
+    p.add_argument("--scenario", metavar="NAME",
+                   help="a named robustness scenario instead of --system (list: cosim run --list-scenarios)")
     p.add_argument("--plant", metavar="FILE.fmu", help="plant FMU to use instead of DCMotor (same interface)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="INSTANCE.NAME=VALUE",
                    help="set a parameter, e.g. plant.sigma0=300 (repeatable)")
@@ -50,6 +52,12 @@ def _experiment_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fmu-dir", type=Path, metavar="DIR",
                    help="where built-in FMUs are built and cached (default: $COSIM_FMU_DIR or ~/.cache/servo-cosim/fmus)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+
+
+def _backend_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", choices=("fmi", "direct"), default="fmi",
+                   help="fmi (default): run the FMUs through fmpy; direct: run the built-in models' Python "
+                        "classes in-process without the FMI layer (debugging, baseline)")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -66,12 +74,16 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a co-simulation (default: the paper scenario with AFSMC)",
                        description="Run a co-simulation and write results.csv, metrics.json, system.json and figures.")
     _experiment_options(r)
+    _backend_option(r)
+    r.add_argument("--list-scenarios", action="store_true",
+                   help="list the named scenarios (for --scenario) with a one-line description, and exit")
     r.add_argument("--controller", metavar="afsmc|smc|pid|FILE.fmu", help="controller (default: afsmc)")
     r.add_argument("--out", type=Path, metavar="DIR", help="run folder (default: runs/<controller>-<time>)")
 
     c = sub.add_parser("compare", help="run AFSMC, SMC and PID on the same scenario and tabulate the measures",
                        description="Run each controller on the same scenario; write comparison.csv/.md and overlay figures.")
     _experiment_options(c)
+    _backend_option(c)
     c.add_argument("--controllers", default="afsmc,smc,pid", metavar="LIST",
                    help="comma-separated controllers (afsmc, smc, pid or .fmu files); default afsmc,smc,pid")
     c.add_argument("--out", type=Path, default=Path("runs/compare"), metavar="DIR",
@@ -87,13 +99,36 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("file", type=Path, metavar="FILE.ssp", help="archive to write")
     _experiment_options(e)
     e.add_argument("--controller", metavar="afsmc|smc|pid|FILE.fmu", help="controller (default: afsmc)")
+
+    from .sweep import add_sweep_parser
+    add_sweep_parser(sub)
     return parser
+
+
+def _scenario(args):
+    """The scenario named by --scenario, or None."""
+    if not getattr(args, "scenario", None):
+        return None
+    if args.system:
+        raise ConfigError("--scenario and --system exclude each other")
+    from .scenarios import load_scenario
+    return load_scenario(args.scenario)
+
+
+def _with_scenario_controller(args, system):
+    """Apply the scenario's controller parameters (after the controller was chosen)."""
+    scen = _scenario(args)
+    return scen.apply_controller_parameters(system) if scen is not None else system
 
 
 def _load_system(args):
     from .system import load_builtin_system, load_system
 
-    system = load_system(args.system) if args.system else load_builtin_system("paper")
+    scen = _scenario(args)
+    if scen is not None:
+        system = scen.apply_controller_parameters(scen.system)
+    else:
+        system = load_system(args.system) if args.system else load_builtin_system("paper")
     if args.stop_time is not None:
         system.stop_time = args.stop_time
     if args.step is not None:
@@ -167,9 +202,20 @@ def _cmd_build(args) -> int:
     return build_main([*args.models, "--out", str(args.out)])
 
 
+def _cmd_list_scenarios() -> int:
+    from .scenarios import list_scenarios
+    scenarios = list_scenarios()
+    width = max(len(n) for n in scenarios)
+    for name, description in scenarios.items():
+        print(f"{name:{width}s}  {description}")
+    return 0
+
+
 def _cmd_run(args) -> int:
     from .master import run_system
 
+    if args.list_scenarios:
+        return _cmd_list_scenarios()
     system = _load_system(args)
     controller = None
     if args.controller:
@@ -177,13 +223,14 @@ def _cmd_run(args) -> int:
             raise ConfigError("--controller: the system has no instance named 'controller'")
         controller = _controller_fmu(args.controller)
         from .compare import with_controller
-        system = with_controller(system, controller)
+        system = _with_scenario_controller(args, with_controller(system, controller))
     system = _prepare(system, args.sets, args.fmu_dir)
     label = (args.controller or "afsmc").lower() if not (args.controller or "").endswith(".fmu") else Path(args.controller).stem
     out = args.out or Path("runs") / f"{label}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
     progress = Progress()
     try:
-        result = run_system(system, out, fmu_dir=args.fmu_dir, progress=progress, figures=not args.no_figures)
+        result = run_system(system, out, fmu_dir=args.fmu_dir, progress=progress, figures=not args.no_figures,
+                            backend=args.backend)
     finally:
         progress.done()
     print(f"run folder: {result.run_dir}")
@@ -203,14 +250,41 @@ def _cmd_compare(args) -> int:
     for c in labels:
         controllers[c.lower() if c.lower() in CONTROLLERS else Path(c).stem] = _controller_fmu(c)
     for fmu in controllers.values():
-        _prepare(with_controller(system, fmu), args.sets, args.fmu_dir)
+        _prepare(_with_scenario_controller(args, with_controller(system, fmu)), args.sets, args.fmu_dir)
     from .system import override
+    scen = _scenario(args)
+    if scen is not None and scen.controller_parameters:
+        _compare_scenario(args, scen, override(system, args.sets), controllers)
+        return 0
     compare_controllers(override(system, args.sets), controllers, args.out, fmu_dir=args.fmu_dir,
                         progress_factory=lambda label: Progress(f"{label}: "),
-                        figures=not args.no_figures)
+                        figures=not args.no_figures, backend=args.backend)
     print((args.out / "comparison.md").read_text(), end="")
     print(f"written: {args.out / 'comparison.csv'}, {args.out / 'comparison.md'}")
     return 0
+
+
+def _compare_scenario(args, scen, system, controllers) -> None:
+    """compare_controllers for a scenario with controller parameters: they are set on
+    each controller after it is chosen (compare_controllers would drop them)."""
+    from .compare import overlay_figures, with_controller, write_table
+    from .master import run_system
+    from .system import override
+    args.out.mkdir(parents=True, exist_ok=True)
+    results = {}
+    for label, fmu in controllers.items():
+        progress = Progress(f"{label}: ")
+        try:
+            sys_l = override(scen.apply_controller_parameters(with_controller(system, fmu)), args.sets)
+            results[label] = run_system(sys_l, args.out / label, fmu_dir=args.fmu_dir, progress=progress,
+                                        figures=not args.no_figures, backend=args.backend)
+        finally:
+            progress.done()
+    write_table({k: r.metrics for k, r in results.items()}, args.out)
+    if not args.no_figures:
+        overlay_figures({k: r.run_dir / "results.csv" for k, r in results.items()}, system, args.out)
+    print((args.out / "comparison.md").read_text(), end="")
+    print(f"written: {args.out / 'comparison.csv'}, {args.out / 'comparison.md'}")
 
 
 def _cmd_export_ssp(args) -> int:
@@ -225,7 +299,7 @@ def _cmd_export_ssp(args) -> int:
         if "controller" not in system.instances:
             raise ConfigError("--controller: the system has no instance named 'controller'")
         from .compare import with_controller
-        system = with_controller(system, _controller_fmu(args.controller))
+        system = _with_scenario_controller(args, with_controller(system, _controller_fmu(args.controller)))
     system = _prepare(system, args.sets, args.fmu_dir)
     paths = resolve_fmus(system, fmu_dir=args.fmu_dir)
     signals = ensure_fmus(signal_models(system), args.fmu_dir)
@@ -236,7 +310,9 @@ def _cmd_export_ssp(args) -> int:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp}
+    from .sweep import cmd_sweep
+    handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,
+                "sweep": cmd_sweep}
     try:
         return handlers[args.command](args)
     except ConfigError as exc:

@@ -18,11 +18,24 @@
  *     (numpy), it sets PYTHONHOME and PYTHONPATH, when the host has not, to those of the
  *     environment that built the FMU (SHIM_PYTHONHOME, SHIM_PYTHONPATH).
  *
+ *  3. pythonfmu 0.7's binary frees its interpreter state twice when the process exits
+ *     with the library still loaded: exit() first runs the library's static destructors
+ *     (registered with atexit when it was loaded), then, from _dl_fini, its destructor
+ *     function, which releases the same shared pointer again: a use after free that
+ *     valgrind shows and that glibc sometimes aborts on ("corrupted double-linked list",
+ *     exit status 134) in any host that used the FMU. dlclose cannot help: the first
+ *     pythonfmu library of a process is marked NODELETE (it provides C++ unique symbols).
+ *     So the shim runs the inner library's finalisers (DT_FINI_ARRAY, in reverse, as
+ *     dlclose would) from an atexit handler registered after the library's own, which
+ *     therefore runs first: the destructor function resets the pointer, the static
+ *     destructors then see it empty, and the second round at _dl_fini is a no-op.
+ *
  * Every other call is forwarded unchanged; the component handed to the host is a small
  * struct holding the inner component and the host's callbacks.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <link.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -87,6 +100,23 @@ static void default_env(const char* name, const char* value)
     if (value[0] != '\0' && getenv(name) == NULL) setenv(name, value, 0);
 }
 
+static void finalize_inner(void)
+{
+    static int done = 0;
+    struct link_map* lm = NULL;
+    if (done || inner_lib == NULL || dlinfo(inner_lib, RTLD_DI_LINKMAP, &lm) != 0 || lm == NULL) return;
+    done = 1;
+    ElfW(Addr) fini = 0;
+    size_t count = 0;
+    for (const ElfW(Dyn)* d = lm->l_ld; d->d_tag != DT_NULL; d++) {
+        if (d->d_tag == DT_FINI_ARRAY) fini = d->d_un.d_ptr;
+        else if (d->d_tag == DT_FINI_ARRAYSZ) count = d->d_un.d_val / sizeof(ElfW(Addr));
+    }
+    if (fini == 0) return;
+    void (**array)(void) = (void (**)(void))(lm->l_addr + fini);
+    while (count-- > 0) array[count]();
+}
+
 static int ensure_python(void)
 {
     if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL) return 1;
@@ -116,6 +146,7 @@ static void* inner_symbol(const char* name)
         inner_lib = dlopen(path, RTLD_NOW | RTLD_LOCAL | RTLD_DEEPBIND);
         free(path);
         if (inner_lib == NULL) return NULL;
+        atexit(finalize_inner); /* registered after the inner library's own: runs before them */
     }
     return dlsym(inner_lib, name);
 }

@@ -1,0 +1,170 @@
+"""Scaling of ``cosim sweep`` (run on demand, not part of the tests).
+
+    python benchmarks/sweep_scaling.py [--stop-time 4] [--cases 8]
+
+Runs the same 8-case sweep (paper scenario, DCMotor + AFSMC, or the fakectrl PD fixture
+if AFSMC does not build; plant.sigma0 varied) on 1 and on 2 workers, with local worker
+processes and with a Dask LocalCluster, and one ``cosim run`` of a single case as a
+subprocess. Wall times include everything the user waits for (worker / cluster start-up,
+FMU shipping, all cases); figures are off. Writes benchmarks/results/sweep_scaling.json
+and .md (generated; do not edit).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(ROOT / "tests"))
+
+
+def fmus(tmp: Path) -> tuple[str, str, str]:
+    from cosim.build import build_fmu
+    plant = build_fmu("DCMotor", tmp)
+    try:
+        ctrl, label = build_fmu("AFSMC", tmp), "AFSMC"
+    except Exception as e:  # the controller may not build yet
+        print(f"AFSMC does not build ({e}); using the fakectrl fixture", file=sys.stderr)
+        from fixtures.build_test_fmus import build_fmus
+        ctrl, label = build_fmus()["fakectrl"], "fakectrl (PD fixture)"
+    return str(plant), str(ctrl), label
+
+
+def _cpu() -> tuple[int, int]:
+    with open("/proc/stat") as f:
+        v = [int(x) for x in f.readline().split()[1:]]
+    return sum(v), v[3] + v[4]          # total, idle + iowait
+
+
+def wait_quiet(min_idle: float = 0.85, max_wait: float = 180.0) -> float:
+    """Wait (up to max_wait) until the machine is idle (other jobs skew the timings);
+    return the idle fraction measured over the last second."""
+    if not Path("/proc/stat").exists():
+        return float("nan")
+    t_end = time.time() + max_wait
+    while True:
+        a = _cpu()
+        time.sleep(1.0)
+        b = _cpu()
+        idle = (b[1] - a[1]) / max(1, b[0] - a[0])
+        if idle >= min_idle or time.time() > t_end:
+            return idle
+
+
+def read_rows(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def run_sweep(plant, ctrl, out: Path, workers: int, dask: bool, stop: float, cases: int) -> dict:
+    argv = [sys.executable, "-m", "cosim.sweep", "--plant", plant, "--controller", ctrl,
+            "--stop-time", str(stop), "--grid", f"plant.sigma0=200:340:{cases}", "--workers", str(workers),
+            "--no-figures", "--no-progress", "--out", str(out)] + (["--dask", "local"] if dask else [])
+    idle_before = wait_quiet()
+    t0 = time.perf_counter()
+    p = subprocess.run(argv, capture_output=True, text=True)
+    total = time.perf_counter() - t0
+    if p.returncode != 0:
+        raise SystemExit(f"sweep failed: {p.stderr}")
+    rows = read_rows(out / "summary.csv")
+    assert len(rows) == cases and all(r["status"] == "ok" for r in rows), rows
+    wall = [float(r["wall_time_s"]) for r in rows]
+    loop = [float(r["loop_time_s"]) for r in rows]
+    return {"engine": "dask LocalCluster" if dask else "local processes", "workers": workers,
+            "total_s": total, "idle_before": idle_before, "case_wall_mean_s": statistics.mean(wall), "case_loop_mean_s": statistics.mean(loop),
+            "case_overhead_mean_s": statistics.mean(w - l for w, l in zip(wall, loop)),
+            "values": {r["case_id"]: r["rms_tracking_error"] for r in rows}}
+
+
+def run_single(plant, ctrl, out: Path, stop: float, fmu_dir: Path) -> dict:
+    argv = [sys.executable, "-m", "cosim", "run", "--plant", plant, "--controller", ctrl, "--stop-time", str(stop),
+            "--set", "plant.sigma0=200", "--no-figures", "--out", str(out)]
+    wait_quiet()
+    t0 = time.perf_counter()
+    p = subprocess.run(argv, capture_output=True, text=True, env={**os.environ, "COSIM_FMU_DIR": str(fmu_dir)})
+    total = time.perf_counter() - t0
+    if p.returncode != 0:
+        raise SystemExit(f"cosim run failed: {p.stderr}")
+    m = json.loads((out / "metrics.json").read_text())
+    return {"total_s": total, "loop_s": m["wall_time_s"], "rms_tracking_error": m["rms_tracking_error"]}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--stop-time", type=float, default=4.0)
+    ap.add_argument("--cases", type=int, default=8)
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="sweep_bench_") as tmp:
+        tmp = Path(tmp)
+        plant, ctrl, label = fmus(tmp / "fmus")
+        single = run_single(plant, ctrl, tmp / "single", args.stop_time, tmp / "fmus")
+        results = []
+        for dask in (False, True):
+            for workers in (1, 2):
+                r = run_sweep(plant, ctrl, tmp / f"sw-{int(dask)}-{workers}", workers, dask, args.stop_time, args.cases)
+                print(f"{r['engine']:18s} {workers} worker(s): {r['total_s']:6.2f} s", file=sys.stderr)
+                results.append(r)
+    same_values = len({json.dumps(r.pop("values"), sort_keys=True) for r in results}) == 1
+    speedup = {}
+    for engine in ("local processes", "dask LocalCluster"):
+        t1 = next(r["total_s"] for r in results if r["engine"] == engine and r["workers"] == 1)
+        t2 = next(r["total_s"] for r in results if r["engine"] == engine and r["workers"] == 2)
+        speedup[engine] = t1 / t2
+    one = next(r for r in results if r["engine"] == "local processes" and r["workers"] == 1)
+    per_case_sweep = one["total_s"] / args.cases
+    report = {
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
+        "scenario": {"cases": args.cases, "stop_time_s": args.stop_time, "step_s": 1e-3, "controller": label,
+                     "varied": f"plant.sigma0=200:340:{args.cases}"},
+        "single_cosim_run": single,
+        "sweeps": results,
+        "speedup_2_over_1_workers": speedup,
+        "required_speedup": 1.7,
+        "same_values_on_every_engine": same_values,
+        "per_case": {
+            "sweep_1_worker_total_per_case_s": per_case_sweep,
+            "sweep_case_overhead_on_worker_s": one["case_overhead_mean_s"],
+            "sweep_overhead_per_case_s": per_case_sweep - one["case_loop_mean_s"],
+            "cosim_run_total_s": single["total_s"],
+            "cosim_run_overhead_s": single["total_s"] - single["loop_s"],
+        },
+    }
+    (HERE / "results").mkdir(exist_ok=True)
+    (HERE / "results" / "sweep_scaling.json").write_text(json.dumps(report, indent=2) + "\n")
+    lines = ["# cosim sweep scaling (generated by benchmarks/sweep_scaling.py; do not edit)", "",
+             f"{args.cases} cases of the paper scenario shortened to {args.stop_time:g} s (1 ms step, "
+             f"{label}), plant.sigma0 varied; {os.cpu_count()} cores. Wall times include worker/cluster "
+             "start-up and FMU shipping. Before each run the script waits until the machine is idle "
+             "(column 'idle before': CPU idle fraction over the second before the run; other jobs skew the timings).", "",
+             "| engine | workers | total [s] | mean case on worker [s] | of which loop [s] | speed-up | idle before |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in results:
+        sp = f"{speedup[r['engine']]:.2f}" if r["workers"] == 2 else ""
+        lines.append(f"| {r['engine']} | {r['workers']} | {r['total_s']:.2f} | {r['case_wall_mean_s']:.3f} | "
+                     f"{r['case_loop_mean_s']:.3f} | {sp} | {r['idle_before']:.2f} |")
+    pc = report["per_case"]
+    lines += ["", f"Same summary values on every engine and worker count: {same_values}.", "",
+              "Per-case cost, sweep (local, 1 worker) against one `cosim run` of the same case:", "",
+              f"- `cosim run` (subprocess): {single['total_s']:.2f} s total, of which loop {single['loop_s']:.2f} s: "
+              f"overhead {pc['cosim_run_overhead_s']:.2f} s per run (interpreter, imports, FMU load, files)",
+              f"- sweep: {pc['sweep_1_worker_total_per_case_s']:.2f} s per case in total, overhead beyond the loop "
+              f"{pc['sweep_overhead_per_case_s']:.3f} s per case (start-up amortised), of which "
+              f"{pc['sweep_case_overhead_on_worker_s']:.3f} s on the worker (reset, setup, results.csv, measures)"]
+    (HERE / "results" / "sweep_scaling.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    ok = all(s >= 1.7 for s in speedup.values()) and same_values
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,674 @@
+"""``cosim sweep``: a parameter study, each case a full co-simulation with the measures
+of DESIGN.md section 5, on local worker processes or a Dask cluster.
+
+Usage (see ``cosim sweep --help``)::
+
+    cosim sweep --grid plant.sigma0=200,260,320 --grid source.2.amplitude=0:20:5
+    cosim sweep --grid controller.eta=1e-5:1e-3:log5 --controller afsmc
+    cosim sweep --random plant.F_c=uniform:2:3 --samples 100 --seed 1 --controller afsmc,smc
+    cosim sweep --study robustness --dask tcp://scheduler:8786
+    cosim sweep --study robustness --out runs/rob --resume
+
+Names and value syntax: see ``cosim.sweep_design`` (``inst.param``, ``source.N.field``;
+``a,b,c``, ``a:b:N``, ``a:b:logN``; ``uniform:LO:HI``, ``normal:MEAN:STD``,
+``loguniform:LO:HI``). Study files (``--study NAME`` = ``cosim/studies/NAME.toml``, or a
+path) hold the same things as TOML::
+
+    name = "robustness"            # free text
+    system = "paper"               # built-in system name or a system file (relative to the study)
+    plant = "my.fmu"               # optional plant FMU
+    controllers = ["afsmc", "smc"] # or controller = "afsmc"; names or .fmu paths
+    stop_time = 10.0               # optional overrides of the system's experiment
+    step = 1e-3
+    algorithm = "gauss-seidel"
+    window_start = 2.0             # metrics window start [s]
+    samples = 100                  # Monte Carlo samples (needs [random])
+    seed = 1
+    [sets]                         # fixed values, as --set
+    "plant.sigma1" = 2.5
+    [grid]                         # axes of the full grid
+    "plant.F_c" = [1.5, 2.5, 4.0]  # or "1.5:4:6", "1e-5:1e-3:log5", "1,2,3"
+    [random]
+    "plant.sigma0" = "uniform:200:320"
+
+Command-line options override the study (a ``--grid``/``--random`` of a name the study
+also varies replaces it).
+
+Output folder (``--out``, default ``runs/sweep-<study>-<time>``):
+``summary.csv`` -- one row per case: ``case_id``, ``controller`` (if controllers are
+given), one column per varied parameter named as given, the six measures, ``status``
+(ok / failed), ``message``, ``wall_time_s`` (the whole case on its worker: start-up of the
+instances, loop, measures), ``loop_time_s`` (the stepping loop alone, as metrics.json's
+wall_time_s), ``worker`` (host:pid) and ``attempts``. Rows are appended and flushed as
+cases finish (completion order); when the sweep ends the file is rewritten in design
+order. ``sweep.json`` -- the study (systems, FMU digests, cases). Figures: measure
+against the parameter (one varied parameter), heat maps (two-parameter grid),
+histograms (any random parameter). ``runs/<case_id>/`` with ``--keep-runs``.
+
+Exit codes: 0 the sweep ran (failed cases are data, recorded with their message; the
+count is printed); 2 input refused before any case ran (one line); 130 interrupted
+(finished cases are in summary.csv: rerun with ``--resume``).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime
+import hashlib
+import io
+import json
+import math
+import os
+import sys
+import time
+import zlib
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError
+from .sweep_design import (Axis, Design, Distribution, RandomParam, Study, apply_params, builtin_studies,
+                           check_param_name, load_study, parse_assignment, parse_set_value, parse_values)
+from .sweep_exec import MEASURES
+
+CONTROLLERS = {"afsmc": "AFSMC", "smc": "SMC", "pid": "PID"}
+ENV_CRASH = "COSIM_SWEEP_TEST_CRASH"                 # "index:marker" (tests only)
+ENV_INTERRUPT = "COSIM_SWEEP_TEST_INTERRUPT_AFTER"   # "K" (tests only)
+
+
+# ---------------------------------------------------------------------- parser
+def _add_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("what to run")
+    g.add_argument("--study", metavar="NAME|FILE",
+                   help=f"study file (TOML) or shipped study ({', '.join(builtin_studies()) or 'none'})")
+    g.add_argument("--system", metavar="FILE", help="base system (TOML/JSON); default: the study's, else the paper scenario")
+    g.add_argument("--plant", metavar="FILE.fmu", help="plant FMU to use instead of DCMotor")
+    g.add_argument("--controller", metavar="LIST",
+                   help="controller(s), comma-separated: afsmc, smc, pid or .fmu files; several = one more "
+                        "design dimension (column 'controller'); default: the system's controller")
+    g.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
+                   help="fixed value for every case, e.g. plant.sigma1=2.5 or source.2.frequency=2 (repeatable)")
+    g.add_argument("--stop-time", type=float, metavar="S", help="stop time [s]")
+    g.add_argument("--step", type=float, metavar="S", help="communication step [s]")
+    g.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), help="coupling algorithm")
+    g.add_argument("--window-start", type=float, metavar="S", help="start of the measures' window [s]")
+    g.add_argument("--fmu-dir", type=Path, metavar="DIR", help="where built-in FMUs are built and cached")
+    d = p.add_argument_group("design (names: INSTANCE.PARAMETER or source.N.FIELD, N = 1-based index in [[sources]])")
+    d.add_argument("--grid", action="append", default=[], metavar="NAME=VALUES",
+                   help="grid axis: 'a,b,c', 'a:b:N' (N linearly spaced, ends included) or 'a:b:logN' "
+                        "(log-spaced); several --grid make a full grid (repeatable)")
+    d.add_argument("--random", action="append", default=[], metavar="NAME=DIST",
+                   help="Monte Carlo parameter: uniform:LO:HI, normal:MEAN:STD or loguniform:LO:HI (repeatable); "
+                        "combined with the grid as a product")
+    d.add_argument("--samples", type=int, metavar="N", help="number of Monte Carlo samples")
+    d.add_argument("--seed", type=int, metavar="N", help="random seed (default: the study's, else 0)")
+    e = p.add_argument_group("execution")
+    e.add_argument("--workers", type=int, default=None, metavar="N",
+                   help=f"worker processes (default: the number of cores, {os.cpu_count()})")
+    e.add_argument("--dask", metavar="ADDRESS",
+                   help="run on a Dask distributed cluster (tcp://host:8786), or 'local' for a LocalCluster with "
+                        "--workers processes; needs the 'dask' extra")
+    e.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
+                   help="timeout to reach the Dask scheduler (default 5 s)")
+    o = p.add_argument_group("output")
+    o.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: runs/sweep-<study>-<time>)")
+    o.add_argument("--resume", action="store_true",
+                   help="continue the sweep in --out: skip the cases already in its summary.csv")
+    o.add_argument("--retry-failed", action="store_true", help="with --resume: run failed cases again")
+    o.add_argument("--keep-runs", action="store_true",
+                   help="keep every case's run folder (results.csv, metrics.json, system.json) in DIR/runs/<case_id>")
+    o.add_argument("--no-figures", action="store_true", help="skip the sweep figures")
+    o.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    o.add_argument("--dry-run", action="store_true", help="check everything, list the cases, run nothing")
+
+
+_DESCRIPTION = ("Run a parameter study: every case is a full co-simulation with the measures of DESIGN.md "
+                "section 5, on local worker processes (default) or a Dask cluster. Writes summary.csv (one row "
+                "per case), sweep.json and figures.")
+
+
+def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the ``sweep`` subcommand to ``subparsers`` (of ``cosim``); returns its parser."""
+    p = subparsers.add_parser("sweep", help="parameter study (grid, ranges, Monte Carlo) over many co-simulations",
+                              description=_DESCRIPTION)
+    _add_options(p)
+    p.set_defaults(func=cmd_sweep)
+    return p
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="cosim sweep", description=_DESCRIPTION)
+    _add_options(p)
+    return p
+
+
+def main(argv=None) -> int:
+    """``cosim sweep ARGS`` as a function (argv without the word 'sweep')."""
+    args = _parser().parse_args(argv)
+    try:
+        return cmd_sweep(args)
+    except ConfigError as exc:
+        print(f"cosim: error: {exc}", file=sys.stderr)
+        return 2
+
+
+# ---------------------------------------------------------------------- set-up
+def _controller_fmu(value: str, base_dir: Path | None = None) -> tuple[str, str]:
+    """(label, fmu) for a controller name or .fmu path."""
+    key = value.strip().lower()
+    if key in CONTROLLERS:
+        return key, CONTROLLERS[key]
+    path = Path(value.strip()).expanduser()
+    if path.suffix.lower() != ".fmu":
+        raise ConfigError(f"controller {value!r}: expected one of {', '.join(CONTROLLERS)} or a file ending in .fmu")
+    if not path.is_absolute() and base_dir is not None and not path.is_file():
+        path = base_dir / path
+    if not path.is_file():
+        raise ConfigError(f"controller {value!r}: FMU file not found")
+    return path.stem, str(path.resolve())
+
+
+def _base_system(args, study: Study):
+    from .system import load_builtin_system, load_system
+    if args.system:
+        system = load_system(args.system)
+    elif study.system:
+        s = study.system
+        if s.endswith((".toml", ".json")) or "/" in s:
+            p = Path(s)
+            system = load_system(p if p.is_absolute() or study.base_dir is None else study.base_dir / p)
+        else:
+            system = load_builtin_system(s)
+    else:
+        system = load_builtin_system("paper")
+    for key in ("stop_time", "step", "algorithm"):
+        v = getattr(args, key) if getattr(args, key) is not None else getattr(study, key)
+        if v is not None:
+            setattr(system, key, v)
+    ws = args.window_start if args.window_start is not None else study.window_start
+    if ws is not None:
+        if system.metrics is None:
+            raise ConfigError("--window-start: the system defines no metrics")
+        system.metrics.window_start = float(ws)
+    plant = args.plant or study.plant
+    if plant:
+        if "plant" not in system.instances:
+            raise ConfigError(f"--plant: the system has no instance named 'plant' (instances: {', '.join(system.instances)})")
+        p = Path(plant)
+        if not p.is_absolute() and not args.plant and study.base_dir is not None:
+            p = study.base_dir / p
+        if not p.is_file():
+            raise ConfigError(f"--plant {plant!r}: FMU file not found")
+        system.instances["plant"].fmu = str(p.resolve())
+    return system.validate()
+
+
+def _design(args, study: Study) -> Design:
+    grid = {a.name: a for a in study.grid}
+    for g in args.grid:
+        name, spec = parse_assignment(g, "--grid")
+        vals, log = parse_values(spec, f"--grid {name}")
+        grid[name] = Axis(name, vals, log)
+    rnd = {r.name: r for r in study.random}
+    for r in args.random:
+        name, spec = parse_assignment(r, "--random")
+        rnd[name] = RandomParam(name, Distribution.parse(spec, f"--random {name}"))
+    for n in list(grid):
+        if n in rnd:
+            raise ConfigError(f"parameter {n!r} is both a grid axis and random")
+    samples = args.samples if args.samples is not None else (study.samples if rnd else None)
+    seed = args.seed if args.seed is not None else (study.seed if study.seed is not None else 0)
+    return Design(list(grid.values()), list(rnd.values()), samples, seed)
+
+
+class Plan:
+    """Everything checked and resolved before any case runs."""
+
+    def __init__(self, args):
+        from .compare import with_controller
+        from .fmu_loader import check_system
+        from .master import load_models
+
+        self.study = load_study(args.study) if args.study else Study()
+        self.name = self.study.name or (Path(args.study).stem if args.study else "custom")
+        base = _base_system(args, self.study)
+        self.design = _design(args, self.study)
+        ctrl_spec = args.controller.split(",") if args.controller else self.study.controllers
+        controllers: dict[str, str] = {}
+        if ctrl_spec is not None:
+            items = [c.strip() for c in ctrl_spec if c.strip()]
+            if not items:
+                raise ConfigError("--controller: empty list")
+            if "controller" not in base.instances:
+                raise ConfigError("--controller: the system has no instance named 'controller'")
+            bd = self.study.base_dir if not args.controller else None
+            for c in items:
+                label, fmu = _controller_fmu(c, bd)
+                if label in controllers:
+                    raise ConfigError(f"--controller: {label!r} is given twice")
+                controllers[label] = fmu
+            self.design.controllers = list(controllers)
+        sets: dict[str, Any] = dict(self.study.sets)
+        for s in args.sets:
+            name, value = parse_assignment(s, "--set")
+            sets[name.strip()] = parse_set_value(value, f"--set {s}")
+        self.cases = self.design.cases()
+        self.variants = {}
+        self.models = {}
+        for label in (list(controllers) or [""]):
+            system = with_controller(base, controllers[label]) if label else base
+            models = load_models(system, fmu_dir=args.fmu_dir)
+            for n in list(sets) + self.design.names:
+                check_param_name(system, n, models)
+                if n in sets and n in self.design.names:
+                    raise ConfigError(f"parameter {n!r} is both fixed (--set/sets) and varied")
+            system = apply_params(system, sets)
+            self.variants[label] = system
+            self.models[label] = models
+        for case in self.cases:           # values: types, source fields, everything the master checks
+            label = case.controller or ""
+            s = apply_params(self.variants[label], case.params)
+            try:
+                s.validate()
+                check_system(s, self.models[label])
+            except ConfigError as e:
+                desc = ", ".join(f"{k}={v!r}" for k, v in case.params.items())
+                raise ConfigError(f"case {desc}: {e}") from None
+        self.sets = sets
+        self.columns = (["case_id"] + (["controller"] if controllers else []) + self.design.names
+                        + list(MEASURES) + ["status", "message", "wall_time_s", "loop_time_s", "worker", "attempts"])
+
+    def blob(self, keep_runs: bool) -> dict:
+        files: dict[str, bytes] = {}
+        variants = {}
+        for label, system in self.variants.items():
+            fmus = {}
+            for inst, m in self.models[label].items():
+                if m.sha256 not in files:
+                    files[m.sha256] = Path(m.path).read_bytes()
+                fmus[inst] = [m.sha256, Path(m.path).name]
+            variants[label] = {"system": system.to_dict(), "fmus": fmus}
+        crash = os.environ.get(ENV_CRASH)
+        hook = None
+        if crash:
+            idx, marker = crash.split(":", 1)
+            hook = [int(idx), marker]
+        return {"key": self.digest(), "files": files, "variants": variants, "keep_runs": keep_runs,
+                "test_crash": hook}
+
+    def digest(self) -> str:
+        """Digest of what every case shares: systems (FMU paths replaced by their sha256)."""
+        data = {}
+        for label, system in self.variants.items():
+            d = system.to_dict()
+            for inst, m in self.models[label].items():
+                d["instances"][inst]["fmu"] = m.sha256
+            d.pop("figures", None)
+            d.pop("name", None)
+            data[label] = d
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+    def describe(self) -> dict:
+        return {
+            "study": self.name, "digest": self.digest(), "columns": self.columns,
+            "grid": [{"name": a.name, "values": a.values, "log": a.log} for a in self.design.grid],
+            "random": [{"name": r.name, "distribution": r.dist.text} for r in self.design.random],
+            "samples": self.design.samples, "seed": self.design.seed,
+            "controllers": {k: self.variants[k].instances["controller"].fmu for k in self.variants if k},
+            "sets": self.sets,
+            "systems": {k: v.to_dict() for k, v in self.variants.items()},
+            "fmus": {k: {i: {"path": str(m.path), "sha256": m.sha256} for i, m in ms.items()}
+                     for k, ms in self.models.items()},
+            "cases": [{"index": c.index, "case_id": c.case_id, "controller": c.controller, "params": c.params}
+                      for c in self.cases],
+        }
+
+
+# ---------------------------------------------------------------------- summary.csv
+def _fmt(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ""
+    return str(v)
+
+
+class Summary:
+    """summary.csv, appended and flushed row by row."""
+
+    def __init__(self, path: Path, columns: list[str], resume: bool):
+        self.path = path
+        self.columns = columns
+        self.rows: dict[str, dict] = {}
+        if resume and path.is_file():
+            raw = path.read_bytes()
+            if raw and not raw.endswith(b"\n"):          # a row cut by a hard kill: drop it
+                raw = raw[: raw.rfind(b"\n") + 1]
+                path.write_bytes(raw)
+            reader = csv.reader(io.StringIO(raw.decode()))
+            header = next(reader, None)
+            if header != columns:
+                raise ConfigError(f"{path}: its columns ({', '.join(header or [])}) are not this study's "
+                                  f"({', '.join(columns)}); use another --out")
+            for r in reader:
+                if len(r) == len(columns):
+                    self.rows[r[0]] = dict(zip(columns, r))
+            self._f = open(path, "a", newline="")
+        else:
+            self._f = open(path, "w", newline="")
+            self._f.write(",".join(columns) + "\n")
+            self._f.flush()
+        self._w = csv.writer(self._f, lineterminator="\n")
+
+    def drop(self, case_ids) -> None:
+        for c in case_ids:
+            self.rows.pop(c, None)
+        self._rewrite(list(self.rows.values()))
+
+    def append(self, row: dict) -> None:
+        values = [_fmt(row.get(c)) for c in self.columns]
+        self._w.writerow(values)
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self.rows[row["case_id"]] = dict(zip(self.columns, values))
+
+    def _rewrite(self, rows: list[dict]) -> None:
+        self._f.close()
+        tmp = self.path.with_suffix(".csv.tmp")
+        with open(tmp, "w", newline="") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(self.columns)
+            for r in rows:
+                w.writerow([r.get(c, "") for c in self.columns])
+        os.replace(tmp, self.path)
+        self._f = open(self.path, "a", newline="")
+        self._w = csv.writer(self._f, lineterminator="\n")
+
+    def finish(self, order: list[str]) -> None:
+        pos = {cid: i for i, cid in enumerate(order)}
+        rows = sorted(self.rows.values(), key=lambda r: pos.get(r["case_id"], len(pos)))
+        self._rewrite(rows)
+        self._f.close()
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self._f.close()
+
+
+# ---------------------------------------------------------------------- progress
+def _hms(s: float) -> str:
+    s = int(round(max(0.0, s)))
+    return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:02d}:{s % 60:02d}"
+
+
+class SweepProgress:
+    """One status line on stderr: bar, cases done/total, failed, elapsed, time left."""
+
+    def __init__(self, total: int, enabled: bool = True, width: int = 24):
+        self.total, self.enabled, self.width = total, enabled, width
+        self.done = self.failed = 0
+        self.start = time.perf_counter()
+        self.tty = sys.stderr.isatty()
+        self._last = 0.0
+        self.render(force=True)
+
+    def update(self, ok: bool) -> None:
+        self.done += 1
+        self.failed += 0 if ok else 1
+        self.render(force=self.done == self.total)
+
+    def line(self) -> str:
+        el = time.perf_counter() - self.start
+        frac = self.done / self.total if self.total else 1.0
+        bar = "#" * int(round(frac * self.width))
+        left = f"~{_hms(el / self.done * (self.total - self.done))} left" if self.done else "time left: ?"
+        return (f"sweep [{bar:<{self.width}}] {self.done}/{self.total} done, {self.failed} failed, "
+                f"{_hms(el)} elapsed, {left}")
+
+    def render(self, force: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if self.tty:
+            print("\r" + self.line(), end="", file=sys.stderr, flush=True)
+        elif force or now - self._last >= 5.0:     # a log file: a line every 5 s at most
+            print(self.line(), file=sys.stderr, flush=True)
+            self._last = now
+
+    def close(self) -> None:
+        if self.enabled and self.tty:
+            print(file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------------- figures
+def _num(r: dict, key: str) -> float:
+    try:
+        return float(r.get(key, ""))
+    except ValueError:
+        return math.nan
+
+
+def make_figures(plan: Plan, rows: list[dict], out: Path) -> list[Path]:
+    """Measure against parameter (1-D), heat maps (2-D grid), histograms (Monte Carlo)."""
+    import matplotlib
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    design = plan.design
+    labels = design.controllers or [None]
+    ok = [r for r in rows if r.get("status") == "ok"]
+    measures = [m for m in MEASURES if any(math.isfinite(_num(r, m)) for r in ok)]
+    if not ok or not measures:
+        return []
+
+    def of(label):
+        return [r for r in ok if label is None or r.get("controller") == label]
+
+    written = []
+    ncol = min(3, len(measures))
+    nrow = math.ceil(len(measures) / ncol)
+    safe = lambda s: "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in s)
+    if design.random:
+        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
+        for ax, m in zip(axes.flat, measures):
+            for label in labels:
+                v = np.array([_num(r, m) for r in of(label)])
+                v = v[np.isfinite(v)]
+                if v.size:
+                    ax.hist(v, bins=min(30, max(5, int(np.sqrt(v.size)) + 1)), alpha=0.55,
+                            label=label or "cases")
+            ax.set_title(m, fontsize=9)
+            ax.set_ylabel("cases")
+            ax.grid(True, alpha=0.3)
+        axes.flat[0].legend(fontsize=8)
+        for ax in list(axes.flat)[len(measures):]:
+            ax.set_visible(False)
+        names = ", ".join(f"{r.name} ~ {r.dist.text}" for r in design.random)
+        fig.suptitle(f"{plan.name}: distributions over {len(ok)} cases ({names})", fontsize=9)
+        fig.tight_layout()
+        path = out / "histograms.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    elif len(design.grid) == 1:
+        axis = design.grid[0]
+        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
+        for ax, m in zip(axes.flat, measures):
+            for label in labels:
+                pts = sorted((_num(r, axis.name), _num(r, m)) for r in of(label))
+                if pts:
+                    ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=3, label=label or m)
+            if axis.log:
+                ax.set_xscale("log")
+            ax.set_xlabel(axis.name)
+            ax.set_title(m, fontsize=9)
+            ax.grid(True, alpha=0.3)
+        if design.controllers:
+            axes.flat[0].legend(fontsize=8)
+        for ax in list(axes.flat)[len(measures):]:
+            ax.set_visible(False)
+        fig.suptitle(f"{plan.name}: measures against {axis.name}", fontsize=9)
+        fig.tight_layout()
+        path = out / f"sweep_{safe(axis.name)}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    elif len(design.grid) == 2:
+        ax0, ax1 = design.grid
+        for m in measures:
+            fig, axes = plt.subplots(1, len(labels), figsize=(4.6 * len(labels) + 0.6, 3.8), squeeze=False)
+            grids = []
+            for label in labels:
+                z = np.full((len(ax1.values), len(ax0.values)), np.nan)
+                for r in of(label):
+                    try:
+                        i = ax1.values.index(_num(r, ax1.name))
+                        j = ax0.values.index(_num(r, ax0.name))
+                    except ValueError:
+                        continue
+                    z[i, j] = _num(r, m)
+                grids.append(z)
+            finite = np.concatenate([g[np.isfinite(g)] for g in grids])
+            vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+            for ax, label, z in zip(axes[0], labels, grids):
+                im = ax.imshow(np.ma.masked_invalid(z), origin="lower", aspect="auto", vmin=vmin, vmax=vmax,
+                               cmap="viridis")
+                ax.set_xticks(range(len(ax0.values)), [f"{v:.3g}" for v in ax0.values], fontsize=7)
+                ax.set_yticks(range(len(ax1.values)), [f"{v:.3g}" for v in ax1.values], fontsize=7)
+                ax.set_xlabel(ax0.name)
+                ax.set_ylabel(ax1.name)
+                ax.set_title(f"{label}: {m}" if label else m, fontsize=9)
+                for (i, j), v in np.ndenumerate(z):
+                    ax.text(j, i, "fail" if not np.isfinite(v) else f"{v:.2g}", ha="center", va="center",
+                            fontsize=6, color="w")
+            fig.colorbar(im, ax=list(axes[0]), shrink=0.9)
+            path = out / f"heatmap_{m}.png"
+            fig.savefig(path, dpi=110)
+            plt.close(fig)
+            written.append(path)
+    return written
+
+
+# ---------------------------------------------------------------------- command
+def _statistics(plan: Plan, rows: list[dict]) -> str:
+    import numpy as np
+    lines = []
+    for label in plan.design.controllers or [None]:
+        sel = [r for r in rows if label is None or r.get("controller") == label]
+        ok = [r for r in sel if r.get("status") == "ok"]
+        head = f"{label or 'cases'}: {len(ok)}/{len(sel)} ok"
+        parts = []
+        for m in ("rms_tracking_error", "max_tracking_error", "control_tv_per_s"):
+            v = np.array([_num(r, m) for r in ok])
+            v = v[np.isfinite(v)]
+            if v.size:
+                parts.append(f"{m} median {np.median(v):.3g} max {v.max():.3g}")
+        lines.append(head + ("; " + "; ".join(parts) if parts else ""))
+    return "\n".join(lines)
+
+
+def cmd_sweep(args) -> int:
+    """Run the sweep described by the parsed ``args``; ConfigError for refused input."""
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if args.connect_timeout is not None and not args.connect_timeout > 0:
+        raise ConfigError("--connect-timeout must be > 0")
+    if args.retry_failed and not args.resume:
+        raise ConfigError("--retry-failed needs --resume")
+    plan = Plan(args)
+    out = args.out or Path("runs") / f"sweep-{plan.name}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+    summary_path = out / "summary.csv"
+    sweep_json = out / "sweep.json"
+    if args.dry_run:
+        print(f"{len(plan.cases)} cases ({', '.join(plan.columns[1:1 + len(plan.design.names) + bool(plan.design.controllers)])})")
+        for c in plan.cases:
+            print(f"  {c.case_id} " + (f"{c.controller} " if c.controller else "")
+                  + " ".join(f"{k}={v!r}" for k, v in c.params.items()))
+        return 0
+    if summary_path.exists() and not args.resume:
+        raise ConfigError(f"{summary_path} exists: pass --resume to continue that sweep, or choose another --out")
+    if args.resume and sweep_json.is_file():
+        try:
+            old = json.loads(sweep_json.read_text())
+        except ValueError:
+            old = {}
+        if old.get("digest") != plan.digest():
+            raise ConfigError(f"--resume: {out} holds another study (its systems or FMUs differ from this one's); "
+                              f"use another --out")
+    client = cluster = None
+    if args.dask:
+        from .sweep_exec import dask_client
+        client, cluster = dask_client(args.dask, workers, args.connect_timeout)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        summary = Summary(summary_path, plan.columns, args.resume)
+        if args.retry_failed:
+            summary.drop([cid for cid, r in summary.rows.items() if r.get("status") != "ok"])
+        tmp = sweep_json.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(plan.describe(), indent=2) + "\n")
+        os.replace(tmp, sweep_json)
+        todo = [c for c in plan.cases if c.case_id not in summary.rows]
+        skipped = len(plan.cases) - len(todo)
+        engine = f"Dask {args.dask}" if args.dask else f"{min(workers, max(1, len(todo)))} local worker processes"
+        print(f"sweep {plan.name}: {len(plan.cases)} cases, {skipped} already in summary.csv, "
+              f"{len(todo)} to run on {engine}; output {out}", flush=True)
+        by_id = {c.case_id: c for c in plan.cases}
+        progress = SweepProgress(len(todo), enabled=not args.no_progress)
+        interrupt_after = int(os.environ.get(ENV_INTERRUPT, "0") or 0)
+        state = {"n": 0}
+
+        def on_result(res: dict) -> None:
+            case = by_id[res["case_id"]]
+            row = {"case_id": case.case_id, "controller": case.controller, **case.params,
+                   **{m: res["measures"].get(m) for m in MEASURES},
+                   "status": res["status"], "message": res.get("message", ""),
+                   "wall_time_s": res.get("wall_time_s"), "loop_time_s": res.get("loop_time_s"),
+                   "worker": res.get("worker", ""), "attempts": res.get("attempts", 1)}
+            summary.append(row)
+            files = res.get("files")
+            if files:
+                d = out / "runs" / case.case_id
+                d.mkdir(parents=True, exist_ok=True)
+                for name, data in files.items():
+                    (d / name).write_bytes(zlib.decompress(data))
+            progress.update(res["status"] == "ok")
+            state["n"] += 1
+            if interrupt_after and state["n"] >= interrupt_after:
+                raise KeyboardInterrupt   # test hook: the user pressed Ctrl-C here
+
+        try:
+            if todo:
+                tasks = [c.task() for c in todo]
+                blob = plan.blob(args.keep_runs)
+                if client is not None:
+                    from .sweep_exec import run_dask
+                    run_dask(client, blob, tasks, on_result)
+                else:
+                    from .sweep_exec import run_local
+                    run_local(blob, tasks, min(workers, len(tasks)), on_result)
+        except KeyboardInterrupt:
+            progress.close()
+            summary.close()
+            print(f"cosim: sweep interrupted; {len(summary.rows)} finished cases are in {summary_path}; "
+                  f"rerun with --resume to run the other ones", file=sys.stderr)
+            return 130
+        progress.close()
+        summary.finish([c.case_id for c in plan.cases])
+        rows = [summary.rows[c.case_id] for c in plan.cases if c.case_id in summary.rows]
+        failed = sum(1 for r in rows if r.get("status") != "ok")
+        figures = [] if args.no_figures else make_figures(plan, rows, out)
+        print(_statistics(plan, rows))
+        print(f"{len(rows)} cases in {summary_path} ({failed} failed)")
+        if figures:
+            print("figures: " + ", ".join(str(p) for p in figures))
+        return 0
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,402 @@
+"""Execution of sweep cases: the worker side and the two engines (local processes, Dask).
+
+The payload (``blob``) goes to each worker once: for local processes as the pool
+initializer's argument (one pickle per worker process), for Dask as one ``scatter(...,
+broadcast=True)`` future that every task names (the scheduler copies it once per worker,
+also to a worker that joins or restarts). It holds::
+
+    {"key": digest, "files": {sha256: FMU bytes},
+     "variants": {label: {"system": System.to_dict(), "fmus": {instance: [sha256, file name]}}},
+     "keep_runs": bool, "test_crash": [case index, marker path] or None}
+
+A worker has no shared file system with the client: it writes each FMU once into
+``$TMPDIR/cosim-sweep-fmus/<sha256>/<name>.fmu`` (atomic rename, verified digest) and
+reuses it for every case and every later sweep.
+
+What a worker reuses across cases: the extracted FMU files, the parsed modelDescriptions
+and the FMU instances themselves. After a case, every healthy instance is terminated and
+reset with fmi2Reset (pythonfmu then builds a fresh slave object: the state of the next
+case is that of a new instance; tests check that the measures equal a fresh run's), and
+the next case only calls fmi2SetupExperiment again. An instance that reported
+error/fatal or raised is freed and replaced by a new one. Instances are kept per thread.
+
+A case is run with the master's own loop (cosim.loop.CoSimulation, cosim.recorder,
+cosim.metrics) into a worker-local run folder written as ``cosim run`` writes it
+(results.csv, metrics.json, system.json); with ``keep_runs`` those files travel back
+compressed and the client writes them under ``<out>/runs/<case_id>/``.
+"""
+from __future__ import annotations
+
+import collections
+import hashlib
+import json
+import os
+import shutil
+import socket
+import tempfile
+import threading
+import time
+import zlib
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+from typing import Any, Callable
+
+MEASURES = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
+            "friction_nrmse", "load_nrmse", "lumped_nrmse")
+RETRIES = 2            # a case lost with its worker is tried at most 1 + RETRIES times
+_FILE_LOCK = threading.Lock()
+_LOCAL = threading.local()
+_BLOB: dict | None = None       # local process pool: the payload from the initializer
+
+
+def _one_line(text: str, limit: int = 600) -> str:
+    t = " ".join(str(text).split())
+    return t if len(t) <= limit else t[:limit - 3] + "..."
+
+
+def worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def failed_result(task: dict, message: str, worker: str = "", attempts: int = 1) -> dict:
+    return {"case_id": task["case_id"], "index": task["index"], "status": "failed",
+            "message": _one_line(message), "measures": {}, "wall_time_s": None, "loop_time_s": None,
+            "worker": worker, "attempts": attempts}
+
+
+# ---------------------------------------------------------------------- worker side
+def fmu_cache_dir() -> Path:
+    return Path(tempfile.gettempdir()) / "cosim-sweep-fmus"
+
+
+def local_fmu(sha: str, name: str, data: bytes) -> Path:
+    """Write ``data`` once as <cache>/<sha>/<name> (atomic) and return the path."""
+    path = fmu_cache_dir() / sha / name
+    with _FILE_LOCK:
+        if path.is_file():
+            return path
+        if hashlib.sha256(data).hexdigest() != sha:
+            raise RuntimeError(f"FMU {name}: received bytes do not match sha256 {sha}")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{name}.{os.getpid()}.{threading.get_ident()}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    return path
+
+
+class _State:
+    """Per-thread worker state: base systems, models and pooled instances."""
+
+    def __init__(self):
+        self.variants: dict[tuple, tuple] = {}     # (blob key, label) -> (System, models)
+        self.pool: dict[tuple, Any] = {}           # (instance name, sha256) -> PooledInstance
+
+
+def _state() -> _State:
+    st = getattr(_LOCAL, "state", None)
+    if st is None:
+        st = _LOCAL.state = _State()
+    return st
+
+
+def _pooled_class():
+    from .fmu_loader import FmuInstance
+
+    class PooledInstance(FmuInstance):
+        """An FmuInstance that survives a case: fmi2Reset instead of fmi2FreeInstance."""
+
+        def instantiate(self, start_time, stop_time):
+            if self._instantiated:
+                self.time = start_time
+                self._call("fmi2SetupExperiment", self.slave.setupExperiment, None, start_time, stop_time)
+            else:
+                super().instantiate(start_time, stop_time)
+
+        def recycle(self) -> bool:
+            """Terminate + fmi2Reset for the next case; False if the instance is unusable."""
+            if self._broken is not None or self.slave is None:
+                return False
+            try:
+                if self._instantiated:
+                    if self._initialised:
+                        self.slave.terminate()
+                    self.slave.reset()
+            except Exception:
+                return False
+            self._initialised = False
+            self.log.clear()
+            return True
+
+    return PooledInstance
+
+
+def _variant(blob: dict, label: str):
+    from .fmu_loader import ModelInfo
+    from .system import system_from_dict
+
+    st = _state()
+    key = (blob["key"], label)
+    if key not in st.variants:
+        var = blob["variants"][label]
+        d = json.loads(json.dumps(var["system"]))
+        models = {}
+        for inst, (sha, fname) in var["fmus"].items():
+            path = local_fmu(sha, fname, blob["files"][sha])
+            d["instances"][inst]["fmu"] = str(path)
+            models[inst] = ModelInfo.read(path)
+        system = system_from_dict(d)
+        st.variants[key] = (system, models)
+    return st.variants[key]
+
+
+def _instances(models: dict) -> dict:
+    st = _state()
+    cls = _pooled_class()
+    out = {}
+    for name, info in models.items():
+        k = (name, info.sha256)
+        inst = st.pool.get(k)
+        if inst is None:
+            inst = st.pool[k] = cls(name, info)
+        out[name] = inst
+    return out
+
+
+def _release(instances: dict, models: dict) -> None:
+    st = _state()
+    for name, inst in instances.items():
+        if not inst.recycle():
+            inst.close()
+            st.pool.pop((name, models[name].sha256), None)
+
+
+def _maybe_crash(blob: dict, task: dict) -> None:
+    hook = blob.get("test_crash")
+    if hook and int(hook[0]) == task["index"]:
+        marker = Path(hook[1])
+        try:
+            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            return
+        os.write(fd, worker_name().encode())
+        os.close(fd)
+        os._exit(17)     # test hook: this worker dies in this case, once
+
+
+def run_case(blob: dict, task: dict) -> dict:
+    """Run one case; never raises for a failing simulation (status 'failed' instead)."""
+    from .errors import CosimError, SimulationError
+    from .loop import CoSimulation
+    from .metrics import compute_metrics, json_safe
+    from .recorder import CsvRecorder
+    from .sweep_design import apply_params
+
+    t0 = time.perf_counter()
+    _maybe_crash(blob, task)
+    result = {"case_id": task["case_id"], "index": task["index"], "worker": worker_name(),
+              "status": "failed", "message": "", "measures": {}, "wall_time_s": None,
+              "loop_time_s": None, "attempts": task.get("attempt", 1)}
+    label = task.get("controller") or ""
+    base, models = _variant(blob, label)
+    system = apply_params(base, task["params"])
+    run_dir = Path(tempfile.mkdtemp(prefix=f"cosim_case_{task['case_id']}_"))
+    instances: dict = {}
+    sim = None
+    recorder = None
+    info = {"case_id": task["case_id"], "params": task["params"], "controller": task.get("controller"),
+            "steps": system.n_steps, "step": system.step, "start_time": system.start_time,
+            "stop_time": system.stop_time, "algorithm": system.algorithm,
+            "fmus": {n: {"fmu": blob["variants"][label]["fmus"][n][1], "sha256": m.sha256,
+                         "model_name": m.model_name} for n, m in models.items()}}
+    try:
+        system.validate()
+        (run_dir / "system.json").write_text(system.to_json())
+        try:
+            instances = _instances(models)
+            sim = CoSimulation(system, models, instances)
+            recorder = CsvRecorder(run_dir / "results.csv", sim.columns, 500)
+            sim.recorder = recorder
+            sim.run()
+            recorder.close()
+            recorder = None
+            measures = compute_metrics(system.metrics, run_dir / "results.csv")
+            result["measures"] = json_safe(measures)
+            result["status"] = "ok"
+        except (SimulationError, CosimError) as e:
+            result["message"] = _one_line(str(e))
+        except Exception as e:   # an unexpected error of the master or of fmpy
+            result["message"] = _one_line(f"{type(e).__name__}: {e}")
+        finally:
+            if recorder is not None:
+                try:
+                    recorder.close()
+                except Exception:
+                    pass
+            _release(instances, models)
+        result["loop_time_s"] = sim.wall_time_s if sim is not None else None
+        metrics = {**result["measures"], "status": result["status"], "wall_time_s": result["loop_time_s"],
+                   **info}
+        if result["status"] != "ok":
+            metrics["message"] = result["message"]
+            metrics["steps_done"] = sim.k if sim is not None else 0
+        (run_dir / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n")
+        if blob.get("keep_runs"):
+            result["files"] = {p.name: zlib.compress(p.read_bytes(), 3) for p in sorted(run_dir.iterdir())
+                               if p.is_file()}
+    finally:
+        shutil.rmtree(run_dir, ignore_errors=True)
+    result["wall_time_s"] = time.perf_counter() - t0
+    return result
+
+
+# ---------------------------------------------------------------------- local processes
+def _init_worker(blob: dict) -> None:
+    global _BLOB
+    _BLOB = blob
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the client handles Ctrl-C and stops us
+
+
+def _local_case(task: dict) -> dict:
+    assert _BLOB is not None, "worker not initialised"
+    return run_case(_BLOB, task)
+
+
+def mp_context():
+    """'forkserver' on Linux (its server imports only numpy/fmpy/cosim, never an FMU), else
+    'spawn'. Never 'fork': the client may have loaded an FMU's embedded interpreter."""
+    import multiprocessing as mp
+    methods = mp.get_all_start_methods()
+    if "forkserver" in methods:
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(["cosim.sweep_exec", "cosim.loop", "cosim.fmu_loader", "fmpy"])
+        return ctx
+    return mp.get_context("spawn")
+
+
+def run_local(blob: dict, tasks: list[dict], workers: int, on_result: Callable[[dict], None],
+              retries: int = RETRIES) -> None:
+    """Run ``tasks`` on ``workers`` processes; ``on_result(result)`` as each case ends.
+
+    At most ``workers`` cases are in flight, so the cases lost when a worker dies are known
+    exactly: the pool is restarted and they are resubmitted (up to 1 + ``retries``
+    attempts each; the other in-flight case of a broken pool is counted too, because
+    concurrent.futures cannot tell which process died)."""
+    pending = collections.deque(dict(t, attempt=1) for t in tasks)
+    ctx = mp_context()
+    while pending:
+        ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(blob,))
+        inflight: dict = {}
+        lost: list[dict] = []
+        try:
+            while pending or inflight:
+                while pending and len(inflight) < workers:
+                    t = pending.popleft()
+                    try:
+                        inflight[ex.submit(_local_case, t)] = t
+                    except BrokenProcessPool:
+                        pending.appendleft(t)
+                        break
+                if not inflight:
+                    break
+                done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+                broken = False
+                for f in done:
+                    t = inflight.pop(f)
+                    try:
+                        res = f.result()
+                    except BrokenProcessPool:
+                        lost.append(t)
+                        broken = True
+                        continue
+                    except Exception as e:
+                        res = failed_result(t, f"{type(e).__name__}: {e}", attempts=t["attempt"])
+                    on_result(res)
+                if broken:
+                    break
+        except BaseException:
+            for p in list((getattr(ex, "_processes", None) or {}).values()):
+                try:
+                    p.terminate()
+                except Exception:
+                    pass
+            ex.shutdown(wait=False, cancel_futures=True)
+            raise
+        if lost or inflight:
+            for f, t in list(inflight.items()):
+                try:
+                    res = f.result(timeout=0)   # finished just before the break
+                    on_result(res)
+                    continue
+                except Exception:
+                    lost.append(t)
+            inflight.clear()
+        ex.shutdown(wait=True, cancel_futures=True)
+        for t in reversed(lost):
+            if t["attempt"] > retries:
+                on_result(failed_result(t, f"worker process died while running this case "
+                                           f"({t['attempt']} attempts)", attempts=t["attempt"]))
+            else:
+                pending.appendleft(dict(t, attempt=t["attempt"] + 1))
+
+
+# ---------------------------------------------------------------------- Dask
+def dask_client(address: str, workers: int, connect_timeout: float):
+    """A distributed.Client for ``address`` ('local': a new LocalCluster with ``workers``
+    processes, one thread each). ConfigError if Dask is missing or unreachable."""
+    from .errors import ConfigError
+    try:
+        import distributed
+    except ImportError:
+        raise ConfigError("--dask needs the optional dependency dask[distributed] "
+                          "(pip install 'servo-cosim[dask]')") from None
+    if address == "local":
+        import dask
+        # the workers' statistical profiler samples the stack every 10 ms: measurable on
+        # this Python-heavy workload (pythonfmu calls into Python at every FMI call)
+        with dask.config.set({"distributed.worker.profile.enabled": False}):
+            cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                               dashboard_address=None, silence_logs=40)
+        return distributed.Client(cluster), cluster
+    if "://" not in address and ":" not in address:
+        raise ConfigError(f"--dask {address!r}: expected 'local' or a scheduler address such as tcp://host:8786")
+    import logging
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    try:
+        client = distributed.Client(address, timeout=connect_timeout)
+    except Exception as e:
+        raise ConfigError(f"--dask {address}: cannot reach the Dask scheduler within {connect_timeout:g} s "
+                          f"({type(e).__name__}: {_one_line(str(e), 200)})") from None
+    return client, None
+
+
+def run_dask(client, blob: dict, tasks: list[dict], on_result: Callable[[dict], None],
+             retries: int = RETRIES) -> None:
+    """Submit every case (retries for exceptions; the scheduler reruns a lost worker's
+    tasks elsewhere, up to distributed.scheduler.allowed-failures) and stream results
+    back with as_completed."""
+    import uuid
+    from distributed import as_completed
+
+    [blob_future] = client.scatter([blob], broadcast=True, hash=False)   # one object, not a dict of items
+    token = uuid.uuid4().hex[:8]
+    futures = {}
+    for t in tasks:
+        task = dict(t, attempt=None)   # the scheduler reruns lost tasks without telling the task
+        f = client.submit(run_case, blob_future, task, key=f"cosim-case-{t['case_id']}-{token}",
+                          pure=False, retries=retries)
+        futures[f] = task
+    try:
+        for f in as_completed(list(futures)):
+            t = futures.pop(f)
+            try:
+                res = f.result()
+            except Exception as e:   # KilledWorker (lost too often), or an error after the retries
+                res = failed_result(t, f"{type(e).__name__}: {e}", attempts=None)
+            on_result(res)
+            f.release()
+    finally:
+        if futures:
+            client.cancel(list(futures))
+        blob_future.release()
