@@ -36,7 +36,7 @@ from fmu_sources.servo.controller_parameters import (AFSMC_PARAMETERS, F_BOUND_M
                                                      PID_OMEGA_0, PID_PARAMETERS, SMC_PARAMETERS,
                                                      afsmc_config, defaults_of, pid_config)
 from fmu_sources.servo.fuzzy import GaussianGrid  # noqa: E402
-from fmu_sources.servo.plant_model import PlantParams, advance, outputs  # noqa: E402
+from fmu_sources.servo.plant_model import RK4, PlantParams, advance, outputs  # noqa: E402
 
 P = PlantParams()
 A, B, C, D = P.reduced_coefficients()
@@ -68,7 +68,7 @@ def simulate(kind, cfg, t_end=10.0, h=H):
                    smp.get("zeta", 0.0))
         if k < n:
             state = adv(cfg, state, smp, h)
-            x = advance(x, smp["u"], t_l, h, P, 2.5e-5)
+            x = advance(x, smp["u"], t_l, h, P, 2.5e-5, RK4)
     return rows
 
 

@@ -23,9 +23,9 @@ other sources (compared by digest, not by time stamps).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import importlib
-import io
 import json
 import os
 import platform
@@ -152,24 +152,40 @@ def _rewrite_archive(raw: Path, dest: Path, model: str, shim: Optional[Path], in
         entries[f"binaries/linux64/{model}_pythonfmu.so"] = entries[linux]
         entries[linux] = shim.read_bytes()
     entries[BUILD_INFO] = (json.dumps(info, indent=2, sort_keys=True) + "\n").encode()
-    tmp = dest.with_suffix(".fmu.tmp")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+    with zipfile.ZipFile(dest, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         for name in sorted(entries):
             zi = zipfile.ZipInfo(name, date_time=FIXED_DATE)
             zi.compress_type = zipfile.ZIP_DEFLATED
             zi.external_attr = (0o755 if name.startswith("binaries/") else 0o644) << 16
             zi.create_system = 3
             zf.writestr(zi, entries[name])
-    os.replace(tmp, dest)
 
 
-def validate(fmu: Path) -> None:
+def validate(fmu: Path, name: Optional[str] = None) -> None:
     """Raise :class:`BuildError` listing every problem fmpy's validation finds."""
     from fmpy.validation import validate_fmu
 
     problems = validate_fmu(str(fmu))
     if problems:
-        raise BuildError(f"{fmu.name} failed validation:\n  " + "\n  ".join(problems))
+        raise BuildError(f"{name or fmu.name} failed validation:\n  " + "\n  ".join(problems))
+
+
+@contextlib.contextmanager
+def _folder_lock(folder: Path):
+    """Exclusive lock on ``folder`` across processes (advisory, fcntl), so that concurrent
+    ``ensure_fmus`` calls (parallel runs, sweep workers) build each FMU once."""
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows: atomic replace still keeps files whole
+        yield
+        return
+    with open(folder / ".build.lock", "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Optional[Path] = None) -> Path:
@@ -202,8 +218,17 @@ def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Op
         info = {"model": model, "source_digest": digest, "pythonfmu": pythonfmu.__version__,
                 "package": package_dir.name}
         dest = out_dir / f"{model}.fmu"
-        _rewrite_archive(Path(raw), dest, model, shim, info)
-    validate(dest)
+        # written and validated under a private name, then renamed: a reader (another
+        # process) sees the previous FMU or the new one, never a partial or unvalidated file
+        fd, name = tempfile.mkstemp(prefix=f".{model}.", suffix=".fmu.tmp", dir=out_dir)
+        os.close(fd)
+        part = Path(name)
+        try:
+            _rewrite_archive(Path(raw), part, model, shim, info)
+            validate(part, dest.name)
+            os.replace(part, dest)
+        finally:
+            part.unlink(missing_ok=True)
     return dest
 
 
@@ -226,8 +251,11 @@ def ensure_fmus(names: Iterable[str], fmu_dir: Optional[Path] = None) -> dict:
             from .errors import ConfigError
             raise ConfigError(f"unknown built-in model {name!r}; known: {', '.join(models)}")
         fmu = fmu_dir / f"{name}.fmu"
-        if not fmu.exists() or built_digest(fmu) != source_digest(models[name]):
-            build_fmu(name, fmu_dir, models[name])
+        digest = source_digest(models[name])
+        if built_digest(fmu) != digest:
+            with _folder_lock(fmu_dir):
+                if built_digest(fmu) != digest:      # not built meanwhile by another process
+                    build_fmu(name, fmu_dir, models[name])
         result[name] = fmu
     return result
 

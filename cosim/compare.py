@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Callable, Mapping, Optional
 
 from .master import run_system
-from .recorder import read_columns
+from .plots import read_decimated
 from .system import System
 
 MEASURES = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
@@ -74,8 +74,8 @@ def overlay_figures(runs: Mapping[str, Path], system: System, out_dir: Path) -> 
         fig, axes = plt.subplots(len(runs), 1, figsize=(7.0, 1.9 * len(runs) + 0.6), sharex=True,
                                  squeeze=False)
         for ax, (label, csv_path) in zip(axes[:, 0], runs.items()):
-            cols = read_columns(csv_path, ["time", *columns])
-            ax.plot(cols["time"], value(cols), linewidth=0.6)
+            (t, y), = read_decimated(csv_path, columns, [value])
+            ax.plot(t, y, linewidth=0.6)
             ax.set_ylabel(ylabel)
             ax.set_title(f"{title}: {label}", fontsize=9)
             ax.grid(True, alpha=0.3)
@@ -90,7 +90,7 @@ def overlay_figures(runs: Mapping[str, Path], system: System, out_dir: Path) -> 
 
 def compare_controllers(system: System, controllers: Mapping[str, str], out_dir, *,
                         fmu_dir=None, progress_factory: Optional[Callable] = None,
-                        figures: bool = True) -> dict:
+                        figures: bool = True, backend: str = "fmi") -> dict:
     """Run ``system`` once per controller (label -> model name or FMU path).
 
     Returns label -> :class:`~cosim.master.RunResult`. Writes the table files and, if
@@ -104,7 +104,7 @@ def compare_controllers(system: System, controllers: Mapping[str, str], out_dir,
         progress = progress_factory(label) if progress_factory else None
         try:
             results[label] = run_system(with_controller(system, fmu), out_dir / label, fmu_dir=fmu_dir,
-                                        progress=progress, figures=figures)
+                                        progress=progress, figures=figures, backend=backend)
         finally:
             if progress is not None:
                 progress.done()

@@ -9,6 +9,18 @@ Contract:
     depend on all inputs (feedthrough); a list means feedthrough iff it names an input.
   * ``check_system(system, models)`` raises ``ConfigError`` (one line, valid names and
     nearest match) for unknown variables/parameters, wrong causality, non-Real types.
+  * Archives (``check_archive``, ``safe_extract``): before anything runs, ``ModelInfo.read``
+    refuses with one line (ConfigError) a file that is not a zip, an entry whose name is
+    absolute, has a drive letter, a ``..`` component or a backslash, a link entry, more
+    than ``MAX_MEMBERS`` entries or more than ``MAX_UNCOMPRESSED_BYTES`` uncompressed, a
+    missing or malformed modelDescription.xml, and an FMU without a binary for this
+    platform (``binaries/<fmpy.platform>/<modelIdentifier><ext>``). Extraction validates
+    every member again, writes regular files only, and stops at the size cap (sizes in
+    the zip directory can lie).
+  * Output bounds: ``FmuInstance.set_limits`` gives each output a bound on |value|
+    (default ``DEFAULT_OUTPUT_LIMIT``; system ``[limits]``); an output that is not finite
+    or beyond its bound stops the run (SimulationError, status 'non-finite' or
+    'out-of-bounds', naming instance, variable, value, bound and time).
   * ``FmuInstance`` owns one instance: the FMU extracted into a private temp dir,
     an ``FMU2Slave``, log lines captured in a bounded deque. Every FMI call goes through
     methods that turn a failure into ``SimulationError`` naming the instance, the FMI
@@ -21,21 +33,110 @@ from __future__ import annotations
 
 import collections
 import hashlib
+import os
 import shutil
+import stat
 import tempfile
-from ctypes import POINTER, byref, c_double, c_uint
+import zipfile
+from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any, Mapping
 
 import numpy as np
 
 from .errors import ConfigError, SimulationError, suggest
-from .system import System, split_ref
+from .system import DEFAULT_OUTPUT_LIMIT, System, split_ref
 
 STATUS_NAMES = ["ok", "warning", "discard", "error", "fatal", "pending"]
 LOG_LINES_KEPT = 50
 LOG_LINES_IN_MESSAGE = 5
+#: caps of an archive (FMU or SSP): total uncompressed size and number of entries
+MAX_UNCOMPRESSED_BYTES = 1 << 30
+MAX_MEMBERS = 10_000
+_BINARY_EXT = {"linux64": ".so", "linux32": ".so", "darwin64": ".dylib", "win64": ".dll", "win32": ".dll"}
+
+
+def check_member_name(info: zipfile.ZipInfo, archive: Path) -> PurePosixPath:
+    """The member's path, checked: relative, no '..', no backslash or drive, not a link."""
+    name = info.filename
+    p = PurePosixPath(name)
+    mode = info.external_attr >> 16
+    if not name or name.startswith(("/", "\\")) or p.is_absolute() or (len(name) > 1 and name[1] == ":"):
+        raise ConfigError(f"{archive.name}: refusing archive entry with an absolute path: {name!r}")
+    if ".." in p.parts or "\\" in name or "\0" in name:
+        raise ConfigError(f"{archive.name}: refusing archive entry with '..' or '\\' in its path: {name!r}")
+    if stat.S_ISLNK(mode):
+        raise ConfigError(f"{archive.name}: refusing link entry in the archive: {name!r}")
+    if mode and not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)) and stat.S_IFMT(mode):
+        raise ConfigError(f"{archive.name}: refusing special-file entry in the archive: {name!r}")
+    return p
+
+
+def check_archive(path: str | Path, what: str = "FMU") -> list[tuple[zipfile.ZipInfo, PurePosixPath]]:
+    """Open ``path`` as a zip and check every entry (see module docstring); ConfigError otherwise."""
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as zf:
+            infos = zf.infolist()
+    except zipfile.BadZipFile:
+        raise ConfigError(f"{path}: not an {what} (not a zip archive)") from None
+    except OSError as e:
+        raise ConfigError(f"cannot read {what} file {path}: {e.strerror or e}") from None
+    if len(infos) > MAX_MEMBERS:
+        raise ConfigError(f"{path.name}: {len(infos)} archive entries exceed the limit of {MAX_MEMBERS}")
+    members = [(i, check_member_name(i, path)) for i in infos]
+    total = sum(i.file_size for i in infos)
+    if total > MAX_UNCOMPRESSED_BYTES:
+        raise ConfigError(f"{path.name}: {total} bytes uncompressed exceed the limit of "
+                          f"{MAX_UNCOMPRESSED_BYTES} bytes")
+    return members
+
+
+def safe_extract(path: str | Path, dest: str | Path, what: str = "FMU") -> Path:
+    """Extract ``path`` into the existing folder ``dest``: checked names, regular files
+    only, at most MAX_UNCOMPRESSED_BYTES really written. ConfigError on any problem."""
+    path, dest = Path(path), Path(dest)
+    members = check_archive(path, what)
+    root = dest.resolve()
+    written = 0
+    try:
+        with zipfile.ZipFile(path) as zf:
+            for info, p in members:
+                target = root.joinpath(*p.parts)
+                if os.path.commonpath([root, target.resolve()]) != str(root):
+                    raise ConfigError(f"{path.name}: refusing archive entry outside the folder: {info.filename!r}")
+                if info.is_dir():
+                    target.mkdir(parents=True, exist_ok=True)
+                    continue
+                target.parent.mkdir(parents=True, exist_ok=True)
+                with zf.open(info) as src, open(target, "xb") as dst:
+                    while True:
+                        chunk = src.read(1 << 20)
+                        if not chunk:
+                            break
+                        written += len(chunk)
+                        if written > MAX_UNCOMPRESSED_BYTES:
+                            raise ConfigError(f"{path.name}: more than {MAX_UNCOMPRESSED_BYTES} bytes uncompressed")
+                        dst.write(chunk)
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, NotImplementedError) as e:
+        raise ConfigError(f"{path.name}: broken {what} archive: {e}") from None
+    except FileExistsError as e:
+        raise ConfigError(f"{path.name}: archive entry appears twice: {e.filename}") from None
+    except (OSError, RuntimeError) as e:
+        if isinstance(e, ConfigError):
+            raise
+        raise ConfigError(f"{path.name}: cannot extract: {e}") from None
+    return dest
+
+
+def _c_function(dll, name: str, *argtypes):
+    """A fresh ctypes pointer to ``name`` in ``dll`` with the FMI 2.0 signature given
+    (fmi2Status result), independent of the one fmpy configured."""
+    f = dll[name]
+    f.argtypes = list(argtypes)
+    f.restype = c_int
+    return f
 
 
 def sha256_of(path: Path) -> str:
@@ -76,14 +177,28 @@ class ModelInfo:
         path = Path(path)
         if not path.is_file():
             raise ConfigError(f"FMU file not found: {path}")
+        members = check_archive(path, "FMU")
+        names = {info.filename for info, _ in members}
+        if "modelDescription.xml" not in names:
+            raise ConfigError(f"{path}: not an FMU (no modelDescription.xml in the archive)")
         try:
             md = fmpy.read_model_description(str(path), validate=False)
         except Exception as e:
-            raise ConfigError(f"cannot read modelDescription of {path}: {e}") from None
+            raise ConfigError(f"cannot read modelDescription of {path}: {' '.join(str(e).split())}") from None
         if not md.fmiVersion.startswith("2."):
             raise ConfigError(f"{path}: FMI version {md.fmiVersion} is not supported (FMI 2.0 only)")
         if md.coSimulation is None:
             raise ConfigError(f"{path}: not a Co-Simulation FMU (no CoSimulation element)")
+        ident = md.coSimulation.modelIdentifier
+        if not ident or "/" in ident or "\\" in ident or ident in (".", ".."):
+            raise ConfigError(f"{path}: invalid modelIdentifier {ident!r}")
+        plat = fmpy.platform
+        binary = f"binaries/{plat}/{ident}{_BINARY_EXT.get(plat, '.so')}"
+        if binary not in names:
+            have = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2
+                           and n.split("/")[1]})
+            raise ConfigError(f"{path}: no binary for this platform ({binary} missing; the FMU has binaries for: "
+                              f"{', '.join(have) or 'none'})")
         variables = {v.name: VarInfo(v.name, v.valueReference, v.causality, v.type) for v in md.modelVariables}
         inputs = [v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
         outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
@@ -139,6 +254,9 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
             real(var(tgt, "source target", "input"), tgt, "source target")
     for col in system.referenced_columns():
         real(var(col, "column", ("input", "output")), col, "column")
+    for ref in system.limits:
+        if ref != "default":
+            real(var(ref, "limit", "output"), ref, "limit")
     for inst, spec in system.instances.items():
         info = models[inst]
         for p, value in spec.parameters.items():
@@ -160,6 +278,8 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
 # gone; per-instance ctypes thunks then become dangling pointers (heap corruption seen
 # at process exit). Messages reach the right instance through componentEnvironment.
 _LOG_SINKS: dict = {}
+#: slaves of instances that failed with error/fatal, never released (see FmuInstance.close)
+_KEEP_ALIVE: list = []
 _CALLBACK_THUNKS: dict = {}
 
 
@@ -196,7 +316,6 @@ class FmuInstance:
     """One running FMU instance (see module docstring)."""
 
     def __init__(self, name: str, info: ModelInfo):
-        import fmpy
         from fmpy.fmi2 import FMU2Slave
         self.name = name
         self.info = info
@@ -209,7 +328,7 @@ class FmuInstance:
         self.slave = None
         self.unzip_dir = tempfile.mkdtemp(prefix=f"cosim_{name}_")
         try:
-            fmpy.extract(str(info.path), self.unzip_dir)
+            safe_extract(info.path, self.unzip_dir)
             self.slave = FMU2Slave(guid=info.guid, unzipDirectory=self.unzip_dir,
                                    modelIdentifier=info.model_identifier, instanceName=name)
         except Exception as e:
@@ -223,6 +342,7 @@ class FmuInstance:
         self.out_vr = self._vr_array(info.outputs)
         self.in_buf = np.zeros(len(info.inputs))
         self.out_buf = np.zeros(len(info.outputs))
+        self.out_limit = np.full(len(info.outputs), DEFAULT_OUTPUT_LIMIT)
 
     # ------------------------------------------------------------------ internals
     def _on_log(self, env, instance_name, status, category, message) -> None:
@@ -263,11 +383,31 @@ class FmuInstance:
         except Exception as e:
             raise self.fail(function, "exception", f"{type(e).__name__}: {e}") from None
 
+    def _bind_hot_calls(self) -> None:
+        """Bind the per-step calls (fmi2SetReal of the inputs, fmi2GetReal of the outputs,
+        fmi2DoStep) to the library's functions with their arguments prebuilt: the same C
+        calls fmpy makes, without its per-call wrapper and pointer casts. A status above
+        warning goes through :meth:`_status_failure`, as fmpy's FMICallException does."""
+        dll, self._component = self.slave.dll, self.slave.component
+        self._raw_set = _c_function(dll, "fmi2SetReal", c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double))
+        self._raw_get = _c_function(dll, "fmi2GetReal", c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double))
+        self._raw_step = _c_function(dll, "fmi2DoStep", c_void_p, c_double, c_double, c_int)
+        self._n_in, self._n_out = c_size_t(len(self.in_buf)), c_size_t(len(self.out_buf))
+        self._in_ptr = self.in_buf.ctypes.data_as(POINTER(c_double))
+        self._out_ptr = self.out_buf.ctypes.data_as(POINTER(c_double))
+
+    def _status_failure(self, function: str, status: int) -> SimulationError:
+        name = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
+        if status >= 3:          # error/fatal: FMI 2.0 allows no fmi2Terminate afterwards
+            self._broken = name
+        return self.fail(function, name)
+
     # ------------------------------------------------------------------ lifecycle
     def instantiate(self, start_time: float, stop_time: float) -> None:
         self.time = start_time
         self._call("fmi2Instantiate", self.slave.instantiate, False, self._callbacks, True)
         self._instantiated = True
+        self._bind_hot_calls()
         self._call("fmi2SetupExperiment", self.slave.setupExperiment, None, start_time, stop_time)
 
     def enter_initialization(self) -> None:
@@ -289,27 +429,45 @@ class FmuInstance:
 
     def set_inputs(self, values: np.ndarray) -> None:
         """Set all inputs (modelDescription order) to ``values``."""
-        n = len(self.in_buf)
-        if n:
+        if len(self.in_buf):
             self.in_buf[:] = values
-            self._call("fmi2SetReal", self.slave.fmi2SetReal, self.slave.component, self.in_vr, n,
-                       self.in_buf.ctypes.data_as(POINTER(c_double)))
+            status = self._raw_set(self._component, self.in_vr, self._n_in, self._in_ptr)
+            if status > 1:
+                raise self._status_failure("fmi2SetReal", status)
+
+    def set_limits(self, limits: Mapping[str, float], default: float = DEFAULT_OUTPUT_LIMIT) -> None:
+        """Bound |output| <= limit: ``limits`` maps output name -> bound, others get ``default``."""
+        self.out_limit = np.array([float(limits.get(o, default)) for o in self.info.outputs])
 
     def get_outputs(self) -> np.ndarray:
-        """Read all outputs (modelDescription order); SimulationError if one is not finite."""
-        n = len(self.out_buf)
-        if n:
-            self._call("fmi2GetReal", self.slave.fmi2GetReal, self.slave.component, self.out_vr, n,
-                       self.out_buf.ctypes.data_as(POINTER(c_double)))
-            if not np.all(np.isfinite(self.out_buf)):
-                bad = [self.info.outputs[i] for i in np.flatnonzero(~np.isfinite(self.out_buf))]
-                raise self.fail("fmi2GetReal", "non-finite",
-                                f"output '{bad[0]}' = {self.out_buf[self.info.outputs.index(bad[0])]!r}")
+        """Read all outputs (modelDescription order); SimulationError if one is not finite
+        or beyond its bound (``set_limits``)."""
+        if len(self.out_buf):
+            status = self._raw_get(self._component, self.out_vr, self._n_out, self._out_ptr)
+            if status > 1:
+                raise self._status_failure("fmi2GetReal", status)
+            if not (np.abs(self.out_buf) <= self.out_limit).all():   # also False for NaN
+                raise self.output_failure()
         return self.out_buf.copy()
+
+    def output_failure(self) -> SimulationError:
+        """The SimulationError for the first output in ``out_buf`` that is not finite
+        (status 'non-finite') or beyond its bound (status 'out-of-bounds')."""
+        buf, names = self.out_buf, self.info.outputs
+        if not np.all(np.isfinite(buf)):
+            i = int(np.flatnonzero(~np.isfinite(buf))[0])
+            return self.fail("fmi2GetReal", "non-finite", f"output '{names[i]}' = {float(buf[i])!r}")
+        i = int(np.flatnonzero(np.abs(buf) > self.out_limit)[0])
+        return self.fail("fmi2GetReal", "out-of-bounds",
+                         f"output '{names[i]}' = {float(buf[i])!r} is beyond its bound "
+                         f"|{names[i]}| <= {float(self.out_limit[i])!r} (system [limits]; "
+                         f"the run is stopped as diverged)")
 
     def do_step(self, t: float, h: float) -> None:
         self.time = t
-        self._call("fmi2DoStep", self.slave.doStep, t, h, True)
+        status = self._raw_step(self._component, t, h, 1)
+        if status > 1:
+            raise self._status_failure("fmi2DoStep", status)
 
     def close(self) -> None:
         """terminate (if initialised) + freeInstance + remove the temp dir; never raises."""
@@ -324,10 +482,13 @@ class FmuInstance:
                 # that was unloaded (dlclose) while Python objects it created are still
                 # alive (e.g. an exception traceback after fmi2Fatal) crashes the process
                 # at garbage collection. The file is deleted; the mapping stays until exit.
-                self.slave.fmi2FreeInstance(self.slave.component)
+                if self._broken != "fatal":
+                    self.slave.fmi2FreeInstance(self.slave.component)
             except Exception:
                 pass
             self._instantiated = False
+        if self._broken is not None and self.slave is not None:
+            _KEEP_ALIVE.append(self.slave)
         self.slave = None
         _LOG_SINKS.pop(self._log_key, None)
         self._remove_dir()

@@ -30,10 +30,17 @@ Contract of ``CoSimulation(system, models, instances, recorder).run(progress)``:
   taking the first remaining instance in declaration order.
 * Any FMI failure raises ``SimulationError``; ``self.k`` then holds the failing step.
   Rows completed before it are committed to the recorder (the caller closes it).
+* Ctrl-C: while ``run`` runs in the main thread with Python's default SIGINT handler,
+  SIGINT only sets a flag, checked between steps, so that it never lands inside an
+  FMU's Python code (a pythonfmu FMU would turn it into fmi2Fatal) nor in a half-filled
+  row; ``run`` then raises KeyboardInterrupt with ``self.k`` = the first step not done.
+  A second Ctrl-C raises at once. The previous handler is restored on return.
 """
 
 from __future__ import annotations
 
+import signal as _signal
+import threading as _threading
 import time as _time
 from typing import Callable, Mapping
 
@@ -116,6 +123,7 @@ class CoSimulation:
         self.h = system.step
         self.k = 0
         self.wall_time_s = 0.0
+        self.interrupted = False
         self.order = derive_order(system, models)
         self.recorder = recorder
         self.block = max(1, int(block_rows))
@@ -124,6 +132,8 @@ class CoSimulation:
         col = 1
         for name in system.instances:
             info = models[name]
+            if hasattr(instances[name], "set_limits"):
+                instances[name].set_limits(system.limits_for(name), system.default_limit)
             self.insts[name] = _Inst(instances[name], info, col, col + len(info.inputs))
             self.columns += [f"{name}.{v}" for v in info.inputs + info.outputs]
             col += len(info.inputs) + len(info.outputs)
@@ -242,22 +252,52 @@ class CoSimulation:
                 inst.latest = inst.fmu.get_outputs()
         self._commit()
 
+    def _on_sigint(self, signum, frame) -> None:
+        if self.interrupted:
+            raise KeyboardInterrupt
+        self.interrupted = True
+
+    def _install_sigint(self):
+        """Defer SIGINT to the next step boundary (see module docstring); returns the old handler."""
+        if _threading.current_thread() is not _threading.main_thread():
+            return None
+        try:
+            old = _signal.getsignal(_signal.SIGINT)
+            if old is not _signal.default_int_handler:
+                return None
+            _signal.signal(_signal.SIGINT, self._on_sigint)
+            return old
+        except (ValueError, OSError):  # pragma: no cover - not the main interpreter
+            return None
+
     def run(self, progress: ProgressFn | None = None) -> int:
         """Initialise, do N steps, record N+1 rows; returns N. wall_time_s = loop only."""
-        self.initialise()
-        step = self.step_gauss_seidel if self.system.algorithm == "gauss-seidel" else self.step_jacobi
-        every = max(1, self.N // 100)
+        self.interrupted = False
+        old_handler = self._install_sigint()
         t0 = _time.perf_counter()
         try:
+            self.initialise()
+            step = self.step_gauss_seidel if self.system.algorithm == "gauss-seidel" else self.step_jacobi
+            every = max(1, self.N // 100)
+            t0 = _time.perf_counter()
             for k in range(self.N):
                 self.k = k
+                if self.interrupted:
+                    raise KeyboardInterrupt
                 step(k)
                 if progress is not None and k % every == 0:
                     progress(k, self.N, self.t(k))
             self.k = self.N
+            if self.interrupted:
+                raise KeyboardInterrupt
             step(self.N, do_step=False)
         finally:
             self.wall_time_s = _time.perf_counter() - t0
+            if old_handler is not None:
+                try:
+                    _signal.signal(_signal.SIGINT, old_handler)
+                except (ValueError, OSError):  # pragma: no cover
+                    pass
         if progress is not None:
             progress(self.N, self.N, self.t(self.N))
         return self.N

@@ -11,7 +11,9 @@ Public API (the CLI calls these):
   (``ConfigError`` with one line on any problem). Use it for a "check" command or to
   validate ``--set`` names early (``cosim.system.override(system, sets, models)``).
 * ``run_system(system, out_dir, *, resolver=None, fmu_dir=None, progress=None,
-  figures=True, block_rows=500) -> RunResult``
+  figures=True, block_rows=500, backend="fmi") -> RunResult``
+  ``backend="direct"`` runs the built-in models' classes in-process without the FMI
+  layer (cosim.direct; ConfigError before anything runs for any other FMU).
   Writes into ``out_dir`` (created): ``system.json`` (the system, FMU paths resolved),
   ``results.csv`` (streamed, see cosim.loop), ``metrics.json`` and, if ``figures``, the
   figures PNG. ``progress(k, N, t_k)`` is called about 100 times per run.
@@ -115,14 +117,19 @@ def _write_json(path: Path, data: dict) -> None:
 
 def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None = None,
                fmu_dir: Any = None, progress: ProgressFn | None = None, figures: bool = True,
-               block_rows: int = 500) -> RunResult:
+               block_rows: int = 500, backend: str = "fmi") -> RunResult:
+    from .direct import BACKENDS, DirectInstance, check_direct
+    if backend not in BACKENDS:
+        raise ConfigError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
     models = load_models(system, resolver, fmu_dir)
+    direct_models = check_direct(system) if backend == "direct" else {}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     run_sys = System(**{**system.__dict__})
     run_sys.instances = {n: type(s)(str(models[n].path), dict(s.parameters)) for n, s in system.instances.items()}
     run_sys.to_json(out / "system.json")
     info = _run_info(system, models)
+    info["backend"] = backend
     metrics_path = out / "metrics.json"
     (out / "metrics.json").unlink(missing_ok=True)
 
@@ -133,7 +140,8 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
     message = ""
     try:
         for name, m in models.items():
-            instances[name] = FmuInstance(name, m)
+            instances[name] = (DirectInstance(name, m, direct_models[name]) if backend == "direct"
+                               else FmuInstance(name, m))
         sim = CoSimulation(system, models, instances, block_rows=block_rows)
         recorder = CsvRecorder(out / "results.csv", sim.columns, block_rows)
         sim.recorder = recorder

@@ -5,7 +5,10 @@ t >= window_start (a row within 1e-9 of the window start counts as inside). Unit
 those of the columns. NaN is returned where a measure is undefined (empty window, zero
 reference RMS); ``json_safe`` turns NaN/inf into None for metrics.json.
 
-``compute_metrics(spec, csv_path)`` evaluates a ``MetricsSpec``:
+``compute_metrics(spec, csv_path)`` evaluates a ``MetricsSpec`` from the file, block by
+block (``StreamingMeasures``: sums of squares, maxima and the last sample carried from
+block to block, so memory stays one block whatever the run length; equal to
+``measures`` on the whole columns up to round-off):
   rms_tracking_error  = sqrt(mean((actual - reference)^2))             [unit of actual]
   max_tracking_error  = max(|actual - reference|)                       [unit of actual]
   control_tv_per_s    = sum(|diff(u)|) / (t_last - window_start)        [unit of u / s]
@@ -21,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .recorder import read_columns
+from .recorder import iter_column_blocks
 from .system import MetricsSpec
 
 WINDOW_TOL = 1e-9
@@ -89,12 +92,89 @@ def measures(spec: MetricsSpec, cols: dict[str, np.ndarray]) -> dict[str, float]
     return out
 
 
+class StreamingMeasures:
+    """The measures of :func:`measures`, accumulated over consecutive blocks of rows.
+
+    ``add(cols)`` takes one block (dict of equal-length arrays with 'time'), ``result()``
+    returns the measures of all blocks so far.
+    """
+
+    def __init__(self, spec: MetricsSpec):
+        self.spec = spec
+        self.n = 0
+        self.e2 = 0.0
+        self.e_max = math.nan
+        self.tv = 0.0
+        self.u_last = None
+        self.t_last = math.nan
+        keys = list(spec.estimates)
+        self.d2 = dict.fromkeys(keys, 0.0)
+        self.t2 = dict.fromkeys(keys, 0.0)
+        self.lump_d2 = 0.0
+        self.lump_t2 = 0.0
+
+    def add(self, cols: dict[str, np.ndarray]) -> None:
+        spec = self.spec
+        t = cols["time"]
+        m = window_mask(t, spec.window_start)
+        k = int(m.sum())
+        if not k:
+            return
+        self.n += k
+        self.t_last = float(t[m][-1])
+        if spec.tracking:
+            e = cols[spec.tracking[0]][m] - cols[spec.tracking[1]][m]
+            self.e2 += float(np.dot(e, e))
+            block_max = float(np.max(np.abs(e)))
+            self.e_max = block_max if math.isnan(self.e_max) else max(self.e_max, block_max)
+        if spec.control:
+            u = np.asarray(cols[spec.control], dtype=float)[m]
+            if self.u_last is not None:
+                self.tv += abs(float(u[0]) - self.u_last)
+            self.tv += float(np.sum(np.abs(np.diff(u))))
+            self.u_last = float(u[-1])
+        if spec.estimates:
+            est_sum = np.zeros(k)
+            tru_sum = np.zeros(k)
+            for key, es in spec.estimates.items():
+                est, tru = cols[es.estimate][m], cols[es.truth][m]
+                d = est - tru
+                self.d2[key] += float(np.dot(d, d))
+                self.t2[key] += float(np.dot(tru, tru))
+                est_sum += est
+                tru_sum += tru
+            d = est_sum - tru_sum
+            self.lump_d2 += float(np.dot(d, d))
+            self.lump_t2 += float(np.dot(tru_sum, tru_sum))
+
+    def result(self) -> dict[str, float]:
+        spec = self.spec
+        out: dict[str, float] = {}
+
+        def ratio(num, den):
+            return math.sqrt(num / den) if self.n and den > 0 else math.nan
+
+        if spec.tracking:
+            out["rms_tracking_error"] = math.sqrt(self.e2 / self.n) if self.n else math.nan
+            out["max_tracking_error"] = self.e_max
+        if spec.control:
+            length = self.t_last - spec.window_start
+            out["control_tv_per_s"] = self.tv / length if self.n and length > 0 else math.nan
+        if spec.estimates:
+            for key in spec.estimates:
+                out[f"{key}_nrmse"] = ratio(self.d2[key], self.t2[key])
+            out["lumped_nrmse"] = ratio(self.lump_d2, self.lump_t2)
+        return out
+
+
 def compute_metrics(spec: MetricsSpec | None, csv_path: str | Path) -> dict[str, float]:
-    """Measures of ``spec`` read from a results.csv (only the needed columns are read)."""
+    """Measures of ``spec`` read from a results.csv, block by block (only the needed columns)."""
     if spec is None:
         return {}
-    cols = read_columns(csv_path, ["time"] + spec.columns())
-    return measures(spec, cols)
+    acc = StreamingMeasures(spec)
+    for block in iter_column_blocks(csv_path, ["time"] + spec.columns()):
+        acc.add(block)
+    return acc.result()
 
 
 def json_safe(obj: Any) -> Any:

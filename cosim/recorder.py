@@ -8,18 +8,24 @@ Contract:
     ``flush()`` and on ``close()``. An uncommitted (partly filled) row is never written,
     so the file never holds a truncated row. Memory: one block.
   * ``read_columns(path, names)`` reads only the named columns back as float arrays.
+  * ``iter_column_blocks(path, names, rows)`` yields the same columns block by block
+    (at most ``rows`` rows each), so a reader of a long run needs one block of memory;
+    ``count_rows(path)`` counts the data rows without parsing them.
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Iterator
 
 import numpy as np
 
 from .errors import ConfigError
 
 DEFAULT_BLOCK_ROWS = 500
+#: rows per block when results are read back (a few MB whatever the run length)
+READ_BLOCK_ROWS = 10_000
 
 
 class CsvRecorder:
@@ -28,6 +34,7 @@ class CsvRecorder:
         self.columns = list(columns)
         self._buf = np.zeros((max(1, int(block_rows)), len(self.columns)))
         self._n = 0
+        self._row_fmt = None
         self.rows_written = 0
         self._f = open(self.path, "w", newline="")
         self._f.write(",".join(self.columns) + "\n")
@@ -46,7 +53,11 @@ class CsvRecorder:
         if self._f is None:
             return
         if self._n:
-            np.savetxt(self._f, self._buf[: self._n], fmt="%.17g", delimiter=",")
+            # the bytes np.savetxt(fmt="%.17g", delimiter=",") writes, formatted by one
+            # %-operation per block instead of one per row (about 10x less time per row)
+            if self._row_fmt is None:
+                self._row_fmt = ",".join(["%.17g"] * self._buf.shape[1]) + "\n"
+            self._f.write((self._row_fmt * self._n) % tuple(self._buf[: self._n].ravel().tolist()))
             self.rows_written += self._n
             self._n = 0
         self._f.flush()
@@ -71,18 +82,57 @@ def read_header(path: str | Path) -> list[str]:
         return f.readline().rstrip("\n").split(",")
 
 
-def read_columns(path: str | Path, names: Iterable[str]) -> dict[str, np.ndarray]:
-    """Named columns of a results.csv as 1-D float arrays (empty arrays if no rows)."""
+def _column_indices(path: str | Path, names: list[str]) -> list[int]:
     header = read_header(path)
-    names = list(dict.fromkeys(names))
     missing = [n for n in names if n not in header]
     if missing:
         from .errors import suggest
         raise ConfigError(f"{path}: no column '{missing[0]}'{suggest(missing[0], header)}")
-    idx = [header.index(n) for n in names]
+    return [header.index(n) for n in names]
+
+
+def read_columns(path: str | Path, names: Iterable[str]) -> dict[str, np.ndarray]:
+    """Named columns of a results.csv as 1-D float arrays (empty arrays if no rows)."""
+    names = list(dict.fromkeys(names))
+    idx = _column_indices(path, names)
     if not names:
         return {}
     data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=idx, ndmin=2)
     if data.size == 0:
         return {n: np.zeros(0) for n in names}
     return {n: data[:, i].copy() for i, n in enumerate(names)}
+
+
+def iter_column_blocks(path: str | Path, names: Iterable[str],
+                       rows: int = READ_BLOCK_ROWS) -> Iterator[dict[str, np.ndarray]]:
+    """The columns of :func:`read_columns`, as consecutive blocks of at most ``rows`` rows."""
+    names = list(dict.fromkeys(names))
+    idx = _column_indices(path, names)
+    if not names:
+        return
+    rows = max(1, int(rows))
+    with open(path) as f:
+        f.readline()
+        while True:
+            # loadtxt with max_rows on the open file stops after that many rows and leaves
+            # the file there (numpy >= 1.23); memory is one block of parsed values
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", "loadtxt: input contained no data", UserWarning)
+                data = np.loadtxt(f, delimiter=",", usecols=idx, ndmin=2, max_rows=rows)
+            if not len(data):
+                return
+            yield {n: data[:, i] for i, n in enumerate(names)}
+            if len(data) < rows:
+                return
+
+
+def count_rows(path: str | Path) -> int:
+    """Number of data rows (lines after the header) of a results.csv."""
+    n = 0
+    with open(path, "rb") as f:
+        f.readline()
+        while True:
+            chunk = f.read(1 << 20)
+            if not chunk:
+                return n
+            n += chunk.count(b"\n")

@@ -24,6 +24,9 @@ import numpy as np
 from .errors import ConfigError
 
 MAX_ORDER = 2
+#: a table file larger than this, or with more data rows, is refused before it is read
+MAX_TABLE_BYTES = 64 * 1024 * 1024
+MAX_TABLE_ROWS = 1_000_000
 
 
 def _check_order(order: int) -> int:
@@ -153,14 +156,29 @@ class Table:
 def load_table_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a CSV of two columns ``time,value`` (one optional header line, '#' comments).
 
-    Refuses, with one line naming the file and line: a missing file, an empty table,
-    malformed rows, NaN/inf, time not strictly increasing.
+    Refuses, with one line naming the file and line: a missing file, a file that is not
+    a regular file, larger than MAX_TABLE_BYTES or not UTF-8 text, more than MAX_TABLE_ROWS
+    rows, an empty table, malformed or truncated rows, NaN/inf, time not strictly increasing.
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        st = path.stat()
+        if not path.is_file():
+            raise ConfigError(f"table file {path}: not a regular file")
+        if st.st_size > MAX_TABLE_BYTES:
+            raise ConfigError(f"table file {path}: {st.st_size} bytes exceed the limit of {MAX_TABLE_BYTES} bytes")
+        with open(path, "rb") as f:
+            data = f.read(MAX_TABLE_BYTES + 1)
     except OSError as e:
         raise ConfigError(f"table file {path}: cannot read ({e.strerror or e})")
+    if len(data) > MAX_TABLE_BYTES:
+        raise ConfigError(f"table file {path}: more than {MAX_TABLE_BYTES} bytes")
+    if b"\0" in data:
+        raise ConfigError(f"table file {path}: binary data (NUL bytes), not a CSV text file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"table file {path}: not UTF-8 text (byte {e.start})") from None
     times: list[float] = []
     values: list[float] = []
     for lineno, raw in enumerate(text.splitlines(), start=1):
@@ -182,6 +200,8 @@ def load_table_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
             raise ConfigError(f"{path}:{lineno}: time {t!r} is not greater than the previous time {times[-1]!r} (time must be strictly increasing)")
         times.append(t)
         values.append(v)
+        if len(times) > MAX_TABLE_ROWS:
+            raise ConfigError(f"{path}:{lineno}: more than {MAX_TABLE_ROWS} data rows")
     if not times:
         raise ConfigError(f"table file {path}: no data rows")
     return np.asarray(times), np.asarray(values)

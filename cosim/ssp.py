@@ -28,10 +28,8 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 import shutil
-import stat
 import tempfile
 import zipfile
 from pathlib import Path, PurePosixPath
@@ -231,16 +229,8 @@ def ssp_cache_dir() -> Path:
 
 
 def _check_member(info: zipfile.ZipInfo, archive: Path) -> PurePosixPath:
-    name = info.filename
-    p = PurePosixPath(name)
-    mode = info.external_attr >> 16
-    if name.startswith(("/", "\\")) or p.is_absolute() or (len(name) > 1 and name[1] == ":"):
-        raise ConfigError(f"{archive.name}: refusing entry with an absolute path: {name!r}")
-    if ".." in p.parts or "\\" in name:
-        raise ConfigError(f"{archive.name}: refusing entry with '..' or '\\' in its path: {name!r}")
-    if stat.S_ISLNK(mode):
-        raise ConfigError(f"{archive.name}: refusing link entry: {name!r}")
-    return p
+    from .fmu_loader import check_member_name
+    return check_member_name(info, archive)
 
 
 def extract_ssp(path: str | Path, cache: Path | None = None) -> Path:
@@ -254,25 +244,14 @@ def extract_ssp(path: str | Path, cache: Path | None = None) -> Path:
     dest = cache / digest
     if (dest / SSD_NAME).is_file():
         return dest
+    from .fmu_loader import check_archive, safe_extract
+    members = check_archive(path, "SSP archive")      # names, links, entry count, size cap
+    if SSD_NAME not in {i.filename for i, _ in members}:
+        raise ConfigError(f"{path.name}: no {SSD_NAME} in the archive")
     cache.mkdir(parents=True, exist_ok=True)
-    try:
-        zf = zipfile.ZipFile(path)
-    except zipfile.BadZipFile:
-        raise ConfigError(f"{path.name}: not an SSP archive (not a zip file)") from None
     tmp = Path(tempfile.mkdtemp(prefix=f".{digest[:12]}_", dir=cache))
     try:
-        with zf:
-            members = [(i, _check_member(i, path)) for i in zf.infolist()]
-            if SSD_NAME not in zf.namelist():
-                raise ConfigError(f"{path.name}: no {SSD_NAME} in the archive")
-            for info, p in members:
-                target = tmp.joinpath(*p.parts)
-                if info.is_dir():
-                    target.mkdir(parents=True, exist_ok=True)
-                    continue
-                target.parent.mkdir(parents=True, exist_ok=True)
-                with zf.open(info) as src, open(target, "wb") as dst:
-                    shutil.copyfileobj(src, dst)
+        safe_extract(path, tmp, "SSP archive")
         try:
             os.replace(tmp, dest)
         except OSError:  # extracted concurrently by another process: use theirs

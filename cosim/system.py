@@ -27,6 +27,9 @@ Schema (keys; everything is SI, times in s)::
     amplitude = 0.05                # ... fields of the kind
     targets = { "controller.theta_ref" = 0, "controller.omega_ref" = 1 }  # input -> derivative order
     [metrics]  (see cosim.metrics)  and  [[figures]]  (see cosim.plots)
+    [limits]                        # divergence guard: bound on |output|, checked at every read
+    "plant.theta" = 100.0           # "inst.output" = bound (> 0); the run stops beyond it
+    default = 1e6                   # bound of every other output (default 1e6; inf = off)
 
 Relative paths (fmu files, table files) are relative to the system file's folder.
 Instance names may not contain '.'; in "inst.var" the part after the first '.' is the
@@ -45,6 +48,9 @@ from typing import Any, Mapping
 
 from .errors import ConfigError, suggest
 from .signals import make_signal
+
+#: bound on |output| when the system names none (a divergence guard, see [limits])
+DEFAULT_OUTPUT_LIMIT = 1e6
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 STEP_REL_TOL = 1e-9
@@ -154,6 +160,21 @@ class System:
     figures: list[FigureSpec] = field(default_factory=list)
     name: str = ""
     base_dir: Path | None = None
+    limits: dict[str, float] = field(default_factory=dict)   # "inst.out" or "default" -> bound
+
+    # ------------------------------------------------------------------ limits
+    @property
+    def default_limit(self) -> float:
+        """Bound on |output| of outputs not named in ``limits`` (DEFAULT_OUTPUT_LIMIT)."""
+        return float(self.limits.get("default", DEFAULT_OUTPUT_LIMIT))
+
+    def limits_for(self, instance: str) -> dict[str, float]:
+        """Output name -> bound for one instance (outputs named in ``limits``)."""
+        out = {}
+        for ref, v in self.limits.items():
+            if ref != "default" and split_ref(ref, "limit")[0] == instance:
+                out[split_ref(ref, "limit")[1]] = float(v)
+        return out
 
     # ------------------------------------------------------------------ experiment
     @property
@@ -231,6 +252,11 @@ class System:
                 fed[tgt] = f"source #{i + 1} ({s.spec.get('kind')})"
         for col in self.referenced_columns():
             self._check_ref(col, "column")
+        for ref, v in self.limits.items():
+            if ref != "default":
+                self._check_ref(ref, "limit")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                raise ConfigError(f"limits: bound of {ref!r} must be a number > 0 (inf = no bound), got {v!r}")
         if self.metrics is not None and not math.isfinite(self.metrics.window_start):
             raise ConfigError("metrics.window_start must be finite")
         files = [f.file for f in self.figures]
@@ -301,6 +327,8 @@ class System:
                     sd["expr"] = s.expr
                 series.append(sd)
             d["figures"].append({"file": f.file, "title": f.title, "ylabel": f.ylabel, "series": series})
+        if self.limits:
+            d["limits"] = dict(self.limits)
         return d
 
     def to_json(self, path: str | Path | None = None) -> str:
@@ -320,7 +348,7 @@ def _check_param_value(inst: str, name: str, v: Any) -> None:
 
 # ---------------------------------------------------------------------- loading
 _TOP_KEYS = {"name", "start_time", "stop_time", "step", "algorithm", "order", "instances",
-             "connections", "sources", "metrics", "figures"}
+             "connections", "sources", "metrics", "figures", "limits"}
 
 
 def _expect(cond: bool, msg: str) -> None:
@@ -426,7 +454,9 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
     if order is not None:
         _expect(isinstance(order, list) and all(isinstance(o, str) for o in order), "order must be a list of instance names")
     algorithm = d.get("algorithm", "gauss-seidel")
-    system = System(instances=instances, connections=connections, sources=sources,
+    limits = d.get("limits", {})
+    _expect(isinstance(limits, Mapping), "system: 'limits' must be a table of 'instance.output' = bound")
+    system = System(limits={str(k): v for k, v in limits.items()}, instances=instances, connections=connections, sources=sources,
                     start_time=_number(d.get("start_time", 0.0), "start_time"),
                     stop_time=_number(d["stop_time"], "stop_time"), step=_number(d["step"], "step"),
                     algorithm=algorithm, order=list(order) if order is not None else None,

@@ -2,11 +2,13 @@
 
 Thin FMI wrapper around :mod:`fmu_sources.servo.plant_model`; see DESIGN.md section 2.
 """
+import math
+
 from pythonfmu.default_experiment import DefaultExperiment
 
 from fmu_sources.servo.fmi_slave import InvalidValue, Port, ServoSlave
 from fmu_sources.servo.plant_model import (INITIAL_STATE_PARAMETERS, INTEGRATOR_PARAMETERS,
-                                           PLANT_PARAMETERS, PlantParams, advance, outputs)
+                                           PLANT_PARAMETERS, PlantParams, make_stepper, outputs)
 
 
 class DCMotor(ServoSlave):
@@ -28,14 +30,21 @@ class DCMotor(ServoSlave):
         "L di_a/dt = u - R i_a - K_b omega; J domega/dt = K_m i_a - beta omega - T_load - T_friction; "
         "dtheta/dt = omega; dz/dt = omega - sigma0 |omega| z / g(omega), g = F_c + (F_s - F_c) exp(-(omega/v_s)^2); "
         "T_friction = sigma0 z + sigma1 dz/dt + sigma2 omega. L = 0 selects the reduced model. "
-        "Integrated inside doStep by RK4 with internal steps of at most max_substep. "
+        "Integrated inside doStep with internal steps of at most max_substep: exponential RK4 (ETDRK4, the "
+        "electrical pole exact; integrator = 1, default) or classical RK4 (integrator = 0). "
         "Runs in any FMI 2.0 master whose process provides the Python runtime with numpy (pythonfmu)."
     )
     DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
 
+    def check_parameter_relations(self):
+        if self.integrator != round(self.integrator):
+            return [f"parameter integrator = {self.integrator:g} is not an integer (0 = RK4, 1 = exponential RK4)"]
+        return []
+
     def initialize_state(self):
         values = self.parameter_values()
         self.params = PlantParams.from_mapping(values)
+        self._step = make_stepper(self.params, values["max_substep"], int(values["integrator"]))
         ia0 = values["i_a0"] if self.params.L > 0.0 else 0.0
         self.state = {"x": (values["theta0"], values["omega0"], ia0, values["z0"])}
 
@@ -43,8 +52,9 @@ class DCMotor(ServoSlave):
         self.theta, self.omega, self.i_a, self.T_friction = outputs(self.state["x"], self.u, self.params)
 
     def advance(self, t, h):
-        x = advance(self.state["x"], self.u, self.T_load, h, self.params, self.max_substep)
-        if not all(v == v and abs(v) != float("inf") for v in x):
+        x = self._step(self.state["x"], self.u, self.T_load, h)
+        isfinite = math.isfinite
+        if not (isfinite(x[0]) and isfinite(x[1]) and isfinite(x[2]) and isfinite(x[3])):
             raise InvalidValue(f"DCMotor: state became non-finite during the step from t = {t:.9g} s "
                                f"(theta, omega, i_a, z = {x})")
         self.state["x"] = x

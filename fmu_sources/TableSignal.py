@@ -6,7 +6,6 @@ parameter ``table`` ("t0 y0; t1 y1; ..."): FMI 2.0 has no array variables.
 """
 from pythonfmu import Fmi2Causality, Fmi2Variability, String
 
-from fmu_sources.servo.fmi_slave import InvalidValue
 from fmu_sources.servo.parameters import Parameter
 from fmu_sources.servo.signal_fmu import SignalSlave
 from fmu_sources.servo.signal_shapes import parse_table, table

@@ -6,7 +6,6 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-import pytest
 from fmpy.validation import validate_fmu
 
 from cosim.build import build_fmu, built_digest, discover_models, source_digest
@@ -65,3 +64,19 @@ def test_build_script_cli(tmp_path):
                          capture_output=True, text=True, cwd=tmp_path)
     assert bad.returncode == 2
     assert bad.stderr.strip().count("\n") == 0 and "NoSuchModel" in bad.stderr and "DCMotor" in bad.stderr
+
+
+def test_concurrent_processes_share_one_build(tmp_path):
+    """Two processes that need the same missing FMU at once (parallel runs, sweep workers)
+    both get a whole, validated file; it is built once and no temporary file is left."""
+    code = ("import sys; from cosim.build import ensure_fmus; "
+            "print(ensure_fmus(['PID'], sys.argv[1])['PID'])")
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(tmp_path)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    fmu = tmp_path / "PID.fmu"
+    assert {o.strip() for o, _ in outs} == {str(fmu)}
+    assert validate_fmu(str(fmu)) == []
+    assert built_digest(fmu) == source_digest(discover_models()["PID"])
+    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".build.lock")) == ["PID.fmu"]

@@ -6,7 +6,6 @@ import sys
 import zlib
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from cosim.metrics import measures

@@ -61,3 +61,41 @@ def test_partial_spec_and_json_safe():
     assert set(m) == {"e_nrmse", "lumped_nrmse"} and math.isnan(m["e_nrmse"])
     assert json_safe(m) == {"e_nrmse": None, "lumped_nrmse": None}
     assert compute_metrics(None, "unused.csv") == {}
+
+
+def test_streaming_measures_equal_whole_columns(tmp_path):
+    """compute_metrics reads the file block by block; the result equals measures() on
+    the whole columns, whatever the block boundaries (window start inside a block)."""
+    from cosim.metrics import StreamingMeasures
+    from cosim.recorder import iter_column_blocks
+    rng = np.random.default_rng(3)
+    n = 1001
+    t = np.linspace(0.0, 10.0, n)
+    cols = {"time": t, "p.theta": rng.normal(size=n), "c.ref": rng.normal(size=n),
+            "c.u": rng.normal(size=n), "c.Tf_hat": rng.normal(size=n), "p.Tf": rng.normal(size=n),
+            "c.Tl_hat": rng.normal(size=n), "p.Tl": rng.normal(size=n)}
+    spec = MetricsSpec(window_start=2.0, tracking=("p.theta", "c.ref"), control="c.u",
+                       estimates={"friction": EstimateSpec("c.Tf_hat", "p.Tf"),
+                                  "load": EstimateSpec("c.Tl_hat", "p.Tl")})
+    whole = measures(spec, cols)
+    header = list(cols)
+    p = tmp_path / "results.csv"
+    np.savetxt(p, np.column_stack([cols[h] for h in header]), delimiter=",",
+               header=",".join(header), comments="", fmt="%.17g")
+    for rows in (1, 7, 199, 1000, 5000):
+        acc = StreamingMeasures(spec)
+        for block in iter_column_blocks(p, ["time"] + spec.columns(), rows):
+            acc.add(block)
+        assert acc.result() == pytest.approx(whole, rel=1e-12)
+    assert compute_metrics(spec, p) == pytest.approx(whole, rel=1e-12)
+
+
+def test_plot_envelope_keeps_extremes_in_time_order():
+    from cosim.plots import envelope
+    t = np.arange(10.0)
+    y = np.array([0.0, 5.0, -1.0, 2.0, 2.0, -7.0, 1.0, 3.0, 0.0, 9.0])
+    te, ye = envelope(t, y, 4)
+    # buckets [0..3]: min -1 at 2, max 5 at 1; [4..7]: min -7 at 5, max 3 at 7; [8, 9]: 0 at 8, 9 at 9
+    assert te.tolist() == [1.0, 2.0, 5.0, 7.0, 8.0, 9.0]
+    assert ye.tolist() == [5.0, -1.0, -7.0, 3.0, 0.0, 9.0]
+    assert envelope(t, y, 1)[1] is y

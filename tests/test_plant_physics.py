@@ -6,17 +6,17 @@ import pytest
 
 from fmu_sources.servo import lugre
 from fmu_sources.servo.parameters import validate
-from fmu_sources.servo.plant_model import (PLANT_PARAMETERS, PlantParams, advance, derivatives,
-                                           friction, outputs)
+from fmu_sources.servo.plant_model import (EXPONENTIAL, PLANT_PARAMETERS, RK4, PlantParams, advance,
+                                           derivatives, friction, outputs)
 
 P = PlantParams()
 
 
-def run(p, u, T_load, duration, h=1e-3, x0=(0.0, 0.0, 0.0, 0.0)):
+def run(p, u, T_load, duration, h=1e-3, x0=(0.0, 0.0, 0.0, 0.0), integrator=EXPONENTIAL):
     x = x0
     xs = [x]
     for _ in range(int(round(duration / h))):
-        x = advance(x, u, T_load, h, p, max_substep=1e-4)
+        x = advance(x, u, T_load, h, p, max_substep=1e-4, integrator=integrator)
         xs.append(x)
     return np.asarray(xs)
 
@@ -90,8 +90,10 @@ def test_reduced_motor_without_friction_matches_closed_form():
     assert np.max(np.abs(xs[:, 0] - theta)) < 1e-10
 
 
-def test_full_motor_without_friction_matches_closed_form():
-    """L > 0: the (omega, i_a) step response of the 2nd-order linear motor, in closed form."""
+@pytest.mark.parametrize("integrator, theta_tol", [(RK4, 1e-9), (EXPONENTIAL, 1e-8)])
+def test_full_motor_without_friction_matches_closed_form(integrator, theta_tol):
+    """L > 0: the (omega, i_a) step response of the 2nd-order linear motor, in closed form,
+    for both integrators (0.1 ms internal steps, 0.5 s, theta reaches 0.28 rad)."""
     p = _frictionless()
     u = 1.5
     A = np.array([[-p.beta / p.J, p.K_m / p.J], [-p.K_b / p.L, -p.R / p.L]])
@@ -101,15 +103,15 @@ def test_full_motor_without_friction_matches_closed_form():
     assert np.all(np.isreal(lam))
     lam, V = lam.real, V.real
     c = np.linalg.solve(V, -x_ss)  # x(0) = 0
-    xs = run(p, u, 0.0, duration=0.5)
+    xs = run(p, u, 0.0, duration=0.5, integrator=integrator)
     t = np.arange(len(xs)) * 1e-3
     modes = np.exp(np.outer(t, lam)) * c
     x = x_ss + modes @ V.T
     theta = x_ss[0] * t + ((np.exp(np.outer(t, lam)) - 1) / lam * c) @ V[0]
     assert np.max(np.abs(xs[:, 1] - x[:, 0])) < 1e-7
-    # the current transient (L/R = 0.2 ms) is resolved by 0.1 ms RK4 steps to 1e-4 relative
+    # the current transient (L/R = 0.2 ms) is resolved by 0.1 ms steps to 1e-4 relative
     assert np.max(np.abs(xs[:, 2] - x[:, 1])) < 1e-4 * np.max(np.abs(x[:, 1]))
-    assert np.max(np.abs(xs[:, 0] - theta)) < 1e-9
+    assert np.max(np.abs(xs[:, 0] - theta)) < theta_tol
 
 
 def test_reduced_coefficients_of_defaults():

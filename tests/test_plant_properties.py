@@ -1,7 +1,6 @@
 """Property-based checks of the plant physics (hypothesis) over parameter sets and
 random piecewise-constant inputs: finiteness, the friction bound, the bristle bound and
 dissipativity of the friction."""
-import math
 
 import numpy as np
 from hypothesis import HealthCheck, given, settings

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from cosim.errors import ConfigError
-from cosim.signals import Constant, Ramp, Sine, Step, Table, make_signal
+from cosim.signals import Ramp, Sine, Step, make_signal
 
 T = np.linspace(-0.5, 3.0, 351)
 

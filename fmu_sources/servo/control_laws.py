@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping, Optional, Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -105,16 +105,24 @@ def adapt_weights(weights: Sequence[float], regressor: np.ndarray, s: float, h: 
     weight onto [-theta_max, theta_max] afterwards (box projection; for a normalised basis
     it bounds the fuzzy output by theta_max). Returns a list of floats.
     """
-    th = np.asarray(weights, dtype=float)
+    # plain Python on lists (the same elementwise operations as the numpy form:
+    # th * decay - k * regressor, th - k * regressor, clip), bit for bit
+    if isinstance(weights, np.ndarray):
+        weights = weights.tolist()
+    if isinstance(regressor, np.ndarray):
+        regressor = regressor.tolist()
     g = 0.0 if frozen else s / eta
     if sigma_mod > 0.0:
         decay = math.exp(-sigma_mod * h)
-        th = th * decay - ((1.0 - decay) / sigma_mod) * g * regressor
+        k = ((1.0 - decay) / sigma_mod) * g
+        th = [float(w) * decay - k * r for w, r in zip(weights, regressor)]
     else:
-        th = th - (h * g) * regressor
+        k = h * g
+        th = [float(w) - k * r for w, r in zip(weights, regressor)]
     if theta_max > 0.0:
-        th = np.clip(th, -theta_max, theta_max)
-    return th.tolist()
+        lo = -theta_max
+        th = [lo if w < lo else (theta_max if w > theta_max else w) for w in th]
+    return th
 
 
 def bristle_update(zeta: float, displacement: float, z_c: float) -> float:
@@ -129,6 +137,14 @@ def bristle_update(zeta: float, displacement: float, z_c: float) -> float:
         return zeta
     sg = 1.0 if displacement > 0.0 else -1.0
     return sg + (zeta - sg) * math.exp(-abs(displacement) / z_c)
+
+
+def _dot(a: Sequence[float], b: Sequence[float]) -> float:
+    """sum_i a_i b_i in plain Python (lists of a few dozen floats: faster than numpy)."""
+    total = 0.0
+    for x, y in zip(a, b):
+        total += x * y
+    return float(total)
 
 
 def _check_finite(name: str, values: Mapping[str, float]) -> None:
@@ -190,21 +206,24 @@ def afsmc_evaluate(cfg: AfsmcConfig, state: Mapping, theta_ref: float, omega_ref
         zeta = bristle_update(zeta, theta - state["theta_prev"], cfg.z_c)
     e, de, s, alpha_r = sliding_variables(theta_ref, omega_ref, alpha_ref, theta, omega, cfg.lam)
     if cfg.adaptive:
-        xi_F = cfg.friction_grid((omega, zeta))
-        xi_L = cfg.load_grid((theta,))
-        f_F = float(np.dot(state["theta_F"], xi_F))
-        f_L = float(np.dot(state["theta_L"], xi_L))
+        xi_F = cfg.friction_grid.basis((omega, zeta))
+        xi_L = cfg.load_grid.basis((theta,))
+        f_F = _dot(state["theta_F"], xi_F)
+        f_L = _dot(state["theta_L"], xi_L)
     else:
-        xi_F = np.zeros(0)
-        xi_L = np.zeros(0)
+        xi_F = []
+        xi_L = []
         f_F = f_L = 0.0
     f_hat = f_F + f_L
     u_unsat = sliding_mode_voltage(omega, s, alpha_r, f_hat, cfg.a, cfg.b, cfg.K_d, cfg.w, cfg.phi)
     u = saturate(u_unsat, cfg.u_max)
     sample = {"u": u, "s": s, "f_hat": f_hat, "T_friction_hat": f_F / cfg.d,
               "T_load_hat": f_L / cfg.d, "u_unsat": u_unsat, "zeta": zeta, "theta": theta, "e": e,
-              "xi_F": xi_F.tolist(), "xi_L": xi_L.tolist()}
-    _check_finite("AFSMC", {k: v for k, v in sample.items() if not isinstance(v, list)})
+              "xi_F": xi_F, "xi_L": xi_L}
+    isfinite = math.isfinite
+    if not (isfinite(u) and isfinite(s) and isfinite(f_hat) and isfinite(u_unsat) and isfinite(zeta)
+            and isfinite(e) and isfinite(f_F) and isfinite(f_L) and isfinite(theta)):
+        _check_finite("AFSMC", {k: v for k, v in sample.items() if not isinstance(v, list)})
     return sample
 
 
@@ -230,12 +249,12 @@ def afsmc_advance(cfg: AfsmcConfig, state: Mapping, sample: Mapping, h: float) -
     if not cfg.adaptive:
         return new
     frozen = adaptation_frozen(sample["s"], cfg.b, sample["u_unsat"], cfg.u_max)
-    xi_F = np.asarray(sample["xi_F"])
+    xi_F = sample["xi_F"]
     if cfg.friction_odd:
-        xi_F = cfg.friction_grid.odd_part(xi_F)
+        xi_F = cfg.friction_grid.odd_list(xi_F)
     new["theta_F"] = adapt_weights(state["theta_F"], xi_F, sample["s"], h, cfg.eta / cfg.friction_rate,
                                    cfg.sigma_mod, cfg.theta_max, frozen)
-    new["theta_L"] = adapt_weights(state["theta_L"], np.asarray(sample["xi_L"]), sample["s"], h,
+    new["theta_L"] = adapt_weights(state["theta_L"], sample["xi_L"], sample["s"], h,
                                    cfg.eta, cfg.sigma_mod, cfg.theta_max, frozen)
     return new
 

@@ -24,8 +24,9 @@ Rules are flattened in C order (last input fastest): rule ``l = k_1 m_2 ... m_n 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Sequence, Tuple
+from typing import List, Sequence, Tuple
 
 import numpy as np
 
@@ -77,6 +78,12 @@ class GaussianGrid:
     centres: Tuple[np.ndarray, ...]
     widths: Tuple[float, ...]
 
+    def __post_init__(self):
+        # plain-float copies for :meth:`basis` (numpy on arrays of 5-9 entries is slower
+        # than Python); not fields: equality and the repr stay those of the arrays
+        object.__setattr__(self, "_parts", tuple((tuple(float(v) for v in c), float(w))
+                                                  for c, w in zip(self.centres, self.widths)))
+
     @classmethod
     def uniform(cls, spans: Sequence[Tuple[float, float]], counts: Sequence[int],
                 overlap: float) -> "GaussianGrid":
@@ -102,6 +109,37 @@ class GaussianGrid:
         for xv, c, w in zip(x, self.centres, self.widths):
             xi = np.multiply.outer(xi, normalised_memberships(xv, c, w)).ravel()
         return xi
+
+    def basis(self, x: Sequence[float]) -> List[float]:
+        """:meth:`__call__` as a list of floats, in plain Python (the controller's fast path).
+
+        The same operations in the same order as :func:`normalised_memberships` and the
+        outer products, so it equals ``self(x)`` to a few ulp (math.exp against numpy's
+        exp, a sequential against numpy's pairwise sum).
+        """
+        parts = self._parts
+        if len(x) != len(parts):
+            raise ValueError(f"expected {len(parts)} inputs, got {len(x)}")
+        exp = math.exp
+        xi = [1.0]
+        for xv, (centres, w) in zip(x, parts):
+            xv = float(xv)
+            logs = []
+            for c in centres:
+                r = (xv - c) / w
+                logs.append(-0.5 * r * r)
+            top = max(logs)
+            mu = [exp(v - top) for v in logs]
+            total = 0.0
+            for m in mu:
+                total += m
+            mu = [m / total for m in mu]
+            xi = [a * m for a in xi for m in mu]
+        return xi
+
+    def odd_list(self, xi: Sequence[float]) -> List[float]:
+        """:meth:`odd_part` for a list (same operations): (xi - xi[::-1]) / 2 elementwise."""
+        return [0.5 * (a - b) for a, b in zip(xi, reversed(xi))]
 
     def mirror_index(self) -> np.ndarray:
         """Index of the rule mirrored through the grid centre, ``(k_i) -> (m_i - 1 - k_i)``.

@@ -47,10 +47,13 @@ INITIAL_STATE_PARAMETERS: tuple = (
     finite("z0", "rad", 0.0, "initial LuGre bristle deflection"),
 )
 
-#: Integrator settings.
+#: Integrator settings (accuracy and cost of each choice: benchmarks/results/perf.md).
 INTEGRATOR_PARAMETERS: tuple = (
-    Parameter("max_substep", "s", 2.5e-5, "largest internal integration step inside one communication step",
-              low=1e-7, high=1e-2),
+    Parameter("max_substep", "s", 2.5e-4, "largest internal integration step inside one communication step "
+              "(the model's local rates may bound it further)", low=1e-7, high=1e-2),
+    Parameter("integrator", "1", 1.0, "internal integrator (integer): 0 = classical RK4 (internal step also "
+              "bounded by half the electrical time constant L/R), 1 = exponential RK4 (ETDRK4) with the "
+              "electrical pole integrated exactly", low=0.0, high=1.0),
 )
 
 
@@ -144,54 +147,265 @@ def rate_limits(p: PlantParams) -> tuple:
     return max(rates), bristle_gain
 
 
+#: Integrators the plant offers (FMU parameter ``integrator``).
+RK4 = 0          #: classical Runge-Kutta 4 on every state (the electrical pole bounds the step)
+EXPONENTIAL = 1  #: exponential RK4 (Cox-Matthews ETDRK4): the electrical pole -R/L integrated exactly
+INTEGRATORS = {RK4: "classical RK4", EXPONENTIAL: "exponential RK4 (ETDRK4, electrical pole exact)"}
+DEFAULT_INTEGRATOR = EXPONENTIAL
+DEFAULT_MAX_SUBSTEP = 2.5e-4
+
+
+def _phi123(z: float) -> tuple:
+    """(phi1, phi2, phi3)(z) = ((e^z - 1)/z, (e^z - 1 - z)/z^2, (e^z - 1 - z - z^2/2)/z^3).
+
+    Taylor series for |z| < 0.5 (no cancellation), closed forms beyond.
+    """
+    if abs(z) < 0.5:
+        p1 = p2 = p3 = 0.0
+        zk = 1.0
+        for k in range(20):   # phi_j(z) = sum_k z^k / (k + j)!
+            p1 += zk / math.factorial(k + 1)
+            p2 += zk / math.factorial(k + 2)
+            p3 += zk / math.factorial(k + 3)
+            zk *= z
+        return p1, p2, p3
+    ez = math.exp(z)
+    return (ez - 1.0) / z, (ez - 1.0 - z) / (z * z), (ez - 1.0 - z - 0.5 * z * z) / (z * z * z)
+
+
+def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_INTEGRATOR):
+    """``step(x, u, T_load, h) -> x`` integrating the plant over ``h`` with inputs held.
+
+    The right-hand side is inlined with the parameters bound as locals (one Python
+    call per communication step). Internal steps are no longer than ``max_substep``
+    nor than ``STEP_RATE_PRODUCT / rate`` for the fastest local rate the method treats
+    explicitly (:func:`rate_limits`, re-evaluated at every internal step from the
+    velocity); the interval left is always split into equal parts.
+
+    * ``integrator = 0`` (RK4): classical RK4 on all four states; the electrical pole
+      R/L counts among the rates (internal step <= 0.5 L/R).
+    * ``integrator = 1`` (exponential): Cox-Matthews ETDRK4 with the linear part
+      ``-R/L i_a`` of the current equation integrated exactly (phi-functions) and the
+      other states by the same stages, which for them are classical RK4. The
+      electrical pole then bounds nothing; the back-emf loop (rate K_m K_b/(J R))
+      does, as in the reduced model.
+    With L = 0 (reduced model) both are classical RK4 on (theta, omega, z).
+    """
+    R, L, K_m, K_b, J = p.R, p.L, p.K_m, p.K_b, p.J
+    beta, s0, s1, s2 = p.beta, p.sigma0, p.sigma1, p.sigma2
+    F_c, dF, inv_vs = p.F_c, p.F_s - p.F_c, 1.0 / p.v_s
+    inv_J = 1.0 / J
+    exp = math.exp
+    ceil = math.ceil
+    reduced = L == 0.0
+    exponential = integrator == EXPONENTIAL and not reduced
+    if exponential:
+        damping = beta + s1 + s2 + K_m * K_b / R
+        base_rate = max(damping / J, math.sqrt(s0 / J))
+    else:
+        base_rate, _ = rate_limits(p)
+    _, bristle_gain = rate_limits(p)
+    dt_max = min(max_substep, STEP_RATE_PRODUCT / base_rate)
+    inv_gain = STEP_RATE_PRODUCT / bristle_gain
+    lam = R / L if not reduced else 0.0
+    inv_L = 1.0 / L if not reduced else 0.0
+    Kb_L = K_b * inv_L
+    KmJ = K_m * inv_J
+    inv_R = 1.0 / R
+    cache = {}
+
+    def coefficients(dt):
+        c = cache.get(dt)
+        if c is None:
+            z = -lam * dt
+            E, E2 = exp(z), exp(0.5 * z)
+            p1h = _phi123(0.5 * z)[0]
+            p1, p2, p3 = _phi123(z)
+            c = (E, E2, 0.5 * dt * p1h, dt * (p1 - 3.0 * p2 + 4.0 * p3), dt * 2.0 * (p2 - 2.0 * p3),
+                 dt * (4.0 * p3 - p2))
+            if len(cache) > 64:
+                cache.clear()
+            cache[dt] = c
+        return c
+
+    def n_substeps(om, remaining):
+        if om != 0.0:
+            rate_dt = inv_gain / abs(om)
+            d = dt_max if dt_max < rate_dt else rate_dt
+        else:
+            d = dt_max
+        n = ceil(remaining / d - 1e-9)
+        return n if n > 1 else 1
+
+    if reduced:
+        def step(x, u, T_load, h):
+            th, om, _, z = x
+            remaining = h
+            while True:
+                n_left = n_substeps(om, remaining)
+                dt = remaining / n_left
+                half = 0.5 * dt
+                # stage 1
+                o = om; zz = z
+                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                a3 = o - s0 * abs(o) * zz / g
+                a1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * a3 + s2 * o) * inv_J)
+                a0 = o
+                # stage 2
+                o = om + half * a1; zz = z + half * a3
+                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                b3 = o - s0 * abs(o) * zz / g
+                b1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * b3 + s2 * o) * inv_J)
+                b0 = o
+                # stage 3
+                o = om + half * b1; zz = z + half * b3
+                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                c3 = o - s0 * abs(o) * zz / g
+                c1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * c3 + s2 * o) * inv_J)
+                c0 = o
+                # stage 4
+                o = om + dt * c1; zz = z + dt * c3
+                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                d3 = o - s0 * abs(o) * zz / g
+                d1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * d3 + s2 * o) * inv_J)
+                d0 = o
+                sixth = dt / 6.0
+                th += sixth * (a0 + 2.0 * (b0 + c0) + d0)
+                om += sixth * (a1 + 2.0 * (b1 + c1) + d1)
+                z += sixth * (a3 + 2.0 * (b3 + c3) + d3)
+                if n_left == 1:
+                    return th, om, 0.0, z
+                remaining -= dt
+        return step
+
+    if not exponential:
+        def step(x, u, T_load, h):
+            th, om, ia, z = x
+            remaining = h
+            while True:
+                n_left = n_substeps(om, remaining)
+                dt = remaining / n_left
+                half = 0.5 * dt
+                o = om; i = ia; zz = z
+                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                a3 = o - s0 * abs(o) * zz / g
+                a1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * a3 - s2 * o) * inv_J
+                a2 = (u - R * i - K_b * o) * inv_L
+                a0 = o
+                o = om + half * a1; i = ia + half * a2; zz = z + half * a3
+                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                b3 = o - s0 * abs(o) * zz / g
+                b1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * b3 - s2 * o) * inv_J
+                b2 = (u - R * i - K_b * o) * inv_L
+                b0 = o
+                o = om + half * b1; i = ia + half * b2; zz = z + half * b3
+                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                c3 = o - s0 * abs(o) * zz / g
+                c1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * c3 - s2 * o) * inv_J
+                c2 = (u - R * i - K_b * o) * inv_L
+                c0 = o
+                o = om + dt * c1; i = ia + dt * c2; zz = z + dt * c3
+                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                d3 = o - s0 * abs(o) * zz / g
+                d1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * d3 - s2 * o) * inv_J
+                d2 = (u - R * i - K_b * o) * inv_L
+                d0 = o
+                sixth = dt / 6.0
+                th += sixth * (a0 + 2.0 * (b0 + c0) + d0)
+                om += sixth * (a1 + 2.0 * (b1 + c1) + d1)
+                ia += sixth * (a2 + 2.0 * (b2 + c2) + d2)
+                z += sixth * (a3 + 2.0 * (b3 + c3) + d3)
+                if n_left == 1:
+                    return th, om, ia, z
+                remaining -= dt
+        return step
+
+    def step(x, u, T_load, h):
+        # ETDRK4 (Cox and Matthews 2002) with linear part -lam i_a on the current only:
+        # N_i = (u - K_b omega) / L; the other components are classical RK4.
+        th, om, ia, z = x
+        remaining = h
+        u_L = u * inv_L
+        while True:
+            n_left = n_substeps(om, remaining)
+            dt = remaining / n_left
+            half = 0.5 * dt
+            E, E2, Q, f1, f2, f3 = coefficients(dt)
+            o = om; zz = z
+            g = F_c + dF * exp(-(o * inv_vs) ** 2)
+            a3 = o - s0 * abs(o) * zz / g
+            a1 = (K_m * ia - beta * o - T_load - s0 * zz - s1 * a3 - s2 * o) * inv_J
+            a2 = u_L - Kb_L * o
+            o = om + half * a1; zz = z + half * a3
+            i_a = E2 * ia + Q * a2
+            g = F_c + dF * exp(-(o * inv_vs) ** 2)
+            b3 = o - s0 * abs(o) * zz / g
+            b1 = (K_m * i_a - beta * o - T_load - s0 * zz - s1 * b3 - s2 * o) * inv_J
+            b2 = u_L - Kb_L * o
+            b0 = o
+            o = om + half * b1; zz = z + half * b3
+            i_b = E2 * ia + Q * b2
+            g = F_c + dF * exp(-(o * inv_vs) ** 2)
+            c3 = o - s0 * abs(o) * zz / g
+            c1 = (K_m * i_b - beta * o - T_load - s0 * zz - s1 * c3 - s2 * o) * inv_J
+            c2 = u_L - Kb_L * o
+            c0 = o
+            o = om + dt * c1; zz = z + dt * c3
+            i_c = E2 * i_a + Q * (2.0 * c2 - a2)
+            g = F_c + dF * exp(-(o * inv_vs) ** 2)
+            d3 = o - s0 * abs(o) * zz / g
+            d1 = (K_m * i_c - beta * o - T_load - s0 * zz - s1 * d3 - s2 * o) * inv_J
+            d2 = u_L - Kb_L * o
+            sixth = dt / 6.0
+            th += sixth * (om + 2.0 * (b0 + c0) + o)
+            om += sixth * (a1 + 2.0 * (b1 + c1) + d1)
+            ia = E * ia + f1 * a2 + f2 * (b2 + c2) + f3 * d2
+            z += sixth * (a3 + 2.0 * (b3 + c3) + d3)
+            if n_left == 1:
+                return th, om, ia, z
+            remaining -= dt
+    return step
+
+
+_STEPPERS: dict = {}
+
+
 def advance(x: tuple, u: float, T_load: float, h: float, p: PlantParams,
-            max_substep: float) -> tuple:
+            max_substep: float, integrator: int = DEFAULT_INTEGRATOR) -> tuple:
     """Integrate the plant over ``h`` seconds with ``u`` and ``T_load`` held constant.
 
-    Classical 4th-order Runge-Kutta on internal steps no longer than ``max_substep``
+    ``integrator`` 0 (RK4): classical RK4 on internal steps no longer than ``max_substep``
     nor than ``STEP_RATE_PRODUCT / rate`` for the fastest local rate of the model
     (:func:`rate_limits`, re-evaluated at every internal step from the velocity), so
     the integration stays stable and accurate for any parameter set and any
-    communication step; the interval left is always split into equal parts.
-
-    With the defaults the internal step is 0.1 ms (half the electrical time constant
-    L/R = 0.2 ms): the position error against a tight-tolerance Radau reference is about
-    3e-10 rad over 10 s of stick-slip motion at communication steps of 0.1, 1 and 10 ms
-    (``tests/test_plant_reference.py``, ``benchmarks/plant_accuracy.py``). Velocity
-    reversals make the right-hand side non-smooth (``|omega|``), which lowers the
-    observed order to about 2 there; the small internal step keeps that error far
-    below the tolerances.
+    communication step. ``integrator`` 1 (the FMU's default): exponential RK4 with the
+    electrical pole exact, so the step is bounded by the mechanical and bristle rates
+    only (see :func:`make_stepper`). Accuracy against a tight-tolerance Radau
+    reference and cost per step for both, at communication steps of 0.1, 1 and 10 ms:
+    ``benchmarks/results/perf.md`` (``tests/test_plant_reference.py`` keeps the
+    position within 1e-6 rad, the velocity within 1e-5 rad/s). Velocity reversals
+    make the right-hand side non-smooth (``|omega|``), which lowers the observed order
+    to about 2 there.
     """
-    base_rate, bristle_gain = rate_limits(p)
-    dt_max = min(max_substep, STEP_RATE_PRODUCT / base_rate)
-    th, om, ia, z = x
-    f = derivatives
-    remaining = h
-    while True:
-        rate_dt = STEP_RATE_PRODUCT / (bristle_gain * abs(om)) if om != 0.0 else dt_max
-        n_left = max(1, math.ceil(remaining / min(dt_max, rate_dt) - 1e-9))
-        dt = remaining / n_left
-        half = 0.5 * dt
-        a0, a1, a2, a3 = f((th, om, ia, z), u, T_load, p)
-        b0, b1, b2, b3 = f((th + half * a0, om + half * a1, ia + half * a2, z + half * a3), u, T_load, p)
-        c0, c1, c2, c3 = f((th + half * b0, om + half * b1, ia + half * b2, z + half * b3), u, T_load, p)
-        d0, d1, d2, d3 = f((th + dt * c0, om + dt * c1, ia + dt * c2, z + dt * c3), u, T_load, p)
-        sixth = dt / 6.0
-        th += sixth * (a0 + 2.0 * (b0 + c0) + d0)
-        om += sixth * (a1 + 2.0 * (b1 + c1) + d1)
-        ia += sixth * (a2 + 2.0 * (b2 + c2) + d2)
-        z += sixth * (a3 + 2.0 * (b3 + c3) + d3)
-        if n_left == 1:
-            return th, om, ia, z
-        remaining -= dt
+    key = (p, float(max_substep), int(integrator))
+    step = _STEPPERS.get(key)
+    if step is None:
+        if len(_STEPPERS) > 256:
+            _STEPPERS.clear()
+        step = _STEPPERS[key] = make_stepper(p, max_substep, integrator)
+    return step(x, u, T_load, h)
 
 
 def outputs(x: tuple, u: float, p: PlantParams) -> tuple:
     """Plant outputs (theta, omega, i_a, T_friction) for state ``x`` and voltage ``u``.
 
     For the reduced model the current is the algebraic one, consistent with ``u``.
+    (The friction of :func:`friction`, inlined: this runs once per communication step.)
     """
     th, om, ia, z = x
     if p.L == 0.0:
-        ia = algebraic_current(u, om, p)
-    return th, om, ia, friction(om, z, p)
+        ia = (u - p.K_b * om) / p.R
+    r = om / p.v_s
+    g = p.F_c + (p.F_s - p.F_c) * math.exp(-r * r)
+    zdot = om - p.sigma0 * abs(om) * z / g
+    return th, om, ia, p.sigma0 * z + p.sigma1 * zdot + p.sigma2 * om

@@ -1,0 +1,534 @@
+"""Performance benchmarks of issue 6 (run on demand, not part of the tests).
+
+    python benchmarks/run_benchmarks.py [--repeats 5] [--long-stop 1000] [--skip-before] [--skip-memory]
+    python benchmarks/run_benchmarks.py --render-only   # perf.md again from perf.json
+
+Measures, on this machine, and writes benchmarks/results/perf.json and perf.md
+(generated; do not edit):
+
+1. the paper scenario (10 s at 1 ms, every step recorded to results.csv) through the
+   FMI backend: co-simulation loop wall time (``metrics.json`` ``wall_time_s``) and the
+   real-time factor, median of ``--repeats`` runs;
+2. the FMI backend over the direct backend (``cosim.direct``, the same classes
+   in-process) on the same scenario: interleaved runs in this process;
+3. our master over libcosim (libcosimpy) on the same two FMUs with the reference and
+   the load from the same signal FMUs (SineSignal) in both, the same step count:
+   interleaved runs in this process; our master in Jacobi mode (libcosim's coupling),
+   recording on; libcosim with ``simulate_until`` and no observer;
+4. plant accuracy against cost: position and velocity error against the tight-tolerance
+   Radau reference of tests/plant_reference.py on the profile of
+   tests/test_plant_reference.py, and wall time per communication step of the plant's
+   stepper alone, for each integrator and internal-step bound, at 0.1, 1 and 10 ms;
+5. memory: peak resident memory (VmHWM) of a ``--long-stop`` s paper run against a 10 s
+   run, each in a fresh subprocess;
+6. where the time goes: cProfile of the FMI-backend paper run (top functions by own
+   time) and micro-measurements of one FMI call through fmpy and pythonfmu, of one
+   plant step and of one controller step in Python;
+7. "before": items 1, 2 and the micro-measurements with the sources of the last commit
+   (``git archive HEAD``) in a subprocess with its own FMU cache, unless --skip-before.
+"""
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import os
+import platform
+import pstats
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import timeit
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(ROOT / "tests"))
+RESULTS = HERE / "results"
+
+
+def _paper(stop=None):
+    from cosim.system import load_builtin_system
+    s = load_builtin_system("paper")
+    if stop is not None:
+        s.stop_time = float(stop)
+    return s
+
+
+def run_paper(backend="fmi", stop=None, out=None):
+    """One paper run; returns (loop wall time [s], steps)."""
+    from cosim.master import run_system
+    tmp = Path(out or tempfile.mkdtemp(prefix="perf_run_"))
+    try:
+        kw = {"backend": backend} if backend != "fmi" else {}
+        r = run_system(_paper(stop), tmp, figures=False, **kw)
+        return r.wall_time_s, r.steps
+    finally:
+        if out is None:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def bench_backends(repeats, include_direct=True):
+    walls = {"fmi": [], "direct": []}
+    run_paper("fmi", stop=0.5)  # warm-up: FMU build cache, imports
+    for _ in range(repeats):
+        walls["fmi"].append(run_paper("fmi")[0])
+        if include_direct:
+            walls["direct"].append(run_paper("direct")[0])
+    med = {k: statistics.median(v) for k, v in walls.items() if v}
+    res = {"runs_s": walls, "median_s": med, "simulated_s": 10.0, "steps": 10000,
+           "rtf_fmi": 10.0 / med["fmi"], "us_per_step_fmi": med["fmi"] / 10000 * 1e6}
+    if include_direct:
+        res["rtf_direct"] = 10.0 / med["direct"]
+        res["us_per_step_direct"] = med["direct"] / 10000 * 1e6
+        res["fmi_over_direct"] = med["fmi"] / med["direct"]
+    return res
+
+
+# ------------------------------------------------------------------ libcosim
+LINKS = [("plant.theta", "controller.theta"), ("plant.omega", "controller.omega"),
+         ("controller.u", "plant.u"), ("ref.y", "controller.theta_ref"),
+         ("ref.dy", "controller.omega_ref"), ("ref.d2y", "controller.alpha_ref"),
+         ("load.y", "plant.T_load")]
+
+
+def _fmus():
+    from cosim.build import ensure_fmus
+    f = ensure_fmus(["DCMotor", "AFSMC", "SineSignal"])
+    return {"plant": f["DCMotor"], "controller": f["AFSMC"], "ref": f["SineSignal"], "load": f["SineSignal"]}
+
+
+def run_libcosim(fmus, stop, h=1e-3):
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimSlave import CosimLocalSlave
+    log_output_level(CosimLogLevel.ERROR)
+    ex = CosimExecution.from_step_size(int(round(h * 1e9)))
+    idx = {n: ex.add_local_slave(CosimLocalSlave(fmu_path=str(p), instance_name=n)) for n, p in fmus.items()}
+    vr = {n: {v.name.decode(): v.reference for v in ex.slave_variables(i)} for n, i in idx.items()}
+    for a, b in LINKS:
+        (ai, av), (bi, bv) = a.split("."), b.split(".")
+        ex.connect_real_variables(idx[ai], vr[ai][av], idx[bi], vr[bi][bv])
+    ex.real_initial_value(idx["ref"], vr["ref"]["amplitude"], 0.05)
+    ex.real_initial_value(idx["load"], vr["load"]["amplitude"], 10.0)
+    n = int(round(stop / h))
+    t0 = time.perf_counter()
+    ok = ex.simulate_until(int(round(n * h * 1e9)))
+    wall = time.perf_counter() - t0
+    assert ok, "libcosim run failed"
+    steps = int(round(ex.status().current_time / (h * 1e9)))
+    del ex
+    return wall, steps
+
+
+def run_ours_signal_fmus(fmus, stop, h=1e-3):
+    from cosim.master import run_system
+    from cosim.system import system_from_dict
+    system = system_from_dict({
+        "stop_time": stop, "step": h, "algorithm": "jacobi",
+        "instances": {"plant": {"fmu": str(fmus["plant"])}, "controller": {"fmu": str(fmus["controller"])},
+                      "ref": {"fmu": str(fmus["ref"]), "parameters": {"amplitude": 0.05}},
+                      "load": {"fmu": str(fmus["load"]), "parameters": {"amplitude": 10.0}}},
+        "connections": [list(c) for c in LINKS]})
+    tmp = Path(tempfile.mkdtemp(prefix="perf_lc_"))
+    try:
+        r = run_system(system, tmp, figures=False)
+        return r.wall_time_s, r.steps
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def bench_libcosim(repeats, stop=10.0):
+    try:
+        import libcosimpy  # noqa: F401
+    except ImportError:
+        return {"skipped": "libcosimpy not importable"}
+    fmus = _fmus()
+    run_libcosim(fmus, 0.2)
+    run_ours_signal_fmus(fmus, 0.2)
+    ours, lc, steps = [], [], {}
+    for _ in range(repeats):
+        w, steps["ours"] = run_ours_signal_fmus(fmus, stop)
+        ours.append(w)
+        w, steps["libcosim"] = run_libcosim(fmus, stop)
+        lc.append(w)
+    mo, ml = statistics.median(ours), statistics.median(lc)
+    return {"ours_runs_s": ours, "libcosim_runs_s": lc, "ours_median_s": mo, "libcosim_median_s": ml,
+            "steps": steps, "ours_over_libcosim": mo / ml,
+            "us_per_step_ours": mo / steps["ours"] * 1e6, "us_per_step_libcosim": ml / steps["libcosim"] * 1e6,
+            "fmus": 4, "note": "plant + AFSMC + 2 SineSignal FMUs; ours: Jacobi, results.csv recorded; "
+                              "libcosim: simulate_until, no observer"}
+
+
+# ------------------------------------------------------------------ plant accuracy
+def bench_plant_accuracy():
+    import numpy as np
+    from plant_reference import simulate
+    from test_plant_reference import FINE, SEGMENTS
+    from fmu_sources.servo.plant_model import INTEGRATORS, PlantParams, make_stepper
+    t0 = time.perf_counter()
+    _, th_ref, om_ref = simulate(SEGMENTS, FINE)
+    ref_s = time.perf_counter() - t0
+    p = PlantParams()
+    rows = []
+    for integrator in sorted(INTEGRATORS):
+        for ms in (2.5e-5, 1e-4, 2.5e-4, 5e-4, 1e-3):
+            for h in (1e-4, 1e-3, 1e-2):
+                step = make_stepper(p, ms, integrator)
+                x = (0.0, 0.0, 0.0, 0.0)
+                th, om = [0.0], [0.0]
+                t0 = time.perf_counter()
+                for duration, u, tl in SEGMENTS:
+                    for _ in range(int(round(duration / h))):
+                        x = step(x, u, tl, h)
+                        th.append(x[0])
+                        om.append(x[1])
+                wall = time.perf_counter() - t0
+                s = int(round(h / FINE))
+                rows.append({"integrator": integrator, "max_substep": ms, "h": h,
+                             "theta_err": float(np.max(np.abs(np.array(th) - th_ref[::s]))),
+                             "omega_err": float(np.max(np.abs(np.array(om) - om_ref[::s]))),
+                             "us_per_step": wall / (len(th) - 1) * 1e6})
+    return {"reference_s": ref_s, "rows": rows, "profile": "tests/test_plant_reference.py SEGMENTS (10 s)",
+            "integrators": {str(k): v for k, v in INTEGRATORS.items()}}
+
+
+# ------------------------------------------------------------------ memory
+CHILD = r"""
+import json, sys, tempfile, shutil, resource
+sys.path.insert(0, {root!r})
+from cosim.master import run_system
+from cosim.system import load_builtin_system
+s = load_builtin_system("paper"); s.stop_time = {stop!r}
+d = tempfile.mkdtemp(prefix="perf_mem_")
+r = run_system(s, d, figures=False)
+hwm = 0
+for line in open("/proc/self/status"):
+    if line.startswith("VmHWM:"):
+        hwm = int(line.split()[1])
+import os
+size = os.path.getsize(d + "/results.csv")
+shutil.rmtree(d, ignore_errors=True)
+print(json.dumps({{"stop": {stop!r}, "wall_time_s": r.wall_time_s, "steps": r.steps, "vmhwm_kib": hwm,
+                  "ru_maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, "csv_bytes": size}}))
+"""
+
+
+def bench_memory(long_stop):
+    out = {}
+    for stop in (10.0, float(long_stop)):
+        t0 = time.perf_counter()
+        cp = subprocess.run([sys.executable, "-c", CHILD.format(root=str(ROOT), stop=stop)],
+                            capture_output=True, text=True, cwd=str(ROOT))
+        if cp.returncode != 0:
+            raise RuntimeError(cp.stderr[-2000:])
+        res = json.loads(cp.stdout.strip().splitlines()[-1])
+        res["process_s"] = time.perf_counter() - t0
+        out[f"{stop:g}"] = res
+    a, b = out["10"], out[f"{float(long_stop):g}"]
+    out["ratio_long_over_10s"] = b["vmhwm_kib"] / a["vmhwm_kib"]
+    return out
+
+
+# ------------------------------------------------------------------ profile + micro
+def bench_profile(top=18):
+    pr = cProfile.Profile()
+    pr.enable()
+    run_paper("fmi", stop=3.0)
+    pr.disable()
+    st = pstats.Stats(pr)
+    total = st.total_tt
+    rows = []
+    for (fn, line, name), (cc, nc, tt, ct, _) in sorted(st.stats.items(), key=lambda kv: -kv[1][2])[:top]:
+        short = fn
+        for marker in ("/site-packages/", "/work/main/", "/resources/"):
+            if marker in fn:
+                short = fn.split(marker, 1)[1]
+        rows.append({"function": f"{short}:{line}({name})", "calls": nc, "own_s": tt, "cum_s": ct,
+                     "own_share": tt / total})
+    return {"scenario": "paper, 3 s, FMI backend, under cProfile", "total_s": total, "rows": rows}
+
+
+def bench_micro():
+    """Costs of single operations (us)."""
+    from cosim.fmu_loader import FmuInstance, ModelInfo
+    from fmu_sources.servo.control_laws import afsmc_advance, afsmc_evaluate, afsmc_initial_state
+    from fmu_sources.servo.controller_parameters import AFSMC_PARAMETERS, afsmc_config, defaults_of
+    from fmu_sources.servo import plant_model as pm
+    res = {}
+    n = 20000
+    p = pm.PlantParams()
+    x = (0.01, 0.2, 1.0, 0.001)
+    stepper = getattr(pm, "make_stepper", None)
+    if stepper is not None:
+        st = stepper(p, 2.5e-4, 1)
+        res["plant_step_1ms_default_us"] = timeit.timeit(lambda: st(x, 3.0, 1.0, 1e-3), number=n) / n * 1e6
+    res["plant_advance_1ms_rk4_25us_substep_us"] = timeit.timeit(
+        lambda: pm.advance(x, 3.0, 1.0, 1e-3, p, 2.5e-5), number=2000) / 2000 * 1e6
+    cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
+    state = afsmc_initial_state(cfg)
+    res["afsmc_evaluate_us"] = timeit.timeit(
+        lambda: afsmc_evaluate(cfg, state, 0.01, 0.1, 0.2, 0.011, 0.12), number=n) / n * 1e6
+    smp = afsmc_evaluate(cfg, state, 0.01, 0.1, 0.2, 0.011, 0.12)
+    res["afsmc_advance_us"] = timeit.timeit(lambda: afsmc_advance(cfg, state, smp, 1e-3), number=n) / n * 1e6
+    # one FMI call through fmpy + pythonfmu on the plant FMU (after initialisation)
+    fmus = _fmus()
+    info = ModelInfo.read(fmus["plant"])
+    inst = FmuInstance("plant", info)
+    try:
+        inst.instantiate(0.0, 10.0)
+        inst.enter_initialization()
+        inst.exit_initialization()
+        inst.get_outputs()
+        sl = inst.slave
+        vr1 = [info.variables["theta"].vr]
+        res["fmpy_getReal_1_value_us"] = timeit.timeit(lambda: sl.getReal(vr1), number=n) / n * 1e6
+        import ctypes
+        arr = (ctypes.c_uint * 1)(*vr1)
+        buf = (ctypes.c_double * 1)()
+        raw = sl.dll.fmi2GetReal if hasattr(sl, "dll") else None
+        if raw is not None:
+            comp = sl.component
+            res["raw_ctypes_fmi2GetReal_1_value_us"] = timeit.timeit(lambda: raw(comp, arr, 1, buf),
+                                                                    number=n) / n * 1e6
+        res["master_get_outputs_4_values_us"] = timeit.timeit(inst.get_outputs, number=n) / n * 1e6
+        u = [1.0, 0.5]
+        res["master_set_inputs_2_values_us"] = timeit.timeit(lambda: inst.set_inputs(u), number=n) / n * 1e6
+        res["master_do_step_1ms_us"] = timeit.timeit(lambda: inst.do_step(0.0, 1e-3), number=5000) / 5000 * 1e6
+    finally:
+        inst.close()
+    res["python_call_overhead_us"] = timeit.timeit(lambda: None, number=n) / n * 1e6
+    return res
+
+
+# ------------------------------------------------------------------ before (HEAD)
+BEFORE_CHILD = r"""
+import json, sys
+sys.path.insert(0, {src!r}); sys.path.insert(1, {bench!r})
+import run_benchmarks as rb
+out = {{"backends": rb.bench_backends({repeats}, include_direct=False), "micro": rb.bench_micro()}}
+print("JSON" + json.dumps(out))
+"""
+
+
+def bench_before(repeats):
+    src = Path(tempfile.mkdtemp(prefix="perf_before_src_"))
+    fmu_dir = Path(tempfile.mkdtemp(prefix="perf_before_fmus_"))
+    try:
+        archive = subprocess.run(["git", "archive", "HEAD"], cwd=str(ROOT), capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(src)], input=archive, check=True)
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=str(ROOT), capture_output=True,
+                                text=True).stdout.strip()
+        env = {**os.environ, "COSIM_FMU_DIR": str(fmu_dir), "PYTHONPATH": str(src)}
+        cp = subprocess.run([sys.executable, "-c", BEFORE_CHILD.format(src=str(src), bench=str(HERE),
+                                                                       repeats=repeats)],
+                            capture_output=True, text=True, cwd=str(src), env=env)
+        if cp.returncode != 0:
+            return {"error": cp.stderr[-3000:]}
+        line = [ln for ln in cp.stdout.splitlines() if ln.startswith("JSON")][-1]
+        return {"commit": commit, **json.loads(line[4:])}
+    finally:
+        shutil.rmtree(src, ignore_errors=True)
+        shutil.rmtree(fmu_dir, ignore_errors=True)
+
+
+# ------------------------------------------------------------------ report
+TARGETS = {"rtf": 50.0, "fmi_over_direct": 1.3, "ours_over_libcosim": 0.5, "plant_theta_err": 1e-6,
+           "memory_ratio": 1.1}
+
+
+def _ok(flag):
+    return "met" if flag else "**not met**"
+
+
+def markdown(d):
+    L = ["# Performance (issue 6)", "",
+         f"Generated by `python benchmarks/run_benchmarks.py` (about 5 minutes) on {d['machine']['date']} "
+         f"({d['machine']['cpus']} CPUs, Python {d['machine']['python']}, {d['machine']['platform']}); "
+         "do not edit.", ""]
+    b = d["backends"]
+    lc = d.get("libcosim", {})
+    acc = d["plant_accuracy"]
+    default = [r for r in acc["rows"] if r["integrator"] == 1 and r["max_substep"] == 2.5e-4]
+    th_default = max(r["theta_err"] for r in default)
+    mem = d.get("memory")
+    L += ["## Targets", "", "| measure | target | measured | |", "| --- | --- | --- | --- |",
+          f"| real-time factor, paper scenario, FMI backend, recording on | >= 50 | {b['rtf_fmi']:.1f} "
+          f"({b['us_per_step_fmi']:.0f} us/step) | {_ok(b['rtf_fmi'] >= 50)} |",
+          f"| FMI / direct wall time | <= 1.3 | {b['fmi_over_direct']:.2f} | {_ok(b['fmi_over_direct'] <= 1.3)} |"]
+    if "ours_over_libcosim" in lc:
+        L.append(f"| our master / libcosim | <= 0.5 | {lc['ours_over_libcosim']:.2f} | "
+                 f"{_ok(lc['ours_over_libcosim'] <= 0.5)} |")
+    L.append(f"| plant position error, defaults, 0.1/1/10 ms, 10 s | <= 1e-6 rad | {th_default:.2e} rad | "
+             f"{_ok(th_default <= 1e-6)} |")
+    if mem:
+        L.append(f"| peak memory {d['long_stop']:g} s / 10 s | <= 1.1 | {mem['ratio_long_over_10s']:.3f} | "
+                 f"{_ok(mem['ratio_long_over_10s'] <= 1.1)} |")
+    L.append("")
+    bef = d.get("before")
+    if bef and "backends" in bef:
+        bb, bm, m = bef["backends"], bef["micro"], d["micro"]
+        L += ["## Before and after", "", f"Before: the sources of commit {bef['commit'][:10]} (git archive HEAD), "
+              "measured by this script in a subprocess with its own FMU cache. After: the working tree.", "",
+              "| measure | before | after |", "| --- | --- | --- |",
+              f"| paper scenario loop, FMI backend [s] (median) | {bb['median_s']['fmi']:.3f} | {b['median_s']['fmi']:.3f} |",
+              f"| real-time factor | {bb['rtf_fmi']:.2f} | {b['rtf_fmi']:.2f} |",
+              f"| us per macro step | {bb['us_per_step_fmi']:.1f} | {b['us_per_step_fmi']:.1f} |",
+              f"| plant step of 1 ms, Python [us] | {bm['plant_advance_1ms_rk4_25us_substep_us']:.1f} "
+              f"(RK4, 25 us substeps) | {m.get('plant_step_1ms_default_us', float('nan')):.1f} (defaults) |",
+              f"| afsmc_evaluate [us] | {bm['afsmc_evaluate_us']:.1f} | {m['afsmc_evaluate_us']:.1f} |",
+              f"| afsmc_advance [us] | {bm['afsmc_advance_us']:.1f} | {m['afsmc_advance_us']:.1f} |",
+              f"| master get_outputs (4 values) [us] | {bm['master_get_outputs_4_values_us']:.2f} | "
+              f"{m['master_get_outputs_4_values_us']:.2f} |",
+              f"| master set_inputs (2 values) [us] | {bm['master_set_inputs_2_values_us']:.2f} | "
+              f"{m['master_set_inputs_2_values_us']:.2f} |", ""]
+    elif bef:
+        L += ["## Before", "", "could not be measured: " + bef.get("error", "?")[:500], ""]
+    L += ["## Paper scenario: FMI and direct backends", "",
+          f"10 s at 1 ms (10000 steps), results.csv recorded, figures off; {len(b['runs_s']['fmi'])} interleaved runs "
+          "each in one process; loop wall time (metrics.json wall_time_s).", "",
+          "| backend | median [s] | runs [s] | real-time factor | us/step |", "| --- | --- | --- | --- | --- |"]
+    for k in ("fmi", "direct"):
+        L.append(f"| {k} | {b['median_s'][k]:.3f} | {', '.join(f'{v:.3f}' for v in b['runs_s'][k])} | "
+                 f"{10.0 / b['median_s'][k]:.1f} | {b['median_s'][k] / 1e4 * 1e6:.1f} |")
+    L += ["", f"FMI / direct = {b['fmi_over_direct']:.3f}: the FMI layer (ctypes calls, pythonfmu's C++ "
+          f"and the C shim) costs {(b['median_s']['fmi'] - b['median_s']['direct']) / 1e4 * 1e6:.1f} us per macro "
+          "step here.", ""]
+    if "ours_over_libcosim" in lc:
+        L += ["## Our master against libcosim", "", lc["note"] + f"; {len(lc['ours_runs_s'])} interleaved runs.", "",
+              "| master | median [s] | runs [s] | steps | us/step |", "| --- | --- | --- | --- | --- |",
+              f"| ours (fmpy) | {lc['ours_median_s']:.3f} | {', '.join(f'{v:.3f}' for v in lc['ours_runs_s'])} | "
+              f"{lc['steps']['ours']} | {lc['us_per_step_ours']:.1f} |",
+              f"| libcosim | {lc['libcosim_median_s']:.3f} | {', '.join(f'{v:.3f}' for v in lc['libcosim_runs_s'])} | "
+              f"{lc['steps']['libcosim']} | {lc['us_per_step_libcosim']:.1f} |", "",
+              f"ours / libcosim = {lc['ours_over_libcosim']:.3f}.", ""]
+    elif lc:
+        L += ["## Our master against libcosim", "", f"skipped: {lc.get('skipped')}", ""]
+    L += ["## Plant accuracy against cost", "",
+          f"Profile: {acc['profile']}; reference: Radau rtol 1e-10 at 0.1 ms ({acc['reference_s']:.1f} s to compute). "
+          "Error = max over the communication points; cost = wall time per communication step of the plant's "
+          "stepper alone (in-process, no FMI). Integrators: " +
+          "; ".join(f"{k} = {v}" for k, v in acc["integrators"].items()) +
+          ". Defaults: integrator 1, max_substep 2.5e-4 s.", "",
+          "| integrator | max_substep [s] | h [ms] | theta error [rad] | omega error [rad/s] | us per step |",
+          "| --- | --- | --- | --- | --- | --- |"]
+    for r in acc["rows"]:
+        mark = " (default)" if r["integrator"] == 1 and r["max_substep"] == 2.5e-4 else ""
+        L.append(f"| {r['integrator']}{mark} | {r['max_substep']:g} | {r['h'] * 1e3:g} | {r['theta_err']:.2e} | "
+                 f"{r['omega_err']:.2e} | {r['us_per_step']:.1f} |")
+    L.append("")
+    if mem:
+        L += ["## Memory", "", "Paper scenario, FMI backend, fresh subprocess per run, results.csv streamed; "
+              "VmHWM read right after the run.", "",
+              "| stop time [s] | steps | loop [s] | VmHWM [MiB] | results.csv [MB] |", "| --- | --- | --- | --- | --- |"]
+        for k, v in mem.items():
+            if isinstance(v, dict):
+                L.append(f"| {v['stop']:g} | {v['steps']} | {v['wall_time_s']:.1f} | {v['vmhwm_kib'] / 1024:.1f} | "
+                         f"{v['csv_bytes'] / 1e6:.1f} |")
+        L += ["", f"ratio = {mem['ratio_long_over_10s']:.3f}.", ""]
+    m = d["micro"]
+    L += ["## Where the time goes", "", "Single operations (us, timeit, this process):", "",
+          "| operation | us |", "| --- | --- |"]
+    for k, v in m.items():
+        L.append(f"| {k} | {v:.2f} |")
+    pr = d["profile"]
+    L += ["", f"cProfile, {pr['scenario']} (total {pr['total_s']:.2f} s under the profiler), top functions by own time:",
+          "", "| function | calls | own [s] | cumulative [s] | own share |", "| --- | --- | --- | --- | --- |"]
+    for r in pr["rows"]:
+        L.append(f"| `{r['function']}` | {r['calls']} | {r['own_s']:.3f} | {r['cum_s']:.3f} | {100 * r['own_share']:.1f} % |")
+    L += ["", "## What limits each target", ""]
+    L += limits_text(d)
+    return "\n".join(L) + "\n"
+
+
+def limits_text(d):
+    """What limits each target, from the measurements (a line per target, met or not)."""
+    b, m = d["backends"], d["micro"]
+    per_step = b["us_per_step_fmi"]
+    direct = b["us_per_step_direct"]
+    models = (m.get("plant_step_1ms_default_us", float("nan")) + m["afsmc_evaluate_us"] + m["afsmc_advance_us"])
+    L = []
+    if b["rtf_fmi"] >= 50:
+        L.append(f"* Real-time factor {b['rtf_fmi']:.1f}: met.")
+    else:
+        L.append(
+            f"* Real-time factor 50 needs <= 20 us per macro step for everything. Measured: {per_step:.1f} us with "
+            f"the FMI backend, {direct:.1f} us with the same code in-process (direct backend, RTF "
+            f"{b['rtf_direct']:.1f}): without any FMI layer this Python code cannot reach 50. Of the direct "
+            f"{direct:.1f} us, the models' own arithmetic is {models:.1f} us (plant step "
+            f"{m.get('plant_step_1ms_default_us', float('nan')):.1f} us, controller evaluate + advance "
+            f"{m['afsmc_evaluate_us'] + m['afsmc_advance_us']:.1f} us, plain Python with locals); the rest is "
+            "per-value Python on both sides: pythonfmu's get_real/set_real loop over value references and "
+            "getters, the slaves' output bookkeeping, and the master's per-step numpy work (input vectors, "
+            "bound check, row copy). Reaching 20 us needs compiled models (C, or Cython inside the FMU) "
+            "behind an FMI layer that does not turn every value into a Python object, i.e. not pythonfmu.")
+    if b["fmi_over_direct"] <= 1.3:
+        L.append(f"* FMI / direct = {b['fmi_over_direct']:.2f}: met. The FMI layer costs {per_step - direct:.1f} us "
+                 "per macro step: the per-step calls (fmi2SetReal, fmi2GetReal, fmi2DoStep) go straight to the "
+                 "library's functions with prebuilt argument buffers (cosim/fmu_loader.py), not through fmpy's "
+                 f"per-call wrapper (one fmpy getReal of one value: {m['fmpy_getReal_1_value_us']:.1f} us, the "
+                 f"bare ctypes call: {m.get('raw_ctypes_fmi2GetReal_1_value_us', float('nan')):.1f} us).")
+    else:
+        L.append(f"* FMI / direct = {b['fmi_over_direct']:.2f}: the FMI layer costs {per_step - direct:.1f} us per "
+                 f"macro step (one fmpy getReal of one value {m['fmpy_getReal_1_value_us']:.1f} us, the bare "
+                 f"ctypes call {m.get('raw_ctypes_fmi2GetReal_1_value_us', float('nan')):.1f} us).")
+    lc = d.get("libcosim", {})
+    if "ours_over_libcosim" in lc:
+        L.append(f"* ours / libcosim = {lc['ours_over_libcosim']:.2f} "
+                 f"({'met' if lc['ours_over_libcosim'] <= 0.5 else 'not met'}) with four pythonfmu FMUs: both "
+                 "masters spend most of the step inside the same FMUs; libcosim's per-step cost "
+                 f"({lc['us_per_step_libcosim']:.0f} us in total, against our {lc['us_per_step_ours']:.0f} us) "
+                 "includes its own scheduling and a value transfer per connection through the FMI calls.")
+    mem = d.get("memory")
+    if mem:
+        r = mem["ratio_long_over_10s"]
+        L.append(f"* peak memory {d['long_stop']:g} s / 10 s = {r:.3f}"
+                 + (": met. Rows stream to results.csv in blocks of 500; the measures are accumulated "
+                    "block by block afterwards (cosim.metrics.StreamingMeasures), so nothing grows with the "
+                    "run length." if r <= 1.1 else
+                    ": something still grows with the run length; benchmarks/long_run.py reads the peak "
+                    "right after the loop to tell the loop from the analysis."))
+    return L
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--long-stop", type=float, default=1000.0)
+    ap.add_argument("--skip-before", action="store_true")
+    ap.add_argument("--skip-memory", action="store_true")
+    ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--render-only", action="store_true",
+                    help="rewrite perf.md from the measurements in perf.json, measuring nothing")
+    a = ap.parse_args(argv)
+    if a.render_only:
+        d = json.loads((a.out / "perf.json").read_text())
+        (a.out / "perf.md").write_text(markdown(d))
+        print(f"written: {a.out / 'perf.md'}")
+        return 0
+    d = {"machine": {"date": time.strftime("%Y-%m-%d %H:%M"), "cpus": os.cpu_count(),
+                     "python": platform.python_version(), "platform": platform.platform()},
+         "long_stop": a.long_stop}
+    steps = [("backends", lambda: bench_backends(a.repeats)), ("libcosim", lambda: bench_libcosim(a.repeats)),
+             ("plant_accuracy", bench_plant_accuracy), ("micro", bench_micro), ("profile", bench_profile)]
+    if not a.skip_before:
+        steps.append(("before", lambda: bench_before(max(3, a.repeats // 2))))
+    if not a.skip_memory:
+        steps.append(("memory", lambda: bench_memory(a.long_stop)))
+    for key, fn in steps:
+        t0 = time.perf_counter()
+        print(f"[perf] {key} ...", flush=True)
+        d[key] = fn()
+        print(f"[perf] {key} done in {time.perf_counter() - t0:.1f} s", flush=True)
+    a.out.mkdir(parents=True, exist_ok=True)
+    (a.out / "perf.json").write_text(json.dumps(d, indent=2) + "\n")
+    (a.out / "perf.md").write_text(markdown(d))
+    print(f"written: {a.out / 'perf.json'}, {a.out / 'perf.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

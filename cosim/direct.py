@@ -1,0 +1,206 @@
+"""The ``direct`` backend: the project's own FMU classes run in-process, without the FMI layer.
+
+``cosim run --backend direct`` (``run_system(..., backend="direct")``) drives the same
+slave classes that the FMUs bundle (``fmu_sources/<Model>.py``), imported as ordinary
+Python objects, through the same master (:class:`cosim.loop.CoSimulation`). It is meant
+for debugging with a Python debugger (breakpoints in ``fmu_sources/servo``) and as the
+baseline that shows what the FMI layer (ctypes, fmpy, pythonfmu's C++ wrapper, the C
+shim) costs.
+
+Contract of :class:`DirectInstance` (the same interface as
+:class:`cosim.fmu_loader.FmuInstance`, the same semantics as pythonfmu's binary):
+
+* the slave is instantiated as ``Model(instance_name=..., resources=..., visible=False)``
+  and driven through the methods pythonfmu's binary calls: ``setup_experiment``,
+  ``enter_initialization_mode``, ``exit_initialization_mode``, ``set_real`` /
+  ``get_real`` (and ``set_integer`` / ``set_boolean`` for parameters), ``do_step``,
+  ``terminate``;
+* variables are addressed by the value references of the FMU's modelDescription (the
+  ``ModelInfo`` the master read); at instantiation every one is checked against the
+  in-process class (same name, same reference), so the two backends cannot drift apart;
+* after every call the slave's log queue is drained into the instance's log (the
+  same ``[status/category] message`` lines as the FMI path); a call during which the
+  slave logged an error, or a ``do_step`` returning False, becomes the same
+  :class:`~cosim.errors.SimulationError` (same message) as the FMI path gives with the
+  C shim; an exception escaping the slave becomes status ``fatal`` (chained, so the
+  traceback shows where);
+* only the project's built-in models run directly: an instance whose ``fmu`` is a file
+  is refused (one line, :class:`~cosim.errors.ConfigError`) unless the file is an FMU
+  built here from exactly the current sources (``resources/build_info.json``).
+"""
+from __future__ import annotations
+
+import collections
+import importlib
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .errors import ConfigError, SimulationError
+from .fmu_loader import LOG_LINES_KEPT, STATUS_NAMES, FmuInstance, ModelInfo
+from .system import DEFAULT_OUTPUT_LIMIT
+
+BACKENDS = ("fmi", "direct")
+_FMI_STATUS_ERROR = 3
+
+
+def _builtin_models() -> dict:
+    from .build import discover_models
+    return discover_models()
+
+
+def direct_model_name(system, instance: str) -> str:
+    """The built-in model an instance runs in-process, or ConfigError (one line)."""
+    spec = system.instances[instance]
+    models = _builtin_models()
+    path = system.fmu_path(instance)
+    if path is None:
+        if spec.fmu not in models:
+            raise ConfigError(f"--backend direct: instance '{instance}': unknown built-in model "
+                              f"{spec.fmu!r}; known: {', '.join(models)}")
+        return spec.fmu
+    from .build import built_digest, source_digest
+    digest = built_digest(Path(path))
+    for name, script in models.items():
+        if digest is not None and digest == source_digest(script):
+            return name
+    raise ConfigError(f"--backend direct: instance '{instance}' uses the FMU file {path}, which was not "
+                      f"built from this project's current sources; only the built-in models "
+                      f"({', '.join(models)}) run in-process (use --backend fmi)")
+
+
+def check_direct(system) -> dict:
+    """Instance -> built-in model name for every instance, or ConfigError."""
+    return {name: direct_model_name(system, name) for name in system.instances}
+
+
+def model_class(model: str):
+    """The slave class of ``fmu_sources/<model>.py``, imported in-process."""
+    module = importlib.import_module(f"fmu_sources.{model}")
+    return getattr(module, model)
+
+
+class DirectInstance:
+    """One in-process instance of a built-in model (see the module docstring)."""
+
+    def __init__(self, name: str, info: ModelInfo, model: str):
+        self.name = name
+        self.info = info
+        self.model = model
+        self.log: collections.deque[str] = collections.deque(maxlen=LOG_LINES_KEPT)
+        self.time = float("nan")
+        self._instantiated = False
+        self._initialised = False
+        self._broken: str | None = None
+        self.slave = None
+        self._cls = model_class(model)
+        self.in_vr = [info.variables[n].vr for n in info.inputs]
+        self.out_vr = [info.variables[n].vr for n in info.outputs]
+        self.in_buf = np.zeros(len(info.inputs))
+        self.out_buf = np.zeros(len(info.outputs))
+        self.out_limit = np.full(len(info.outputs), DEFAULT_OUTPUT_LIMIT)
+
+    # ------------------------------------------------------------------ internals
+    last_log = FmuInstance.last_log
+    fail = FmuInstance.fail
+    output_failure = FmuInstance.output_failure
+
+    set_limits = FmuInstance.set_limits
+
+    def _drain_log(self) -> bool:
+        """Move the slave's log messages into self.log; True if one had status >= error."""
+        queue = self.slave.log_queue
+        if not queue:
+            return False
+        error = False
+        for m in queue:
+            status = int(m.status)
+            label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
+            cat = m.category or ""
+            self.log.append(f"[{label}{'/' + cat if cat else ''}] {' '.join(str(m.msg).split())}")
+            error = error or status >= _FMI_STATUS_ERROR
+        queue.clear()
+        return error
+
+    def _call(self, function: str, fn, *args):
+        try:
+            result = fn(*args)
+        except Exception as e:
+            self._drain_log()
+            self._broken = "fatal"
+            raise self.fail(function, "fatal", f"{type(e).__name__}: {e}") from e
+        if self._drain_log() or result is False:
+            self._broken = "error"
+            raise self.fail(function, "error")
+        return result
+
+    def _check_variables(self) -> None:
+        for vname, v in self.info.variables.items():
+            var = self.slave.vars.get(v.vr)
+            if var is None or var.name != vname:
+                raise SimulationError(
+                    f"instance '{self.name}': the in-process class {self.model} does not match its FMU "
+                    f"{self.info.path} (value reference {v.vr}: {vname!r} in the FMU, "
+                    f"{getattr(var, 'name', None)!r} in the class); rebuild the FMUs",
+                    instance=self.name, function="instantiate")
+
+    # ------------------------------------------------------------------ lifecycle
+    def instantiate(self, start_time: float, stop_time: float) -> None:
+        self.time = start_time
+        try:
+            self.slave = self._cls(instance_name=self.name, resources=None, visible=False)
+        except Exception as e:
+            raise SimulationError(f"instance '{self.name}': cannot instantiate {self.model} in-process: "
+                                  f"{type(e).__name__}: {e}", instance=self.name,
+                                  function="fmi2Instantiate") from e
+        self._instantiated = True
+        self._check_variables()
+        self._call("fmi2SetupExperiment", self.slave.setup_experiment, start_time, stop_time, None)
+
+    def enter_initialization(self) -> None:
+        self._call("fmi2EnterInitializationMode", self.slave.enter_initialization_mode)
+        self._initialised = True
+
+    def exit_initialization(self) -> None:
+        self._call("fmi2ExitInitializationMode", self.slave.exit_initialization_mode)
+
+    def set_parameters(self, params: Mapping[str, Any]) -> None:
+        for name, value in params.items():
+            v = self.info.variables[name]
+            if v.type == "Real":
+                self._call("fmi2SetReal", self.slave.set_real, [v.vr], [float(value)])
+            elif v.type == "Integer":
+                self._call("fmi2SetInteger", self.slave.set_integer, [v.vr], [int(value)])
+            else:
+                self._call("fmi2SetBoolean", self.slave.set_boolean, [v.vr], [bool(value)])
+
+    def set_inputs(self, values: np.ndarray) -> None:
+        if self.in_vr:
+            self._call("fmi2SetReal", self.slave.set_real, self.in_vr, [float(x) for x in values])
+
+    def get_outputs(self) -> np.ndarray:
+        """Read all outputs; the same checks and messages as :meth:`FmuInstance.get_outputs`."""
+        if self.out_vr:
+            buf = self.out_buf
+            buf[:] = self._call("fmi2GetReal", self.slave.get_real, self.out_vr)
+            if not (np.abs(buf) <= self.out_limit).all():   # also False for NaN
+                raise self.output_failure()
+        return self.out_buf.copy()
+
+    def do_step(self, t: float, h: float) -> None:
+        self.time = t
+        self._call("fmi2DoStep", self.slave.do_step, t, h)
+
+    def close(self) -> None:
+        """terminate (if initialised and not broken); never raises."""
+        if self.slave is not None and self._instantiated and self._initialised and self._broken is None:
+            try:
+                self.slave.terminate()
+            except Exception:
+                pass
+        self._instantiated = False
+        self.slave = None
+
+
+__all__ = ["BACKENDS", "DirectInstance", "check_direct", "direct_model_name", "model_class"]
