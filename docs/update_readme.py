@@ -10,8 +10,9 @@ Sections live between ``<!-- generated:NAME:start -->`` and ``<!-- generated:NAM
   Port tables that register the FMI variables (tests/test_readme.py checks they match);
 * ``results``: the measured AFSMC / SMC / PID table and the paper's figures, written by
   ``cosim compare`` into docs/results/compare/ (the figures are copied to docs/figures/);
-* ``robustness``, ``performance``, ``sweep``: the Markdown reports of the benchmark scripts
-  (docs/results/robustness.md, benchmarks/results/perf.md, docs/results/sweep.md), if present.
+* ``robustness``, ``performance``, ``sweep``, ``scaling``: the Markdown reports of the benchmark
+  scripts (docs/results/robustness.md, benchmarks/results/perf.md, docs/results/sweep.md,
+  benchmarks/results/sweep_scaling.md), if present.
 """
 from __future__ import annotations
 
@@ -31,7 +32,8 @@ PAPER_FIGURES = ("fig2_friction.png", "fig3_load.png", "fig4_position.png", "fig
                  "fig6_control.png")
 REPORTS = {"robustness": ROOT / "docs" / "results" / "robustness.md",
            "performance": ROOT / "benchmarks" / "results" / "perf.md",
-           "sweep": ROOT / "docs" / "results" / "sweep.md"}
+           "sweep": ROOT / "docs" / "results" / "sweep.md",
+           "scaling": ROOT / "benchmarks" / "results" / "sweep_scaling.md"}
 
 
 def fmus_section() -> str:
