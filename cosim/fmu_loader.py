@@ -130,6 +130,15 @@ def safe_extract(path: str | Path, dest: str | Path, what: str = "FMU") -> Path:
     return dest
 
 
+def _bound(text) -> float | None:
+    """A min/max attribute as a float (None if absent or not a finite number)."""
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        return None
+    return v if np.isfinite(v) else None
+
+
 def _c_function(dll, name: str, *argtypes):
     """A fresh ctypes pointer to ``name`` in ``dll`` with the FMI 2.0 signature given
     (fmi2Status result), independent of the one fmpy configured."""
@@ -153,6 +162,8 @@ class VarInfo:
     vr: int
     causality: str
     type: str
+    min: float | None = None     # the modelDescription's min / max (inclusive), if declared
+    max: float | None = None
 
 
 @dataclass
@@ -199,7 +210,8 @@ class ModelInfo:
                            and n.split("/")[1]})
             raise ConfigError(f"{path}: no binary for this platform ({binary} missing; the FMU has binaries for: "
                               f"{', '.join(have) or 'none'})")
-        variables = {v.name: VarInfo(v.name, v.valueReference, v.causality, v.type) for v in md.modelVariables}
+        variables = {v.name: VarInfo(v.name, v.valueReference, v.causality, v.type, _bound(v.min), _bound(v.max))
+                     for v in md.modelVariables}
         inputs = [v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
         outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
         params = [v.name for v in md.modelVariables if v.causality == "parameter"]
@@ -270,6 +282,12 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
                 raise ConfigError(f"parameter {inst}.{p} is Boolean, got {value!r}")
             if t not in ("Real", "Integer", "Boolean"):
                 raise ConfigError(f"parameter {inst}.{p} has type {t}: only Real, Integer and Boolean parameters can be set")
+            lo, hi = info.variables[p].min, info.variables[p].max
+            if t != "Boolean" and ((lo is not None and not float(value) >= lo) or (hi is not None and not float(value) <= hi)):
+                allowed = (f"{lo:g} <= {p} <= {hi:g}" if lo is not None and hi is not None
+                           else f"{p} >= {lo:g}" if lo is not None else f"{p} <= {hi:g}")
+                raise ConfigError(f"parameter {inst}.{p} = {value!r} is out of range; allowed range: {allowed} "
+                                  f"(min/max of {info.path.name})")
 
 
 # One logger and one pair of memory callbacks for the whole process, never freed: fmpy's

@@ -68,8 +68,10 @@ def _failure(backend, tmp_path, **params):
 
 
 def test_invalid_parameter_gives_the_same_error(tmp_path):
-    e_fmi = _failure("fmi", tmp_path, R=-1.0)
-    e_dir = _failure("direct", tmp_path, R=-1.0)
+    # R = 0 is within the modelDescription's min (the closure of R > 0), so the master
+    # lets it through and the FMU itself refuses it at initialisation, on both backends
+    e_fmi = _failure("fmi", tmp_path, R=0.0)
+    e_dir = _failure("direct", tmp_path, R=0.0)
     assert str(e_dir) == str(e_fmi)
     assert (e_dir.instance, e_dir.function, e_dir.status) == ("plant", "fmi2ExitInitializationMode", "error")
     m = json.loads((tmp_path / "direct" / "metrics.json").read_text())

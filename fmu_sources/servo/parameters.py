@@ -70,13 +70,15 @@ class Parameter:
 
     @property
     def xml_min(self) -> Optional[float]:
-        """Bound to write as the FMI ``min`` attribute (inclusive bounds only)."""
-        return self.low if (self.low is not None and self.low_inclusive) else None
+        """Bound to write as the FMI ``min`` attribute. FMI bounds are inclusive: for an
+        exclusive bound (``R > 0``) this is its closure, so a master can refuse values
+        beyond it before anything runs; the FMU itself also refuses the bound value."""
+        return self.low
 
     @property
     def xml_max(self) -> Optional[float]:
-        """Bound to write as the FMI ``max`` attribute (inclusive bounds only)."""
-        return self.high if (self.high is not None and self.high_inclusive) else None
+        """Bound to write as the FMI ``max`` attribute (the closure, as :attr:`xml_min`)."""
+        return self.high
 
 
 def positive(name, unit, default, description, source="chosen") -> Parameter:
