@@ -91,13 +91,13 @@ def test_failing_step_gives_the_same_error(fmu_path):
             inst.exit_initialization()
             inst.set_inputs(np.array([math.nan, 0.0]))
             with pytest.raises(SimulationError) as exc:
-                inst.do_step(0.25, 1e-3)
+                inst.do_step(0.0, 1e-3)
             errors.append(exc.value)
         finally:
             inst.close()
     e_fmi, e_dir = errors
     assert str(e_dir) == str(e_fmi)
-    assert (e_dir.function, e_dir.status, e_dir.time) == ("fmi2DoStep", "error", 0.25)
+    assert (e_dir.function, e_dir.status, e_dir.time) == ("fmi2DoStep", "error", 0.0)
     assert "input u = nan" in str(e_dir)
 
 

@@ -11,7 +11,9 @@
   build timestamp (unless ``SOURCE_DATE_EPOCH`` is set).
 
 Error contract, valid in any FMI master: parameters are checked when initialisation
-ends and inputs when a step starts. A problem is logged with status ``fmi2Error`` and
+ends and inputs when a step starts; a fixed parameter set after initialisation, a step
+size that is not a finite number > 0 and a step that does not start where the previous
+one ended (or at the start time, or at a restored FMU state) are refused. A problem is logged with status ``fmi2Error`` and
 a message naming the variable, its value, the allowed range and the time; the call
 then fails. (pythonfmu's own binary cannot return fmi2Error from Python; the build
 wraps it in a small C shim that turns a call during which the slave logged an error
@@ -53,6 +55,8 @@ from .units import base_unit_attributes
 #: appended to a modelDescription description that does not say what the FMU needs
 RUNTIME_REQUIREMENTS = (f"Run-time requirements: a CPython {sys.version_info.major}.{sys.version_info.minor} "
                         "runtime in the importing process (pythonfmu) with numpy importable.")
+#: relative tolerance on currentCommunicationPoint against the FMU's time (round-off of t + h)
+STEP_TIME_TOLERANCE = 1e-9
 _GUID_NAMESPACE = uuid.UUID("6b3c2a64-6f1e-4d3c-9a57-5e1f0c7a9b21")
 
 
@@ -102,7 +106,7 @@ class ServoSlave(Fmi2Slave):
             self.register_variable(Real(p.name, causality=Fmi2Causality.parameter,
                                         variability=Fmi2Variability.fixed,
                                         description=self._describe(p.description, p.source),
-                                        setter=self._marking_setter(p.name)))
+                                        setter=self._parameter_setter(p.name)))
         for port in self.INPUTS:
             setattr(self, port.name, port.start)
             self.register_variable(Real(port.name, causality=Fmi2Causality.input,
@@ -127,6 +131,20 @@ class ServoSlave(Fmi2Slave):
         def setter(value):
             setattr(self, name, value)
             self._dirty = True
+        return setter
+
+    def _parameter_setter(self, name):
+        """Setter of a fixed parameter: refused (fmi2Error, value kept) once initialisation
+        has ended, as FMI 2.0 allows fixed parameters to change only before that."""
+        mark = self._marking_setter(name)
+
+        def setter(value):
+            if self._initialized:
+                self.log(f"{self.modelName}: parameter {name} is fixed and cannot be set after "
+                         f"initialisation (value {value!r} refused, {getattr(self, name)!r} kept; "
+                         "fmi2Reset and initialise again to change it)", Fmi2Status.error)
+                return
+            mark(value)
         return setter
 
     def _output_getter(self, name):
@@ -166,6 +184,10 @@ class ServoSlave(Fmi2Slave):
         return {p.name: float(getattr(self, p.name)) for p in self.INPUTS}
 
     # ------------------------------------------------------------- FMI callbacks
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        """The first step must start at ``start_time`` (see :meth:`do_step`)."""
+        self.time = float(start_time)
+
     def exit_initialization_mode(self):
         try:
             self.check_parameters()
@@ -181,6 +203,15 @@ class ServoSlave(Fmi2Slave):
         if self.failure is not None:
             self.log(f"{self.modelName}: cannot step after an earlier failure: {self.failure}",
                      Fmi2Status.error)
+            return False
+        if not (math.isfinite(step_size) and step_size > 0.0):
+            self.fail(f"{self.modelName}: doStep with communicationStepSize = {step_size!r} s at "
+                      f"t = {current_time!r} s; it must be a finite number > 0")
+            return False
+        if not abs(current_time - self.time) <= STEP_TIME_TOLERANCE * max(1.0, abs(self.time)):
+            self.fail(f"{self.modelName}: doStep from currentCommunicationPoint = {current_time!r} s, but "
+                      f"the FMU is at t = {self.time!r} s (a step starts where the previous one ended, at the "
+                      "start time or at a restored FMU state)")
             return False
         try:
             self.check_inputs(current_time)
