@@ -124,8 +124,6 @@ def safe_extract(path: str | Path, dest: str | Path, what: str = "FMU") -> Path:
     except FileExistsError as e:
         raise ConfigError(f"{path.name}: archive entry appears twice: {e.filename}") from None
     except (OSError, RuntimeError) as e:
-        if isinstance(e, ConfigError):
-            raise
         raise ConfigError(f"{path.name}: cannot extract: {e}") from None
     return dest
 
@@ -392,10 +390,7 @@ class FmuInstance:
         try:
             return fn(*args)
         except FMICallException as e:
-            status = STATUS_NAMES[e.status] if 0 <= e.status < len(STATUS_NAMES) else str(e.status)
-            if e.status >= 3:          # error/fatal: FMI 2.0 allows no fmi2Terminate afterwards
-                self._broken = status
-            raise self.fail(e.function or function, status) from None
+            raise self._status_failure(e.function or function, e.status) from None
         except SimulationError:
             raise
         except Exception as e:
@@ -415,6 +410,8 @@ class FmuInstance:
         self._out_ptr = self.out_buf.ctypes.data_as(POINTER(c_double))
 
     def _status_failure(self, function: str, status: int) -> SimulationError:
+        """The SimulationError for an FMI status above warning; error and fatal mark the
+        instance broken."""
         name = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
         if status >= 3:          # error/fatal: FMI 2.0 allows no fmi2Terminate afterwards
             self._broken = name

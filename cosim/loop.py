@@ -132,8 +132,7 @@ class CoSimulation:
         col = 1
         for name in system.instances:
             info = models[name]
-            if hasattr(instances[name], "set_limits"):
-                instances[name].set_limits(system.limits_for(name), system.default_limit)
+            instances[name].set_limits(system.limits_for(name), system.default_limit)
             self.insts[name] = _Inst(instances[name], info, col, col + len(info.inputs))
             self.columns += [f"{name}.{v}" for v in info.inputs + info.outputs]
             col += len(info.inputs) + len(info.outputs)

@@ -32,10 +32,11 @@ import os
 import shutil
 import tempfile
 import zipfile
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 from typing import Any, Mapping
 
 from .errors import ConfigError
+from .fmu_loader import check_archive, check_member_name, safe_extract
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -228,11 +229,6 @@ def ssp_cache_dir() -> Path:
     return cache / "servo-cosim" / "ssp"
 
 
-def _check_member(info: zipfile.ZipInfo, archive: Path) -> PurePosixPath:
-    from .fmu_loader import check_member_name
-    return check_member_name(info, archive)
-
-
 def extract_ssp(path: str | Path, cache: Path | None = None) -> Path:
     """Extract ``path`` safely into ``cache/<sha256>`` (reused if present); return that folder."""
     path = Path(path)
@@ -244,7 +240,6 @@ def extract_ssp(path: str | Path, cache: Path | None = None) -> Path:
     dest = cache / digest
     if (dest / SSD_NAME).is_file():
         return dest
-    from .fmu_loader import check_archive, safe_extract
     members = check_archive(path, "SSP archive")      # names, links, entry count, size cap
     if SSD_NAME not in {i.filename for i, _ in members}:
         raise ConfigError(f"{path.name}: no {SSD_NAME} in the archive")
@@ -317,11 +312,11 @@ def import_ssp(path: str | Path, signal_fmus: bool = False, cache: Path | None =
         name, source = comp.get("name"), comp.get("source")
         if comp.get("type", FMU_TYPE) != FMU_TYPE:
             raise ConfigError(f"{path.name}: component {name!r} is of type {comp.get('type')!r}; only FMUs are supported")
-        fmu = _check_member(zipfile.ZipInfo(source), path)
+        fmu = check_member_name(zipfile.ZipInfo(source), path)
         params: dict = {}
         for pb in comp.findall(f"{_q('ssd', 'ParameterBindings')}/{_q('ssd', 'ParameterBinding')}"):
             if pb.get("source"):
-                ssv = folder.joinpath(*_check_member(zipfile.ZipInfo(pb.get("source")), path).parts)
+                ssv = folder.joinpath(*check_member_name(zipfile.ZipInfo(pb.get("source")), path).parts)
                 ps = etree.parse(str(ssv)).getroot()
                 from fmpy.ssp.ssd import validate_tree
                 validate_tree(ps, "SystemStructureParameterValues.xsd")

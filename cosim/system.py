@@ -172,8 +172,10 @@ class System:
         """Output name -> bound for one instance (outputs named in ``limits``)."""
         out = {}
         for ref, v in self.limits.items():
-            if ref != "default" and split_ref(ref, "limit")[0] == instance:
-                out[split_ref(ref, "limit")[1]] = float(v)
+            if ref != "default":
+                inst, var = split_ref(ref, "limit")
+                if inst == instance:
+                    out[var] = float(v)
         return out
 
     # ------------------------------------------------------------------ experiment

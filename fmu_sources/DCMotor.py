@@ -36,11 +36,6 @@ class DCMotor(ServoSlave):
     )
     DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
 
-    def check_parameter_relations(self):
-        if self.integrator != round(self.integrator):
-            return [f"parameter integrator = {self.integrator:g} is not an integer (0 = RK4, 1 = exponential RK4)"]
-        return []
-
     def initialize_state(self):
         values = self.parameter_values()
         self.params = PlantParams.from_mapping(values)

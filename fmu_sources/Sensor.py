@@ -14,13 +14,13 @@ class Sensor(ServoSlave):
 
     PARAMETERS = (
         Parameter("counts_per_rev", "1", 0.0, "encoder resolution: theta is rounded to a multiple of "
-                  "2 pi / counts_per_rev (0 = no quantisation; integer)", low=0.0, high=2.0 ** 40),
+                  "2 pi / counts_per_rev (0 = no quantisation; integer)", low=0.0, high=2.0 ** 40, integer=True),
         Parameter("noise_std", "rad/s", 0.0, "standard deviation of the white Gaussian noise added to omega "
                   "(0 = none)", low=0.0),
         Parameter("seed", "1", 1.0, "seed of the noise (integer; the same seed gives the same noise)",
-                  low=0.0, high=2.0 ** 53),
+                  low=0.0, high=2.0 ** 53, integer=True),
         Parameter("delay_samples", "1", 0.0, "measurement delay in samples: 0 or 1 (outputs at t are the "
-                  "measurement of t - h)", low=0.0, high=1.0),
+                  "measurement of t - h)", low=0.0, high=1.0, integer=True),
     )
     INPUTS = (
         Port("theta_in", "rad", "true shaft angle (from the plant)"),
@@ -42,14 +42,6 @@ class Sensor(ServoSlave):
         "state) and an optional one-sample measurement delay. Sampled: the inputs are sampled at the start "
         "of each step; with delay_samples = 0 the outputs follow the inputs directly."
     )
-
-    def check_parameter_relations(self):
-        problems = []
-        for name in ("counts_per_rev", "seed", "delay_samples"):
-            v = getattr(self, name)
-            if v == v and v != round(v):
-                problems.append(f"parameter {name} = {v:g} is not an integer")
-        return problems
 
     def _settings(self):
         return (float(self.counts_per_rev), float(self.noise_std), int(self.seed))

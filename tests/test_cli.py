@@ -1,8 +1,5 @@
 """The ``cosim`` command end to end, through a subprocess as a user runs it."""
 import json
-import os
-import subprocess
-import sys
 import zlib
 from pathlib import Path
 
@@ -11,22 +8,18 @@ import pytest
 from cosim.metrics import measures
 from cosim.recorder import read_columns
 from cosim.system import load_builtin_system
+from cli_helpers import copy_fmus, run_cli
 from fixtures.build_test_fmus import build_fmus
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
-def cosim(*args, cwd, fmu_dir):
-    env = {**os.environ, "COSIM_FMU_DIR": str(fmu_dir), "MPLBACKEND": "Agg"}
-    return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True, text=True,
-                          cwd=cwd, env=env, timeout=600)
+cosim = run_cli
 
 
 @pytest.fixture(scope="module")
 def fmu_dir(tmp_path_factory, fmu_path):
-    d = tmp_path_factory.mktemp("cli_fmus")
-    (d / "DCMotor.fmu").write_bytes(fmu_path("DCMotor").read_bytes())
-    return d
+    return copy_fmus(tmp_path_factory.mktemp("cli_fmus"), fmu_path, ("DCMotor",))
 
 
 @pytest.fixture(scope="module")

@@ -8,33 +8,22 @@ step (never a truncated one); metrics.json says ``"status": "failed"`` with the 
 the exit code is 1 (130 for Ctrl-C).
 """
 import json
-import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from cli_helpers import COSIM, cli_env, copy_fmus, run_cli
 from fixtures.build_test_fmus import build_fmus
 
 PAPER = Path(__file__).parents[1] / "cosim" / "systems" / "paper.toml"
 
 
-def cosim_cmd(*args):
-    return [sys.executable, "-m", "cosim", *args]
-
-
-def env_for(fmu_dir, tmp):
-    (Path(tmp) / "tmp").mkdir(exist_ok=True)
-    return {**os.environ, "COSIM_FMU_DIR": str(fmu_dir), "MPLBACKEND": "Agg", "TMPDIR": str(Path(tmp) / "tmp")}
-
-
 def cosim(*args, cwd, fmu_dir):
-    return subprocess.run(cosim_cmd(*args), capture_output=True, text=True, cwd=cwd,
-                          env=env_for(fmu_dir, cwd), timeout=300)
+    return run_cli(*args, cwd=cwd, fmu_dir=fmu_dir, private_tmp=True, timeout=300)
 
 
 @pytest.fixture(scope="module")
@@ -44,10 +33,7 @@ def fmus():
 
 @pytest.fixture(scope="module")
 def fmu_dir(tmp_path_factory, fmu_path):
-    d = tmp_path_factory.mktemp("fault_fmus")
-    for model in ("DCMotor", "AFSMC"):
-        (d / f"{model}.fmu").write_bytes(fmu_path(model).read_bytes())
-    return d
+    return copy_fmus(tmp_path_factory.mktemp("fault_fmus"), fmu_path, ("DCMotor", "AFSMC"))
 
 
 def check_failed(tmp_path, p, *, code, words, rows=None):
@@ -188,9 +174,9 @@ def test_ctrl_c_keeps_complete_rows_and_says_interrupted(fmus, fmu_dir, tmp_path
     """SIGINT after the run has started: exit 130, metrics.json failed with 'interrupted at
     t=...', results.csv holds complete rows only, one per step done."""
     out = tmp_path / "run"
-    proc = subprocess.Popen(cosim_cmd("run", "--controller", str(fmus["fakectrl"]), "--stop-time", "60",
-                                      "--no-figures", "--out", str(out)),
-                            cwd=tmp_path, env=env_for(fmu_dir, tmp_path), stdout=subprocess.PIPE,
+    proc = subprocess.Popen([*COSIM, "run", "--controller", str(fmus["fakectrl"]), "--stop-time", "60",
+                             "--no-figures", "--out", str(out)],
+                            cwd=tmp_path, env=cli_env(fmu_dir, tmp_path, private_tmp=True), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.time() + 60

@@ -10,8 +10,6 @@ truncated, binary.
 import glob
 import os
 import stat
-import subprocess
-import sys
 import tempfile
 import uuid
 import zipfile
@@ -22,6 +20,7 @@ import pytest
 from cosim import fmu_loader
 from cosim.errors import ConfigError
 from cosim.fmu_loader import ModelInfo, safe_extract
+from cli_helpers import copy_fmus, run_cli
 from fixtures.build_test_fmus import build_fmus
 
 PAPER = Path(__file__).parents[1] / "cosim" / "systems" / "paper.toml"
@@ -29,11 +28,8 @@ PAPER = Path(__file__).parents[1] / "cosim" / "systems" / "paper.toml"
 
 def cosim(*args, cwd, fmu_dir, extra_env=None):
     """Run the CLI with a private TMPDIR (cwd/tmp), so that leftovers can be checked."""
-    (Path(cwd) / "tmp").mkdir(exist_ok=True)
-    env = {**os.environ, "COSIM_FMU_DIR": str(fmu_dir), "MPLBACKEND": "Agg", "TMPDIR": str(Path(cwd) / "tmp"),
-           "COSIM_SSP_CACHE": str(Path(cwd) / "ssp_cache"), **(extra_env or {})}
-    return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True, text=True,
-                          cwd=cwd, env=env, timeout=300)
+    return run_cli(*args, cwd=cwd, fmu_dir=fmu_dir, private_tmp=True, timeout=300,
+                   COSIM_SSP_CACHE=Path(cwd) / "ssp_cache", **(extra_env or {}))
 
 
 @pytest.fixture(scope="module")
@@ -43,9 +39,7 @@ def fmus():
 
 @pytest.fixture(scope="module")
 def fmu_dir(tmp_path_factory, fmu_path):
-    d = tmp_path_factory.mktemp("hostile_fmus")
-    (d / "DCMotor.fmu").write_bytes(fmu_path("DCMotor").read_bytes())
-    return d
+    return copy_fmus(tmp_path_factory.mktemp("hostile_fmus"), fmu_path, ("DCMotor",))
 
 
 def rewrite(src, dest, *, drop=(), rename=None, add=(), md=None):

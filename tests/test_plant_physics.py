@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fmu_sources.servo import lugre
-from fmu_sources.servo.parameters import validate
+from fmu_sources.servo.parameters import Parameter, validate
 from fmu_sources.servo.plant_model import (EXPONENTIAL, PLANT_PARAMETERS, RK4, PlantParams, advance,
                                            derivatives, friction, outputs)
 
@@ -143,3 +143,11 @@ def test_parameter_table_ranges():
     assert any("L = -0.001" in m and "L >= 0" in m for m in bad)
     assert validate(PLANT_PARAMETERS, {p.name: p.default for p in PLANT_PARAMETERS}) == []
     assert PlantParams.from_mapping({p.name: p.default for p in PLANT_PARAMETERS}) == P
+
+
+def test_integer_parameter_is_checked_by_its_table_entry():
+    p = Parameter("n", "1", 3.0, "a count", low=1.0, high=9.0, integer=True)
+    assert p.check(4.0) is None
+    assert p.check(2.5) == "parameter n = 2.5 is not an integer"
+    assert "is out of range; allowed range: 1 <= n <= 9" in p.check(0.5)
+    assert Parameter("x", "1", 3.0, "a real", low=1.0, high=9.0).check(2.5) is None

@@ -7,13 +7,11 @@ benchmarks/robustness_table.py), so that a regression, not noise, trips them.
 """
 import json
 import math
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
+from cli_helpers import copy_fmus, run_cli
 from cosim.recorder import read_columns
 from cosim.scenarios import list_scenarios, load_scenario
 from fmu_sources.servo import sensor_model
@@ -141,17 +139,20 @@ def test_sensor_parameters_checked(driver, fmu_path):
     assert any("delay_samples" in m for _, m in d.messages)
 
 
+def test_sensor_seed_must_be_an_integer(driver, fmu_path):
+    from fmpy.fmi1 import FMICallException
+    d = driver(fmu_path("Sensor"))
+    with pytest.raises(FMICallException):
+        d.initialize({"seed": 1.5})
+    assert any("parameter seed = 1.5 is not an integer" in m for _, m in d.messages)
+
+
 # --------------------------------------------------------------------------- CLI
 def test_cli_list_and_run_scenario(tmp_path, fmu_path):
-    fmu_dir = tmp_path / "fmus"
-    fmu_dir.mkdir()
-    for m in ("DCMotor", "AFSMC", "PID", "Sensor"):
-        (fmu_dir / f"{m}.fmu").write_bytes(fmu_path(m).read_bytes())
-    env = {**os.environ, "COSIM_FMU_DIR": str(fmu_dir), "MPLBACKEND": "Agg"}
+    fmu_dir = copy_fmus(tmp_path / "fmus", fmu_path, ("DCMotor", "AFSMC", "PID", "Sensor"))
 
     def cosim(*args):
-        return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True, text=True, cwd=tmp_path,
-                              env=env, timeout=300)
+        return run_cli(*args, cwd=tmp_path, fmu_dir=fmu_dir, timeout=300)
 
     p = cosim("run", "--list-scenarios")
     assert p.returncode == 0

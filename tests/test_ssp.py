@@ -14,8 +14,6 @@ from __future__ import annotations
 import json
 import os
 import stat
-import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
@@ -23,6 +21,7 @@ import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd
 
+from cli_helpers import copy_fmus, run_cli
 from cosim.errors import ConfigError
 from cosim.master import run_system
 from cosim.recorder import read_columns
@@ -34,16 +33,13 @@ STOP = 3.0
 
 
 def cosim(*args, cwd, fmu_dir, cache):
-    env = {**os.environ, "COSIM_FMU_DIR": str(fmu_dir), "COSIM_SSP_CACHE": str(cache), "MPLBACKEND": "Agg"}
-    return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True, text=True,
-                          cwd=cwd, env=env, timeout=600)
+    return run_cli(*args, cwd=cwd, fmu_dir=fmu_dir, COSIM_SSP_CACHE=cache)
 
 
 @pytest.fixture(scope="module")
 def env(tmp_path_factory, fmu_path):
-    d = tmp_path_factory.mktemp("ssp_fmus")
-    for m in ("DCMotor", "AFSMC", "SineSignal", "StepSignal", "RampSignal", "ConstantSignal", "TableSignal"):
-        (d / f"{m}.fmu").write_bytes(fmu_path(m).read_bytes())
+    d = copy_fmus(tmp_path_factory.mktemp("ssp_fmus"), fmu_path,
+                  ("DCMotor", "AFSMC", "SineSignal", "StepSignal", "RampSignal", "ConstantSignal", "TableSignal"))
     cache = tmp_path_factory.mktemp("ssp_cache")
     os.environ["COSIM_SSP_CACHE"] = str(cache)   # for the in-process imports
     return {"fmu_dir": d, "cache": cache}

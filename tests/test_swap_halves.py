@@ -17,15 +17,13 @@ Bounds (paper scenario, reference amplitude 0.05 rad, window t >= 2 s):
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from cosim.recorder import read_columns
+from cli_helpers import copy_fmus, run_cli
 from fixtures.build_test_fmus import build_fmus, declare_no_feedthrough
 
 HERE = Path(__file__).parent
@@ -36,18 +34,12 @@ CTRL_COLS = ["controller.theta_ref", "controller.omega_ref", "controller.alpha_r
              "controller.T_friction_hat", "controller.T_load_hat"]
 
 
-def cosim(*args, cwd, fmu_dir):
-    env = {**os.environ, "COSIM_FMU_DIR": str(fmu_dir), "MPLBACKEND": "Agg"}
-    return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True, text=True,
-                          cwd=cwd, env=env, timeout=600)
+cosim = run_cli
 
 
 @pytest.fixture(scope="module")
 def fmu_dir(tmp_path_factory, fmu_path):
-    d = tmp_path_factory.mktemp("swap_fmus")
-    for m in ("DCMotor", "AFSMC"):
-        (d / f"{m}.fmu").write_bytes(fmu_path(m).read_bytes())
-    return d
+    return copy_fmus(tmp_path_factory.mktemp("swap_fmus"), fmu_path, ("DCMotor", "AFSMC"))
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,6 @@ Values marked "measured" are design choices justified by ``benchmarks/controller
 """
 from __future__ import annotations
 
-import math
 
 from .control_laws import AfsmcConfig, PidConfig, pid_tuning
 from .fmi_slave import Port
@@ -58,7 +57,7 @@ def controller_outputs(estimates: bool, s_text: str = "sliding variable s = de +
 
 
 def _count(name, default, high, description) -> Parameter:
-    return Parameter(name, "1", float(default), description + " (integer)", low=1.0, high=float(high))
+    return Parameter(name, "1", float(default), description + " (integer)", low=1.0, high=float(high), integer=True)
 
 
 SLIDING_PARAMETERS = (
@@ -111,17 +110,11 @@ PID_PARAMETERS = (
     finite("b", "rad/(V.s2)", B_DEFAULT, "reduced model input gain used by the feedforward (nonzero); " + _MODEL),
 )
 
-COUNT_NAMES = ("n_omega", "n_zeta", "n_theta")
-
-
 def relation_problems(values: dict) -> list:
-    """Checks involving the kind of value or several parameters; returns messages."""
+    """Checks that a single range cannot express; returns messages."""
     problems = []
     if "b" in values and values["b"] == 0.0:
         problems.append("parameter b = 0 rad/(V.s2) is out of range; allowed range: b != 0 (u = .../b)")
-    for name in COUNT_NAMES:
-        if name in values and math.isfinite(values[name]) and values[name] != round(values[name]):
-            problems.append(f"parameter {name} = {values[name]:g} is not an integer")
     return problems
 
 

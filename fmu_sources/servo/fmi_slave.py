@@ -13,9 +13,9 @@
 Error contract, valid in any FMI master: parameters are checked when initialisation
 ends and inputs when a step starts; a fixed parameter set after initialisation, a step
 size that is not a finite number > 0 and a step that does not start where the previous
-one ended (or at the start time, or at a restored FMU state) are refused. A problem is logged with status ``fmi2Error`` and
-a message naming the variable, its value, the allowed range and the time; the call
-then fails. (pythonfmu's own binary cannot return fmi2Error from Python; the build
+one ended (or at the start time, or at a restored FMU state) are refused. A problem is
+logged with status ``fmi2Error`` and a message naming the variable, its value, the
+allowed range and the time; the call then fails. (pythonfmu's own binary cannot return fmi2Error from Python; the build
 wraps it in a small C shim that turns a call during which the slave logged an error
 into fmi2Error, see ``cosim/fmi_shim.c``.) After a failure every further ``do_step``
 fails too, so no master can continue on invalid values.

@@ -28,6 +28,8 @@ class Parameter:
         low, high: range bounds, ``None`` for unbounded.
         low_inclusive, high_inclusive: whether the bound itself is allowed.
         source: where the default comes from (e.g. "paper", "chosen").
+        integer: whether only whole numbers are allowed (a count, a switch, a seed; FMI
+            Real so that any master can set it like the others).
     """
 
     name: str
@@ -39,6 +41,7 @@ class Parameter:
     low_inclusive: bool = True
     high_inclusive: bool = True
     source: str = "chosen"
+    integer: bool = False
 
     def range_text(self) -> str:
         """The allowed range in words, e.g. ``R > 0`` or ``0 <= z0 <= 1``."""
@@ -63,10 +66,12 @@ class Parameter:
             ok = v >= self.low if self.low_inclusive else v > self.low
         if ok and self.high is not None:
             ok = v <= self.high if self.high_inclusive else v < self.high
-        if ok:
-            return None
-        return (f"parameter {self.name} = {v:g} {self.unit}".rstrip()
-                + f" is out of range; allowed range: {self.range_text()}")
+        if not ok:
+            return (f"parameter {self.name} = {v:g} {self.unit}".rstrip()
+                    + f" is out of range; allowed range: {self.range_text()}")
+        if self.integer and v != round(v):
+            return f"parameter {self.name} = {v:g} is not an integer"
+        return None
 
     @property
     def xml_min(self) -> Optional[float]:

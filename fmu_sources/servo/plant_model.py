@@ -47,13 +47,21 @@ INITIAL_STATE_PARAMETERS: tuple = (
     finite("z0", "rad", 0.0, "initial LuGre bristle deflection"),
 )
 
+#: Integrators the plant offers (FMU parameter ``integrator``).
+RK4 = 0          #: classical Runge-Kutta 4 on every state (the electrical pole bounds the step)
+EXPONENTIAL = 1  #: exponential RK4 (Cox-Matthews ETDRK4): the electrical pole -R/L integrated exactly
+INTEGRATORS = {RK4: "classical RK4", EXPONENTIAL: "exponential RK4 (ETDRK4, electrical pole exact)"}
+DEFAULT_INTEGRATOR = EXPONENTIAL
+DEFAULT_MAX_SUBSTEP = 2.5e-4
+
+
 #: Integrator settings (accuracy and cost of each choice: benchmarks/results/perf.md).
 INTEGRATOR_PARAMETERS: tuple = (
-    Parameter("max_substep", "s", 2.5e-4, "largest internal integration step inside one communication step "
+    Parameter("max_substep", "s", DEFAULT_MAX_SUBSTEP, "largest internal integration step inside one communication step "
               "(the model's local rates may bound it further)", low=1e-7, high=1e-2),
-    Parameter("integrator", "1", 1.0, "internal integrator (integer): 0 = classical RK4 (internal step also "
+    Parameter("integrator", "1", float(DEFAULT_INTEGRATOR), "internal integrator (integer): 0 = classical RK4 (internal step also "
               "bounded by half the electrical time constant L/R), 1 = exponential RK4 (ETDRK4) with the "
-              "electrical pole integrated exactly", low=0.0, high=1.0),
+              "electrical pole integrated exactly", low=float(RK4), high=float(EXPONENTIAL), integer=True),
 )
 
 
@@ -130,29 +138,24 @@ def derivatives(x: tuple, u: float, T_load: float, p: PlantParams) -> tuple:
 STEP_RATE_PRODUCT = 0.5
 
 
-def rate_limits(p: PlantParams) -> tuple:
+def rate_limits(p: PlantParams, electrical_exact: bool = False) -> tuple:
     """(base_rate [1/s], bristle_gain [1/rad]) bounding the model's fastest local rates.
 
     ``base_rate`` covers the electrical pole R/L, the viscous and back-emf damping and
     the presliding oscillation sqrt(sigma0/J); the bristle dynamics add a rate
     ``bristle_gain * |omega|`` (their Jacobian sigma0 |omega| / g, amplified by the
-    bristle damping sigma1 / J in the mechanical equation).
+    bristle damping sigma1 / J in the mechanical equation). When the current is not
+    integrated explicitly (``L = 0``, or ``electrical_exact`` for the exponential
+    integrator) R/L bounds nothing and the back-emf loop K_m K_b / R joins the damping.
     """
-    damping = p.beta + p.sigma1 + p.sigma2 + (p.K_m * p.K_b / p.R if p.L == 0.0 else 0.0)
+    current_implicit = p.L == 0.0 or electrical_exact
+    damping = p.beta + p.sigma1 + p.sigma2 + (p.K_m * p.K_b / p.R if current_implicit else 0.0)
     rates = [damping / p.J, math.sqrt(p.sigma0 / p.J)]
-    if p.L > 0.0:
+    if not current_implicit:
         rates.append(p.R / p.L)
     g_min = min(p.F_c, p.F_s)
     bristle_gain = p.sigma0 / g_min * (1.0 + p.sigma1 / p.J)
     return max(rates), bristle_gain
-
-
-#: Integrators the plant offers (FMU parameter ``integrator``).
-RK4 = 0          #: classical Runge-Kutta 4 on every state (the electrical pole bounds the step)
-EXPONENTIAL = 1  #: exponential RK4 (Cox-Matthews ETDRK4): the electrical pole -R/L integrated exactly
-INTEGRATORS = {RK4: "classical RK4", EXPONENTIAL: "exponential RK4 (ETDRK4, electrical pole exact)"}
-DEFAULT_INTEGRATOR = EXPONENTIAL
-DEFAULT_MAX_SUBSTEP = 2.5e-4
 
 
 def _phi123(z: float) -> tuple:
@@ -199,12 +202,7 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
     ceil = math.ceil
     reduced = L == 0.0
     exponential = integrator == EXPONENTIAL and not reduced
-    if exponential:
-        damping = beta + s1 + s2 + K_m * K_b / R
-        base_rate = max(damping / J, math.sqrt(s0 / J))
-    else:
-        base_rate, _ = rate_limits(p)
-    _, bristle_gain = rate_limits(p)
+    base_rate, bristle_gain = rate_limits(p, electrical_exact=exponential)
     dt_max = min(max_substep, STEP_RATE_PRODUCT / base_rate)
     inv_gain = STEP_RATE_PRODUCT / bristle_gain
     lam = R / L if not reduced else 0.0

@@ -1,0 +1,39 @@
+"""Running the ``cosim`` command as a user does (a subprocess), shared by the CLI tests.
+
+``run_cli(*args, cwd, fmu_dir)`` runs ``python -m cosim ARGS`` in ``cwd`` with the built-in
+FMUs taken from ``fmu_dir`` (``COSIM_FMU_DIR``) and matplotlib's Agg backend; with
+``private_tmp`` the process gets its own TMPDIR (``cwd/tmp``) so that a test can check
+that nothing is left behind. Extra keyword arguments are further environment variables.
+``copy_fmus(dest, fmu_path, models)`` fills such an FMU folder from the session's builds.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+COSIM = [sys.executable, "-m", "cosim"]
+
+
+def cli_env(fmu_dir, cwd=None, private_tmp: bool = False, **extra) -> dict:
+    env = {**os.environ, "COSIM_FMU_DIR": str(fmu_dir), "MPLBACKEND": "Agg"}
+    if private_tmp:
+        tmp = Path(cwd) / "tmp"
+        tmp.mkdir(exist_ok=True)
+        env["TMPDIR"] = str(tmp)
+    env.update({k: str(v) for k, v in extra.items()})
+    return env
+
+
+def run_cli(*args, cwd, fmu_dir, private_tmp: bool = False, timeout: float = 600, **extra):
+    return subprocess.run([*COSIM, *args], capture_output=True, text=True, cwd=cwd,
+                          env=cli_env(fmu_dir, cwd, private_tmp, **extra), timeout=timeout)
+
+
+def copy_fmus(dest: Path, fmu_path, models) -> Path:
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    for m in models:
+        (dest / f"{m}.fmu").write_bytes(fmu_path(m).read_bytes())
+    return dest
