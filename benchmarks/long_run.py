@@ -48,7 +48,7 @@ def child(stop_time: float, out: Path, scenario: str | None) -> dict:
     from cosim.loop import CoSimulation
     from cosim.master import load_models
     from cosim.recorder import CsvRecorder, read_columns
-    from cosim.system import load_builtin_system
+    from cosim.system_files import load_builtin_system
 
     if scenario:
         from cosim.scenarios import load_scenario

@@ -51,7 +51,7 @@ RESULTS = HERE / "results"
 
 
 def _paper(stop=None):
-    from cosim.system import load_builtin_system
+    from cosim.system_files import load_builtin_system
     s = load_builtin_system("paper")
     if stop is not None:
         s.stop_time = float(stop)
@@ -201,7 +201,7 @@ CHILD = r"""
 import json, sys, tempfile, shutil, resource
 sys.path.insert(0, {root!r})
 from cosim.master import run_system
-from cosim.system import load_builtin_system
+from cosim.system_files import load_builtin_system
 s = load_builtin_system("paper"); s.stop_time = {stop!r}
 d = tempfile.mkdtemp(prefix="perf_mem_")
 r = run_system(s, d, figures=False)

@@ -122,7 +122,7 @@ def _with_scenario_controller(args, system):
 
 
 def _load_system(args):
-    from .system import load_builtin_system, load_system
+    from .system_files import load_builtin_system, load_system
 
     scen = _scenario(args)
     if scen is not None:

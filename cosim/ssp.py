@@ -37,6 +37,7 @@ from typing import Any, Mapping
 
 from .errors import ConfigError
 from .fmu_loader import check_archive, check_member_name, safe_extract
+from .system import system_from_dict
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -279,7 +280,6 @@ def _parameter_set(ps) -> dict:
 def import_ssp(path: str | Path, signal_fmus: bool = False, cache: Path | None = None):
     """Load an SSP file as a :class:`~cosim.system.System` (see the module docstring)."""
     from lxml import etree
-    from .system import system_from_dict
 
     path = Path(path)
     folder = extract_ssp(path, cache)

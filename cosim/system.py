@@ -2,7 +2,7 @@
 
 Contract:
   * A ``System`` is plain data. Build it with the dataclasses, with ``system_from_dict``
-    (the schema below) or with ``load_system(path)`` (TOML or JSON of that schema).
+    (the schema below) or with ``cosim.system_files.load_system(path)`` (TOML, JSON or SSP).
     ``System.to_dict()`` / ``to_json()`` give back the same schema (``system.json``).
   * ``System.validate()`` runs every check that needs no FMU (experiment, names of
     instances, inputs fed twice, order) and raises ``ConfigError`` with one line.
@@ -41,7 +41,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -465,47 +464,6 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
                     metrics=metrics, figures=figures, name=str(d.get("name", "")),
                     base_dir=Path(base_dir) if base_dir is not None else None)
     return system.validate()
-
-
-def _toml_loads(text: str) -> dict:
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover
-        import tomli as tomllib
-    return tomllib.loads(text)
-
-
-def load_system(path: str | Path) -> System:
-    """Load a system file: .json is JSON, .ssp an SSP 1.0 archive (cosim.ssp), anything
-    else TOML. ConfigError on any problem."""
-    path = Path(path)
-    if path.suffix.lower() == ".ssp":
-        from .ssp import import_ssp
-        return import_ssp(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise ConfigError(f"cannot read system file {path}: {e.strerror or e}")
-    try:
-        data = json.loads(text) if path.suffix.lower() == ".json" else _toml_loads(text)
-    except Exception as e:  # json.JSONDecodeError, tomllib.TOMLDecodeError
-        raise ConfigError(f"{path}: invalid {'JSON' if path.suffix.lower() == '.json' else 'TOML'}: {e}")
-    try:
-        return system_from_dict(data, base_dir=path.resolve().parent)
-    except ConfigError as e:
-        raise ConfigError(f"{path.name}: {e}") from None
-
-
-def load_builtin_system(name: str = "paper") -> System:
-    """Load a system shipped in the package (cosim/systems/<name>.toml)."""
-    from importlib import resources
-    files = resources.files("cosim") / "systems"
-    res = files / f"{name}.toml"
-    if not res.is_file():
-        avail = sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
-        raise ConfigError(f"no built-in system {name!r}{suggest(name, avail)}")
-    with resources.as_file(res) as p:
-        return load_system(p)
 
 
 def override(system: System, sets: list[str], models: Mapping[str, Any] | None = None) -> System:

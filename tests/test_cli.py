@@ -7,7 +7,7 @@ import pytest
 
 from cosim.metrics import measures
 from cosim.recorder import read_columns
-from cosim.system import load_builtin_system
+from cosim.system_files import load_builtin_system
 from cli_helpers import copy_fmus, run_cli
 from fixtures.build_test_fmus import build_fmus
 

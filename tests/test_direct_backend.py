@@ -17,7 +17,7 @@ from cosim.cli import main as cli_main
 from cosim.errors import ConfigError, SimulationError
 from cosim.master import run_system
 from cosim.recorder import read_columns, read_header
-from cosim.system import load_builtin_system
+from cosim.system_files import load_builtin_system
 
 STOP = 3.0
 

@@ -35,7 +35,8 @@ from libcosimpy.CosimSlave import CosimLocalSlave  # noqa: E402
 from cosim.master import run_system  # noqa: E402
 from cosim.recorder import read_columns  # noqa: E402
 from cosim.signals import make_signal  # noqa: E402
-from cosim.system import load_builtin_system, system_from_dict  # noqa: E402
+from cosim.system import system_from_dict  # noqa: E402
+from cosim.system_files import load_builtin_system  # noqa: E402
 
 log_output_level(CosimLogLevel.ERROR)
 

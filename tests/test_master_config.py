@@ -6,7 +6,8 @@ import pytest
 
 from cosim.errors import ConfigError
 from cosim.master import load_models, run_system
-from cosim.system import load_system, override, system_from_dict
+from cosim.system import override, system_from_dict
+from cosim.system_files import load_system
 from fixtures.build_test_fmus import build_fmus
 
 

@@ -13,7 +13,7 @@ from scipy.integrate import solve_ivp
 
 from cosim.master import run_system
 from cosim.recorder import read_columns
-from cosim.system import load_builtin_system
+from cosim.system_files import load_builtin_system
 from fixtures.build_test_fmus import build_fmus
 from plant_reference import DEFAULTS, rhs
 

@@ -9,7 +9,7 @@ import pytest
 from cosim.loop import derive_order
 from cosim.master import load_models, run_system
 from cosim.recorder import read_columns
-from cosim.system import load_builtin_system
+from cosim.system_files import load_builtin_system
 from fixtures.build_test_fmus import build_fmus
 
 

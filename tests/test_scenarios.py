@@ -186,7 +186,7 @@ def test_100s_run_no_weight_drift(fmu_path, tmp_path):
     from cosim.loop import CoSimulation
     from cosim.master import load_models
     from cosim.recorder import CsvRecorder
-    from cosim.system import load_builtin_system
+    from cosim.system_files import load_builtin_system
     system = load_builtin_system("paper")
     system.stop_time = 100.0
     models = load_models(system, resolver=lambda names, d: {n: fmu_path(n) for n in names})

@@ -26,7 +26,7 @@ from cosim.errors import ConfigError
 from cosim.master import run_system
 from cosim.recorder import read_columns
 from cosim.ssp import NS, extract_ssp, import_ssp
-from cosim.system import load_builtin_system, load_system
+from cosim.system_files import load_builtin_system, load_system
 
 ROOT = Path(__file__).resolve().parents[1]
 STOP = 3.0

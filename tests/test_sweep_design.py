@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from cosim.errors import ConfigError
-from cosim.sweep_design import (Axis, Design, Distribution, RandomParam, apply_params, case_id,
+from cosim.sweep.design import (Axis, Design, Distribution, RandomParam, apply_params, case_id,
                                 check_param_name, load_study, parse_values, study_from_dict)
-from cosim.system import load_builtin_system
+from cosim.system_files import load_builtin_system
 
 
 def test_value_lists_and_ranges():

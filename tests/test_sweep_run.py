@@ -10,8 +10,8 @@ import pytest
 from cosim import sweep
 from cosim.compare import with_controller
 from cosim.master import run_system
-from cosim.sweep_design import apply_params
-from cosim.system import load_builtin_system
+from cosim.sweep.design import apply_params
+from cosim.system_files import load_builtin_system
 from fixtures.build_test_fmus import build_fmus
 
 MEASURES = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",

@@ -49,9 +49,9 @@ def _folder() -> Path:
 
 
 def _read(path: Path) -> dict:
-    from ..system import _toml_loads
+    from ..system_files import toml_loads
     try:
-        return _toml_loads(path.read_text())
+        return toml_loads(path.read_text())
     except Exception as e:
         raise ConfigError(f"scenario file {path.name}: invalid TOML: {e}") from None
 
@@ -76,7 +76,8 @@ def _merge(base: dict, over: Mapping) -> dict:
 
 def load_scenario(name: str) -> Scenario:
     """The scenario ``name`` (its system validated); ConfigError if unknown or invalid."""
-    from ..system import _toml_loads, system_from_dict
+    from ..system import system_from_dict
+    from ..system_files import toml_loads
     folder = _folder()
     path = folder / f"{name}.toml"
     if not path.is_file():
@@ -93,7 +94,7 @@ def load_scenario(name: str) -> Scenario:
     base_file = systems / f"{base_name}.toml"
     if not base_file.is_file():
         raise ConfigError(f"scenario {name!r}: unknown base system {base_name!r}")
-    base = _toml_loads(base_file.read_text())
+    base = toml_loads(base_file.read_text())
     merged = _merge(base, data)
     try:
         system = system_from_dict(merged, base_dir=folder)

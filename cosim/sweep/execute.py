@@ -101,7 +101,7 @@ def _state() -> _State:
 
 
 def _pooled_class():
-    from .fmu_loader import FmuInstance
+    from ..fmu_loader import FmuInstance
 
     class PooledInstance(FmuInstance):
         """An FmuInstance that survives a case: fmi2Reset instead of fmi2FreeInstance."""
@@ -132,8 +132,8 @@ def _pooled_class():
 
 
 def _variant(blob: dict, label: str):
-    from .fmu_loader import ModelInfo
-    from .system import system_from_dict
+    from ..fmu_loader import ModelInfo
+    from ..system import system_from_dict
 
     st = _state()
     key = (blob["key"], label)
@@ -186,11 +186,11 @@ def _maybe_crash(blob: dict, task: dict) -> None:
 
 def run_case(blob: dict, task: dict) -> dict:
     """Run one case; never raises for a failing simulation (status 'failed' instead)."""
-    from .errors import CosimError, SimulationError
-    from .loop import CoSimulation
-    from .metrics import compute_metrics, json_safe
-    from .recorder import CsvRecorder
-    from .sweep_design import apply_params
+    from ..errors import CosimError, SimulationError
+    from ..loop import CoSimulation
+    from ..metrics import compute_metrics, json_safe
+    from ..recorder import CsvRecorder
+    from .design import apply_params
 
     t0 = time.perf_counter()
     _maybe_crash(blob, task)
@@ -270,7 +270,7 @@ def mp_context():
     methods = mp.get_all_start_methods()
     if "forkserver" in methods:
         ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["cosim.sweep_exec", "cosim.loop", "cosim.fmu_loader", "fmpy"])
+        ctx.set_forkserver_preload(["cosim.sweep.execute", "cosim.loop", "cosim.fmu_loader", "fmpy"])
         return ctx
     return mp.get_context("spawn")
 
@@ -345,7 +345,7 @@ def run_local(blob: dict, tasks: list[dict], workers: int, on_result: Callable[[
 def dask_client(address: str, workers: int, connect_timeout: float):
     """A distributed.Client for ``address`` ('local': a new LocalCluster with ``workers``
     processes, one thread each). ConfigError if Dask is missing or unreachable."""
-    from .errors import ConfigError
+    from ..errors import ConfigError
     try:
         import distributed
     except ImportError:

@@ -9,7 +9,7 @@ Usage (see ``cosim sweep --help``)::
     cosim sweep --study robustness --dask tcp://scheduler:8786
     cosim sweep --study robustness --out runs/rob --resume
 
-Names and value syntax: see ``cosim.sweep_design`` (``inst.param``, ``source.N.field``;
+Names and value syntax: see ``cosim.sweep.design`` (``inst.param``, ``source.N.field``;
 ``a,b,c``, ``a:b:N``, ``a:b:logN``; ``uniform:LO:HI``, ``normal:MEAN:STD``,
 ``loguniform:LO:HI``). Study files (``--study NAME`` = ``cosim/studies/NAME.toml``, or a
 path) hold the same things as TOML::
@@ -65,10 +65,10 @@ import zlib
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError
-from .sweep_design import (Axis, Design, Distribution, RandomParam, Study, apply_params, builtin_studies,
+from ..errors import ConfigError
+from .design import (Axis, Design, Distribution, RandomParam, Study, apply_params, builtin_studies,
                            check_param_name, load_study, parse_assignment, parse_set_value, parse_values)
-from .sweep_exec import MEASURES
+from .execute import MEASURES
 
 CONTROLLERS = {"afsmc": "AFSMC", "smc": "SMC", "pid": "PID"}
 ENV_CRASH = "COSIM_SWEEP_TEST_CRASH"                 # "index:marker" (tests only)
@@ -168,7 +168,7 @@ def _controller_fmu(value: str, base_dir: Path | None = None) -> tuple[str, str]
 
 
 def _base_system(args, study: Study):
-    from .system import load_builtin_system, load_system
+    from ..system_files import load_builtin_system, load_system
     if args.system:
         system = load_system(args.system)
     elif study.system:
@@ -224,9 +224,9 @@ class Plan:
     """Everything checked and resolved before any case runs."""
 
     def __init__(self, args):
-        from .compare import with_controller
-        from .fmu_loader import check_system
-        from .master import load_models
+        from ..compare import with_controller
+        from ..fmu_loader import check_system
+        from ..master import load_models
 
         self.study = load_study(args.study) if args.study else Study()
         self.name = self.study.name or (Path(args.study).stem if args.study else "custom")
@@ -598,7 +598,7 @@ def cmd_sweep(args) -> int:
                               f"use another --out")
     client = cluster = None
     if args.dask:
-        from .sweep_exec import dask_client
+        from .execute import dask_client
         client, cluster = dask_client(args.dask, workers, args.connect_timeout)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -642,10 +642,10 @@ def cmd_sweep(args) -> int:
                 tasks = [c.task() for c in todo]
                 blob = plan.blob(args.keep_runs)
                 if client is not None:
-                    from .sweep_exec import run_dask
+                    from .execute import run_dask
                     run_dask(client, blob, tasks, on_result)
                 else:
-                    from .sweep_exec import run_local
+                    from .execute import run_local
                     run_local(blob, tasks, min(workers, len(tasks)), on_result)
         except KeyboardInterrupt:
             progress.close()

@@ -48,8 +48,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .errors import ConfigError, suggest
-from .system import System, split_ref
+from ..errors import ConfigError, suggest
+from ..system import System, split_ref
 
 SOURCE_PREFIX = "source"
 DISTRIBUTIONS = ("uniform", "normal", "loguniform")
@@ -414,7 +414,7 @@ def study_from_dict(d: Mapping[str, Any], where: str = "study", base_dir: Path |
 
 
 def studies_dir() -> Path:
-    return Path(__file__).resolve().parent / "studies"
+    return Path(__file__).resolve().parent.parent / "studies"
 
 
 def builtin_studies() -> list[str]:
@@ -423,7 +423,7 @@ def builtin_studies() -> list[str]:
 
 def load_study(name_or_path: str) -> Study:
     """A shipped study by name (cosim/studies/<name>.toml) or a study file (TOML)."""
-    from .system import _toml_loads
+    from ..system_files import toml_loads
     p = Path(name_or_path)
     if not (p.suffix.lower() == ".toml" or "/" in name_or_path or "\\" in name_or_path):
         cand = studies_dir() / f"{name_or_path}.toml"
@@ -436,7 +436,7 @@ def load_study(name_or_path: str) -> Study:
     except OSError as e:
         raise ConfigError(f"cannot read study file {p}: {e.strerror or e}") from None
     try:
-        data = _toml_loads(text)
+        data = toml_loads(text)
     except Exception as e:
         raise ConfigError(f"{p}: invalid TOML: {e}") from None
     return study_from_dict(data, where=p.name, base_dir=p.resolve().parent)
