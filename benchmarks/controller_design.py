@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Design study of the controllers: the measurements behind docs/controller_design.md.
 
-Runs the paper scenario (DESIGN.md section 4) in-process, with the plain plant functions
+Runs the paper scenario (docs/design.md section 4) in-process, with the plain plant functions
 (``plant_model.advance``) and the control-law functions (no FMI), at a 1 ms sample time,
-and prints (and writes as JSON with ``--out``) the measures of DESIGN.md section 5 over
+and prints (and writes as JSON with ``--out``) the measures of docs/design.md section 5 over
 t >= 2 s for:
 
 1. ``bounds``: least-squares bounds on the periodic orbit (t >= 2 s of a default AFSMC run)

@@ -7,7 +7,7 @@
    unique to the model and to the sources' digest (``servo_<model>_<digest>``), and the
    script's imports rewritten to it: all pythonfmu FMUs in one process share one Python
    interpreter, so two FMUs bundling a module of the same name would silently share one
-   copy (DESIGN.md section 7);
+   copy (docs/design.md section 7);
 2. runs pythonfmu's builder, with ``documentation/index.html`` generated from metadata;
 3. replaces the Linux binary by ``cosim/shim/fmi2_shim.c`` compiled with the system C
    compiler, which forwards to pythonfmu's binary (shipped beside it) and returns

@@ -1,4 +1,4 @@
-"""Generic result measures (DESIGN.md section 5), computed from recorded columns.
+"""Generic result measures (docs/design.md section 5), computed from recorded columns.
 
 Contract: pure numpy functions of 1-D arrays; the window is every recorded row with
 t >= window_start (a row within 1e-9 of the window start counts as inside). Units are

@@ -1,4 +1,4 @@
-"""AFSMC FMU: the paper's adaptive fuzzy sliding-mode position controller (DESIGN.md section 3).
+"""AFSMC FMU: the paper's adaptive fuzzy sliding-mode position controller (docs/design.md section 3).
 
 Thin FMI wrapper around :mod:`fmu_sources.servo.control_laws` (``afsmc_evaluate`` /
 ``afsmc_advance``); parameters and ports from :mod:`fmu_sources.servo.controller_parameters`.
@@ -28,7 +28,7 @@ class AFSMC(ServoSlave):
     )
     DESCRIPTION = (
         "Adaptive fuzzy sliding-mode position controller of a DC motor (paper eq. 12-21, 28 as corrected in "
-        "DESIGN.md): sliding surface s = de + lambda e, equivalent control from the reduced model (a, b), "
+        "docs/design.md): sliding surface s = de + lambda e, equivalent control from the reduced model (a, b), "
         "fuzzy compensation f_hat of the lumped term c T_load + d T_friction with the Lyapunov adaptive law "
         "dtheta/dt = -(1/eta) s xi, reaching term K_d s + w sgn(s). The compensation is split by structure: "
         "a friction part, a fuzzy system of (omega, zeta) with odd consequents, where zeta in [-1, 1] is an "

@@ -1,6 +1,6 @@
 """DCMotor FMU: armature-controlled DC motor with LuGre friction and a load torque.
 
-Thin FMI wrapper around :mod:`fmu_sources.servo.plant_model`; see DESIGN.md section 2.
+Thin FMI wrapper around :mod:`fmu_sources.servo.plant_model`; see docs/design.md section 2.
 """
 import math
 

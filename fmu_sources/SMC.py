@@ -1,6 +1,6 @@
 """SMC FMU: classical sliding-mode position controller, the AFSMC law with f_hat = 0.
 
-Thin FMI wrapper around :mod:`fmu_sources.servo.control_laws`; see DESIGN.md section 3.
+Thin FMI wrapper around :mod:`fmu_sources.servo.control_laws`; see docs/design.md section 3.
 """
 from fmu_sources.servo.control_laws import afsmc_advance, afsmc_evaluate, afsmc_initial_state
 from fmu_sources.servo.controller_parameters import (CONTROLLER_INPUTS, F_BOUND_MEASURED, SMC_MARGIN,
@@ -22,7 +22,7 @@ class SMC(ServoSlave):
         "u = sat_u_max((a omega + alpha_r - K_d s - w sw(s)) / b), sw = sgn (phi = 0) or sat(s/phi)",
     )
     DESCRIPTION = (
-        "Classical sliding-mode position controller of a DC motor: the AFSMC law (DESIGN.md section 3) "
+        "Classical sliding-mode position controller of a DC motor: the AFSMC law (docs/design.md section 3) "
         "without fuzzy compensation (f_hat = 0), u = (a omega + alpha_r - K_d s - w sgn(s)) / b. The switching "
         f"gain w must dominate |f| = |c T_load + d T_friction|; its default is at least {SMC_MARGIN:g} times the "
         f"bound {F_BOUND_MEASURED:g} rad/s2 measured on the paper scenario. A sampled sgn chatters at the "

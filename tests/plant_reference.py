@@ -1,4 +1,4 @@
-"""Independent reference solution of the plant equations (DESIGN.md section 2).
+"""Independent reference solution of the plant equations (docs/design.md section 2).
 
 Written from the equations, not from ``fmu_sources``: the tests compare the FMU against
 this, so a mistake in the project's physics cannot hide in both. Integrated with

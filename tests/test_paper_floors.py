@@ -1,9 +1,9 @@
-"""Paper-scenario floors (DESIGN.md sections 4-5), measured with the built FMUs in fmpy.
+"""Paper-scenario floors (docs/design.md sections 4-5), measured with the built FMUs in fmpy.
 
 Each controller FMU is run against the plant FMU (DCMotor) by a minimal fmpy loop at a
 1 ms step for 10 s: the controller samples the plant outputs and the reference at t, its
 u is applied to the plant over [t, t+h), and each row is recorded at t. The measures of
-DESIGN.md section 5 are computed over t >= 2 s by the small numpy helpers below.
+docs/design.md section 5 are computed over t >= 2 s by the small numpy helpers below.
 """
 from __future__ import annotations
 
@@ -93,7 +93,7 @@ def _rms(x):
 
 
 def measures(run: dict, window: float = WINDOW) -> dict:
-    """The measures of DESIGN.md section 5 over t >= window."""
+    """The measures of docs/design.md section 5 over t >= window."""
     m = run["time"] >= window - 1e-9
     r = {k: v[m] for k, v in run.items()}
     err = r["theta"] - r["theta_ref"]

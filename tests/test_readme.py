@@ -46,3 +46,37 @@ def test_results_section_is_the_committed_comparison():
     assert table.strip() in body
     for name in re.findall(r"\(docs/figures/([^)]+)\)", body):
         assert (ROOT / "docs" / "figures" / name).stat().st_size > 5000
+
+
+def test_design_defaults_are_generated_from_the_metadata():
+    mod = _update_module()
+    design = (ROOT / "docs" / "design.md").read_text()
+    assert mod.section(design, "defaults").strip() == mod.defaults_section().strip()
+
+
+def _project_texts():
+    for folder in ("cosim", "fmu_sources", "docs", "benchmarks", "tests"):
+        for path in (ROOT / folder).rglob("*"):
+            if path.suffix in (".py", ".md", ".toml", ".c") and path.name != "test_readme.py":
+                yield path
+    yield ROOT / "README.md"
+
+
+def test_no_text_cites_a_design_document_outside_the_repository():
+    stale = [str(p.relative_to(ROOT)) for p in _project_texts() if "DESIGN.md" in p.read_text(errors="replace")]
+    assert not stale, f"cite docs/design.md instead of DESIGN.md in: {stale}"
+
+
+def test_relative_links_of_the_documents_resolve():
+    docs = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    broken = []
+    for doc in docs:
+        for target in re.findall(r"\]\(([^)#:\s]+)(?:#[^)]*)?\)", doc.read_text()):
+            if not (doc.parent / target).exists():
+                broken.append(f"{doc.relative_to(ROOT)} -> {target}")
+    assert not broken, broken
+
+
+def test_fmu_reference_is_generated_from_the_metadata():
+    mod = _update_module()
+    assert (ROOT / "docs" / "fmus.md").read_text() == mod.fmu_reference()

@@ -10,7 +10,7 @@ Bounds (paper scenario, reference amplitude 0.05 rad, window t >= 2 s):
 * AFSMC on the foreign plant: its adaptive compensation absorbs the mismatch, so the error
   must stay far below the amplitude: max |e| <= 5e-3 rad (10 %), measured 1.4e-3 (RMS 3.5e-4);
 * PD on our plant: without integral action the lumped disturbance f (friction + load,
-  |f| <= 12.6 rad/s2, DESIGN.md) leaves an error of order |f| / (b kp) = 12.6 / (2 * 400)
+  |f| <= 12.6 rad/s2, docs/design.md) leaves an error of order |f| / (b kp) = 12.6 / (2 * 400)
   = 0.016 rad: max |e| <= 0.02 rad and RMS <= 0.016 rad, measured 0.0154 / 0.0106 (an error
   of that amplitude, roughly sinusoidal, has RMS amplitude / sqrt(2)).
 """

@@ -1,5 +1,5 @@
 """``cosim sweep``: a parameter study, each case a full co-simulation with the measures
-of DESIGN.md section 5, on local worker processes or a Dask cluster.
+of docs/design.md section 5, on local worker processes or a Dask cluster.
 
 Usage (see ``cosim sweep --help``)::
 
@@ -121,7 +121,7 @@ def _add_options(p: argparse.ArgumentParser) -> None:
     o.add_argument("--dry-run", action="store_true", help="check everything, list the cases, run nothing")
 
 
-_DESCRIPTION = ("Run a parameter study: every case is a full co-simulation with the measures of DESIGN.md "
+_DESCRIPTION = ("Run a parameter study: every case is a full co-simulation with the measures of docs/design.md "
                 "section 5, on local worker processes (default) or a Dask cluster. Writes summary.csv (one row "
                 "per case), sweep.json and figures.")
 

@@ -1,11 +1,11 @@
 """Control laws of the servo controllers as plain functions (no FMI).
 
 Units: angles [rad], velocities [rad/s], accelerations [rad/s2], voltage [V], torques
-[N.m], time [s]. Reduced model (DESIGN.md section 2, paper eq. 7-8)::
+[N.m], time [s]. Reduced model (docs/design.md section 2, paper eq. 7-8)::
 
     dtheta/dt = omega,   domega/dt = -a omega + b u - f,   f = c T_load + d T_friction
 
-Sliding-mode controller (DESIGN.md section 3, paper eq. 12-21 corrected)::
+Sliding-mode controller (docs/design.md section 3, paper eq. 12-21 corrected)::
 
     e = theta - theta_ref,   de = omega - omega_ref
     s = de + lambda e                                             [rad/s]

@@ -4,7 +4,7 @@ Plain functions and a frozen parameter record, with no knowledge of FMI; the pla
 wraps them, and tests and in-process references call them directly.
 
 State ``x = (theta [rad], omega [rad/s], i_a [A], z [rad])``, inputs ``u`` [V] and
-``T_load`` [N.m] (DESIGN.md section 2)::
+``T_load`` [N.m] (docs/design.md section 2)::
 
     L di_a/dt      = u - R i_a - K_b omega
     J domega/dt    = K_m i_a - beta omega - T_load - T_friction
