@@ -15,7 +15,7 @@ t >= 2 s for:
 3. ``smc``: the bound of |f| = |c T_load + d T_friction| and SMC runs for several switching gains;
 4. ``pid``: the default tuning's loop margins (ZOH-discretised full plant, 1 ms) and runs.
 
-Usage: ``python benchmarks/controller_design.py [--out results.json] [--quick]``.
+Usage: ``python benchmarks/controller_design.py [--out results.json] [--quick] [--stop-time S]``.
 """
 from __future__ import annotations
 
@@ -131,8 +131,8 @@ def pid_margins(gains, h=H, p=P):
 
 
 def _job(job):
-    name, kind, cfg = job
-    rows = simulate(kind, cfg)
+    name, kind, cfg, t_end = job
+    rows = simulate(kind, cfg, t_end=t_end)
     out = measures(rows)
     if name == "AFSMC default":
         out["bounds"] = bounds(rows, cfg)
@@ -159,9 +159,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path)
     ap.add_argument("--quick", action="store_true", help="default designs only")
+    ap.add_argument("--stop-time", type=float, default=10.0,
+                    help=f"simulated time per design [s], > {WINDOW:g} (default 10, the paper scenario)")
     args = ap.parse_args(argv)
+    if not args.stop_time > WINDOW + 0.1:
+        ap.error(f"--stop-time {args.stop_time:g}: must be > {WINDOW + 0.1:g} s (the measures start at {WINDOW:g} s)")
     with ProcessPoolExecutor(max_workers=2) as pool:
-        results = dict(pool.map(_job, jobs(args.quick)))
+        results = dict(pool.map(_job, [(*job, args.stop_time) for job in jobs(args.quick)]))
     results["PID margins"] = {f"omega_0={w0:g}": pid_margins(cl.pid_tuning(A, B, w0, PID_N))
                               for w0 in (60.0, PID_OMEGA_0, 100.0)}
     results["SMC bound"] = {"max_abs_f_measured": results["AFSMC default"]["max_abs_f"],

@@ -1,6 +1,7 @@
 """Generate docs/results/robustness.md: AFSMC, SMC and PID on every robustness scenario.
 
     python benchmarks/robustness_table.py [--jobs 2] [--scenarios a,b,...] [--out docs/results/robustness.md]
+    python benchmarks/robustness_table.py --quick --out FILE.md   # 2 scenarios of 2.5 s (a smoke test)
 
 For the paper scenario and each named scenario (``cosim run --list-scenarios``) this runs
 ``cosim compare --scenario NAME --no-figures`` (AFSMC, SMC and PID, 10 s at 1 ms; --jobs
@@ -26,10 +27,12 @@ CONTROLLERS = ("afsmc", "smc", "pid")
 NOMINAL = "paper"
 
 
-def run_scenario(name: str, tmp: Path) -> dict:
+def run_scenario(name: str, tmp: Path, stop_time: float | None = None) -> dict:
     """label -> measures (or {"failed": message}) of one scenario."""
     out = tmp / name
     cmd = [sys.executable, "-m", "cosim", "compare", "--no-figures", "--out", str(out)]
+    if stop_time is not None:
+        cmd += ["--stop-time", str(stop_time)]
     if name != NOMINAL:
         cmd += ["--scenario", name]
     p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT,
@@ -101,12 +104,20 @@ def main(argv=None) -> int:
     ap.add_argument("--scenarios", help="comma-separated subset (default: paper and every scenario)")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "robustness.md")
     ap.add_argument("--json", type=Path, help="also write the raw measures as JSON")
+    ap.add_argument("--quick", action="store_true",
+                    help="the paper and one other scenario, 2.5 s each: checks the script, measures nothing "
+                         "worth keeping; needs --out")
     args = ap.parse_args(argv)
+    stop_time = None
+    if args.quick:
+        if args.out.resolve() == (ROOT / "docs" / "results" / "robustness.md").resolve():
+            ap.error("--quick needs --out FILE (it must not replace the committed table)")
+        args.scenarios, stop_time = args.scenarios or f"{NOMINAL},actuator_limit", 2.5
     descriptions = {NOMINAL: "nominal paper scenario (docs/design.md section 4)", **list_scenarios()}
     names = args.scenarios.split(",") if args.scenarios else list(descriptions)
     with tempfile.TemporaryDirectory(prefix="robustness_") as tmp:
         with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-            futures = {n: pool.submit(run_scenario, n, Path(tmp)) for n in names}
+            futures = {n: pool.submit(run_scenario, n, Path(tmp), stop_time) for n in names}
             results = {}
             for n in names:
                 results[n] = futures[n].result()

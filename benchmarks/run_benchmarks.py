@@ -2,6 +2,7 @@
 
     python benchmarks/run_benchmarks.py [--repeats 5] [--long-stop 1000] [--skip-before] [--skip-memory]
     python benchmarks/run_benchmarks.py --render-only   # perf.md again from perf.json
+    python benchmarks/run_benchmarks.py --quick --out DIR   # every step, shortened (a smoke test, ~30 s)
 
 Measures, on this machine, and writes benchmarks/results/perf.json and perf.md
 (generated; do not edit):
@@ -71,19 +72,21 @@ def run_paper(backend="fmi", stop=None, out=None):
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def bench_backends(repeats, include_direct=True):
+def bench_backends(repeats, include_direct=True, stop=10.0):
     walls = {"fmi": [], "direct": []}
     run_paper("fmi", stop=0.5)  # warm-up: FMU build cache, imports
+    steps = 0
     for _ in range(repeats):
-        walls["fmi"].append(run_paper("fmi")[0])
+        w, steps = run_paper("fmi", stop=stop)
+        walls["fmi"].append(w)
         if include_direct:
-            walls["direct"].append(run_paper("direct")[0])
+            walls["direct"].append(run_paper("direct", stop=stop)[0])
     med = {k: statistics.median(v) for k, v in walls.items() if v}
-    res = {"runs_s": walls, "median_s": med, "simulated_s": 10.0, "steps": 10000,
-           "rtf_fmi": 10.0 / med["fmi"], "us_per_step_fmi": med["fmi"] / 10000 * 1e6}
+    res = {"runs_s": walls, "median_s": med, "simulated_s": float(stop), "steps": steps,
+           "rtf_fmi": stop / med["fmi"], "us_per_step_fmi": med["fmi"] / steps * 1e6}
     if include_direct:
-        res["rtf_direct"] = 10.0 / med["direct"]
-        res["us_per_step_direct"] = med["direct"] / 10000 * 1e6
+        res["rtf_direct"] = stop / med["direct"]
+        res["us_per_step_direct"] = med["direct"] / steps * 1e6
         res["fmi_over_direct"] = med["fmi"] / med["direct"]
     return res
 
@@ -164,24 +167,27 @@ def bench_libcosim(repeats, stop=10.0):
 
 
 # ------------------------------------------------------------------ plant accuracy
-def bench_plant_accuracy():
+def bench_plant_accuracy(quick=False):
+    """Accuracy and cost of every integrator setting; ``quick``: the first second of the
+    profile and the default internal-step bound only."""
     import numpy as np
     from plant_reference import simulate
     from test_plant_reference import FINE, SEGMENTS
     from fmu_sources.servo.plant_model import INTEGRATORS, PlantParams, make_stepper
+    segments = SEGMENTS[:1] if quick else SEGMENTS
     t0 = time.perf_counter()
-    _, th_ref, om_ref = simulate(SEGMENTS, FINE)
+    _, th_ref, om_ref = simulate(segments, FINE)
     ref_s = time.perf_counter() - t0
     p = PlantParams()
     rows = []
     for integrator in sorted(INTEGRATORS):
-        for ms in (2.5e-5, 1e-4, 2.5e-4, 5e-4, 1e-3):
+        for ms in ((2.5e-4,) if quick else (2.5e-5, 1e-4, 2.5e-4, 5e-4, 1e-3)):
             for h in (1e-4, 1e-3, 1e-2):
                 step = make_stepper(p, ms, integrator)
                 x = (0.0, 0.0, 0.0, 0.0)
                 th, om = [0.0], [0.0]
                 t0 = time.perf_counter()
-                for duration, u, tl in SEGMENTS:
+                for duration, u, tl in segments:
                     for _ in range(int(round(duration / h))):
                         x = step(x, u, tl, h)
                         th.append(x[0])
@@ -192,7 +198,8 @@ def bench_plant_accuracy():
                              "theta_err": float(np.max(np.abs(np.array(th) - th_ref[::s]))),
                              "omega_err": float(np.max(np.abs(np.array(om) - om_ref[::s]))),
                              "us_per_step": wall / (len(th) - 1) * 1e6})
-    return {"reference_s": ref_s, "rows": rows, "profile": "tests/test_plant_reference.py SEGMENTS (10 s)",
+    return {"reference_s": ref_s, "rows": rows,
+            "profile": f"tests/test_plant_reference.py SEGMENTS ({sum(d for d, _, _ in segments):g} s)",
             "integrators": {str(k): v for k, v in INTEGRATORS.items()}}
 
 
@@ -234,10 +241,10 @@ def bench_memory(long_stop):
 
 
 # ------------------------------------------------------------------ profile + micro
-def bench_profile(top=18):
+def bench_profile(top=18, stop=3.0):
     pr = cProfile.Profile()
     pr.enable()
-    run_paper("fmi", stop=3.0)
+    run_paper("fmi", stop=stop)
     pr.disable()
     st = pstats.Stats(pr)
     total = st.total_tt
@@ -249,17 +256,16 @@ def bench_profile(top=18):
                 short = fn.split(marker, 1)[1]
         rows.append({"function": f"{short}:{line}({name})", "calls": nc, "own_s": tt, "cum_s": ct,
                      "own_share": tt / total})
-    return {"scenario": "paper, 3 s, FMI backend, under cProfile", "total_s": total, "rows": rows}
+    return {"scenario": f"paper, {stop:g} s, FMI backend, under cProfile", "total_s": total, "rows": rows}
 
 
-def bench_micro():
-    """Costs of single operations (us)."""
+def bench_micro(n=20000):
+    """Costs of single operations (us), each the mean over ``n`` calls."""
     from cosim.fmu_loader import FmuInstance, ModelInfo
     from fmu_sources.servo.control_laws import afsmc_advance, afsmc_evaluate, afsmc_initial_state
     from fmu_sources.servo.controller_parameters import AFSMC_PARAMETERS, afsmc_config, defaults_of
     from fmu_sources.servo import plant_model as pm
     res = {}
-    n = 20000
     p = pm.PlantParams()
     x = (0.01, 0.2, 1.0, 0.001)
     stepper = getattr(pm, "make_stepper", None)
@@ -297,7 +303,9 @@ def bench_micro():
         res["master_get_outputs_4_values_us"] = timeit.timeit(inst.get_outputs, number=n) / n * 1e6
         u = [1.0, 0.5]
         res["master_set_inputs_2_values_us"] = timeit.timeit(lambda: inst.set_inputs(u), number=n) / n * 1e6
-        res["master_do_step_1ms_us"] = timeit.timeit(lambda: inst.do_step(0.0, 1e-3), number=5000) / 5000 * 1e6
+        steps = iter(range(10 ** 9))   # a step starts where the previous one ended (the FMU refuses others)
+        res["master_do_step_1ms_us"] = timeit.timeit(lambda: inst.do_step(next(steps) * 1e-3, 1e-3),
+                                                     number=5000) / 5000 * 1e6
     finally:
         inst.close()
     res["python_call_overhead_us"] = timeit.timeit(lambda: None, number=n) / n * 1e6
@@ -388,14 +396,14 @@ def markdown(d):
     elif bef:
         L += ["## Before", "", "could not be measured: " + bef.get("error", "?")[:500], ""]
     L += ["## Paper scenario: FMI and direct backends", "",
-          f"10 s at 1 ms (10000 steps), results.csv recorded, figures off; {len(b['runs_s']['fmi'])} interleaved runs "
+          f"{b['simulated_s']:g} s at 1 ms ({b['steps']} steps), results.csv recorded, figures off; {len(b['runs_s']['fmi'])} interleaved runs "
           "each in one process; loop wall time (metrics.json wall_time_s).", "",
           "| backend | median [s] | runs [s] | real-time factor | us/step |", "| --- | --- | --- | --- | --- |"]
     for k in ("fmi", "direct"):
         L.append(f"| {k} | {b['median_s'][k]:.3f} | {', '.join(f'{v:.3f}' for v in b['runs_s'][k])} | "
-                 f"{10.0 / b['median_s'][k]:.1f} | {b['median_s'][k] / 1e4 * 1e6:.1f} |")
+                 f"{b['simulated_s'] / b['median_s'][k]:.1f} | {b['median_s'][k] / b['steps'] * 1e6:.1f} |")
     L += ["", f"FMI / direct = {b['fmi_over_direct']:.3f}: the FMI layer (ctypes calls, pythonfmu's C++ "
-          f"and the C shim) costs {(b['median_s']['fmi'] - b['median_s']['direct']) / 1e4 * 1e6:.1f} us per macro "
+          f"and the C shim) costs {(b['median_s']['fmi'] - b['median_s']['direct']) / b['steps'] * 1e6:.1f} us per macro "
           "step here.", ""]
     if "ours_over_libcosim" in lc:
         L += ["## Our master against libcosim", "", lc["note"] + f"; {len(lc['ours_runs_s'])} interleaved runs.", "",
@@ -503,7 +511,14 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--render-only", action="store_true",
                     help="rewrite perf.md from the measurements in perf.json, measuring nothing")
+    ap.add_argument("--quick", action="store_true",
+                    help="every step once and shortened (1 s runs, one repeat, no 'before', 2 s memory run): "
+                         "checks the script, measures nothing worth keeping; needs --out")
     a = ap.parse_args(argv)
+    if a.quick:
+        if a.out == RESULTS:
+            ap.error("--quick needs --out DIR (it must not replace the committed measurements)")
+        a.repeats, a.long_stop, a.skip_before = 1, 2.0, True
     if a.render_only:
         d = json.loads((a.out / "perf.json").read_text())
         (a.out / "perf.md").write_text(markdown(d))
@@ -512,8 +527,12 @@ def main(argv=None):
     d = {"machine": {"date": time.strftime("%Y-%m-%d %H:%M"), "cpus": os.cpu_count(),
                      "python": platform.python_version(), "platform": platform.platform()},
          "long_stop": a.long_stop}
-    steps = [("backends", lambda: bench_backends(a.repeats)), ("libcosim", lambda: bench_libcosim(a.repeats)),
-             ("plant_accuracy", bench_plant_accuracy), ("micro", bench_micro), ("profile", bench_profile)]
+    stop = 1.0 if a.quick else 10.0
+    steps = [("backends", lambda: bench_backends(a.repeats, stop=stop)),
+             ("libcosim", lambda: bench_libcosim(a.repeats, stop=stop)),
+             ("plant_accuracy", lambda: bench_plant_accuracy(quick=a.quick)),
+             ("micro", lambda: bench_micro(2000 if a.quick else 20000)),
+             ("profile", lambda: bench_profile(stop=0.5 if a.quick else 3.0))]
     if not a.skip_before:
         steps.append(("before", lambda: bench_before(max(3, a.repeats // 2))))
     if not a.skip_memory:

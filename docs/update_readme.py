@@ -3,6 +3,7 @@
 
     python docs/update_readme.py            # tables from metadata + run `cosim compare`
     python docs/update_readme.py --no-run   # tables from metadata + existing results only
+    python docs/update_readme.py --no-run --check   # write nothing; exit 1 if a generated part is stale
 
 Sections live between ``<!-- generated:NAME:start -->`` and ``<!-- generated:NAME:end -->``:
 
@@ -23,6 +24,7 @@ import re
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -130,21 +132,46 @@ def report_body(markdown: str, keep: tuple = ()) -> str:
 
 
 def run_compare() -> None:
-    subprocess.run([sys.executable, "-m", "cosim", "compare", "--out", str(COMPARE)], check=True, cwd=ROOT)
-    FIGURES.mkdir(parents=True, exist_ok=True)
-    for name in PAPER_FIGURES:
-        shutil.copy(COMPARE / "afsmc" / name, FIGURES / name)
-    for name in ("compare_tracking_error.png", "compare_control_input.png"):
-        shutil.copy(COMPARE / name, FIGURES / name)
+    """``cosim compare`` into a fresh folder; its table goes to docs/results/compare/, its figures
+    to docs/figures/ (the committed files change only once the comparison has succeeded)."""
+    with tempfile.TemporaryDirectory(prefix="update_readme_") as tmp:
+        out = Path(tmp) / "compare"
+        subprocess.run([sys.executable, "-m", "cosim", "compare", "--out", str(out)], check=True, cwd=ROOT)
+        COMPARE.mkdir(parents=True, exist_ok=True)
+        FIGURES.mkdir(parents=True, exist_ok=True)
+        for name in ("comparison.csv", "comparison.md"):
+            shutil.copy(out / name, COMPARE / name)
+        for name in PAPER_FIGURES:
+            shutil.copy(out / "afsmc" / name, FIGURES / name)
+        for name in ("compare_tracking_error.png", "compare_control_input.png"):
+            shutil.copy(out / name, FIGURES / name)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-run", action="store_true", help="do not run cosim compare")
+    parser.add_argument("--check", action="store_true",
+                        help="write nothing; exit 1 and name the files whose generated parts are stale")
     args = parser.parse_args(argv)
+    if args.check and not args.no_run:
+        parser.error("--check needs --no-run (it compares with the committed results)")
     if not args.no_run:
         run_compare()
-    text = README.read_text()
+    generated = {README: readme_text(README.read_text()), FMU_REFERENCE: fmu_reference(),
+                 DESIGN: splice(DESIGN.read_text(), "defaults", defaults_section(), "docs/design.md")}
+    if args.check:
+        stale = [str(path.relative_to(ROOT)) for path, text in generated.items()
+                 if not path.exists() or path.read_text() != text]
+        print("stale: " + ", ".join(stale) if stale else "generated parts are current")
+        return 1 if stale else 0
+    for path, text in generated.items():
+        path.write_text(text)
+    print("updated " + ", ".join(str(p.relative_to(ROOT)) for p in generated))
+    return 0
+
+
+def readme_text(text: str) -> str:
+    """README.md with every generated section regenerated."""
     text = splice(text, "fmus", fmus_section())
     if (COMPARE / "comparison.md").exists():
         text = splice(text, "results", results_section())
@@ -155,11 +182,7 @@ def main(argv=None) -> int:
                 body += f"\nThe full report (plant accuracy for every integrator setting, libcosim runs, "\
                         f"profile): `{path.relative_to(ROOT)}`.\n"
             text = splice(text, name, body)
-    README.write_text(text)
-    FMU_REFERENCE.write_text(fmu_reference())
-    DESIGN.write_text(splice(DESIGN.read_text(), "defaults", defaults_section(), "docs/design.md"))
-    print(f"updated {README}, {DESIGN}, {FMU_REFERENCE}")
-    return 0
+    return text
 
 
 if __name__ == "__main__":
