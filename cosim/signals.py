@@ -8,8 +8,9 @@ Units are those of the fed input (order 0), per second (order 1), per second squ
 Dirac terms: derivatives are the one-sided (right) derivative of the piecewise formula.
 
 ``make_signal(spec, base_dir)`` builds a signal from the data of a system file (a dict
-with ``kind`` = sine | step | ramp | constant | table and the kind's fields) and raises
-``ConfigError`` with one clear line for malformed data.
+with ``kind`` = sine | step | ramp | constant | table | multisine | moves and the kind's
+fields) and raises ``ConfigError`` with one clear line for malformed data. A table is
+read from a CSV ``file`` or given inline as ``times`` and ``values`` lists.
 """
 
 from __future__ import annotations
@@ -153,6 +154,63 @@ class Table:
         return _out(t, np.where(inside, slopes[np.clip(i, 0, len(slopes) - 1)], 0.0))
 
 
+@dataclass(frozen=True, eq=False)
+class Multisine:
+    """y(t) = offset + sum_k A_k sin(2 pi f_k t + phi_k).
+
+    amplitudes A_k [input unit], frequencies f_k [Hz], phases phi_k [rad] (arrays of one
+    length K >= 1), offset [input unit].
+    Derivatives: d^n y/dt^n = sum_k A_k (2 pi f_k)^n sin(2 pi f_k t + phi_k + n pi/2).
+    """
+    amplitudes: np.ndarray
+    frequencies: np.ndarray
+    phases: np.ndarray
+    offset: float = 0.0
+
+    def value(self, t, order: int = 0):
+        order = _check_order(order)
+        ta = np.asarray(t, dtype=float)
+        w = 2.0 * math.pi * self.frequencies
+        arg = np.multiply.outer(ta, w) + self.phases + order * (math.pi / 2.0)
+        y = np.sin(arg) @ (self.amplitudes * w ** order)
+        if order == 0:
+            y = y + self.offset
+        return _out(t, y)
+
+
+@dataclass(frozen=True, eq=False)
+class Moves:
+    """Smooth point-to-point motion through (times[i], positions[i]), times strictly increasing.
+
+    Between consecutive points a minimum-jerk (quintic) segment of duration T_i:
+    y = p_i + (p_{i+1} - p_i) s(tau), tau = (t - t_i) / T_i, s = 10 tau^3 - 15 tau^4 + 6 tau^5,
+    so velocity and acceleration are zero at every point; y = positions[0] before times[0]
+    and positions[-1] after times[-1] [input unit].
+    dy/dt = dp s'(tau) / T_i with s' = 30 tau^2 - 60 tau^3 + 30 tau^4;
+    d2y/dt2 = dp s''(tau) / T_i^2 with s'' = 60 tau - 180 tau^2 + 120 tau^3 (0 outside).
+    """
+    times: np.ndarray
+    positions: np.ndarray
+
+    def value(self, t, order: int = 0):
+        order = _check_order(order)
+        ta = np.asarray(t, dtype=float)
+        tt, pp = self.times, self.positions
+        if len(tt) < 2:
+            return _out(t, np.full_like(ta, pp[0] if order == 0 else 0.0))
+        i = np.clip(np.searchsorted(tt, ta, side="right") - 1, 0, len(tt) - 2)
+        dur = tt[i + 1] - tt[i]
+        tau = np.clip((ta - tt[i]) / dur, 0.0, 1.0)
+        dp = pp[i + 1] - pp[i]
+        if order == 0:
+            y = pp[i] + dp * tau ** 3 * (10.0 + tau * (-15.0 + 6.0 * tau))
+        elif order == 1:
+            y = dp * 30.0 * tau ** 2 * (1.0 - tau) ** 2 / dur
+        else:
+            y = dp * tau * (60.0 + tau * (-180.0 + 120.0 * tau)) / (dur * dur)
+        return _out(t, y)
+
+
 def load_table_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a CSV of two columns ``time,value`` (one optional header line, '#' comments).
 
@@ -219,7 +277,9 @@ _FIELDS = {
     "step": {"time", "before", "after"},
     "ramp": {"start", "slope", "offset", "stop"},
     "constant": {"value"},
-    "table": {"file", "interpolation"},
+    "table": {"file", "interpolation", "times", "values"},
+    "multisine": {"offset", "amplitudes", "frequencies", "phases"},
+    "moves": {"times", "positions"},
 }
 
 
@@ -234,6 +294,30 @@ def _num(kind: str, key: str, v: Any) -> float:
     if not math.isfinite(v):
         raise ConfigError(f"{kind} source: '{key}' must be finite, got {v!r}")
     return v
+
+
+def _num_list(kind: str, key: str, v: Any) -> np.ndarray:
+    """A non-empty list of finite numbers (at most MAX_TABLE_ROWS) as a float array."""
+    if not isinstance(v, (list, tuple)) or not v:
+        raise ConfigError(f"{kind} source: '{key}' must be a non-empty list of numbers, got {v!r}")
+    if len(v) > MAX_TABLE_ROWS:
+        raise ConfigError(f"{kind} source: '{key}' has {len(v)} entries, more than {MAX_TABLE_ROWS}")
+    return np.array([_num(kind, f"{key}[{i}]", x) for i, x in enumerate(v)], dtype=float)
+
+
+def _same_length(kind: str, arrays: Mapping[str, np.ndarray]) -> None:
+    (k0, a0), *rest = arrays.items()
+    for k, a in rest:
+        if len(a) != len(a0):
+            raise ConfigError(f"{kind} source: '{k}' has {len(a)} entries but '{k0}' has {len(a0)}")
+
+
+def _increasing(kind: str, times: np.ndarray) -> None:
+    bad = np.flatnonzero(np.diff(times) <= 0)
+    if bad.size:
+        j = int(bad[0]) + 1
+        raise ConfigError(f"{kind} source: times[{j}] = {float(times[j])!r} is not greater than times[{j - 1}] = "
+                          f"{float(times[j - 1])!r} (times must be strictly increasing)")
 
 
 def make_signal(spec: Mapping[str, Any], base_dir: Path | None = None):
@@ -251,16 +335,45 @@ def make_signal(spec: Mapping[str, Any], base_dir: Path | None = None):
         bad = sorted(extra)[0]
         raise ConfigError(f"{kind} source: unknown field '{bad}'{suggest(bad, sorted(_FIELDS[kind]))}")
     if kind == "table":
-        if "file" not in fields or not isinstance(fields["file"], str):
-            raise ConfigError("table source: 'file' (path of a CSV time,value) is required")
         interp = fields.get("interpolation", "linear")
         if interp not in ("linear", "hold"):
             raise ConfigError(f"table source: interpolation must be 'linear' or 'hold', got {interp!r}")
+        inline = "times" in fields or "values" in fields
+        if inline:
+            if "file" in fields:
+                raise ConfigError("table source: give either 'file' or 'times' and 'values', not both")
+            if "times" not in fields or "values" not in fields:
+                raise ConfigError("table source: inline tables need both 'times' and 'values' lists")
+            times, values = _num_list(kind, "times", fields["times"]), _num_list(kind, "values", fields["values"])
+            _same_length(kind, {"times": times, "values": values})
+            _increasing(kind, times)
+            return Table(times, values, interp, "<inline table>")
+        if "file" not in fields or not isinstance(fields["file"], str):
+            raise ConfigError("table source: 'file' (path of a CSV time,value) or inline 'times' and 'values' is required")
         p = Path(fields["file"])
         if not p.is_absolute() and base_dir is not None:
             p = Path(base_dir) / p
         times, values = load_table_csv(p)
         return Table(times, values, interp, str(p))
+    if kind == "multisine":
+        for key in ("amplitudes", "frequencies"):
+            if key not in fields:
+                raise ConfigError(f"multisine source: '{key}' (a list of numbers) is required")
+        arrays = {k: _num_list(kind, k, fields[k]) for k in ("amplitudes", "frequencies", "phases") if k in fields}
+        _same_length(kind, arrays)
+        if np.any(arrays["frequencies"] < 0):
+            raise ConfigError(f"multisine source: frequencies must be >= 0 Hz, got {fields['frequencies']!r}")
+        phases = arrays.get("phases", np.zeros_like(arrays["frequencies"]))
+        return Multisine(arrays["amplitudes"], arrays["frequencies"], phases,
+                         _num(kind, "offset", fields.get("offset", 0.0)))
+    if kind == "moves":
+        for key in ("times", "positions"):
+            if key not in fields:
+                raise ConfigError(f"moves source: '{key}' (a list of numbers) is required")
+        times, pos = _num_list(kind, "times", fields["times"]), _num_list(kind, "positions", fields["positions"])
+        _same_length(kind, {"times": times, "positions": pos})
+        _increasing(kind, times)
+        return Moves(times, pos)
     nums = {k: (None if (k == "stop" and v is None) else _num(kind, k, v)) for k, v in fields.items()}
     if kind == "sine":
         return Sine(**nums)

@@ -72,7 +72,12 @@ def _num(v: float) -> str:
 
 # ---------------------------------------------------------------------------- export
 def signal_models(system) -> list[str]:
-    """The signal FMU models the export of ``system`` needs."""
+    """The signal FMU models the export of ``system`` needs; ConfigError for a source kind
+    that has no signal FMU (multisine, moves: the master computes them)."""
+    for i, s in enumerate(system.sources, start=1):
+        if s.spec["kind"] not in SIGNAL_MODELS:
+            raise ConfigError(f"export-ssp: source #{i} is a {s.spec['kind']} source, which has no signal FMU "
+                              f"(exportable kinds: {', '.join(SIGNAL_MODELS)})")
     return sorted({SIGNAL_MODELS[s.spec["kind"]][0] for s in system.sources})
 
 

@@ -23,7 +23,7 @@ Schema (keys; everything is SI, times in s)::
     parameters = { R = 0.5 }        # parameter name -> number (bool for Boolean)
     connections = [ { from = "plant.theta", to = "controller.theta" } ]  # or [["a.y","b.u"]]
     [[sources]]
-    kind = "sine"                   # sine | step | ramp | constant | table (cosim.signals)
+    kind = "sine"                   # sine | step | ramp | constant | table | multisine | moves (cosim.signals)
     amplitude = 0.05                # ... fields of the kind
     targets = { "controller.theta_ref" = 0, "controller.omega_ref" = 1 }  # input -> derivative order
     [metrics]  (see cosim.metrics)  and  [[figures]]  (see cosim.plots)
@@ -304,7 +304,8 @@ class System:
         d["sources"] = []
         for s in self.sources:
             sd = dict(s.spec)
-            if sd.get("kind") == "table" and self.base_dir is not None and not Path(sd["file"]).is_absolute():
+            if (sd.get("kind") == "table" and "file" in sd and self.base_dir is not None
+                    and not Path(sd["file"]).is_absolute()):
                 sd["file"] = str((Path(self.base_dir) / sd["file"]).resolve())
             sd["targets"] = dict(s.targets)
             d["sources"].append(sd)

@@ -92,3 +92,110 @@ def test_spec_errors():
             make_signal(spec)
     with pytest.raises(ConfigError, match="order"):
         Sine().value(0.0, 3)
+
+
+# ---------------------------------------------------------------------- multisine, moves, inline tables
+def _fd_check(sig, t, h=1e-6, rtol=1e-5, atol=1e-8):
+    """First and second derivatives against central differences of the lower order."""
+    for order in (1, 2):
+        fd = (sig.value(t + h, order - 1) - sig.value(t - h, order - 1)) / (2 * h)
+        scale = np.max(np.abs(sig.value(t, order))) + 1.0
+        np.testing.assert_allclose(sig.value(t, order), fd, rtol=rtol, atol=atol * scale * 1e3)
+
+
+def test_multisine_against_closed_form_and_finite_differences():
+    amps, freqs, phases = [0.02, -0.01, 0.005], [0.2, 1.3, 2.9], [0.1, -1.0, 2.0]
+    s = make_signal({"kind": "multisine", "offset": 0.3, "amplitudes": amps, "frequencies": freqs, "phases": phases})
+    w = 2 * math.pi * np.array(freqs)
+    arg = np.outer(T, w) + phases
+    np.testing.assert_allclose(s.value(T), 0.3 + np.sin(arg) @ amps, atol=1e-15)
+    np.testing.assert_allclose(s.value(T, 1), np.cos(arg) @ (np.array(amps) * w), atol=1e-14)
+    np.testing.assert_allclose(s.value(T, 2), -np.sin(arg) @ (np.array(amps) * w * w), atol=1e-13)
+    assert isinstance(s.value(0.7), float)
+    assert s.value(0.7, 2) == pytest.approx(float(s.value(np.array([0.7]), 2)[0]))
+    _fd_check(s, np.linspace(0.1, 5, 97))
+    # one component equals the sine kind; phases default to zero
+    one = make_signal({"kind": "multisine", "amplitudes": [0.05], "frequencies": [1.0]})
+    ref = Sine(0.05, 1.0)
+    for order in (0, 1, 2):
+        np.testing.assert_allclose(one.value(T, order), ref.value(T, order), atol=1e-14)
+
+
+def test_moves_hit_the_points_with_zero_velocity_and_acceleration():
+    times, pos = [1.0, 2.0, 2.5, 4.0], [0.0, 0.08, -0.03, -0.03]
+    m = make_signal({"kind": "moves", "times": times, "positions": pos})
+    np.testing.assert_allclose(m.value(np.array(times)), pos, atol=1e-15)
+    for order in (1, 2):
+        np.testing.assert_allclose(m.value(np.array(times), order), 0.0, atol=1e-12)
+    # constant before the first and after the last point
+    np.testing.assert_array_equal(m.value(np.array([-1.0, 0.5, 4.0, 10.0])), [0.0, 0.0, -0.03, -0.03])
+    assert m.value(7.0, 1) == 0.0 and m.value(0.2, 2) == 0.0
+    # midpoint of a segment: half way, peak velocity 15/8 dp/T, zero acceleration
+    assert m.value(1.5) == pytest.approx(0.04)
+    assert m.value(1.5, 1) == pytest.approx(15 / 8 * 0.08 / 1.0)
+    assert m.value(1.5, 2) == pytest.approx(0.0, abs=1e-12)
+    # quarter point: s(1/4) = 10/64 - 15/256 + 6/1024, s''(1/4) = 15 - 11.25 + 1.875
+    assert m.value(2.125) == pytest.approx(0.08 - 0.11 * (10 / 64 - 15 / 256 + 6 / 1024))
+    assert m.value(2.125, 2) == pytest.approx(-0.11 * (15 - 11.25 + 1.875) / 0.25)
+    inside = np.concatenate([np.linspace(1.01, 1.99, 30), np.linspace(2.01, 2.49, 20), np.linspace(2.51, 3.99, 30)])
+    _fd_check(m, inside)
+    single = make_signal({"kind": "moves", "times": [3.0], "positions": [0.2]})
+    assert single.value(0.0) == 0.2 and single.value(5.0, 1) == 0.0
+
+
+def test_inline_table_equals_the_same_table_from_a_file(tmp_path):
+    p = write(tmp_path, "time,value\n0,0\n1,2\n3,-1\n")
+    for interp in ("linear", "hold"):
+        a = make_signal({"kind": "table", "file": str(p), "interpolation": interp})
+        b = make_signal({"kind": "table", "times": [0, 1, 3], "values": [0, 2, -1], "interpolation": interp})
+        for order in (0, 1, 2):
+            np.testing.assert_array_equal(a.value(T, order), b.value(T, order))
+
+
+@pytest.mark.parametrize("spec, words", [
+    ({"kind": "multisine", "frequencies": [1.0]}, "'amplitudes'"),
+    ({"kind": "multisine", "amplitudes": [1.0, 2.0], "frequencies": [1.0]}, "'frequencies' has 1 entries"),
+    ({"kind": "multisine", "amplitudes": [1.0], "frequencies": [1.0], "phases": [0, 1]}, "'phases' has 2"),
+    ({"kind": "multisine", "amplitudes": [1.0], "frequencies": [-1.0]}, ">= 0 Hz"),
+    ({"kind": "multisine", "amplitudes": [], "frequencies": []}, "non-empty list"),
+    ({"kind": "multisine", "amplitudes": ["a"], "frequencies": [1.0]}, "'amplitudes[0]' must be a number"),
+    ({"kind": "multisine", "amplitudes": [float("nan")], "frequencies": [1.0]}, "finite"),
+    ({"kind": "multisine", "amplitudes": 1.0, "frequencies": [1.0]}, "list of numbers"),
+    ({"kind": "multisine", "amplitudes": [1.0], "frequencies": [1.0], "offset": "x"}, "'offset' must be a number"),
+    ({"kind": "multisine", "amplitudes": [1.0], "frequencies": [1.0], "phase": [0.0]}, "unknown field 'phase'"),
+    ({"kind": "moves", "times": [0.0, 1.0]}, "'positions'"),
+    ({"kind": "moves", "times": [0.0, 1.0], "positions": [0.0]}, "'positions' has 1 entries"),
+    ({"kind": "moves", "times": [0.0, 1.0, 1.0], "positions": [0, 1, 2]}, "times[2] = 1.0 is not greater"),
+    ({"kind": "moves", "times": [0.0, True], "positions": [0, 1]}, "'times[1]' must be a number"),
+    ({"kind": "table", "times": [0, 1]}, "both 'times' and 'values'"),
+    ({"kind": "table", "times": [0, 1], "values": [1, 2], "file": "x.csv"}, "not both"),
+    ({"kind": "table", "times": [1, 0], "values": [1, 2]}, "strictly increasing"),
+])
+def test_bad_list_kinds_are_one_line_config_errors(spec, words):
+    with pytest.raises(ConfigError) as ei:
+        make_signal(spec)
+    msg = str(ei.value)
+    assert words in msg and "\n" not in msg
+
+
+def test_new_kinds_run_in_a_system_and_round_trip_through_to_dict():
+    from cosim.system import load_builtin_system, system_from_dict
+    base = load_builtin_system("paper").to_dict()
+    base["sources"] = [
+        {"kind": "moves", "times": [0.0, 1.0], "positions": [0.0, 0.05],
+         "targets": {"controller.theta_ref": 0, "controller.omega_ref": 1, "controller.alpha_ref": 2}},
+        {"kind": "table", "times": [0.0, 0.5], "values": [1.0, -2.0], "interpolation": "hold",
+         "targets": {"plant.T_load": 0}}]
+    s = system_from_dict(base)
+    again = system_from_dict(s.to_dict())
+    assert again.sources[1].make().value(0.7) == -2.0
+    assert again.sources[0].make().value(0.5, 1) == pytest.approx(15 / 8 * 0.05)
+
+
+def test_export_ssp_refuses_kinds_without_a_signal_fmu_in_one_line():
+    from cosim.ssp import signal_models
+    from cosim.system import load_builtin_system
+    s = load_builtin_system("paper")
+    s.sources[1].spec = {"kind": "multisine", "amplitudes": [1.0], "frequencies": [0.5]}
+    with pytest.raises(ConfigError, match=r"source #2 is a multisine source, which has no signal FMU"):
+        signal_models(s)
