@@ -102,6 +102,8 @@ def _parser() -> argparse.ArgumentParser:
 
     from .sweep import add_sweep_parser
     add_sweep_parser(sub)
+    from .bench.cli import add_bench_parser
+    add_bench_parser(sub)
     return parser
 
 
@@ -310,9 +312,10 @@ def _cmd_export_ssp(args) -> int:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    from .bench.cli import cmd_bench
     from .sweep import cmd_sweep
     handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,
-                "sweep": cmd_sweep}
+                "sweep": cmd_sweep, "bench": cmd_bench}
     try:
         return handlers[args.command](args)
     except ConfigError as exc:

@@ -1,7 +1,8 @@
 """Generic result measures (DESIGN.md section 5), computed from recorded columns.
 
 Contract: pure numpy functions of 1-D arrays; the window is every recorded row with
-t >= window_start (a row within 1e-9 of the window start counts as inside). Units are
+window_start <= t <= window_end (window_end None: to the last row; a row within 1e-9 of
+either end counts as inside). Units are
 those of the columns. NaN is returned where a measure is undefined (empty window, zero
 reference RMS); ``json_safe`` turns NaN/inf into None for metrics.json.
 
@@ -12,6 +13,7 @@ block to block, so memory stays one block whatever the run length; equal to
   rms_tracking_error  = sqrt(mean((actual - reference)^2))             [unit of actual]
   max_tracking_error  = max(|actual - reference|)                       [unit of actual]
   control_tv_per_s    = sum(|diff(u)|) / (t_last - window_start)        [unit of u / s]
+                        (t_last: the last row inside the window)
   <key>_nrmse         = rms(estimate - truth) / rms(truth)              [-], per estimate
   lumped_nrmse        = nrmse(sum of all estimates, sum of all truths)  [-], if any estimates
 """
@@ -30,11 +32,15 @@ from .system import MetricsSpec
 WINDOW_TOL = 1e-9
 
 
-def window_mask(t: np.ndarray, window_start: float) -> np.ndarray:
-    """Boolean mask of the rows with t >= window_start (tolerance 1e-9 relative)."""
+def window_mask(t: np.ndarray, window_start: float, window_end: float | None = None) -> np.ndarray:
+    """Boolean mask of the rows with window_start <= t (<= window_end if given), each
+    end with a tolerance of 1e-9 relative."""
     t = np.asarray(t, dtype=float)
     tol = WINDOW_TOL * max(1.0, abs(window_start))
-    return t >= window_start - tol
+    m = t >= window_start - tol
+    if window_end is not None:
+        m &= t <= window_end + WINDOW_TOL * max(1.0, abs(window_end))
+    return m
 
 
 def rms(x: np.ndarray) -> float:
@@ -57,10 +63,11 @@ def nrmse(estimate: np.ndarray, truth: np.ndarray) -> float:
     return rms(np.asarray(estimate, dtype=float) - np.asarray(truth, dtype=float)) / den
 
 
-def total_variation_per_s(u: np.ndarray, t: np.ndarray, window_start: float) -> float:
+def total_variation_per_s(u: np.ndarray, t: np.ndarray, window_start: float,
+                          window_end: float | None = None) -> float:
     """sum(|diff(u)|) over the window rows / (t_last - window_start) [unit of u per s]."""
     t = np.asarray(t, dtype=float)
-    m = window_mask(t, window_start)
+    m = window_mask(t, window_start, window_end)
     if m.sum() < 1:
         return math.nan
     length = float(t[m][-1]) - window_start
@@ -72,14 +79,14 @@ def total_variation_per_s(u: np.ndarray, t: np.ndarray, window_start: float) -> 
 def measures(spec: MetricsSpec, cols: dict[str, np.ndarray]) -> dict[str, float]:
     """All measures of ``spec`` from a dict of columns (must include 'time')."""
     t = cols["time"]
-    m = window_mask(t, spec.window_start)
+    m = window_mask(t, spec.window_start, spec.window_end)
     out: dict[str, float] = {}
     if spec.tracking:
         e = cols[spec.tracking[0]][m] - cols[spec.tracking[1]][m]
         out["rms_tracking_error"] = rms(e)
         out["max_tracking_error"] = max_abs(e)
     if spec.control:
-        out["control_tv_per_s"] = total_variation_per_s(cols[spec.control], t, spec.window_start)
+        out["control_tv_per_s"] = total_variation_per_s(cols[spec.control], t, spec.window_start, spec.window_end)
     if spec.estimates:
         est_sum = np.zeros(int(m.sum()))
         tru_sum = np.zeros(int(m.sum()))
@@ -116,7 +123,7 @@ class StreamingMeasures:
     def add(self, cols: dict[str, np.ndarray]) -> None:
         spec = self.spec
         t = cols["time"]
-        m = window_mask(t, spec.window_start)
+        m = window_mask(t, spec.window_start, spec.window_end)
         k = int(m.sum())
         if not k:
             return
@@ -175,6 +182,20 @@ def compute_metrics(spec: MetricsSpec | None, csv_path: str | Path) -> dict[str,
     for block in iter_column_blocks(csv_path, ["time"] + spec.columns()):
         acc.add(block)
     return acc.result()
+
+
+def compute_metrics_windows(spec: MetricsSpec, csv_path: str | Path,
+                            windows: dict[str, tuple[float, float | None]]) -> dict[str, dict[str, float]]:
+    """The measures of ``spec`` over each named window ``(start, end or None)``, from one
+    pass over the file: window name -> measures."""
+    import dataclasses
+    accs = {name: StreamingMeasures(dataclasses.replace(spec, window_start=float(a),
+                                                        window_end=None if b is None else float(b)))
+            for name, (a, b) in windows.items()}
+    for block in iter_column_blocks(csv_path, ["time"] + spec.columns()):
+        for acc in accs.values():
+            acc.add(block)
+    return {name: acc.result() for name, acc in accs.items()}
 
 
 def json_safe(obj: Any) -> Any:

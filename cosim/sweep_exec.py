@@ -23,7 +23,9 @@ error/fatal or raised is freed and replaced by a new one. Instances are kept per
 A case is run with the master's own loop (cosim.loop.CoSimulation, cosim.recorder,
 cosim.metrics) into a worker-local run folder written as ``cosim run`` writes it
 (results.csv, metrics.json, system.json); with ``keep_runs`` those files travel back
-compressed and the client writes them under ``<out>/runs/<case_id>/``.
+compressed and the client writes them under ``<out>/runs/<case_id>/``. A task with
+``windows`` ({name: [start, end or None]}) also gets the measures over each of those
+windows (``result["windows"]``, one pass over results.csv).
 """
 from __future__ import annotations
 
@@ -188,7 +190,7 @@ def run_case(blob: dict, task: dict) -> dict:
     """Run one case; never raises for a failing simulation (status 'failed' instead)."""
     from .errors import CosimError, SimulationError
     from .loop import CoSimulation
-    from .metrics import compute_metrics, json_safe
+    from .metrics import compute_metrics, compute_metrics_windows, json_safe
     from .recorder import CsvRecorder
     from .sweep_design import apply_params
 
@@ -222,6 +224,9 @@ def run_case(blob: dict, task: dict) -> dict:
             recorder = None
             measures = compute_metrics(system.metrics, run_dir / "results.csv")
             result["measures"] = json_safe(measures)
+            if task.get("windows") and system.metrics is not None:   # {name: [start, end or None]}
+                result["windows"] = json_safe(compute_metrics_windows(system.metrics, run_dir / "results.csv",
+                                                                      task["windows"]))
             result["status"] = "ok"
         except (SimulationError, CosimError) as e:
             result["message"] = _one_line(str(e))

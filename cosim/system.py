@@ -104,6 +104,7 @@ class EstimateSpec:
 class MetricsSpec:
     """Which columns the generic metrics use (see cosim.metrics)."""
     window_start: float = 0.0
+    window_end: float | None = None                  # None: to the end of the run
     tracking: tuple[str, str] | None = None          # (actual, reference)
     control: str | None = None
     estimates: dict[str, EstimateSpec] = field(default_factory=dict)
@@ -261,6 +262,11 @@ class System:
                 raise ConfigError(f"limits: bound of {ref!r} must be a number > 0 (inf = no bound), got {v!r}")
         if self.metrics is not None and not math.isfinite(self.metrics.window_start):
             raise ConfigError("metrics.window_start must be finite")
+        if self.metrics is not None and self.metrics.window_end is not None:
+            we = self.metrics.window_end
+            if not (math.isfinite(we) and we > self.metrics.window_start):
+                raise ConfigError(f"metrics.window_end must be finite and > window_start "
+                                  f"({self.metrics.window_start:g} s), got {we!r}")
         files = [f.file for f in self.figures]
         for f in self.figures:
             if files.count(f.file) > 1:
@@ -312,6 +318,8 @@ class System:
         if self.metrics is not None:
             m = self.metrics
             md: dict[str, Any] = {"window_start": m.window_start}
+            if m.window_end is not None:
+                md["window_end"] = m.window_end
             if m.tracking:
                 md["tracking"] = {"actual": m.tracking[0], "reference": m.tracking[1]}
             if m.control:
@@ -418,7 +426,7 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
     metrics = None
     if "metrics" in d:
         m = d["metrics"]
-        _keys(m, {"window_start", "tracking", "control", "estimates"}, "metrics")
+        _keys(m, {"window_start", "window_end", "tracking", "control", "estimates"}, "metrics")
         tracking = None
         if "tracking" in m:
             _keys(m["tracking"], {"actual", "reference"}, "metrics.tracking")
@@ -434,6 +442,8 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
             est[str(k)] = EstimateSpec(_str(e["estimate"], f"metrics.estimates.{k}.estimate"),
                                        _str(e["truth"], f"metrics.estimates.{k}.truth"))
         metrics = MetricsSpec(window_start=_number(m.get("window_start", 0.0), "metrics.window_start"),
+                              window_end=(_number(m["window_end"], "metrics.window_end")
+                                          if m.get("window_end") is not None else None),
                               tracking=tracking,
                               control=_str(m["control"], "metrics.control") if "control" in m else None,
                               estimates=est)

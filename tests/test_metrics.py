@@ -99,3 +99,45 @@ def test_plot_envelope_keeps_extremes_in_time_order():
     assert te.tolist() == [1.0, 2.0, 5.0, 7.0, 8.0, 9.0]
     assert ye.tolist() == [5.0, -1.0, -7.0, 3.0, 0.0, 9.0]
     assert envelope(t, y, 1)[1] is y
+
+
+def test_window_end_bounds_every_measure_and_streaming_agrees(tmp_path):
+    from cosim.metrics import compute_metrics_windows
+    t = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+    # window [1, 3]: rows 1..3; errors 1, -2, 2; u = 5, 2, 6 -> TV (3 + 4) / (3 - 1)
+    assert window_mask(t, 1.0, 3.0).tolist() == [False, True, True, True, False]
+    assert total_variation_per_s([9.0, 5.0, 2.0, 6.0, 100.0], t, 1.0, 3.0) == pytest.approx(3.5)
+    cols = {"time": t, "p.y": np.array([0.0, 2.0, 0.0, 5.0, 50.0]), "c.r": np.array([0.0, 1.0, 2.0, 3.0, 4.0]),
+            "c.u": np.array([9.0, 5.0, 2.0, 6.0, 100.0]),
+            "c.e": np.array([0.0, 1.0, 1.0, 1.0, 9.0]), "p.e": np.array([0.0, 2.0, 2.0, 2.0, 0.0])}
+    spec = MetricsSpec(window_start=1.0, window_end=3.0, tracking=("p.y", "c.r"), control="c.u",
+                       estimates={"load": EstimateSpec("c.e", "p.e")})
+    m = measures(spec, cols)
+    assert m["rms_tracking_error"] == pytest.approx(math.sqrt((1 + 4 + 4) / 3))
+    assert m["max_tracking_error"] == pytest.approx(2.0)
+    assert m["control_tv_per_s"] == pytest.approx(3.5)
+    assert m["load_nrmse"] == pytest.approx(0.5)
+    path = tmp_path / "results.csv"
+    names = list(cols)
+    path.write_text(",".join(names) + "\n" + "".join(",".join(repr(float(cols[n][i])) for n in names) + "\n"
+                                                      for i in range(len(t))))
+    w = compute_metrics_windows(spec, path, {"mid": (1.0, 3.0), "tail": (3.0, None), "all": (0.0, None)})
+    for k in m:
+        assert w["mid"][k] == pytest.approx(m[k])
+    import dataclasses
+    for name, (a, b) in (("tail", (3.0, None)), ("all", (0.0, None))):
+        ref = measures(dataclasses.replace(spec, window_start=a, window_end=b), cols)
+        assert w[name] == pytest.approx(ref, nan_ok=True)
+    assert w["tail"]["max_tracking_error"] == pytest.approx(46.0)
+
+
+def test_window_end_in_the_system_file():
+    from cosim.errors import ConfigError
+    from cosim.system import load_builtin_system, system_from_dict
+    d = load_builtin_system("paper").to_dict()
+    d["metrics"]["window_end"] = 8.0
+    s = system_from_dict(d)
+    assert s.metrics.window_end == 8.0 and system_from_dict(s.to_dict()).metrics.window_end == 8.0
+    d["metrics"]["window_end"] = 1.0
+    with pytest.raises(ConfigError, match="window_end must be finite and > window_start"):
+        system_from_dict(d)

@@ -237,7 +237,7 @@ def suite_names() -> list[str]:
 def suite_cases(name: str, seeds=TRAIN_SEEDS) -> list[Case]:
     """The cases of suite ``name`` for ``seeds`` (ints, or a ``--seeds`` text)."""
     if name not in SUITES:
-        raise ConfigError(f"unknown suite {name!r}{suggest(str(name), SUITES)} (suites: {', '.join(SUITES)})")
+        raise ConfigError(f"unknown suite {name!r}{suggest(str(name), SUITES)}")
     seeds = parse_seeds(seeds) if isinstance(seeds, str) else [_check_seed(s, "seed") for s in seeds]
     if not seeds:
         raise ConfigError("--seeds: no seeds given")

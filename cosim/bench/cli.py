@@ -1,0 +1,240 @@
+"""``cosim bench``: run controllers through a scenario suite and write a scorecard.
+
+Usage::
+
+    cosim bench --controller afsmc smc pid my_controller.fmu --suite standard --seeds test
+    cosim bench --controller afsmc --suite robustness --workers 2 --out runs/bench-rob
+    cosim bench --controller afsmc --suite standard --seeds train --out runs/b --resume
+
+Every case of the suite (:mod:`cosim.bench.suite`) is run once per controller for
+``--stop-time`` seconds (default 30) through the sweep engine (local worker processes or
+a Dask cluster); the baselines smc and pid are run too unless ``--baselines`` says
+otherwise. Measures over the paper window and the converged window
+(:mod:`cosim.bench.plan`); scorecard columns in :mod:`cosim.bench.scorecard`.
+
+Output folder (``--out``, default ``runs/bench-<suite>-<time>``): ``runs.csv`` (one row
+per finished run, appended and flushed as runs end: ``--resume`` skips them),
+``bench.json`` (suite, seeds, windows, controllers, FMU digests, every case's sources),
+``scorecard.csv``, ``scorecard.md``, ``ratios.png``, ``cases_paper.png``,
+``cases_converged.png``.
+
+Exit codes: 0 the suite ran (failed runs are data, listed in scorecard.md); 2 input
+refused before any run (one line: unknown suite, bad seeds, a controller file that is
+missing, not an FMU or without the controller interface); 130 interrupted (finished
+runs are kept: rerun with ``--resume``).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from ..errors import ConfigError, suggest
+from .plan import BASELINES, DEFAULT_STOP_TIME, BenchPlan
+from .scorecard import MEASURES, WINDOWS, build_rows, make_figures, measure_columns, write_csv, write_markdown
+from .suite import TEST_SEEDS, TRAIN_SEEDS, suite_names
+
+RUN_COLUMNS = ["case_id", "case", "controller", "status", "message", "wall_time_s", "loop_time_s", "worker",
+               *measure_columns()]
+
+
+def add_bench_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "bench", help="score controllers on a scenario suite (scorecard.csv/.md, figures)",
+        description=("Run every controller through every case of a scenario suite and write a scorecard: per "
+                     "case rms, max, control TV and estimate nrmse over the paper window [2, 10] s and the "
+                     "last 2 s, ratios to the baselines smc and pid, per controller median and worst."),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=(f"suites: {', '.join(suite_names())}. Seeds: train = {TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]} (develop "
+                f"on these), test = {TEST_SEEDS[0]}-{TEST_SEEDS[-1]} (report on these), or integers/ranges "
+                "such as 7,8 or 10-14. A controller FMU needs Real inputs theta_ref, omega_ref, alpha_ref, "
+                "theta, omega and the output u (T_friction_hat, T_load_hat for the estimate measures)."))
+    p.add_argument("--controller", nargs="+", required=True, metavar="CTRL",
+                   help="controllers: afsmc, smc, pid or .fmu files with the controller interface")
+    p.add_argument("--suite", default="standard", metavar="NAME", help=f"{' | '.join(suite_names())} (default standard)")
+    p.add_argument("--seeds", default="train", metavar="SEEDS",
+                   help="train (default), test, or integers and ranges: 7,8 or 10-14 (ignored by robustness)")
+    p.add_argument("--stop-time", type=float, default=DEFAULT_STOP_TIME, metavar="S",
+                   help=f"length of every run [s] (default {DEFAULT_STOP_TIME:g})")
+    p.add_argument("--baselines", default=",".join(BASELINES), metavar="LIST",
+                   help="comma-separated baselines the ratios refer to, run if not listed in --controller "
+                        "(default smc,pid; 'none' for none)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help=f"worker processes (default: the number of cores, {os.cpu_count()})")
+    p.add_argument("--dask", metavar="ADDRESS",
+                   help="run on a Dask cluster (tcp://host:8786) or 'local'; needs the 'dask' extra")
+    p.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
+                   help="timeout to reach the Dask scheduler (default 5 s)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default runs/bench-<suite>-<time>)")
+    p.add_argument("--resume", action="store_true", help="continue in --out: skip the runs already in runs.csv")
+    p.add_argument("--fmu-dir", type=Path, metavar="DIR", help="where built-in FMUs are built and cached")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+    return p
+
+
+class BenchProgress:
+    """One status line on stderr: bar, runs done/total, failed, elapsed, time left; rewritten
+    in place on a terminal, a line every 5 s at most in a log."""
+
+    def __init__(self, total: int, enabled: bool = True, width: int = 24):
+        self.total, self.enabled, self.width = total, enabled, width
+        self.done = self.failed = 0
+        self.start = time.perf_counter()
+        self.tty = sys.stderr.isatty()
+        self._last = 0.0
+        self.render(force=True)
+
+    def update(self, ok: bool, label: str = "") -> None:
+        self.done += 1
+        self.failed += 0 if ok else 1
+        self.label = label
+        self.render(force=self.done == self.total)
+
+    def line(self) -> str:
+        from ..sweep import _hms
+        el = time.perf_counter() - self.start
+        frac = self.done / self.total if self.total else 1.0
+        bar = "#" * int(round(frac * self.width))
+        left = f"~{_hms(el / self.done * (self.total - self.done))} left" if self.done else "time left: ?"
+        return (f"bench [{bar:<{self.width}}] {self.done}/{self.total} runs, {self.failed} failed, "
+                f"{_hms(el)} elapsed, {left}")
+
+    def render(self, force: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if self.tty:
+            print("\r" + self.line() + "\033[K", end="", file=sys.stderr, flush=True)
+        elif force or now - self._last >= 5.0:
+            print(self.line(), file=sys.stderr, flush=True)
+            self._last = now
+
+    def close(self) -> None:
+        if self.enabled and self.tty:
+            print(file=sys.stderr, flush=True)
+
+
+def _baselines(text: str) -> list[str]:
+    if text.strip().lower() in ("", "none"):
+        return []
+    items = [b.strip().lower() for b in text.split(",") if b.strip()]
+    for b in items:
+        if b not in ("afsmc", "smc", "pid"):
+            raise ConfigError(f"--baselines {text!r}: {b!r} is not a built-in controller (afsmc, smc, pid) or 'none'")
+    return list(dict.fromkeys(items))
+
+
+def _write_json(path: Path, data) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def _print_summary(plan, rows) -> None:
+    from .scorecard import summary
+    stats = summary(rows, list(plan.controllers), plan.baselines)
+    for win in WINDOWS:
+        print(f"{win} window [{plan.windows[win][0]:g}, {plan.windows[win][1]:g}] s, median (worst):")
+        for lab, s in stats.items():
+            parts = [f"rms {s[f'{win}_rms_tracking_error'][0]:.3g} ({s[f'{win}_rms_tracking_error'][1]:.3g}) rad",
+                     f"TV {s[f'{win}_control_tv_per_s'][0]:.3g} ({s[f'{win}_control_tv_per_s'][1]:.3g}) V/s"]
+            for b in plan.baselines:
+                if b != lab:
+                    r = s[f"{win}_rms_vs_{b}"]
+                    parts.append(f"rms/{b} {r[0]:.3g} ({r[1]:.3g})")
+            fails = f", {s['failed']} failed" if s["failed"] else ""
+            print(f"  {lab:10s} {s['ok']}/{s['runs']} ok{fails}: " + ", ".join(parts))
+
+
+def cmd_bench(args) -> int:
+    """Run ``cosim bench`` for the parsed ``args``; ConfigError for refused input."""
+    from ..sweep import Summary
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if not args.connect_timeout > 0:
+        raise ConfigError("--connect-timeout must be > 0")
+    if args.suite not in suite_names():
+        raise ConfigError(f"--suite {args.suite!r}: unknown suite{suggest(args.suite, suite_names())}")
+    plan = BenchPlan(args.controller, args.suite, args.seeds, args.stop_time, _baselines(args.baselines),
+                     fmu_dir=args.fmu_dir)
+    out = args.out or Path("runs") / f"bench-{plan.suite}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+    runs_csv, bench_json = out / "runs.csv", out / "bench.json"
+    if runs_csv.exists() and not args.resume:
+        raise ConfigError(f"{runs_csv} exists: pass --resume to continue that benchmark, or choose another --out")
+    if args.resume and bench_json.is_file():
+        try:
+            old = json.loads(bench_json.read_text())
+        except ValueError:
+            old = {}
+        if old.get("digest") != plan.digest():
+            raise ConfigError(f"--resume: {out} holds another benchmark (suite, seeds, stop time, controllers or "
+                              f"FMUs differ); use another --out")
+    client = cluster = None
+    if args.dask:
+        from ..sweep_exec import dask_client
+        client, cluster = dask_client(args.dask, workers, args.connect_timeout)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        store = Summary(runs_csv, RUN_COLUMNS, args.resume)
+        _write_json(bench_json, plan.describe())
+        runnable = [r for r in plan.runs if r.system is not None]
+        todo = {r.run_id for r in runnable if r.run_id not in store.rows}
+        skipped = len(plan.runs) - len(runnable)
+        engine = f"Dask {args.dask}" if args.dask else f"{min(workers, max(1, len(todo)))} local worker processes"
+        print(f"bench {plan.suite}: {len(plan.cases)} cases x {len(plan.controllers)} controllers "
+              f"({', '.join(plan.controllers)}), {len(runnable) - len(todo)} runs already in runs.csv, "
+              f"{len(todo)} to run on {engine}" + (f", {skipped} skipped" if skipped else "") + f"; output {out}",
+              flush=True)
+        progress = BenchProgress(len(todo), enabled=not args.no_progress)
+        by_id = {r.run_id: r for r in plan.runs}
+
+        def on_result(res: dict) -> None:
+            run = by_id[res["case_id"]]
+            row = {"case_id": run.run_id, "case": run.case.name, "controller": run.controller,
+                   "status": res["status"], "message": res.get("message", ""),
+                   "wall_time_s": res.get("wall_time_s"), "loop_time_s": res.get("loop_time_s"),
+                   "worker": res.get("worker", "")}
+            for win, measures in (res.get("windows") or {}).items():
+                for m in MEASURES:
+                    row[f"{win}_{m}"] = measures.get(m)
+            store.append(row)
+            progress.update(res["status"] == "ok")
+
+        try:
+            tasks = plan.tasks(todo)
+            if tasks:
+                blob = plan.blob()
+                if client is not None:
+                    from ..sweep_exec import run_dask
+                    run_dask(client, blob, tasks, on_result)
+                else:
+                    from ..sweep_exec import run_local
+                    run_local(blob, tasks, min(workers, len(tasks)), on_result)
+        except KeyboardInterrupt:
+            progress.close()
+            store.close()
+            print(f"cosim: bench interrupted; {len(store.rows)} finished runs are in {runs_csv}; "
+                  f"rerun with --resume to run the other ones", file=sys.stderr)
+            return 130
+        progress.close()
+        store.finish([r.run_id for r in plan.runs])
+        rows = build_rows(plan, store.rows)
+        write_csv(rows, plan.baselines, out / "scorecard.csv")
+        figures = [] if args.no_figures else make_figures(plan, rows, out)
+        write_markdown(plan, rows, out / "scorecard.md", figures)
+        _print_summary(plan, rows)
+        failed = sum(r["status"] not in ("ok", "skipped") for r in rows)
+        print(f"written: {out / 'scorecard.csv'}, {out / 'scorecard.md'}"
+              + (f", {len(figures)} figures" if figures else "") + (f" ({failed} runs failed)" if failed else ""))
+        return 0
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()

@@ -1,0 +1,151 @@
+"""``cosim bench`` end to end as a user runs it (a subprocess): the tiny suite, 1 s runs,
+the built-in controllers, a foreign controller FMU (the fakectrl PD fixture) and a copy of
+SMC.fmu under another name; the scorecard's files, columns and values; --resume; bad
+input is one line and exit 2."""
+import csv
+import math
+import shutil
+import zlib
+from pathlib import Path
+
+import pytest
+
+from cli_helpers import copy_fmus, run_cli
+from fixtures.build_test_fmus import build_fmus
+
+from cosim.bench.plan import windows_for
+from cosim.bench.scorecard import MEASURES
+from cosim.bench.suite import case_system, suite_cases
+
+CONTROLLERS = ("afsmc", "smc", "pid")
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory, fmu_path):
+    return copy_fmus(tmp_path_factory.mktemp("bench_fmus"), fmu_path, ("DCMotor", "AFSMC", "SMC", "PID"))
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory, fmu_dir):
+    """One tiny-suite bench with five controllers, shared by the checks below."""
+    cwd = tmp_path_factory.mktemp("bench")
+    mine = cwd / "my_smc.fmu"
+    shutil.copy(fmu_dir / "SMC.fmu", mine)
+    pd = cwd / "pd_ctrl.fmu"
+    shutil.copy(build_fmus()["fakectrl"], pd)
+    args = ("bench", "--controller", *CONTROLLERS, str(pd), str(mine), "--suite", "tiny", "--seeds", "train",
+            "--stop-time", "1", "--workers", "1", "--out", "out")
+    p = run_cli(*args, cwd=cwd, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    return cwd, cwd / "out", p, args
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def assert_png(path):
+    data = Path(path).read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    length = int.from_bytes(data[8:12], "big")
+    assert data[12:16] == b"IHDR" and zlib.crc32(data[12:16 + length]) == int.from_bytes(data[16 + length:20 + length], "big")
+    assert int.from_bytes(data[16:20], "big") > 400 and len(data) > 10000
+
+
+def test_scorecard_files_and_columns(bench):
+    cwd, out, p, _ = bench
+    for name in ("scorecard.csv", "scorecard.md", "runs.csv", "bench.json"):
+        assert (out / name).is_file(), name
+    for name in ("ratios.png", "cases_paper.png", "cases_converged.png"):
+        assert_png(out / name)
+    rows = read_csv(out / "scorecard.csv")
+    cases = [c.name for c in suite_cases("tiny", [0])]
+    labels = [*CONTROLLERS, "pd_ctrl", "my_smc"]
+    assert [(r["case"], r["controller"]) for r in rows] == [(c, lab) for c in cases for lab in labels]
+    assert all(r["status"] == "ok" and r["seed_set"] == "train" and r["seed"] == "0" for r in rows)
+    for w in ("paper", "converged"):
+        for m in MEASURES:
+            assert f"{w}_{m}" in rows[0]
+        for b in ("smc", "pid"):
+            for r in ("rms", "max", "tv"):
+                assert f"{w}_{r}_vs_{b}" in rows[0]
+    for r in rows:
+        for w in ("paper", "converged"):
+            assert 0 < float(r[f"{w}_rms_tracking_error"]) <= float(r[f"{w}_max_tracking_error"]) < 0.1
+            assert float(r[f"{w}_control_tv_per_s"]) > 0
+    md = (out / "scorecard.md").read_text()
+    assert "suite `tiny`" in md and "[0.2, 1] s" in md and "[0.8, 1] s" in md
+    assert "cases: 2 (seeds 0)" in md and "![ratios](ratios.png)" in md
+    assert "paper window" in p.stdout and "written:" in p.stdout
+
+
+def test_ratios_are_one_against_itself_and_consistent(bench):
+    _, out, _, _ = bench
+    rows = read_csv(out / "scorecard.csv")
+    by = {(r["case"], r["controller"]): r for r in rows}
+    for r in rows:
+        for w in ("paper", "converged"):
+            for ratio, m in (("rms", "rms_tracking_error"), ("tv", "control_tv_per_s")):
+                for b in ("smc", "pid"):
+                    expect = float(r[f"{w}_{m}"]) / float(by[(r["case"], b)][f"{w}_{m}"])
+                    assert float(r[f"{w}_{ratio}_vs_{b}"]) == pytest.approx(expect, rel=1e-12)
+            if r["controller"] in ("smc", "my_smc"):       # the same FMU under two names: identical runs
+                assert float(r[f"{w}_rms_vs_smc"]) == 1.0 and float(r[f"{w}_tv_vs_smc"]) == 1.0
+            if r["controller"] == "pid":
+                assert float(r[f"{w}_rms_vs_pid"]) == 1.0
+            if r["controller"] == "pd_ctrl":               # estimates are 0: nrmse exactly 1
+                assert float(r[f"{w}_lumped_nrmse"]) == pytest.approx(1.0)
+            if r["controller"] == "afsmc":
+                assert 0 < float(r[f"{w}_lumped_nrmse"]) < 1.5
+
+
+def test_windows_match_a_plain_run_of_the_same_case(bench, fmu_dir, tmp_path):
+    """The scorecard's numbers are those of `cosim run` on the same system over the same window."""
+    from cosim.master import run_system
+    _, out, _, _ = bench
+    rows = {(r["case"], r["controller"]): r for r in read_csv(out / "scorecard.csv")}
+    case = suite_cases("tiny", [0])[1]
+    for win, (a, b) in windows_for(1.0).items():
+        system = case_system(case, "SMC")
+        system.stop_time = 1.0
+        system.metrics.window_start, system.metrics.window_end = a, b
+        res = run_system(system, tmp_path / win, fmu_dir=fmu_dir, figures=False)
+        for m in ("rms_tracking_error", "max_tracking_error", "control_tv_per_s", "lumped_nrmse"):
+            assert float(rows[(case.name, "smc")][f"{win}_{m}"]) == pytest.approx(res.metrics[m], rel=1e-9)
+
+
+def test_resume_runs_nothing_more_and_keeps_the_scorecard(bench, fmu_dir):
+    cwd, out, _, args = bench
+    before = (out / "scorecard.csv").read_text()
+    p = run_cli(*args, "--resume", cwd=cwd, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    assert "10 runs already in runs.csv, 0 to run" in p.stdout
+    assert (out / "scorecard.csv").read_text() == before
+    p = run_cli(*args, cwd=cwd, fmu_dir=fmu_dir)      # same folder without --resume: refused
+    assert p.returncode == 2 and "--resume" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["--suite", "tinyy"], "--suite 'tinyy': unknown suite (valid: standard, robustness, tiny; did you mean 'tiny'?)"),
+    (["--seeds", "train,x"], "--seeds"),
+    (["--seeds", "-3"], "--seeds"),
+    (["--stop-time", "0"], "--stop-time"),
+    (["--controller", "missing.fmu"], "file not found"),
+    (["--controller", "{notfmu}"], "not an FMU"),
+    (["--controller", "{plant}"], "not a controller FMU of this interface: no Real input theta_ref"),
+    (["--controller", "smc", "SMC"], "'smc' is given twice"),
+    (["--workers", "0"], "--workers"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, fmu_dir, extra, expected):
+    notfmu = tmp_path / "text.fmu"
+    notfmu.write_text("not a zip\n")
+    extra = [e.format(notfmu=notfmu, plant=fmu_dir / "DCMotor.fmu") for e in extra]
+    args = ["bench", "--suite", "tiny", "--stop-time", "0.2", "--out", "o"]
+    if "--controller" not in extra:
+        args += ["--controller", "smc"]
+    p = run_cli(*args, *extra, cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("cosim: error:") and expected in lines[0], p.stderr
+    assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
