@@ -10,9 +10,9 @@ Sections live between ``<!-- generated:NAME:start -->`` and ``<!-- generated:NAM
   Port tables that register the FMI variables (tests/test_readme.py checks they match);
 * ``results``: the measured AFSMC / SMC / PID table and the paper's figures, written by
   ``cosim compare`` into docs/results/compare/ (the figures are copied to docs/figures/);
-* ``robustness``, ``performance``, ``sweep``, ``scaling``: the Markdown reports of the benchmark
-  scripts (docs/results/robustness.md, benchmarks/results/perf.md, docs/results/sweep.md,
-  benchmarks/results/sweep_scaling.md), if present.
+* ``robustness``, ``performance``, ``sweep``, ``scaling``, ``bench``: the Markdown reports of the
+  benchmark scripts (docs/results/robustness.md, benchmarks/results/perf.md, docs/results/sweep.md,
+  benchmarks/results/sweep_scaling.md, docs/results/bench/floors.md), if present.
 """
 from __future__ import annotations
 
@@ -33,7 +33,8 @@ PAPER_FIGURES = ("fig2_friction.png", "fig3_load.png", "fig4_position.png", "fig
 REPORTS = {"robustness": ROOT / "docs" / "results" / "robustness.md",
            "performance": ROOT / "benchmarks" / "results" / "perf.md",
            "sweep": ROOT / "docs" / "results" / "sweep.md",
-           "scaling": ROOT / "benchmarks" / "results" / "sweep_scaling.md"}
+           "scaling": ROOT / "benchmarks" / "results" / "sweep_scaling.md",
+           "bench": ROOT / "docs" / "results" / "bench" / "floors.md"}
 
 
 def fmus_section() -> str:
@@ -79,7 +80,11 @@ def section(text: str, name: str) -> str:
 
 #: for long reports, the subsections the README shows (the rest stays in the report file)
 README_SUBSECTIONS = {"performance": ("Targets", "Paper scenario: FMI and direct backends", "Memory",
-                                      "What limits each target")}
+                                      "What limits each target"),
+                      "bench": ("Summary",)}
+#: what the rest of such a report holds (the README names the file after the kept part)
+FULL_REPORT = {"performance": "plant accuracy for every integrator setting, libcosim runs, profile",
+               "bench": "every case with its verdict, and the links to the scorecards"}
 
 
 def report_body(markdown: str, keep: tuple = ()) -> str:
@@ -123,8 +128,7 @@ def main(argv=None) -> int:
         if path.exists() and f"<!-- generated:{name}:start -->" in text:
             body = report_body(path.read_text(), README_SUBSECTIONS.get(name, ()))
             if name in README_SUBSECTIONS:
-                body += f"\nThe full report (plant accuracy for every integrator setting, libcosim runs, "\
-                        f"profile): `{path.relative_to(ROOT)}`.\n"
+                body += f"\nThe full report ({FULL_REPORT[name]}): `{path.relative_to(ROOT)}`.\n"
             text = splice(text, name, body)
     README.write_text(text)
     print(f"updated {README}")

@@ -122,6 +122,13 @@ def test_resume_runs_nothing_more_and_keeps_the_scorecard(bench, fmu_dir):
     assert p.returncode == 0, p.stderr
     assert "10 runs already in runs.csv, 0 to run" in p.stdout
     assert (out / "scorecard.csv").read_text() == before
+    # a bench cut short: the runs missing from runs.csv are run again, with the same results
+    lines = (out / "runs.csv").read_text().splitlines(keepends=True)
+    (out / "runs.csv").write_text("".join(lines[:-3]) + lines[-3][:20])      # last row cut mid-line
+    p = run_cli(*args, "--resume", cwd=cwd, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    assert "7 runs already in runs.csv, 3 to run" in p.stdout
+    assert (out / "scorecard.csv").read_text() == before
     p = run_cli(*args, cwd=cwd, fmu_dir=fmu_dir)      # same folder without --resume: refused
     assert p.returncode == 2 and "--resume" in p.stderr and len(p.stderr.strip().splitlines()) == 1
 

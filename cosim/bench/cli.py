@@ -48,13 +48,13 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
         description=("Run every controller through every case of a scenario suite and write a scorecard: per "
                      "case rms, max, control TV and estimate nrmse over the paper window [2, 10] s and the "
                      "last 2 s, ratios to the baselines smc and pid, per controller median and worst."),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=(f"suites: {', '.join(suite_names())}. Seeds: train = {TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]} (develop "
                 f"on these), test = {TEST_SEEDS[0]}-{TEST_SEEDS[-1]} (report on these), or integers/ranges "
                 "such as 7,8 or 10-14. A controller FMU needs Real inputs theta_ref, omega_ref, alpha_ref, "
                 "theta, omega and the output u (T_friction_hat, T_load_hat for the estimate measures)."))
     p.add_argument("--controller", nargs="+", required=True, metavar="CTRL",
-                   help="controllers: afsmc, smc, pid or .fmu files with the controller interface")
+                   help="controllers (space- or comma-separated): afsmc, smc, pid or .fmu files with the "
+                        "controller interface")
     p.add_argument("--suite", default="standard", metavar="NAME", help=f"{' | '.join(suite_names())} (default standard)")
     p.add_argument("--seeds", default="train", metavar="SEEDS",
                    help="train (default), test, or integers and ranges: 7,8 or 10-14 (ignored by robustness)")

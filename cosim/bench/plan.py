@@ -92,6 +92,7 @@ class BenchPlan:
                  baselines: list[str] | None = None, fmu_dir: Any = None):
         from ..fmu_loader import ModelInfo, check_system
         from ..master import resolve_fmus
+        controllers = [c.strip() for item in controllers for c in str(item).split(",") if c.strip()]
         if not controllers:
             raise ConfigError("--controller: give at least one controller (afsmc, smc, pid or an .fmu file)")
         if not (stop_time > 0 and stop_time < 1e6):
