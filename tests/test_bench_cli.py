@@ -22,7 +22,7 @@ CONTROLLERS = ("afsmc", "smc", "pid")
 
 @pytest.fixture(scope="module")
 def fmu_dir(tmp_path_factory, fmu_path):
-    return copy_fmus(tmp_path_factory.mktemp("bench_fmus"), fmu_path, ("DCMotor", "AFSMC", "SMC", "PID"))
+    return copy_fmus(tmp_path_factory.mktemp("bench_fmus"), fmu_path, ("DCMotor", "AFSMC", "SMC", "PID", "Sensor"))
 
 
 @pytest.fixture(scope="module")
@@ -156,3 +156,22 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, fmu_dir, extra, expected):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("cosim: error:") and expected in lines[0], p.stderr
     assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
+
+
+def test_foreign_controller_without_scenario_parameters_is_skipped_there(fmu_dir, tmp_path):
+    """The fakectrl PD has neither u_max nor a, b: the scenarios that set them are skipped for
+    it (with the reason), and run for SMC with the scenario's value."""
+    from cosim.bench.plan import BenchPlan
+    from cosim.bench.scorecard import build_rows
+    plan = BenchPlan([str(build_fmus()["fakectrl"])], "robustness", "train", 1.0, baselines=["smc"],
+                     fmu_dir=fmu_dir)
+    skipped = {r.case.name for r in plan.runs if r.skipped}
+    assert skipped == {"actuator_limit", "mismatch_minus30", "mismatch_plus30"}
+    assert all(r.controller != "smc" for r in plan.runs if r.skipped)
+    assert all("has no parameter" in r.skipped for r in plan.runs if r.skipped)
+    smc = next(r for r in plan.runs if r.controller == "smc" and r.case.name == "actuator_limit")
+    assert smc.system.instances["controller"].parameters == {"u_max": 5.0}
+    assert set(smc.system.metrics.estimates) == {"friction", "load"}
+    rows = build_rows(plan, {})
+    assert {r["status"] for r in rows if r["case"] in skipped and r["controller"] != "smc"} == {"skipped"}
+    assert {r["status"] for r in rows if r["case"] not in skipped or r["controller"] == "smc"} == {"missing"}

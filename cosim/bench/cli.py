@@ -77,6 +77,18 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def _hms(s: float) -> str:
+    s = int(round(max(0.0, s)))
+    return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:02d}:{s % 60:02d}"
+
+
+def _engine():
+    """The sweep engine's pieces bench runs on: (Summary, run_local, run_dask, dask_client)."""
+    from ..sweep import Summary
+    from ..sweep_exec import dask_client, run_dask, run_local
+    return Summary, run_local, run_dask, dask_client
+
+
 class BenchProgress:
     """One status line on stderr: bar, runs done/total, failed, elapsed, time left; rewritten
     in place on a terminal, a line every 5 s at most in a log."""
@@ -96,7 +108,6 @@ class BenchProgress:
         self.render(force=self.done == self.total)
 
     def line(self) -> str:
-        from ..sweep import _hms
         el = time.perf_counter() - self.start
         frac = self.done / self.total if self.total else 1.0
         bar = "#" * int(round(frac * self.width))
@@ -153,7 +164,7 @@ def _print_summary(plan, rows) -> None:
 
 def cmd_bench(args) -> int:
     """Run ``cosim bench`` for the parsed ``args``; ConfigError for refused input."""
-    from ..sweep import Summary
+    Summary, run_local, run_dask, dask_client = _engine()
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
@@ -177,7 +188,6 @@ def cmd_bench(args) -> int:
                               f"FMUs differ); use another --out")
     client = cluster = None
     if args.dask:
-        from ..sweep_exec import dask_client
         client, cluster = dask_client(args.dask, workers, args.connect_timeout)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -211,10 +221,8 @@ def cmd_bench(args) -> int:
             if tasks:
                 blob = plan.blob()
                 if client is not None:
-                    from ..sweep_exec import run_dask
                     run_dask(client, blob, tasks, on_result)
                 else:
-                    from ..sweep_exec import run_local
                     run_local(blob, tasks, min(workers, len(tasks)), on_result)
         except KeyboardInterrupt:
             progress.close()

@@ -4,8 +4,9 @@
 Controller interface (the built-in AFSMC, SMC and PID have it; a foreign FMU must too):
 Real inputs ``theta_ref, omega_ref, alpha_ref, theta, omega`` and the Real output ``u``.
 The outputs ``T_friction_hat`` and ``T_load_hat`` (and ``s``, ``f_hat``) are part of the
-interface too; a controller without the two estimate outputs still runs, its estimate
-measures are left empty (n/a).
+interface too; a controller without both estimate outputs still runs, its estimate
+measures are left empty (n/a). A robustness scenario that sets controller parameters
+(``u_max``, ``a``, ``b``) is skipped, with the reason, for a controller without them.
 
 Windows of the measures (times in s, T = stop time): ``paper`` = [2, 10] (the paper's
 window after its transient; [2, T] if T < 10; [T/5, T] if T <= 2) and ``converged`` =
@@ -115,7 +116,8 @@ class BenchPlan:
             self.controllers[label] = fmu
             infos[label] = info
         self.baselines = [b for b in baselines if b in self.controllers]
-        self.estimates = {lab: [k for k, out in ESTIMATE_OUTPUTS.items() if out in info.outputs]
+        # the estimate measures need both estimate outputs (lumped = their sum); otherwise n/a
+        self.estimates = {lab: all(out in info.outputs for out in ESTIMATE_OUTPUTS.values())
                           for lab, info in infos.items()}
         model_cache: dict[Path, Any] = {}
         path_cache: dict[tuple, dict] = {}
@@ -134,9 +136,8 @@ class BenchPlan:
                 system = case_system(case, fmu, base)
                 system.stop_time = self.stop_time
                 system.figures = []
-                if system.metrics is not None:
-                    for k in [k for k in system.metrics.estimates if k not in self.estimates[label]]:
-                        del system.metrics.estimates[k]
+                if system.metrics is not None and not self.estimates[label]:
+                    system.metrics.estimates = {}
                 try:
                     system.validate()
                     key = tuple((n, s.fmu) for n, s in system.instances.items())
