@@ -98,3 +98,20 @@ def test_case_systems_validate_and_keep_the_scenario_controller_parameters():
     act = next(c for c in suite_cases("robustness", [0]) if c.name == "actuator_limit")
     s = case_system(act, "PID")
     assert s.instances["controller"].fmu == "PID" and s.instances["controller"].parameters == {"u_max": 5.0}
+
+
+def test_windows_of_the_scorecard():
+    from cosim.bench.plan import windows_for
+    assert windows_for(30.0) == {"paper": (2.0, 10.0), "converged": (28.0, 30.0)}
+    assert windows_for(12.0) == {"paper": (2.0, 10.0), "converged": (10.0, 12.0)}
+    assert windows_for(5.0) == {"paper": (2.0, 5.0), "converged": (4.0, 5.0)}
+    assert windows_for(1.0) == {"paper": (0.2, 1.0), "converged": (0.8, 1.0)}
+
+
+def test_case_sets_override_parameters():
+    from cosim.bench.suite import Case
+    base = suite_cases("tiny", [0])[0]
+    case = Case(base.name, base.family, base.seed, base.sources, {"plant.F_c": 3.0, "controller.K_d": 12.0})
+    s = case_system(case, "AFSMC")
+    assert s.instances["plant"].parameters["F_c"] == 3.0 and s.instances["controller"].parameters["K_d"] == 12.0
+    assert "F_c" not in case_system(base, "AFSMC").instances["plant"].parameters
