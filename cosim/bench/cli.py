@@ -29,6 +29,7 @@ import argparse
 import datetime
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -141,8 +142,12 @@ def _baselines(text: str) -> list[str]:
 
 
 def _write_json(path: Path, data) -> None:
+    """Indented JSON with lists of numbers kept on one line (the cases' sources stay readable)."""
+    text = json.dumps(data, indent=2, default=str)
+    # a real newline after '[' only occurs in the layout (never inside a JSON string)
+    text = re.sub(r"\[\n\s*([-+0-9.eE,\s]+?)\n\s*\]", lambda m: "[" + " ".join(m.group(1).split()) + "]", text)
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    tmp.write_text(text + "\n")
     os.replace(tmp, path)
 
 
