@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from fmu_sources.servo.fuzzy import GaussianGrid, fuzzy_output, gaussian, is_symmetric, uniform_partition
+from fmu_sources.servo.fuzzy import (GaussianGrid, fuzzy_output, gaussian, is_symmetric, normalised_memberships,
+                                     uniform_partition)
 
 GRID = GaussianGrid.uniform([(-0.4, 0.4), (-1.0, 1.0)], [7, 5], 0.8)
 
@@ -66,3 +67,86 @@ def test_partition_and_symmetry():
 def test_gaussian():
     assert gaussian(0.3, 0.3, 0.1) == 1.0
     assert gaussian(0.4, 0.3, 0.1) == pytest.approx(math.exp(-0.5))
+
+
+def _hand_basis(centres, widths, x):
+    """Eq. 4 written out: products of exp(-(x - c)^2 / (2 w^2)) over every rule, normalised."""
+    import itertools
+    products = []
+    for rule in itertools.product(*[range(len(c)) for c in centres]):
+        m = 1.0
+        for i, k in enumerate(rule):
+            m *= math.exp(-((x[i] - centres[i][k]) ** 2) / (2.0 * widths[i] ** 2))
+        products.append(m)
+    total = sum(products)
+    if not all(v > 1e-250 for v in products):
+        return None  # the plain formula underflows (the product computes it in the log domain)
+    return [v / total for v in products]
+
+
+def test_fast_basis_worked_example_by_hand():
+    """basis() (the controller's fast path) on the 2 x 2 worked example: the same numbers as eq. 4."""
+    g = GaussianGrid((np.array([-1.0, 1.0]), np.array([-1.0, 1.0])), (1.0, 1.0))
+    mu1 = [math.exp(-0.5 * 1.5 ** 2), math.exp(-0.5 * 0.5 ** 2)]
+    mu2 = [1.0, math.exp(-0.5 * 2.0 ** 2)]
+    products = [mu1[0] * mu2[0], mu1[0] * mu2[1], mu1[1] * mu2[0], mu1[1] * mu2[1]]
+    np.testing.assert_allclose(g.basis((0.5, -1.0)), np.array(products) / sum(products), rtol=1e-13)
+    # one input, width 0.5, centres 0 and 1 at x = 0.25: weights e^{-1/8} / (e^{-1/8} + e^{-9/8})
+    g1 = GaussianGrid((np.array([0.0, 1.0]),), (0.5,))
+    w0 = 1.0 / (1.0 + math.exp(-1.0))
+    assert g1.basis((0.25,)) == pytest.approx([w0, 1.0 - w0], rel=1e-14)
+    assert g1((0.25,)) == pytest.approx([w0, 1.0 - w0], rel=1e-14)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.integers(1, 5), min_size=1, max_size=3), st.floats(0.05, 3.0),
+       st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3), st.floats(0.2, 2.0))
+def test_fast_basis_equals_call_and_hand_formula(counts, span, x, overlap):
+    """basis() == __call__() to a few ulp, and both == the hand-written eq. 4, on random grids."""
+    spans = [(-span * (i + 1), span * (0.5 + i)) for i in range(len(counts))]
+    g = GaussianGrid.uniform(spans, counts, overlap)
+    x = x[:len(counts)]
+    fast = g.basis(x)
+    assert isinstance(fast, list) and len(fast) == g.size
+    np.testing.assert_allclose(fast, g(x), rtol=1e-12, atol=1e-300)
+    hand = _hand_basis(g.centres, g.widths, x)
+    if hand is not None:
+        np.testing.assert_allclose(fast, hand, rtol=1e-9)
+
+
+def test_fast_basis_far_outside_and_wrong_length():
+    xi = GRID.basis((1e3, -1e3))
+    assert xi[6 * 5 + 0] == pytest.approx(1.0) and sum(xi) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="expected 2 inputs, got 1"):
+        GRID.basis((0.1,))
+    with pytest.raises(ValueError, match="expected 2 inputs, got 3"):
+        GRID((0.1, 0.2, 0.3))
+
+
+def test_normalised_memberships_by_hand():
+    c = np.array([-1.0, 0.0, 2.0])
+    mu = [math.exp(-((0.5 - ci) ** 2) / (2 * 0.7 ** 2)) for ci in c]
+    np.testing.assert_allclose(normalised_memberships(0.5, c, 0.7), np.array(mu) / sum(mu), rtol=1e-14)
+
+
+def test_odd_list_equals_odd_part_and_mirror():
+    x = (0.21, 0.66)
+    xi = GRID(x)
+    np.testing.assert_allclose(GRID.odd_list(GRID.basis(x)), GRID.odd_part(xi), rtol=1e-12, atol=1e-17)
+    np.testing.assert_array_equal(GRID.mirror_index(), np.arange(35)[::-1])
+    # rule l at centre (c_w, c_z) mirrors to the rule at (-c_w, -c_z): check one by hand
+    # rule (k_w=1, k_z=4) -> index 1*5+4 = 9; mirrored (5, 0) -> 25
+    assert GRID.mirror_index()[9] == 25
+    odd = GRID.odd_list([float(i) for i in range(4)])
+    assert odd == [-1.5, -0.5, 0.5, 1.5]
+
+
+def test_shape_size_and_symmetry_check():
+    assert GRID.shape == (7, 5) and GRID.size == 35
+    assert not is_symmetric(GaussianGrid.uniform([(-0.4, 0.5)], [3], 0.8))
+    with pytest.raises(ValueError):
+        uniform_partition(1.0, 1.0, 3, 0.5)
+    with pytest.raises(ValueError):
+        uniform_partition(0.0, 1.0, 3, 0.0)
+    c, w = uniform_partition(0.0, 1.0, 5, 0.5)
+    assert c.tolist() == [0.0, 0.25, 0.5, 0.75, 1.0] and w == 0.125

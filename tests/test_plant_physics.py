@@ -29,7 +29,8 @@ def test_lugre_steady_state_at_constant_velocity(v):
     for _ in range(int(2.0 / dt)):  # explicit Euler on dz/dt; rate sigma0 |v| / g < 1/dt
         g = lugre.stribeck(v, P.F_c, P.F_s, P.v_s)
         z += dt * lugre.bristle_rate(v, z, P.sigma0, g)
-    expected = math.copysign(lugre.stribeck(v, P.F_c, P.F_s, P.v_s), v) + P.sigma2 * v
+    # sgn(v) g(v) + sigma2 v with the defaults written out (F_c 2.5, F_s 2.3, v_s 0.01, sigma2 2.5)
+    expected = math.copysign(2.5 - 0.2 * math.exp(-(v / 0.01) ** 2), v) + 2.5 * v
     if abs(v) * P.sigma0 / P.F_c * 2.0 > 20:  # settled: more than 20 time constants g / (sigma0 |v|)
         assert friction(v, z, P) == pytest.approx(expected, rel=1e-6)
     assert lugre.steady_state_friction(v, P.F_c, P.F_s, P.v_s, P.sigma2) == pytest.approx(expected)
@@ -37,10 +38,30 @@ def test_lugre_steady_state_at_constant_velocity(v):
     assert friction(v, z_ss, P) == pytest.approx(expected, rel=1e-12)
 
 
+def test_lugre_functions_by_hand():
+    """Each LuGre function at one point, the arithmetic done by hand."""
+    # T_f = sigma0 z + sigma1 zdot + sigma2 v = 260 * 0.004 + 2.5 * (-0.2) + 2.5 * 0.1
+    assert lugre.friction_torque(0.1, 0.004, -0.2, 260.0, 2.5, 2.5) == pytest.approx(1.04 - 0.5 + 0.25)
+    assert lugre.friction_torque(-0.1, 0.0, 0.3, 260.0, 4.0, 2.0) == pytest.approx(1.2 - 0.2)
+    # dz/dt = v - sigma0 |v| z / g = -0.1 - 260 * 0.1 * 0.004 / 2.4
+    assert lugre.bristle_rate(-0.1, 0.004, 260.0, 2.4) == pytest.approx(-0.1 - 0.104 / 2.4)
+    assert lugre.bristle_rate(0.1, -0.004, 260.0, 2.4) == pytest.approx(0.1 + 0.104 / 2.4)
+    # steady state at v = -0.01: z = -(2.5 - 0.2/e) / 260, T = -(2.5 - 0.2/e) - 2.5 * 0.01
+    g = 2.5 - 0.2 / math.e
+    assert lugre.steady_state_bristle(-0.01, 2.5, 2.3, 0.01, 260.0) == pytest.approx(-g / 260.0)
+    assert lugre.steady_state_friction(-0.01, 2.5, 2.3, 0.01, 2.5) == pytest.approx(-g - 0.025)
+    assert lugre.steady_state_friction(0.02, 2.0, 3.0, 0.01, 1.0) == pytest.approx(2.0 + math.exp(-4.0) + 0.02)
+    assert lugre.steady_state_bristle(0.0, 2.5, 2.3, 0.01, 260.0) == 0.0
+    assert lugre.steady_state_friction(0.0, 2.5, 2.3, 0.01, 2.5) == 0.0
+    # the bristle rate vanishes at the steady state
+    assert lugre.bristle_rate(-0.01, -g / 260.0, 260.0, g) == pytest.approx(0.0, abs=1e-15)
+
+
 def test_stribeck_curve_limits():
     assert lugre.stribeck(0.0, 2.5, 2.3, 0.01) == pytest.approx(2.3)
     assert lugre.stribeck(1.0, 2.5, 2.3, 0.01) == pytest.approx(2.5)
     assert lugre.stribeck(0.01, 2.5, 2.3, 0.01) == pytest.approx(2.5 - 0.2 * math.exp(-1.0))
+    assert lugre.stribeck(-0.02, 2.0, 3.0, 0.01) == pytest.approx(2.0 + math.exp(-4.0))
 
 
 def test_presliding_stiffness_is_sigma0():

@@ -1,6 +1,6 @@
 """Property-based checks of the plant physics (hypothesis) over parameter sets and
-random piecewise-constant inputs: finiteness, the friction bound, the bristle bound and
-dissipativity of the friction."""
+random piecewise-constant inputs: finiteness, the bristle bound and dissipativity of the
+friction."""
 
 import numpy as np
 from hypothesis import HealthCheck, given, settings
@@ -41,15 +41,14 @@ def simulate(p, segs, z0=0.0):
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(p=params, segs=segments, z_frac=st.floats(-1.0, 1.0))
-def test_plant_stays_finite_and_friction_bounded(p, segs, z_frac):
+def test_plant_stays_finite_and_bristle_bounded(p, segs, z_frac):
+    """|z| <= max(F_c, F_s) / sigma0 is invariant (a friction bound follows from it)."""
     f_max = max(p.F_c, p.F_s)
     z0 = z_frac * f_max / p.sigma0
     rows = simulate(p, segs, z0)
     assert np.all(np.isfinite(rows))
     om, z, zdot, T_f = rows.T
     assert np.all(np.abs(z) <= f_max / p.sigma0 * (1 + 1e-9))
-    bound = f_max + p.sigma1 * np.abs(zdot) + p.sigma2 * np.abs(om)
-    assert np.all(np.abs(T_f) <= bound * (1 + 1e-9))
 
 
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])

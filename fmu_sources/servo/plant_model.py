@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from .lugre import friction_torque, stribeck
+from .lugre import bristle_rate, friction_torque, stribeck
 from .parameters import Parameter, finite, nonnegative, positive
 
 #: The plant's parameters: name, unit, default, range, description, source.
@@ -110,20 +110,22 @@ def algebraic_current(u: float, omega: float, p: PlantParams) -> float:
 def friction(omega: float, z: float, p: PlantParams) -> float:
     """LuGre friction torque [N.m] at velocity ``omega`` and bristle state ``z``."""
     g = stribeck(omega, p.F_c, p.F_s, p.v_s)
-    zdot = omega - p.sigma0 * abs(omega) * z / g
+    zdot = bristle_rate(omega, z, p.sigma0, g)
     return friction_torque(omega, z, zdot, p.sigma0, p.sigma1, p.sigma2)
 
 
 def derivatives(x: tuple, u: float, T_load: float, p: PlantParams) -> tuple:
     """State derivative (dtheta, domega, di_a, dz) of the full or reduced model.
 
-    For the reduced model (L = 0) the current component of ``x`` is ignored and
-    ``di_a`` is returned as 0.
+    The plain right-hand side, built from the functions of :mod:`.lugre`: the stages
+    that :func:`make_stepper` inlines for speed are checked against it to round-off
+    (tests/test_plant_stepper.py). For the reduced model (L = 0) the current
+    component of ``x`` is ignored and ``di_a`` is returned as 0.
     """
     _, omega, i_a, z = x
-    g = p.F_c + (p.F_s - p.F_c) * math.exp(-(omega / p.v_s) ** 2)
-    zdot = omega - p.sigma0 * abs(omega) * z / g
-    T_f = p.sigma0 * z + p.sigma1 * zdot + p.sigma2 * omega
+    g = stribeck(omega, p.F_c, p.F_s, p.v_s)
+    zdot = bristle_rate(omega, z, p.sigma0, g)
+    T_f = friction_torque(omega, z, zdot, p.sigma0, p.sigma1, p.sigma2)
     if p.L == 0.0:
         i_a = (u - p.K_b * omega) / p.R
         di = 0.0
@@ -179,8 +181,10 @@ def _phi123(z: float) -> tuple:
 def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_INTEGRATOR):
     """``step(x, u, T_load, h) -> x`` integrating the plant over ``h`` with inputs held.
 
-    The right-hand side is inlined with the parameters bound as locals (one Python
-    call per communication step). Internal steps are no longer than ``max_substep``
+    The right-hand side (:func:`derivatives`) is inlined with the parameters bound as
+    locals (one Python call per communication step); every inlined stage is checked
+    against :func:`derivatives` at random states and parameters, to round-off, by
+    tests/test_plant_stepper.py. Internal steps are no longer than ``max_substep``
     nor than ``STEP_RATE_PRODUCT / rate`` for the fastest local rate the method treats
     explicitly (:func:`rate_limits`, re-evaluated at every internal step from the
     velocity); the interval left is always split into equal parts.
@@ -398,7 +402,8 @@ def outputs(x: tuple, u: float, p: PlantParams) -> tuple:
     """Plant outputs (theta, omega, i_a, T_friction) for state ``x`` and voltage ``u``.
 
     For the reduced model the current is the algebraic one, consistent with ``u``.
-    (The friction of :func:`friction`, inlined: this runs once per communication step.)
+    (The friction of :func:`friction`, inlined: this runs once per communication step;
+    tests/test_plant_stepper.py checks it against :func:`friction`.)
     """
     th, om, ia, z = x
     if p.L == 0.0:
