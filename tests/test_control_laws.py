@@ -124,32 +124,107 @@ def test_adaptive_law_converges_to_constant_disturbance(f_true):
     assert rises(V_fine) <= 0.1 * rises(V)
 
 
-def test_adaptive_law_wrong_sign_would_diverge():
-    """Sanity of the test itself: with the sign flipped the estimate runs away from f."""
-    grid = GaussianGrid.uniform([(-1.0, 1.0)], [3], 0.8)
-    xi = grid((0.0,))
-    w = cl.adapt_weights([0.0] * 3, xi, -0.1, 1e-3, 1e-4)  # s < 0 (f_hat < f): estimate must rise
-    assert float(np.dot(w, xi)) > 0.0
+def test_adaptive_step_moves_the_estimate_against_s():
+    """One step of dtheta/dt = -(1/eta) s xi by hand: f_hat(t+h) = -(h/eta) s |xi|^2 from zero weights.
+
+    s < 0 (the estimate is below f) must raise the estimate, s > 0 lower it.
+    """
+    xi = [0.2, 0.5, 0.3]                      # a normalised basis, |xi|^2 = 0.38
+    w = cl.adapt_weights([0.0] * 3, xi, -0.1, 1e-3, 1e-4)
+    assert w == pytest.approx([0.2, 0.5, 0.3])  # -(1e-3/1e-4)(-0.1) xi = +1 xi
+    assert float(np.dot(w, xi)) == pytest.approx(0.38)
+    w = cl.adapt_weights([1.0, 1.0, 1.0], xi, 0.05, 2e-3, 1e-4)
+    assert w == pytest.approx([1.0 - 0.2, 1.0 - 0.5, 1.0 - 0.3])  # -(2e-3/1e-4)(0.05) xi = -1 xi
 
 
-def test_afsmc_sample_and_advance_consistent():
+def _afsmc_expected(cfg, state, inputs):
+    """u, f_hat, the estimates and the weights after h, from the paper's law written out, with the
+    config's grids evaluated by __call__ (not the fast basis the controller uses)."""
+    th_r, om_r, al_r, th, om = inputs
+    d = th - state["theta_prev"]
+    zeta = state["zeta"]
+    if state["has_prev"] and d != 0.0:
+        sg = math.copysign(1.0, d)
+        zeta = sg + (zeta - sg) * math.exp(-abs(d) / cfg.z_c)
+    e, de = th - th_r, om - om_r
+    s = de + cfg.lam * e
+    xi_F = cfg.friction_grid((om, zeta))
+    xi_L = cfg.load_grid((th,))
+    f_F = float(np.dot(state["theta_F"], xi_F))
+    f_L = float(np.dot(state["theta_L"], xi_L))
+    sgn = (s > 0) - (s < 0)
+    u = (cfg.a * om + f_F + f_L + (al_r - cfg.lam * de) - cfg.K_d * s - cfg.w * sgn) / cfg.b
+    return dict(u=u, s=s, f_hat=f_F + f_L, T_friction_hat=f_F / cfg.d, T_load_hat=f_L / cfg.d, zeta=zeta,
+                xi_F=xi_F, xi_L=xi_L)
+
+
+@pytest.mark.parametrize("inputs", [(0.01, 0.1, -0.5, 0.004, 0.05), (-0.02, 0.2, 1.0, -0.015, -0.12)])
+def test_afsmc_sample_and_advance_by_hand(inputs):
     cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
+    rng = np.random.default_rng(5)
     state = cl.afsmc_initial_state(cfg)
-    smp = cl.afsmc_evaluate(cfg, state, 0.01, 0.1, 0.0, 0.0, 0.0)
-    a, b, c, d = PlantParams().reduced_coefficients()
-    # zero weights: u is the sliding-mode law with f_hat = 0
-    e, de, s, alpha_r = cl.sliding_variables(0.01, 0.1, 0.0, 0.0, 0.0, 20.0)
-    assert smp["u"] == pytest.approx((alpha_r - 10.0 * s + 1.5) / b)
-    assert sum(smp["xi_F"]) == pytest.approx(1.0) and sum(smp["xi_L"]) == pytest.approx(1.0)
-    new = cl.afsmc_advance(cfg, state, smp, 1e-3)
-    # load rules: theta_L(t+h) = -(h/eta) s xi_L; friction rules: odd part, eta_F = eta / friction_rate
-    np.testing.assert_allclose(new["theta_L"], -(1e-3 / 1e-4) * s * np.array(smp["xi_L"]))
-    odd = cfg.friction_grid.odd_part(np.array(smp["xi_F"]))
-    np.testing.assert_allclose(new["theta_F"], -(1e-3 * cfg.friction_rate / 1e-4) * s * odd)
+    state.update(theta_F=list(rng.normal(0, 2, cfg.friction_grid.size)),
+                 theta_L=list(rng.normal(0, 2, cfg.load_grid.size)),
+                 zeta=0.3, theta_prev=inputs[3] - 0.002, has_prev=1.0)
+    smp = cl.afsmc_evaluate(cfg, state, *inputs)
+    want = _afsmc_expected(cfg, state, inputs)
+    for key in ("u", "s", "f_hat", "T_friction_hat", "T_load_hat", "zeta"):
+        assert smp[key] == pytest.approx(want[key], rel=1e-12, abs=1e-12), key
+    assert smp["u_unsat"] == smp["u"] and smp["theta"] == inputs[3]
+    assert abs(smp["f_hat"]) > 0.1 and abs(smp["zeta"] - 0.3) > 0.05  # the case exercises both parts
+    h = 1e-3
+    new = cl.afsmc_advance(cfg, state, smp, h)
+    # load rules: theta_L(t+h) = theta_L - (h/eta) s xi_L; friction rules: the odd part of xi_F
+    # (odd consequents), learning rate eta / friction_rate
+    s = want["s"]
+    np.testing.assert_allclose(new["theta_L"], np.array(state["theta_L"]) - (h / cfg.eta) * s * want["xi_L"],
+                               rtol=1e-12)
+    odd = 0.5 * (want["xi_F"] - want["xi_F"][::-1])
+    np.testing.assert_allclose(new["theta_F"],
+                               np.array(state["theta_F"]) - (h * cfg.friction_rate / cfg.eta) * s * odd,
+                               rtol=1e-12, atol=1e-12)
+    assert (new["zeta"], new["theta_prev"], new["has_prev"]) == (smp["zeta"], inputs[3], 1.0)
     # evaluate is pure: same inputs and state give the same sample
-    assert cl.afsmc_evaluate(cfg, state, 0.01, 0.1, 0.0, 0.0, 0.0) == smp
-    smp2 = cl.afsmc_evaluate(cfg, new, 0.01, 0.1, 0.0, 0.0, 0.0)
-    assert smp2["T_load_hat"] == pytest.approx(float(np.dot(new["theta_L"], smp2["xi_L"])) / d)
+    assert cl.afsmc_evaluate(cfg, state, *inputs) == smp
+
+
+def test_afsmc_first_sample_has_no_bristle_history():
+    """Without a previous sample the bristle state stays zeta0 (no displacement yet)."""
+    cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
+    state = cl.afsmc_initial_state(cfg, zeta0=0.4)
+    smp = cl.afsmc_evaluate(cfg, state, 0.0, 0.0, 0.0, 0.5, 0.0)
+    assert smp["zeta"] == 0.4
+    assert smp["f_hat"] == 0.0  # zero weights
+
+
+def test_smc_mode_has_no_estimate():
+    cfg = afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), w=20.0), adaptive=False)
+    state = cl.afsmc_initial_state(cfg)
+    smp = cl.afsmc_evaluate(cfg, state, 0.05, 0.2, -1.0, 0.04, 0.3)
+    # s = -0.1, alpha_r = -3: u = (a 0.3 + 0 - 3 + 10 * 0.1 + 20) / b
+    assert smp["u"] == pytest.approx((cfg.a * 0.3 - 3.0 + 1.0 + 20.0) / cfg.b)
+    assert smp["f_hat"] == smp["T_friction_hat"] == smp["T_load_hat"] == 0.0
+    new = cl.afsmc_advance(cfg, state, smp, 1e-3)
+    assert new["theta_F"] == state["theta_F"] and new["theta_L"] == state["theta_L"]
+
+
+def test_afsmc_saturation_freezes_adaptation():
+    v = dict(defaults_of(AFSMC_PARAMETERS), u_max=1.0)
+    cfg = afsmc_config(v)
+    state = cl.afsmc_initial_state(cfg)
+    smp = cl.afsmc_evaluate(cfg, state, 0.5, 0.0, 0.0, 0.0, 0.0)  # e = -0.5: s = -10, u far above 1 V
+    assert smp["u"] == 1.0 and smp["u_unsat"] > 1.0
+    new = cl.afsmc_advance(cfg, state, smp, 1e-3)
+    assert new["theta_L"] == state["theta_L"] and new["theta_F"] == state["theta_F"]
+    smp = cl.afsmc_evaluate(cfg, state, -0.001, 0.0, 0.0, 0.0, 0.0)  # small error: not saturated
+    assert abs(smp["u"]) < 1.0
+    assert cl.afsmc_advance(cfg, state, smp, 1e-3)["theta_L"] != state["theta_L"]
+
+
+def test_afsmc_refuses_non_finite():
+    cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
+    with pytest.raises(FloatingPointError, match="AFSMC: non-finite"):
+        cl.afsmc_evaluate(cfg, cl.afsmc_initial_state(cfg), 0.0, 0.0, math.inf, 0.0, 0.0)
 
 
 def test_pid_terms_by_hand():
@@ -164,8 +239,15 @@ def test_pid_terms_by_hand():
     new = cl.pid_advance(cfg, st, smp, 1e-3)
     # back-calculation pulls the integrator back while saturated
     assert new["I"] == pytest.approx(1e-3 * cfg.K_i * 0.01 + (1e-3 / cfg.T_t) * (5.0 - unsat))
-    smp2 = cl.pid_evaluate(cfg, new, 0.01, 0.2, 1.0, 0.0, 0.1)
-    assert smp2["D"] == pytest.approx(smp["D"])  # constant input: filter at its steady state
+    assert new["D"] == smp["D"] and new["h_last"] == 1e-3 and new["has_prev"] == 1.0
+    # the derivative filter on a new velocity error: D = (T_f D_prev + h K_der de_p) / (T_f + h)
+    smp2 = cl.pid_evaluate(cfg, new, 0.01, 0.2, 1.0, 0.0, 0.3)
+    target = cfg.K_der * (0.2 - 0.3)
+    assert smp2["D"] == pytest.approx((cfg.T_f * cfg.K_der * 0.1 + 1e-3 * target) / (cfg.T_f + 1e-3))
+    assert smp2["u_unsat"] == pytest.approx(ff + cfg.K_p * 0.01 + new["I"] + smp2["D"])
+    # s reported for comparison: -(de_p + (K_p/K_der) e_p)
+    assert smp2["s"] == pytest.approx(-((0.2 - 0.3) + cfg.K_p / cfg.K_der * 0.01))
+    assert smp2["f_hat"] == smp2["T_friction_hat"] == smp2["T_load_hat"] == 0.0
     g = cl.pid_tuning(2.0, 2.0, 50.0, 10.0)
     # closed loop s^3 + (a + b K_der) s^2 + b K_p s + b K_i = (s + 50)^3
     assert np.allclose([2.0 + 2.0 * g["K_der"], 2.0 * g["K_p"], 2.0 * g["K_i"]], [150.0, 7500.0, 125000.0])
@@ -192,3 +274,77 @@ def test_pid_anti_windup_limits_overshoot():
     # cuts it to less than a quarter of that
     assert results[True] - 0.5 > 0.5
     assert results[False] - 0.5 < 0.25 * (results[True] - 0.5)
+
+
+def test_pid_numbers_by_hand():
+    """Every PID term with round numbers: K_p 100, K_i 1000, K_der 5, T_f 0.01, T_t 0.002, limit 10 V."""
+    cfg = cl.PidConfig(K_p=100.0, K_i=1000.0, K_der=5.0, T_f=0.01, T_t=0.002, u_max=10.0, k_ff=0.5,
+                       a=2.0, b=4.0)
+    st = cl.pid_initial_state()
+    smp = cl.pid_evaluate(cfg, st, 0.02, 0.1, 2.0, 0.01, -0.1)
+    # e_p = 0.01, de_p = 0.2: D = 5 * 0.2 = 1 (first sample), u_ff = 0.5 (2 + 2 * 0.1) / 4 = 0.275
+    assert smp["e_p"] == pytest.approx(0.01) and smp["D"] == pytest.approx(1.0)
+    assert smp["u_unsat"] == pytest.approx(0.275 + 1.0 + 0.0 + 1.0) and smp["u"] == smp["u_unsat"]
+    assert smp["s"] == pytest.approx(-(0.2 + 20.0 * 0.01))
+    new = cl.pid_advance(cfg, st, smp, 1e-3)
+    assert new["I"] == pytest.approx(1e-3 * 1000.0 * 0.01)  # unsaturated: no back-calculation
+    # second sample, de_p = 0.1: D = (0.01 * 1 + 1e-3 * 0.5) / 0.011
+    smp = cl.pid_evaluate(cfg, new, 0.02, 0.1, 2.0, 0.01, 0.0)
+    assert smp["D"] == pytest.approx(0.0105 / 0.011)
+    # saturated from below: u = -10, back-calculation gain h/T_t capped at 1 for h > T_t
+    smp = cl.pid_evaluate(cfg, new, -0.2, 0.0, 0.0, 0.0, 0.0)
+    assert smp["u"] == -10.0 and smp["u_unsat"] == pytest.approx(-20.0 + 0.01 + smp["D"])
+    after = cl.pid_advance(cfg, new, smp, 0.01)
+    assert after["I"] == pytest.approx(0.01 + 0.01 * 1000.0 * -0.2 + 1.0 * (-10.0 - smp["u_unsat"]))
+    half = cl.pid_advance(cfg, new, smp, 1e-3)
+    assert half["I"] == pytest.approx(0.01 + 1e-3 * 1000.0 * -0.2 + 0.5 * (-10.0 - smp["u_unsat"]))
+    # no derivative gain: lambda of the reported s is 0; a zero h_last keeps the unfiltered D
+    cfg0 = cl.PidConfig(K_p=100.0, K_i=0.0, K_der=0.0, T_f=0.01, T_t=1.0, u_max=0.0, k_ff=0.0, a=2.0, b=4.0)
+    smp = cl.pid_evaluate(cfg0, dict(cl.pid_initial_state(), has_prev=1.0, D=3.0), 0.0, 0.5, 0.0, 0.1, 0.0)
+    assert smp["s"] == pytest.approx(-0.5) and smp["D"] == 0.0 and smp["u"] == pytest.approx(-10.0)
+
+
+def test_pid_refuses_non_finite():
+    cfg = pid_config(defaults_of(PID_PARAMETERS))
+    with pytest.raises(FloatingPointError, match="PID: non-finite"):
+        cl.pid_evaluate(cfg, cl.pid_initial_state(), math.nan, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_generic_pieces_by_hand():
+    """sliding_mode_voltage with an estimate, boundary layer edges, saturate inside, lyapunov."""
+    # (a omega + f_hat + alpha_r - K_d s - w sgn s) / b = (0.603 + 0.7 - 3 + 1 + 1.5) / 2
+    assert cl.sliding_mode_voltage(0.3, -0.1, -3.0, 0.7, 2.01, 2.0, 10.0, 1.5, 0.0) == pytest.approx(0.4015)
+    assert cl.sliding_mode_voltage(0.0, 0.2, 1.0, 0.0, 2.01, -4.0, 5.0, 2.0, 0.0) == pytest.approx(
+        (1.0 - 1.0 - 2.0) / -4.0)
+    assert cl.switching_function(0.1, 0.1) == 1.0 and cl.switching_function(-0.3, 0.1) == -1.0
+    assert cl.switching_function(-0.02, 0.1) == pytest.approx(-0.2) and cl.switching_function(0.0, 0.1) == 0.0
+    assert cl.saturate(5.0, 24.0) == 5.0 and cl.saturate(-5.0, 24.0) == -5.0 and cl.saturate(-30.0, 0.0) == -30.0
+    assert cl.saturate(24.0, 24.0) == 24.0
+    # V = (s^2 + eta |theta - theta*|^2) / 2 = (0.04 + 2 * (1 + 4)) / 2
+    assert cl.lyapunov(0.2, [1.0, 0.0], [0.0, 2.0], 2.0) == pytest.approx(5.02)
+    assert cl.lyapunov(0.2, [1.0, 0.0], [0.0, 2.0], [1.0, 3.0]) == pytest.approx(0.5 * (0.04 + 1.0 + 12.0))
+
+
+def test_adapt_weights_options_by_hand():
+    xi = [0.25, 0.75]
+    # s < 0 raises the weights: -(1e-3/1e-4)(-0.2) xi = 2 xi
+    assert cl.adapt_weights([0.0, 0.0], xi, -0.2, 1e-3, 1e-4) == pytest.approx([0.5, 1.5])
+    # projection onto [-1, 1] from both sides
+    assert cl.adapt_weights([0.9, -0.9], xi, -0.2, 1e-3, 1e-4, theta_max=1.0) == pytest.approx([1.0, 0.6])
+    assert cl.adapt_weights([0.0, -0.5], xi, 0.2, 1e-3, 1e-4, theta_max=1.0) == pytest.approx([-0.5, -1.0])
+    # frozen with leakage: only the decay e^{-sigma h} remains
+    dec = math.exp(-2.0 * 0.1)
+    assert cl.adapt_weights([1.0, -2.0], xi, 0.2, 0.1, 1e-4, sigma_mod=2.0, frozen=True) == pytest.approx(
+        [dec, -2.0 * dec])
+    # numpy inputs give the same list
+    assert cl.adapt_weights(np.array([0.0, 0.0]), np.array(xi), -0.2, 1e-3, 1e-4) == pytest.approx([0.5, 1.5])
+
+
+def test_frozen_and_bristle_edges_by_hand():
+    assert not cl.adaptation_frozen(-0.1, 2.0, 24.0, 24.0)   # at the limit, not beyond it
+    assert cl.adaptation_frozen(0.1, -2.0, 30.0, 24.0)       # b < 0: s > 0 pushes u up
+    assert not cl.adaptation_frozen(-0.1, -2.0, 30.0, 24.0)
+    assert not cl.adaptation_frozen(-0.1, 2.0, -30.0, 24.0)
+    assert cl.bristle_update(0.37, 0.0, 0.01) == 0.37
+    assert cl.bristle_update(0.0, -0.02, 0.01) == pytest.approx(-1.0 + math.exp(-2.0))
+    assert cl.bristle_update(0.5, 0.005, 0.01) == pytest.approx(1.0 - 0.5 * math.exp(-0.5))

@@ -1,0 +1,109 @@
+"""Every parameter default, pinned to where it is documented (DESIGN.md, the paper,
+docs/controller_design.md), and carried unchanged from the tables into the configs the
+FMUs run with.
+
+A default is a design decision: changing one must be a deliberate edit of this file and of
+the document that justifies it, never a slip in a table. The values below are written out
+by hand from the documents named beside them, not read from the tables.
+"""
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from fmu_sources.servo import controller_parameters as cp
+from fmu_sources.servo.controller_parameters import (AFSMC_PARAMETERS, PID_PARAMETERS, SMC_PARAMETERS,
+                                                     afsmc_config, defaults_of, pid_config)
+from fmu_sources.servo.plant_model import INITIAL_STATE_PARAMETERS, INTEGRATOR_PARAMETERS, PLANT_PARAMETERS, PlantParams
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: DESIGN.md section 2, "Default plant parameters" (friction values from the paper).
+PLANT_DOCUMENTED = dict(R=0.5, L=1e-4, K_m=1.0, K_b=1.0, J=1.0, beta=0.01, sigma0=260.0, sigma1=2.5,
+                        sigma2=2.5, F_c=2.5, F_s=2.3, v_s=0.01)
+#: The plant starts at rest; integrator settings of benchmarks/results/perf.md.
+INITIAL_DOCUMENTED = dict(theta0=0.0, omega0=0.0, i_a0=0.0, z0=0.0)
+INTEGRATOR_DOCUMENTED = dict(max_substep=2.5e-4, integrator=1.0)
+
+# reduced model of the documented plant: a = (beta R + K_m K_b)/(J R), b = K_m/(J R), d = 1/J
+A_DOC, B_DOC, D_DOC = (0.01 * 0.5 + 1.0) / 0.5, 1.0 / 0.5, 1.0
+
+#: Sliding-mode part: the paper's K_d, lambda (DESIGN.md section 3), options off.
+SLIDING_DOCUMENTED = dict(K_d=10.0, **{"lambda": 20.0}, a=A_DOC, b=B_DOC, phi=0.0, u_max=0.0)
+
+#: AFSMC: paper w and eta; memberships and rates of docs/controller_design.md
+#: ("Load part", "Friction part", "Two time scales"); z_c = F_c / sigma0.
+AFSMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=1.5, eta=1e-4, d=D_DOC, friction_rate=0.3, sigma_mod=0.0,
+                        theta_max=0.0, z_c=2.5 / 260.0, n_omega=7.0, omega_span=0.4, n_zeta=5.0,
+                        n_theta=9.0, theta_span=0.06, mf_overlap=0.8)
+
+#: SMC: switching gain 20 >= 1.5 x the measured bound 12.6 of |f| (docs/controller_design.md).
+SMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=20.0)
+
+#: PID: triple pole at -80 rad/s, filter at 10 omega_0 (docs/controller_design.md), for b/(s(s+a)):
+#: K_der = (3 w0 - a)/b, K_p = 3 w0^2/b, K_i = w0^3/b, T_f = 1/(N w0), T_t = sqrt(K_der/K_i).
+_KDER, _KI = (240.0 - A_DOC) / B_DOC, 80.0 ** 3 / B_DOC
+PID_DOCUMENTED = dict(K_p=3 * 6400.0 / B_DOC, K_i=_KI, K_der=_KDER, T_f=1.0 / 800.0,
+                      T_t=math.sqrt(_KDER / _KI), u_max=0.0, k_ff=1.0, a=A_DOC, b=B_DOC)
+
+
+@pytest.mark.parametrize("table, documented", [
+    (PLANT_PARAMETERS, PLANT_DOCUMENTED), (INITIAL_STATE_PARAMETERS, INITIAL_DOCUMENTED),
+    (INTEGRATOR_PARAMETERS, INTEGRATOR_DOCUMENTED), (AFSMC_PARAMETERS, AFSMC_DOCUMENTED),
+    (SMC_PARAMETERS, SMC_DOCUMENTED), (PID_PARAMETERS, PID_DOCUMENTED),
+], ids=["plant", "initial", "integrator", "afsmc", "smc", "pid"])
+def test_table_defaults_are_the_documented_ones(table, documented):
+    got = defaults_of(table)
+    assert set(got) == set(documented)
+    for name, value in documented.items():
+        assert got[name] == pytest.approx(value, rel=1e-12, abs=0.0), name
+        assert table_entry(table, name).check(value) is None, name  # the default is in its own range
+
+
+def table_entry(table, name):
+    return next(p for p in table if p.name == name)
+
+
+def test_plant_dataclass_defaults_equal_the_table():
+    assert PlantParams() == PlantParams.from_mapping(PLANT_DOCUMENTED)
+
+
+def test_configs_carry_the_table_values():
+    """afsmc_config / pid_config from the defaults: every documented value reaches the law."""
+    cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
+    v = AFSMC_DOCUMENTED
+    assert (cfg.K_d, cfg.w, cfg.lam, cfg.eta, cfg.a, cfg.b, cfg.d) == pytest.approx(
+        (v["K_d"], v["w"], v["lambda"], v["eta"], v["a"], v["b"], v["d"]))
+    assert (cfg.friction_rate, cfg.z_c, cfg.phi, cfg.sigma_mod, cfg.theta_max, cfg.u_max) == pytest.approx(
+        (0.3, 2.5 / 260.0, 0.0, 0.0, 0.0, 0.0))
+    assert cfg.adaptive and cfg.friction_odd
+    assert cfg.friction_grid.shape == (7, 5) and cfg.load_grid.shape == (9,)
+    assert cfg.friction_grid.centres[0][0] == -0.4 and cfg.friction_grid.centres[0][-1] == 0.4
+    assert cfg.friction_grid.centres[1].tolist() == [-1.0, -0.5, 0.0, 0.5, 1.0]
+    assert cfg.load_grid.centres[0][-1] == pytest.approx(0.06)
+    # width = overlap x spacing
+    assert cfg.friction_grid.widths == pytest.approx((0.8 * 0.8 / 6, 0.8 * 0.5))
+    assert cfg.load_grid.widths == pytest.approx((0.8 * 0.12 / 8,))
+    smc = afsmc_config(defaults_of(SMC_PARAMETERS), adaptive=False)
+    assert smc.w == 20.0 and not smc.adaptive and smc.friction_grid.size == 1
+    pid = pid_config(defaults_of(PID_PARAMETERS))
+    assert (pid.K_p, pid.K_i, pid.K_der, pid.T_f, pid.T_t, pid.k_ff) == pytest.approx(
+        tuple(PID_DOCUMENTED[k] for k in ("K_p", "K_i", "K_der", "T_f", "T_t", "k_ff")))
+
+
+def test_measured_choices_match_the_design_document():
+    """The measured defaults stated in docs/controller_design.md are the tables' values."""
+    text = (ROOT / "docs" / "controller_design.md").read_text()
+    rate = re.search(r"friction_rate = ([0-9.]+)", text)
+    assert rate and float(rate.group(1)) == defaults_of(AFSMC_PARAMETERS)["friction_rate"]
+    assert cp.SMC_W_DEFAULT >= cp.SMC_MARGIN * cp.F_BOUND_MEASURED
+    assert (cp.PID_OMEGA_0, cp.PID_N) == (80.0, 10.0)
+
+
+def test_relation_problems():
+    assert cp.relation_problems({"b": 0.0}) == [
+        "parameter b = 0 rad/(V.s2) is out of range; allowed range: b != 0 (u = .../b)"]
+    assert cp.relation_problems({"b": 2.0}) == [] and cp.relation_problems({}) == []
