@@ -1,5 +1,6 @@
 """The ``cosim`` command end to end, through a subprocess as a user runs it."""
 import json
+import time
 import zlib
 from pathlib import Path
 
@@ -41,13 +42,16 @@ def assert_valid_png(path):
 
 def test_run_writes_the_documented_run_folder(tmp_path, fmu_dir, pd_fmu):
     out = tmp_path / "run"
+    t0 = time.perf_counter()
     p = cosim("run", "--controller", str(pd_fmu), "--stop-time", "3", "--out", str(out),
               cwd=tmp_path, fmu_dir=fmu_dir)
+    elapsed = time.perf_counter() - t0
     assert p.returncode == 0, p.stderr
     assert "rms_tracking_error" in p.stdout and p.stderr == ""  # short run: no progress output
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "ok" and metrics["steps"] == 3000
-    assert metrics["wall_time_s"] > 0 and metrics["controller"].endswith(".fmu")
+    # the loop alone: measured, and less than the whole process (interpreter start, loading, figures)
+    assert 0.0 < metrics["wall_time_s"] < elapsed and metrics["controller"].endswith(".fmu")
     header = (out / "results.csv").open().readline().strip().split(",")
     assert header[0] == "time"
     for col in ("plant.u", "plant.T_load", "plant.theta", "plant.omega", "plant.i_a", "plant.T_friction",

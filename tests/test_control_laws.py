@@ -8,7 +8,7 @@ from fmu_sources.servo import control_laws as cl
 from fmu_sources.servo.controller_parameters import (AFSMC_PARAMETERS, PID_PARAMETERS, afsmc_config,
                                                      defaults_of, pid_config)
 from fmu_sources.servo.fuzzy import GaussianGrid
-from fmu_sources.servo.plant_model import PlantParams
+from law_reference import afsmc_expected, afsmc_weights_after
 
 
 @pytest.mark.parametrize("inputs", [
@@ -137,27 +137,6 @@ def test_adaptive_step_moves_the_estimate_against_s():
     assert w == pytest.approx([1.0 - 0.2, 1.0 - 0.5, 1.0 - 0.3])  # -(2e-3/1e-4)(0.05) xi = -1 xi
 
 
-def _afsmc_expected(cfg, state, inputs):
-    """u, f_hat, the estimates and the weights after h, from the paper's law written out, with the
-    config's grids evaluated by __call__ (not the fast basis the controller uses)."""
-    th_r, om_r, al_r, th, om = inputs
-    d = th - state["theta_prev"]
-    zeta = state["zeta"]
-    if state["has_prev"] and d != 0.0:
-        sg = math.copysign(1.0, d)
-        zeta = sg + (zeta - sg) * math.exp(-abs(d) / cfg.z_c)
-    e, de = th - th_r, om - om_r
-    s = de + cfg.lam * e
-    xi_F = cfg.friction_grid((om, zeta))
-    xi_L = cfg.load_grid((th,))
-    f_F = float(np.dot(state["theta_F"], xi_F))
-    f_L = float(np.dot(state["theta_L"], xi_L))
-    sgn = (s > 0) - (s < 0)
-    u = (cfg.a * om + f_F + f_L + (al_r - cfg.lam * de) - cfg.K_d * s - cfg.w * sgn) / cfg.b
-    return dict(u=u, s=s, f_hat=f_F + f_L, T_friction_hat=f_F / cfg.d, T_load_hat=f_L / cfg.d, zeta=zeta,
-                xi_F=xi_F, xi_L=xi_L)
-
-
 @pytest.mark.parametrize("inputs", [(0.01, 0.1, -0.5, 0.004, 0.05), (-0.02, 0.2, 1.0, -0.015, -0.12)])
 def test_afsmc_sample_and_advance_by_hand(inputs):
     cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
@@ -167,7 +146,7 @@ def test_afsmc_sample_and_advance_by_hand(inputs):
                  theta_L=list(rng.normal(0, 2, cfg.load_grid.size)),
                  zeta=0.3, theta_prev=inputs[3] - 0.002, has_prev=1.0)
     smp = cl.afsmc_evaluate(cfg, state, *inputs)
-    want = _afsmc_expected(cfg, state, inputs)
+    want = afsmc_expected(cfg, state, inputs)
     for key in ("u", "s", "f_hat", "T_friction_hat", "T_load_hat", "zeta"):
         assert smp[key] == pytest.approx(want[key], rel=1e-12, abs=1e-12), key
     assert smp["u_unsat"] == smp["u"] and smp["theta"] == inputs[3]
@@ -176,13 +155,10 @@ def test_afsmc_sample_and_advance_by_hand(inputs):
     new = cl.afsmc_advance(cfg, state, smp, h)
     # load rules: theta_L(t+h) = theta_L - (h/eta) s xi_L; friction rules: the odd part of xi_F
     # (odd consequents), learning rate eta / friction_rate
-    s = want["s"]
-    np.testing.assert_allclose(new["theta_L"], np.array(state["theta_L"]) - (h / cfg.eta) * s * want["xi_L"],
-                               rtol=1e-12)
-    odd = 0.5 * (want["xi_F"] - want["xi_F"][::-1])
-    np.testing.assert_allclose(new["theta_F"],
-                               np.array(state["theta_F"]) - (h * cfg.friction_rate / cfg.eta) * s * odd,
-                               rtol=1e-12, atol=1e-12)
+    theta_F, theta_L = afsmc_weights_after(cfg, state, want, h)
+    np.testing.assert_allclose(new["theta_L"], theta_L, rtol=1e-12)
+    np.testing.assert_allclose(new["theta_F"], theta_F, rtol=1e-12, atol=1e-12)
+    assert np.max(np.abs(theta_F - state["theta_F"])) > 1e-3  # both parts adapt in this case
     assert (new["zeta"], new["theta_prev"], new["has_prev"]) == (smp["zeta"], inputs[3], 1.0)
     # evaluate is pure: same inputs and state give the same sample
     assert cl.afsmc_evaluate(cfg, state, *inputs) == smp

@@ -132,6 +132,12 @@ def test_nan_input_fails_step(controller_fmus, model):
         inst.close()
 
 
+FIRST_U = {"SMC": 11.0, "AFSMC": 1.75, "PID": 96.0}
+# theta = 0.005: s = -0.1; SMC (1 + 20)/2; PID 9600 * 0.005 + I(1 ms) = 48 + 1e-3 * 256000 * 0.01;
+# AFSMC: (f_hat + 1 + 1.5)/2 with f_hat from the weights after one step (test_afsmc_fmu_by_hand)
+SECOND_U = {"SMC": 10.5, "PID": 48.0 + 2.56, "AFSMC": None}
+
+
 @pytest.mark.parametrize("model", CONTROLLERS)
 def test_output_is_sampled_and_held(controller_fmus, model):
     """u reflects the inputs set at t, stays held after doStep, and the estimates of the baselines are 0."""
@@ -140,11 +146,16 @@ def test_output_is_sampled_and_held(controller_fmus, model):
         inst.fmu.exitInitializationMode()
         inst.set("theta_ref", 0.01)
         u0 = inst.get("u")
-        assert u0 != 0.0  # direct feedthrough: responds to the input at t
+        # direct feedthrough, by hand for the defaults: e = -0.01, s = lambda e = -0.2, a = 2.01, b = 2
+        # SMC (2 + 20)/2, AFSMC with zero weights (2 + 1.5)/2, PID K_p e_p = 9600 * 0.01
+        assert u0 == pytest.approx(FIRST_U[model], rel=1e-12)
         inst.fmu.doStep(0.0, 1e-3)
         assert inst.get("u") == u0  # held over the step, not recomputed
         inst.set("theta", 0.005)
-        assert inst.get("u") != u0  # new sample after new inputs
+        if SECOND_U[model] is not None:
+            assert inst.get("u") == pytest.approx(SECOND_U[model], rel=1e-12)  # new sample, new inputs
+        else:
+            assert inst.get("u") != u0
         if model != "AFSMC":
             assert inst.get("f_hat") == inst.get("T_friction_hat") == inst.get("T_load_hat") == 0.0
     finally:
@@ -167,3 +178,33 @@ def test_state_is_json(model):
     assert "law" in restored and "held" in restored and "u" in restored["held"]
     if model == "AFSMC":
         assert any(v != 0.0 for v in restored["law"]["theta_L"])
+
+
+def test_afsmc_fmu_by_hand(controller_fmus):
+    """The AFSMC FMU's u, f_hat, estimates and weight update over three samples, against the law
+    written out (law_reference.py) with the memberships of the default config's grids."""
+    from fmu_sources.servo.controller_parameters import afsmc_config, defaults_of
+    from law_reference import afsmc_expected, afsmc_weights_after
+
+    cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
+    samples = [(0.01, 0.1, 0.0, 0.002, 0.05), (0.012, 0.1, 0.3, 0.003, 0.06), (0.0125, -0.2, 0.1, 0.0026, -0.1)]
+    h = 1e-3
+    state = {"theta_F": [0.0] * cfg.friction_grid.size, "theta_L": [0.0] * cfg.load_grid.size,
+             "zeta": 0.0, "theta_prev": 0.0, "has_prev": 0.0}
+    inst = Instance(controller_fmus["AFSMC"])
+    try:
+        inst.fmu.exitInitializationMode()
+        for k, values in enumerate(samples):
+            for name, v in zip(("theta_ref", "omega_ref", "alpha_ref", "theta", "omega"), values):
+                inst.set(name, v)
+            want = afsmc_expected(cfg, state, values)
+            for name in OUTPUTS:
+                assert inst.get(name) == pytest.approx(want[name], rel=1e-11, abs=1e-12), (k, name)
+            inst.fmu.doStep(k * h, h)
+            theta_F, theta_L = afsmc_weights_after(cfg, state, want, h)
+            state = {"theta_F": list(theta_F), "theta_L": list(theta_L), "zeta": want["zeta"],
+                     "theta_prev": values[3], "has_prev": 1.0}
+        # the case exercises both parts of the compensation
+        assert abs(want["T_friction_hat"]) > 1e-3 and abs(want["T_load_hat"]) > 1e-3
+    finally:
+        inst.close()

@@ -50,17 +50,10 @@ PAPER_LINKS = [("plant.theta", "controller.theta"), ("plant.omega", "controller.
                ("load.y", "plant.T_load")]
 
 
-def controller_fmu(fmu_path):
-    try:
-        return fmu_path("AFSMC")
-    except Exception:  # the controllers are being written; fall back to the PD stand-in
-        from fixtures.build_test_fmus import build_fmus
-        return build_fmus()["fakectrl"]
-
-
 @pytest.fixture(scope="module")
 def fmus(fmu_path):
-    return {"plant": fmu_path("DCMotor"), "controller": controller_fmu(fmu_path),
+    # the real AFSMC: a failed build fails these tests, it is never replaced by a stand-in
+    return {"plant": fmu_path("DCMotor"), "controller": fmu_path("AFSMC"),
             "ref": fmu_path("SineSignal"), "load": fmu_path("SineSignal")}
 
 

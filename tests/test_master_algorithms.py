@@ -1,5 +1,7 @@
 """Gauss-Seidel and Jacobi give exactly the co-simulation sequences they imply."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -183,8 +185,12 @@ def test_feedthrough_read_from_model_structure(fmus):
 
 def test_progress_and_result(fmus, tmp_path):
     calls = []
+    t0 = time.perf_counter()
     r = run_system(chain_system(fmus, "gauss-seidel"), tmp_path, progress=lambda k, n, t: calls.append((k, n)))
-    assert r.status == "ok" and r.steps == 10 and r.wall_time_s >= 0
+    elapsed = time.perf_counter() - t0
+    assert r.status == "ok" and r.steps == 10
+    # the loop alone: measured, and less than the whole run (which also loads the FMUs and writes files)
+    assert 0.0 < r.wall_time_s < elapsed and r.metrics["wall_time_s"] == r.wall_time_s
     assert calls[-1] == (10, 10) and calls[0] == (0, 10)
     assert {"status", "wall_time_s", "steps", "step", "stop_time", "algorithm", "fmus"} <= set(r.metrics)
     assert (tmp_path / "system.json").exists() and (tmp_path / "metrics.json").exists()

@@ -40,12 +40,18 @@ def test_paper_system_runs(resolver, tmp_path):
         assert key in m
     assert m["status"] == "ok" and m["steps"] == 3000 and m["controller"].endswith("CosimTestFakeCtrl.fmu")
     assert m["friction_nrmse"] == 1.0 and m["lumped_nrmse"] == 1.0      # stand-in estimates are 0
-    assert r.metrics["rms_tracking_error"] < 0.05
+    # the stand-in PD tracks to 0.016 rad rms (measured); a motor that never moves scores 0.0353
+    assert r.metrics["rms_tracking_error"] < 0.02
     for f in s.figures:
         assert (tmp_path / f.file).stat().st_size > 1000
     c = read_columns(tmp_path / "results.csv", ["time", "plant.u", "controller.u", "plant.theta",
                                                  "controller.theta", "controller.theta_ref", "plant.T_load"])
     assert len(c["time"]) == 3001
+    window = c["time"] >= 2.0 - 1e-9
+    err = c["plant.theta"][window] - c["controller.theta_ref"][window]
+    assert r.metrics["rms_tracking_error"] == pytest.approx(float(np.sqrt(np.mean(err ** 2))), rel=1e-9)
+    assert r.metrics["max_tracking_error"] == pytest.approx(float(np.max(np.abs(err))), rel=1e-9)
+    assert np.ptp(c["plant.theta"][window]) > 0.05  # it moves (measured 0.068; reference 0.1 rad peak to peak)
     assert np.array_equal(c["plant.u"], c["controller.u"])         # u applied over [t_k, t_k+h)
     assert np.array_equal(c["plant.theta"], c["controller.theta"])  # theta(t_k) sampled at t_k
     np.testing.assert_allclose(c["controller.theta_ref"], 0.05 * np.sin(2 * np.pi * c["time"]), atol=1e-15)

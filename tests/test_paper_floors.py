@@ -121,21 +121,27 @@ def paper_results(paper_fmus):
     return {c: measures(run_pair(paper_fmus["DCMotor"], paper_fmus[c])) for c in ("AFSMC", "SMC", "PID")}
 
 
+# Floors about 20 % above what the default AFSMC measures (docs/controller_design.md, "default"
+# row: rms 2.21e-4 rad, TV 813 V/s, nrmse friction 0.251, load 0.092, lumped 0.099), so that a
+# broken adaptation (wrong sign, width, rate or default) fails them; SMC, which has no
+# estimator, measures rms 3.20e-4 rad and TV 11900 V/s and meets none of them.
 def test_afsmc_tracks_within_floor(paper_results):
-    assert paper_results["AFSMC"]["rms_tracking_error"] <= 5e-4
+    assert paper_results["AFSMC"]["rms_tracking_error"] <= 2.7e-4
+    assert paper_results["SMC"]["rms_tracking_error"] > 2.7e-4  # the floor needs the estimator
 
 
 def test_afsmc_estimates_within_floors(paper_results):
     m = paper_results["AFSMC"]
-    assert m["lumped_nrmse"] <= 0.15
-    assert m["load_nrmse"] <= 0.25
-    assert m["friction_nrmse"] <= 0.5
+    assert m["lumped_nrmse"] <= 0.12
+    assert m["load_nrmse"] <= 0.11
+    assert m["friction_nrmse"] <= 0.30
 
 
 def test_afsmc_chatters_far_less_than_smc(paper_results):
     a, s = paper_results["AFSMC"], paper_results["SMC"]
+    assert a["control_tv_per_s"] <= 1000.0
     assert a["control_tv_per_s"] <= s["control_tv_per_s"] / 10.0
-    assert s["rms_tracking_error"] >= a["rms_tracking_error"]
+    assert s["rms_tracking_error"] >= 1.3 * a["rms_tracking_error"]
 
 
 def test_baselines_report_no_estimates_and_pid_tracks(paper_results):
@@ -153,10 +159,3 @@ def test_smc_gain_dominates_measured_bound(paper_results):
     measured = paper_results["AFSMC"]["max_abs_f"]
     assert F_BOUND_MEASURED == pytest.approx(measured, rel=0.02)
     assert SMC_W_DEFAULT >= SMC_MARGIN * measured
-
-
-def test_print_measures(paper_results, capsys):
-    """Not a check: prints the measured table (pytest -s shows it)."""
-    with capsys.disabled():
-        for name, m in paper_results.items():
-            print(f"\n{name}: " + ", ".join(f"{k}={v:.4g}" for k, v in m.items()))

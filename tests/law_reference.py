@@ -1,0 +1,46 @@
+"""The AFSMC law written out from DESIGN.md section 3 for the tests (not the product's code).
+
+Memberships come from the config's grids through ``GaussianGrid.__call__`` (the plain numpy
+form of eq. 1-4, itself checked by hand in test_fuzzy.py), never the fast ``basis`` that the
+controller runs, so these expectations hold for any choice of memberships.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def afsmc_expected(cfg, state, inputs):
+    """u, s, f_hat, the estimates, zeta and the regressors of one sample of the AFSMC.
+
+    ``state`` holds theta_F, theta_L, zeta, theta_prev, has_prev; ``inputs`` is
+    (theta_ref, omega_ref, alpha_ref, theta, omega).
+    """
+    th_r, om_r, al_r, th, om = inputs
+    d = th - state["theta_prev"]
+    zeta = state["zeta"]
+    if state["has_prev"] and d != 0.0:   # exact bristle law over the measured displacement
+        sg = math.copysign(1.0, d)
+        zeta = sg + (zeta - sg) * math.exp(-abs(d) / cfg.z_c)
+    e, de = th - th_r, om - om_r
+    s = de + cfg.lam * e
+    xi_F = cfg.friction_grid((om, zeta))
+    xi_L = cfg.load_grid((th,))
+    f_F = float(np.dot(state["theta_F"], xi_F))
+    f_L = float(np.dot(state["theta_L"], xi_L))
+    sgn = (s > 0) - (s < 0)
+    u = (cfg.a * om + f_F + f_L + (al_r - cfg.lam * de) - cfg.K_d * s - cfg.w * sgn) / cfg.b
+    return dict(u=u, s=s, f_hat=f_F + f_L, T_friction_hat=f_F / cfg.d, T_load_hat=f_L / cfg.d, zeta=zeta,
+                xi_F=xi_F, xi_L=xi_L)
+
+
+def afsmc_weights_after(cfg, state, sample, h):
+    """(theta_F, theta_L) at t + h: theta -= (h/eta_i) s xi, the friction rules on the odd part of
+    xi_F (odd consequents) with eta_F = eta / friction_rate (no leakage, projection or saturation)."""
+    s = sample["s"]
+    xi_F = np.asarray(sample["xi_F"])
+    odd = 0.5 * (xi_F - xi_F[::-1])
+    theta_F = np.asarray(state["theta_F"]) - (h * cfg.friction_rate / cfg.eta) * s * odd
+    theta_L = np.asarray(state["theta_L"]) - (h / cfg.eta) * s * np.asarray(sample["xi_L"])
+    return theta_F, theta_L
