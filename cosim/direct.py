@@ -32,14 +32,12 @@ from __future__ import annotations
 
 import collections
 import importlib
+from operator import le as _le
 from pathlib import Path
 from typing import Any, Mapping
 
-import numpy as np
-
 from .errors import ConfigError, SimulationError
 from .fmu_loader import LOG_LINES_KEPT, STATUS_NAMES, FmuInstance, ModelInfo
-from .system import DEFAULT_OUTPUT_LIMIT
 
 BACKENDS = ("fmi", "direct")
 _FMI_STATUS_ERROR = 3
@@ -97,9 +95,7 @@ class DirectInstance:
         self._cls = model_class(model)
         self.in_vr = [info.variables[n].vr for n in info.inputs]
         self.out_vr = [info.variables[n].vr for n in info.outputs]
-        self.in_buf = np.zeros(len(info.inputs))
-        self.out_buf = np.zeros(len(info.outputs))
-        self.out_limit = np.full(len(info.outputs), DEFAULT_OUTPUT_LIMIT)
+        self.set_limits({})
 
     # ------------------------------------------------------------------ internals
     last_log = FmuInstance.last_log
@@ -127,13 +123,19 @@ class DirectInstance:
         try:
             result = fn(*args)
         except Exception as e:
-            self._drain_log()
-            self._broken = "fatal"
-            raise self.fail(function, "fatal", f"{type(e).__name__}: {e}") from e
+            raise self._fatal(function, e) from e
         if self._drain_log() or result is False:
-            self._broken = "error"
-            raise self.fail(function, "error")
+            raise self._error(function)
         return result
+
+    def _fatal(self, function: str, e: Exception) -> SimulationError:
+        self._drain_log()
+        self._broken = "fatal"
+        return self.fail(function, "fatal", f"{type(e).__name__}: {e}")
+
+    def _error(self, function: str) -> SimulationError:
+        self._broken = "error"
+        return self.fail(function, "error")
 
     def _check_variables(self) -> None:
         for vname, v in self.info.variables.items():
@@ -175,22 +177,43 @@ class DirectInstance:
             else:
                 self._call("fmi2SetBoolean", self.slave.set_boolean, [v.vr], [bool(value)])
 
-    def set_inputs(self, values: np.ndarray) -> None:
+    # The per-step calls: what _call does, inlined (one Python call into the slave each).
+    def set_inputs(self, values) -> None:
+        """Set all inputs (modelDescription order): one ``set_real`` of the whole vector."""
         if self.in_vr:
-            self._call("fmi2SetReal", self.slave.set_real, self.in_vr, [float(x) for x in values])
+            slave = self.slave
+            try:
+                slave.set_real(self.in_vr, list(map(float, values)))
+            except Exception as e:
+                raise self._fatal("fmi2SetReal", e) from e
+            if slave.log_queue and self._drain_log():
+                raise self._error("fmi2SetReal")
 
-    def get_outputs(self) -> np.ndarray:
-        """Read all outputs; the same checks and messages as :meth:`FmuInstance.get_outputs`."""
-        if self.out_vr:
-            buf = self.out_buf
-            buf[:] = self._call("fmi2GetReal", self.slave.get_real, self.out_vr)
-            if not (np.abs(buf) <= self.out_limit).all():   # also False for NaN
-                raise self.output_failure()
-        return self.out_buf.copy()
+    def get_outputs(self) -> list:
+        """All outputs as a new list: one ``get_real``; the same checks and messages as
+        :meth:`FmuInstance.get_outputs`."""
+        if not self.out_vr:
+            return []
+        slave = self.slave
+        try:
+            values = list(map(float, slave.get_real(self.out_vr)))
+        except Exception as e:
+            raise self._fatal("fmi2GetReal", e) from e
+        if slave.log_queue and self._drain_log():
+            raise self._error("fmi2GetReal")
+        if not all(map(_le, map(abs, values), self.out_limit)):   # also False for NaN
+            raise self.output_failure(values)
+        return values
 
     def do_step(self, t: float, h: float) -> None:
         self.time = t
-        self._call("fmi2DoStep", self.slave.do_step, t, h)
+        slave = self.slave
+        try:
+            ok = slave.do_step(t, h)
+        except Exception as e:
+            raise self._fatal("fmi2DoStep", e) from e
+        if (slave.log_queue and self._drain_log()) or ok is False:
+            raise self._error("fmi2DoStep")
 
     def close(self) -> None:
         """terminate (if initialised and not broken); never raises."""

@@ -39,6 +39,7 @@ import stat
 import tempfile
 import zipfile
 from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
+from operator import le as _le
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any, Mapping
@@ -353,12 +354,12 @@ class FmuInstance:
                                   function="load") from e
         cb, self._log_key = _callbacks_for(self._on_log)
         self._callbacks = cb  # keep alive as long as the instance
-        # value-reference arrays and buffers for fast get/set of the recorded variables
+        # value-reference arrays and C buffers for fast get/set of the recorded variables
         self.in_vr = self._vr_array(info.inputs)
         self.out_vr = self._vr_array(info.outputs)
-        self.in_buf = np.zeros(len(info.inputs))
-        self.out_buf = np.zeros(len(info.outputs))
-        self.out_limit = np.full(len(info.outputs), DEFAULT_OUTPUT_LIMIT)
+        self.in_buf = (c_double * len(info.inputs))()
+        self.out_buf = (c_double * len(info.outputs))()
+        self.set_limits({})
 
     # ------------------------------------------------------------------ internals
     def _on_log(self, env, instance_name, status, category, message) -> None:
@@ -406,8 +407,6 @@ class FmuInstance:
         self._raw_get = _c_function(dll, "fmi2GetReal", c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double))
         self._raw_step = _c_function(dll, "fmi2DoStep", c_void_p, c_double, c_double, c_int)
         self._n_in, self._n_out = c_size_t(len(self.in_buf)), c_size_t(len(self.out_buf))
-        self._in_ptr = self.in_buf.ctypes.data_as(POINTER(c_double))
-        self._out_ptr = self.out_buf.ctypes.data_as(POINTER(c_double))
 
     def _status_failure(self, function: str, status: int) -> SimulationError:
         """The SimulationError for an FMI status above warning; error and fatal mark the
@@ -442,37 +441,40 @@ class FmuInstance:
             else:
                 self._call("fmi2SetBoolean", self.slave.setBoolean, [v.vr], [bool(value)])
 
-    def set_inputs(self, values: np.ndarray) -> None:
-        """Set all inputs (modelDescription order) to ``values``."""
-        if len(self.in_buf):
+    def set_inputs(self, values) -> None:
+        """Set all inputs (modelDescription order) to ``values`` (a sequence of floats):
+        one fmi2SetReal."""
+        if self.in_vr:
             self.in_buf[:] = values
-            status = self._raw_set(self._component, self.in_vr, self._n_in, self._in_ptr)
+            status = self._raw_set(self._component, self.in_vr, self._n_in, self.in_buf)
             if status > 1:
                 raise self._status_failure("fmi2SetReal", status)
 
     def set_limits(self, limits: Mapping[str, float], default: float = DEFAULT_OUTPUT_LIMIT) -> None:
         """Bound |output| <= limit: ``limits`` maps output name -> bound, others get ``default``."""
-        self.out_limit = np.array([float(limits.get(o, default)) for o in self.info.outputs])
+        self.out_limit = [float(limits.get(o, default)) for o in self.info.outputs]
 
-    def get_outputs(self) -> np.ndarray:
-        """Read all outputs (modelDescription order); SimulationError if one is not finite
-        or beyond its bound (``set_limits``)."""
-        if len(self.out_buf):
-            status = self._raw_get(self._component, self.out_vr, self._n_out, self._out_ptr)
-            if status > 1:
-                raise self._status_failure("fmi2GetReal", status)
-            if not (np.abs(self.out_buf) <= self.out_limit).all():   # also False for NaN
-                raise self.output_failure()
-        return self.out_buf.copy()
+    def get_outputs(self) -> list:
+        """All outputs (modelDescription order) as a new list of floats, read by one
+        fmi2GetReal; SimulationError if one is not finite or beyond its bound (``set_limits``)."""
+        if not self.out_vr:
+            return []
+        status = self._raw_get(self._component, self.out_vr, self._n_out, self.out_buf)
+        if status > 1:
+            raise self._status_failure("fmi2GetReal", status)
+        values = self.out_buf[:]
+        if not all(map(_le, map(abs, values), self.out_limit)):   # also False for NaN
+            raise self.output_failure(values)
+        return values
 
-    def output_failure(self) -> SimulationError:
-        """The SimulationError for the first output in ``out_buf`` that is not finite
+    def output_failure(self, values) -> SimulationError:
+        """The SimulationError for the first output in ``values`` that is not finite
         (status 'non-finite') or beyond its bound (status 'out-of-bounds')."""
-        buf, names = self.out_buf, self.info.outputs
+        buf, names = np.array(values, dtype=float), self.info.outputs
         if not np.all(np.isfinite(buf)):
             i = int(np.flatnonzero(~np.isfinite(buf))[0])
             return self.fail("fmi2GetReal", "non-finite", f"output '{names[i]}' = {float(buf[i])!r}")
-        i = int(np.flatnonzero(np.abs(buf) > self.out_limit)[0])
+        i = int(np.flatnonzero(np.abs(buf) > np.array(self.out_limit))[0])
         return self.fail("fmi2GetReal", "out-of-bounds",
                          f"output '{names[i]}' = {float(buf[i])!r} is beyond its bound "
                          f"|{names[i]}| <= {float(self.out_limit[i])!r} (system [limits]; "

@@ -92,22 +92,21 @@ def _start_value(info: ModelInfo, name: str) -> float:
 
 
 class _Inst:
-    """Per-instance wiring for the loop."""
+    """Per-instance wiring for the loop (plain lists: the per-step path allocates one
+    input list and gets one output list per read, nothing else)."""
 
     def __init__(self, fmu: FmuInstance, info: ModelInfo, in_off: int, out_off: int):
         self.fmu = fmu
         self.info = info
         self.n_in = len(info.inputs)
         self.n_out = len(info.outputs)
-        self.in_cols = slice(in_off, in_off + self.n_in)
+        self.in_off = in_off
         self.out_off = out_off
-        ft = np.array([info.feedthrough[o] for o in info.outputs], dtype=bool)
-        self.ft_idx = np.flatnonzero(ft)
-        self.nft_idx = np.flatnonzero(~ft)
-        self.ft_cols = out_off + self.ft_idx
-        self.nft_cols = out_off + self.nft_idx
-        self.default_in = np.array([_start_value(info, n) for n in info.inputs])
-        self.latest = np.array([_start_value(info, n) for n in info.outputs])
+        ft = [bool(info.feedthrough[o]) for o in info.outputs]
+        self.ft_idx = [i for i, f in enumerate(ft) if f]
+        self.all_ft = all(ft)
+        self.default_in = [_start_value(info, n) for n in info.inputs]
+        self.latest = [_start_value(info, n) for n in info.outputs]
         self.conn: list[tuple[int, "_Inst", int]] = []     # (input idx, producer, output idx)
         self.src: list[tuple[int, int]] = []               # (input idx, source-row idx)
         self.known = False                                   # outputs read at least once
@@ -148,27 +147,29 @@ class CoSimulation:
                 ii, iv = split_ref(tgt)
                 self.insts[ii].src.append((models[ii].inputs.index(iv), len(self.signals)))
                 self.signals.append((sig, int(order)))
-        self._src_block = np.zeros((len(self.signals), 0))
+        self._src_rows: list[list[float]] = []   # source values per step of the current block
         self._src_k0 = 0
+        self._order_insts = [self.insts[n] for n in self.order]
 
     # ------------------------------------------------------------------ helpers
     def t(self, k: int) -> float:
         return self.system.start_time + k * self.h
 
-    def _sources_at(self, k: int) -> np.ndarray:
-        """Source values at t_k, evaluated vectorised for blocks of steps."""
+    def _sources_at(self, k: int) -> list:
+        """Source values at t_k (list of floats), evaluated vectorised for blocks of steps."""
         j = k - self._src_k0
-        if j < 0 or j >= self._src_block.shape[1]:
+        if j < 0 or j >= len(self._src_rows):
             self._src_k0 = k
             ks = np.arange(k, min(k + self.block, self.N + 1))
             ts = self.system.start_time + ks * self.h
-            self._src_block = np.array([np.asarray(sig.value(ts, o), dtype=float) for sig, o in self.signals]
-                                       ).reshape(len(self.signals), len(ks))
+            block = np.array([np.asarray(sig.value(ts, o), dtype=float) for sig, o in self.signals]
+                             ).reshape(len(self.signals), len(ks))
+            self._src_rows = block.T.tolist()
             j = 0
-        return self._src_block[:, j]
+        return self._src_rows[j]
 
-    def _inputs(self, inst: _Inst, src: np.ndarray, init: bool = False) -> np.ndarray:
-        u = inst.default_in.copy()
+    def _inputs(self, inst: _Inst, src: list, init: bool = False) -> list:
+        u = inst.default_in[:]
         for i, prod, o in inst.conn:
             if not init or prod.known:
                 u[i] = prod.latest[o]
@@ -176,15 +177,23 @@ class CoSimulation:
             u[i] = src[r]
         return u
 
-    def _set_and_record(self, inst: _Inst, u: np.ndarray, row: np.ndarray | None) -> None:
-        """Set inputs, read feedthrough outputs, fill the instance's part of the row."""
+    def _set_and_record(self, inst: _Inst, u: list, row: int) -> None:
+        """Set inputs, read feedthrough outputs, fill the instance's part of row ``row``
+        (an offset in the recorder's buffer; negative: not recording)."""
         inst.fmu.set_inputs(u)
-        if len(inst.ft_idx):
+        if inst.all_ft:
+            inst.latest = inst.fmu.get_outputs()
+        elif inst.ft_idx:
             y = inst.fmu.get_outputs()
-            inst.latest[inst.ft_idx] = y[inst.ft_idx]
-        if row is not None:
-            row[inst.in_cols] = u
-            row[inst.out_off:inst.out_off + inst.n_out] = inst.latest
+            latest = inst.latest = inst.latest[:]
+            for i in inst.ft_idx:
+                latest[i] = y[i]
+        if row >= 0:
+            buf = self._buf
+            a = row + inst.in_off
+            buf[a:a + inst.n_in] = u
+            a = row + inst.out_off
+            buf[a:a + inst.n_out] = inst.latest
 
     # ------------------------------------------------------------------ phases
     def initialise(self) -> None:
@@ -202,7 +211,7 @@ class CoSimulation:
                 inst = self.insts[name]
                 inst.fmu.set_inputs(self._inputs(inst, src, init=True))
                 y = inst.fmu.get_outputs()
-                changed = changed or not inst.known or not np.array_equal(y, inst.latest)
+                changed = changed or not inst.known or y != inst.latest
                 inst.latest = y
                 inst.known = True
             if not changed:
@@ -212,11 +221,13 @@ class CoSimulation:
         for inst in self.insts.values():
             inst.latest = inst.fmu.get_outputs()
 
-    def _row(self, k: int) -> np.ndarray | None:
+    def _row(self, k: int) -> int:
+        """Offset of row k in the recorder's buffer, its time set; -1 if not recording."""
         if self.recorder is None:
-            return None
+            return -1
+        self._buf = self.recorder.buf
         row = self.recorder.next_row()
-        row[0] = self.t(k)
+        self._buf[row] = self.t(k)
         return row
 
     def _commit(self) -> None:
@@ -227,23 +238,24 @@ class CoSimulation:
         t = self.t(k)
         src = self._sources_at(k)
         row = self._row(k)
-        for name in self.order:
-            inst = self.insts[name]
-            inst.fmu.time = t
+        for inst in self._order_insts:
+            fmu = inst.fmu
+            fmu.time = t
             self._set_and_record(inst, self._inputs(inst, src), row)
             if do_step:
-                inst.fmu.do_step(t, self.h)
-                inst.latest = inst.fmu.get_outputs()
+                fmu.do_step(t, self.h)
+                inst.latest = fmu.get_outputs()
         self._commit()
 
     def step_jacobi(self, k: int, do_step: bool = True) -> None:
         t = self.t(k)
         src = self._sources_at(k)
         row = self._row(k)
-        us = {name: self._inputs(inst, src) for name, inst in self.insts.items()}
-        for name, inst in self.insts.items():
+        insts = list(self.insts.values())
+        us = [self._inputs(inst, src) for inst in insts]
+        for inst, u in zip(insts, us):
             inst.fmu.time = t
-            self._set_and_record(inst, us[name], row)
+            self._set_and_record(inst, u, row)
         if do_step:
             for inst in self.insts.values():
                 inst.fmu.do_step(t, self.h)

@@ -2,11 +2,13 @@
 
 Contract:
   * ``CsvRecorder(path, columns, block_rows)`` writes the header ``columns`` at once,
-    then rows in blocks: ``next_row()`` returns a writable float row (numpy view),
-    ``commit()`` marks it complete. A block of complete rows is written with
-    ``'%.17g'`` (round-trips every float exactly) and flushed when it is full, on
-    ``flush()`` and on ``close()``. An uncommitted (partly filled) row is never written,
-    so the file never holds a truncated row. Memory: one block.
+    then rows in blocks. The block is one preallocated flat list ``buf`` of floats
+    (``block_rows`` rows of ``width = len(columns)`` values); ``next_row()`` returns the
+    offset in ``buf`` where the row being filled starts (column ``j`` is
+    ``buf[offset + j]``), ``commit()`` marks it complete. A block of complete rows is
+    written with ``'%.17g'`` (round-trips every float exactly) and flushed when it is
+    full, on ``flush()`` and on ``close()``. An uncommitted (partly filled) row is never
+    written, so the file never holds a truncated row. Memory: one block.
   * ``read_columns(path, names)`` reads only the named columns back as float arrays.
   * ``iter_column_blocks(path, names, rows)`` yields the same columns block by block
     (at most ``rows`` rows each), so a reader of a long run needs one block of memory;
@@ -32,21 +34,23 @@ class CsvRecorder:
     def __init__(self, path: str | Path, columns: list[str], block_rows: int = DEFAULT_BLOCK_ROWS):
         self.path = Path(path)
         self.columns = list(columns)
-        self._buf = np.zeros((max(1, int(block_rows)), len(self.columns)))
+        self.width = len(self.columns)
+        self.block_rows = max(1, int(block_rows))
+        self.buf = [0.0] * (self.block_rows * self.width)
         self._n = 0
-        self._row_fmt = None
+        self._row_fmt = ",".join(["%.17g"] * self.width) + "\n"
         self.rows_written = 0
         self._f = open(self.path, "w", newline="")
         self._f.write(",".join(self.columns) + "\n")
         self._f.flush()
 
-    def next_row(self) -> np.ndarray:
-        """The row being filled (overwritten until committed)."""
-        return self._buf[self._n]
+    def next_row(self) -> int:
+        """Offset in ``buf`` of the row being filled (overwritten until committed)."""
+        return self._n * self.width
 
     def commit(self) -> None:
         self._n += 1
-        if self._n == len(self._buf):
+        if self._n == self.block_rows:
             self.flush()
 
     def flush(self) -> None:
@@ -55,9 +59,7 @@ class CsvRecorder:
         if self._n:
             # the bytes np.savetxt(fmt="%.17g", delimiter=",") writes, formatted by one
             # %-operation per block instead of one per row (about 10x less time per row)
-            if self._row_fmt is None:
-                self._row_fmt = ",".join(["%.17g"] * self._buf.shape[1]) + "\n"
-            self._f.write((self._row_fmt * self._n) % tuple(self._buf[: self._n].ravel().tolist()))
+            self._f.write((self._row_fmt * self._n) % tuple(self.buf[: self._n * self.width]))
             self.rows_written += self._n
             self._n = 0
         self._f.flush()

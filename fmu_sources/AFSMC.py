@@ -55,13 +55,11 @@ class AFSMC(ServoSlave):
 
     def update_outputs(self):
         try:
-            sample = afsmc_evaluate(self.config, self.state["law"], self.theta_ref, self.omega_ref,
-                                    self.alpha_ref, self.theta, self.omega)
+            sample = afsmc_evaluate(self.config, self.state["law"], *self.in_values)
         except FloatingPointError as exc:
             raise InvalidValue(f"AFSMC: {exc} at t = {self.time:.9g} s") from exc
         self.state["held"] = sample
-        for name in OUTPUT_NAMES:
-            setattr(self, name, sample[name])
+        self.out_values = [sample[name] for name in OUTPUT_NAMES]
 
     def advance(self, t, h):
         self.state["law"] = afsmc_advance(self.config, self.state["law"], self.state["held"], h)

@@ -44,10 +44,11 @@ class DCMotor(ServoSlave):
         self.state = {"x": (values["theta0"], values["omega0"], ia0, values["z0"])}
 
     def update_outputs(self):
-        self.theta, self.omega, self.i_a, self.T_friction = outputs(self.state["x"], self.u, self.params)
+        self.out_values = list(outputs(self.state["x"], self.in_values[0], self.params))
 
     def advance(self, t, h):
-        x = self._step(self.state["x"], self.u, self.T_load, h)
+        u, T_load = self.in_values
+        x = self._step(self.state["x"], u, T_load, h)
         isfinite = math.isfinite
         if not (isfinite(x[0]) and isfinite(x[1]) and isfinite(x[2]) and isfinite(x[3])):
             raise InvalidValue(f"DCMotor: state became non-finite during the step from t = {t:.9g} s "

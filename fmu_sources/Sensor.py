@@ -50,8 +50,8 @@ class Sensor(ServoSlave):
         self.state = sensor_model.initial_state()
 
     def update_outputs(self):
-        self.theta, self.omega = sensor_model.output(self.state, self.theta_in, self.omega_in,
-                                                     *self._settings(), int(self.delay_samples))
+        self.out_values = list(sensor_model.output(self.state, *self.in_values, *self._settings(),
+                                                   int(self.delay_samples)))
 
     def advance(self, t, h):
         self.state = sensor_model.advance(self.state, self.theta_in, self.omega_in, *self._settings())

@@ -31,6 +31,16 @@ controller keeps the values it computed at ``t`` (held over the step).
 Subclasses implement :meth:`initialize_state`, :meth:`advance` and :meth:`update_outputs`. Their internal state is kept in
 ``self.state`` (a dict of floats and lists of floats) so that it can be saved and restored
 as a whole.
+
+Value storage (the per-step hot path): the inputs live in the list ``self.in_values``
+(``INPUTS`` order) and the outputs in ``self.out_values`` (``OUTPUTS`` order);
+:meth:`update_outputs` writes ``out_values`` once (one list). Every port is also an
+attribute (``self.u``, ``self.theta``: a property reading or writing its list entry), so
+slow paths, FMU state and tests address variables by name. :meth:`get_real` and
+:meth:`set_real` answer a request for the whole input or output vector, or any subset of
+the outputs, from these lists in one Python call, without a Python call per variable;
+any other request (parameters, mixed lists) goes through pythonfmu's per-variable
+getters and setters, with the same semantics.
 """
 from __future__ import annotations
 
@@ -80,6 +90,16 @@ class InvalidValue(Exception):
     """Raised inside the slave for a value out of its allowed range."""
 
 
+def _port_property(store: str, index: int, doc: str) -> property:
+    """Attribute ``name`` of a port: entry ``index`` of the list ``self.<store>``."""
+    def fget(self):
+        return getattr(self, store)[index]
+
+    def fset(self, value):
+        getattr(self, store)[index] = value
+    return property(fget, fset, doc=doc)
+
+
 class ServoSlave(Fmi2Slave):
     """Base class of the project's FMUs (see the module docstring for the contract)."""
 
@@ -92,8 +112,17 @@ class ServoSlave(Fmi2Slave):
     author = "servo-cosim developers"
     license = "MIT"
 
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        for i, port in enumerate(cls.INPUTS):
+            setattr(cls, port.name, _port_property("in_values", i, port.description))
+        for i, port in enumerate(cls.OUTPUTS):
+            setattr(cls, port.name, _port_property("out_values", i, port.description))
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self.in_values = [float(p.start) for p in self.INPUTS]
+        self.out_values = [float(p.start) for p in self.OUTPUTS]
         self.description = self.DESCRIPTION
         self.default_experiment = self.DEFAULT_EXPERIMENT
         self.failure: Optional[str] = None
@@ -119,6 +148,10 @@ class ServoSlave(Fmi2Slave):
                                         variability=Fmi2Variability.continuous,
                                         description=port.description,
                                         getter=self._output_getter(port.name)))
+        vr = {v.name: ref for ref, v in self.vars.items()}
+        self._in_vrs = [vr[p.name] for p in self.INPUTS]
+        self._out_vrs = [vr[p.name] for p in self.OUTPUTS]
+        self._out_pos = {vr[p.name]: i for i, p in enumerate(self.OUTPUTS)}
         self.guid = self._interface_guid()
 
     # ----------------------------------------------------------------- variables
@@ -149,13 +182,41 @@ class ServoSlave(Fmi2Slave):
 
     def _output_getter(self, name):
         def getter():
-            if self._dirty and self.failure is None:
-                if self._initialized:
-                    self._refresh_outputs()
-                else:
-                    self._initialization_outputs()
+            self._current_outputs()
             return getattr(self, name)
         return getter
+
+    def _current_outputs(self) -> list:
+        """``out_values``, recomputed first if an input changed since the last computation."""
+        if self._dirty and self.failure is None:
+            if self._initialized:
+                self._refresh_outputs()
+            else:
+                self._initialization_outputs()
+        return self.out_values
+
+    def get_real(self, vrs):
+        """Values of the Real variables ``vrs``: the outputs (all, or any of them) straight
+        from ``out_values``, anything else through pythonfmu's per-variable getters."""
+        if vrs == self._out_vrs:
+            return self._current_outputs()[:]
+        if not vrs:
+            return []
+        pos = self._out_pos
+        for vr in vrs:
+            if vr not in pos:
+                return super().get_real(vrs)
+        out = self._current_outputs()
+        return [out[pos[vr]] for vr in vrs]
+
+    def set_real(self, vrs, values):
+        """Set Real variables: the whole input vector in one assignment to ``in_values``
+        (outputs then recomputed lazily), anything else through pythonfmu's setters."""
+        if vrs == self._in_vrs and len(values) == len(vrs):
+            self.in_values[:] = values
+            self._dirty = True
+            return
+        super().set_real(vrs, values)
 
     def _initialization_outputs(self):
         """Outputs read in Initialization Mode (FMI 2.0 InitialUnknowns): computed from the
@@ -274,8 +335,9 @@ class ServoSlave(Fmi2Slave):
 
     def check_inputs(self, t: float) -> None:
         """Raise :class:`InvalidValue` if an input is NaN or infinite."""
-        for port in self.INPUTS:
-            value = getattr(self, port.name)
+        if all(map(math.isfinite, self.in_values)):
+            return
+        for port, value in zip(self.INPUTS, self.in_values):
             if not math.isfinite(value):
                 raise InvalidValue(f"{self.modelName}: input {port.name} = {value} at t = {t:.9g} s "
                                    "is not finite")

@@ -46,6 +46,6 @@ class SignalSlave(ServoSlave):
 
     def _outputs_at(self, t):
         try:
-            self.y, self.dy, self.d2y = (float(self.shape(t, n)) for n in (0, 1, 2))
+            self.out_values = [float(self.shape(t, 0)), float(self.shape(t, 1)), float(self.shape(t, 2))]
         except (ValueError, ArithmeticError) as exc:
             raise InvalidValue(f"{self.modelName}: {exc} at t = {t:.9g} s") from exc
