@@ -235,17 +235,41 @@ class CoSimulation:
             self.recorder.commit()
 
     def step_gauss_seidel(self, k: int, do_step: bool = True) -> None:
-        t = self.t(k)
+        # _inputs and _set_and_record inlined: this is the per-step path of every run
+        t = self.system.start_time + k * self.h
+        h = self.h
         src = self._sources_at(k)
-        row = self._row(k)
+        rec = self.recorder
+        if rec is not None:
+            buf = rec.buf
+            row = rec.next_row()
+            buf[row] = t
         for inst in self._order_insts:
             fmu = inst.fmu
             fmu.time = t
-            self._set_and_record(inst, self._inputs(inst, src), row)
-            if do_step:
-                fmu.do_step(t, self.h)
+            u = inst.default_in[:]
+            for i, prod, o in inst.conn:
+                u[i] = prod.latest[o]
+            for i, r in inst.src:
+                u[i] = src[r]
+            fmu.set_inputs(u)
+            if inst.all_ft:
                 inst.latest = fmu.get_outputs()
-        self._commit()
+            elif inst.ft_idx:
+                y = fmu.get_outputs()
+                latest = inst.latest = inst.latest[:]
+                for i in inst.ft_idx:
+                    latest[i] = y[i]
+            if rec is not None:
+                a = row + inst.in_off
+                buf[a:a + inst.n_in] = u
+                a = row + inst.out_off
+                buf[a:a + inst.n_out] = inst.latest
+            if do_step:
+                fmu.do_step(t, h)
+                inst.latest = fmu.get_outputs()
+        if rec is not None:
+            rec.commit()
 
     def step_jacobi(self, k: int, do_step: bool = True) -> None:
         t = self.t(k)

@@ -265,11 +265,13 @@ class ServoSlave(Fmi2Slave):
             self.log(f"{self.modelName}: cannot step after an earlier failure: {self.failure}",
                      Fmi2Status.error)
             return False
-        if not (math.isfinite(step_size) and step_size > 0.0):
+        if not 0.0 < step_size < math.inf:       # a finite number > 0 (NaN fails)
             self.fail(f"{self.modelName}: doStep with communicationStepSize = {step_size!r} s at "
                       f"t = {current_time!r} s; it must be a finite number > 0")
             return False
-        if not abs(current_time - self.time) <= STEP_TIME_TOLERANCE * max(1.0, abs(self.time)):
+        now = self.time
+        tol = STEP_TIME_TOLERANCE * (now if now > 1.0 else (-now if now < -1.0 else 1.0))
+        if not -tol <= current_time - now <= tol:   # |t - now| <= tol * max(1, |now|); NaN fails
             self.fail(f"{self.modelName}: doStep from currentCommunicationPoint = {current_time!r} s, but "
                       f"the FMU is at t = {self.time!r} s (a step starts where the previous one ended, at the "
                       "start time or at a restored FMU state)")

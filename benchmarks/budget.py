@@ -1,0 +1,236 @@
+"""Where a co-simulation step's time goes: the per-step budget of the paper scenario.
+
+Measured in one process, all runs interleaved, median over ``repeats`` (10 s at 1 ms,
+10000 steps, each run on fresh instances):
+
+* ``fmi``: the loop wall time of the FMI backend, recording on (``metrics.json`` wall_time_s);
+* ``direct``: the same with the direct backend (the same slave classes in-process);
+* ``direct_norec``: the direct backend without a recorder;
+* ``slave_replay``: exactly the calls the master makes into the slaves (``set_real`` of the
+  inputs, ``get_real`` of the outputs before the step if some have direct feedthrough,
+  ``do_step``, ``get_real`` after it), in the master's order, with the inputs the direct run
+  recorded, from a bare Python loop: no master, no FMI;
+* ``physics_replay``: the models' arithmetic alone on the same inputs: per step and
+  instance, inputs assigned, ``update_outputs()`` (the recomputation a set of the inputs
+  triggers) and ``advance(t, h)``: what the slaves compute, without their checks and
+  bookkeeping;
+* ``skeleton``: the replay loop itself with the model calls replaced by no-ops.
+
+Times are CPU time of this process (``time.process_time``; the loop's own clock is switched
+to it for these runs), not wall time: on a machine shared with other jobs, CPU time does
+not count the time the process waits for a core, so the parts stay comparable between
+runs; the wall-clock targets are measured separately (run_benchmarks.bench_backends).
+
+The budget (us per macro step) then attributes, summing to the FMI loop by construction:
+
+    physics   = physics_replay - skeleton
+    slave     = slave_replay - physics_replay        (pythonfmu Fmi2Slave + ServoSlave layer)
+    master    = direct_norec - slave_replay + skeleton
+    recording = direct - direct_norec
+    fmi       = fmi - direct                         (ctypes, C shim, pythonfmu's C++ wrapper)
+
+The replays produce the same trajectory as the run (the same arithmetic on the same
+inputs); ``physics_per_model`` times each instance's arithmetic alone.
+"""
+from __future__ import annotations
+
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+
+def _paper(stop=None):
+    from cosim.system import load_builtin_system
+    s = load_builtin_system("paper")
+    if stop is not None:
+        s.stop_time = float(stop)
+    return s
+
+
+def _fresh(system, backend="direct"):
+    """A CoSimulation on fresh instances of ``backend``, the models and the instances."""
+    from cosim.direct import DirectInstance, check_direct
+    from cosim.fmu_loader import FmuInstance
+    from cosim.loop import CoSimulation
+    from cosim.master import load_models
+    models = load_models(system)
+    if backend == "direct":
+        names = check_direct(system)
+        insts = {n: DirectInstance(n, m, names[n]) for n, m in models.items()}
+    else:
+        insts = {n: FmuInstance(n, m) for n, m in models.items()}
+    return CoSimulation(system, models, insts), models, insts
+
+
+def _fresh_direct(system):
+    return _fresh(system, "direct")
+
+
+def _close(insts):
+    for inst in insts.values():
+        inst.close()
+
+
+class _CpuClock:
+    """Stands in for the ``time`` module of cosim.loop: its loop clock becomes CPU time."""
+    perf_counter = staticmethod(time.process_time)
+
+
+def run_loop(backend: str, record: bool, out: Path, stop=None) -> float:
+    """Loop CPU time [s] of one paper run: the master's loop (``wall_time_s``, measured
+    in CPU time), with results.csv recorded into ``out`` if ``record``; nothing else
+    (no metrics, no figures)."""
+    import cosim.loop as loop_module
+    from cosim.recorder import CsvRecorder
+    sim, _, insts = _fresh(_paper(stop), backend)
+    recorder = None
+    saved = loop_module._time
+    loop_module._time = _CpuClock
+    try:
+        if record:
+            Path(out).mkdir(parents=True, exist_ok=True)
+            recorder = sim.recorder = CsvRecorder(Path(out) / "results.csv", sim.columns)
+        sim.run()
+        if recorder is not None:
+            start = time.process_time()
+            recorder.close()                         # the last block: part of recording
+            sim.wall_time_s += time.process_time() - start
+        return sim.wall_time_s
+    finally:
+        loop_module._time = saved
+        if recorder is not None:
+            recorder.close()
+        _close(insts)
+
+
+def _recorded_inputs(results: Path, system, models, order):
+    """Per instance in ``order``: the input lists of steps 0..N-1 as recorded."""
+    import numpy as np
+    from cosim.recorder import read_columns
+    n = system.n_steps
+    out = {}
+    for name in order:
+        cols = [f"{name}.{v}" for v in models[name].inputs]
+        data = read_columns(results, cols)
+        arr = np.column_stack([data[c] for c in cols]) if cols else np.zeros((n + 1, 0))
+        out[name] = arr[:n].tolist()
+    return out
+
+
+def _assign(slave, values):
+    """Set a slave's inputs directly (``in_values`` if it has one, else each attribute)."""
+    if hasattr(slave, "in_values"):
+        slave.in_values = values
+    else:
+        for port, v in zip(slave.INPUTS, values):
+            setattr(slave, port.name, v)
+
+
+def _noop(*args):
+    return None
+
+
+def replay(kind: str, inputs: dict, only: str | None = None) -> float:
+    """CPU time [s] of one replay (``slave``, ``physics`` or ``skeleton``) on fresh slaves."""
+    system = _paper()
+    sim, models, insts = _fresh_direct(system)
+    try:
+        sim.initialise()
+        h, t0, n = system.step, system.start_time, system.n_steps
+        ts = [t0 + k * h for k in range(n)]
+        plan = []
+        for name in sim.order:
+            if only is not None and name != only:
+                continue
+            fmu = insts[name]
+            ft = any(models[name].feedthrough[o] for o in models[name].outputs)
+            plan.append((fmu.slave, list(fmu.in_vr), list(fmu.out_vr), ft, inputs[name]))
+        if kind == "slave":
+            start = time.process_time()
+            for k in range(n):
+                t = ts[k]
+                for slave, ivr, ovr, ft, ins in plan:
+                    slave.set_real(ivr, ins[k])
+                    if ft:
+                        slave.get_real(ovr)
+                    slave.do_step(t, h)
+                    slave.get_real(ovr)
+            return time.process_time() - start
+        if kind == "physics":
+            plan = [(s, s.update_outputs, s.advance, ins) for s, _, _, _, ins in plan]
+        else:
+            plan = [(s, _noop, _noop, ins) for s, _, _, _, ins in plan]
+        assign = _assign if kind == "physics" else _noop
+        start = time.process_time()
+        for k in range(n):
+            t = ts[k]
+            for slave, update, advance, ins in plan:
+                assign(slave, ins[k])
+                update()
+                advance(t, h)
+        return time.process_time() - start
+    finally:
+        _close(insts)
+
+
+def bench_budget(repeats: int = 5) -> dict:
+    """The interleaved measurements and the budget (see the module docstring)."""
+    system = _paper()
+    n = system.n_steps
+    tmp = Path(tempfile.mkdtemp(prefix="perf_budget_"))
+    try:
+        run_loop("direct", True, tmp / "ref")           # warm-up and the recorded inputs
+        run_loop("fmi", True, tmp / "warm")
+        sim, models, insts = _fresh_direct(system)
+        order = sim.order
+        _close(insts)
+        inputs = _recorded_inputs(tmp / "ref" / "results.csv", system, models, order)
+        runs = {k: [] for k in ("fmi", "direct", "direct_norec", "slave_replay", "physics_replay", "skeleton")}
+        per_model = {name: [] for name in order}
+        for _ in range(repeats):
+            runs["fmi"].append(run_loop("fmi", True, tmp / "fmi"))
+            runs["direct"].append(run_loop("direct", True, tmp / "direct"))
+            runs["direct_norec"].append(run_loop("direct", False, tmp / "norec"))
+            runs["slave_replay"].append(replay("slave", inputs))
+            runs["physics_replay"].append(replay("physics", inputs))
+            runs["skeleton"].append(replay("skeleton", inputs))
+            for name in order:
+                per_model[name].append(replay("physics", inputs, only=name) - replay("skeleton", inputs, only=name))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    med = {k: statistics.median(v) / n * 1e6 for k, v in runs.items()}
+    budget = {"physics": med["physics_replay"] - med["skeleton"],
+              "slave": med["slave_replay"] - med["physics_replay"],
+              "master": med["direct_norec"] - med["slave_replay"] + med["skeleton"],
+              "recording": med["direct"] - med["direct_norec"],
+              "fmi": med["fmi"] - med["direct"]}
+    return {"steps": n, "repeats": repeats, "runs_s": runs, "median_us_per_step": med,
+            "budget_us_per_step": budget, "loop_us_per_step": med["fmi"],
+            "outside_physics_over_physics": (med["fmi"] - budget["physics"]) / budget["physics"],
+            "physics_per_model_us": {k: statistics.median(v) / n * 1e6 for k, v in per_model.items()},
+            "order": order}
+
+
+BUDGET_ROWS = (("physics", "physics: the models' arithmetic (update_outputs + advance)"),
+               ("slave", "slave layer: pythonfmu Fmi2Slave + ServoSlave (get/set, checks, dirty flag)"),
+               ("fmi", "FMI layer: ctypes, C shim, pythonfmu's C++ wrapper"),
+               ("master", "master: cosim.loop (inputs, wiring, bound checks) and the backend calls"),
+               ("recording", "recording: results.csv rows and their formatting"))
+
+
+def budget_markdown(after: dict, before: dict | None = None, before_label: str = "before") -> list:
+    """Lines of the budget table (us per macro step), with a before column if given."""
+    b = after["budget_us_per_step"]
+    head = "| part | " + (f"{before_label} [us/step] | " if before else "") + "after [us/step] |"
+    sep = "| --- | " + ("--- | " if before else "") + "--- |"
+    L = [head, sep]
+    for key, text in BUDGET_ROWS:
+        bb = f"{before['budget_us_per_step'][key]:.1f} | " if before else ""
+        L.append(f"| {text} | {bb}{b[key]:.1f} |")
+    bb = f"**{before['loop_us_per_step']:.1f}** | " if before else ""
+    L.append(f"| **loop, FMI backend, recording on (sum)** | {bb}**{after['loop_us_per_step']:.1f}** |")
+    bb = f"{before['outside_physics_over_physics']:.2f} | " if before else ""
+    L.append(f"| outside the arithmetic / arithmetic | {bb}{after['outside_physics_over_physics']:.2f} |")
+    return L
