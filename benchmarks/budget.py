@@ -132,9 +132,9 @@ def _noop(*args):
     return None
 
 
-def replay(kind: str, inputs: dict, only: str | None = None) -> float:
+def replay(kind: str, inputs: dict, only: str | None = None, stop=None) -> float:
     """CPU time [s] of one replay (``slave``, ``physics`` or ``skeleton``) on fresh slaves."""
-    system = _paper()
+    system = _paper(stop)
     sim, models, insts = _fresh_direct(system)
     try:
         sim.initialise()
@@ -234,3 +234,66 @@ def budget_markdown(after: dict, before: dict | None = None, before_label: str =
     bb = f"{before['outside_physics_over_physics']:.2f} | " if before else ""
     L.append(f"| outside the arithmetic / arithmetic | {bb}{after['outside_physics_over_physics']:.2f} |")
     return L
+
+
+# ------------------------------------------------------------------ instruction counts
+PARTS = ("fmi", "direct", "direct_norec", "slave_replay", "physics_replay", "skeleton")
+_CHILD = r"""
+import json, sys
+sys.path.insert(0, {bench!r})
+import budget
+part, stop = {part!r}, {stop!r}
+if part in ("fmi", "direct", "direct_norec"):
+    budget.run_loop("fmi" if part == "fmi" else "direct", part != "direct_norec", {out!r}, stop)
+else:
+    budget.replay(part.split("_")[0], json.load(open({inputs!r})), stop=stop)
+"""
+
+
+def bench_budget_instructions(short: float = 0.2, long: float = 1.2) -> dict:
+    """The budget in instructions per step, counted by ``valgrind --tool=callgrind``:
+    each part is run for ``short`` and ``long`` seconds of simulated time in a fresh
+    process, and the difference is divided by the extra steps (start-up, imports and
+    FMU loading cancel). Deterministic, so independent of the machine's load; the FMU
+    cache must be warm (a build inside a counted run would be counted)."""
+    import json
+    import os
+    import subprocess
+    import sys
+    if shutil.which("valgrind") is None:
+        return {"skipped": "valgrind not found"}
+    tmp = Path(tempfile.mkdtemp(prefix="perf_cg_"))
+    try:
+        run_loop("direct", True, tmp / "ref")
+        run_loop("fmi", True, tmp / "warm", 0.1)
+        system = _paper()
+        sim, models, insts = _fresh_direct(system)
+        order = sim.order
+        _close(insts)
+        inputs = _recorded_inputs(tmp / "ref" / "results.csv", system, models, order)
+        (tmp / "inputs.json").write_text(json.dumps(inputs))
+        counts = {}
+        for part in PARTS:
+            got = []
+            for stop in (short, long):
+                code = _CHILD.format(bench=str(Path(__file__).resolve().parent), part=part, stop=stop,
+                                     out=str(tmp / "out"), inputs=str(tmp / "inputs.json"))
+                cp = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
+                                     sys.executable, "-c", code], capture_output=True, text=True,
+                                    env=os.environ.copy())
+                line = [ln for ln in cp.stderr.splitlines() if "Collected" in ln]
+                if cp.returncode != 0 or not line:
+                    return {"error": f"{part}: {cp.stderr[-1500:]}"}
+                got.append(int(line[-1].split()[-1]))
+            counts[part] = (got[1] - got[0]) / round((long - short) / system.step)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    budget = {"physics": counts["physics_replay"] - counts["skeleton"],
+              "slave": counts["slave_replay"] - counts["physics_replay"],
+              "master": counts["direct_norec"] - counts["slave_replay"] + counts["skeleton"],
+              "recording": counts["direct"] - counts["direct_norec"],
+              "fmi": counts["fmi"] - counts["direct"]}
+    return {"instructions_per_step": counts, "budget_instructions_per_step": budget,
+            "loop_instructions_per_step": counts["fmi"],
+            "outside_physics_over_physics": (counts["fmi"] - budget["physics"]) / budget["physics"],
+            "short_s": short, "long_s": long}
