@@ -156,15 +156,17 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     groups: dict[str, list[dict]] = {}
     judged = []
-    for s in sets:
-        g = f"standard-{s}"
-        groups[g] = floors(run_bench("standard", s, args.out / g, args.workers, args.resume, args.stop_time), g)
-        if s == "test":
+    # the judged groups first (test seeds, robustness), the information group (train) last
+    plan = [("standard", s) for s in ("test",) if s in sets]
+    plan += [] if args.no_robustness else [("robustness", None)]
+    plan += [("standard", s) for s in ("train",) if s in sets]
+    for suite, s in plan:
+        g = f"standard-{s}" if s else suite
+        groups[g] = floors(run_bench(suite, s, args.out / g, args.workers, args.resume, args.stop_time), g)
+        if s != "train":
             judged.append(g)
-    if not args.no_robustness:
-        groups["robustness"] = floors(run_bench("robustness", None, args.out / "robustness", args.workers,
-                                                args.resume, args.stop_time), "robustness")
-        judged.append("robustness")
+    order = [g for g in ("standard-test", "robustness", "standard-train") if g in groups]
+    groups = {g: groups[g] for g in order}
     (args.out / "floors.md").write_text(render(groups, judged, args.stop_time))
     write_csv(groups, args.out / "floors.csv")
     n = sum(len(groups[g]) for g in judged)
