@@ -1,4 +1,4 @@
-"""The AFSMC law written out from DESIGN.md section 3 for the tests (not the product's code).
+"""The AFSMC law written out from docs/design.md section 3 for the tests (not the product's code).
 
 Memberships come from the config's grids through ``GaussianGrid.__call__`` (the plain numpy
 form of eq. 1-4, itself checked by hand in test_fuzzy.py), never the fast ``basis`` that the

@@ -1,4 +1,4 @@
-"""Every parameter default, pinned to where it is documented (DESIGN.md, the paper,
+"""Every parameter default, pinned to where it is documented (docs/design.md, the paper,
 docs/controller_design.md), and carried unchanged from the tables into the configs the
 FMUs run with.
 
@@ -21,7 +21,7 @@ from fmu_sources.servo.plant_model import INITIAL_STATE_PARAMETERS, INTEGRATOR_P
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: DESIGN.md section 2, "Default plant parameters" (friction values from the paper).
+#: docs/design.md section 2, "Default plant parameters" (friction values from the paper).
 PLANT_DOCUMENTED = dict(R=0.5, L=1e-4, K_m=1.0, K_b=1.0, J=1.0, beta=0.01, sigma0=260.0, sigma1=2.5,
                         sigma2=2.5, F_c=2.5, F_s=2.3, v_s=0.01)
 #: The plant starts at rest; integrator settings of benchmarks/results/perf.md.
@@ -31,7 +31,7 @@ INTEGRATOR_DOCUMENTED = dict(max_substep=2.5e-4, integrator=1.0)
 # reduced model of the documented plant: a = (beta R + K_m K_b)/(J R), b = K_m/(J R), d = 1/J
 A_DOC, B_DOC, D_DOC = (0.01 * 0.5 + 1.0) / 0.5, 1.0 / 0.5, 1.0
 
-#: Sliding-mode part: the paper's K_d, lambda (DESIGN.md section 3), options off.
+#: Sliding-mode part: the paper's K_d, lambda (docs/design.md section 3), options off.
 SLIDING_DOCUMENTED = dict(K_d=10.0, **{"lambda": 20.0}, a=A_DOC, b=B_DOC, phi=0.0, u_max=0.0)
 
 #: AFSMC: paper w and eta; memberships and rates of docs/controller_design.md

@@ -150,7 +150,7 @@ def test_substeps_are_equal_plain_steps(integrator, L):
 @given(p=params, omega=velocity, z_frac=st.floats(-1.5, 1.5), i_a=st.floats(-20.0, 20.0),
        u=st.floats(-30.0, 30.0), T=st.floats(-10.0, 10.0))
 def test_plain_rhs_equals_independent_transcription(p, omega, z_frac, i_a, u, T):
-    """derivatives() (via lugre.py) against plant_reference.rhs, written from DESIGN.md section 2."""
+    """derivatives() (via lugre.py) against plant_reference.rhs, written from docs/design.md section 2."""
     x = _state(p, omega, z_frac, i_a)
     P = {k: getattr(p, k) for k in plant_reference.DEFAULTS}
     got = derivatives(x, u, T, p)
