@@ -135,21 +135,39 @@ def test_adaptive_law_wrong_sign_would_diverge():
 def test_afsmc_sample_and_advance_consistent():
     cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
     state = cl.afsmc_initial_state(cfg)
+    # load rules start at their centres: the identity map of the observer output q
+    np.testing.assert_array_equal(state["theta_L"], cfg.load_grid.centres[0])
     smp = cl.afsmc_evaluate(cfg, state, 0.01, 0.1, 0.0, 0.0, 0.0)
     a, b, c, d = PlantParams().reduced_coefficients()
-    # zero weights: u is the sliding-mode law with f_hat = 0
+    # zero friction weights, q = 0 at the first sample (symmetric grid: f_L = 0)
     e, de, s, alpha_r = cl.sliding_variables(0.01, 0.1, 0.0, 0.0, 0.0, 20.0)
+    assert smp["q"] == 0.0 and smp["T_load_hat"] == pytest.approx(0.0, abs=1e-12)
     assert smp["u"] == pytest.approx((alpha_r - 10.0 * s + 1.5) / b)
     assert sum(smp["xi_F"]) == pytest.approx(1.0) and sum(smp["xi_L"]) == pytest.approx(1.0)
     new = cl.afsmc_advance(cfg, state, smp, 1e-3)
-    # load rules: theta_L(t+h) = -(h/eta) s xi_L; friction rules: odd part, eta_F = eta / friction_rate
-    np.testing.assert_allclose(new["theta_L"], -(1e-3 / 1e-4) * s * np.array(smp["xi_L"]))
+    # load rules fixed (load_rate = 0); friction rules: odd part, eta_F = eta / friction_rate
+    assert new["theta_L"] == state["theta_L"]
     odd = cfg.friction_grid.odd_part(np.array(smp["xi_F"]))
     np.testing.assert_allclose(new["theta_F"], -(1e-3 * cfg.friction_rate / 1e-4) * s * odd)
     # evaluate is pure: same inputs and state give the same sample
     assert cl.afsmc_evaluate(cfg, state, 0.01, 0.1, 0.0, 0.0, 0.0) == smp
-    smp2 = cl.afsmc_evaluate(cfg, new, 0.01, 0.1, 0.0, 0.0, 0.0)
-    assert smp2["T_load_hat"] == pytest.approx(float(np.dot(new["theta_L"], smp2["xi_L"])) / d)
+    smp2 = cl.afsmc_evaluate(cfg, new, 0.01, 0.1, 0.0, 0.0, 0.2)
+    # observer by hand: q(h) = alpha (b u - a omega - f_F - (omega(h) - omega(0))/h), q(0) = 0
+    alpha = 1.0 - math.exp(-1e-3 / cfg.tau_obs)
+    assert smp2["q"] == pytest.approx(alpha * (b * smp["u"] - 0.0 - smp["f_F"] - 0.2 / 1e-3), rel=1e-12)
+    assert smp2["T_load_hat"] == pytest.approx(float(np.dot(new["theta_L"], cfg.load_grid((smp2["q"],)))) / d)
+
+
+def test_afsmc_position_load_rules_adapt_by_the_paper_law():
+    """load_input = 0 (earlier design): load rules on theta, from zero, at 1/eta * load_rate."""
+    v = dict(defaults_of(AFSMC_PARAMETERS), load_input=0.0, load_rate=1.0)
+    cfg = afsmc_config(v)
+    state = cl.afsmc_initial_state(cfg)
+    assert state["theta_L"] == [0.0] * int(v["n_theta"])
+    smp = cl.afsmc_evaluate(cfg, state, 0.01, 0.1, 0.0, 0.02, 0.0)
+    np.testing.assert_allclose(smp["xi_L"], cfg.load_grid((0.02,)), rtol=1e-12)
+    new = cl.afsmc_advance(cfg, state, smp, 1e-3)
+    np.testing.assert_allclose(new["theta_L"], -(1e-3 / 1e-4) * smp["s"] * np.array(smp["xi_L"]))
 
 
 def test_pid_terms_by_hand():

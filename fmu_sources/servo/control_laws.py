@@ -21,14 +21,28 @@ basis expansion, eq. 1-4) and adapts ``theta`` by eq. 28 corrected,
 The AFSMC's compensation is split into a friction part and a load part (see
 :func:`afsmc_evaluate` and docs/controller_design.md)::
 
-    f_hat = theta_F^T xi_F(omega, zeta) + theta_L^T xi_L(theta)
-    T_friction_hat = theta_F^T xi_F / d,   T_load_hat = theta_L^T xi_L / d   (c = d = 1/J)
+    f_hat = f_F + f_L,   f_F = theta_F^T xi_F(omega, zeta),   f_L = theta_L^T xi_L(y)
+    T_friction_hat = f_F / d,   T_load_hat = f_L / d                      (c = d = 1/J)
 
-where ``zeta`` in [-1, 1] is a normalised bristle (presliding) state driven by the
-measured shaft displacement, the rate-independent LuGre/Dahl bristle law at constant
-Stribeck level::
+``zeta`` in [-1, 1] is a normalised bristle (presliding) state driven by the measured
+shaft displacement, the rate-independent LuGre/Dahl bristle law at constant Stribeck
+level::
 
     dzeta/dtheta = (1 - sgn(dtheta) zeta) / z_c      (z_c: presliding displacement [rad])
+
+The input ``y`` of the load rules is, by default (``load_input = 1``), ``q``: the load
+acceleration seen by a first-order observer of the reduced model, the residual of the
+equation of motion after the friction part, low-pass filtered with time constant
+``tau_obs``::
+
+    tau_obs dq/dt + q = b u - a omega - f_F - domega/dt                   [rad/s2]
+
+computed without differentiating omega (see :func:`observer_update`). The load rules'
+consequents start at their centres (the identity map ``f_L = q`` up to the fuzzy
+interpolation), so the load part follows any load, whatever its shape, from the first
+samples on; they adapt by the same law with the learning rate ``eta / load_rate``
+(``load_rate = 0``, the default, keeps the identity). With ``load_input = 0`` the load rules take the shaft angle ``theta`` and
+start at zero (the earlier design, exact only where the load is a function of position).
 
 PID (:func:`pid_evaluate`): ``u = u_ff + K_p e_p + I + D`` with ``e_p = theta_ref - theta``,
 ``D`` the low-pass filtered derivative action on the measured velocity error and ``I`` an
@@ -154,17 +168,41 @@ def _check_finite(name: str, values: Mapping[str, float]) -> None:
 
 
 # ------------------------------------------------------------------------ AFSMC
+LOAD_POSITION = 0  #: load rules on the shaft angle theta (earlier design)
+LOAD_OBSERVER = 1  #: load rules on the observed load acceleration q (default)
+
+
+def observer_update(q: float, omega: float, u: float, f_F: float, a: float, b: float,
+                    h: float, tau: float) -> tuple:
+    """One sample of the load observer, split around the next velocity sample.
+
+    The observer is the first-order low-pass filter, with its pole exact for the sample
+    time ``h`` (``alpha = 1 - exp(-h/tau)``), of the residual of the reduced model::
+
+        q(t+h) = q + alpha (b u - a omega - f_F - (omega(t+h) - omega)/h - q)    [rad/s2]
+
+    ``u`` [V], ``f_F`` [rad/s2] held over the step, ``omega`` [rad/s] sampled at t. The next
+    velocity is not known yet, so this returns ``(p, k)`` with ``q(t+h) = p - k omega(t+h)``:
+    ``k = alpha / h`` [1/s], ``p = q + alpha (b u - a omega - f_F - q) + k omega``.
+    """
+    alpha = -math.expm1(-h / tau)
+    k = alpha / h
+    return q + alpha * (b * u - a * omega - f_F - q) + k * omega, k
+
+
 @dataclass(frozen=True)
 class AfsmcConfig:
     """Parameters of the adaptive fuzzy sliding-mode controller (units as in the module doc).
 
     ``friction_grid`` has the inputs (omega [rad/s], zeta [-]); ``load_grid`` the input
-    theta [rad]. ``friction_odd`` constrains the friction rule consequents to be odd
+    q [rad/s2] (``load_input = LOAD_OBSERVER``) or theta [rad] (``LOAD_POSITION``).
+    ``friction_odd`` constrains the friction rule consequents to be odd
     (friction(-omega, -zeta) = -friction(omega, zeta)). ``friction_rate`` scales the
     adaptation gain of the friction rules: their learning rate is eta_F = eta / friction_rate
     (the paper's eta_i of eq. 22 may differ per rule; 1 gives the paper's uniform eta).
-    Set ``adaptive = False`` and
-    ``f_hat`` stays 0 (classical SMC).
+    ``tau_obs`` [s] is the load observer's time constant and ``load_rate`` the adaptation
+    gain of the load rules relative to ``1/eta`` (0: consequents fixed). Set
+    ``adaptive = False`` and ``f_hat`` stays 0 (classical SMC).
     """
 
     K_d: float
@@ -179,6 +217,9 @@ class AfsmcConfig:
     z_c: float
     friction_odd: bool = True
     friction_rate: float = 1.0
+    load_input: int = LOAD_OBSERVER
+    tau_obs: float = 0.005
+    load_rate: float = 0.0
     phi: float = 0.0
     sigma_mod: float = 0.0
     theta_max: float = 0.0
@@ -187,10 +228,15 @@ class AfsmcConfig:
 
 
 def afsmc_initial_state(cfg: AfsmcConfig, zeta0: float = 0.0) -> dict:
-    """State at rest: zero consequents, bristle state ``zeta0``, no previous sample."""
-    return {"theta_F": [0.0] * cfg.friction_grid.size,
-            "theta_L": [0.0] * cfg.load_grid.size,
-            "zeta": float(zeta0), "theta_prev": 0.0, "has_prev": 0.0}
+    """State at rest: bristle state ``zeta0``, no previous sample, zero friction consequents,
+    load consequents at their rule centres (observer input: the identity map) or zero
+    (position input); observer output q = 0 at the first sample."""
+    if cfg.adaptive and cfg.load_input == LOAD_OBSERVER:
+        theta_L = [float(c) for c in cfg.load_grid.centres[0]]
+    else:
+        theta_L = [0.0] * cfg.load_grid.size
+    return {"theta_F": [0.0] * cfg.friction_grid.size, "theta_L": theta_L,
+            "zeta": float(zeta0), "theta_prev": 0.0, "has_prev": 0.0, "obs_p": 0.0, "obs_k": 0.0}
 
 
 def afsmc_evaluate(cfg: AfsmcConfig, state: Mapping, theta_ref: float, omega_ref: float,
@@ -199,15 +245,18 @@ def afsmc_evaluate(cfg: AfsmcConfig, state: Mapping, theta_ref: float, omega_ref
 
     Returns a dict with the outputs ``u`` [V], ``s`` [rad/s], ``f_hat`` [rad/s2],
     ``T_friction_hat``, ``T_load_hat`` [N.m], and ``u_unsat`` [V], ``zeta`` [-],
-    ``theta`` [rad], the regressors ``xi_F``, ``xi_L`` (lists) and ``e`` [rad].
+    ``theta`` [rad], ``omega`` [rad/s], the observer output ``q`` [rad/s2], the friction
+    part ``f_F`` [rad/s2], the regressors ``xi_F``, ``xi_L`` (lists) and ``e`` [rad].
     """
     zeta = state["zeta"]
+    q = 0.0
     if state["has_prev"]:
         zeta = bristle_update(zeta, theta - state["theta_prev"], cfg.z_c)
+        q = state["obs_p"] - state["obs_k"] * omega
     e, de, s, alpha_r = sliding_variables(theta_ref, omega_ref, alpha_ref, theta, omega, cfg.lam)
     if cfg.adaptive:
         xi_F = cfg.friction_grid.basis((omega, zeta))
-        xi_L = cfg.load_grid.basis((theta,))
+        xi_L = cfg.load_grid.basis((q if cfg.load_input == LOAD_OBSERVER else theta,))
         f_F = _dot(state["theta_F"], xi_F)
         f_L = _dot(state["theta_L"], xi_L)
     else:
@@ -219,10 +268,10 @@ def afsmc_evaluate(cfg: AfsmcConfig, state: Mapping, theta_ref: float, omega_ref
     u = saturate(u_unsat, cfg.u_max)
     sample = {"u": u, "s": s, "f_hat": f_hat, "T_friction_hat": f_F / cfg.d,
               "T_load_hat": f_L / cfg.d, "u_unsat": u_unsat, "zeta": zeta, "theta": theta, "e": e,
-              "xi_F": xi_F, "xi_L": xi_L}
+              "omega": omega, "q": q, "f_F": f_F, "xi_F": xi_F, "xi_L": xi_L}
     isfinite = math.isfinite
     if not (isfinite(u) and isfinite(s) and isfinite(f_hat) and isfinite(u_unsat) and isfinite(zeta)
-            and isfinite(e) and isfinite(f_F) and isfinite(f_L) and isfinite(theta)):
+            and isfinite(e) and isfinite(f_F) and isfinite(f_L) and isfinite(theta) and isfinite(q)):
         _check_finite("AFSMC", {k: v for k, v in sample.items() if not isinstance(v, list)})
     return sample
 
@@ -241,21 +290,26 @@ def adaptation_frozen(s: float, b: float, u_unsat: float, u_max: float) -> bool:
 
 
 def afsmc_advance(cfg: AfsmcConfig, state: Mapping, sample: Mapping, h: float) -> dict:
-    """State at t + h: adaptive law over the step with ``s`` and ``xi`` held (exact), bristle state at t."""
+    """State at t + h: adaptive law over the step with ``s`` and ``xi`` held (exact), bristle
+    state at t, load observer (:func:`observer_update`) with the applied (saturated) ``u``."""
     new = dict(state)
     new["zeta"] = sample["zeta"]
     new["theta_prev"] = sample["theta"]
     new["has_prev"] = 1.0
     if not cfg.adaptive:
         return new
+    if cfg.load_input == LOAD_OBSERVER:
+        new["obs_p"], new["obs_k"] = observer_update(sample["q"], sample["omega"], sample["u"], sample["f_F"],
+                                                     cfg.a, cfg.b, h, cfg.tau_obs)
     frozen = adaptation_frozen(sample["s"], cfg.b, sample["u_unsat"], cfg.u_max)
     xi_F = sample["xi_F"]
     if cfg.friction_odd:
         xi_F = cfg.friction_grid.odd_list(xi_F)
     new["theta_F"] = adapt_weights(state["theta_F"], xi_F, sample["s"], h, cfg.eta / cfg.friction_rate,
                                    cfg.sigma_mod, cfg.theta_max, frozen)
-    new["theta_L"] = adapt_weights(state["theta_L"], sample["xi_L"], sample["s"], h,
-                                   cfg.eta, cfg.sigma_mod, cfg.theta_max, frozen)
+    if cfg.load_rate > 0.0:
+        new["theta_L"] = adapt_weights(state["theta_L"], sample["xi_L"], sample["s"], h,
+                                       cfg.eta / cfg.load_rate, cfg.sigma_mod, cfg.theta_max, frozen)
     return new
 
 

@@ -11,7 +11,7 @@ Values marked "measured" are design choices justified by ``benchmarks/controller
 from __future__ import annotations
 
 
-from .control_laws import AfsmcConfig, PidConfig, pid_tuning
+from .control_laws import LOAD_OBSERVER, AfsmcConfig, PidConfig, pid_tuning
 from .fmi_slave import Port
 from .fuzzy import GaussianGrid
 from .parameters import Parameter, finite, nonnegative, positive
@@ -76,18 +76,31 @@ AFSMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
              "converts the fuzzy parts to N.m; " + _MODEL),
     positive("eta", "s2", 1e-4, "learning rate of the adaptive law dtheta/dt = -(1/eta) s xi (load rules)",
              source="paper"),
-    Parameter("friction_rate", "1", 0.3, "adaptation gain of the friction rules relative to the load rules: "
-              "eta_F = eta / friction_rate (1 = uniform eta; measured choice)", low=0.0, high=10.0,
+    Parameter("friction_rate", "1", 0.1, "adaptation gain of the friction rules relative to 1/eta: "
+              "eta_F = eta / friction_rate (1 = the paper's uniform eta; measured choice)", low=0.0, high=10.0,
               low_inclusive=False),
+    Parameter("load_input", "1", 1.0, "input of the load rules: 1 = load observer q (default; follows any load), "
+              "0 = shaft angle theta (earlier design, exact only where the load is a function of position; "
+              "use with load_rate = 1, friction_rate = 0.3)", low=0.0, high=1.0, integer=True),
+    positive("tau_obs", "s", 0.005, "time constant of the load observer "
+             "tau_obs dq/dt + q = b u - a omega - f_F - domega/dt (load_input = 1; measured choice)"),
+    Parameter("load_rate", "1", 0.0, "adaptation gain of the load rules relative to 1/eta: eta_L = eta / load_rate; "
+              "0 = consequents fixed at their start values (identity map of q for load_input = 1; measured choice)",
+              low=0.0, high=10.0),
     nonnegative("sigma_mod", "1/s", 0.0, "sigma-modification (leakage) of the adaptive law; 0 = off"),
     nonnegative("theta_max", "rad/s2", 0.0, "projection bound |theta_i| <= theta_max of every rule consequent; 0 = off"),
     positive("z_c", "rad", Z_C_DEFAULT, "presliding displacement of the internal bristle state "
              "dzeta/dtheta = (1 - sgn(dtheta) zeta)/z_c; default F_c/sigma0 of the plant defaults"),
     _count("n_omega", 7, 15, "friction rules: memberships of omega, evenly spaced on [-omega_span, omega_span]"),
-    positive("omega_span", "rad/s", 0.4, "friction rules: half-range of the omega memberships"),
+    positive("omega_span", "rad/s", 1.0, "friction rules: half-range of the omega memberships"),
     _count("n_zeta", 5, 15, "friction rules: memberships of the bristle state zeta, evenly spaced on [-1, 1]"),
-    _count("n_theta", 9, 25, "load rules: memberships of theta, evenly spaced on [-theta_span, theta_span]"),
-    positive("theta_span", "rad", 0.06, "load rules: half-range of the theta memberships"),
+    _count("n_theta", 9, 25, "load rules (load_input = 0): memberships of theta, evenly spaced on "
+           "[-theta_span, theta_span]"),
+    positive("theta_span", "rad", 0.06, "load rules (load_input = 0): half-range of the theta memberships"),
+    _count("n_q", 17, 41, "load rules (load_input = 1): memberships of the observer output q, evenly spaced on "
+           "[-q_span, q_span]"),
+    positive("q_span", "rad/s2", 40.0, "load rules (load_input = 1): half-range of the q memberships; the load "
+             "part saturates beyond it"),
     positive("mf_overlap", "1", 0.8, "Gaussian width of every membership / spacing of the centres"),
 )
 
@@ -125,13 +138,18 @@ def afsmc_config(values: dict, adaptive: bool = True) -> AfsmcConfig:
         ov = v["mf_overlap"]
         friction = GaussianGrid.uniform([(-v["omega_span"], v["omega_span"]), (-1.0, 1.0)],
                                         [int(v["n_omega"]), int(v["n_zeta"])], ov)
-        load = GaussianGrid.uniform([(-v["theta_span"], v["theta_span"])], [int(v["n_theta"])], ov)
+        if int(v["load_input"]) == LOAD_OBSERVER:
+            load = GaussianGrid.uniform([(-v["q_span"], v["q_span"])], [int(v["n_q"])], ov)
+        else:
+            load = GaussianGrid.uniform([(-v["theta_span"], v["theta_span"])], [int(v["n_theta"])], ov)
     else:
         friction = load = GaussianGrid((), ())
     return AfsmcConfig(K_d=v["K_d"], w=v["w"], lam=v["lambda"], eta=v.get("eta", 1.0), a=v["a"], b=v["b"],
                        d=v.get("d", 1.0), friction_grid=friction, load_grid=load,
                        z_c=v.get("z_c", 1.0), friction_odd=True,
-                       friction_rate=v.get("friction_rate", 1.0), phi=v["phi"],
+                       friction_rate=v.get("friction_rate", 1.0),
+                       load_input=int(v.get("load_input", LOAD_OBSERVER)), tau_obs=v.get("tau_obs", 0.005),
+                       load_rate=v.get("load_rate", 0.0), phi=v["phi"],
                        sigma_mod=v.get("sigma_mod", 0.0), theta_max=v.get("theta_max", 0.0),
                        u_max=v["u_max"], adaptive=adaptive)
 
