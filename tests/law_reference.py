@@ -14,7 +14,8 @@ import numpy as np
 def afsmc_expected(cfg, state, inputs):
     """u, s, f_hat, the estimates, zeta and the regressors of one sample of the AFSMC.
 
-    ``state`` holds theta_F, theta_L, zeta, theta_prev, has_prev; ``inputs`` is
+    ``state`` holds theta_F, theta_L, zeta, theta_prev, has_prev and the load observer's
+    obs_p, obs_k (q = obs_p - obs_k omega once there is a previous sample); ``inputs`` is
     (theta_ref, omega_ref, alpha_ref, theta, omega).
     """
     th_r, om_r, al_r, th, om = inputs
@@ -26,21 +27,33 @@ def afsmc_expected(cfg, state, inputs):
     e, de = th - th_r, om - om_r
     s = de + cfg.lam * e
     xi_F = cfg.friction_grid((om, zeta))
-    xi_L = cfg.load_grid((th,))
+    q = state["obs_p"] - state["obs_k"] * om if state["has_prev"] else 0.0
+    xi_L = cfg.load_grid((q if cfg.load_input == 1 else th,))
     f_F = float(np.dot(state["theta_F"], xi_F))
     f_L = float(np.dot(state["theta_L"], xi_L))
     sgn = (s > 0) - (s < 0)
     u = (cfg.a * om + f_F + f_L + (al_r - cfg.lam * de) - cfg.K_d * s - cfg.w * sgn) / cfg.b
     return dict(u=u, s=s, f_hat=f_F + f_L, T_friction_hat=f_F / cfg.d, T_load_hat=f_L / cfg.d, zeta=zeta,
-                xi_F=xi_F, xi_L=xi_L)
+                xi_F=xi_F, xi_L=xi_L, q=q, f_F=f_F, omega=om)
 
 
 def afsmc_weights_after(cfg, state, sample, h):
     """(theta_F, theta_L) at t + h: theta -= (h/eta_i) s xi, the friction rules on the odd part of
-    xi_F (odd consequents) with eta_F = eta / friction_rate (no leakage, projection or saturation)."""
+    xi_F (odd consequents) with eta_F = eta / friction_rate, the load rules with eta_L = eta / load_rate
+    (unchanged for load_rate = 0); no leakage, projection or saturation."""
     s = sample["s"]
     xi_F = np.asarray(sample["xi_F"])
     odd = 0.5 * (xi_F - xi_F[::-1])
     theta_F = np.asarray(state["theta_F"]) - (h * cfg.friction_rate / cfg.eta) * s * odd
-    theta_L = np.asarray(state["theta_L"]) - (h / cfg.eta) * s * np.asarray(sample["xi_L"])
+    theta_L = np.asarray(state["theta_L"]) - (h * cfg.load_rate / cfg.eta) * s * np.asarray(sample["xi_L"])
     return theta_F, theta_L
+
+
+def observer_after(cfg, sample, u, h):
+    """(p, k) of the load observer after a step: q(t+h) = p - k omega(t+h), the first-order filter
+    tau dq/dt + q = b u - a omega - f_F - domega/dt with its pole exact for the step,
+    q(t+h) = q + alpha (b u - a omega - f_F - (omega(t+h) - omega)/h - q), alpha = 1 - exp(-h/tau)."""
+    alpha = 1.0 - math.exp(-h / cfg.tau_obs)
+    q, om = sample["q"], sample["omega"]
+    k = alpha / h
+    return q + alpha * (cfg.b * u - cfg.a * om - sample["f_F"] - q) + k * om, k

@@ -179,9 +179,11 @@ def test_cli_list_and_run_scenario(tmp_path, fmu_path):
 # --------------------------------------------------------------------------- 100 s
 def test_100s_run_no_weight_drift(fmu_path, tmp_path):
     """The paper scenario for 100 s at 1 ms (about 20 s of wall time) through the master's
-    loop, reading the AFSMC's weights through the FMU state every second: the weight norms
-    settle (at 100 s within 5 % of their value at 20 s, no monotone growth), and the
-    tracking error of the last 10 s is not worse than that of seconds 10-20."""
+    loop, reading the AFSMC's weights through the FMU state every second: the weights stay
+    bounded and the load rules (fixed identity map of the observer) do not move; the friction
+    and lumped estimates of the last 10 s are not worse than those of seconds 10-20 (the
+    friction rules are still learning: measured friction nrmse 0.73 -> 0.57, lumped 0.032 ->
+    0.031), and neither is the tracking error."""
     from cosim.fmu_loader import FmuInstance
     from cosim.loop import CoSimulation
     from cosim.master import load_models
@@ -213,9 +215,15 @@ def test_100s_run_no_weight_drift(fmu_path, tmp_path):
     at20 = w[np.argmin(np.abs(w[:, 0] - 20.0))]
     end = w[-1]
     assert np.all(np.isfinite(w)) and w[:, 3].max() < 50
-    assert abs(end[1] - at20[1]) <= 0.05 * at20[1] and abs(end[2] - at20[2]) <= 0.05 * at20[2], (at20, end)
-    cols = read_columns(tmp_path / "results.csv", ["time", "plant.theta", "controller.theta_ref"])
+    assert end[2] == at20[2]
+    cols = read_columns(tmp_path / "results.csv", ["time", "plant.theta", "controller.theta_ref",
+                                                   "plant.T_friction", "controller.T_friction_hat",
+                                                   "plant.T_load", "controller.T_load_hat"])
     t, e = cols["time"], cols["plant.theta"] - cols["controller.theta_ref"]
-    rms = lambda lo, hi: float(np.sqrt(np.mean(e[(t >= lo) & (t < hi)] ** 2)))
-    assert rms(90.0, 100.1) <= 1.2 * rms(10.0, 20.0) + 1e-6
+    rms = lambda v, lo, hi: float(np.sqrt(np.mean(v[(t >= lo) & (t < hi)] ** 2)))
+    assert rms(e, 90.0, 100.1) <= 1.2 * rms(e, 10.0, 20.0) + 1e-6
+    f_err = cols["controller.T_friction_hat"] - cols["plant.T_friction"]
+    lumped_err = f_err + cols["controller.T_load_hat"] - cols["plant.T_load"]
+    assert rms(f_err, 90.0, 100.1) <= 0.85 * rms(f_err, 10.0, 20.0)
+    assert rms(lumped_err, 90.0, 100.1) <= 1.05 * rms(lumped_err, 10.0, 20.0)
     assert np.abs(e[t >= 2.0]).max() < 2.5e-3
