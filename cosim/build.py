@@ -125,7 +125,12 @@ def compile_shim(out: Path) -> Path:
     pythonpath = os.pathsep.join(dict.fromkeys([paths["purelib"], paths["platlib"]]))
     defines = {"SHIM_LIBPYTHON": libpython, "SHIM_LIBPYTHON_SONAME": soname,
                "SHIM_PYTHONHOME": sys.base_prefix, "SHIM_PYTHONPATH": pythonpath}
-    cmd = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall",
+    flags = [f"-DSHIM_PY_MAJOR={sys.version_info.major}", f"-DSHIM_PY_MINOR={sys.version_info.minor}"]
+    include = paths.get("include") or ""
+    if include and os.path.isfile(os.path.join(include, "Python.h")):
+        # PyConfig start-up (errors reported, never an abort); types only, no link to libpython
+        flags += ["-DSHIM_PYCONFIG", f"-I{include}"]
+    cmd = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", *flags,
            *(f"-D{k}={_c_string(v)}" for k, v in defines.items()),
            "-o", str(out), str(SHIM_SOURCE), "-ldl"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -209,7 +214,10 @@ def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Op
         try:
             raw = FmuBuilder.build_FMU(staged_script, dest=tmp / "raw", project_files=[package_dir],
                                        documentation_folder=docs,
-                                       canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+                                       canGetAndSetFMUstate=True, canSerializeFMUstate=True,
+                                       # the model code and the Python runtime run inside the
+                                       # importing process (libpython loaded as a library): no tool
+                                       needsExecutionTool=False)
         finally:
             _purge_modules([model, package_dir.name])
             while str(stage) in sys.path:

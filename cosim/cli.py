@@ -139,6 +139,7 @@ def _load_system(args):
         if "plant" not in system.instances:
             raise ConfigError(f"--plant: the system has no instance named 'plant' (instances: {', '.join(system.instances)})")
         system.instances["plant"].fmu = _fmu_file("--plant", args.plant)
+        system.swapped = set(system.swapped) | {"plant"}
     return system
 
 

@@ -29,6 +29,7 @@ def with_controller(system: System, fmu: str, instance: str = "controller") -> S
     new = copy.deepcopy(system)
     spec = new.instances[instance]
     new.instances[instance] = type(spec)(fmu, {})
+    new.swapped = set(new.swapped) | {instance}
     return new
 
 

@@ -137,6 +137,29 @@ def _bound(text) -> float | None:
     return v if np.isfinite(v) else None
 
 
+#: vendor annotation that marks a min/max as exclusive (written by fmu_sources/servo/fmi_slave.py):
+#: <ScalarVariable name="R"><Real min="0"/><Annotations><Tool name="servo-cosim">
+#: <Range minExclusive="true"/></Tool></Annotations></ScalarVariable>
+EXCLUSIVE_BOUNDS_TOOL = "servo-cosim"
+
+
+def exclusive_bounds(path: Path) -> dict[str, tuple[bool, bool]]:
+    """Variable name -> (min exclusive, max exclusive) from the FMU's vendor annotations
+    (empty for an FMU without them; FMI bounds are inclusive otherwise)."""
+    import xml.etree.ElementTree as ET
+    out = {}
+    try:
+        with zipfile.ZipFile(path) as zf:
+            root = ET.fromstring(zf.read("modelDescription.xml"))
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
+        return out
+    for sv in root.iterfind("ModelVariables/ScalarVariable"):
+        r = sv.find(f"Annotations/Tool[@name='{EXCLUSIVE_BOUNDS_TOOL}']/Range")
+        if r is not None and sv.get("name"):
+            out[sv.get("name")] = (r.get("minExclusive") == "true", r.get("maxExclusive") == "true")
+    return out
+
+
 def _c_function(dll, name: str, *argtypes):
     """A fresh ctypes pointer to ``name`` in ``dll`` with the FMI 2.0 signature given
     (fmi2Status result), independent of the one fmpy configured."""
@@ -162,6 +185,8 @@ class VarInfo:
     type: str
     min: float | None = None     # the modelDescription's min / max (inclusive), if declared
     max: float | None = None
+    min_exclusive: bool = False  # the bound itself refused (vendor annotation, see exclusive_bounds)
+    max_exclusive: bool = False
 
 
 @dataclass
@@ -208,7 +233,9 @@ class ModelInfo:
                            and n.split("/")[1]})
             raise ConfigError(f"{path}: no binary for this platform ({binary} missing; the FMU has binaries for: "
                               f"{', '.join(have) or 'none'})")
-        variables = {v.name: VarInfo(v.name, v.valueReference, v.causality, v.type, _bound(v.min), _bound(v.max))
+        exclusive = exclusive_bounds(path)
+        variables = {v.name: VarInfo(v.name, v.valueReference, v.causality, v.type, _bound(v.min), _bound(v.max),
+                                     *exclusive.get(v.name, (False, False)))
                      for v in md.modelVariables}
         inputs = [v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
         outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
@@ -280,12 +307,18 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
                 raise ConfigError(f"parameter {inst}.{p} is Boolean, got {value!r}")
             if t not in ("Real", "Integer", "Boolean"):
                 raise ConfigError(f"parameter {inst}.{p} has type {t}: only Real, Integer and Boolean parameters can be set")
-            lo, hi = info.variables[p].min, info.variables[p].max
-            if t != "Boolean" and ((lo is not None and not float(value) >= lo) or (hi is not None and not float(value) <= hi)):
-                allowed = (f"{lo:g} <= {p} <= {hi:g}" if lo is not None and hi is not None
-                           else f"{p} >= {lo:g}" if lo is not None else f"{p} <= {hi:g}")
+            v = info.variables[p]
+            lo, hi = v.min, v.max
+            x = float(value)
+            below = lo is not None and not (x > lo if v.min_exclusive else x >= lo)
+            above = hi is not None and not (x < hi if v.max_exclusive else x <= hi)
+            if t != "Boolean" and (below or above):
+                lo_op, hi_op = ("<" if v.min_exclusive else "<="), ("<" if v.max_exclusive else "<=")
+                allowed = (f"{lo:g} {lo_op} {p} {hi_op} {hi:g}" if lo is not None and hi is not None
+                           else f"{p} {'>' if v.min_exclusive else '>='} {lo:g}" if lo is not None
+                           else f"{p} {hi_op} {hi:g}")
                 raise ConfigError(f"parameter {inst}.{p} = {value!r} is out of range; allowed range: {allowed} "
-                                  f"(min/max of {info.path.name})")
+                                  f"(from {info.path.name})")
 
 
 # One logger and one pair of memory callbacks for the whole process, never freed: fmpy's

@@ -122,6 +122,7 @@ class CoSimulation:
         self.N = system.n_steps
         self.h = system.step
         self.k = 0
+        self.initialised = False          # True once every instance left initialisation mode
         self.wall_time_s = 0.0
         self.interrupted = False
         self.order = derive_order(system, models)
@@ -211,6 +212,7 @@ class CoSimulation:
             inst.fmu.exit_initialization()
         for inst in self.insts.values():
             inst.latest = inst.fmu.get_outputs()
+        self.initialised = True
 
     def _row(self, k: int) -> np.ndarray | None:
         if self.recorder is None:

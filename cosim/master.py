@@ -22,23 +22,30 @@ Failure: a ``SimulationError`` (FMI call failed, non-finite output) or a
 ``KeyboardInterrupt`` ends the run; results.csv keeps every complete row before the
 failing step, metrics.json gets ``"status": "failed"`` and ``"message"``, every FMU is
 terminated/freed and its temp dir removed, then the exception is re-raised (the CLI
-should print the message and exit 1, or 130 for KeyboardInterrupt). ``ConfigError``
-is raised before anything is simulated (the run folder is then not created).
+should print the message and exit 1, or 130 for KeyboardInterrupt). A SimulationError
+before every instance left initialisation mode (a value refused by an FMU at
+initialisation) leaves no run folder (no files of the run, if ``out_dir`` existed).
+``ConfigError`` is raised before anything is simulated (the run folder is then not created).
 
 metrics.json keys: the measures of the metrics spec (cosim.metrics) at top level, and
 ``status``, ``message`` (failed only), ``wall_time_s`` (the stepping loop alone),
 ``steps``, ``step``, ``start_time``, ``stop_time``, ``algorithm``, ``order``,
-``fmus`` ({instance: {fmu, path, sha256, model_name}}) and ``controller`` (path of the
-FMU of the instance named "controller", if any).
+``fmus`` ({instance: {fmu, path, sha256, model_name}}), ``controller`` (path of the
+FMU of the instance named "controller", if any) and, when a swapped-in FMU lacks columns
+that measures or figures need, ``skipped`` ({columns, measures, figures, series}; see
+cosim.degrade; one warning line on stderr says the same).
 """
 
 from __future__ import annotations
 
 import json
+import shutil
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
+from .degrade import usable, warning
 from .errors import ConfigError, SimulationError
 from .fmu_loader import FmuInstance, ModelInfo, check_system
 from .loop import CoSimulation, ProgressFn, derive_order
@@ -92,7 +99,7 @@ def load_models(system: System, resolver: Resolver | None = None, fmu_dir: Any =
     system.validate()
     paths = resolve_fmus(system, resolver, fmu_dir)
     models = {name: ModelInfo.read(p) for name, p in paths.items()}
-    check_system(system, models)
+    check_system(usable(system, models)[0], models)
     return models
 
 
@@ -115,6 +122,14 @@ def _write_json(path: Path, data: dict) -> None:
     tmp.replace(path)
 
 
+def _remove_run_files(out: Path, created: bool) -> None:
+    if created:
+        shutil.rmtree(out, ignore_errors=True)
+        return
+    for name in ("system.json", "results.csv", "metrics.json"):
+        (out / name).unlink(missing_ok=True)
+
+
 def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None = None,
                fmu_dir: Any = None, progress: ProgressFn | None = None, figures: bool = True,
                block_rows: int = 500, backend: str = "fmi") -> RunResult:
@@ -122,14 +137,20 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
     if backend not in BACKENDS:
         raise ConfigError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
     models = load_models(system, resolver, fmu_dir)
+    system, skipped = usable(system, models)
+    if skipped:
+        print(f"cosim: warning: {warning(skipped)}", file=sys.stderr)
     direct_models = check_direct(system) if backend == "direct" else {}
     out = Path(out_dir)
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     run_sys = System(**{**system.__dict__})
     run_sys.instances = {n: type(s)(str(models[n].path), dict(s.parameters)) for n, s in system.instances.items()}
     run_sys.to_json(out / "system.json")
     info = _run_info(system, models)
     info["backend"] = backend
+    if skipped:
+        info["skipped"] = skipped
     metrics_path = out / "metrics.json"
     (out / "metrics.json").unlink(missing_ok=True)
 
@@ -162,11 +183,17 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
 
     steps = sim.k if sim is not None else 0
     wall = sim.wall_time_s if sim is not None else 0.0
+    if failure is not None and isinstance(failure, SimulationError) and not (sim is not None and sim.initialised):
+        # refused at initialisation (a value only the FMU can check): nothing ran, no run folder
+        _remove_run_files(out, created)
+        raise failure
     if failure is not None:
         data = {"status": "failed", "message": message, "wall_time_s": wall, "steps_done": steps, **info}
         _write_json(metrics_path, data)
         raise failure
     measures = compute_metrics(system.metrics, out / "results.csv")
+    for key in skipped.get("measures", ()):     # lumped_nrmse of the estimates that remain is not it
+        measures.pop(key, None)
     data = {**measures, "status": "ok", "wall_time_s": wall, **info}
     _write_json(metrics_path, data)
     if figures and system.figures:

@@ -161,6 +161,9 @@ class System:
     name: str = ""
     base_dir: Path | None = None
     limits: dict[str, float] = field(default_factory=dict)   # "inst.out" or "default" -> bound
+    #: instances whose FMU was swapped in after the system was written (--plant,
+    #: --controller): their missing metric/figure columns are dropped (cosim.degrade)
+    swapped: set[str] = field(default_factory=set)
 
     # ------------------------------------------------------------------ limits
     @property

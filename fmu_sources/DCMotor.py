@@ -31,8 +31,7 @@ class DCMotor(ServoSlave):
         "dtheta/dt = omega; dz/dt = omega - sigma0 |omega| z / g(omega), g = F_c + (F_s - F_c) exp(-(omega/v_s)^2); "
         "T_friction = sigma0 z + sigma1 dz/dt + sigma2 omega. L = 0 selects the reduced model. "
         "Integrated inside doStep with internal steps of at most max_substep: exponential RK4 (ETDRK4, the "
-        "electrical pole exact; integrator = 1, default) or classical RK4 (integrator = 0). "
-        "Runs in any FMI 2.0 master whose process provides the Python runtime with numpy (pythonfmu)."
+        "electrical pole exact; integrator = 1, default) or classical RK4 (integrator = 0)."
     )
     DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
 

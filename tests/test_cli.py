@@ -72,7 +72,7 @@ def test_run_writes_the_documented_run_folder(tmp_path, fmu_dir, pd_fmu):
     (["--set", "plant.R=abc"], "is not a number"),
     (["--set", "nope.R=1"], "unknown instance 'nope'"),
     # beyond the modelDescription's min/max: refused by the master before anything runs
-    (["--set", "plant.R=-1"], "plant.R = -1.0 is out of range; allowed range: R >= 0"),
+    (["--set", "plant.R=-1"], "plant.R = -1.0 is out of range; allowed range: R > 0"),
     (["--set", "plant.max_substep=1"], "allowed range: 1e-07 <= max_substep <= 0.01"),
     (["--step", "-0.001"], "step must be > 0"),
     (["--stop-time", "-1"], "must be greater than start_time"),

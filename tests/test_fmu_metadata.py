@@ -45,3 +45,35 @@ def test_fmu_metadata(model, fmu_path):
     assert len(outputs) > 0 and len(root.find("ModelStructure/InitialUnknowns")) == len(outputs)
     assert "Run-time requirements" in html and "numpy" in html and "Python" in html
     assert "Default experiment" in html and "stop 10.0 s" in html
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_importers_see_no_external_tool_dependencies_and_exclusive_bounds(model, fmu_path):
+    """PyFMI refuses needsExecutionTool="true" and warns without output dependencies: the
+    FMUs declare needsExecutionTool="false", a dependencies list on every output (only
+    inputs in it), and every exclusive bound of a parameter as a vendor annotation beside
+    its inclusive min/max, so a master can refuse the bound value itself before a run."""
+    from fmu_sources.servo.parameters import Parameter  # noqa: F401  (the table the FMUs use)
+    from cosim.build import _model_class
+
+    path = fmu_path(model)
+    with zipfile.ZipFile(path) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+    assert root.find("CoSimulation").get("needsExecutionTool") == "false"
+    variables = list(root.find("ModelVariables"))
+    inputs = {str(i) for i, sv in enumerate(variables, 1) if sv.get("causality") == "input"}
+    for unknown in root.find("ModelStructure/Outputs"):
+        deps = unknown.get("dependencies")
+        assert deps is not None, f"{model}: output #{unknown.get('index')} has no dependencies attribute"
+        assert set(deps.split()) <= inputs
+    cls = _model_class(model)
+    by_name = {sv.get("name"): sv for sv in variables}
+    for p in cls.PARAMETERS:
+        tool = by_name[p.name].find("Annotations/Tool[@name='servo-cosim']/Range")
+        exclusive = (p.low is not None and not p.low_inclusive) or (p.high is not None and not p.high_inclusive)
+        if not exclusive:
+            assert tool is None, f"{model}.{p.name}: annotation on an inclusive range"
+            continue
+        assert tool is not None, f"{model}.{p.name} ({p.range_text()}): exclusive bound not annotated"
+        assert (tool.get("minExclusive") == "true") == (p.low is not None and not p.low_inclusive)
+        assert (tool.get("maxExclusive") == "true") == (p.high is not None and not p.high_inclusive)

@@ -40,10 +40,17 @@ td,th{{border:1px solid #999;padding:2px 6px;text-align:left}}</style></head>
 <h2>Default experiment</h2>
 <p>start {de.start_time} s, stop {de.stop_time} s, communication step {de.step_size} s.</p>
 <h2>Run-time requirements</h2>
-<p>Built with pythonfmu: the importing process must provide a CPython runtime (the
-version the FMU was built with) with <code>numpy</code> importable. Inside a Python
-process (fmpy, libcosimpy) nothing more is needed; other hosts see the project's README,
-section "Using the FMUs in other tools".</p>
+<p>The model is Python code (pythonfmu). The FMU needs no external tool: its Linux
+binary loads a CPython runtime as a shared library into the importing process, of the
+version the FMU was built with, with <code>numpy</code> importable. Inside a Python
+process (fmpy, libcosimpy, PyFMI) that process's interpreter is used. In any other host
+the binary loads <code>$SERVO_FMU_LIBPYTHON</code>, else the build machine's libpython
+where it exists, else the system's; the interpreter's home is <code>$PYTHONHOME</code>,
+else the build's where it exists, else the prefix of the loaded libpython; its module
+path is <code>$PYTHONPATH</code>, else the build's site-packages where they exist. If
+none is usable, <code>fmi2Instantiate</code> returns NULL and logs what is missing and
+which of these variables to set. The win64 binary is pythonfmu's own, without these
+rules. See the project's README, section "Using the FMUs in other tools".</p>
 <h2>Errors</h2>
 <p>A parameter outside its allowed range makes <code>fmi2ExitInitializationMode</code>
 return fmi2Error; a NaN or infinite input makes <code>fmi2DoStep</code> return fmi2Error.

@@ -6,7 +6,9 @@
   unit, description, start value and (inclusive) min/max;
 * every :class:`Port` of ``INPUTS`` and ``OUTPUTS`` becomes a continuous input or output;
 * :meth:`to_xml` completes what pythonfmu 0.7 leaves out of the modelDescription:
-  ``UnitDefinitions``, the ``unit`` of every Real, ``dependencies`` of the outputs,
+  ``UnitDefinitions``, the ``unit`` of every Real, ``dependencies`` of every output (all
+  inputs where a port does not say), exclusive bounds as a vendor annotation
+  (``<Tool name="servo-cosim"><Range minExclusive="true"/>``),
   ``InitialUnknowns``, a GUID derived from the interface (stable across builds) and no
   build timestamp (unless ``SOURCE_DATE_EPOCH`` is set).
 
@@ -17,7 +19,7 @@ one ended (or at the start time, or at a restored FMU state) are refused. A prob
 logged with status ``fmi2Error`` and a message naming the variable, its value, the
 allowed range and the time; the call then fails. (pythonfmu's own binary cannot return fmi2Error from Python; the build
 wraps it in a small C shim that turns a call during which the slave logged an error
-into fmi2Error, see ``cosim/fmi_shim.c``.) After a failure every further ``do_step``
+into fmi2Error, see ``cosim/shim/fmi2_shim.c``.) After a failure every further ``do_step``
 fails too, so no master can continue on invalid values.
 
 Output semantics: :meth:`update_outputs` computes the outputs from the internal state
@@ -53,8 +55,12 @@ from .parameters import Parameter
 from .units import base_unit_attributes
 
 #: appended to a modelDescription description that does not say what the FMU needs
-RUNTIME_REQUIREMENTS = (f"Run-time requirements: a CPython {sys.version_info.major}.{sys.version_info.minor} "
-                        "runtime in the importing process (pythonfmu) with numpy importable.")
+RUNTIME_REQUIREMENTS = (f"Model code in Python (pythonfmu), run by a CPython {sys.version_info.major}."
+                        f"{sys.version_info.minor} interpreter that the FMU's binary loads as a library into "
+                        "the importing process (no external tool), with numpy importable; see the "
+                        "documentation for SERVO_FMU_LIBPYTHON, PYTHONHOME and PYTHONPATH.")
+#: vendor annotation (ScalarVariable/Annotations/Tool) that marks a min/max as exclusive
+EXCLUSIVE_BOUNDS_TOOL = "servo-cosim"
 #: relative tolerance on currentCommunicationPoint against the FMU's time (round-off of t + h)
 STEP_TIME_TOLERANCE = 1e-9
 _GUID_NAMESPACE = uuid.UUID("6b3c2a64-6f1e-4d3c-9a57-5e1f0c7a9b21")
@@ -346,16 +352,25 @@ class ServoSlave(Fmi2Slave):
                     real.set("min", f"{p.xml_min:.16g}")
                 if p.xml_max is not None:
                     real.set("max", f"{p.xml_max:.16g}")
+                exclusive = {"minExclusive": p.low is not None and not p.low_inclusive,
+                             "maxExclusive": p.high is not None and not p.high_inclusive}
+                if any(exclusive.values()):
+                    # FMI min/max are inclusive: the exclusive ends (R > 0) as a vendor
+                    # annotation, which a master may read to refuse the bound value itself
+                    tool = SubElement(SubElement(sv, "Annotations"), "Tool", {"name": EXCLUSIVE_BOUNDS_TOOL})
+                    SubElement(tool, "Range", {k: "true" for k, v in exclusive.items() if v})
 
         structure = root.find("ModelStructure")
         for child in list(structure):
             structure.remove(child)
         outputs = SubElement(structure, "Outputs")
         initial = SubElement(structure, "InitialUnknowns")
+        all_inputs = tuple(p.name for p in self.INPUTS)
         for port in self.OUTPUTS:
-            attrs = {"index": str(index_of[port.name])}
-            if port.depends_on is not None:
-                attrs["dependencies"] = " ".join(str(index_of[n]) for n in port.depends_on)
+            # explicit everywhere (an empty list for none): some importers warn without it
+            needs = all_inputs if port.depends_on is None else port.depends_on
+            attrs = {"index": str(index_of[port.name]),
+                     "dependencies": " ".join(str(index_of[n]) for n in needs)}
             SubElement(outputs, "Unknown", attrs)
             # At initialisation every output may depend on parameters and inputs.
             SubElement(initial, "Unknown", {"index": str(index_of[port.name])})

@@ -1,0 +1,87 @@
+"""Measures and figures that the chosen FMUs cannot feed are dropped, not the run.
+
+A system names columns (``<instance>.<variable>``) in its metrics and figures. When an
+instance's FMU was swapped in after the system was written (``cosim run --plant F.fmu``,
+``--controller F.fmu``: ``System.swapped``), the new FMU may lack some of them, a foreign
+plant with the bare interface ``u, T_load -> theta, omega`` has no ``T_friction``. Then
+:func:`usable` returns a copy of the system without what needs a missing column:
+
+* tracking needs both columns -> ``rms_tracking_error``, ``max_tracking_error``;
+* control -> ``control_tv_per_s``;
+* estimate ``k`` needs its estimate and truth -> ``k_nrmse``; ``lumped_nrmse`` sums all
+  estimates, so it goes when any estimate goes;
+* a figure series needing a missing column; a figure with no series left.
+
+The record of what went (``skipped``: missing columns, measures, figures and series)
+goes into metrics.json and one warning line (:func:`warning`). A column missing from an
+instance whose FMU is the one the system file names is not dropped: that is a wrong
+name, and ``check_system`` reports it as an error.
+"""
+from __future__ import annotations
+
+import copy
+from typing import Any, Mapping
+
+from .system import System, split_ref
+
+
+def missing_columns(system: System, models: Mapping[str, Any]) -> list[str]:
+    """Referenced columns of swapped instances that their FMU does not have, in order."""
+    out = []
+    for col in dict.fromkeys(system.referenced_columns()):
+        inst, name = split_ref(col, "column")
+        if inst in system.swapped and inst in models and name not in models[inst].variables:
+            out.append(col)
+    return out
+
+
+def usable(system: System, models: Mapping[str, Any]) -> tuple[System, dict]:
+    """(the system without the measures and figures that need a missing column, skipped);
+    the system itself and ``{}`` when nothing is missing."""
+    missing = set(missing_columns(system, models))
+    if not missing:
+        return system, {}
+    new = copy.copy(system)
+    measures: list[str] = []
+    m = system.metrics
+    if m is not None:
+        m = copy.deepcopy(m)
+        if m.tracking and missing & set(m.tracking):
+            m.tracking = None
+            measures += ["rms_tracking_error", "max_tracking_error"]
+        if m.control and m.control in missing:
+            m.control = None
+            measures.append("control_tv_per_s")
+        gone = [k for k, e in m.estimates.items() if missing & {e.estimate, e.truth}]
+        if gone:
+            measures += [f"{k}_nrmse" for k in gone] + ["lumped_nrmse"]
+            m.estimates = {k: e for k, e in m.estimates.items() if k not in gone}
+        new.metrics = m
+    figures, dropped, series = [], [], []
+    for f in system.figures:
+        keep = [s for s in f.series if not missing & {c for c in s.operands() if c}]
+        series += [f"{f.file}: {s.label or (s.column or s.expr)}" for s in f.series if s not in keep]
+        if keep:
+            g = copy.copy(f)
+            g.series = keep
+            figures.append(g)
+        else:
+            dropped.append(f.file)
+    new.figures = figures
+    skipped = {"columns": sorted(missing, key=list(dict.fromkeys(system.referenced_columns())).index),
+               "measures": measures, "figures": dropped,
+               "series": [s for s in series if s.split(":")[0] not in dropped]}
+    return new, skipped
+
+
+def warning(skipped: dict) -> str:
+    """One line naming the missing columns and everything dropped because of them."""
+    parts = []
+    if skipped.get("measures"):
+        parts.append("measures " + ", ".join(skipped["measures"]))
+    if skipped.get("figures"):
+        parts.append("figures " + ", ".join(skipped["figures"]))
+    if skipped.get("series"):
+        parts.append("series " + "; ".join(skipped["series"]))
+    return (f"the chosen FMUs have no {', '.join(skipped['columns'])}: skipped "
+            + ("; ".join(parts) or "nothing") + " (listed under 'skipped' in metrics.json)")
