@@ -124,3 +124,14 @@ def test_exclusive_bounds_refused_before_the_run(tmp_path, fmu_dir):
         assert p.returncode == 2, (setting, p.stderr)
         assert expected in p.stderr and p.stderr.count("\n") == 1, p.stderr
         assert not out.exists()
+
+
+def test_a_value_refused_at_initialisation_writes_no_run_folder(tmp_path, fmu_dir):
+    """b = 0 passes every declared range but the controller refuses it when initialisation
+    ends (u = .../b): exit 1 with the FMU's message, and no run folder (nothing ran)."""
+    out = tmp_path / "run"
+    p = run_cli("run", "--set", "controller.b=0", "--stop-time", "0.01", "--out", str(out), "--no-figures",
+                cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 1, p.stderr
+    assert "b != 0" in p.stderr and "Traceback" not in p.stderr
+    assert not out.exists()

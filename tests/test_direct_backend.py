@@ -59,23 +59,34 @@ def test_metrics_record_the_backend(both_runs):
         assert m["backend"] == backend and m["status"] == "ok"
 
 
-def _failure(backend, tmp_path, **params):
+def _failure(backend, tmp_path, instance="plant", **params):
     s = paper(0.05)
-    s.instances["plant"].parameters.update(params)
+    s.instances[instance].parameters.update(params)
     with pytest.raises(SimulationError) as exc:
         run_system(s, tmp_path / backend, figures=False, backend=backend)
     return exc.value
 
 
 def test_invalid_parameter_gives_the_same_error(tmp_path):
-    # R = 0 is within the modelDescription's min (the closure of R > 0), so the master
-    # lets it through and the FMU itself refuses it at initialisation, on both backends
-    e_fmi = _failure("fmi", tmp_path, R=0.0)
-    e_dir = _failure("direct", tmp_path, R=0.0)
+    # b = 0 is within every declared range; the controller itself refuses it when
+    # initialisation ends (u = .../b), on both backends, and nothing ran: no run folder
+    e_fmi = _failure("fmi", tmp_path, "controller", b=0.0)
+    e_dir = _failure("direct", tmp_path, "controller", b=0.0)
     assert str(e_dir) == str(e_fmi)
-    assert (e_dir.instance, e_dir.function, e_dir.status) == ("plant", "fmi2ExitInitializationMode", "error")
-    m = json.loads((tmp_path / "direct" / "metrics.json").read_text())
-    assert m["status"] == "failed" and "R > 0" in m["message"]
+    assert (e_dir.instance, e_dir.function, e_dir.status) == ("controller", "fmi2ExitInitializationMode", "error")
+    assert "b != 0" in str(e_dir)
+    assert not (tmp_path / "direct").exists() and not (tmp_path / "fmi").exists()
+
+
+def test_exclusive_bound_is_refused_before_either_backend_runs(tmp_path):
+    # R = 0: the modelDescription's min is the closure of R > 0, the vendor annotation
+    # marks it exclusive, so the master refuses it before anything runs
+    for backend in ("fmi", "direct"):
+        s = paper(0.05)
+        s.instances["plant"].parameters["R"] = 0.0
+        with pytest.raises(ConfigError, match=r"allowed range: R > 0"):
+            run_system(s, tmp_path / backend, figures=False, backend=backend)
+        assert not (tmp_path / backend).exists()
 
 
 def test_failing_step_gives_the_same_error(fmu_path):
