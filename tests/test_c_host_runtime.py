@@ -240,14 +240,16 @@ def test_build_python_hidden_by_a_mount_namespace(multi, fmus, alone, model):
     refuses to instantiate with a message naming the variable to set (SERVO_FMU_LIBPYTHON,
     or PYTHONPATH for numpy); it never takes the host down."""
     u = fmus[model]
-    run = plant_run(u, "x") if model == "DCMotor" else controller_run(u, "x")
-    key = ("x", u.vr["theta" if model == "DCMotor" else "u"])
-    cmd = " ".join([str(multi), *u.load("m" if model == "DCMotor" else "a"), *run, "free", "x"])
+    plant = model == "DCMotor"
+    name = "p" if plant else "c"      # the instance names of the `alone` runs
+    run = plant_run(u, name) if plant else controller_run(u, name)
+    key = (name, u.vr["theta" if plant else "u"])
+    cmd = " ".join([str(multi), *u.load("m" if plant else "a"), *run, "free", name])
     mounts = " && ".join(f"mount -t tmpfs none {p}" for p in dict.fromkeys([sys.base_prefix, sys.prefix]))
     proc = subprocess.run(["unshare", "-m", "sh", "-c", f"{mounts} && env -i {cmd}"],
                           capture_output=True, text=True, timeout=120)
     if proc.returncode == 0:
-        assert values(proc) == {key: alone[(key[0].replace("x", "p" if model == "DCMotor" else "c"), key[1])]}
+        assert values(proc) == {key: alone[key]}
     else:
         assert proc.returncode == NULL_INSTANCE, proc.stderr
         assert "set SERVO_FMU_LIBPYTHON" in proc.stderr or "Set SERVO_FMU_LIBPYTHON" in proc.stderr \

@@ -37,6 +37,7 @@
 #endif
 #include <dlfcn.h>
 #include <limits.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -341,12 +342,27 @@ static void release_inner(void)
     inner_lib = NULL;
 }
 
+/* Serialises this FMU's first calls (a host may instantiate from several threads). Two
+ * different FMUs instantiated at the same moment from two threads, in a host without
+ * Python, could still both try to start the interpreter: not seen in any host tried. */
+static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
+
+static void* load_inner(void);
+
 static void* inner_symbol(const char* name)
 {
-    if (inner_lib == NULL) {
+    pthread_mutex_lock(&load_lock);
+    void* lib = inner_lib != NULL ? inner_lib : load_inner();
+    pthread_mutex_unlock(&load_lock);
+    return lib ? dlsym(lib, name) : NULL;
+}
+
+static void* load_inner(void)
+{
+    {
         Dl_info info;
         if (!ensure_python()) return NULL;
-        if (!dladdr((void*)&inner_symbol, &info) || info.dli_fname == NULL) return NULL;
+        if (!dladdr((void*)&load_inner, &info) || info.dli_fname == NULL) return NULL;
         size_t n = strlen(info.dli_fname);
         char* path = malloc(n + 16);
         if (!path) return NULL;
@@ -361,7 +377,7 @@ static void* inner_symbol(const char* name)
         if (inner_lib == NULL) return NULL;
         atexit(release_inner); /* registered after the inner library's own: runs before them */
     }
-    return dlsym(inner_lib, name);
+    return inner_lib;
 }
 
 #define INNER(type, name) static type p_##name = NULL; \
