@@ -1,6 +1,7 @@
 """Performance benchmarks of issue 6 (run on demand, not part of the tests).
 
     python benchmarks/run_benchmarks.py [--repeats 5] [--long-stop 1000] [--skip-before] [--skip-memory]
+                                        [--before-rev REV] [--skip-callgrind]
     python benchmarks/run_benchmarks.py --render-only   # perf.md again from perf.json
 
 Measures, on this machine, and writes benchmarks/results/perf.json and perf.md
@@ -24,8 +25,13 @@ Measures, on this machine, and writes benchmarks/results/perf.json and perf.md
 6. where the time goes: cProfile of the FMI-backend paper run (top functions by own
    time) and micro-measurements of one FMI call through fmpy and pythonfmu, of one
    plant step and of one controller step in Python;
-7. "before": items 1, 2 and the micro-measurements with the sources of the last commit
-   (``git archive HEAD``) in a subprocess with its own FMU cache, unless --skip-before.
+7. the per-step budget (benchmarks/budget.py): us per step for physics, slave layer, FMI
+   layer, master and recording, summing to the FMI loop, from interleaved CPU-time runs
+   and replays; and the same budget in instructions counted by callgrind (deterministic,
+   unless --skip-callgrind or valgrind is missing);
+8. "before": items 1, 7 and the micro-measurements with the sources of commit
+   ``--before-rev`` (default HEAD; ``git archive``) in a subprocess with its own FMU cache,
+   unless --skip-before.
 """
 from __future__ import annotations
 
@@ -47,7 +53,10 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(HERE))
 RESULTS = HERE / "results"
+
+import budget  # noqa: E402  (benchmarks/budget.py)
 
 
 def _paper(stop=None):
@@ -297,7 +306,9 @@ def bench_micro():
         res["master_get_outputs_4_values_us"] = timeit.timeit(inst.get_outputs, number=n) / n * 1e6
         u = [1.0, 0.5]
         res["master_set_inputs_2_values_us"] = timeit.timeit(lambda: inst.set_inputs(u), number=n) / n * 1e6
-        res["master_do_step_1ms_us"] = timeit.timeit(lambda: inst.do_step(0.0, 1e-3), number=5000) / 5000 * 1e6
+        steps = iter(range(1, 10 ** 6))      # each step starts where the previous one ended
+        res["master_do_step_1ms_us"] = timeit.timeit(lambda: inst.do_step(next(steps) * 1e-3, 1e-3),
+                                                     number=5000) / 5000 * 1e6
     finally:
         inst.close()
     res["python_call_overhead_us"] = timeit.timeit(lambda: None, number=n) / n * 1e6
@@ -309,22 +320,25 @@ BEFORE_CHILD = r"""
 import json, sys
 sys.path.insert(0, {src!r}); sys.path.insert(1, {bench!r})
 import run_benchmarks as rb
-out = {{"backends": rb.bench_backends({repeats}, include_direct=False), "micro": rb.bench_micro()}}
+out = {{"backends": rb.bench_backends({repeats}), "micro": rb.bench_micro(),
+        "budget": rb.budget.bench_budget({repeats})}}
+if {callgrind!r}:
+    out["budget_instructions"] = rb.budget.bench_budget_instructions()
 print("JSON" + json.dumps(out))
 """
 
 
-def bench_before(repeats):
+def bench_before(repeats, rev="HEAD", callgrind=True):
     src = Path(tempfile.mkdtemp(prefix="perf_before_src_"))
     fmu_dir = Path(tempfile.mkdtemp(prefix="perf_before_fmus_"))
     try:
-        archive = subprocess.run(["git", "archive", "HEAD"], cwd=str(ROOT), capture_output=True, check=True).stdout
+        archive = subprocess.run(["git", "archive", rev], cwd=str(ROOT), capture_output=True, check=True).stdout
         subprocess.run(["tar", "-x", "-C", str(src)], input=archive, check=True)
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=str(ROOT), capture_output=True,
+        commit = subprocess.run(["git", "rev-parse", rev], cwd=str(ROOT), capture_output=True,
                                 text=True).stdout.strip()
         env = {**os.environ, "COSIM_FMU_DIR": str(fmu_dir), "PYTHONPATH": str(src)}
         cp = subprocess.run([sys.executable, "-c", BEFORE_CHILD.format(src=str(src), bench=str(HERE),
-                                                                       repeats=repeats)],
+                                                                       repeats=repeats, callgrind=callgrind)],
                             capture_output=True, text=True, cwd=str(src), env=env)
         if cp.returncode != 0:
             return {"error": cp.stderr[-3000:]}
@@ -336,8 +350,8 @@ def bench_before(repeats):
 
 
 # ------------------------------------------------------------------ report
-TARGETS = {"rtf": 50.0, "fmi_over_direct": 1.3, "ours_over_libcosim": 0.5, "plant_theta_err": 1e-6,
-           "memory_ratio": 1.1}
+TARGETS = {"rtf": 50.0, "fmi_over_direct": 1.3, "ours_over_libcosim": 0.3, "plant_theta_err": 1e-6,
+           "memory_ratio": 1.1, "outside_over_physics": 1.0}
 
 
 def _ok(flag):
@@ -360,8 +374,16 @@ def markdown(d):
           f"({b['us_per_step_fmi']:.0f} us/step) | {_ok(b['rtf_fmi'] >= 50)} |",
           f"| FMI / direct wall time | <= 1.3 | {b['fmi_over_direct']:.2f} | {_ok(b['fmi_over_direct'] <= 1.3)} |"]
     if "ours_over_libcosim" in lc:
-        L.append(f"| our master / libcosim | <= 0.5 | {lc['ours_over_libcosim']:.2f} | "
-                 f"{_ok(lc['ours_over_libcosim'] <= 0.5)} |")
+        L.append(f"| our master / libcosim | <= 0.3 | {lc['ours_over_libcosim']:.2f} | "
+                 f"{_ok(lc['ours_over_libcosim'] <= 0.3)} |")
+    bud = d.get("budget")
+    if bud:
+        r = bud["outside_physics_over_physics"]
+        ins = d.get("budget_instructions", {})
+        extra = (f"; {ins['outside_physics_over_physics']:.2f} in instructions"
+                 if "outside_physics_over_physics" in ins else "")
+        L.append(f"| loop time outside the models' arithmetic / the arithmetic (budget) | <= 1 | "
+                 f"{r:.2f} (CPU time{extra}) | {_ok(r <= 1.0)} |")
     L.append(f"| plant position error, defaults, 0.1/1/10 ms, 10 s | <= 1e-6 rad | {th_default:.2e} rad | "
              f"{_ok(th_default <= 1e-6)} |")
     if mem:
@@ -371,12 +393,15 @@ def markdown(d):
     bef = d.get("before")
     if bef and "backends" in bef:
         bb, bm, m = bef["backends"], bef["micro"], d["micro"]
-        L += ["## Before and after", "", f"Before: the sources of commit {bef['commit'][:10]} (git archive HEAD), "
-              "measured by this script in a subprocess with its own FMU cache. After: the working tree.", "",
+        L += ["## Before and after", "", f"Before: the sources of commit {bef['commit'][:10]} (git archive), "
+              "measured by this script in a subprocess with its own FMU cache, after the runs of the working "
+              "tree (After); wall times of separate moments, so on a shared machine the budget's CPU times and "
+              "instruction counts are the fairer comparison.", "",
               "| measure | before | after |", "| --- | --- | --- |",
               f"| paper scenario loop, FMI backend [s] (median) | {bb['median_s']['fmi']:.3f} | {b['median_s']['fmi']:.3f} |",
               f"| real-time factor | {bb['rtf_fmi']:.2f} | {b['rtf_fmi']:.2f} |",
               f"| us per macro step | {bb['us_per_step_fmi']:.1f} | {b['us_per_step_fmi']:.1f} |",
+              f"| FMI / direct | {bb.get('fmi_over_direct', float('nan')):.2f} | {b['fmi_over_direct']:.2f} |",
               f"| plant step of 1 ms, Python [us] | {bm['plant_advance_1ms_rk4_25us_substep_us']:.1f} "
               f"(RK4, 25 us substeps) | {m.get('plant_step_1ms_default_us', float('nan')):.1f} (defaults) |",
               f"| afsmc_evaluate [us] | {bm['afsmc_evaluate_us']:.1f} | {m['afsmc_evaluate_us']:.1f} |",
@@ -387,6 +412,7 @@ def markdown(d):
               f"{m['master_set_inputs_2_values_us']:.2f} |", ""]
     elif bef:
         L += ["## Before", "", "could not be measured: " + bef.get("error", "?")[:500], ""]
+    L += budget_section(d)
     L += ["## Paper scenario: FMI and direct backends", "",
           f"10 s at 1 ms (10000 steps), results.csv recorded, figures off; {len(b['runs_s']['fmi'])} interleaved runs "
           "each in one process; loop wall time (metrics.json wall_time_s).", "",
@@ -444,6 +470,45 @@ def markdown(d):
     return "\n".join(L) + "\n"
 
 
+def budget_section(d):
+    """The per-step budget, after (and before if measured), in CPU time and instructions."""
+    bud = d.get("budget")
+    if not bud:
+        return []
+    bef = d.get("before") or {}
+    label = f"before ({bef['commit'][:7]})" if bef.get("commit") else "before"
+    L = ["## Budget", "",
+         f"Where a macro step of the paper scenario goes (FMI backend, recording on, 10 s at 1 ms), in us of "
+         f"CPU time per step, median of {bud['repeats']} interleaved runs of each part (benchmarks/budget.py: "
+         "the parts are differences of the FMI run, the direct run with and without recording, and replays "
+         "of the recorded inputs through the slaves' calls and through the models' arithmetic alone; they "
+         "sum to the FMI loop by construction). CPU time, not wall time, so that waiting for a core on a "
+         "shared machine does not count.", ""]
+    L += budget.budget_markdown(bud, bef.get("budget"), label)
+    per = bud.get("physics_per_model_us", {})
+    if per:
+        L += ["", "The arithmetic per model (each replayed alone): "
+              + ", ".join(f"{k} {v:.1f} us" for k, v in per.items()) + "."]
+    ins, ins_b = d.get("budget_instructions", {}), bef.get("budget_instructions", {})
+    if "budget_instructions_per_step" in ins:
+        L += ["", "The same budget in instructions per step (thousands), counted by `valgrind --tool=callgrind` "
+              f"(difference of {ins['long_s']:g} s and {ins['short_s']:g} s runs; deterministic, "
+              "independent of the machine's load):", ""]
+        have_b = "budget_instructions_per_step" in ins_b
+        L += ["| part | " + (f"{label} | " if have_b else "") + "after |",
+              "| --- | " + ("--- | " if have_b else "") + "--- |"]
+        for key, text in budget.BUDGET_ROWS:
+            b = f"{ins_b['budget_instructions_per_step'][key] / 1e3:.0f} | " if have_b else ""
+            L.append(f"| {text} | {b}{ins['budget_instructions_per_step'][key] / 1e3:.0f} |")
+        b = f"**{ins_b['loop_instructions_per_step'] / 1e3:.0f}** | " if have_b else ""
+        L.append(f"| **loop (sum)** | {b}**{ins['loop_instructions_per_step'] / 1e3:.0f}** |")
+        b = f"{ins_b['outside_physics_over_physics']:.2f} | " if have_b else ""
+        L.append(f"| outside the arithmetic / arithmetic | {b}{ins['outside_physics_over_physics']:.2f} |")
+    elif ins:
+        L += ["", f"Instruction counts: {ins.get('skipped') or ins.get('error', '')[:300]}"]
+    return L + [""]
+
+
 def limits_text(d):
     """What limits each target, from the measurements (a line per target, met or not)."""
     b, m = d["backends"], d["micro"]
@@ -451,20 +516,29 @@ def limits_text(d):
     direct = b["us_per_step_direct"]
     models = (m.get("plant_step_1ms_default_us", float("nan")) + m["afsmc_evaluate_us"] + m["afsmc_advance_us"])
     L = []
+    bud = d.get("budget")
     if b["rtf_fmi"] >= 50:
         L.append(f"* Real-time factor {b['rtf_fmi']:.1f}: met.")
-    else:
+    elif bud:
+        bb = bud["budget_us_per_step"]
+        phys = bb["physics"]
+        per = bud.get("physics_per_model_us", {})
         L.append(
-            f"* Real-time factor 50 needs <= 20 us per macro step for everything. Measured: {per_step:.1f} us with "
-            f"the FMI backend, {direct:.1f} us with the same code in-process (direct backend, RTF "
-            f"{b['rtf_direct']:.1f}): without any FMI layer this Python code cannot reach 50. Of the direct "
-            f"{direct:.1f} us, the models' own arithmetic is {models:.1f} us (plant step "
-            f"{m.get('plant_step_1ms_default_us', float('nan')):.1f} us, controller evaluate + advance "
-            f"{m['afsmc_evaluate_us'] + m['afsmc_advance_us']:.1f} us, plain Python with locals); the rest is "
-            "per-value Python on both sides: pythonfmu's get_real/set_real loop over value references and "
-            "getters, the slaves' output bookkeeping, and the master's per-step numpy work (input vectors, "
-            "bound check, row copy). Reaching 20 us needs compiled models (C, or Cython inside the FMU) "
-            "behind an FMI layer that does not turn every value into a Python object, i.e. not pythonfmu.")
+            f"* Real-time factor 50 needs <= 20 us per macro step for everything. Measured: {per_step:.1f} us "
+            f"wall with the FMI backend ({direct:.1f} us direct). The budget (CPU time, {bud['loop_us_per_step']:.1f} "
+            f"us per step in that run) shows what stops it: the models' arithmetic alone is {phys:.1f} us "
+            f"({', '.join(f'{k} {v:.1f} us' for k, v in per.items())}), plain Python that is already written "
+            "with locals and floats; everything around it (slave layer "
+            f"{bb['slave']:.1f}, FMI layer {bb['fmi']:.1f}, master {bb['master']:.1f}, recording "
+            f"{bb['recording']:.1f} us) adds {bud['loop_us_per_step'] - phys:.1f} us, of which the FMI layer "
+            "(eight FMI calls per step through ctypes, the C shim and pythonfmu's C++ wrapper, which builds "
+            "Python lists per call) and the '%.17g' formatting of the 17 recorded values per row are the "
+            "largest parts that no Python change removes. So even with no bookkeeping at all, the arithmetic "
+            "alone exceeds 20 us: reaching 50 needs compiled models (C, or Cython inside the FMU) behind an "
+            "FMI layer that does not convert every value into a Python object, i.e. not pythonfmu.")
+    else:
+        L.append(f"* Real-time factor {b['rtf_fmi']:.1f}: not met ({per_step:.1f} us per step; "
+                 f"direct {direct:.1f} us; models' arithmetic {models:.1f} us).")
     if b["fmi_over_direct"] <= 1.3:
         L.append(f"* FMI / direct = {b['fmi_over_direct']:.2f}: met. The FMI layer costs {per_step - direct:.1f} us "
                  "per macro step: the per-step calls (fmi2SetReal, fmi2GetReal, fmi2DoStep) go straight to the "
@@ -478,7 +552,7 @@ def limits_text(d):
     lc = d.get("libcosim", {})
     if "ours_over_libcosim" in lc:
         L.append(f"* ours / libcosim = {lc['ours_over_libcosim']:.2f} "
-                 f"({'met' if lc['ours_over_libcosim'] <= 0.5 else 'not met'}) with four pythonfmu FMUs: both "
+                 f"({'met' if lc['ours_over_libcosim'] <= 0.3 else 'not met'}, target 0.3) with four pythonfmu FMUs: both "
                  "masters spend most of the step inside the same FMUs; libcosim's per-step cost "
                  f"({lc['us_per_step_libcosim']:.0f} us in total, against our {lc['us_per_step_ours']:.0f} us) "
                  "includes its own scheduling and a value transfer per connection through the FMI calls.")
@@ -500,6 +574,8 @@ def main(argv=None):
     ap.add_argument("--long-stop", type=float, default=1000.0)
     ap.add_argument("--skip-before", action="store_true")
     ap.add_argument("--skip-memory", action="store_true")
+    ap.add_argument("--skip-callgrind", action="store_true", help="no instruction counts (valgrind)")
+    ap.add_argument("--before-rev", default="HEAD", help="commit measured as 'before' (default HEAD)")
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--render-only", action="store_true",
                     help="rewrite perf.md from the measurements in perf.json, measuring nothing")
@@ -513,9 +589,12 @@ def main(argv=None):
                      "python": platform.python_version(), "platform": platform.platform()},
          "long_stop": a.long_stop}
     steps = [("backends", lambda: bench_backends(a.repeats)), ("libcosim", lambda: bench_libcosim(a.repeats)),
+             ("budget", lambda: budget.bench_budget(a.repeats)),
              ("plant_accuracy", bench_plant_accuracy), ("micro", bench_micro), ("profile", bench_profile)]
+    if not a.skip_callgrind:
+        steps.append(("budget_instructions", budget.bench_budget_instructions))
     if not a.skip_before:
-        steps.append(("before", lambda: bench_before(max(3, a.repeats // 2))))
+        steps.append(("before", lambda: bench_before(a.repeats, a.before_rev, not a.skip_callgrind)))
     if not a.skip_memory:
         steps.append(("memory", lambda: bench_memory(a.long_stop)))
     for key, fn in steps:

@@ -32,12 +32,11 @@ from __future__ import annotations
 
 import collections
 import importlib
-from operator import le as _le
 from pathlib import Path
 from typing import Any, Mapping
 
 from .errors import ConfigError, SimulationError
-from .fmu_loader import LOG_LINES_KEPT, STATUS_NAMES, FmuInstance, ModelInfo
+from .fmu_loader import LOG_LINES_KEPT, STATUS_NAMES, FmuInstance, ModelInfo, within_limits
 
 BACKENDS = ("fmi", "direct")
 _FMI_STATUS_ERROR = 3
@@ -201,7 +200,7 @@ class DirectInstance:
             raise self._fatal("fmi2GetReal", e) from e
         if slave.log_queue and self._drain_log():
             raise self._error("fmi2GetReal")
-        if not all(map(_le, map(abs, values), self.out_limit)):   # also False for NaN
+        if not within_limits(values, self.out_limit, self._min_limit):
             raise self.output_failure(values)
         return values
 

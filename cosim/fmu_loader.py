@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import collections
 import hashlib
+import math
 import os
 import shutil
 import stat
@@ -145,6 +146,18 @@ def _c_function(dll, name: str, *argtypes):
     f.argtypes = list(argtypes)
     f.restype = c_int
     return f
+
+
+def within_limits(values: list, limits: list, min_limit: float) -> bool:
+    """True if every ``|values[i]| <= limits[i]`` (False for NaN); ``min_limit = min(limits)``.
+
+    One C call first: the Euclidean norm bounds every |value| and is NaN or inf if one is,
+    so ``hypot(*values) <= min_limit`` (with a margin of 1e-12 for its rounding) proves the
+    bounds; only otherwise each value is compared with its bound.
+    """
+    if math.hypot(*values) <= min_limit * (1.0 - 1e-12):
+        return True
+    return all(map(_le, map(abs, values), limits))
 
 
 def sha256_of(path: Path) -> str:
@@ -453,6 +466,7 @@ class FmuInstance:
     def set_limits(self, limits: Mapping[str, float], default: float = DEFAULT_OUTPUT_LIMIT) -> None:
         """Bound |output| <= limit: ``limits`` maps output name -> bound, others get ``default``."""
         self.out_limit = [float(limits.get(o, default)) for o in self.info.outputs]
+        self._min_limit = min(self.out_limit, default=math.inf)
 
     def get_outputs(self) -> list:
         """All outputs (modelDescription order) as a new list of floats, read by one
@@ -463,7 +477,7 @@ class FmuInstance:
         if status > 1:
             raise self._status_failure("fmi2GetReal", status)
         values = self.out_buf[:]
-        if not all(map(_le, map(abs, values), self.out_limit)):   # also False for NaN
+        if not within_limits(values, self.out_limit, self._min_limit):
             raise self.output_failure(values)
         return values
 

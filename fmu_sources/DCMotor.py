@@ -40,6 +40,7 @@ class DCMotor(ServoSlave):
         values = self.parameter_values()
         self.params = PlantParams.from_mapping(values)
         self._step = make_stepper(self.params, values["max_substep"], int(values["integrator"]))
+        self.inputs_feed_outputs = self.params.L == 0.0   # i_a is algebraic in u only when L = 0
         ia0 = values["i_a0"] if self.params.L > 0.0 else 0.0
         self.state = {"x": (values["theta0"], values["omega0"], ia0, values["z0"])}
 

@@ -108,6 +108,10 @@ class ServoSlave(Fmi2Slave):
     OUTPUTS: Sequence[Port] = ()
     DESCRIPTION: str = ""
     DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
+    #: False when, with the current parameters, no output depends directly on an input: a
+    #: vector set of the inputs then leaves the outputs as they are instead of marking them
+    #: for recomputation (a subclass may set it in :meth:`initialize_state`)
+    inputs_feed_outputs: bool = True
 
     author = "servo-cosim developers"
     license = "MIT"
@@ -214,7 +218,8 @@ class ServoSlave(Fmi2Slave):
         (outputs then recomputed lazily), anything else through pythonfmu's setters."""
         if vrs == self._in_vrs and len(values) == len(vrs):
             self.in_values[:] = values
-            self._dirty = True
+            if self.inputs_feed_outputs or not self._initialized:
+                self._dirty = True
             return
         super().set_real(vrs, values)
 

@@ -142,3 +142,40 @@ def test_fmu_state_roundtrip_through_the_lists():
     slave._set_fmu_state(snap)
     assert slave.in_values == inputs
     assert slave.get_real(out_vrs) == before
+
+
+def test_plant_with_algebraic_current_refreshes_on_input_set():
+    """L = 0: i_a = (u - K_b omega) / R follows a vector set of u at once (the plant marks
+    its outputs for recomputation only when an output depends on an input)."""
+    slave = make("DCMotor")
+    slave.set_real(refs(slave, ["L"]), [0.0])
+    slave.setup_experiment(0.0, None, None)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    in_vrs, ia = refs(slave, ["u", "T_load"]), refs(slave, ["i_a"])
+    slave.set_real(in_vrs, [2.0, 0.0])
+    assert slave.get_real(ia) == [2.0 / slave.R]
+    slave.set_real(in_vrs, [-4.0, 0.0])
+    assert slave.get_real(ia) == [-4.0 / slave.R] == per_variable(slave, ia)
+
+
+def test_within_limits_equals_the_elementwise_check():
+    import random
+
+    from cosim.fmu_loader import within_limits
+    rnd = random.Random(5)
+    specials = [math.nan, math.inf, -math.inf, -0.0, 0.0]
+    for _ in range(20000):
+        n = rnd.randint(0, 6)
+        limits = [rnd.choice([1.0, 10.0, 1e6, 3.5]) for _ in range(n)]
+        values = []
+        for lim in limits:
+            r = rnd.random()
+            if r < 0.05:
+                values.append(rnd.choice(specials))
+            elif r < 0.3:   # at, just inside or just outside the bound
+                values.append(rnd.choice([-1, 1]) * math.nextafter(lim, rnd.choice([0.0, math.inf, lim])))
+            else:
+                values.append(rnd.uniform(-1.2, 1.2) * lim)
+        expected = all(abs(v) <= lim for v, lim in zip(values, limits))
+        assert within_limits(values, limits, min(limits, default=math.inf)) == expected, (values, limits)
