@@ -78,7 +78,7 @@ def section(text: str, name: str) -> str:
 
 
 #: for long reports, the subsections the README shows (the rest stays in the report file)
-README_SUBSECTIONS = {"performance": ("Targets", "Paper scenario: FMI and direct backends", "Memory",
+README_SUBSECTIONS = {"performance": ("Targets", "Budget", "Paper scenario: FMI and direct backends", "Memory",
                                       "What limits each target")}
 
 

@@ -179,3 +179,14 @@ def test_within_limits_equals_the_elementwise_check():
                 values.append(rnd.uniform(-1.2, 1.2) * lim)
         expected = all(abs(v) <= lim for v, lim in zip(values, limits))
         assert within_limits(values, limits, min(limits, default=math.inf)) == expected, (values, limits)
+
+
+def test_pid_sample_overflow_is_reported():
+    """pid_evaluate's finiteness check (fast path on the floats) still names the values."""
+    from fmu_sources.servo.control_laws import pid_evaluate, pid_initial_state
+    from fmu_sources.servo.controller_parameters import PID_PARAMETERS, defaults_of, pid_config
+    cfg = pid_config(defaults_of(PID_PARAMETERS))
+    ok = pid_evaluate(cfg, pid_initial_state(), 0.01, 0.0, 0.0, 0.0, 0.0)
+    assert math.isfinite(ok["u"])
+    with pytest.raises(FloatingPointError, match="PID: non-finite"):
+        pid_evaluate(cfg, pid_initial_state(), 1e308, 0.0, 0.0, -1e308, 0.0)

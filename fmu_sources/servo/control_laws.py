@@ -332,9 +332,12 @@ def pid_evaluate(cfg: PidConfig, state: Mapping, theta_ref: float, omega_ref: fl
     u_unsat = u_ff + cfg.K_p * e_p + state["I"] + D
     u = saturate(u_unsat, cfg.u_max)
     lam = cfg.K_p / cfg.K_der if cfg.K_der > 0.0 else 0.0
-    sample = {"u": u, "u_unsat": u_unsat, "D": D, "e_p": e_p, "s": -(de_p + lam * e_p),
+    s = -(de_p + lam * e_p)
+    sample = {"u": u, "u_unsat": u_unsat, "D": D, "e_p": e_p, "s": s,
               "f_hat": 0.0, "T_friction_hat": 0.0, "T_load_hat": 0.0}
-    _check_finite("PID", sample)
+    isfinite = math.isfinite
+    if not (isfinite(u) and isfinite(u_unsat) and isfinite(D) and isfinite(e_p) and isfinite(s)):
+        _check_finite("PID", sample)
     return sample
 
 
