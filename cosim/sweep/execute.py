@@ -23,7 +23,9 @@ error/fatal or raised is freed and replaced by a new one. Instances are kept per
 A case is run with the master's own loop (cosim.loop.CoSimulation, cosim.recorder,
 cosim.metrics) into a worker-local run folder written as ``cosim run`` writes it
 (results.csv, metrics.json, system.json); with ``keep_runs`` those files travel back
-compressed and the client writes them under ``<out>/runs/<case_id>/``.
+compressed and the client writes them under ``<out>/runs/<case_id>/``. A task with
+``windows`` ({name: [start, end or None]}) also gets the measures over each of those
+windows (``result["windows"]``, one pass over results.csv).
 """
 from __future__ import annotations
 
@@ -101,7 +103,7 @@ def _state() -> _State:
 
 
 def _pooled_class():
-    from .fmu_loader import FmuInstance
+    from ..fmu_loader import FmuInstance
 
     class PooledInstance(FmuInstance):
         """An FmuInstance that survives a case: fmi2Reset instead of fmi2FreeInstance."""
@@ -132,8 +134,8 @@ def _pooled_class():
 
 
 def _variant(blob: dict, label: str):
-    from .fmu_loader import ModelInfo
-    from .system import system_from_dict
+    from ..fmu_loader import ModelInfo
+    from ..system import system_from_dict
 
     st = _state()
     key = (blob["key"], label)
@@ -186,11 +188,11 @@ def _maybe_crash(blob: dict, task: dict) -> None:
 
 def run_case(blob: dict, task: dict) -> dict:
     """Run one case; never raises for a failing simulation (status 'failed' instead)."""
-    from .errors import CosimError, SimulationError
-    from .loop import CoSimulation
-    from .metrics import compute_metrics, json_safe
-    from .recorder import CsvRecorder
-    from .sweep_design import apply_params
+    from ..errors import CosimError, SimulationError
+    from ..loop import CoSimulation
+    from ..metrics import compute_metrics, compute_metrics_windows, json_safe
+    from ..recorder import CsvRecorder
+    from .design import apply_params
 
     t0 = time.perf_counter()
     _maybe_crash(blob, task)
@@ -222,6 +224,9 @@ def run_case(blob: dict, task: dict) -> dict:
             recorder = None
             measures = compute_metrics(system.metrics, run_dir / "results.csv")
             result["measures"] = json_safe(measures)
+            if task.get("windows") and system.metrics is not None:   # {name: [start, end or None]}
+                result["windows"] = json_safe(compute_metrics_windows(system.metrics, run_dir / "results.csv",
+                                                                      task["windows"]))
             result["status"] = "ok"
         except (SimulationError, CosimError) as e:
             result["message"] = _one_line(str(e))
@@ -270,7 +275,7 @@ def mp_context():
     methods = mp.get_all_start_methods()
     if "forkserver" in methods:
         ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["cosim.sweep_exec", "cosim.loop", "cosim.fmu_loader", "fmpy"])
+        ctx.set_forkserver_preload(["cosim.sweep.execute", "cosim.loop", "cosim.fmu_loader", "fmpy"])
         return ctx
     return mp.get_context("spawn")
 
@@ -345,7 +350,7 @@ def run_local(blob: dict, tasks: list[dict], workers: int, on_result: Callable[[
 def dask_client(address: str, workers: int, connect_timeout: float):
     """A distributed.Client for ``address`` ('local': a new LocalCluster with ``workers``
     processes, one thread each). ConfigError if Dask is missing or unreachable."""
-    from .errors import ConfigError
+    from ..errors import ConfigError
     try:
         import distributed
     except ImportError:
