@@ -484,7 +484,8 @@ def budget_section(d):
     bef = d.get("before") or {}
     label = f"before ({bef['commit'][:7]})" if bef.get("commit") else "before"
     L = ["## Budget", "",
-         f"Where a macro step of the paper scenario goes (FMI backend, recording on, 10 s at 1 ms), in us of "
+         f"Where a macro step of the paper scenario goes (FMI backend, recording on, {bud['steps']} steps of "
+         "1 ms), in us of "
          f"CPU time per step, median of {bud['repeats']} interleaved runs of each part (benchmarks/budget.py: "
          "the parts are differences of the FMI run, the direct run with and without recording, and replays "
          "of the recorded inputs through the slaves' calls and through the models' arithmetic alone; they "
@@ -586,13 +587,13 @@ def main(argv=None):
     ap.add_argument("--render-only", action="store_true",
                     help="rewrite perf.md from the measurements in perf.json, measuring nothing")
     ap.add_argument("--quick", action="store_true",
-                    help="every step once and shortened (1 s runs, one repeat, no 'before', 2 s memory run): "
+                    help="every step once and shortened (1 s runs, one repeat, no 'before', no callgrind, 2 s memory run): "
                          "checks the script, measures nothing worth keeping; needs --out")
     a = ap.parse_args(argv)
     if a.quick:
         if a.out == RESULTS:
             ap.error("--quick needs --out DIR (it must not replace the committed measurements)")
-        a.repeats, a.long_stop, a.skip_before = 1, 2.0, True
+        a.repeats, a.long_stop, a.skip_before, a.skip_callgrind = 1, 2.0, True, True
     if a.render_only:
         d = json.loads((a.out / "perf.json").read_text())
         (a.out / "perf.md").write_text(markdown(d))
@@ -609,8 +610,7 @@ def main(argv=None):
              ("micro", lambda: bench_micro(2000 if a.quick else 20000)),
              ("profile", lambda: bench_profile(stop=0.5 if a.quick else 3.0))]
     if not a.skip_callgrind:
-        steps.append(("budget_instructions", lambda: budget.bench_budget_instructions(
-            *((0.1, 0.3) if a.quick else (0.2, 1.2)))))
+        steps.append(("budget_instructions", budget.bench_budget_instructions))
     if not a.skip_before:
         steps.append(("before", lambda: bench_before(a.repeats, a.before_rev, not a.skip_callgrind)))
     if not a.skip_memory:
