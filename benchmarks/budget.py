@@ -42,7 +42,10 @@ from pathlib import Path
 
 
 def _paper(stop=None):
-    from cosim.system import load_builtin_system
+    try:
+        from cosim.system_files import load_builtin_system
+    except ImportError:        # sources before cosim/system_files.py (a "before" measurement)
+        from cosim.system import load_builtin_system
     s = load_builtin_system("paper")
     if stop is not None:
         s.stop_time = float(stop)
@@ -175,14 +178,14 @@ def replay(kind: str, inputs: dict, only: str | None = None, stop=None) -> float
         _close(insts)
 
 
-def bench_budget(repeats: int = 5) -> dict:
+def bench_budget(repeats: int = 5, stop: float = 10.0) -> dict:
     """The interleaved measurements and the budget (see the module docstring)."""
-    system = _paper()
+    system = _paper(stop)
     n = system.n_steps
     tmp = Path(tempfile.mkdtemp(prefix="perf_budget_"))
     try:
-        run_loop("direct", True, tmp / "ref")           # warm-up and the recorded inputs
-        run_loop("fmi", True, tmp / "warm")
+        run_loop("direct", True, tmp / "ref", stop)           # warm-up and the recorded inputs
+        run_loop("fmi", True, tmp / "warm", stop)
         sim, models, insts = _fresh_direct(system)
         order = sim.order
         _close(insts)
@@ -190,14 +193,15 @@ def bench_budget(repeats: int = 5) -> dict:
         runs = {k: [] for k in ("fmi", "direct", "direct_norec", "slave_replay", "physics_replay", "skeleton")}
         per_model = {name: [] for name in order}
         for _ in range(repeats):
-            runs["fmi"].append(run_loop("fmi", True, tmp / "fmi"))
-            runs["direct"].append(run_loop("direct", True, tmp / "direct"))
-            runs["direct_norec"].append(run_loop("direct", False, tmp / "norec"))
-            runs["slave_replay"].append(replay("slave", inputs))
-            runs["physics_replay"].append(replay("physics", inputs))
-            runs["skeleton"].append(replay("skeleton", inputs))
+            runs["fmi"].append(run_loop("fmi", True, tmp / "fmi", stop))
+            runs["direct"].append(run_loop("direct", True, tmp / "direct", stop))
+            runs["direct_norec"].append(run_loop("direct", False, tmp / "norec", stop))
+            runs["slave_replay"].append(replay("slave", inputs, stop=stop))
+            runs["physics_replay"].append(replay("physics", inputs, stop=stop))
+            runs["skeleton"].append(replay("skeleton", inputs, stop=stop))
             for name in order:
-                per_model[name].append(replay("physics", inputs, only=name) - replay("skeleton", inputs, only=name))
+                per_model[name].append(replay("physics", inputs, only=name, stop=stop)
+                                       - replay("skeleton", inputs, only=name, stop=stop))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     med = {k: statistics.median(v) / n * 1e6 for k, v in runs.items()}

@@ -121,6 +121,7 @@ class CoSimulation:
         self.N = system.n_steps
         self.h = system.step
         self.k = 0
+        self.initialised = False          # True once every instance left initialisation mode
         self.wall_time_s = 0.0
         self.interrupted = False
         self.order = derive_order(system, models)
@@ -220,6 +221,7 @@ class CoSimulation:
             inst.fmu.exit_initialization()
         for inst in self.insts.values():
             inst.latest = inst.fmu.get_outputs()
+        self.initialised = True
 
     def _row(self, k: int) -> int:
         """Offset of row k in the recorder's buffer, its time set; -1 if not recording."""

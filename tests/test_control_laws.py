@@ -8,7 +8,7 @@ from fmu_sources.servo import control_laws as cl
 from fmu_sources.servo.controller_parameters import (AFSMC_PARAMETERS, PID_PARAMETERS, afsmc_config,
                                                      defaults_of, pid_config)
 from fmu_sources.servo.fuzzy import GaussianGrid
-from law_reference import afsmc_expected, afsmc_weights_after
+from law_reference import afsmc_expected, afsmc_weights_after, observer_after
 
 
 @pytest.mark.parametrize("inputs", [
@@ -144,18 +144,19 @@ def test_afsmc_sample_and_advance_by_hand(inputs):
     state = cl.afsmc_initial_state(cfg)
     state.update(theta_F=list(rng.normal(0, 2, cfg.friction_grid.size)),
                  theta_L=list(rng.normal(0, 2, cfg.load_grid.size)),
-                 zeta=0.3, theta_prev=inputs[3] - 0.002, has_prev=1.0)
+                 zeta=0.3, theta_prev=inputs[3] - 0.002, has_prev=1.0, obs_p=3.0, obs_k=190.0)
     smp = cl.afsmc_evaluate(cfg, state, *inputs)
     want = afsmc_expected(cfg, state, inputs)
-    for key in ("u", "s", "f_hat", "T_friction_hat", "T_load_hat", "zeta"):
+    for key in ("u", "s", "f_hat", "T_friction_hat", "T_load_hat", "zeta", "q"):
         assert smp[key] == pytest.approx(want[key], rel=1e-12, abs=1e-12), key
     assert smp["u_unsat"] == smp["u"] and smp["theta"] == inputs[3]
     assert abs(smp["f_hat"]) > 0.1 and abs(smp["zeta"] - 0.3) > 0.05  # the case exercises both parts
     h = 1e-3
     new = cl.afsmc_advance(cfg, state, smp, h)
-    # load rules: theta_L(t+h) = theta_L - (h/eta) s xi_L; friction rules: the odd part of xi_F
-    # (odd consequents), learning rate eta / friction_rate
+    # load rules: fixed by default (load_rate = 0); friction rules: the odd part of xi_F
+    # (odd consequents), learning rate eta / friction_rate; the load observer's next (p, k)
     theta_F, theta_L = afsmc_weights_after(cfg, state, want, h)
+    assert (new["obs_p"], new["obs_k"]) == pytest.approx(observer_after(cfg, want, smp["u"], h), rel=1e-12)
     np.testing.assert_allclose(new["theta_L"], theta_L, rtol=1e-12)
     np.testing.assert_allclose(new["theta_F"], theta_F, rtol=1e-12, atol=1e-12)
     assert np.max(np.abs(theta_F - state["theta_F"])) > 1e-3  # both parts adapt in this case
@@ -170,7 +171,8 @@ def test_afsmc_first_sample_has_no_bristle_history():
     state = cl.afsmc_initial_state(cfg, zeta0=0.4)
     smp = cl.afsmc_evaluate(cfg, state, 0.0, 0.0, 0.0, 0.5, 0.0)
     assert smp["zeta"] == 0.4
-    assert smp["f_hat"] == 0.0  # zero weights
+    # zero friction weights; q = 0 at the first sample and the identity load rules give f_L = 0
+    assert smp["q"] == 0.0 and smp["f_hat"] == pytest.approx(0.0, abs=1e-12)
 
 
 def test_smc_mode_has_no_estimate():
@@ -194,13 +196,25 @@ def test_afsmc_saturation_freezes_adaptation():
     assert new["theta_L"] == state["theta_L"] and new["theta_F"] == state["theta_F"]
     smp = cl.afsmc_evaluate(cfg, state, -0.001, 0.0, 0.0, 0.0, 0.0)  # small error: not saturated
     assert abs(smp["u"]) < 1.0
-    assert cl.afsmc_advance(cfg, state, smp, 1e-3)["theta_L"] != state["theta_L"]
+    assert cl.afsmc_advance(cfg, state, smp, 1e-3)["theta_F"] != state["theta_F"]
 
 
 def test_afsmc_refuses_non_finite():
     cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
     with pytest.raises(FloatingPointError, match="AFSMC: non-finite"):
         cl.afsmc_evaluate(cfg, cl.afsmc_initial_state(cfg), 0.0, 0.0, math.inf, 0.0, 0.0)
+
+
+def test_afsmc_position_load_rules_adapt_by_the_paper_law():
+    """load_input = 0 (earlier design): load rules on theta, from zero, at 1/eta * load_rate."""
+    v = dict(defaults_of(AFSMC_PARAMETERS), load_input=0.0, load_rate=1.0)
+    cfg = afsmc_config(v)
+    state = cl.afsmc_initial_state(cfg)
+    assert state["theta_L"] == [0.0] * int(v["n_theta"])
+    smp = cl.afsmc_evaluate(cfg, state, 0.01, 0.1, 0.0, 0.02, 0.0)
+    np.testing.assert_allclose(smp["xi_L"], cfg.load_grid((0.02,)), rtol=1e-12)
+    new = cl.afsmc_advance(cfg, state, smp, 1e-3)
+    np.testing.assert_allclose(new["theta_L"], -(1e-3 / 1e-4) * smp["s"] * np.array(smp["xi_L"]))
 
 
 def test_pid_terms_by_hand():
