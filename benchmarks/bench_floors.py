@@ -2,6 +2,7 @@
 floors of issue 11, pass/fail per case.
 
     python benchmarks/bench_floors.py [--workers 2] [--resume] [--seeds train,test] [--out docs/results/bench]
+    python benchmarks/bench_floors.py --quick --out /tmp/floors     # the code path only, seconds
 
 Runs, through the real command line (each run 30 s at 1 ms):
 
@@ -149,7 +150,13 @@ def main(argv=None) -> int:
     ap.add_argument("--stop-time", type=float, default=30.0)
     ap.add_argument("--resume", action="store_true", help="continue interrupted benches in --out")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "bench")
+    ap.add_argument("--quick", action="store_true",
+                    help="check the script's code path only: the tiny suite (test seeds) instead of the standard "
+                         "suite, no robustness, 1 s runs (numbers not meaningful)")
     args = ap.parse_args(argv)
+    suite = "standard"
+    if args.quick:
+        suite, args.seeds, args.no_robustness, args.stop_time = "tiny", "test", True, 1.0
     sets = [s.strip() for s in args.seeds.split(",") if s.strip()]
     if not sets or any(s not in ("train", "test") for s in sets):
         ap.error("--seeds: test, train or test,train")
@@ -157,16 +164,15 @@ def main(argv=None) -> int:
     groups: dict[str, list[dict]] = {}
     judged = []
     # the judged groups first (test seeds, robustness), the information group (train) last
-    plan = [("standard", s) for s in ("test",) if s in sets]
+    plan = [(suite, s) for s in ("test",) if s in sets]
     plan += [] if args.no_robustness else [("robustness", None)]
-    plan += [("standard", s) for s in ("train",) if s in sets]
+    plan += [(suite, s) for s in ("train",) if s in sets]
     for suite, s in plan:
-        g = f"standard-{s}" if s else suite
+        g = f"{suite}-{s}" if s else suite
         groups[g] = floors(run_bench(suite, s, args.out / g, args.workers, args.resume, args.stop_time), g)
         if s != "train":
             judged.append(g)
-    order = [g for g in ("standard-test", "robustness", "standard-train") if g in groups]
-    groups = {g: groups[g] for g in order}
+    groups = {g: groups[g] for g in sorted(groups, key=lambda g: ("test" not in g, "train" in g))}
     (args.out / "floors.md").write_text(render(groups, judged, args.stop_time))
     write_csv(groups, args.out / "floors.csv")
     n = sum(len(groups[g]) for g in judged)

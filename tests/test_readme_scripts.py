@@ -33,6 +33,9 @@ QUICK = {
                               "sweep/figures/montecarlo_histograms.png"]),
     "benchmarks/sweep_scaling.py": (["--quick", "--out", "{out}/scaling"], ["scaling/sweep_scaling.md"]),
     "benchmarks/run_benchmarks.py": (["--quick", "--out", "{out}/perf"], ["perf/perf.md", "perf/perf.json"]),
+    "benchmarks/bench_floors.py": (["--quick", "--workers", "1", "--out", "{out}/bench"],
+                                   ["bench/floors.md", "bench/floors.csv", "bench/tiny-test/scorecard.csv",
+                                    "bench/tiny-test/ratios.png"]),
 }
 
 
