@@ -138,6 +138,17 @@ def test_the_same_fmu_twice_and_loaded_again(multi, fmus, alone):
     assert got[("p3", int(theta))] == alone[("p", int(theta))]
 
 
+def test_exit_with_instances_alive_and_libraries_loaded(multi, fmus, alone):
+    """A host that exits without freeing or unloading anything: pythonfmu's binary used to
+    free its interpreter holder twice at exit (glibc abort, status 134, now and then);
+    the shim empties it first. Repeated, because the abort was intermittent."""
+    m, a = fmus["DCMotor"], fmus["AFSMC"]
+    for _ in range(3):
+        proc = host(multi, *a.load("a"), *m.load("m"), *controller_run(a, "c"), *plant_run(m, "p"))
+        assert proc.returncode == 0, f"exit {proc.returncode}: {proc.stderr}"
+        assert values(proc) == {k: alone[k] for k in (("c", a.vr["u"]), ("p", m.vr["theta"]))}
+
+
 # ------------------------------------------------------------ without the build's Python
 def _same_length_missing(path: str) -> bytes:
     """A path of the same length as ``path`` that does not exist."""
