@@ -2,13 +2,10 @@
 system C compiler, dlopen()s the FMU's binary and drives it through the FMI 2.0 C API.
 
 How the C process gets Python: the FMU's shim (cosim/shim/fmi2_shim.c) loads libpython
-itself (path compiled in at build time, or $SERVO_FMU_LIBPYTHON), so no LD_PRELOAD is
-needed. The embedded interpreter must find its standard library: a host whose executable
-is not under the Python installation needs PYTHONHOME = sys.base_prefix of the Python that
-built the FMU (without it, this pyenv build fails with "No module named 'math'"), and
-PYTHONPATH = the environment's site-packages for FMUs that import numpy (the controllers;
-DCMotor needs the standard library only; pythonfmu itself is bundled in every FMU).
-The host runs with an otherwise empty environment (env -i) to show exactly that.
+itself (the build's library, or $SERVO_FMU_LIBPYTHON) and starts the interpreter with the
+build's PYTHONHOME and site-packages where the host sets none, so no LD_PRELOAD and no
+variable is needed on the build machine (``test_c_host_needs_no_environment`` runs under
+``env -i``). What happens elsewhere and with several FMUs: tests/test_c_host_runtime.py.
 """
 from __future__ import annotations
 

@@ -237,12 +237,14 @@ def test_a_wrong_variable_of_the_host_is_named(multi, fmus, env, expected):
 
 
 def _can_unshare() -> bool:
+    if sys.base_prefix in ("/", "/usr"):    # a tmpfs there would hide the C library and the shell too
+        return False
     if os.geteuid() != 0 or shutil.which("unshare") is None:
         return False
     return subprocess.run(["unshare", "-m", "true"], capture_output=True).returncode == 0
 
 
-@pytest.mark.skipif(not _can_unshare(), reason="needs root and unshare -m (private mount namespace)")
+@pytest.mark.skipif(not _can_unshare(), reason="needs root, unshare -m (private mount namespace) and a Python outside /usr")
 @pytest.mark.parametrize("model", ["DCMotor", "AFSMC"])
 def test_build_python_hidden_by_a_mount_namespace(multi, fmus, alone, model):
     """The build's Python (its prefix and the environment's prefix) covered by empty tmpfs
