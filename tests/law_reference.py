@@ -27,14 +27,17 @@ def afsmc_expected(cfg, state, inputs):
     e, de = th - th_r, om - om_r
     s = de + cfg.lam * e
     xi_F = cfg.friction_grid((om, zeta))
-    q = state["obs_p"] - state["obs_k"] * om if state["has_prev"] else 0.0
+    q1 = state["obs_p"] - state["obs_k"] * om if state["has_prev"] else 0.0
+    q = q1
+    if state["has_prev"] and cfg.obs_order == 2:   # second first-order stage
+        q = state["obs_m"] + state["obs_a"] * (q1 - state["obs_m"])
     xi_L = cfg.load_grid((q if cfg.load_input == 1 else th,))
     f_F = float(np.dot(state["theta_F"], xi_F))
     f_L = float(np.dot(state["theta_L"], xi_L))
     sgn = (s > 0) - (s < 0)
     u = (cfg.a * om + f_F + f_L + (al_r - cfg.lam * de) - cfg.K_d * s - cfg.w * sgn) / cfg.b
     return dict(u=u, s=s, f_hat=f_F + f_L, T_friction_hat=f_F / cfg.d, T_load_hat=f_L / cfg.d, zeta=zeta,
-                xi_F=xi_F, xi_L=xi_L, q=q, f_F=f_F, omega=om)
+                xi_F=xi_F, xi_L=xi_L, q=q, q1=q1, f_F=f_F, omega=om)
 
 
 def afsmc_weights_after(cfg, state, sample, h):
@@ -50,10 +53,11 @@ def afsmc_weights_after(cfg, state, sample, h):
 
 
 def observer_after(cfg, sample, u, h):
-    """(p, k) of the load observer after a step: q(t+h) = p - k omega(t+h), the first-order filter
-    tau dq/dt + q = b u - a omega - f_F - domega/dt with its pole exact for the step,
-    q(t+h) = q + alpha (b u - a omega - f_F - (omega(t+h) - omega)/h - q), alpha = 1 - exp(-h/tau)."""
+    """(p, k, m, a) of the load observer after a step. First stage q1(t+h) = p - k omega(t+h): the
+    filter tau dq1/dt + q1 = b u - a omega - f_F - domega/dt with its pole exact for the step,
+    q1(t+h) = q1 + alpha (b u - a omega - f_F - (omega(t+h) - omega)/h - q1), alpha = 1 - exp(-h/tau);
+    second stage q(t+h) = m + a (q1(t+h) - m) with m = q(t), a = alpha."""
     alpha = 1.0 - math.exp(-h / cfg.tau_obs)
-    q, om = sample["q"], sample["omega"]
+    q1, om = sample["q1"], sample["omega"]
     k = alpha / h
-    return q + alpha * (cfg.b * u - cfg.a * om - sample["f_F"] - q) + k * om, k
+    return q1 + alpha * (cfg.b * u - cfg.a * om - sample["f_F"] - q1) + k * om, k, sample["q"], alpha

@@ -144,10 +144,11 @@ def test_afsmc_sample_and_advance_by_hand(inputs):
     state = cl.afsmc_initial_state(cfg)
     state.update(theta_F=list(rng.normal(0, 2, cfg.friction_grid.size)),
                  theta_L=list(rng.normal(0, 2, cfg.load_grid.size)),
-                 zeta=0.3, theta_prev=inputs[3] - 0.002, has_prev=1.0, obs_p=3.0, obs_k=190.0)
+                 zeta=0.3, theta_prev=inputs[3] - 0.002, has_prev=1.0, obs_p=3.0, obs_k=190.0,
+                 obs_m=-1.5, obs_a=0.18)
     smp = cl.afsmc_evaluate(cfg, state, *inputs)
     want = afsmc_expected(cfg, state, inputs)
-    for key in ("u", "s", "f_hat", "T_friction_hat", "T_load_hat", "zeta", "q"):
+    for key in ("u", "s", "f_hat", "T_friction_hat", "T_load_hat", "zeta", "q", "q1"):
         assert smp[key] == pytest.approx(want[key], rel=1e-12, abs=1e-12), key
     assert smp["u_unsat"] == smp["u"] and smp["theta"] == inputs[3]
     assert abs(smp["f_hat"]) > 0.1 and abs(smp["zeta"] - 0.3) > 0.05  # the case exercises both parts
@@ -156,7 +157,8 @@ def test_afsmc_sample_and_advance_by_hand(inputs):
     # load rules: fixed by default (load_rate = 0); friction rules: the odd part of xi_F
     # (odd consequents), learning rate eta / friction_rate; the load observer's next (p, k)
     theta_F, theta_L = afsmc_weights_after(cfg, state, want, h)
-    assert (new["obs_p"], new["obs_k"]) == pytest.approx(observer_after(cfg, want, smp["u"], h), rel=1e-12)
+    got = (new["obs_p"], new["obs_k"], new["obs_m"], new["obs_a"])
+    assert got == pytest.approx(observer_after(cfg, want, smp["u"], h), rel=1e-12)
     np.testing.assert_allclose(new["theta_L"], theta_L, rtol=1e-12)
     np.testing.assert_allclose(new["theta_F"], theta_F, rtol=1e-12, atol=1e-12)
     assert np.max(np.abs(theta_F - state["theta_F"])) > 1e-3  # both parts adapt in this case

@@ -190,7 +190,8 @@ def test_afsmc_fmu_by_hand(controller_fmus):
     samples = [(0.01, 0.1, 0.0, 0.002, 0.05), (0.012, 0.1, 0.3, 0.003, 0.06), (0.0125, -0.2, 0.1, 0.0026, -0.1)]
     h = 1e-3
     state = {"theta_F": [0.0] * cfg.friction_grid.size, "theta_L": list(cfg.load_grid.centres[0]),
-             "zeta": 0.0, "theta_prev": 0.0, "has_prev": 0.0, "obs_p": 0.0, "obs_k": 0.0}
+             "zeta": 0.0, "theta_prev": 0.0, "has_prev": 0.0, "obs_p": 0.0, "obs_k": 0.0,
+             "obs_m": 0.0, "obs_a": 0.0}
     inst = Instance(controller_fmus["AFSMC"])
     try:
         inst.fmu.exitInitializationMode()
@@ -202,9 +203,10 @@ def test_afsmc_fmu_by_hand(controller_fmus):
                 assert inst.get(name) == pytest.approx(want[name], rel=1e-11, abs=1e-12), (k, name)
             inst.fmu.doStep(k * h, h)
             theta_F, theta_L = afsmc_weights_after(cfg, state, want, h)
-            obs_p, obs_k = observer_after(cfg, want, want["u"], h)
+            obs_p, obs_k, obs_m, obs_a = observer_after(cfg, want, want["u"], h)
             state = {"theta_F": list(theta_F), "theta_L": list(theta_L), "zeta": want["zeta"],
-                     "theta_prev": values[3], "has_prev": 1.0, "obs_p": obs_p, "obs_k": obs_k}
+                     "theta_prev": values[3], "has_prev": 1.0, "obs_p": obs_p, "obs_k": obs_k,
+                     "obs_m": obs_m, "obs_a": obs_a}
         # the case exercises both parts of the compensation
         assert abs(want["T_friction_hat"]) > 1e-3 and abs(want["T_load_hat"]) > 1e-3
     finally:

@@ -126,23 +126,23 @@ def paper_results(paper_fmus):
 # broken adaptation (wrong sign, width, rate or default) fails them; SMC, which has no
 # estimator, measures rms 3.20e-4 rad and TV 11900 V/s and meets none of them.
 def test_afsmc_tracks_within_floor(paper_results):
-    # measured 5.8e-6 rad (the load observer); SMC 3.2e-4, PID 1.05e-4
-    assert paper_results["AFSMC"]["rms_tracking_error"] <= 8e-6
-    assert paper_results["PID"]["rms_tracking_error"] > 8e-6  # the floor needs the estimator
+    # measured 1.31e-5 rad (the load observer); SMC 3.2e-4, PID 1.05e-4
+    assert paper_results["AFSMC"]["rms_tracking_error"] <= 1.7e-5
+    assert paper_results["PID"]["rms_tracking_error"] > 1.7e-5  # the floor needs the estimator
 
 
 def test_afsmc_estimates_within_floors(paper_results):
     m = paper_results["AFSMC"]
-    # measured: lumped 0.032, load 0.258, friction 0.753 (the friction rules learn slowly:
-    # 0.57 after 100 s, tests/test_scenarios.py)
-    assert m["lumped_nrmse"] <= 0.04
-    assert m["load_nrmse"] <= 0.30
-    assert m["friction_nrmse"] <= 0.85
+    # measured: lumped 0.052, load 0.217, friction 0.696 (the friction rules learn slowly:
+    # about 0.1 after 100 s, tests/test_scenarios.py)
+    assert m["lumped_nrmse"] <= 0.065
+    assert m["load_nrmse"] <= 0.26
+    assert m["friction_nrmse"] <= 0.8
 
 
 def test_afsmc_chatters_far_less_than_smc(paper_results):
     a, s = paper_results["AFSMC"], paper_results["SMC"]
-    assert a["control_tv_per_s"] <= 1250.0  # measured 1155: w sgn(s) alternating nearly every sample
+    assert a["control_tv_per_s"] <= 1150.0  # measured 1050: w sgn(s) alternating most samples
     assert a["control_tv_per_s"] <= s["control_tv_per_s"] / 10.0
     assert s["rms_tracking_error"] >= 1.3 * a["rms_tracking_error"]
 

@@ -182,8 +182,7 @@ def test_100s_run_no_weight_drift(fmu_path, tmp_path):
     loop, reading the AFSMC's weights through the FMU state every second: the weights stay
     bounded and the load rules (fixed identity map of the observer) do not move; the friction
     and lumped estimates of the last 10 s are not worse than those of seconds 10-20 (the
-    friction rules are still learning: measured friction nrmse 0.73 -> 0.57, lumped 0.032 ->
-    0.031), and neither is the tracking error."""
+    friction rules are still learning), and neither is the tracking error."""
     from cosim.fmu_loader import FmuInstance
     from cosim.loop import CoSimulation
     from cosim.master import load_models

@@ -31,13 +31,15 @@ level::
     dzeta/dtheta = (1 - sgn(dtheta) zeta) / z_c      (z_c: presliding displacement [rad])
 
 The input ``y`` of the load rules is, by default (``load_input = 1``), ``q``: the load
-acceleration seen by a first-order observer of the reduced model, the residual of the
-equation of motion after the friction part, low-pass filtered with time constant
-``tau_obs``::
+acceleration seen by an observer of the reduced model, the residual of the equation of
+motion after the friction part, low-pass filtered by ``obs_order`` (1 or 2, default 2)
+first-order stages of time constant ``tau_obs``::
 
-    tau_obs dq/dt + q = b u - a omega - f_F - domega/dt                   [rad/s2]
+    tau_obs dq1/dt + q1 = b u - a omega - f_F - domega/dt,   tau_obs dq/dt + q = q1   [rad/s2]
 
-computed without differentiating omega (see :func:`observer_update`). The load rules'
+(``q = q1`` for ``obs_order = 1``), computed without differentiating omega (see
+:func:`observer_update`); the second stage divides the noise that a velocity
+measurement passes into ``q`` by about three at 1 ms and 5 ms. The load rules'
 consequents start at their centres (the identity map ``f_L = q`` up to the fuzzy
 interpolation), so the load part follows any load, whatever its shape, from the first
 samples on; they adapt by the same law with the learning rate ``eta / load_rate``
@@ -174,7 +176,7 @@ LOAD_OBSERVER = 1  #: load rules on the observed load acceleration q (default)
 
 def observer_update(q: float, omega: float, u: float, f_F: float, a: float, b: float,
                     h: float, tau: float) -> tuple:
-    """One sample of the load observer, split around the next velocity sample.
+    """One sample of the load observer's first stage, split around the next velocity sample.
 
     The observer is the first-order low-pass filter, with its pole exact for the sample
     time ``h`` (``alpha = 1 - exp(-h/tau)``), of the residual of the reduced model::
@@ -200,7 +202,8 @@ class AfsmcConfig:
     (friction(-omega, -zeta) = -friction(omega, zeta)). ``friction_rate`` scales the
     adaptation gain of the friction rules: their learning rate is eta_F = eta / friction_rate
     (the paper's eta_i of eq. 22 may differ per rule; 1 gives the paper's uniform eta).
-    ``tau_obs`` [s] is the load observer's time constant and ``load_rate`` the adaptation
+    ``tau_obs`` [s] is the time constant of each of the load observer's ``obs_order``
+    stages and ``load_rate`` the adaptation
     gain of the load rules relative to ``1/eta`` (0: consequents fixed). Set
     ``adaptive = False`` and ``f_hat`` stays 0 (classical SMC).
     """
@@ -218,7 +221,8 @@ class AfsmcConfig:
     friction_odd: bool = True
     friction_rate: float = 1.0
     load_input: int = LOAD_OBSERVER
-    tau_obs: float = 0.005
+    tau_obs: float = 0.0045
+    obs_order: int = 2
     load_rate: float = 0.0
     phi: float = 0.0
     sigma_mod: float = 0.0
@@ -236,7 +240,8 @@ def afsmc_initial_state(cfg: AfsmcConfig, zeta0: float = 0.0) -> dict:
     else:
         theta_L = [0.0] * cfg.load_grid.size
     return {"theta_F": [0.0] * cfg.friction_grid.size, "theta_L": theta_L,
-            "zeta": float(zeta0), "theta_prev": 0.0, "has_prev": 0.0, "obs_p": 0.0, "obs_k": 0.0}
+            "zeta": float(zeta0), "theta_prev": 0.0, "has_prev": 0.0, "obs_p": 0.0, "obs_k": 0.0,
+            "obs_m": 0.0, "obs_a": 0.0}
 
 
 def afsmc_evaluate(cfg: AfsmcConfig, state: Mapping, theta_ref: float, omega_ref: float,
@@ -245,14 +250,17 @@ def afsmc_evaluate(cfg: AfsmcConfig, state: Mapping, theta_ref: float, omega_ref
 
     Returns a dict with the outputs ``u`` [V], ``s`` [rad/s], ``f_hat`` [rad/s2],
     ``T_friction_hat``, ``T_load_hat`` [N.m], and ``u_unsat`` [V], ``zeta`` [-],
-    ``theta`` [rad], ``omega`` [rad/s], the observer output ``q`` [rad/s2], the friction
+    ``theta`` [rad], ``omega`` [rad/s], the observer output ``q`` and its first stage ``q1``
+    [rad/s2], the friction
     part ``f_F`` [rad/s2], the regressors ``xi_F``, ``xi_L`` (lists) and ``e`` [rad].
     """
     zeta = state["zeta"]
-    q = 0.0
+    q1 = q = 0.0
     if state["has_prev"]:
         zeta = bristle_update(zeta, theta - state["theta_prev"], cfg.z_c)
-        q = state["obs_p"] - state["obs_k"] * omega
+        q1 = q = state["obs_p"] - state["obs_k"] * omega
+        if cfg.obs_order == 2:  # second stage, pole exact for the last step: m + alpha (q1 - m)
+            q = state["obs_m"] + state["obs_a"] * (q1 - state["obs_m"])
     e, de, s, alpha_r = sliding_variables(theta_ref, omega_ref, alpha_ref, theta, omega, cfg.lam)
     if cfg.adaptive:
         xi_F = cfg.friction_grid.basis((omega, zeta))
@@ -268,7 +276,7 @@ def afsmc_evaluate(cfg: AfsmcConfig, state: Mapping, theta_ref: float, omega_ref
     u = saturate(u_unsat, cfg.u_max)
     sample = {"u": u, "s": s, "f_hat": f_hat, "T_friction_hat": f_F / cfg.d,
               "T_load_hat": f_L / cfg.d, "u_unsat": u_unsat, "zeta": zeta, "theta": theta, "e": e,
-              "omega": omega, "q": q, "f_F": f_F, "xi_F": xi_F, "xi_L": xi_L}
+              "omega": omega, "q": q, "q1": q1, "f_F": f_F, "xi_F": xi_F, "xi_L": xi_L}
     isfinite = math.isfinite
     if not (isfinite(u) and isfinite(s) and isfinite(f_hat) and isfinite(u_unsat) and isfinite(zeta)
             and isfinite(e) and isfinite(f_F) and isfinite(f_L) and isfinite(theta) and isfinite(q)):
@@ -299,8 +307,9 @@ def afsmc_advance(cfg: AfsmcConfig, state: Mapping, sample: Mapping, h: float) -
     if not cfg.adaptive:
         return new
     if cfg.load_input == LOAD_OBSERVER:
-        new["obs_p"], new["obs_k"] = observer_update(sample["q"], sample["omega"], sample["u"], sample["f_F"],
+        new["obs_p"], new["obs_k"] = observer_update(sample["q1"], sample["omega"], sample["u"], sample["f_F"],
                                                      cfg.a, cfg.b, h, cfg.tau_obs)
+        new["obs_m"], new["obs_a"] = sample["q"], -math.expm1(-h / cfg.tau_obs)
     frozen = adaptation_frozen(sample["s"], cfg.b, sample["u_unsat"], cfg.u_max)
     xi_F = sample["xi_F"]
     if cfg.friction_odd:

@@ -82,8 +82,11 @@ AFSMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
     Parameter("load_input", "1", 1.0, "input of the load rules: 1 = load observer q (default; follows any load), "
               "0 = shaft angle theta (earlier design, exact only where the load is a function of position; "
               "use with load_rate = 1, friction_rate = 0.3)", low=0.0, high=1.0, integer=True),
-    positive("tau_obs", "s", 0.005, "time constant of the load observer "
-             "tau_obs dq/dt + q = b u - a omega - f_F - domega/dt (load_input = 1; measured choice)"),
+    positive("tau_obs", "s", 0.0045, "time constant of each stage of the load observer "
+             "tau_obs dq1/dt + q1 = b u - a omega - f_F - domega/dt, tau_obs dq/dt + q = q1 (load_input = 1; "
+             "measured choice)"),
+    Parameter("obs_order", "1", 2.0, "stages of the load observer: 1 (q = q1) or 2 (default; less noise from the "
+              "measured omega at the same lag budget; measured choice)", low=1.0, high=2.0, integer=True),
     Parameter("load_rate", "1", 0.0, "adaptation gain of the load rules relative to 1/eta: eta_L = eta / load_rate; "
               "0 = consequents fixed at their start values (identity map of q for load_input = 1; measured choice)",
               low=0.0, high=10.0),
@@ -148,7 +151,8 @@ def afsmc_config(values: dict, adaptive: bool = True) -> AfsmcConfig:
                        d=v.get("d", 1.0), friction_grid=friction, load_grid=load,
                        z_c=v.get("z_c", 1.0), friction_odd=True,
                        friction_rate=v.get("friction_rate", 1.0),
-                       load_input=int(v.get("load_input", LOAD_OBSERVER)), tau_obs=v.get("tau_obs", 0.005),
+                       load_input=int(v.get("load_input", LOAD_OBSERVER)), tau_obs=v.get("tau_obs", 0.0045),
+                       obs_order=int(v.get("obs_order", 2)),
                        load_rate=v.get("load_rate", 0.0), phi=v["phi"],
                        sigma_mod=v.get("sigma_mod", 0.0), theta_max=v.get("theta_max", 0.0),
                        u_max=v["u_max"], adaptive=adaptive)
