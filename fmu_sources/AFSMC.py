@@ -24,7 +24,8 @@ class AFSMC(ServoSlave):
         "f_hat = f_F + f_L, f_F = theta_F^T xi_F(omega, zeta), f_L = theta_L^T xi_L(q)  (normalised Gaussian "
         "products, eq. 1-4; xi_L(theta) with load_input = 0)",
         "zeta: bristle state, dzeta/dtheta = (1 - sgn(dtheta) zeta)/z_c, driven by the measured displacement",
-        "q: load observer, tau_obs dq/dt + q = b u - a omega - f_F - domega/dt (first order, pole exact per sample)",
+        "q: load observer, tau_obs dq1/dt + q1 = b u - a omega - f_F - domega/dt, tau_obs dq/dt + q = q1 "
+        "(obs_order = 2; q = q1 for 1), poles exact per sample",
         "theta_F(t+h) = theta_F - (h friction_rate/eta) s xi_F,odd;  theta_L(t+h) = theta_L - (h load_rate/eta) s xi_L; "
         "theta_L(0) = the q centres (identity map)",
         "T_friction_hat = f_F / d,  T_load_hat = f_L / d  (c = d = 1/J)",
@@ -36,8 +37,8 @@ class AFSMC(ServoSlave):
         "dtheta/dt = -(1/eta) s xi, reaching term K_d s + w sgn(s). The compensation is split by structure: "
         "a friction part, a fuzzy system of (omega, zeta) with odd consequents, where zeta in [-1, 1] is an "
         "internal bristle (presliding) state driven by the measured shaft displacement (friction's memory), "
-        "and a load part, a fuzzy system of q, the output of a first-order observer of the reduced model's "
-        "residual after the friction part, whose consequents start at the identity map, so that it follows "
+        "and a load part, a fuzzy system of q, the output of an observer (two first-order stages) of the "
+        "reduced model's residual after the friction part, whose consequents start at the identity map, so that it follows "
         "a load of any shape in time (load_input = 0 selects the earlier design, load rules on theta, exact "
         "only where the load is a function of position); measured in docs/controller_design.md. "
         "Sampled-data: inputs sampled at t, u held over [t, t+h), weights integrated exactly for held s and "

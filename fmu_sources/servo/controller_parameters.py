@@ -81,7 +81,7 @@ AFSMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
               low_inclusive=False),
     Parameter("load_input", "1", 1.0, "input of the load rules: 1 = load observer q (default; follows any load), "
               "0 = shaft angle theta (earlier design, exact only where the load is a function of position; "
-              "use with load_rate = 1, friction_rate = 0.3)", low=0.0, high=1.0, integer=True),
+              "use with load_rate = 1, friction_rate = 0.3, omega_span = 0.4)", low=0.0, high=1.0, integer=True),
     positive("tau_obs", "s", 0.0045, "time constant of each stage of the load observer "
              "tau_obs dq1/dt + q1 = b u - a omega - f_F - domega/dt, tau_obs dq/dt + q = q1 (load_input = 1; "
              "measured choice)"),
