@@ -113,7 +113,8 @@ def main(argv=None) -> int:
         if args.out.resolve() == (ROOT / "docs" / "results" / "robustness.md").resolve():
             ap.error("--quick needs --out FILE (it must not replace the committed table)")
         args.scenarios, stop_time = args.scenarios or f"{NOMINAL},actuator_limit", 2.5
-    descriptions = {NOMINAL: "nominal paper scenario (docs/design.md section 4)", **list_scenarios()}
+    descriptions = {NOMINAL: "nominal paper scenario (docs/design.md section 4)",
+                    **{k: v for k, v in list_scenarios().items() if k != NOMINAL}}
     names = args.scenarios.split(",") if args.scenarios else list(descriptions)
     with tempfile.TemporaryDirectory(prefix="robustness_") as tmp:
         with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:

@@ -1,6 +1,8 @@
 """Build, post-process and validate the project's FMUs.
 
-``python build_fmus.py`` and ``cosim build`` call :func:`main`. For each model script in
+``python build_fmus.py`` and ``cosim build`` call :func:`main`; by default they build into
+the folder ``cosim run`` takes its FMUs from (:func:`default_fmu_dir`), so a run after a build
+uses those FMUs as they are. For each model script in
 ``fmu_sources/`` (a ``.py`` file defining one ``ServoSlave`` subclass) the build
 
 1. stages the script with the shared package ``fmu_sources/servo`` copied under a name
@@ -264,9 +266,12 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="build_fmus.py", description=(
         "Build every FMU in fmu_sources/ (or the ones named), post-process and validate them."))
     parser.add_argument("models", nargs="*", help="models to build (default: all)")
-    parser.add_argument("--out", "-o", type=Path, default=Path("build/fmus"),
-                        help="output folder (default: build/fmus)")
+    parser.add_argument("--out", "-o", type=Path, default=None,
+                        help="output folder (default: the folder 'cosim run' takes its FMUs from, $COSIM_FMU_DIR "
+                             "or ~/.cache/servo-cosim/fmus)")
     args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = default_fmu_dir()
     models = discover_models()
     unknown = [m for m in args.models if m not in models]
     if unknown:

@@ -20,6 +20,16 @@ SUMMARY_KEYS = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
 QUIET_SECONDS = 3.0  # runs shorter than this print no progress
 
 
+def version() -> str:
+    """The installed distribution's version (pyproject.toml), or "unknown" when running
+    from a source tree that was never installed."""
+    from importlib.metadata import PackageNotFoundError, version as dist_version
+    try:
+        return dist_version("servo-cosim")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def _controller_fmu(value: str) -> str:
     key = value.lower()
     if key in CONTROLLERS:
@@ -40,7 +50,8 @@ def _fmu_file(option: str, value: str) -> str:
 
 
 def _experiment_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--system", metavar="FILE", help="system description (TOML or JSON); default: the paper scenario")
+    p.add_argument("--system", metavar="FILE", help="system description (TOML, JSON, SSP or a scenario file); "
+                                                  "default: the paper scenario")
     p.add_argument("--scenario", metavar="NAME",
                    help="a named robustness scenario instead of --system (list: cosim run --list-scenarios)")
     p.add_argument("--plant", metavar="FILE.fmu", help="plant FMU to use instead of DCMotor (same interface)")
@@ -64,12 +75,16 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cosim", description=(
         "Co-simulation of a DC servo motor (LuGre friction) with an adaptive fuzzy sliding-mode "
         "controller, as FMI 2.0 co-simulation FMUs."))
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}",
+                        help="print the version of servo-cosim and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     b = sub.add_parser("build", help="build and validate the FMUs (same as python build_fmus.py)",
                        description="Build every FMU in fmu_sources/ (or those named), post-process and validate them.")
     b.add_argument("models", nargs="*", help="models to build (default: all)")
-    b.add_argument("--out", "-o", default="build/fmus", help="output folder (default: build/fmus)")
+    b.add_argument("--out", "-o", type=Path, default=None,
+                   help="output folder (default: where 'cosim run' takes its FMUs from: $COSIM_FMU_DIR or "
+                        "~/.cache/servo-cosim/fmus; a run with --fmu-dir DIR uses a folder built elsewhere)")
 
     r = sub.add_parser("run", help="run a co-simulation (default: the paper scenario with AFSMC)",
                        description="Run a co-simulation and write results.csv, metrics.json, system.json and figures.")
@@ -106,8 +121,11 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _scenario(args):
-    """The scenario named by --scenario, or None."""
+    """The scenario named by --scenario or given as a scenario file to --system, or None."""
+    from .system_files import is_scenario_file, load_scenario_file
     if not getattr(args, "scenario", None):
+        if args.system and is_scenario_file(args.system):
+            return load_scenario_file(args.system)
         return None
     if args.system:
         raise ConfigError("--scenario and --system exclude each other")
@@ -194,12 +212,14 @@ def _summary(metrics: dict) -> str:
         v = metrics.get(key)
         if v is not None:
             parts.append(f"  {key:20s} {v:.4g}")
-    return "\n".join(parts)
+    if metrics.get("measures_note"):
+        parts.append(f"  {metrics['measures_note']}")
+    return "\n".join(parts) if parts else "  no measures: the system defines none ([metrics])"
 
 
 def _cmd_build(args) -> int:
     from .build import main as build_main
-    return build_main([*args.models, "--out", str(args.out)])
+    return build_main([*args.models, *(["--out", str(args.out)] if args.out is not None else [])])
 
 
 def _cmd_list_scenarios() -> int:

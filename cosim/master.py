@@ -28,8 +28,9 @@ is raised before anything is simulated (the run folder is then not created).
 metrics.json keys: the measures of the metrics spec (cosim.metrics) at top level, and
 ``status``, ``message`` (failed only), ``wall_time_s`` (the stepping loop alone),
 ``steps``, ``step``, ``start_time``, ``stop_time``, ``algorithm``, ``order``,
-``fmus`` ({instance: {fmu, path, sha256, model_name}}) and ``controller`` (path of the
-FMU of the instance named "controller", if any).
+``fmus`` ({instance: {fmu, path, sha256, model_name}}), ``controller`` (path of the
+FMU of the instance named "controller", if any) and, when a measure is undefined (null),
+``measures_note``: one line saying why (cosim.metrics.measures_note).
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ from typing import Any, Callable, Mapping
 from .errors import ConfigError, SimulationError
 from .fmu_loader import FmuInstance, ModelInfo, check_system
 from .loop import CoSimulation, ProgressFn, derive_order
-from .metrics import compute_metrics, json_safe
+from .metrics import compute_metrics, json_safe, measures_note
 from .recorder import CsvRecorder
 from .system import System
 
@@ -168,6 +169,9 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         raise failure
     measures = compute_metrics(system.metrics, out / "results.csv")
     data = {**measures, "status": "ok", "wall_time_s": wall, **info}
+    note = measures_note(system.metrics, system.stop_time, measures)
+    if note:
+        data["measures_note"] = note
     _write_json(metrics_path, data)
     if figures and system.figures:
         from .plots import make_figures

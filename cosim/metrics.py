@@ -177,6 +177,24 @@ def compute_metrics(spec: MetricsSpec | None, csv_path: str | Path) -> dict[str,
     return acc.result()
 
 
+def measures_note(spec: MetricsSpec | None, stop_time: float, measures: dict[str, float]) -> str | None:
+    """One line saying why measures are undefined (NaN, null in metrics.json), or None.
+
+    A run that ends before the window start has no window at all; otherwise the
+    undefined measures are named (a true signal that is zero over the whole window has
+    no nrmse; a window of a single row has no total variation per second)."""
+    if spec is None:
+        return None
+    if stop_time < spec.window_start - WINDOW_TOL * max(1.0, abs(spec.window_start)):
+        return (f"no measures: the run ends at t = {stop_time:g} s, before the start of the measure window "
+                f"t >= {spec.window_start:g} s (the system's [metrics] window_start); run past {spec.window_start:g} s")
+    undefined = [k for k, v in measures.items() if isinstance(v, float) and math.isnan(v)]
+    if undefined:
+        return (f"undefined over the window t >= {spec.window_start:g} s: {', '.join(undefined)} "
+                "(a true signal that is zero throughout, or a window of one row)")
+    return None
+
+
 def json_safe(obj: Any) -> Any:
     """Replace non-finite floats by None, recursively (JSON has no NaN)."""
     if isinstance(obj, float):

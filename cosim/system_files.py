@@ -1,19 +1,43 @@
 """Reading a System from files: TOML or JSON of the schema in ``cosim.system``, an SSP 1.0
-archive (``cosim.ssp``), or a system shipped in the package (``cosim/systems/<name>.toml``).
+archive (``cosim.ssp``), a scenario file, or a system shipped in the package
+(``cosim/systems/<name>.toml``).
 
 ``cosim.system`` is plain data and reads no files; this module does, so that ``cosim.ssp``
 (which builds Systems) and ``cosim.system`` do not import each other.
+
+A scenario file is a TOML file with a ``[scenario]`` table: system keys deep-merged onto a
+base system (tables merged key by key, lists replaced whole)::
+
+    [scenario]
+    description = "one line shown by --list-scenarios"
+    base = "paper"                          # a built-in system name, or a system file
+                                            # (relative to the scenario file)
+    controller_parameters = { u_max = 5.0 } # set on the 'controller' instance, whichever
+                                            # controller runs (AFSMC, SMC and PID share a, b, u_max)
+    [instances.plant.parameters]            # anything else: merged onto the base system
+    F_c = 5.0
+
+Relative file paths of the merged system (table sources, FMU files) are relative to the
+scenario file's folder. ``load_system`` of a scenario file returns the merged system with
+the controller parameters set; ``load_scenario_file`` keeps them apart (a caller that
+changes the controller sets them again, ``Scenario.apply_controller_parameters``).
 """
 
 from __future__ import annotations
 
+import copy
 import json
 import sys
+from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
+from typing import Any, Mapping
 
 from .errors import ConfigError, suggest
 from .ssp import import_ssp
 from .system import System, system_from_dict
+
+SCENARIO_KEYS = {"description", "base", "controller_parameters"}
 
 
 def toml_loads(text: str) -> dict:
@@ -24,12 +48,8 @@ def toml_loads(text: str) -> dict:
     return tomllib.loads(text)
 
 
-def load_system(path: str | Path) -> System:
-    """Load a system file: .json is JSON, .ssp an SSP 1.0 archive (cosim.ssp), anything
-    else TOML. ConfigError on any problem."""
-    path = Path(path)
-    if path.suffix.lower() == ".ssp":
-        return import_ssp(path)
+def _read_data(path: Path) -> dict:
+    """The JSON or TOML data of a system or scenario file; ConfigError on any problem."""
     try:
         text = path.read_text()
     except OSError as e:
@@ -38,15 +58,34 @@ def load_system(path: str | Path) -> System:
         data = json.loads(text) if path.suffix.lower() == ".json" else toml_loads(text)
     except Exception as e:  # json.JSONDecodeError, tomllib.TOMLDecodeError
         raise ConfigError(f"{path}: invalid {'JSON' if path.suffix.lower() == '.json' else 'TOML'}: {e}")
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a table of system keys at the top level")
+    return data
+
+
+def load_system(path: str | Path) -> System:
+    """Load a system file: .json is JSON, .ssp an SSP 1.0 archive (cosim.ssp), anything
+    else TOML; a TOML file with a [scenario] table is a scenario file (module doc).
+    ConfigError on any problem."""
+    path = Path(path)
+    if path.suffix.lower() == ".ssp":
+        return import_ssp(path)
+    data = _read_data(path)
+    if "scenario" in data:
+        scenario = scenario_from_data(data, path.stem, path.resolve().parent)
+        return scenario.apply_controller_parameters(scenario.system)
     try:
         return system_from_dict(data, base_dir=path.resolve().parent)
     except ConfigError as e:
         raise ConfigError(f"{path.name}: {e}") from None
 
 
+def builtin_systems_folder() -> Path:
+    return Path(str(resources.files("cosim") / "systems"))
+
+
 def load_builtin_system(name: str = "paper") -> System:
     """Load a system shipped in the package (cosim/systems/<name>.toml)."""
-    from importlib import resources
     files = resources.files("cosim") / "systems"
     res = files / f"{name}.toml"
     if not res.is_file():
@@ -54,3 +93,89 @@ def load_builtin_system(name: str = "paper") -> System:
         raise ConfigError(f"no built-in system {name!r}{suggest(name, avail)}")
     with resources.as_file(res) as p:
         return load_system(p)
+
+
+# ------------------------------------------------------------------ scenario files
+@dataclass
+class Scenario:
+    name: str
+    description: str
+    system: System
+    controller_parameters: dict = field(default_factory=dict)
+
+    def apply_controller_parameters(self, system: System, instance: str = "controller") -> System:
+        """Copy of ``system`` with the scenario's controller parameters set on ``instance``."""
+        if not self.controller_parameters:
+            return system
+        if instance not in system.instances:
+            raise ConfigError(f"scenario {self.name!r}: the system has no instance '{instance}'")
+        new = copy.deepcopy(system)
+        new.instances[instance].parameters.update(self.controller_parameters)
+        return new
+
+
+def is_scenario_file(path: str | Path) -> bool:
+    """True for a readable TOML file with a [scenario] table (False for anything else)."""
+    path = Path(path)
+    if path.suffix.lower() in (".json", ".ssp"):
+        return False
+    try:
+        return "scenario" in toml_loads(path.read_text())
+    except Exception:
+        return False
+
+
+def _merge(base: dict, over: Mapping) -> dict:
+    for k, v in over.items():
+        if isinstance(v, Mapping) and isinstance(base.get(k), dict):
+            _merge(base[k], v)
+        else:
+            base[k] = copy.deepcopy(v)
+    return base
+
+
+def _base_data(base: Any, name: str, folder: Path) -> dict:
+    """System data of a scenario's base: a built-in system name or a system file."""
+    if not isinstance(base, str) or not base:
+        raise ConfigError(f"scenario {name!r}: scenario.base must be a built-in system name or a system file")
+    if base.lower().endswith((".toml", ".json")) or "/" in base or "\\" in base:
+        path = Path(base).expanduser()
+        path = path if path.is_absolute() else folder / path
+        data = _read_data(path)
+        if "scenario" in data:
+            raise ConfigError(f"scenario {name!r}: its base {base!r} is a scenario file, not a system file")
+        return data
+    path = builtin_systems_folder() / f"{base}.toml"
+    if not path.is_file():
+        avail = sorted(p.stem for p in builtin_systems_folder().glob("*.toml"))
+        raise ConfigError(f"scenario {name!r}: unknown base system {base!r}{suggest(base, avail)}")
+    return _read_data(path)
+
+
+def scenario_from_data(data: Mapping, name: str, folder: Path) -> Scenario:
+    """A Scenario from the data of a scenario file in ``folder`` (its system validated)."""
+    data = dict(data)
+    meta = data.pop("scenario", {})
+    if not isinstance(meta, Mapping):
+        raise ConfigError(f"scenario {name!r}: [scenario] must be a table")
+    for k in meta:
+        if k not in SCENARIO_KEYS:
+            raise ConfigError(f"scenario {name!r}: unknown key scenario.{k}{suggest(str(k), sorted(SCENARIO_KEYS))}")
+    params = meta.get("controller_parameters", {})
+    if not isinstance(params, Mapping):
+        raise ConfigError(f"scenario {name!r}: scenario.controller_parameters must be a table of name = value")
+    merged = _merge(_base_data(meta.get("base", "paper"), name, folder), data)
+    try:
+        system = system_from_dict(merged, base_dir=folder)
+    except ConfigError as e:
+        raise ConfigError(f"scenario {name!r}: {e}") from None
+    return Scenario(name, " ".join(str(meta.get("description", "")).split()), system, dict(params))
+
+
+def load_scenario_file(path: str | Path) -> Scenario:
+    """The scenario of a scenario file (named after the file); ConfigError if it is none."""
+    path = Path(path)
+    data = _read_data(path)
+    if "scenario" not in data:
+        raise ConfigError(f"{path}: not a scenario file (no [scenario] table)")
+    return scenario_from_data(data, path.stem, path.resolve().parent)

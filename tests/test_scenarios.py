@@ -18,6 +18,7 @@ from fmu_sources.servo import sensor_model
 
 #: scenario -> (rms tracking error bound, max tracking error bound) [rad], over t >= 2 s
 BOUNDS = {
+    "paper": (3e-4, 1.5e-3),             # measured 2.2e-4, 1.2e-3 (README results)
     "actuator_limit": (1.5e-3, 5e-3),
     "friction_double": (8e-4, 4e-3),
     "friction_half": (3e-4, 2e-3),

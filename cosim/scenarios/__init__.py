@@ -1,7 +1,9 @@
 """Named robustness scenarios (``cosim run --scenario NAME``, ``cosim run --list-scenarios``).
 
 A scenario is a TOML file in this folder: a ``[scenario]`` table and system keys
-(schema of :mod:`cosim.system`) deep-merged onto a built-in base system::
+(schema of :mod:`cosim.system`) deep-merged onto a base system; the format is described
+in :mod:`cosim.system_files`, which reads it (any scenario file can also be passed to
+``--system``)::
 
     [scenario]
     description = "one line shown by --list-scenarios"
@@ -15,33 +17,13 @@ Relative file paths (table sources, FMU files) are relative to this folder.
 """
 from __future__ import annotations
 
-import copy
-from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
 
 from ..errors import ConfigError, suggest
+from ..system_files import SCENARIO_KEYS, Scenario, load_scenario_file, toml_loads
 
-SCENARIO_KEYS = {"description", "base", "controller_parameters"}
-
-
-@dataclass
-class Scenario:
-    name: str
-    description: str
-    system: Any                                   # cosim.system.System
-    controller_parameters: dict = field(default_factory=dict)
-
-    def apply_controller_parameters(self, system, instance: str = "controller"):
-        """Copy of ``system`` with the scenario's controller parameters set on ``instance``."""
-        if not self.controller_parameters:
-            return system
-        if instance not in system.instances:
-            raise ConfigError(f"scenario {self.name!r}: the system has no instance '{instance}'")
-        new = copy.deepcopy(system)
-        new.instances[instance].parameters.update(self.controller_parameters)
-        return new
+__all__ = ["SCENARIO_KEYS", "Scenario", "list_scenarios", "load_scenario"]
 
 
 def _folder() -> Path:
@@ -49,7 +31,6 @@ def _folder() -> Path:
 
 
 def _read(path: Path) -> dict:
-    from ..system_files import toml_loads
     try:
         return toml_loads(path.read_text())
     except Exception as e:
@@ -65,40 +46,9 @@ def list_scenarios() -> dict[str, str]:
     return out
 
 
-def _merge(base: dict, over: Mapping) -> dict:
-    for k, v in over.items():
-        if isinstance(v, Mapping) and isinstance(base.get(k), dict):
-            _merge(base[k], v)
-        else:
-            base[k] = copy.deepcopy(v)
-    return base
-
-
 def load_scenario(name: str) -> Scenario:
     """The scenario ``name`` (its system validated); ConfigError if unknown or invalid."""
-    from ..system import system_from_dict
-    from ..system_files import toml_loads
-    folder = _folder()
-    path = folder / f"{name}.toml"
+    path = _folder() / f"{name}.toml"
     if not path.is_file():
         raise ConfigError(f"unknown scenario {name!r}{suggest(name, list_scenarios())}")
-    data = _read(path)
-    meta = data.pop("scenario", {})
-    if not isinstance(meta, Mapping):
-        raise ConfigError(f"scenario {name!r}: [scenario] must be a table")
-    for k in meta:
-        if k not in SCENARIO_KEYS:
-            raise ConfigError(f"scenario {name!r}: unknown key scenario.{k}{suggest(str(k), sorted(SCENARIO_KEYS))}")
-    base_name = meta.get("base", "paper")
-    systems = resources.files("cosim") / "systems"
-    base_file = systems / f"{base_name}.toml"
-    if not base_file.is_file():
-        raise ConfigError(f"scenario {name!r}: unknown base system {base_name!r}")
-    base = toml_loads(base_file.read_text())
-    merged = _merge(base, data)
-    try:
-        system = system_from_dict(merged, base_dir=folder)
-    except ConfigError as e:
-        raise ConfigError(f"scenario {name!r}: {e}") from None
-    params = dict(meta.get("controller_parameters", {}))
-    return Scenario(name, " ".join(str(meta.get("description", "")).split()), system, params)
+    return load_scenario_file(path)
