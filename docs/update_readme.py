@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Regenerate the generated sections of README.md from the code and from measurements.
+"""Regenerate the generated parts of README.md and docs/ from the code and from measurements.
 
     python docs/update_readme.py            # tables from metadata + run `cosim compare`
     python docs/update_readme.py --no-run   # tables from metadata + existing results only
@@ -7,14 +7,15 @@
 
 Sections live between ``<!-- generated:NAME:start -->`` and ``<!-- generated:NAME:end -->``:
 
+* docs/fmus.md (whole file): interface and parameter tables of every model, from the same
+  Parameter and Port tables that register the FMI variables (tests/test_readme.py checks
+  they match);
 * ``defaults`` (in docs/design.md): the default values of the plant and controller parameters;
-* ``fmus``: interface and parameter tables of every model, from the same Parameter and
-  Port tables that register the FMI variables (tests/test_readme.py checks they match);
-* ``results``: the measured AFSMC / SMC / PID table and the paper's figures, written by
-  ``cosim compare`` into docs/results/compare/ (the figures are copied to docs/figures/);
-* ``robustness``, ``performance``, ``sweep``, ``scaling``: the Markdown reports of the benchmark
-  scripts (docs/results/robustness.md, benchmarks/results/perf.md, docs/results/sweep.md,
-  benchmarks/results/sweep_scaling.md), if present.
+* ``results`` (in README.md): the measured AFSMC / SMC / PID table and the paper's figures,
+  written by ``cosim compare`` into docs/results/compare/ (the figures are copied to docs/figures/);
+* ``robustness``, ``performance``, ``sweep``, ``scaling`` (in docs/results.md): the Markdown
+  reports of the benchmark scripts (docs/results/robustness.md, benchmarks/results/perf.md,
+  docs/results/sweep.md, benchmarks/results/sweep_scaling.md), if present.
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 DESIGN = ROOT / "docs" / "design.md"
 FMU_REFERENCE = ROOT / "docs" / "fmus.md"
+RESULTS_PAGE = ROOT / "docs" / "results.md"
 #: models whose default values docs/design.md tabulates (section "Default values")
 DESIGN_DEFAULTS = ("DCMotor", "AFSMC", "SMC", "PID")
 COMPARE = ROOT / "docs" / "results" / "compare"
@@ -108,7 +110,7 @@ def section(text: str, name: str) -> str:
     return m.group(1) if m else ""
 
 
-#: for long reports, the subsections the README shows (the rest stays in the report file)
+#: for long reports, the subsections docs/results.md shows (the rest stays in the report file)
 README_SUBSECTIONS = {"performance": ("Targets", "Paper scenario: FMI and direct backends", "Memory",
                                       "What limits each target")}
 
@@ -158,7 +160,8 @@ def main(argv=None) -> int:
     if not args.no_run:
         run_compare()
     generated = {README: readme_text(README.read_text()), FMU_REFERENCE: fmu_reference(),
-                 DESIGN: splice(DESIGN.read_text(), "defaults", defaults_section(), "docs/design.md")}
+                 DESIGN: splice(DESIGN.read_text(), "defaults", defaults_section(), "docs/design.md"),
+                 RESULTS_PAGE: results_page(RESULTS_PAGE.read_text())}
     if args.check:
         stale = [str(path.relative_to(ROOT)) for path, text in generated.items()
                  if not path.exists() or path.read_text() != text]
@@ -171,17 +174,21 @@ def main(argv=None) -> int:
 
 
 def readme_text(text: str) -> str:
-    """README.md with every generated section regenerated."""
-    text = splice(text, "fmus", fmus_section())
+    """README.md with its generated section regenerated."""
     if (COMPARE / "comparison.md").exists():
         text = splice(text, "results", results_section())
+    return text
+
+
+def results_page(text: str) -> str:
+    """docs/results.md with every report regenerated (figure links relative to docs/)."""
     for name, path in REPORTS.items():
-        if path.exists() and f"<!-- generated:{name}:start -->" in text:
+        if path.exists():
             body = report_body(path.read_text(), README_SUBSECTIONS.get(name, ()))
             if name in README_SUBSECTIONS:
                 body += f"\nThe full report (plant accuracy for every integrator setting, libcosim runs, "\
                         f"profile): `{path.relative_to(ROOT)}`.\n"
-            text = splice(text, name, body)
+            text = splice(text, name, body.replace("](docs/figures/", "](figures/"), "docs/results.md")
     return text
 
 

@@ -34,9 +34,24 @@ def test_ci_runs_the_readme_test_command():
     assert out.stdout.strip() == quick_start_commands()[1]
 
 
-def test_fmu_tables_are_generated_from_the_metadata():
+def test_readme_keeps_to_what_a_user_needs_first():
+    """The README's top-level sections are the user's; references live in docs/ and are linked."""
+    headings = re.findall(r"(?m)^## (.+)$", README)
+    for needed in ("Quick start", "What you get", "Results on the paper scenario", "Using the FMUs in other tools",
+                   "Development"):
+        assert needed in headings, needed
+    assert headings[0] == "Quick start"
+    assert "### DCMotor" not in README and "generated:fmus" not in README     # the FMU reference is in docs/fmus.md
+    for doc in ("docs/design.md", "docs/fmus.md", "docs/results.md"):
+        assert f"]({doc})" in README, doc
+
+
+def test_results_page_is_generated_from_the_reports():
     mod = _update_module()
-    assert mod.section(README, "fmus").strip() == mod.fmus_section().strip()
+    page = (ROOT / "docs" / "results.md").read_text()
+    assert page == mod.results_page(page)
+    for name in re.findall(r"\]\(figures/([^)]+)\)", page):
+        assert (ROOT / "docs" / "figures" / name).stat().st_size > 5000
 
 
 def test_results_section_is_the_committed_comparison():
