@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Callable, Mapping, Optional
 
 from .master import run_system
-from .plots import read_decimated
+from .plots import chatters, draw_series, read_decimated, read_window, run_subtitle, variable_units
 from .system import System
 
 MEASURES = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
@@ -54,32 +54,70 @@ def write_table(rows: Mapping[str, Mapping], out_dir: Path, measures=MEASURES) -
     return csv_path, md_path
 
 
+def _run_units(csv_path: Path) -> dict:
+    """Variable units of a run, from the FMUs its metrics.json names."""
+    import json
+    try:
+        fmus = json.loads((Path(csv_path).parent / "metrics.json").read_text()).get("fmus", {})
+    except (OSError, ValueError):
+        return {}
+    return variable_units({inst: f["path"] for inst, f in fmus.items() if isinstance(f, dict) and "path" in f})
+
+
 def overlay_figures(runs: Mapping[str, Path], system: System, out_dir: Path) -> list:
-    """Tracking error and control input of every run on shared axes (PNG)."""
+    """Tracking error and control input of every run, one panel per run on a shared time
+    axis (PNG). A chattering series is drawn as band and mean, with a detail panel of the
+    end of the run beside it (cosim.plots.draw_series); units from the modelDescriptions."""
     import matplotlib
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
     spec = system.metrics
+    units = _run_units(next(iter(runs.values()))) if runs else {}
+    unit = lambda col: f" [{units[col]}]" if col in units else ""
     written = []
     plots = []
     if spec is not None and spec.tracking:
-        plots.append(("compare_tracking_error.png", "Tracking error", "error [rad]",
-                      lambda c: c[spec.tracking[0]] - c[spec.tracking[1]],
-                      list(spec.tracking)))
+        plots.append(("compare_tracking_error.png", "Tracking error",
+                      f"{spec.tracking[0]} - {spec.tracking[1]}", "error" + unit(spec.tracking[0]),
+                      lambda c: c[spec.tracking[0]] - c[spec.tracking[1]], list(spec.tracking)))
     if spec is not None and spec.control:
-        plots.append(("compare_control_input.png", "Control input", "voltage [V]",
-                      lambda c: c[spec.control], [spec.control]))
-    for file, title, ylabel, value, columns in plots:
-        fig, axes = plt.subplots(len(runs), 1, figsize=(7.0, 1.9 * len(runs) + 0.6), sharex=True,
-                                 squeeze=False)
-        for ax, (label, csv_path) in zip(axes[:, 0], runs.items()):
-            (t, y), = read_decimated(csv_path, columns, [value])
-            ax.plot(t, y, linewidth=0.6)
-            ax.set_ylabel(ylabel)
-            ax.set_title(f"{title}: {label}", fontsize=9)
+        plots.append(("compare_control_input.png", "Control input", spec.control,
+                      spec.control.split(".", 1)[-1] + unit(spec.control), lambda c: c[spec.control],
+                      [spec.control]))
+    subtitle = run_subtitle(system.name, {})
+    for file, title, what, ylabel, value, columns in plots:
+        curves = {label: read_decimated(csv_path, columns, [value])[0] for label, csv_path in runs.items()}
+        detail = any(chatters(y) for _, y in curves.values())
+        ncols = 2 if detail else 1
+        fig, axes = plt.subplots(len(runs), ncols, figsize=(9.6 if detail else 7.0, 2.0 * len(runs) + 0.9),
+                                 squeeze=False, gridspec_kw={"width_ratios": [3, 1]} if detail else None)
+        for row, (label, csv_path) in enumerate(runs.items()):
+            ax = axes[row, 0]
+            t, y = curves[label]
+            banded = draw_series(ax, t, y, "", linewidth=0.7)
+            ax.set_ylabel(ylabel, fontsize=8)
+            ax.set_title(f"{label}" + (" (line: mean, band: min to max)" if banded else ""), fontsize=9, loc="left")
             ax.grid(True, alpha=0.3)
+            if row < len(runs) - 1:
+                ax.tick_params(labelbottom=False)
+            if detail:
+                (tw, yw), = read_window(csv_path, columns, [value])
+                dax = axes[row, 1]
+                dax.plot(tw, yw, linewidth=0.7, marker=".", markersize=2)
+                dax.grid(True, alpha=0.3)
+                dax.tick_params(labelsize=7)
+                dax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(3))
+                if len(tw):
+                    ax.axvspan(float(tw[0]), float(tw[-1]), color="0.5", alpha=0.25, linewidth=0)
+                    if row == 0:
+                        dax.set_title(f"detail: last {len(tw)} samples", fontsize=8, loc="right")
+                if row == len(runs) - 1:
+                    dax.set_xlabel("time [s]")
+        for row in range(len(runs) - 1):
+            axes[row, 0].sharex(axes[-1, 0])
         axes[-1, 0].set_xlabel("time [s]")
+        fig.suptitle(f"{title} ({what}) of each controller" + (f"\n{subtitle}" if subtitle else ""), fontsize=10)
         fig.tight_layout()
         path = out_dir / file
         fig.savefig(path, dpi=110)

@@ -174,6 +174,7 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         data["measures_note"] = note
     _write_json(metrics_path, data)
     if figures and system.figures:
-        from .plots import make_figures
-        make_figures(system.figures, out / "results.csv", out)
+        from .plots import make_figures, run_subtitle
+        make_figures(system.figures, out / "results.csv", out,
+                     subtitle=run_subtitle(system.name, {n: m.model_name for n, m in models.items()}))
     return RunResult(run_dir=out, status="ok", steps=steps, wall_time_s=wall, metrics=json_safe(data))

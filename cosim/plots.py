@@ -1,13 +1,20 @@
 """Figures from a figures spec (matplotlib, Agg backend, PNG).
 
-Contract: ``make_figures(figures, csv_path, out_dir)`` draws one PNG per ``FigureSpec``
-into ``out_dir`` and returns the written paths. Each series is a recorded column or the
+Contract: ``make_figures(figures, csv_path, out_dir, subtitle="")`` draws one PNG per
+``FigureSpec`` into ``out_dir`` and returns the written paths; ``subtitle`` (what ran:
+the system's name and the model of each instance, :func:`run_subtitle`) is printed under
+every title. Each series is a recorded column or the
 difference of two columns ("a.x - b.y"; no other expressions, nothing is eval'd).
 x axis: "time [s]"; y axis: the figure's ``ylabel`` (which should carry the unit).
 Only the needed columns are read from the CSV, block by block; a run of more than
 ``MAX_PLOT_BUCKETS`` rows is drawn from its min/max envelope (each bucket of consecutive
 rows keeps its smallest and largest value, in time order), so chattering stays visible
 and memory stays bounded for any run length.
+
+A series that reverses direction at most of its samples (a chattering control input) would
+draw as a solid block: it is drawn as a band (min to max per pixel column) with its mean
+as a line, and a detail panel beside the figure shows the last ``DETAIL_ROWS`` rows of the
+run at full resolution (:func:`chatters`, :func:`draw_series`).
 """
 
 from __future__ import annotations
@@ -21,6 +28,12 @@ from .system import FigureSpec
 
 #: above this many rows, each series is drawn from the min/max of this many buckets
 MAX_PLOT_BUCKETS = 5000
+#: a series that reverses direction at more than this fraction of its samples chatters
+CHATTER_REVERSALS = 0.25
+#: rows of the detail window of a chattering series (the end of the run)
+DETAIL_ROWS = 100
+#: columns of the band of a chattering series
+BAND_COLUMNS = 700
 
 
 def _series_columns(figures: list[FigureSpec]) -> list[str]:
@@ -75,8 +88,89 @@ def read_decimated(csv_path, columns: list[str], functions: list) -> list[tuple[
     return [(join(ts), join(ys)) for ts, ys in parts]
 
 
+def chatters(y: np.ndarray, min_rows: int = 1000) -> bool:
+    """True when ``y`` has at least ``min_rows`` samples and reverses direction at more than
+    CHATTER_REVERSALS of them (a line through it would fill the plot as a solid block)."""
+    if len(y) < min_rows:
+        return False
+    d = np.sign(np.diff(np.asarray(y, dtype=float)))
+    d = d[d != 0]
+    return len(d) > 1 and float(np.mean(d[1:] != d[:-1])) > CHATTER_REVERSALS
+
+
+def band(t: np.ndarray, y: np.ndarray, columns: int = BAND_COLUMNS):
+    """(t, min, max, mean) of ``y`` over ``columns`` runs of consecutive samples."""
+    k = max(1, -(-len(y) // columns))
+    n = (len(y) // k) * k
+    if n == 0:
+        return t, y, y, y
+    r = np.asarray(y[:n], dtype=float).reshape(-1, k)
+    return np.asarray(t[:n]).reshape(-1, k).mean(axis=1), r.min(axis=1), r.max(axis=1), r.mean(axis=1)
+
+
+def read_window(csv_path, columns: list[str], functions: list, rows: int = DETAIL_ROWS):
+    """(time, values) of each ``function(cols)`` over the last ``rows`` rows of a results.csv
+    (read block by block; memory is one block)."""
+    last = None
+    for cols in iter_column_blocks(csv_path, ["time"] + list(columns)):
+        if last is None or len(cols["time"]) >= rows:
+            last = cols
+        else:                        # a short last block: keep the tail of the previous one too
+            last = {k: np.concatenate([last[k], v]) for k, v in cols.items()}
+        last = {k: v[-rows:] for k, v in last.items()}
+    if last is None:
+        return [(np.zeros(0), np.zeros(0)) for _ in functions]
+    return [(last["time"], fn(last)) for fn in functions]
+
+
+def draw_series(ax, t: np.ndarray, y: np.ndarray, label: str = "", color=None, linewidth: float = 1.0) -> bool:
+    """Plot one series on ``ax``: a line, or for a chattering series its band and mean.
+    Returns True when it drew a band."""
+    if chatters(y):
+        tb, lo, hi, mean = band(t, y)
+        line, = ax.plot(tb, mean, color=color, linewidth=linewidth,
+                        label=f"{label} (line: mean, band: min to max)" if label else "mean; band: min to max")
+        ax.fill_between(tb, lo, hi, color=line.get_color(), alpha=0.3, linewidth=0)
+        return True
+    ax.plot(t, y, label=label or None, color=color, linewidth=linewidth)
+    return False
+
+
+def run_subtitle(system_name: str, models: dict) -> str:
+    """What ran, for figure titles: the system's name and ``instance = model`` for each
+    instance (``models``: instance -> model name)."""
+    parts = [system_name.strip()] if system_name and system_name.strip() else []
+    if models:
+        parts.append(", ".join(f"{inst} = {model}" for inst, model in models.items()))
+    return "; ".join(parts)
+
+
+def variable_units(paths: dict) -> dict[str, str]:
+    """``"instance.variable" -> unit`` from the modelDescriptions of ``paths`` (instance ->
+    FMU file); variables without a unit are left out."""
+    from fmpy import read_model_description
+    units = {}
+    for inst, path in paths.items():
+        try:
+            md = read_model_description(str(path))
+        except Exception:                 # a figure never fails a run over a label
+            continue
+        for v in md.modelVariables:
+            unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+            if unit:
+                units[f"{inst}.{v.name}"] = unit
+    return units
+
+
+def _title(fig, ax, title: str, subtitle: str) -> None:
+    if title:
+        fig.suptitle(title, fontsize=11)
+    if subtitle:
+        ax.set_title(subtitle, fontsize=8, loc="left", color="0.3")
+
+
 def make_figures(figures: list[FigureSpec], csv_path: str | Path, out_dir: str | Path,
-                 dpi: int = 120) -> list[Path]:
+                 dpi: int = 120, subtitle: str = "") -> list[Path]:
     if not figures:
         return []
     import matplotlib
@@ -84,23 +178,41 @@ def make_figures(figures: list[FigureSpec], csv_path: str | Path, out_dir: str |
     import matplotlib.pyplot as plt
 
     series = [s for f in figures for s in f.series]
-    curves = iter(read_decimated(csv_path, _series_columns(figures),
-                                 [lambda c, s=s: series_values(s, c) for s in series]))
+    functions = [lambda c, s=s: series_values(s, c) for s in series]
+    curves = read_decimated(csv_path, _series_columns(figures), functions)
+    dense = [chatters(y) for _, y in curves]
+    details = read_window(csv_path, _series_columns(figures), functions) if any(dense) else [None] * len(series)
+    parts_iter = iter(zip(curves, dense, details))
     out_dir = Path(out_dir)
     written = []
     for f in figures:
-        fig, ax = plt.subplots(figsize=(7.0, 3.6))
+        parts = [next(parts_iter) for _ in f.series]
+        windows = [w for _, _, w in parts]
+        if any(d for _, d, _ in parts):
+            fig, (ax, dax) = plt.subplots(1, 2, figsize=(9.6, 3.9), gridspec_kw={"width_ratios": [3, 1]})
+        else:
+            fig, ax = plt.subplots(figsize=(7.0, 3.9))
+            dax = None
         try:
-            for s in f.series:
-                t, y = next(curves)
-                ax.plot(t, y, label=s.label, linewidth=1.0)
+            for i, (s, ((t, y), _, _)) in enumerate(zip(f.series, parts)):
+                draw_series(ax, t, y, s.label, color=f"C{i}")
             ax.set_xlabel("time [s]")
             ax.set_ylabel(f.ylabel)
-            if f.title:
-                ax.set_title(f.title)
+            _title(fig, ax, f.title, subtitle)
             ax.grid(True, alpha=0.3)
-            if len(f.series) > 1 or f.series[0].label:
-                ax.legend(loc="best")
+            if len(f.series) > 1 or f.series[0].label or dax is not None:
+                ax.legend(loc="best", fontsize=8)
+            if dax is not None:
+                for i, (s, (tw, yw)) in enumerate(zip(f.series, windows)):
+                    dax.plot(tw, yw, color=f"C{i}", linewidth=0.8, marker=".", markersize=2)
+                if len(windows) and len(windows[0][0]):
+                    t0, t1 = float(windows[0][0][0]), float(windows[0][0][-1])
+                    ax.axvspan(t0, t1, color="0.5", alpha=0.25, linewidth=0)
+                    dax.set_title(f"detail: last {len(windows[0][0])} samples", fontsize=8, loc="right")
+                dax.set_xlabel("time [s]")
+                dax.grid(True, alpha=0.3)
+                dax.tick_params(labelsize=8)
+                dax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(3))
             fig.tight_layout()
             path = out_dir / f.file
             fig.savefig(path, dpi=dpi)

@@ -38,14 +38,16 @@ def test_version_is_the_distributions():
 
 
 def test_every_scenario_the_readme_lists_runs(tmp_path, fmu_dir):
-    """--scenario paper is the default run; every scenario in the README's table is listed."""
+    """--scenario paper is the default run; every scenario of the docs' table is listed."""
     listed = run_cli("run", "--list-scenarios", cwd=tmp_path, fmu_dir=fmu_dir)
     assert listed.returncode == 0
     names = {line.split()[0] for line in listed.stdout.splitlines() if line.strip()}
     readme = (ROOT / "README.md").read_text()
-    table = re.search(r"### Scenarios\n\n\| scenario \| what changes \|\n\| --- \| --- \|\n((?:\|.*\n)+)", readme)
-    in_readme = {row.split("|")[1].strip() for row in table.group(1).splitlines()}
-    assert "paper" in in_readme and in_readme <= names, in_readme - names
+    assert "`paper` (the default run)" in readme
+    results = (ROOT / "docs" / "results.md").read_text()
+    table = re.search(r"### Scenarios\n\n\| scenario \| what changes \|\n\| --- \| --- \|\n((?:\|.*\n)+)", results)
+    in_docs = {row.split("|")[1].strip() for row in table.group(1).splitlines()}
+    assert "paper" in in_docs and in_docs <= names, in_docs - names
     a = run_cli("run", "--scenario", "paper", "--stop-time", "2.5", "--no-figures", "--out", "a",
                 cwd=tmp_path, fmu_dir=fmu_dir)
     b = run_cli("run", "--stop-time", "2.5", "--no-figures", "--out", "b", cwd=tmp_path, fmu_dir=fmu_dir)

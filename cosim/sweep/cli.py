@@ -69,6 +69,7 @@ from ..errors import ConfigError
 from .design import (Axis, Design, Distribution, RandomParam, Study, apply_params, builtin_studies,
                            check_param_name, load_study, parse_assignment, parse_set_value, parse_values)
 from .execute import MEASURES
+from .plots import make_figures
 
 CONTROLLERS = {"afsmc": "AFSMC", "smc": "SMC", "pid": "PID"}
 ENV_CRASH = "COSIM_SWEEP_TEST_CRASH"                 # "index:marker" (tests only)
@@ -439,114 +440,12 @@ class SweepProgress:
             print(file=sys.stderr, flush=True)
 
 
-# ---------------------------------------------------------------------- figures
+# ---------------------------------------------------------------------- figures: cosim.sweep.plots
 def _num(r: dict, key: str) -> float:
     try:
         return float(r.get(key, ""))
     except ValueError:
         return math.nan
-
-
-def make_figures(plan: Plan, rows: list[dict], out: Path) -> list[Path]:
-    """Measure against parameter (1-D), heat maps (2-D grid), histograms (Monte Carlo)."""
-    import matplotlib
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    design = plan.design
-    labels = design.controllers or [None]
-    ok = [r for r in rows if r.get("status") == "ok"]
-    measures = [m for m in MEASURES if any(math.isfinite(_num(r, m)) for r in ok)]
-    if not ok or not measures:
-        return []
-
-    def of(label):
-        return [r for r in ok if label is None or r.get("controller") == label]
-
-    written = []
-    ncol = min(3, len(measures))
-    nrow = math.ceil(len(measures) / ncol)
-    safe = lambda s: "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in s)
-    if design.random:
-        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
-        for ax, m in zip(axes.flat, measures):
-            for label in labels:
-                v = np.array([_num(r, m) for r in of(label)])
-                v = v[np.isfinite(v)]
-                if v.size:
-                    ax.hist(v, bins=min(30, max(5, int(np.sqrt(v.size)) + 1)), alpha=0.55,
-                            label=label or "cases")
-            ax.set_title(m, fontsize=9)
-            ax.set_ylabel("cases")
-            ax.grid(True, alpha=0.3)
-        axes.flat[0].legend(fontsize=8)
-        for ax in list(axes.flat)[len(measures):]:
-            ax.set_visible(False)
-        names = ", ".join(f"{r.name} ~ {r.dist.text}" for r in design.random)
-        fig.suptitle(f"{plan.name}: distributions over {len(ok)} cases ({names})", fontsize=9)
-        fig.tight_layout()
-        path = out / "histograms.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
-    elif len(design.grid) == 1:
-        axis = design.grid[0]
-        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
-        for ax, m in zip(axes.flat, measures):
-            for label in labels:
-                pts = sorted((_num(r, axis.name), _num(r, m)) for r in of(label))
-                if pts:
-                    ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=3, label=label or m)
-            if axis.log:
-                ax.set_xscale("log")
-            ax.set_xlabel(axis.name)
-            ax.set_title(m, fontsize=9)
-            ax.grid(True, alpha=0.3)
-        if design.controllers:
-            axes.flat[0].legend(fontsize=8)
-        for ax in list(axes.flat)[len(measures):]:
-            ax.set_visible(False)
-        fig.suptitle(f"{plan.name}: measures against {axis.name}", fontsize=9)
-        fig.tight_layout()
-        path = out / f"sweep_{safe(axis.name)}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
-    elif len(design.grid) == 2:
-        ax0, ax1 = design.grid
-        for m in measures:
-            fig, axes = plt.subplots(1, len(labels), figsize=(4.6 * len(labels) + 0.6, 3.8), squeeze=False)
-            grids = []
-            for label in labels:
-                z = np.full((len(ax1.values), len(ax0.values)), np.nan)
-                for r in of(label):
-                    try:
-                        i = ax1.values.index(_num(r, ax1.name))
-                        j = ax0.values.index(_num(r, ax0.name))
-                    except ValueError:
-                        continue
-                    z[i, j] = _num(r, m)
-                grids.append(z)
-            finite = np.concatenate([g[np.isfinite(g)] for g in grids])
-            vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-            for ax, label, z in zip(axes[0], labels, grids):
-                im = ax.imshow(np.ma.masked_invalid(z), origin="lower", aspect="auto", vmin=vmin, vmax=vmax,
-                               cmap="viridis")
-                ax.set_xticks(range(len(ax0.values)), [f"{v:.3g}" for v in ax0.values], fontsize=7)
-                ax.set_yticks(range(len(ax1.values)), [f"{v:.3g}" for v in ax1.values], fontsize=7)
-                ax.set_xlabel(ax0.name)
-                ax.set_ylabel(ax1.name)
-                ax.set_title(f"{label}: {m}" if label else m, fontsize=9)
-                for (i, j), v in np.ndenumerate(z):
-                    ax.text(j, i, "fail" if not np.isfinite(v) else f"{v:.2g}", ha="center", va="center",
-                            fontsize=6, color="w")
-            fig.colorbar(im, ax=list(axes[0]), shrink=0.9)
-            path = out / f"heatmap_{m}.png"
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            written.append(path)
-    return written
 
 
 # ---------------------------------------------------------------------- command

@@ -1,0 +1,107 @@
+"""Figures a reader can read: chattering drawn as band + detail window, titles that say what
+ran, axes with units, log colour scales where values span decades (cosim.plots,
+cosim.sweep.plots)."""
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from cosim.plots import band, chatters, make_figures, read_window, run_subtitle
+from cosim.sweep.plots import heatmap_norm, histogram_bins, measure_unit, parameter_unit
+from cosim.system import FigureSpec, MetricsSpec, SeriesSpec, system_from_dict
+
+
+def _png_size(path):
+    with open(path, "rb") as f:
+        head = f.read(24)
+    assert head[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", head[16:24])
+
+
+def _write_csv(path, t, columns):
+    """A results.csv as the master writes it (header of column names, one row per point)."""
+    np.savetxt(path, np.column_stack([t, *columns.values()]), delimiter=",", fmt="%.17g",
+               header=",".join(["time", *columns]), comments="")
+
+
+def test_chatters_tells_switching_from_smooth():
+    t = np.linspace(0, 10, 10001)
+    smooth = np.sin(2 * np.pi * t)
+    switching = 5 * np.sin(2 * np.pi * t) + 10 * (-1.0) ** np.arange(t.size)
+    assert not chatters(smooth)
+    assert chatters(switching)
+    assert not chatters(switching[:500])                  # short series are drawn as lines anyway
+    noisy = smooth + 0.05 * np.random.default_rng(1).standard_normal(t.size)
+    assert chatters(noisy)                                # noise reverses at about 2/3 of the samples
+
+
+def test_band_holds_min_max_and_mean_of_each_column():
+    t = np.arange(12.0)
+    y = np.array([0, 2, 1, 5, 3, 4, -1, 0, 1, 7, 7, 7], dtype=float)
+    tb, lo, hi, mean = band(t, y, columns=4)
+    assert np.allclose(lo, [0, 3, -1, 7]) and np.allclose(hi, [2, 5, 1, 7])
+    assert np.allclose(mean, [1, 4, 0, 7]) and np.allclose(tb, [1, 4, 7, 10])
+
+
+def test_read_window_is_the_last_rows_across_blocks(tmp_path, monkeypatch):
+    import cosim.recorder as recorder
+    t = np.arange(1000) * 1e-3
+    _write_csv(tmp_path / "r.csv", t, {"a.u": np.arange(1000.0)})
+    monkeypatch.setattr(recorder, "READ_BLOCK_ROWS", 64)      # many blocks, the last one short
+    (tw, yw), = read_window(tmp_path / "r.csv", ["a.u"], [lambda c: c["a.u"]], rows=100)
+    assert np.array_equal(yw, np.arange(900.0, 1000.0)) and np.allclose(tw, t[900:])
+
+
+def test_a_chattering_series_gets_a_detail_panel_and_a_smooth_one_does_not(tmp_path):
+    t = np.arange(6001) * 1e-3
+    u = 5 * np.sin(2 * np.pi * t) + 10 * (-1.0) ** np.arange(t.size)
+    _write_csv(tmp_path / "r.csv", t, {"c.u": u, "p.x": np.sin(2 * np.pi * t)})
+    figs = [FigureSpec("u.png", [SeriesSpec(label="u", column="c.u")], "Control input", "u [V]"),
+            FigureSpec("x.png", [SeriesSpec(label="x", column="p.x")], "Position", "x [rad]")]
+    make_figures(figs, tmp_path / "r.csv", tmp_path, dpi=100, subtitle="paper; controller = SMC")
+    (wu, hu), (wx, hx) = _png_size(tmp_path / "u.png"), _png_size(tmp_path / "x.png")
+    assert wu == 960 and wx == 700 and hu == hx           # 9.6 in (main + detail) against 7 in
+
+
+def test_run_subtitle_names_the_system_and_every_model():
+    assert run_subtitle("paper scenario", {"plant": "DCMotor", "controller": "SMC"}) == \
+        "paper scenario; plant = DCMotor, controller = SMC"
+    assert run_subtitle("", {"controller": "PID"}) == "controller = PID"
+
+
+def test_units_of_measures_and_parameters_come_from_the_columns():
+    spec = MetricsSpec(window_start=2.0, tracking=("plant.theta", "controller.theta_ref"), control="controller.u")
+    units = {"plant.theta": "rad", "controller.u": "V", "plant.F_c": "N.m", "plant.T_load": "N.m"}
+    assert measure_unit("rms_tracking_error", spec, units) == "rad"
+    assert measure_unit("control_tv_per_s", spec, units) == "V/s"
+    assert measure_unit("load_nrmse", spec, units) == "-"
+    system = system_from_dict({
+        "stop_time": 1.0, "step": 1e-3,
+        "instances": {"plant": {"fmu": "DCMotor"}},
+        "sources": [{"kind": "sine", "amplitude": 10.0, "frequency": 1.0, "targets": {"plant.T_load": 0}}]})
+    assert parameter_unit("plant.F_c", system, units) == "N.m"
+    assert parameter_unit("source.1.amplitude", system, units) == "N.m"
+    assert parameter_unit("source.1.frequency", system, units) == "Hz"
+    assert parameter_unit("source.1.phase", system, units) == "rad"
+    assert parameter_unit("source.7.amplitude", system, units) == ""
+
+
+@pytest.mark.parametrize("lo, hi, log", [(3e-5, 0.04, True), (0.25, 1.0, False), (1.0, 1.0, False), (-1.0, 5.0, False)])
+def test_heat_maps_use_a_log_scale_when_values_span_decades(lo, hi, log):
+    from matplotlib.colors import LogNorm
+    norm = heatmap_norm(lo, hi)
+    assert isinstance(norm, LogNorm) == log
+    if log:   # a good controller's small errors are told apart: the decade below the middle is mid-scale
+        assert 0.3 < float(norm(math.sqrt(lo * hi) / 3)) < 0.5
+
+
+def test_histogram_bins_are_shared_and_log_spaced_across_decades():
+    edges, log = histogram_bins(np.array([800.0, 850.0, 11800.0, 12500.0]), 10)
+    assert log and edges[0] == 800.0 and math.isclose(edges[-1], 12500.0) and np.all(np.diff(np.log(edges)) > 0)
+    edges, log = histogram_bins(np.array([0.25, 0.3, 1.0]), 10)
+    assert not log and np.allclose(np.diff(edges), np.diff(edges)[0])
+    edges, log = histogram_bins(np.array([1.0, 1.0]), 10)
+    assert edges[0] < 1.0 < edges[-1]
