@@ -276,10 +276,11 @@ def _cmd_compare(args) -> int:
     if scen is not None and scen.controller_parameters:
         _compare_scenario(args, scen, override(system, args.sets), controllers)
         return 0
-    compare_controllers(override(system, args.sets), controllers, args.out, fmu_dir=args.fmu_dir,
-                        progress_factory=lambda label: Progress(f"{label}: "),
-                        figures=not args.no_figures, backend=args.backend)
+    results = compare_controllers(override(system, args.sets), controllers, args.out, fmu_dir=args.fmu_dir,
+                                  progress_factory=lambda label: Progress(f"{label}: "),
+                                  figures=not args.no_figures, backend=args.backend)
     print((args.out / "comparison.md").read_text(), end="")
+    _print_notes(results)
     print(f"written: {args.out / 'comparison.csv'}, {args.out / 'comparison.md'}")
     return 0
 
@@ -304,7 +305,15 @@ def _compare_scenario(args, scen, system, controllers) -> None:
     if not args.no_figures:
         overlay_figures({k: r.run_dir / "results.csv" for k, r in results.items()}, system, args.out)
     print((args.out / "comparison.md").read_text(), end="")
+    _print_notes(results)
     print(f"written: {args.out / 'comparison.csv'}, {args.out / 'comparison.md'}")
+
+
+def _print_notes(results: dict) -> None:
+    """The runs' measures_note lines (why a measure is n/a), each once."""
+    for note in dict.fromkeys(r.metrics.get("measures_note") for r in results.values()):
+        if note:
+            print(note)
 
 
 def _cmd_export_ssp(args) -> int:

@@ -133,3 +133,10 @@ def test_cosim_build_writes_where_cosim_run_looks(tmp_path):
     stamp = built.stat().st_mtime_ns
     assert ensure_fmus(["ConstantSignal"], cache)["ConstantSignal"] == built
     assert built.stat().st_mtime_ns == stamp
+
+
+def test_compare_of_runs_shorter_than_the_window_says_why(tmp_path, fmu_dir):
+    p = run_cli("compare", "--stop-time", "1", "--no-figures", "--out", "c", cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    assert "| afsmc | n/a |" in p.stdout
+    assert p.stdout.count("no measures: the run ends at t = 1 s") == 1
