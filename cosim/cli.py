@@ -117,6 +117,8 @@ def _parser() -> argparse.ArgumentParser:
 
     from .sweep import add_sweep_parser
     add_sweep_parser(sub)
+    from .bench.cli import add_bench_parser
+    add_bench_parser(sub)
     return parser
 
 
@@ -157,6 +159,7 @@ def _load_system(args):
         if "plant" not in system.instances:
             raise ConfigError(f"--plant: the system has no instance named 'plant' (instances: {', '.join(system.instances)})")
         system.instances["plant"].fmu = _fmu_file("--plant", args.plant)
+        system.swapped = set(system.swapped) | {"plant"}
     return system
 
 
@@ -339,9 +342,10 @@ def _cmd_export_ssp(args) -> int:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    from .bench.cli import cmd_bench
     from .sweep import cmd_sweep
     handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,
-                "sweep": cmd_sweep}
+                "sweep": cmd_sweep, "bench": cmd_bench}
     try:
         return handlers[args.command](args)
     except ConfigError as exc:

@@ -33,12 +33,14 @@ from __future__ import annotations
 
 import collections
 import hashlib
+import math
 import os
 import shutil
 import stat
 import tempfile
 import zipfile
 from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
+from operator import le as _le
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any, Mapping
@@ -137,6 +139,29 @@ def _bound(text) -> float | None:
     return v if np.isfinite(v) else None
 
 
+#: vendor annotation that marks a min/max as exclusive (written by fmu_sources/servo/fmi_slave.py):
+#: <ScalarVariable name="R"><Real min="0"/><Annotations><Tool name="servo-cosim">
+#: <Range minExclusive="true"/></Tool></Annotations></ScalarVariable>
+EXCLUSIVE_BOUNDS_TOOL = "servo-cosim"
+
+
+def exclusive_bounds(path: Path) -> dict[str, tuple[bool, bool]]:
+    """Variable name -> (min exclusive, max exclusive) from the FMU's vendor annotations
+    (empty for an FMU without them; FMI bounds are inclusive otherwise)."""
+    import xml.etree.ElementTree as ET
+    out = {}
+    try:
+        with zipfile.ZipFile(path) as zf:
+            root = ET.fromstring(zf.read("modelDescription.xml"))
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
+        return out
+    for sv in root.iterfind("ModelVariables/ScalarVariable"):
+        r = sv.find(f"Annotations/Tool[@name='{EXCLUSIVE_BOUNDS_TOOL}']/Range")
+        if r is not None and sv.get("name"):
+            out[sv.get("name")] = (r.get("minExclusive") == "true", r.get("maxExclusive") == "true")
+    return out
+
+
 def _c_function(dll, name: str, *argtypes):
     """A fresh ctypes pointer to ``name`` in ``dll`` with the FMI 2.0 signature given
     (fmi2Status result), independent of the one fmpy configured."""
@@ -144,6 +169,18 @@ def _c_function(dll, name: str, *argtypes):
     f.argtypes = list(argtypes)
     f.restype = c_int
     return f
+
+
+def within_limits(values: list, limits: list, min_limit: float) -> bool:
+    """True if every ``|values[i]| <= limits[i]`` (False for NaN); ``min_limit = min(limits)``.
+
+    One C call first: the Euclidean norm bounds every |value| and is NaN or inf if one is,
+    so ``hypot(*values) <= min_limit`` (with a margin of 1e-12 for its rounding) proves the
+    bounds; only otherwise each value is compared with its bound.
+    """
+    if math.hypot(*values) <= min_limit * (1.0 - 1e-12):
+        return True
+    return all(map(_le, map(abs, values), limits))
 
 
 def sha256_of(path: Path) -> str:
@@ -162,6 +199,8 @@ class VarInfo:
     type: str
     min: float | None = None     # the modelDescription's min / max (inclusive), if declared
     max: float | None = None
+    min_exclusive: bool = False  # the bound itself refused (vendor annotation, see exclusive_bounds)
+    max_exclusive: bool = False
 
 
 @dataclass
@@ -208,7 +247,9 @@ class ModelInfo:
                            and n.split("/")[1]})
             raise ConfigError(f"{path}: no binary for this platform ({binary} missing; the FMU has binaries for: "
                               f"{', '.join(have) or 'none'})")
-        variables = {v.name: VarInfo(v.name, v.valueReference, v.causality, v.type, _bound(v.min), _bound(v.max))
+        exclusive = exclusive_bounds(path)
+        variables = {v.name: VarInfo(v.name, v.valueReference, v.causality, v.type, _bound(v.min), _bound(v.max),
+                                     *exclusive.get(v.name, (False, False)))
                      for v in md.modelVariables}
         inputs = [v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
         outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
@@ -280,12 +321,18 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
                 raise ConfigError(f"parameter {inst}.{p} is Boolean, got {value!r}")
             if t not in ("Real", "Integer", "Boolean"):
                 raise ConfigError(f"parameter {inst}.{p} has type {t}: only Real, Integer and Boolean parameters can be set")
-            lo, hi = info.variables[p].min, info.variables[p].max
-            if t != "Boolean" and ((lo is not None and not float(value) >= lo) or (hi is not None and not float(value) <= hi)):
-                allowed = (f"{lo:g} <= {p} <= {hi:g}" if lo is not None and hi is not None
-                           else f"{p} >= {lo:g}" if lo is not None else f"{p} <= {hi:g}")
+            v = info.variables[p]
+            lo, hi = v.min, v.max
+            x = float(value)
+            below = lo is not None and not (x > lo if v.min_exclusive else x >= lo)
+            above = hi is not None and not (x < hi if v.max_exclusive else x <= hi)
+            if t != "Boolean" and (below or above):
+                lo_op, hi_op = ("<" if v.min_exclusive else "<="), ("<" if v.max_exclusive else "<=")
+                allowed = (f"{lo:g} {lo_op} {p} {hi_op} {hi:g}" if lo is not None and hi is not None
+                           else f"{p} {'>' if v.min_exclusive else '>='} {lo:g}" if lo is not None
+                           else f"{p} {hi_op} {hi:g}")
                 raise ConfigError(f"parameter {inst}.{p} = {value!r} is out of range; allowed range: {allowed} "
-                                  f"(min/max of {info.path.name})")
+                                  f"(from {info.path.name})")
 
 
 # One logger and one pair of memory callbacks for the whole process, never freed: fmpy's
@@ -353,12 +400,12 @@ class FmuInstance:
                                   function="load") from e
         cb, self._log_key = _callbacks_for(self._on_log)
         self._callbacks = cb  # keep alive as long as the instance
-        # value-reference arrays and buffers for fast get/set of the recorded variables
+        # value-reference arrays and C buffers for fast get/set of the recorded variables
         self.in_vr = self._vr_array(info.inputs)
         self.out_vr = self._vr_array(info.outputs)
-        self.in_buf = np.zeros(len(info.inputs))
-        self.out_buf = np.zeros(len(info.outputs))
-        self.out_limit = np.full(len(info.outputs), DEFAULT_OUTPUT_LIMIT)
+        self.in_buf = (c_double * len(info.inputs))()
+        self.out_buf = (c_double * len(info.outputs))()
+        self.set_limits({})
 
     # ------------------------------------------------------------------ internals
     def _on_log(self, env, instance_name, status, category, message) -> None:
@@ -406,8 +453,6 @@ class FmuInstance:
         self._raw_get = _c_function(dll, "fmi2GetReal", c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double))
         self._raw_step = _c_function(dll, "fmi2DoStep", c_void_p, c_double, c_double, c_int)
         self._n_in, self._n_out = c_size_t(len(self.in_buf)), c_size_t(len(self.out_buf))
-        self._in_ptr = self.in_buf.ctypes.data_as(POINTER(c_double))
-        self._out_ptr = self.out_buf.ctypes.data_as(POINTER(c_double))
 
     def _status_failure(self, function: str, status: int) -> SimulationError:
         """The SimulationError for an FMI status above warning; error and fatal mark the
@@ -442,37 +487,41 @@ class FmuInstance:
             else:
                 self._call("fmi2SetBoolean", self.slave.setBoolean, [v.vr], [bool(value)])
 
-    def set_inputs(self, values: np.ndarray) -> None:
-        """Set all inputs (modelDescription order) to ``values``."""
-        if len(self.in_buf):
+    def set_inputs(self, values) -> None:
+        """Set all inputs (modelDescription order) to ``values`` (a sequence of floats):
+        one fmi2SetReal."""
+        if self.in_vr:
             self.in_buf[:] = values
-            status = self._raw_set(self._component, self.in_vr, self._n_in, self._in_ptr)
+            status = self._raw_set(self._component, self.in_vr, self._n_in, self.in_buf)
             if status > 1:
                 raise self._status_failure("fmi2SetReal", status)
 
     def set_limits(self, limits: Mapping[str, float], default: float = DEFAULT_OUTPUT_LIMIT) -> None:
         """Bound |output| <= limit: ``limits`` maps output name -> bound, others get ``default``."""
-        self.out_limit = np.array([float(limits.get(o, default)) for o in self.info.outputs])
+        self.out_limit = [float(limits.get(o, default)) for o in self.info.outputs]
+        self._min_limit = min(self.out_limit, default=math.inf)
 
-    def get_outputs(self) -> np.ndarray:
-        """Read all outputs (modelDescription order); SimulationError if one is not finite
-        or beyond its bound (``set_limits``)."""
-        if len(self.out_buf):
-            status = self._raw_get(self._component, self.out_vr, self._n_out, self._out_ptr)
-            if status > 1:
-                raise self._status_failure("fmi2GetReal", status)
-            if not (np.abs(self.out_buf) <= self.out_limit).all():   # also False for NaN
-                raise self.output_failure()
-        return self.out_buf.copy()
+    def get_outputs(self) -> list:
+        """All outputs (modelDescription order) as a new list of floats, read by one
+        fmi2GetReal; SimulationError if one is not finite or beyond its bound (``set_limits``)."""
+        if not self.out_vr:
+            return []
+        status = self._raw_get(self._component, self.out_vr, self._n_out, self.out_buf)
+        if status > 1:
+            raise self._status_failure("fmi2GetReal", status)
+        values = self.out_buf[:]
+        if not within_limits(values, self.out_limit, self._min_limit):
+            raise self.output_failure(values)
+        return values
 
-    def output_failure(self) -> SimulationError:
-        """The SimulationError for the first output in ``out_buf`` that is not finite
+    def output_failure(self, values) -> SimulationError:
+        """The SimulationError for the first output in ``values`` that is not finite
         (status 'non-finite') or beyond its bound (status 'out-of-bounds')."""
-        buf, names = self.out_buf, self.info.outputs
+        buf, names = np.array(values, dtype=float), self.info.outputs
         if not np.all(np.isfinite(buf)):
             i = int(np.flatnonzero(~np.isfinite(buf))[0])
             return self.fail("fmi2GetReal", "non-finite", f"output '{names[i]}' = {float(buf[i])!r}")
-        i = int(np.flatnonzero(np.abs(buf) > self.out_limit)[0])
+        i = int(np.flatnonzero(np.abs(buf) > np.array(self.out_limit))[0])
         return self.fail("fmi2GetReal", "out-of-bounds",
                          f"output '{names[i]}' = {float(buf[i])!r} is beyond its bound "
                          f"|{names[i]}| <= {float(self.out_limit[i])!r} (system [limits]; "

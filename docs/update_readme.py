@@ -13,9 +13,9 @@ Sections live between ``<!-- generated:NAME:start -->`` and ``<!-- generated:NAM
 * ``defaults`` (in docs/design.md): the default values of the plant and controller parameters;
 * ``results`` (in README.md): the measured AFSMC / SMC / PID table and the paper's figures,
   written by ``cosim compare`` into docs/results/compare/ (the figures are copied to docs/figures/);
-* ``robustness``, ``performance``, ``sweep``, ``scaling`` (in docs/results.md): the Markdown
-  reports of the benchmark scripts (docs/results/robustness.md, benchmarks/results/perf.md,
-  docs/results/sweep.md, benchmarks/results/sweep_scaling.md), if present.
+* ``robustness``, ``performance``, ``sweep``, ``scaling``, ``bench`` (in docs/results.md): the
+  Markdown reports of the benchmark scripts (docs/results/robustness.md, benchmarks/results/perf.md,
+  docs/results/sweep.md, benchmarks/results/sweep_scaling.md, docs/results/bench/floors.md), if present.
 """
 from __future__ import annotations
 
@@ -42,7 +42,8 @@ PAPER_FIGURES = ("fig2_friction.png", "fig3_load.png", "fig4_position.png", "fig
 REPORTS = {"robustness": ROOT / "docs" / "results" / "robustness.md",
            "performance": ROOT / "benchmarks" / "results" / "perf.md",
            "sweep": ROOT / "docs" / "results" / "sweep.md",
-           "scaling": ROOT / "benchmarks" / "results" / "sweep_scaling.md"}
+           "scaling": ROOT / "benchmarks" / "results" / "sweep_scaling.md",
+           "bench": ROOT / "docs" / "results" / "bench" / "floors.md"}
 
 
 def fmus_section() -> str:
@@ -111,8 +112,12 @@ def section(text: str, name: str) -> str:
 
 
 #: for long reports, the subsections docs/results.md shows (the rest stays in the report file)
-README_SUBSECTIONS = {"performance": ("Targets", "Paper scenario: FMI and direct backends", "Memory",
-                                      "What limits each target")}
+README_SUBSECTIONS = {"performance": ("Targets", "Budget", "Paper scenario: FMI and direct backends", "Memory",
+                                      "What limits each target"),
+                      "bench": ("Summary",)}
+#: what the rest of such a report holds (docs/results.md names the file after the kept part)
+FULL_REPORT = {"performance": "plant accuracy for every integrator setting, libcosim runs, profile",
+               "bench": "every case with its verdict, and the links to the scorecards"}
 
 
 def report_body(markdown: str, keep: tuple = ()) -> str:
@@ -186,8 +191,7 @@ def results_page(text: str) -> str:
         if path.exists():
             body = report_body(path.read_text(), README_SUBSECTIONS.get(name, ()))
             if name in README_SUBSECTIONS:
-                body += f"\nThe full report (plant accuracy for every integrator setting, libcosim runs, "\
-                        f"profile): `{path.relative_to(ROOT)}`.\n"
+                body += f"\nThe full report ({FULL_REPORT[name]}): `{path.relative_to(ROOT)}`.\n"
             text = splice(text, name, body.replace("](docs/figures/", "](figures/"), "docs/results.md")
     return text
 

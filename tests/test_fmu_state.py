@@ -86,8 +86,8 @@ def test_instances_do_not_share_state(driver, fmu_path):
     b_ctrl.set({"theta": 0.01, "omega": 0.0})
     b_ctrl.step(0.0, H)
     u_b = b_ctrl.get(["u"])[0]
-    # b has not learned anything from a's run: its f_hat is 0 at its first step
-    assert b_ctrl.get(["f_hat"])[0] == 0.0
+    # b has not learned anything from a's run: its f_hat is 0 (to round-off) at its first step
+    assert abs(b_ctrl.get(["f_hat"])[0]) < 1e-12
     assert a.ctrl.get(["f_hat"])[0] != 0.0
     assert math.isfinite(u_b)
 

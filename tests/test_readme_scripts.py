@@ -33,6 +33,9 @@ QUICK = {
                               "sweep/figures/montecarlo_histograms.png"]),
     "benchmarks/sweep_scaling.py": (["--quick", "--out", "{out}/scaling"], ["scaling/sweep_scaling.md"]),
     "benchmarks/run_benchmarks.py": (["--quick", "--out", "{out}/perf"], ["perf/perf.md", "perf/perf.json"]),
+    "benchmarks/bench_floors.py": (["--quick", "--workers", "1", "--out", "{out}/bench"],
+                                   ["bench/floors.md", "bench/floors.csv", "bench/tiny-test/scorecard.md"]),
+    "benchmarks/afsmc_design_study.py": (["--quick"], []),
 }
 
 
@@ -97,7 +100,8 @@ def test_every_named_script_runs_in_quick_mode(tmp_path, script_fmus):
 
 
 @pytest.mark.parametrize("script", ["benchmarks/run_benchmarks.py", "docs/sweep_report.py",
-                                    "benchmarks/robustness_table.py", "benchmarks/sweep_scaling.py"])
+                                    "benchmarks/robustness_table.py", "benchmarks/sweep_scaling.py",
+                                    "benchmarks/bench_floors.py"])
 def test_quick_mode_refuses_to_replace_the_committed_results(script):
     p = subprocess.run([sys.executable, script, "--quick"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "--quick needs --out" in p.stderr
