@@ -2,6 +2,7 @@
 floors of issue 11, pass/fail per case.
 
     python benchmarks/bench_floors.py [--workers 2] [--resume] [--seeds train,test] [--out docs/results/bench]
+    python benchmarks/bench_floors.py --quick --out DIR   # the tiny suite, 3 s runs (a smoke test)
 
 Runs, through the real command line (each run 30 s at 1 ms):
 
@@ -149,7 +150,16 @@ def main(argv=None) -> int:
     ap.add_argument("--stop-time", type=float, default=30.0)
     ap.add_argument("--resume", action="store_true", help="continue interrupted benches in --out")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "bench")
+    ap.add_argument("--quick", action="store_true",
+                    help="the tiny suite (two cases) on the first seed set, 3 s runs, no robustness suite: "
+                         "checks the script, measures nothing worth keeping; needs --out")
     args = ap.parse_args(argv)
+    suite = "standard"
+    if args.quick:
+        if args.out.resolve() == (ROOT / "docs" / "results" / "bench").resolve():
+            ap.error("--quick needs --out DIR (it must not replace the committed reports)")
+        suite, args.stop_time, args.no_robustness = "tiny", 3.0, True
+        args.seeds = args.seeds.split(",")[0]
     sets = [s.strip() for s in args.seeds.split(",") if s.strip()]
     if not sets or any(s not in ("train", "test") for s in sets):
         ap.error("--seeds: test, train or test,train")
@@ -157,8 +167,8 @@ def main(argv=None) -> int:
     groups: dict[str, list[dict]] = {}
     judged = []
     for s in sets:
-        g = f"standard-{s}"
-        groups[g] = floors(run_bench("standard", s, args.out / g, args.workers, args.resume, args.stop_time), g)
+        g = f"{suite}-{s}"
+        groups[g] = floors(run_bench(suite, s, args.out / g, args.workers, args.resume, args.stop_time), g)
         if s == "test":
             judged.append(g)
     if not args.no_robustness:

@@ -31,9 +31,10 @@ metrics.json keys: the measures of the metrics spec (cosim.metrics) at top level
 ``status``, ``message`` (failed only), ``wall_time_s`` (the stepping loop alone),
 ``steps``, ``step``, ``start_time``, ``stop_time``, ``algorithm``, ``order``,
 ``fmus`` ({instance: {fmu, path, sha256, model_name}}), ``controller`` (path of the
-FMU of the instance named "controller", if any) and, when a swapped-in FMU lacks columns
-that measures or figures need, ``skipped`` ({columns, measures, figures, series}; see
-cosim.degrade; one warning line on stderr says the same).
+FMU of the instance named "controller", if any), when a measure is undefined (null),
+``measures_note``: one line saying why (cosim.metrics.measures_note), and, when a
+swapped-in FMU lacks columns that measures or figures need, ``skipped`` ({columns,
+measures, figures, series}; see cosim.degrade; one warning line on stderr says the same).
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ from .degrade import usable, warning
 from .errors import ConfigError, SimulationError
 from .fmu_loader import FmuInstance, ModelInfo, check_system
 from .loop import CoSimulation, ProgressFn, derive_order
-from .metrics import compute_metrics, json_safe
+from .metrics import compute_metrics, json_safe, measures_note
 from .recorder import CsvRecorder
 from .system import System
 
@@ -195,8 +196,12 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
     for key in skipped.get("measures", ()):     # lumped_nrmse of the estimates that remain is not it
         measures.pop(key, None)
     data = {**measures, "status": "ok", "wall_time_s": wall, **info}
+    note = measures_note(system.metrics, system.stop_time, measures)
+    if note:
+        data["measures_note"] = note
     _write_json(metrics_path, data)
     if figures and system.figures:
-        from .plots import make_figures
-        make_figures(system.figures, out / "results.csv", out)
+        from .plots import make_figures, run_subtitle
+        make_figures(system.figures, out / "results.csv", out,
+                     subtitle=run_subtitle(system.name, {n: m.model_name for n, m in models.items()}))
     return RunResult(run_dir=out, status="ok", steps=steps, wall_time_s=wall, metrics=json_safe(data))

@@ -24,7 +24,7 @@ def test_suites_and_their_size():
     assert len({c.name for c in std}) == len(std)
     assert {(c.load_family, c.ref_family) for c in std} == {(l, r) for l in LOADS for r in REFERENCES}
     rob = suite_cases("robustness", "train")
-    assert [c.base for c in rob] == list(list_scenarios()) and len(rob) == 12
+    assert [c.base for c in rob] == [n for n in list_scenarios() if n != "paper"] and len(rob) == 12
     assert len(suite_cases("tiny", "test")) == 2
 
 

@@ -34,11 +34,13 @@ A_DOC, B_DOC, D_DOC = (0.01 * 0.5 + 1.0) / 0.5, 1.0 / 0.5, 1.0
 #: Sliding-mode part: the paper's K_d, lambda (docs/design.md section 3), options off.
 SLIDING_DOCUMENTED = dict(K_d=10.0, **{"lambda": 20.0}, a=A_DOC, b=B_DOC, phi=0.0, u_max=0.0)
 
-#: AFSMC: paper w and eta; memberships and rates of docs/controller_design.md
-#: ("Load part", "Friction part", "Two time scales"); z_c = F_c / sigma0.
-AFSMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=1.5, eta=1e-4, d=D_DOC, friction_rate=0.3, sigma_mod=0.0,
-                        theta_max=0.0, z_c=2.5 / 260.0, n_omega=7.0, omega_span=0.4, n_zeta=5.0,
-                        n_theta=9.0, theta_span=0.06, mf_overlap=0.8)
+#: AFSMC: paper w and eta; memberships, rates and the load observer of docs/design.md
+#: section 3.2 and docs/controller_design.md (load rules on the observer output q, the
+#: earlier theta rules kept for load_input = 0); z_c = F_c / sigma0.
+AFSMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=1.5, eta=1e-4, d=D_DOC, friction_rate=0.1, load_input=1.0,
+                        tau_obs=4.5e-3, obs_order=2.0, load_rate=0.0, sigma_mod=0.0,
+                        theta_max=0.0, z_c=2.5 / 260.0, n_omega=7.0, omega_span=1.0, n_zeta=5.0,
+                        n_theta=9.0, theta_span=0.06, n_q=17.0, q_span=40.0, mf_overlap=0.8)
 
 #: SMC: switching gain 20 >= 1.5 x the measured bound 12.6 of |f| (docs/controller_design.md).
 SMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=20.0)
@@ -78,15 +80,19 @@ def test_configs_carry_the_table_values():
     assert (cfg.K_d, cfg.w, cfg.lam, cfg.eta, cfg.a, cfg.b, cfg.d) == pytest.approx(
         (v["K_d"], v["w"], v["lambda"], v["eta"], v["a"], v["b"], v["d"]))
     assert (cfg.friction_rate, cfg.z_c, cfg.phi, cfg.sigma_mod, cfg.theta_max, cfg.u_max) == pytest.approx(
-        (0.3, 2.5 / 260.0, 0.0, 0.0, 0.0, 0.0))
+        (0.1, 2.5 / 260.0, 0.0, 0.0, 0.0, 0.0))
+    assert (cfg.load_input, cfg.tau_obs, cfg.obs_order, cfg.load_rate) == pytest.approx((1, 4.5e-3, 2, 0.0))
     assert cfg.adaptive and cfg.friction_odd
-    assert cfg.friction_grid.shape == (7, 5) and cfg.load_grid.shape == (9,)
-    assert cfg.friction_grid.centres[0][0] == -0.4 and cfg.friction_grid.centres[0][-1] == 0.4
+    assert cfg.friction_grid.shape == (7, 5) and cfg.load_grid.shape == (17,)
+    assert cfg.friction_grid.centres[0][0] == -1.0 and cfg.friction_grid.centres[0][-1] == 1.0
     assert cfg.friction_grid.centres[1].tolist() == [-1.0, -0.5, 0.0, 0.5, 1.0]
-    assert cfg.load_grid.centres[0][-1] == pytest.approx(0.06)
+    assert cfg.load_grid.centres[0][0] == pytest.approx(-40.0) and cfg.load_grid.centres[0][-1] == pytest.approx(40.0)
     # width = overlap x spacing
-    assert cfg.friction_grid.widths == pytest.approx((0.8 * 0.8 / 6, 0.8 * 0.5))
-    assert cfg.load_grid.widths == pytest.approx((0.8 * 0.12 / 8,))
+    assert cfg.friction_grid.widths == pytest.approx((0.8 * 2.0 / 6, 0.8 * 0.5))
+    assert cfg.load_grid.widths == pytest.approx((0.8 * 80.0 / 16,))
+    earlier = afsmc_config({**defaults_of(AFSMC_PARAMETERS), "load_input": 0.0})   # load rules on theta
+    assert earlier.load_grid.shape == (9,) and earlier.load_grid.centres[0][-1] == pytest.approx(0.06)
+    assert earlier.load_grid.widths == pytest.approx((0.8 * 0.12 / 8,))
     smc = afsmc_config(defaults_of(SMC_PARAMETERS), adaptive=False)
     assert smc.w == 20.0 and not smc.adaptive and smc.friction_grid.size == 1
     pid = pid_config(defaults_of(PID_PARAMETERS))

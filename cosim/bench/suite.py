@@ -30,8 +30,8 @@ Suites:
     each, holds of 0-1 s). Every reference starts at 0 and its peak acceleration is at
     most ``MAX_REF_ACCEL`` = 8 rad/s^2 (the paper's is 2), so with J = 1 kg m^2 the
     inertial torque stays of the order of the load.
-  * ``robustness`` -- the 12 named scenarios of ``cosim/scenarios/`` (``cosim run
-    --scenario``), seedless.
+  * ``robustness`` -- the 12 named robustness scenarios of ``cosim/scenarios/`` (``cosim run
+    --scenario``; not the nominal ``paper``), seedless.
   * ``tiny`` -- two cases of the first seed (steps load + sine reference, noise load +
     moves reference), for CI.
 """
@@ -213,11 +213,15 @@ def _standard(seeds: list[int]) -> list[Case]:
     return [generated_case(load, ref, s) for s in seeds for load in LOADS for ref in REFERENCES]
 
 
+#: the nominal scenario (``cosim run --scenario paper`` is ``cosim run``): not a robustness case
+NOMINAL_SCENARIO = "paper"
+
+
 def _robustness(seeds: list[int]) -> list[Case]:
     from ..scenarios import list_scenarios
     return [Case(name=n, family="scenario", seed=None, base=n,
                  load_family="steps" if n in PIECEWISE_CONSTANT_SCENARIOS else "scenario", ref_family="scenario")
-            for n in list_scenarios()]
+            for n in list_scenarios() if n != NOMINAL_SCENARIO]
 
 
 def _tiny(seeds: list[int]) -> list[Case]:
