@@ -78,7 +78,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--list-scenarios", action="store_true",
                    help="list the named scenarios (for --scenario) with a one-line description, and exit")
     r.add_argument("--controller", metavar="afsmc|smc|pid|FILE.fmu", help="controller (default: afsmc)")
-    r.add_argument("--out", type=Path, metavar="DIR", help="run folder (default: runs/<controller>-<time>)")
+    r.add_argument("--out", metavar="DIR",
+                   help="run folder (default: a new folder runs/<controller>-<time>[-n]); an existing run is "
+                        "only replaced with --overwrite")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace the run folder given by --out if it holds an earlier run")
 
     c = sub.add_parser("compare", help="run AFSMC, SMC and PID on the same scenario and tabulate the measures",
                        description="Run each controller on the same scenario; write comparison.csv/.md and overlay figures.")
@@ -86,8 +90,11 @@ def _parser() -> argparse.ArgumentParser:
     _backend_option(c)
     c.add_argument("--controllers", default="afsmc,smc,pid", metavar="LIST",
                    help="comma-separated controllers (afsmc, smc, pid or .fmu files); default afsmc,smc,pid")
-    c.add_argument("--out", type=Path, default=Path("runs/compare"), metavar="DIR",
-                   help="output folder (default: runs/compare)")
+    c.add_argument("--out", metavar="DIR",
+                   help="output folder (default: a new folder runs/compare-<time>[-n]); an existing one is "
+                        "only replaced with --overwrite")
+    c.add_argument("--overwrite", action="store_true",
+                   help="replace the folder given by --out if it holds an earlier comparison")
 
     e = sub.add_parser("export-ssp", help="write the system of a run as an SSP 1.0 archive (FMUs included)",
                        description=(
@@ -96,7 +103,7 @@ def _parser() -> argparse.ArgumentParser:
                            "signal sources as signal FMUs, start/stop time in DefaultExperiment and the step as "
                            "libcosim reads it. Run it with 'cosim run --system FILE.ssp' or in libcosim "
                            "(CosimExecution.from_ssp_file)."))
-    e.add_argument("file", type=Path, metavar="FILE.ssp", help="archive to write")
+    e.add_argument("file", metavar="FILE.ssp", help="archive to write (written whole: a temporary name renamed)")
     _experiment_options(e)
     e.add_argument("--controller", metavar="afsmc|smc|pid|FILE.fmu", help="controller (default: afsmc)")
 
@@ -142,17 +149,44 @@ def _load_system(args):
     return system
 
 
+def _fmu_dir(args):
+    """--fmu-dir (or $COSIM_FMU_DIR) checked: a folder, or one that can be created."""
+    import os
+    from .output import check_writable_folder
+    if args.fmu_dir is not None:
+        option, value = "--fmu-dir", args.fmu_dir
+    elif os.environ.get("COSIM_FMU_DIR"):
+        option, value = "COSIM_FMU_DIR", os.environ["COSIM_FMU_DIR"]
+    else:
+        return None
+    if str(value).strip() == "":
+        raise ConfigError(f"{option} '': an empty path; give a folder")
+    path = Path(value).absolute()
+    if path.is_dir():
+        return path
+    return check_writable_folder(option, path)
+
+
 def _prepare(system, sets, fmu_dir):
     """Apply ``--set`` and check everything that can be checked before a run.
 
     Resolves (and if needed builds) the FMUs and checks every name of the system, the
     ``--set`` parameters included, against their modelDescriptions; ConfigError otherwise.
+    Warns (one line on stderr) about an algebraic loop the step order breaks.
     """
+    from .loop import algebraic_loop
     from .master import load_models
     from .system import override
 
     system = override(system, sets)
-    load_models(system, fmu_dir=fmu_dir)
+    try:
+        models = load_models(system, fmu_dir=fmu_dir)
+    except OSError as e:
+        raise ConfigError(f"cannot write {e.filename or 'the FMU folder'}: {e.strerror or e} (the built-in FMUs "
+                          "are built in --fmu-dir, $COSIM_FMU_DIR or ~/.cache/servo-cosim/fmus)") from None
+    loop = algebraic_loop(system, models)
+    if loop:
+        print(f"cosim: warning: {loop}", file=sys.stderr)
     return system
 
 
@@ -211,11 +245,21 @@ def _cmd_list_scenarios() -> int:
     return 0
 
 
+def _stamp() -> str:
+    return f"{datetime.datetime.now():%Y%m%d-%H%M%S}"
+
+
+#: the output folder of the running command, named in the one-line failure message
+_CURRENT_OUT: list = []
+
+
 def _cmd_run(args) -> int:
     from .master import run_system
+    from .output import OutputFolder
 
     if args.list_scenarios:
         return _cmd_list_scenarios()
+    args.fmu_dir = _fmu_dir(args)
     system = _load_system(args)
     controller = None
     if args.controller:
@@ -224,24 +268,39 @@ def _cmd_run(args) -> int:
         controller = _controller_fmu(args.controller)
         from .compare import with_controller
         system = _with_scenario_controller(args, with_controller(system, controller))
-    system = _prepare(system, args.sets, args.fmu_dir)
     label = (args.controller or "afsmc").lower() if not (args.controller or "").endswith(".fmu") else Path(args.controller).stem
-    out = args.out or Path("runs") / f"{label}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
     progress = Progress()
-    try:
-        result = run_system(system, out, fmu_dir=args.fmu_dir, progress=progress, figures=not args.no_figures,
-                            backend=args.backend)
-    finally:
-        progress.done()
-    print(f"run folder: {result.run_dir}")
+    with OutputFolder(args.out, "runs", f"{label}-{_stamp()}", args.overwrite) as folder:
+        system = _prepare(system, args.sets, args.fmu_dir)
+        _CURRENT_OUT[:] = [folder.path]
+        try:
+            result = run_system(system, folder.work, fmu_dir=args.fmu_dir, progress=progress,
+                                figures=not args.no_figures, backend=args.backend)
+        finally:
+            progress.done()
+    print(f"run folder: {_shown(folder.path)}")
     print(f"steps: {result.steps}, co-simulation loop {result.wall_time_s:.2f} s")
     print(_summary(result.metrics))
     return 0
 
 
+def _shown(path: Path) -> Path:
+    """``path`` relative to the working folder when it lies below it."""
+    try:
+        return path.relative_to(Path.cwd())
+    except (ValueError, OSError):
+        return path
+
+
+def _compare_folder(args):
+    from .output import OutputFolder
+    return OutputFolder(args.out, "runs", f"compare-{_stamp()}", args.overwrite)
+
+
 def _cmd_compare(args) -> int:
     from .compare import compare_controllers, with_controller
 
+    args.fmu_dir = _fmu_dir(args)
     system = _load_system(args)
     labels = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not labels:
@@ -249,51 +308,55 @@ def _cmd_compare(args) -> int:
     controllers = {}
     for c in labels:
         controllers[c.lower() if c.lower() in CONTROLLERS else Path(c).stem] = _controller_fmu(c)
-    for fmu in controllers.values():
-        _prepare(_with_scenario_controller(args, with_controller(system, fmu)), args.sets, args.fmu_dir)
     from .system import override
     scen = _scenario(args)
-    if scen is not None and scen.controller_parameters:
-        _compare_scenario(args, scen, override(system, args.sets), controllers)
-        return 0
-    compare_controllers(override(system, args.sets), controllers, args.out, fmu_dir=args.fmu_dir,
-                        progress_factory=lambda label: Progress(f"{label}: "),
-                        figures=not args.no_figures, backend=args.backend)
-    print((args.out / "comparison.md").read_text(), end="")
-    print(f"written: {args.out / 'comparison.csv'}, {args.out / 'comparison.md'}")
+    with _compare_folder(args) as folder:
+        for fmu in controllers.values():
+            _prepare(_with_scenario_controller(args, with_controller(system, fmu)), args.sets, args.fmu_dir)
+        _CURRENT_OUT[:] = [folder.path]
+        if scen is not None and scen.controller_parameters:
+            _compare_scenario(args, scen, override(system, args.sets), controllers, folder.work)
+        else:
+            compare_controllers(override(system, args.sets), controllers, folder.work, fmu_dir=args.fmu_dir,
+                                progress_factory=lambda label: Progress(f"{label}: "),
+                                figures=not args.no_figures, backend=args.backend)
+        table = (folder.work / "comparison.md").read_text()
+    out = _shown(folder.path)
+    print(table, end="")
+    print(f"written: {out / 'comparison.csv'}, {out / 'comparison.md'}")
     return 0
 
 
-def _compare_scenario(args, scen, system, controllers) -> None:
+def _compare_scenario(args, scen, system, controllers, out: Path) -> None:
     """compare_controllers for a scenario with controller parameters: they are set on
     each controller after it is chosen (compare_controllers would drop them)."""
     from .compare import overlay_figures, with_controller, write_table
     from .master import run_system
     from .system import override
-    args.out.mkdir(parents=True, exist_ok=True)
     results = {}
     for label, fmu in controllers.items():
         progress = Progress(f"{label}: ")
         try:
             sys_l = override(scen.apply_controller_parameters(with_controller(system, fmu)), args.sets)
-            results[label] = run_system(sys_l, args.out / label, fmu_dir=args.fmu_dir, progress=progress,
+            results[label] = run_system(sys_l, out / label, fmu_dir=args.fmu_dir, progress=progress,
                                         figures=not args.no_figures, backend=args.backend)
         finally:
             progress.done()
-    write_table({k: r.metrics for k, r in results.items()}, args.out)
+    write_table({k: r.metrics for k, r in results.items()}, out)
     if not args.no_figures:
-        overlay_figures({k: r.run_dir / "results.csv" for k, r in results.items()}, system, args.out)
-    print((args.out / "comparison.md").read_text(), end="")
-    print(f"written: {args.out / 'comparison.csv'}, {args.out / 'comparison.md'}")
+        overlay_figures({k: r.run_dir / "results.csv" for k, r in results.items()}, system, out)
 
 
 def _cmd_export_ssp(args) -> int:
     from .build import ensure_fmus
     from .master import resolve_fmus
+    from .output import check_output_file
     from .ssp import export_ssp, signal_models
 
-    if args.file.suffix.lower() != ".ssp":
+    if not str(args.file).lower().endswith(".ssp"):
         raise ConfigError(f"export-ssp: {str(args.file)!r} must end in .ssp")
+    target = check_output_file("export-ssp", args.file)
+    args.fmu_dir = _fmu_dir(args)
     system = _load_system(args)
     if args.controller:
         if "controller" not in system.instances:
@@ -303,9 +366,13 @@ def _cmd_export_ssp(args) -> int:
     system = _prepare(system, args.sets, args.fmu_dir)
     paths = resolve_fmus(system, fmu_dir=args.fmu_dir)
     signals = ensure_fmus(signal_models(system), args.fmu_dir)
-    out = export_ssp(system, paths, signals, args.file)
-    print(f"written: {out} ({len(system.instances)} FMU instances, {len(system.sources)} signal sources)")
+    out = export_ssp(system, paths, signals, target)
+    print(f"written: {_shown(out)} ({len(system.instances)} FMU instances, {len(system.sources)} signal sources)")
     return 0
+
+
+def _where() -> str:
+    return f" (output so far in {_shown(_CURRENT_OUT[0])})" if _CURRENT_OUT else ""
 
 
 def main(argv=None) -> int:
@@ -313,20 +380,25 @@ def main(argv=None) -> int:
     from .sweep import cmd_sweep
     handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,
                 "sweep": cmd_sweep}
+    _CURRENT_OUT.clear()
     try:
         return handlers[args.command](args)
     except ConfigError as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)
         return 2
     except SimulationError as exc:
-        print(f"cosim: run failed: {exc}", file=sys.stderr)
+        print(f"cosim: run failed: {exc}{_where()}", file=sys.stderr)
         return 1
     except BuildError as exc:
         print(f"cosim: build failed: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print("cosim: interrupted; results up to the last complete row are kept", file=sys.stderr)
+        print(f"cosim: interrupted; results up to the last complete row are kept{_where()}", file=sys.stderr)
         return 130
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"cosim: error: {where}{exc.strerror or exc}{_where()}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

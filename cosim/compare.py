@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import copy
 import csv
+import io
 import math
 from pathlib import Path
 from typing import Callable, Mapping, Optional
 
 from .master import run_system
+from .output import atomic_write_text, save_figure
 from .plots import read_decimated
 from .system import System
 
@@ -41,16 +43,17 @@ def _fmt(v) -> str:
 def write_table(rows: Mapping[str, Mapping], out_dir: Path, measures=MEASURES) -> tuple:
     """Write comparison.csv and comparison.md from label -> metrics; return both paths."""
     csv_path, md_path = out_dir / "comparison.csv", out_dir / "comparison.md"
-    with open(csv_path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["controller", *measures])
-        for label, m in rows.items():
-            w.writerow([label, *("" if m.get(k) is None else repr(float(m[k])) for k in measures)])
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["controller", *measures])
+    for label, m in rows.items():
+        w.writerow([label, *("" if m.get(k) is None else repr(float(m[k])) for k in measures)])
+    atomic_write_text(csv_path, buf.getvalue())
     lines = ["| controller | " + " | ".join(measures) + " |",
              "| --- |" + " --- |" * len(measures)]
     for label, m in rows.items():
         lines.append(f"| {label} | " + " | ".join(_fmt(m.get(k)) for k in measures) + " |")
-    md_path.write_text("\n".join(lines) + "\n")
+    atomic_write_text(md_path, "\n".join(lines) + "\n")
     return csv_path, md_path
 
 
@@ -82,7 +85,7 @@ def overlay_figures(runs: Mapping[str, Path], system: System, out_dir: Path) -> 
         axes[-1, 0].set_xlabel("time [s]")
         fig.tight_layout()
         path = out_dir / file
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path, dpi=110)
         plt.close(fig)
         written.append(path)
     return written

@@ -8,7 +8,9 @@ Contract:
     ``dependencies=""`` has no direct feedthrough; an absent attribute means it may
     depend on all inputs (feedthrough); a list means feedthrough iff it names an input.
   * ``check_system(system, models)`` raises ``ConfigError`` (one line, valid names and
-    nearest match) for unknown variables/parameters, wrong causality, non-Real types.
+    nearest match) for unknown variables/parameters, wrong causality, non-Real types,
+    values beyond the declared min/max, and a fraction or a boolean for an Integer
+    parameter or a Real one of declaredType ``IntegerValuedReal`` (whole numbers only).
   * Archives (``check_archive``, ``safe_extract``): before anything runs, ``ModelInfo.read``
     refuses with one line (ConfigError) a file that is not a zip, an entry whose name is
     absolute, has a drive letter, a ``..`` component or a backslash, a link entry, more
@@ -54,6 +56,9 @@ LOG_LINES_IN_MESSAGE = 5
 #: caps of an archive (FMU or SSP): total uncompressed size and number of entries
 MAX_UNCOMPRESSED_BYTES = 1 << 30
 MAX_MEMBERS = 10_000
+#: declaredType names of Real variables that take whole numbers only (this project's
+#: FMUs declare their counts, switches and seeds with the first)
+INTEGER_VALUED_TYPES = ("IntegerValuedReal",)
 _BINARY_EXT = {"linux64": ".so", "linux32": ".so", "darwin64": ".dylib", "win64": ".dll", "win32": ".dll"}
 
 
@@ -162,6 +167,7 @@ class VarInfo:
     type: str
     min: float | None = None     # the modelDescription's min / max (inclusive), if declared
     max: float | None = None
+    whole: bool = False          # a Real of declaredType INTEGER_VALUED_TYPES: whole numbers only
 
 
 @dataclass
@@ -208,7 +214,8 @@ class ModelInfo:
                            and n.split("/")[1]})
             raise ConfigError(f"{path}: no binary for this platform ({binary} missing; the FMU has binaries for: "
                               f"{', '.join(have) or 'none'})")
-        variables = {v.name: VarInfo(v.name, v.valueReference, v.causality, v.type, _bound(v.min), _bound(v.max))
+        variables = {v.name: VarInfo(v.name, v.valueReference, v.causality, v.type, _bound(v.min), _bound(v.max),
+                                     v.type == "Real" and getattr(v.declaredType, "name", None) in INTEGER_VALUED_TYPES)
                      for v in md.modelVariables}
         inputs = [v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
         outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
@@ -276,6 +283,10 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
             t = info.variables[p].type
             if t == "Integer" and (isinstance(value, bool) or float(value) != int(value)):
                 raise ConfigError(f"parameter {inst}.{p} is Integer, got {value!r}")
+            if info.variables[p].whole and (isinstance(value, bool) or float(value) != round(float(value))):
+                raise ConfigError(f"parameter {inst}.{p} takes whole numbers only (declaredType "
+                                  f"{INTEGER_VALUED_TYPES[0]} in {info.path.name}), got {value!r}"
+                                  f"{_range_hint(info.variables[p])}")
             if t == "Boolean" and not isinstance(value, bool) and value not in (0, 1):
                 raise ConfigError(f"parameter {inst}.{p} is Boolean, got {value!r}")
             if t not in ("Real", "Integer", "Boolean"):
@@ -286,6 +297,14 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
                            else f"{p} >= {lo:g}" if lo is not None else f"{p} <= {hi:g}")
                 raise ConfigError(f"parameter {inst}.{p} = {value!r} is out of range; allowed range: {allowed} "
                                   f"(min/max of {info.path.name})")
+
+
+def _range_hint(v: VarInfo) -> str:
+    if v.min is not None and v.max is not None:
+        return f"; allowed: {v.min:g} <= {v.name} <= {v.max:g}"
+    if v.min is not None:
+        return f"; allowed: {v.name} >= {v.min:g}"
+    return f"; allowed: {v.name} <= {v.max:g}" if v.max is not None else ""
 
 
 # One logger and one pair of memory callbacks for the whole process, never freed: fmpy's
@@ -331,6 +350,9 @@ def _callbacks_for(sink):
 class FmuInstance:
     """One running FMU instance (see module docstring)."""
 
+    #: folder for the extracted FMU (None: the system's temporary folder)
+    temp_root: str | None = None
+
     def __init__(self, name: str, info: ModelInfo):
         from fmpy.fmi2 import FMU2Slave
         self.name = name
@@ -342,15 +364,23 @@ class FmuInstance:
         self._initialised = False
         self._broken: str | None = None   # "error"/"fatal" after such a status
         self.slave = None
-        self.unzip_dir = tempfile.mkdtemp(prefix=f"cosim_{name}_")
+        self.unzip_dir = tempfile.mkdtemp(prefix=f"cosim_{name}_", dir=self.temp_root)
+        cwd = os.getcwd()
         try:
             safe_extract(info.path, self.unzip_dir)
-            self.slave = FMU2Slave(guid=info.guid, unzipDirectory=self.unzip_dir,
-                                   modelIdentifier=info.model_identifier, instanceName=name)
-        except Exception as e:
+            try:
+                self.slave = FMU2Slave(guid=info.guid, unzipDirectory=self.unzip_dir,
+                                       modelIdentifier=info.model_identifier, instanceName=name)
+            finally:
+                # fmpy changes into the binaries folder to load the library and does not
+                # change back when loading fails
+                os.chdir(cwd)
+        except BaseException as e:
             self._remove_dir()
-            raise SimulationError(f"instance '{name}': cannot load {info.path}: {e}", instance=name,
-                                  function="load") from e
+            if not isinstance(e, Exception):
+                raise
+            raise SimulationError(f"instance '{name}': cannot load {info.path}: {' '.join(str(e).split())}",
+                                  instance=name, function="load") from None
         cb, self._log_key = _callbacks_for(self._on_log)
         self._callbacks = cb  # keep alive as long as the instance
         # value-reference arrays and buffers for fast get/set of the recorded variables
@@ -380,8 +410,9 @@ class FmuInstance:
         """Build the SimulationError for a failed call of ``function`` at self.time."""
         lines = self.last_log()
         log = " | ".join(lines) if lines else "(no log lines)"
+        at = f" at t={self.time!r} s" if self.time == self.time else ""     # not before setup
         msg = (f"instance '{self.name}' ({self.info.model_name}): {function} returned status "
-               f"'{status}' at t={self.time!r} s{(': ' + detail) if detail else ''}; last FMU log: {log}")
+               f"'{status}'{at}{(': ' + detail) if detail else ''}; last FMU log: {log}")
         return SimulationError(msg, instance=self.name, function=function, status=status,
                                time=self.time, log_lines=list(self.log))
 
@@ -418,11 +449,23 @@ class FmuInstance:
         return self.fail(function, name)
 
     # ------------------------------------------------------------------ lifecycle
-    def instantiate(self, start_time: float, stop_time: float) -> None:
-        self.time = start_time
-        self._call("fmi2Instantiate", self.slave.instantiate, False, self._callbacks, True)
+    def create(self) -> None:
+        """fmi2Instantiate, once (``instantiate`` calls it if it was not called before)."""
+        if self._instantiated:
+            return
+        try:
+            self._call("fmi2Instantiate", self.slave.instantiate, False, self._callbacks, True)
+        except SimulationError as e:
+            if not e.log_lines:
+                raise
+            # fmpy says only "Failed to instantiate model"; the FMU's log says why
+            raise self.fail("fmi2Instantiate", "refused", "the FMU returned no instance") from None
         self._instantiated = True
         self._bind_hot_calls()
+
+    def instantiate(self, start_time: float, stop_time: float) -> None:
+        self.time = start_time
+        self.create()
         self._call("fmi2SetupExperiment", self.slave.setupExperiment, None, start_time, stop_time)
 
     def enter_initialization(self) -> None:

@@ -79,6 +79,54 @@ def derive_order(system: System, models: Mapping[str, ModelInfo]) -> list[str]:
     return order
 
 
+def algebraic_loop(system: System, models: Mapping[str, ModelInfo]) -> str | None:
+    """A one-line description of an algebraic loop that Gauss-Seidel breaks silently, or None.
+
+    An algebraic loop is a cycle of connections between instances whose source outputs
+    all have direct feedthrough: no step order gives every instance its inputs of the
+    same step. ``derive_order`` breaks it by declaration order, so the first instance of
+    the cycle reads the others' values of the previous step. None for Jacobi (every
+    connection reads the previous step's values anyway) and for an explicit ``order``
+    (the user chose where the loop is cut).
+    """
+    if system.algorithm != "gauss-seidel" or system.order is not None:
+        return None
+    succ: dict[str, list[str]] = {n: [] for n in system.instances}
+    for c in system.connections:
+        src, out = split_ref(c.source)
+        dst, _ = split_ref(c.target)
+        if src != dst and models[src].feedthrough.get(out, True) and dst not in succ[src]:
+            succ[src].append(dst)
+    state: dict[str, int] = {}          # 1 on the current path, 2 done
+    path: list[str] = []
+
+    def visit(n: str) -> list[str] | None:
+        state[n] = 1
+        path.append(n)
+        for d in succ[n]:
+            if state.get(d) == 1:
+                return path[path.index(d):] + [d]
+            if d not in state:
+                found = visit(d)
+                if found:
+                    return found
+        path.pop()
+        state[n] = 2
+        return None
+
+    for n in system.instances:
+        if n not in state:
+            cycle = visit(n)
+            if cycle:
+                order = derive_order(system, models)
+                first = next(m for m in order if m in cycle)
+                return (f"algebraic loop {' -> '.join(cycle)} (every output on it has direct feedthrough): "
+                        f"Gauss-Seidel runs {', '.join(order)} and '{first}' "
+                        "reads the others' values of the previous step; set 'order' in the system to choose "
+                        "where it is cut, or use --algorithm jacobi")
+    return None
+
+
 def _start_value(info: ModelInfo, name: str) -> float:
     md = info.description
     if md is not None:

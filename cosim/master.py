@@ -18,6 +18,19 @@ Public API (the CLI calls these):
   ``results.csv`` (streamed, see cosim.loop), ``metrics.json`` and, if ``figures``, the
   figures PNG. ``progress(k, N, t_k)`` is called about 100 times per run.
 
+Files: every file but results.csv is written under a temporary name and renamed into
+place (cosim.output), so none is ever seen truncated. results.csv streams (a long run
+can be watched, an interrupted one keeps its complete rows); it is never shared by two
+runs because ``cosim run``/``compare`` write into a new folder of a unique name, refuse
+an existing run folder, and with ``--overwrite`` write into a fresh hidden folder that
+replaces the old one when the command ends (cosim.output.OutputFolder). ``run_system``
+itself writes into ``out_dir`` as given (made absolute first: nothing depends on the
+working folder, which fmpy changes while it loads a library).
+
+Before anything is written, every FMU is loaded and instantiated (``open_instances``):
+a damaged binary or an FMU that refuses fmi2Instantiate is a ``ConfigError`` naming
+the instance and the reason.
+
 Failure: a ``SimulationError`` (FMI call failed, non-finite output) or a
 ``KeyboardInterrupt`` ends the run; results.csv keeps every complete row before the
 failing step, metrics.json gets ``"status": "failed"`` and ``"message"``, every FMU is
@@ -43,6 +56,7 @@ from .errors import ConfigError, SimulationError
 from .fmu_loader import FmuInstance, ModelInfo, check_system
 from .loop import CoSimulation, ProgressFn, derive_order
 from .metrics import compute_metrics, json_safe
+from .output import atomic_write_text
 from .recorder import CsvRecorder
 from .system import System
 
@@ -110,9 +124,32 @@ def _run_info(system: System, models: Mapping[str, ModelInfo]) -> dict[str, Any]
 
 
 def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(json_safe(data), indent=2) + "\n")
-    tmp.replace(path)
+    atomic_write_text(path, json.dumps(json_safe(data), indent=2) + "\n")
+
+
+def open_instances(system: System, models: Mapping[str, ModelInfo], backend: str = "fmi",
+                   direct_models: Mapping[str, Any] | None = None) -> dict:
+    """One instance per FMU, loaded and instantiated (fmi2Instantiate) before anything is
+    written: a damaged binary or an FMU that refuses to be instantiated (a GUID that does
+    not match its modelDescription) is a ConfigError with the FMU's own reason."""
+    from .direct import DirectInstance
+    instances: dict = {}
+    try:
+        for name, m in models.items():
+            if backend == "direct":
+                instances[name] = DirectInstance(name, m, (direct_models or {})[name])
+            else:
+                instances[name] = inst = FmuInstance(name, m)
+                inst.create()
+    except SimulationError as e:
+        for inst in instances.values():
+            inst.close()
+        raise ConfigError(str(e)) from None
+    except BaseException:
+        for inst in instances.values():
+            inst.close()
+        raise
+    return instances
 
 
 def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None = None,
@@ -123,31 +160,33 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         raise ConfigError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
     models = load_models(system, resolver, fmu_dir)
     direct_models = check_direct(system) if backend == "direct" else {}
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    run_sys = System(**{**system.__dict__})
-    run_sys.instances = {n: type(s)(str(models[n].path), dict(s.parameters)) for n, s in system.instances.items()}
-    run_sys.to_json(out / "system.json")
+    out = Path(out_dir).absolute()     # never depend on the working folder (fmpy changes it)
     info = _run_info(system, models)
     info["backend"] = backend
     metrics_path = out / "metrics.json"
-    (out / "metrics.json").unlink(missing_ok=True)
-
-    instances: dict[str, FmuInstance] = {}
+    instances = open_instances(system, models, backend, direct_models)
     recorder = None
     sim = None
     failure: BaseException | None = None
     message = ""
     try:
-        for name, m in models.items():
-            instances[name] = (DirectInstance(name, m, direct_models[name]) if backend == "direct"
-                               else FmuInstance(name, m))
+        out.mkdir(parents=True, exist_ok=True)
+        run_sys = System(**{**system.__dict__})
+        run_sys.instances = {n: type(s)(str(models[n].path), dict(s.parameters)) for n, s in system.instances.items()}
+        atomic_write_text(out / "system.json", run_sys.to_json())
+        metrics_path.unlink(missing_ok=True)
         sim = CoSimulation(system, models, instances, block_rows=block_rows)
         recorder = CsvRecorder(out / "results.csv", sim.columns, block_rows)
         sim.recorder = recorder
         sim.run(progress)
     except SimulationError as e:
-        failure, message = e, str(e)
+        if sim is not None and sim.interrupted:
+            # a second Ctrl-C landed inside an FMU's own Python code, which turned it into
+            # an FMI error: it is still the user's interrupt
+            t = system.time(sim.k)
+            failure, message = KeyboardInterrupt(), f"interrupted at t={t!r} s"
+        else:
+            failure, message = e, str(e)
     except KeyboardInterrupt as e:
         t = system.time(sim.k) if sim is not None else system.start_time
         failure, message = e, f"interrupted at t={t!r} s"

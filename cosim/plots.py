@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .output import save_figure
+
 from .recorder import READ_BLOCK_ROWS, count_rows, iter_column_blocks
 from .system import FigureSpec
 
@@ -103,7 +105,7 @@ def make_figures(figures: list[FigureSpec], csv_path: str | Path, out_dir: str |
                 ax.legend(loc="best")
             fig.tight_layout()
             path = out_dir / f.file
-            fig.savefig(path, dpi=dpi)
+            save_figure(fig, path, dpi=dpi)
             written.append(path)
         finally:
             plt.close(fig)

@@ -202,12 +202,11 @@ def export_ssp(system, fmu_paths: Mapping[str, Path], signal_fmus: Mapping[str, 
     validate_ssd(root)
     ssd = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+    from .output import atomic_target
+    with atomic_target(out) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr(SSD_NAME, ssd)
         for name in sorted(contents):
             zf.write(contents[name], name)
-    os.replace(tmp, out)
     return out
 
 

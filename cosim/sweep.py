@@ -66,6 +66,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError
+from .output import atomic_write_bytes, atomic_write_text, check_writable_folder, new_folder, save_figure
 from .sweep_design import (Axis, Design, Distribution, RandomParam, Study, apply_params, builtin_studies,
                            check_param_name, load_study, parse_assignment, parse_set_value, parse_values)
 from .sweep_exec import MEASURES
@@ -110,7 +111,7 @@ def _add_options(p: argparse.ArgumentParser) -> None:
     e.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
                    help="timeout to reach the Dask scheduler (default 5 s)")
     o = p.add_argument_group("output")
-    o.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: runs/sweep-<study>-<time>)")
+    o.add_argument("--out", metavar="DIR", help="output folder (default: a new folder runs/sweep-<study>-<time>[-n])")
     o.add_argument("--resume", action="store_true",
                    help="continue the sweep in --out: skip the cases already in its summary.csv")
     o.add_argument("--retry-failed", action="store_true", help="with --resume: run failed cases again")
@@ -487,7 +488,7 @@ def make_figures(plan: Plan, rows: list[dict], out: Path) -> list[Path]:
         fig.suptitle(f"{plan.name}: distributions over {len(ok)} cases ({names})", fontsize=9)
         fig.tight_layout()
         path = out / "histograms.png"
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path, dpi=110)
         plt.close(fig)
         written.append(path)
     elif len(design.grid) == 1:
@@ -510,7 +511,7 @@ def make_figures(plan: Plan, rows: list[dict], out: Path) -> list[Path]:
         fig.suptitle(f"{plan.name}: measures against {axis.name}", fontsize=9)
         fig.tight_layout()
         path = out / f"sweep_{safe(axis.name)}.png"
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path, dpi=110)
         plt.close(fig)
         written.append(path)
     elif len(design.grid) == 2:
@@ -543,7 +544,7 @@ def make_figures(plan: Plan, rows: list[dict], out: Path) -> list[Path]:
                             fontsize=6, color="w")
             fig.colorbar(im, ax=list(axes[0]), shrink=0.9)
             path = out / f"heatmap_{m}.png"
-            fig.savefig(path, dpi=110)
+            save_figure(fig, path, dpi=110)
             plt.close(fig)
             written.append(path)
     return written
@@ -577,18 +578,24 @@ def cmd_sweep(args) -> int:
     if args.retry_failed and not args.resume:
         raise ConfigError("--retry-failed needs --resume")
     plan = Plan(args)
-    out = args.out or Path("runs") / f"sweep-{plan.name}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
-    summary_path = out / "summary.csv"
-    sweep_json = out / "sweep.json"
+    if args.out is not None and str(args.out).strip() == "":
+        raise ConfigError("--out '': an empty path; give a folder (default: a new folder in runs/)")
+    out = Path(args.out).absolute() if args.out is not None else None
+    if out is not None and out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {args.out!r}: exists and is not a folder")
     if args.dry_run:
         print(f"{len(plan.cases)} cases ({', '.join(plan.columns[1:1 + len(plan.design.names) + bool(plan.design.controllers)])})")
         for c in plan.cases:
             print(f"  {c.case_id} " + (f"{c.controller} " if c.controller else "")
                   + " ".join(f"{k}={v!r}" for k, v in c.params.items()))
         return 0
-    if summary_path.exists() and not args.resume:
+    stem = f"sweep-{plan.name}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+    # a default folder is new: nothing to check; it is created once the input is accepted
+    summary_path = out / "summary.csv" if out is not None else None
+    sweep_json = out / "sweep.json" if out is not None else None
+    if summary_path is not None and summary_path.exists() and not args.resume:
         raise ConfigError(f"{summary_path} exists: pass --resume to continue that sweep, or choose another --out")
-    if args.resume and sweep_json.is_file():
+    if args.resume and sweep_json is not None and sweep_json.is_file():
         try:
             old = json.loads(sweep_json.read_text())
         except ValueError:
@@ -601,13 +608,15 @@ def cmd_sweep(args) -> int:
         from .sweep_exec import dask_client
         client, cluster = dask_client(args.dask, workers, args.connect_timeout)
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        if out is None:     # a new folder of a unique name, created atomically
+            out = new_folder(Path("runs").absolute(), stem)
+            summary_path, sweep_json = out / "summary.csv", out / "sweep.json"
+        else:
+            check_writable_folder("--out", out)
         summary = Summary(summary_path, plan.columns, args.resume)
         if args.retry_failed:
             summary.drop([cid for cid, r in summary.rows.items() if r.get("status") != "ok"])
-        tmp = sweep_json.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(plan.describe(), indent=2) + "\n")
-        os.replace(tmp, sweep_json)
+        atomic_write_text(sweep_json, json.dumps(plan.describe(), indent=2) + "\n")
         todo = [c for c in plan.cases if c.case_id not in summary.rows]
         skipped = len(plan.cases) - len(todo)
         engine = f"Dask {args.dask}" if args.dask else f"{min(workers, max(1, len(todo)))} local worker processes"
@@ -631,7 +640,7 @@ def cmd_sweep(args) -> int:
                 d = out / "runs" / case.case_id
                 d.mkdir(parents=True, exist_ok=True)
                 for name, data in files.items():
-                    (d / name).write_bytes(zlib.decompress(data))
+                    atomic_write_bytes(d / name, zlib.decompress(data))
             progress.update(res["status"] == "ok")
             state["n"] += 1
             if interrupt_after and state["n"] >= interrupt_after:

@@ -9,9 +9,16 @@ also to a worker that joins or restarts). It holds::
      "variants": {label: {"system": System.to_dict(), "fmus": {instance: [sha256, file name]}}},
      "keep_runs": bool, "test_crash": [case index, marker path] or None}
 
-A worker has no shared file system with the client: it writes each FMU once into
-``$TMPDIR/cosim-sweep-fmus/<sha256>/<name>.fmu`` (atomic rename, verified digest) and
-reuses it for every case and every later sweep.
+A worker has no shared file system with the client: it writes each FMU once into its
+private work folder ``$TMPDIR/cosim_worker_<pid>_*/fmus/<sha256>/<name>.fmu`` (atomic
+rename, verified digest) and reuses it for every case the process runs.
+
+Nothing is left behind: a worker process points ``tempfile`` at that private folder, so
+every folder it creates (FMU instances, case run folders) lies inside it, and removes it
+when it ends: on a normal exit after closing its pooled instances, on SIGTERM at once.
+Local workers ask the kernel for SIGTERM when their parent dies (``PR_SET_PDEATHSIG``),
+so a sweep killed with SIGKILL leaves no worker running. Dask workers remove their
+folder when the client calls ``cleanup_worker`` on them at the end of a sweep.
 
 What a worker reuses across cases: the extracted FMU files, the parsed modelDescriptions
 and the FMU instances themselves. After a case, every healthy instance is terminated and
@@ -33,6 +40,7 @@ import json
 import os
 import shutil
 import socket
+import sys
 import tempfile
 import threading
 import time
@@ -66,8 +74,86 @@ def failed_result(task: dict, message: str, worker: str = "", attempts: int = 1)
 
 
 # ---------------------------------------------------------------------- worker side
+_WORKDIR: list = []              # this process's private temp folder, once created
+
+
+def worker_dir() -> Path:
+    """This process's private work folder (created on first use; see the module docstring)."""
+    with _FILE_LOCK:
+        if not _WORKDIR:
+            root = tempfile.gettempdir()
+            d = Path(tempfile.mkdtemp(prefix=f"cosim_worker_{os.getpid()}_", dir=root))
+            _WORKDIR.append(d)
+            import atexit
+            from multiprocessing import util
+            util.Finalize(None, cleanup_worker, exitpriority=100)   # multiprocessing children skip atexit
+            atexit.register(cleanup_worker)
+        return _WORKDIR[0]
+
+
+def cleanup_worker() -> None:
+    """Close every pooled instance of this process (no case may be running) and remove
+    the process's work folder; the next case starts afresh."""
+    for st in list(_STATES):
+        for inst in list(st.pool.values()):
+            try:
+                inst.close()
+            except Exception:
+                pass
+        st.pool.clear()
+        st.variants.clear()
+    with _FILE_LOCK:
+        if _WORKDIR:
+            shutil.rmtree(_WORKDIR.pop(), ignore_errors=True)
+
+
+def _on_sigterm(signum, frame) -> None:
+    """Remove the work folder and exit at once (the FMU instances die with the process)."""
+    if _WORKDIR:
+        shutil.rmtree(_WORKDIR[0], ignore_errors=True)
+    os._exit(128 + signum)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:          # a zombie is dead too
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+def die_with(client_pid: int) -> None:
+    """End this worker (SIGTERM semantics: work folder removed) when ``client_pid`` dies.
+
+    Two mechanisms: Linux's ``PR_SET_PDEATHSIG`` (SIGTERM when the parent process dies;
+    the parent is the client for 'spawn' but the fork server for 'forkserver'), and a
+    daemon thread that checks every 0.25 s that the client is still alive."""
+    import signal
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            PR_SET_PDEATHSIG = 1
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        except (OSError, AttributeError):  # pragma: no cover - no prctl
+            pass
+
+    def watch():
+        while _alive(client_pid):
+            time.sleep(0.25)
+        _on_sigterm(signal.SIGTERM, None)
+
+    threading.Thread(target=watch, name="cosim-parent-watch", daemon=True).start()
+
+
 def fmu_cache_dir() -> Path:
-    return Path(tempfile.gettempdir()) / "cosim-sweep-fmus"
+    return worker_dir() / "fmus"
 
 
 def local_fmu(sha: str, name: str, data: bytes) -> Path:
@@ -93,10 +179,14 @@ class _State:
         self.pool: dict[tuple, Any] = {}           # (instance name, sha256) -> PooledInstance
 
 
+_STATES: list = []              # every thread's _State, for cleanup_worker
+
+
 def _state() -> _State:
     st = getattr(_LOCAL, "state", None)
     if st is None:
         st = _LOCAL.state = _State()
+        _STATES.append(st)
     return st
 
 
@@ -105,6 +195,8 @@ def _pooled_class():
 
     class PooledInstance(FmuInstance):
         """An FmuInstance that survives a case: fmi2Reset instead of fmi2FreeInstance."""
+
+        temp_root = str(worker_dir())
 
         def instantiate(self, start_time, stop_time):
             if self._instantiated:
@@ -200,7 +292,7 @@ def run_case(blob: dict, task: dict) -> dict:
     label = task.get("controller") or ""
     base, models = _variant(blob, label)
     system = apply_params(base, task["params"])
-    run_dir = Path(tempfile.mkdtemp(prefix=f"cosim_case_{task['case_id']}_"))
+    run_dir = Path(tempfile.mkdtemp(prefix=f"cosim_case_{task['case_id']}_", dir=worker_dir()))
     instances: dict = {}
     sim = None
     recorder = None
@@ -251,11 +343,14 @@ def run_case(blob: dict, task: dict) -> dict:
 
 
 # ---------------------------------------------------------------------- local processes
-def _init_worker(blob: dict) -> None:
+def _init_worker(blob: dict, client_pid: int | None = None) -> None:
     global _BLOB
     _BLOB = blob
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the client handles Ctrl-C and stops us
+    if client_pid is not None:
+        die_with(client_pid)
+    worker_dir()
 
 
 def _local_case(task: dict) -> dict:
@@ -286,7 +381,8 @@ def run_local(blob: dict, tasks: list[dict], workers: int, on_result: Callable[[
     pending = collections.deque(dict(t, attempt=1) for t in tasks)
     ctx = mp_context()
     while pending:
-        ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(blob,))
+        ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                 initargs=(blob, os.getpid()))
         inflight: dict = {}
         lost: list[dict] = []
         try:
@@ -400,3 +496,7 @@ def run_dask(client, blob: dict, tasks: list[dict], on_result: Callable[[dict], 
         if futures:
             client.cancel(list(futures))
         blob_future.release()
+        try:
+            client.run(cleanup_worker)      # the workers' temporary folders
+        except Exception:
+            pass

@@ -36,6 +36,7 @@ class TableSignal(SignalSlave):
                                       variability=Fmi2Variability.fixed,
                                       description="points 't0 y0; t1 y1; ...', times strictly increasing"))
         self.guid = self._interface_guid()
+        self._check_model_description_guid()
 
     def check_parameter_relations(self):
         problems = []

@@ -6,7 +6,8 @@
   unit, description, start value and (inclusive) min/max;
 * every :class:`Port` of ``INPUTS`` and ``OUTPUTS`` becomes a continuous input or output;
 * :meth:`to_xml` completes what pythonfmu 0.7 leaves out of the modelDescription:
-  ``UnitDefinitions``, the ``unit`` of every Real, ``dependencies`` of the outputs,
+  ``UnitDefinitions``, the ``unit`` of every Real, the declared type
+  ``IntegerValuedReal`` of the Real parameters that take whole numbers only, ``dependencies`` of the outputs,
   ``InitialUnknowns``, a GUID derived from the interface (stable across builds) and no
   build timestamp (unless ``SOURCE_DATE_EPOCH`` is set).
 
@@ -57,6 +58,8 @@ RUNTIME_REQUIREMENTS = (f"Run-time requirements: a CPython {sys.version_info.maj
                         "runtime in the importing process (pythonfmu) with numpy importable.")
 #: relative tolerance on currentCommunicationPoint against the FMU's time (round-off of t + h)
 STEP_TIME_TOLERANCE = 1e-9
+#: name of the SimpleType of Real parameters that take whole numbers only (see to_xml)
+INTEGER_VALUED_TYPE = "IntegerValuedReal"
 _GUID_NAMESPACE = uuid.UUID("6b3c2a64-6f1e-4d3c-9a57-5e1f0c7a9b21")
 
 
@@ -120,6 +123,31 @@ class ServoSlave(Fmi2Slave):
                                         description=port.description,
                                         getter=self._output_getter(port.name)))
         self.guid = self._interface_guid()
+        if type(self).__init__ is ServoSlave.__init__:   # else the subclass's __init__ calls it last
+            self._check_model_description_guid()
+
+    def _check_model_description_guid(self) -> None:
+        """Refuse to be instantiated from an FMU whose modelDescription.xml carries another
+        GUID than this model's (an edited or mismatched file): the FMI 2.0 GUID check.
+        pythonfmu does not pass the importer's fmuGUID to Python; the importer takes it
+        from the modelDescription.xml extracted beside ``resources/``, which is read here.
+        A subclass that defines ``__init__`` (more variables, hence another GUID) calls
+        this at its end."""
+        resources = getattr(self, "resources", None)
+        if not resources:
+            return
+        md = os.path.join(os.path.dirname(os.path.abspath(resources)), "modelDescription.xml")
+        try:
+            from xml.etree.ElementTree import parse
+            found = parse(md).getroot().get("guid")
+        except (OSError, ValueError, SyntaxError):
+            return           # not extracted beside resources/ (or unreadable): nothing to compare
+        if found is not None and found.strip("{}") != self.guid.strip("{}"):
+            message = (f"{self.modelName}: fmi2Instantiate refused: the modelDescription.xml of this FMU has "
+                       f"guid {found!r}, but the model is {self.guid!r} (the file was changed or comes "
+                       "from another build)")
+            self.log(message, Fmi2Status.fatal)
+            raise InvalidValue(message)
 
     # ----------------------------------------------------------------- variables
     @staticmethod
@@ -330,6 +358,14 @@ class ServoSlave(Fmi2Slave):
                 SubElement(unit_el, "BaseUnit", base)
         cs_index = list(root).index(root.find("CoSimulation"))
         root.insert(cs_index + 1, unit_defs)
+        if any(p.integer for p in self.PARAMETERS):
+            # Real parameters that take whole numbers only (counts, switches, seeds) refer
+            # to this type, so that a master can refuse 0.5 before anything runs
+            type_defs = Element("TypeDefinitions")
+            SubElement(SubElement(type_defs, "SimpleType", {
+                "name": INTEGER_VALUED_TYPE,
+                "description": "a Real that takes whole numbers only (a count, a switch or a seed)"}), "Real")
+            root.insert(cs_index + 2, type_defs)
 
         index_of = {}
         for i, sv in enumerate(root.find("ModelVariables"), start=1):
@@ -342,6 +378,8 @@ class ServoSlave(Fmi2Slave):
                 real.set("unit", units[name])
             p = params.get(name)
             if p is not None:
+                if p.integer:
+                    real.set("declaredType", INTEGER_VALUED_TYPE)
                 if p.xml_min is not None:
                     real.set("min", f"{p.xml_min:.16g}")
                 if p.xml_max is not None:

@@ -136,6 +136,40 @@ def derivatives(x: tuple, u: float, T_load: float, p: PlantParams) -> tuple:
 #: Largest product (internal step) x (fastest local rate) that :func:`advance` allows.
 #: RK4 is stable up to 2.78 on the negative real axis; 0.5 keeps it accurate too.
 STEP_RATE_PRODUCT = 0.5
+#: Most internal steps one call of a stepper may take (about 0.3-0.8 s of CPU): a
+#: parameter set so stiff that a communication step needs more fails that step
+#: (:class:`SubstepLimitError`) instead of running for hours.
+MAX_SUBSTEPS = 100_000
+
+
+class SubstepLimitError(ValueError):
+    """A communication step needs more than MAX_SUBSTEPS internal steps; the message
+    names the parameters behind the fastest rate and what to change."""
+
+
+def substep_limit_error(p: PlantParams, omega: float, h: float, max_substep: float,
+                        electrical_exact: bool) -> SubstepLimitError:
+    """The error for a step of ``h`` seconds that would need more than MAX_SUBSTEPS internal steps."""
+    current_implicit = p.L == 0.0 or electrical_exact
+    damping = p.beta + p.sigma1 + p.sigma2 + (p.K_m * p.K_b / p.R if current_implicit else 0.0)
+    _, gain = rate_limits(p, electrical_exact)
+    rates = {
+        f"the bristle dynamics, rate sigma0 |omega| / min(F_c, F_s) (1 + sigma1/J) at omega = {omega:.3g} rad/s "
+        f"with sigma0 = {p.sigma0:.3g} N.m/rad": gain * abs(omega),
+        f"the presliding oscillation sqrt(sigma0/J) with sigma0 = {p.sigma0:.3g} N.m/rad, J = {p.J:.3g} kg.m2":
+            math.sqrt(p.sigma0 / p.J),
+        f"the damping (beta + sigma1 + sigma2{' + K_m K_b/R' if current_implicit else ''})/J with J = {p.J:.3g} "
+        "kg.m2": damping / p.J,
+    }
+    if not current_implicit:
+        rates[f"the electrical pole R/L with L = {p.L:.3g} H (integrator 1 integrates it exactly)"] = p.R / p.L
+    what, rate = max(rates.items(), key=lambda kv: kv[1] if math.isfinite(kv[1]) else math.inf)
+    if not rate > 0 or STEP_RATE_PRODUCT / rate >= max_substep:     # max_substep binds first
+        what, rate = f"max_substep = {max_substep:.3g} s", 1.0 / max_substep
+    return SubstepLimitError(
+        f"a communication step of {h:.3g} s needs more than {MAX_SUBSTEPS} internal steps: the fastest local "
+        f"rate, {rate:.3g} 1/s, comes from {what}; the plant is too stiff for this parameter set (use "
+        "physically meaningful values or a shorter communication step)")
 
 
 def rate_limits(p: PlantParams, electrical_exact: bool = False) -> tuple:
@@ -193,6 +227,10 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
       electrical pole then bounds nothing; the back-emf loop (rate K_m K_b/(J R))
       does, as in the reduced model.
     With L = 0 (reduced model) both are classical RK4 on (theta, omega, z).
+
+    Cost bound: one call takes at most :data:`MAX_SUBSTEPS` internal steps; a step that
+    needs more raises :class:`SubstepLimitError` (naming the parameter behind the
+    fastest rate) before it starts, so no parameter set makes a step run unbounded.
     """
     R, L, K_m, K_b, J = p.R, p.L, p.K_m, p.K_b, p.J
     beta, s0, s1, s2 = p.beta, p.sigma0, p.sigma1, p.sigma2
@@ -226,14 +264,29 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
             cache[dt] = c
         return c
 
+    taken = [0, 0.0]      # internal steps taken in this call of step(), its h
+
     def n_substeps(om, remaining):
         if om != 0.0:
             rate_dt = inv_gain / abs(om)
             d = dt_max if dt_max < rate_dt else rate_dt
         else:
             d = dt_max
-        n = ceil(remaining / d - 1e-9)
+        n = remaining / d - 1e-9 if d > 0.0 else math.inf
+        taken[0] += 1
+        if not n + taken[0] <= MAX_SUBSTEPS + 1:      # also for n = inf or nan
+            raise substep_limit_error(p, om, taken[1], max_substep, exponential)
+        n = ceil(n)
         return n if n > 1 else 1
+
+    def bounded(step):
+        """``step`` with the count of internal steps reset for each call."""
+        def call(x, u, T_load, h):
+            taken[0] = 0
+            taken[1] = h
+            return step(x, u, T_load, h)
+        call.__doc__ = step.__doc__
+        return call
 
     if reduced:
         def step(x, u, T_load, h):
@@ -274,7 +327,7 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
                 if n_left == 1:
                     return th, om, 0.0, z
                 remaining -= dt
-        return step
+        return bounded(step)
 
     if not exponential:
         def step(x, u, T_load, h):
@@ -316,7 +369,7 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
                 if n_left == 1:
                     return th, om, ia, z
                 remaining -= dt
-        return step
+        return bounded(step)
 
     def step(x, u, T_load, h):
         # ETDRK4 (Cox and Matthews 2002) with linear part -lam i_a on the current only:
@@ -362,7 +415,7 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
             if n_left == 1:
                 return th, om, ia, z
             remaining -= dt
-    return step
+    return bounded(step)
 
 
 _STEPPERS: dict = {}

@@ -1,0 +1,206 @@
+"""Output folders and files written whole or not at all.
+
+Contract:
+  * ``atomic_write_text(path, text)`` / ``atomic_write_bytes(path, data)`` write into a
+    temporary file of a unique name in the same folder, then rename it onto ``path``
+    (``os.replace``, atomic on POSIX): a reader or a crash sees the old file or the whole
+    new one, never a truncated one. ``atomic_target(path)`` yields such a temporary path
+    for writers that need a file name (matplotlib ``savefig``, ``zipfile``) and renames it
+    on success; on failure the temporary file is removed.
+  * ``new_folder(parent, stem)`` creates ``parent/stem`` or, if that exists,
+    ``parent/stem-2``, ``-3``... with ``os.mkdir``, which is atomic: two processes started in
+    the same second get two different folders.
+  * ``OutputFolder(out, default_parent, stem, overwrite, option)`` is the folder a
+    command writes into (a context manager; ``.path`` is the final absolute path, ``.work``
+    the folder to write into now):
+
+    - ``out`` None: a new unique folder ``default_parent/stem[-n]`` (see ``new_folder``).
+    - ``out`` given and missing or an empty folder: created / used.
+    - ``out`` a non-empty folder: refused (ConfigError, exit 2) unless ``overwrite``; with
+      ``overwrite`` it must look like this program's output (it holds one of
+      ``RUN_MARKERS``), else it is refused too, so a mistyped path never loses a user's
+      files. The new output is written into a fresh hidden sibling folder which, when
+      the command ends (also after a failure or Ctrl-C), replaces the old folder whole:
+      no stale file of the earlier run stays beside the new ones.
+    - ``out`` "" (or naming a file, or an unwritable place): ConfigError with one line.
+
+    On a ``ConfigError`` inside the block the folder is removed if it is still empty (the
+    input was refused before anything ran).
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Iterator
+
+from .errors import ConfigError
+
+#: names whose presence marks a folder as written by cosim (run, compare, sweep)
+RUN_MARKERS = ("results.csv", "metrics.json", "system.json", "comparison.csv", "comparison.md",
+               "summary.csv", "sweep.json")
+
+
+def _tmp_name(path: Path) -> Path:
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    return Path(name)
+
+
+@contextlib.contextmanager
+def atomic_target(path: str | Path) -> Iterator[Path]:
+    """A temporary path beside ``path``, renamed onto it when the block ends normally."""
+    path = Path(path)
+    tmp = _tmp_name(path)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    with atomic_target(path) as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    return atomic_write_bytes(path, text.encode())
+
+
+def save_figure(fig, path: str | Path, **kwargs) -> Path:
+    """``fig.savefig`` through a temporary name (PNG unless ``format`` is given)."""
+    kwargs.setdefault("format", Path(path).suffix.lstrip(".") or "png")
+    with atomic_target(path) as tmp:
+        fig.savefig(tmp, **kwargs)
+    return Path(path)
+
+
+def _why(e: OSError) -> str:
+    return e.strerror or type(e).__name__
+
+
+def new_folder(parent: str | Path, stem: str) -> Path:
+    """Create and return a new folder ``parent/stem`` (or ``stem-2``, ``stem-3``...)."""
+    parent = Path(parent)
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"cannot create the folder {str(parent)!r}: {_why(e)}") from None
+    for n in range(1, 10_000):
+        path = parent / (stem if n == 1 else f"{stem}-{n}")
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            continue
+        except OSError as e:
+            raise ConfigError(f"cannot create the folder {str(path)!r}: {_why(e)}") from None
+    raise ConfigError(f"{parent}: too many folders named {stem}-N")
+
+
+def check_writable_folder(option: str, value: str | Path) -> Path:
+    """``value`` as an existing or newly created folder (absolute); ConfigError naming
+    ``option`` if it is empty, a file, or cannot be created or written."""
+    if str(value).strip() == "":
+        raise ConfigError(f"{option} '': an empty path; give a folder")
+    path = Path(value).absolute()
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{option} {str(value)!r}: exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"{option} {str(value)!r}: cannot create the folder: {_why(e)}") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ConfigError(f"{option} {str(value)!r}: the folder is not writable")
+    return path
+
+
+def check_output_file(option: str, value: str | Path) -> Path:
+    """``value`` as a file path that can be written (absolute; its folder is created);
+    ConfigError naming ``option`` otherwise."""
+    if str(value).strip() == "":
+        raise ConfigError(f"{option} '': an empty path; give a file name")
+    path = Path(value).absolute()
+    if path.is_dir():
+        raise ConfigError(f"{option} {str(value)!r}: is a folder; give a file name")
+    check_writable_folder(f"{option} {str(value)!r}: folder", path.parent)
+    return path
+
+
+class OutputFolder:
+    """The folder a command writes into (see the module docstring)."""
+
+    def __init__(self, out: str | Path | None, default_parent: str | Path, stem: str,
+                 overwrite: bool = False, option: str = "--out"):
+        self.option = option
+        self._old: Path | None = None
+        self._created = True
+        if out is None:
+            self.path = new_folder(Path(default_parent).absolute(), stem)
+            self.work = self.path
+            return
+        if str(out).strip() == "":
+            raise ConfigError(f"{option} '': an empty path; give a folder (default: a new folder in "
+                              f"{default_parent}/)")
+        path = Path(out).absolute()
+        self.path = path
+        if path.exists() and not path.is_dir():
+            raise ConfigError(f"{option} {str(out)!r}: exists and is not a folder")
+        if path.is_dir() and any(path.iterdir()):
+            ours = [m for m in RUN_MARKERS if (path / m).exists()]
+            if not overwrite:
+                what = f"holds an earlier run ({ours[0]})" if ours else "is not empty"
+                raise ConfigError(f"{option} {str(out)!r}: the folder {what}; pass --overwrite to replace it, "
+                                  f"or choose another folder")
+            if not ours:
+                raise ConfigError(f"{option} {str(out)!r}: the folder is not empty and holds no cosim output "
+                                  f"({', '.join(RUN_MARKERS[:3])}...); refusing to replace it even with --overwrite")
+            cwd = Path.cwd().absolute()
+            if cwd == path or path in cwd.parents:
+                raise ConfigError(f"{option} {str(out)!r}: the folder holds the current working folder; "
+                                  f"cannot replace it")
+            check_writable_folder(option, path.parent)
+            self._old = path
+            self.work = Path(tempfile.mkdtemp(prefix=f".{path.name}.new-", dir=path.parent))
+            return
+        self._created = not path.exists()
+        self.work = check_writable_folder(option, path)
+
+    def __enter__(self) -> "OutputFolder":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        empty = not self.work.is_dir() or not any(self.work.iterdir())
+        if exc_type is not None and issubclass(exc_type, ConfigError) and empty:
+            # refused before anything was written: leave no trace, keep the earlier output
+            if self.work != self.path or self._created:
+                shutil.rmtree(self.work, ignore_errors=True)
+            self._old = None
+            return
+        if self._old is not None:
+            self.replace_old()
+
+    def replace_old(self) -> None:
+        """Move the new output onto the final path, the earlier one away (then deleted)."""
+        if self._old is None:
+            return
+        trash = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.old-", dir=self.path.parent))
+        os.replace(self._old, trash / "old")
+        os.replace(self.work, self.path)
+        shutil.rmtree(trash, ignore_errors=True)
+        self._old = None
+        self.work = self.path
+
+    def relocate(self, p: str | Path) -> Path:
+        """A path under ``work`` as it reads once the output is in place."""
+        p = Path(p)
+        try:
+            return self.path / p.relative_to(self.work)
+        except ValueError:
+            return p
