@@ -49,7 +49,7 @@ def _experiment_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stop-time", type=float, metavar="SECONDS", help="stop time [s]")
     p.add_argument("--step", type=float, metavar="SECONDS", help="communication step [s]")
     p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), help="coupling algorithm")
-    p.add_argument("--fmu-dir", type=Path, metavar="DIR",
+    p.add_argument("--fmu-dir", metavar="DIR",
                    help="where built-in FMUs are built and cached (default: $COSIM_FMU_DIR or ~/.cache/servo-cosim/fmus)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
 
@@ -151,20 +151,8 @@ def _load_system(args):
 
 def _fmu_dir(args):
     """--fmu-dir (or $COSIM_FMU_DIR) checked: a folder, or one that can be created."""
-    import os
-    from .output import check_writable_folder
-    if args.fmu_dir is not None:
-        option, value = "--fmu-dir", args.fmu_dir
-    elif os.environ.get("COSIM_FMU_DIR"):
-        option, value = "COSIM_FMU_DIR", os.environ["COSIM_FMU_DIR"]
-    else:
-        return None
-    if str(value).strip() == "":
-        raise ConfigError(f"{option} '': an empty path; give a folder")
-    path = Path(value).absolute()
-    if path.is_dir():
-        return path
-    return check_writable_folder(option, path)
+    from .output import check_fmu_dir
+    return check_fmu_dir(args.fmu_dir)
 
 
 def _prepare(system, sets, fmu_dir):

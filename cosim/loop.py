@@ -34,7 +34,11 @@ Contract of ``CoSimulation(system, models, instances, recorder).run(progress)``:
   SIGINT only sets a flag, checked between steps, so that it never lands inside an
   FMU's Python code (a pythonfmu FMU would turn it into fmi2Fatal) nor in a half-filled
   row; ``run`` then raises KeyboardInterrupt with ``self.k`` = the first step not done.
-  A second Ctrl-C raises at once. The previous handler is restored on return.
+  A step still running ``INTERRUPT_GRACE_S`` after the Ctrl-C (a long step) is
+  interrupted where it is (SIGALRM raises KeyboardInterrupt; inside a pythonfmu FMU that
+  becomes an FMI error of that step, which the caller reports as the interrupt because
+  ``self.interrupted`` is set); a second Ctrl-C raises at once. The previous handlers are
+  restored on return.
 """
 
 from __future__ import annotations
@@ -51,6 +55,8 @@ from .recorder import CsvRecorder
 from .system import System, split_ref
 
 ProgressFn = Callable[[int, int, float], None]   # (k, N, t_k)
+#: seconds a step may still run after Ctrl-C before it is interrupted where it is
+INTERRUPT_GRACE_S = 0.5
 
 
 def derive_order(system: System, models: Mapping[str, ModelInfo]) -> list[str]:
@@ -303,6 +309,27 @@ class CoSimulation:
         if self.interrupted:
             raise KeyboardInterrupt
         self.interrupted = True
+        # a step that does not reach the next boundary within INTERRUPT_GRACE_S is
+        # interrupted where it is: SIGALRM raises KeyboardInterrupt in the FMU's own Python
+        # code (pythonfmu) or as soon as a C FMU returns
+        try:
+            self._old_alarm = _signal.signal(_signal.SIGALRM, self._on_alarm)
+            _signal.setitimer(_signal.ITIMER_REAL, INTERRUPT_GRACE_S)
+        except (AttributeError, ValueError, OSError):  # pragma: no cover - no SIGALRM (Windows)
+            self._old_alarm = None
+
+    def _on_alarm(self, signum, frame) -> None:
+        if self.interrupted:
+            raise KeyboardInterrupt
+
+    def _disarm_alarm(self) -> None:
+        if getattr(self, "_old_alarm", None) is not None:
+            try:
+                _signal.setitimer(_signal.ITIMER_REAL, 0.0)
+                _signal.signal(_signal.SIGALRM, self._old_alarm)
+            except (ValueError, OSError):  # pragma: no cover
+                pass
+            self._old_alarm = None
 
     def _install_sigint(self):
         """Defer SIGINT to the next step boundary (see module docstring); returns the old handler."""
@@ -340,6 +367,7 @@ class CoSimulation:
             step(self.N, do_step=False)
         finally:
             self.wall_time_s = _time.perf_counter() - t0
+            self._disarm_alarm()
             if old_handler is not None:
                 try:
                     _signal.signal(_signal.SIGINT, old_handler)

@@ -204,3 +204,21 @@ class OutputFolder:
             return self.path / p.relative_to(self.work)
         except ValueError:
             return p
+
+
+def check_fmu_dir(value: str | Path | None) -> Path | None:
+    """The FMU folder of ``--fmu-dir`` (or ``$COSIM_FMU_DIR`` if ``value`` is None) as an
+    absolute path, created if missing; None if neither is given. ConfigError naming the
+    option if it is empty, a file, or cannot be created."""
+    if value is not None:
+        option = "--fmu-dir"
+    elif os.environ.get("COSIM_FMU_DIR"):
+        option, value = "COSIM_FMU_DIR", os.environ["COSIM_FMU_DIR"]
+    else:
+        return None
+    if str(value).strip() == "":
+        raise ConfigError(f"{option} '': an empty path; give a folder")
+    path = Path(value).absolute()
+    if path.is_dir():
+        return path          # FMUs already built there may be used from a read-only folder
+    return check_writable_folder(option, path)

@@ -66,7 +66,8 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError
-from .output import atomic_write_bytes, atomic_write_text, check_writable_folder, new_folder, save_figure
+from .output import (atomic_write_bytes, atomic_write_text, check_fmu_dir, check_writable_folder, new_folder,
+                     save_figure)
 from .sweep_design import (Axis, Design, Distribution, RandomParam, Study, apply_params, builtin_studies,
                            check_param_name, load_study, parse_assignment, parse_set_value, parse_values)
 from .sweep_exec import MEASURES
@@ -92,7 +93,7 @@ def _add_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--step", type=float, metavar="S", help="communication step [s]")
     g.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), help="coupling algorithm")
     g.add_argument("--window-start", type=float, metavar="S", help="start of the measures' window [s]")
-    g.add_argument("--fmu-dir", type=Path, metavar="DIR", help="where built-in FMUs are built and cached")
+    g.add_argument("--fmu-dir", metavar="DIR", help="where built-in FMUs are built and cached")
     d = p.add_argument_group("design (names: INSTANCE.PARAMETER or source.N.FIELD, N = 1-based index in [[sources]])")
     d.add_argument("--grid", action="append", default=[], metavar="NAME=VALUES",
                    help="grid axis: 'a,b,c', 'a:b:N' (N linearly spaced, ends included) or 'a:b:logN' "
@@ -577,6 +578,7 @@ def cmd_sweep(args) -> int:
         raise ConfigError("--connect-timeout must be > 0")
     if args.retry_failed and not args.resume:
         raise ConfigError("--retry-failed needs --resume")
+    args.fmu_dir = check_fmu_dir(args.fmu_dir)
     plan = Plan(args)
     if args.out is not None and str(args.out).strip() == "":
         raise ConfigError("--out '': an empty path; give a folder (default: a new folder in runs/)")

@@ -1,0 +1,245 @@
+"""Nothing hangs, one Ctrl-C is enough, every failure is one line (``cosim`` as a subprocess).
+
+A parameter set too stiff for the plant fails its step with fmi2Error naming the
+parameter, within seconds; one SIGINT while steps are long ends the run promptly with
+exit 130 and complete rows; a damaged FMU binary, a changed GUID, a fraction or a boolean
+for a whole-number parameter are refused before the run in one line (exit 2), with no run
+folder and the working folder unchanged; an algebraic loop is reported in one line.
+"""
+import json
+import math
+import signal
+import subprocess
+import time
+import zipfile
+
+import numpy as np
+import pytest
+
+from cli_helpers import COSIM, cli_env, copy_fmus, run_cli
+from fixtures.build_test_fmus import build_fmus
+from fmu_sources.servo.plant_model import (MAX_SUBSTEPS, PlantParams, SubstepLimitError, make_stepper)
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory, fmu_path):
+    return copy_fmus(tmp_path_factory.mktemp("bounded_fmus"), fmu_path, ("DCMotor", "AFSMC"))
+
+
+def cosim(*args, cwd, fmu_dir, timeout=120):
+    return run_cli(*args, cwd=cwd, fmu_dir=fmu_dir, private_tmp=True, timeout=timeout)
+
+
+def one_line(p, code):
+    assert p.returncode == code, (p.returncode, p.stdout, p.stderr)
+    assert "Traceback" not in p.stderr, p.stderr
+    lines = [l for l in p.stderr.splitlines() if not l.startswith("t = ")]   # progress lines
+    assert len(lines) == 1 and lines[0].startswith("cosim: "), p.stderr
+    return lines[0]
+
+
+def complete_rows(run):
+    text = (run / "results.csv").read_text()
+    assert text.endswith("\n")
+    lines = text.splitlines()
+    assert all(len(l.split(",")) == len(lines[0].split(",")) for l in lines)
+    m = json.loads((run / "metrics.json").read_text())
+    assert m["status"] == "failed" and m["steps_done"] == len(lines) - 1
+    return m
+
+
+# ------------------------------------------------------------------ plant cost bound
+@pytest.mark.parametrize("integrator", [0, 1])
+@pytest.mark.parametrize("L", [1e-4, 0.0])
+def test_stepper_refuses_a_step_beyond_the_substep_cap(integrator, L):
+    """sigma0 = 1e9 at 1 rad/s needs ~3e6 internal steps per ms: refused at once, naming
+    sigma0; the same step with the paper's sigma0 runs; 1e308 (overflowing rates) too."""
+    ok = make_stepper(PlantParams(L=L), 2.5e-4, integrator)((0.0, 1.0, 0.0, 0.0), 1.0, 0.0, 1e-3)
+    assert all(math.isfinite(v) for v in ok)
+    for s0 in (1e9, 1e308):
+        step = make_stepper(PlantParams(L=L, sigma0=s0), 2.5e-4, integrator)
+        with pytest.raises(SubstepLimitError, match=rf"more than {MAX_SUBSTEPS} internal steps.*sigma0 = 1e\+"):
+            step((0.0, 1.0, 0.0, 0.0), 1.0, 0.0, 1e-3)
+
+
+def test_substep_cap_counts_every_internal_step():
+    """A step just below MAX_SUBSTEPS internal steps (set by max_substep) runs, one just
+    above is refused naming max_substep; the next step is counted afresh."""
+    h = 1e-2
+    step = make_stepper(PlantParams(), h / (MAX_SUBSTEPS - 100), 0)
+    for _ in range(2):
+        step((0.0, 0.0, 0.0, 0.0), 0.0, 0.0, h)
+    with pytest.raises(SubstepLimitError, match="max_substep"):
+        step((0.0, 0.0, 0.0, 0.0), 0.0, 0.0, h * (MAX_SUBSTEPS + 100) / (MAX_SUBSTEPS - 100))
+
+
+def test_stiff_parameter_set_answers_within_seconds(fmu_dir, tmp_path):
+    """--set plant.sigma0=1e308 never finished its first step; now the step fails with
+    fmi2Error naming sigma0 (exit 1, one line); a timeout of 120 s detects a hang."""
+    p = cosim("run", "--set", "plant.sigma0=1e308", "--no-figures", "--out", "run", cwd=tmp_path, fmu_dir=fmu_dir)
+    msg = one_line(p, 1)
+    assert "'plant'" in msg and "fmi2DoStep" in msg and "'error'" in msg and "sigma0 = 1e+308" in msg
+    complete_rows(tmp_path / "run")
+    assert list((tmp_path / "tmp").iterdir()) == []
+
+
+def test_one_sigint_in_long_steps_ends_the_run_promptly(fmu_dir, tmp_path):
+    """sigma0 = 3e8: each step takes tens to hundreds of ms. One SIGINT ends the run within
+    a few seconds (it was deferred without bound), exit 130, complete rows only."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen([*COSIM, "run", "--set", "plant.sigma0=3e8", "--no-figures", "--out", str(out)],
+                            cwd=tmp_path, env=cli_env(fmu_dir, tmp_path, private_tmp=True),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and not (out / "results.csv").exists():
+            time.sleep(0.05)
+        time.sleep(1.0)                     # well inside the slow steps
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        stdout, stderr = proc.communicate(timeout=30)
+        waited = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    p = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+    assert "interrupted" in one_line(p, 130)
+    assert waited < 10, waited
+    m = complete_rows(out)
+    assert m["message"].startswith("interrupted at t=") and m["steps_done"] > 0
+    assert list((tmp_path / "tmp").iterdir()) == []
+
+
+# ------------------------------------------------------------------ damaged FMUs
+def rewrite_fmu(src, dst, member, change):
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            data = zin.read(info.filename)
+            zout.writestr(info, change(data) if info.filename == member else data)
+    return dst
+
+
+def refused_before_the_run(p, tmp_path, *words):
+    msg = one_line(p, 2)
+    for w in words:
+        assert w in msg, (w, msg)
+    assert sorted(x.name for x in tmp_path.iterdir() if x.name != "bad.fmu") == ["tmp"]   # no run folder
+    assert list((tmp_path / "tmp").iterdir()) == []
+    return msg
+
+
+def test_damaged_binary_is_one_line_before_the_run(fmu_dir, tmp_path):
+    """One byte of the ELF header changed: fmpy changed into the extracted binaries folder
+    and did not change back, so the relative run folder went wrong and a traceback hid the
+    real error. Now: the loader's own message, exit 2, nothing written."""
+    def flip(data):
+        data = bytearray(data)
+        data[1] ^= 0xFF
+        return bytes(data)
+    bad = rewrite_fmu(fmu_dir / "DCMotor.fmu", tmp_path / "bad.fmu", "binaries/linux64/DCMotor.so", flip)
+    p = cosim("run", "--plant", str(bad), "--out", "run", cwd=tmp_path, fmu_dir=fmu_dir)
+    refused_before_the_run(p, tmp_path, "'plant'", "invalid ELF header")
+
+
+def test_changed_guid_is_noticed_before_the_run(fmu_dir, tmp_path):
+    md = zipfile.ZipFile(fmu_dir / "DCMotor.fmu").read("modelDescription.xml").decode()
+    guid = md.split('guid="')[1].split('"')[0]
+    other = ("0" if guid[0] != "0" else "1") + guid[1:]
+    bad = rewrite_fmu(fmu_dir / "DCMotor.fmu", tmp_path / "bad.fmu", "modelDescription.xml",
+                      lambda d: d.replace(guid.encode(), other.encode()))
+    p = cosim("run", "--plant", str(bad), "--out", "run", cwd=tmp_path, fmu_dir=fmu_dir)
+    refused_before_the_run(p, tmp_path, "'plant'", "fmi2Instantiate", other, guid)
+
+
+@pytest.mark.parametrize("value", ["0.5", "true", "1.000001"])
+def test_whole_number_parameter_refused_before_the_run(fmu_dir, tmp_path, value):
+    p = cosim("run", "--set", f"plant.integrator={value}", "--out", "run", cwd=tmp_path, fmu_dir=fmu_dir)
+    refused_before_the_run(p, tmp_path, "plant.integrator", "whole numbers", "0 <= integrator <= 1")
+
+
+def test_whole_number_parameter_accepts_whole_values(fmu_dir, tmp_path):
+    p = cosim("run", "--set", "plant.integrator=0", "--stop-time", "0.1", "--no-figures", "--out", "run",
+              cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+
+
+# ------------------------------------------------------------------ algebraic loop
+def loop_system(tmp_path, extra=""):
+    gain = build_fmus()["gain"]
+    path = tmp_path / "loop.toml"
+    path.write_text(f"""stop_time = 0.01
+step = 0.001
+{extra}
+connections = [["a.y", "b.u"], ["b.y", "a.u"]]
+[instances.a]
+fmu = "{gain}"
+parameters = {{ k = 0.5 }}
+[instances.b]
+fmu = "{gain}"
+parameters = {{ k = 0.5 }}
+""")
+    return path
+
+
+def test_algebraic_loop_is_reported_in_one_line(fmu_dir, tmp_path):
+    p = cosim("run", "--system", str(loop_system(tmp_path)), "--no-figures", "--out", "r1",
+              cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("cosim: warning: algebraic loop a -> b -> a"), p.stderr
+    assert "order" in lines[0] and "jacobi" in lines[0]
+    for extra, args in (("", ["--algorithm", "jacobi"]), ('order = ["b", "a"]', [])):
+        p = cosim("run", "--system", str(loop_system(tmp_path, extra)), "--no-figures", *args,
+                  "--out", f"r{len(extra)}{len(args)}", cwd=tmp_path, fmu_dir=fmu_dir)
+        assert p.returncode == 0 and "algebraic" not in p.stderr, p.stderr
+
+
+def test_no_warning_without_a_loop(fmu_dir, tmp_path):
+    p = cosim("run", "--stop-time", "0.1", "--no-figures", "--out", "run", cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0 and p.stderr == "", p.stderr
+
+
+def test_one_sigint_inside_a_60_s_python_step_ends_the_run_within_seconds(fmu_dir, tmp_path):
+    """A step that busy-loops 60 s in an FMU's Python code: the step boundary is far away,
+    so the interrupt is delivered inside the step (it waited the 60 s before); the FMU
+    reports an error for that step, the master reports the interrupt: exit 130, one line,
+    every row before the step kept."""
+    fmus = build_fmus()
+    path = tmp_path / "slow.toml"
+    path.write_text(f"""stop_time = 10.0
+step = 0.01
+connections = [["src.y", "flt.u"]]
+[instances.src]
+fmu = "{fmus['gain']}"
+parameters = {{ k = 1.0 }}
+[instances.flt]
+fmu = "{fmus['faulty']}"
+parameters = {{ fail_at = 0.5, mode = 3 }}
+[[sources]]
+kind = "ramp"
+targets = ["src.u"]
+""")
+    out = tmp_path / "run"
+    proc = subprocess.Popen([*COSIM, "run", "--system", str(path), "--out", str(out)], cwd=tmp_path,
+                            env=cli_env(fmu_dir, tmp_path, private_tmp=True), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and not (out / "results.csv").exists():
+            time.sleep(0.05)
+        time.sleep(2.0)                      # inside the 60 s step that starts at t = 0.5 s
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        stdout, stderr = proc.communicate(timeout=50)
+        waited = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    p = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+    assert "interrupted" in one_line(p, 130)
+    assert waited < 10, waited
+    m = complete_rows(out)
+    assert m["message"] == "interrupted at t=0.5 s" and m["steps_done"] == 50
+    assert list((tmp_path / "tmp").iterdir()) == []
