@@ -360,7 +360,7 @@ def _cmd_export_ssp(args) -> int:
 
 
 def _where() -> str:
-    return f" (output so far in {_shown(_CURRENT_OUT[0])})" if _CURRENT_OUT else ""
+    return f" (output so far in {_shown(_CURRENT_OUT[0])})" if _CURRENT_OUT and _CURRENT_OUT[0].is_dir() else ""
 
 
 def main(argv=None) -> int:

@@ -15,7 +15,9 @@ Contract:
     the folder to write into now):
 
     - ``out`` None: a new unique folder ``default_parent/stem[-n]`` (see ``new_folder``).
-    - ``out`` given and missing or an empty folder: created / used.
+    - ``out`` given and missing or an empty folder: created / used, claimed with an
+      exclusively created marker file ``.cosim-writing`` (removed at the end), so a second
+      command given the same folder at the same time is refused.
     - ``out`` a non-empty folder: refused (ConfigError, exit 2) unless ``overwrite``; with
       ``overwrite`` it must look like this program's output (it holds one of
       ``RUN_MARKERS``), else it is refused too, so a mistyped path never loses a user's
@@ -24,8 +26,8 @@ Contract:
       no stale file of the earlier run stays beside the new ones.
     - ``out`` "" (or naming a file, or an unwritable place): ConfigError with one line.
 
-    On a ``ConfigError`` inside the block the folder is removed if it is still empty (the
-    input was refused before anything ran).
+    When the block ends with an exception (input refused, Ctrl-C) before anything was
+    written, the folder is removed again (if this created it) and an earlier output kept.
 """
 from __future__ import annotations
 
@@ -40,7 +42,9 @@ from .errors import ConfigError
 
 #: names whose presence marks a folder as written by cosim (run, compare, sweep)
 RUN_MARKERS = ("results.csv", "metrics.json", "system.json", "comparison.csv", "comparison.md",
-               "summary.csv", "sweep.json")
+               "summary.csv", "sweep.json", ".cosim-writing")
+#: created exclusively in a folder given with --out while a command writes into it
+CLAIM = ".cosim-writing"
 
 
 def _tmp_name(path: Path) -> Path:
@@ -140,6 +144,7 @@ class OutputFolder:
                  overwrite: bool = False, option: str = "--out"):
         self.option = option
         self._old: Path | None = None
+        self._claim: Path | None = None
         self._created = True
         if out is None:
             self.path = new_folder(Path(default_parent).absolute(), stem)
@@ -171,14 +176,27 @@ class OutputFolder:
             return
         self._created = not path.exists()
         self.work = check_writable_folder(option, path)
+        try:       # two commands given the same new or empty folder: the second is refused
+            os.close(os.open(path / CLAIM, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            self._claim = path / CLAIM
+        except FileExistsError:
+            raise ConfigError(f"{option} {str(out)!r}: another cosim command is writing into this folder "
+                              f"(or one was killed: then pass --overwrite)") from None
+        except OSError as e:
+            raise ConfigError(f"{option} {str(out)!r}: the folder is not writable: {_why(e)}") from None
 
     def __enter__(self) -> "OutputFolder":
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        if self._claim is not None:
+            with contextlib.suppress(OSError):
+                self._claim.unlink()
+            self._claim = None
         empty = not self.work.is_dir() or not any(self.work.iterdir())
-        if exc_type is not None and issubclass(exc_type, ConfigError) and empty:
-            # refused before anything was written: leave no trace, keep the earlier output
+        if exc_type is not None and empty:
+            # refused or interrupted before anything was written: leave no trace, keep the
+            # earlier output
             if self.work != self.path or self._created:
                 shutil.rmtree(self.work, ignore_errors=True)
             self._old = None
@@ -191,7 +209,8 @@ class OutputFolder:
         if self._old is None:
             return
         trash = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.old-", dir=self.path.parent))
-        os.replace(self._old, trash / "old")
+        with contextlib.suppress(FileNotFoundError):   # moved away by a concurrent --overwrite
+            os.replace(self._old, trash / "old")
         os.replace(self.work, self.path)
         shutil.rmtree(trash, ignore_errors=True)
         self._old = None

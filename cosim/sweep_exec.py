@@ -451,9 +451,13 @@ def dask_client(address: str, workers: int, connect_timeout: float):
         import dask
         # the workers' statistical profiler samples the stack every 10 ms: measurable on
         # this Python-heavy workload (pythonfmu calls into Python at every FMI call)
-        with dask.config.set({"distributed.worker.profile.enabled": False}):
+        import weakref
+        # the workers' scratch space in a folder of ours, removed with the cluster
+        scratch = tempfile.mkdtemp(prefix="cosim_dask_")
+        with dask.config.set({"distributed.worker.profile.enabled": False, "temporary-directory": scratch}):
             cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                                dashboard_address=None, silence_logs=40)
+        weakref.finalize(cluster, shutil.rmtree, scratch, True)
         return distributed.Client(cluster), cluster
     if "://" not in address and ":" not in address:
         raise ConfigError(f"--dask {address!r}: expected 'local' or a scheduler address such as tcp://host:8786")

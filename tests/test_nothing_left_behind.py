@@ -75,3 +75,11 @@ def test_sigkilled_sweep_leaves_no_worker_and_no_work_folder(fmu_dir, tmp_path):
         for w in [proc.pid, *workers]:
             if _alive(w):
                 os.kill(w, signal.SIGKILL)
+
+
+def test_dask_sweep_leaves_the_temp_directory_empty(fmu_dir, tmp_path):
+    pytest.importorskip("distributed")
+    p = run_cli(*SWEEP, "--dask", "local", "--grid", "plant.sigma0=200,300", "--stop-time", "0.3",
+                "--window-start", "0.1", cwd=tmp_path, fmu_dir=fmu_dir, private_tmp=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert sorted(os.listdir(tmp_path / "tmp")) == []
