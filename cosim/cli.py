@@ -173,9 +173,13 @@ def _prepare(system, sets, fmu_dir):
         raise ConfigError(f"cannot write {e.filename or 'the FMU folder'}: {e.strerror or e} (the built-in FMUs "
                           "are built in --fmu-dir, $COSIM_FMU_DIR or ~/.cache/servo-cosim/fmus)") from None
     loop = algebraic_loop(system, models)
-    if loop:
+    if loop and loop not in _WARNED:
+        _WARNED.add(loop)
         print(f"cosim: warning: {loop}", file=sys.stderr)
     return system
+
+
+_WARNED: set = set()     # warnings already printed by this command (compare prepares once per controller)
 
 
 class Progress:
@@ -386,6 +390,14 @@ def main(argv=None) -> int:
     except OSError as exc:
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"cosim: error: {where}{exc.strerror or exc}{_where()}", file=sys.stderr)
+        return 1
+    except Exception as exc:      # a bug: still one line (COSIM_TRACEBACK=1 shows where)
+        import os
+        if os.environ.get("COSIM_TRACEBACK"):
+            raise
+        text = " ".join(str(exc).split())
+        print(f"cosim: internal error: {type(exc).__name__}: {text}{_where()} (COSIM_TRACEBACK=1 shows the "
+              "traceback)", file=sys.stderr)
         return 1
 
 

@@ -181,8 +181,9 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         sim.run(progress)
     except SimulationError as e:
         if sim is not None and sim.interrupted:
-            # a second Ctrl-C landed inside an FMU's own Python code, which turned it into
-            # an FMI error: it is still the user's interrupt
+            # the interrupt (a second Ctrl-C, or the alarm of a step still running after
+            # the first, see cosim.loop) landed inside an FMU's own Python code, which
+            # turned it into an FMI error of that step: it is still the user's interrupt
             t = system.time(sim.k)
             failure, message = KeyboardInterrupt(), f"interrupted at t={t!r} s"
         else:
