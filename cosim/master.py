@@ -155,7 +155,7 @@ def open_instances(system: System, models: Mapping[str, ModelInfo], backend: str
 def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None = None,
                fmu_dir: Any = None, progress: ProgressFn | None = None, figures: bool = True,
                block_rows: int = 500, backend: str = "fmi") -> RunResult:
-    from .direct import BACKENDS, DirectInstance, check_direct
+    from .direct import BACKENDS, check_direct
     if backend not in BACKENDS:
         raise ConfigError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
     models = load_models(system, resolver, fmu_dir)

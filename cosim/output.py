@@ -28,6 +28,9 @@ Contract:
 
     When the block ends with an exception (input refused, Ctrl-C) before anything was
     written, the folder is removed again (if this created it) and an earlier output kept.
+    A command killed with SIGKILL cannot clean up: it may leave its hidden
+    ``.NAME.new-*`` folder or the ``.cosim-writing`` claim (which ``--overwrite`` accepts);
+    the earlier output is then still intact.
 """
 from __future__ import annotations
 
@@ -160,7 +163,8 @@ class OutputFolder:
         if path.is_dir() and any(path.iterdir()):
             ours = [m for m in RUN_MARKERS if (path / m).exists()]
             if not overwrite:
-                what = f"holds an earlier run ({ours[0]})" if ours else "is not empty"
+                what = ("is being written by another cosim command (or one that was killed)" if ours == [CLAIM]
+                        else f"holds an earlier run ({ours[0]})" if ours else "is not empty")
                 raise ConfigError(f"{option} {str(out)!r}: the folder {what}; pass --overwrite to replace it, "
                                   f"or choose another folder")
             if not ours:

@@ -13,7 +13,6 @@ import subprocess
 import time
 import zipfile
 
-import numpy as np
 import pytest
 
 from cli_helpers import COSIM, cli_env, copy_fmus, run_cli
