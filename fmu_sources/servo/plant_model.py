@@ -264,26 +264,30 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
             cache[dt] = c
         return c
 
-    taken = [0, 0.0]      # internal steps taken in this call of step(), its h
+    taken = 0             # internal steps taken in this call of step()
+    step_h = 0.0          # its communication step, for the message
+    limit = MAX_SUBSTEPS + 1
 
     def n_substeps(om, remaining):
+        nonlocal taken
         if om != 0.0:
             rate_dt = inv_gain / abs(om)
             d = dt_max if dt_max < rate_dt else rate_dt
         else:
             d = dt_max
         n = remaining / d - 1e-9 if d > 0.0 else math.inf
-        taken[0] += 1
-        if not n + taken[0] <= MAX_SUBSTEPS + 1:      # also for n = inf or nan
-            raise substep_limit_error(p, om, taken[1], max_substep, exponential)
+        taken += 1
+        if not n + taken <= limit:      # taken + still needed > MAX_SUBSTEPS; also for inf/nan
+            raise substep_limit_error(p, om, step_h, max_substep, exponential)
         n = ceil(n)
         return n if n > 1 else 1
 
     def bounded(step):
         """``step`` with the count of internal steps reset for each call."""
         def call(x, u, T_load, h):
-            taken[0] = 0
-            taken[1] = h
+            nonlocal taken, step_h
+            taken = 0
+            step_h = h
             return step(x, u, T_load, h)
         call.__doc__ = step.__doc__
         return call
