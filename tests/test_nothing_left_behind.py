@@ -83,3 +83,15 @@ def test_dask_sweep_leaves_the_temp_directory_empty(fmu_dir, tmp_path):
                 "--window-start", "0.1", cwd=tmp_path, fmu_dir=fmu_dir, private_tmp=True, timeout=300)
     assert p.returncode == 0, p.stderr
     assert sorted(os.listdir(tmp_path / "tmp")) == []
+
+
+def test_interrupted_sweep_leaves_the_temp_directory_empty(fmu_dir, tmp_path):
+    """Ctrl-C (the sweep's test hook raises it after the first result): the client
+    terminates its workers, which remove their work folders."""
+    p = run_cli(*SWEEP, "--grid", "plant.sigma0=200,300,400,500", "--stop-time", "1", "--window-start", "0.1",
+                cwd=tmp_path, fmu_dir=fmu_dir, private_tmp=True, timeout=300, COSIM_SWEEP_TEST_INTERRUPT_AFTER=1)
+    assert p.returncode == 130, p.stderr
+    deadline = time.time() + 10          # the terminated workers remove their folders as they go
+    while time.time() < deadline and os.listdir(tmp_path / "tmp"):
+        time.sleep(0.1)
+    assert sorted(os.listdir(tmp_path / "tmp")) == []
