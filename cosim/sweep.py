@@ -66,7 +66,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError
-from .output import (atomic_write_bytes, atomic_write_text, check_fmu_dir, check_writable_folder, new_folder,
+from .output import (atomic_target, atomic_write_bytes, atomic_write_text, check_fmu_dir, check_writable_folder, new_folder,
                      save_figure)
 from .sweep_design import (Axis, Design, Distribution, RandomParam, Study, apply_params, builtin_studies,
                            check_param_name, load_study, parse_assignment, parse_set_value, parse_values)
@@ -335,7 +335,9 @@ def _fmt(v) -> str:
 
 
 class Summary:
-    """summary.csv, appended and flushed row by row."""
+    """summary.csv, appended and flushed row by row (so --resume finds every finished case
+    after a crash; a row cut by a hard kill is dropped on resume), rewritten whole through
+    a temporary name when the sweep ends."""
 
     def __init__(self, path: Path, columns: list[str], resume: bool):
         self.path = path
@@ -345,7 +347,7 @@ class Summary:
             raw = path.read_bytes()
             if raw and not raw.endswith(b"\n"):          # a row cut by a hard kill: drop it
                 raw = raw[: raw.rfind(b"\n") + 1]
-                path.write_bytes(raw)
+                atomic_write_bytes(path, raw)
             reader = csv.reader(io.StringIO(raw.decode()))
             header = next(reader, None)
             if header != columns:
@@ -375,13 +377,11 @@ class Summary:
 
     def _rewrite(self, rows: list[dict]) -> None:
         self._f.close()
-        tmp = self.path.with_suffix(".csv.tmp")
-        with open(tmp, "w", newline="") as f:
+        with atomic_target(self.path) as tmp, open(tmp, "w", newline="") as f:
             w = csv.writer(f, lineterminator="\n")
             w.writerow(self.columns)
             for r in rows:
                 w.writerow([r.get(c, "") for c in self.columns])
-        os.replace(tmp, self.path)
         self._f = open(self.path, "a", newline="")
         self._w = csv.writer(self._f, lineterminator="\n")
 
