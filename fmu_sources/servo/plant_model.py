@@ -150,12 +150,18 @@ class SubstepLimitError(ValueError):
 def substep_limit_error(p: PlantParams, omega: float, h: float, max_substep: float,
                         electrical_exact: bool) -> SubstepLimitError:
     """The error for a step of ``h`` seconds that would need more than MAX_SUBSTEPS internal steps."""
+    if not math.isfinite(omega):
+        values = ", ".join(f"{f.name} = {getattr(p, f.name):.3g}" for f in fields(p))
+        return SubstepLimitError(
+            f"the state diverged inside a communication step of {h:.3g} s (omega = {omega!r} rad/s): the "
+            f"parameter set is not physically meaningful ({values})")
     current_implicit = p.L == 0.0 or electrical_exact
     damping = p.beta + p.sigma1 + p.sigma2 + (p.K_m * p.K_b / p.R if current_implicit else 0.0)
     _, gain = rate_limits(p, electrical_exact)
     rates = {
         f"the bristle dynamics, rate sigma0 |omega| / min(F_c, F_s) (1 + sigma1/J) at omega = {omega:.3g} rad/s "
-        f"with sigma0 = {p.sigma0:.3g} N.m/rad": gain * abs(omega),
+        f"with sigma0 = {p.sigma0:.3g} N.m/rad, sigma1 = {p.sigma1:.3g} N.m.s/rad, F_c = {p.F_c:.3g} N.m, "
+        f"F_s = {p.F_s:.3g} N.m, J = {p.J:.3g} kg.m2": gain * abs(omega),
         f"the presliding oscillation sqrt(sigma0/J) with sigma0 = {p.sigma0:.3g} N.m/rad, J = {p.J:.3g} kg.m2":
             math.sqrt(p.sigma0 / p.J),
         f"the damping (beta + sigma1 + sigma2{' + K_m K_b/R' if current_implicit else ''})/J with J = {p.J:.3g} "
