@@ -61,6 +61,16 @@ def test_stepper_refuses_a_step_beyond_the_substep_cap(integrator, L):
             step((0.0, 1.0, 0.0, 0.0), 1.0, 0.0, 1e-3)
 
 
+def test_state_diverging_inside_a_step_is_named_as_such():
+    """K_m = 1e308: omega overflows within the step; the error says the state diverged
+    and lists the parameters instead of blaming a rate."""
+    step = make_stepper(PlantParams(K_m=1e308), 2.5e-4, 0)
+    with pytest.raises(SubstepLimitError, match=r"state diverged.*omega = nan.*K_m = 1e\+308"):
+        x = (0.0, 1.0, 0.0, 0.0)
+        for _ in range(5):
+            x = step(x, 10.0, 0.0, 1e-3)
+
+
 def test_substep_cap_counts_every_internal_step():
     """A step just below MAX_SUBSTEPS internal steps (set by max_substep) runs, one just
     above is refused naming max_substep; the next step is counted afresh."""
