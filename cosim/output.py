@@ -140,6 +140,23 @@ def check_output_file(option: str, value: str | Path) -> Path:
     return path
 
 
+def _claimant(folder: Path) -> int | None:
+    """The process id in ``folder``'s claim marker if that process is alive, else None."""
+    try:
+        pid = int((folder / CLAIM).read_text().strip() or 0)
+    except (OSError, ValueError):
+        return None
+    if pid <= 0 or pid == os.getpid():
+        return None
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return None
+    except PermissionError:
+        pass
+    return pid
+
+
 class OutputFolder:
     """The folder a command writes into (see the module docstring)."""
 
@@ -167,6 +184,10 @@ class OutputFolder:
                         else f"holds an earlier run ({ours[0]})" if ours else "is not empty")
                 raise ConfigError(f"{option} {str(out)!r}: the folder {what}; pass --overwrite to replace it, "
                                   f"or choose another folder")
+            writer = _claimant(path)
+            if writer is not None:
+                raise ConfigError(f"{option} {str(out)!r}: another cosim command (process {writer}) is writing "
+                                  "into this folder; not even --overwrite replaces it")
             if not ours:
                 raise ConfigError(f"{option} {str(out)!r}: the folder is not empty and holds no cosim output "
                                   f"({', '.join(RUN_MARKERS[:3])}...); refusing to replace it even with --overwrite")
@@ -181,8 +202,10 @@ class OutputFolder:
         self._created = not path.exists()
         self.work = check_writable_folder(option, path)
         try:       # two commands given the same new or empty folder: the second is refused
-            os.close(os.open(path / CLAIM, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            fd = os.open(path / CLAIM, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
             self._claim = path / CLAIM
+            os.write(fd, str(os.getpid()).encode())
+            os.close(fd)
         except FileExistsError:
             raise ConfigError(f"{option} {str(out)!r}: another cosim command is writing into this folder "
                               f"(or one was killed: then pass --overwrite)") from None

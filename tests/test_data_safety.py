@@ -156,9 +156,9 @@ def test_compare_gets_a_new_folder_and_overwrite_leaves_no_stale_controller(fmu_
 
 def test_two_runs_at_once_into_one_new_out_folder_one_is_refused(fmu_dir, tmp_path):
     """The folder given with --out is claimed exclusively: the second run is refused in one
-    line instead of writing into the same results.csv."""
+    line instead of writing into the same results.csv, even with --overwrite."""
     env = cli_env(fmu_dir, tmp_path, private_tmp=True)
-    first = subprocess.Popen([*COSIM, "run", "--stop-time", "5", "--no-figures", "--out", "same"], cwd=tmp_path,
+    first = subprocess.Popen([*COSIM, "run", "--stop-time", "20", "--no-figures", "--out", "same"], cwd=tmp_path,
                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         import time
@@ -166,6 +166,8 @@ def test_two_runs_at_once_into_one_new_out_folder_one_is_refused(fmu_dir, tmp_pa
         while time.time() < deadline and not (tmp_path / "same" / "results.csv").exists():
             time.sleep(0.05)
         second = cosim("run", "--stop-time", "2.2", "--no-figures", "--out", "same", cwd=tmp_path, fmu_dir=fmu_dir)
+        third = cosim("run", "--stop-time", "2.2", "--no-figures", "--out", "same", "--overwrite",
+                      cwd=tmp_path, fmu_dir=fmu_dir)
         out, err = first.communicate(timeout=300)
     finally:
         if first.poll() is None:
@@ -173,5 +175,6 @@ def test_two_runs_at_once_into_one_new_out_folder_one_is_refused(fmu_dir, tmp_pa
     assert first.returncode == 0, err
     msg = one_error_line(second)
     assert "'same'" in msg and ("another cosim command" in msg or "--overwrite" in msg)
-    check_run(tmp_path / "same", 5001)
+    assert "another cosim command (process" in one_error_line(third)        # not even --overwrite
+    check_run(tmp_path / "same", 20001)
     assert not (tmp_path / "same" / ".cosim-writing").exists()
