@@ -93,10 +93,12 @@ def test_stiff_parameter_set_answers_within_seconds(fmu_dir, tmp_path):
 
 
 def test_one_sigint_in_long_steps_ends_the_run_promptly(fmu_dir, tmp_path):
-    """sigma0 = 3e8: each step takes tens to hundreds of ms. One SIGINT ends the run within
-    a few seconds (it was deferred without bound), exit 130, complete rows only."""
+    """Steps of 10 ms with internal steps of at most 2e-7 s: 50000 internal steps, about
+    half a second, per step (the run would take minutes). One SIGINT ends the run within
+    seconds, exit 130, complete rows only."""
     out = tmp_path / "run"
-    proc = subprocess.Popen([*COSIM, "run", "--set", "plant.sigma0=3e8", "--no-figures", "--out", str(out)],
+    proc = subprocess.Popen([*COSIM, "run", "--step", "0.01", "--set", "plant.max_substep=2e-7", "--no-figures",
+                             "--out", str(out)],
                             cwd=tmp_path, env=cli_env(fmu_dir, tmp_path, private_tmp=True),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
