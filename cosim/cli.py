@@ -109,6 +109,8 @@ def _parser() -> argparse.ArgumentParser:
 
     from .sweep import add_sweep_parser
     add_sweep_parser(sub)
+    from .bench.cli import add_bench_parser
+    add_bench_parser(sub)
     return parser
 
 
@@ -129,7 +131,7 @@ def _with_scenario_controller(args, system):
 
 
 def _load_system(args):
-    from .system import load_builtin_system, load_system
+    from .system_files import load_builtin_system, load_system
 
     scen = _scenario(args)
     if scen is not None:
@@ -146,6 +148,7 @@ def _load_system(args):
         if "plant" not in system.instances:
             raise ConfigError(f"--plant: the system has no instance named 'plant' (instances: {', '.join(system.instances)})")
         system.instances["plant"].fmu = _fmu_file("--plant", args.plant)
+        system.swapped = set(system.swapped) | {"plant"}
     return system
 
 
@@ -369,9 +372,10 @@ def _where() -> str:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    from .bench.cli import cmd_bench
     from .sweep import cmd_sweep
     handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,
-                "sweep": cmd_sweep}
+                "sweep": cmd_sweep, "bench": cmd_bench}
     _CURRENT_OUT.clear()
     try:
         return handlers[args.command](args)

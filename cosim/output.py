@@ -43,9 +43,9 @@ from typing import Iterator
 
 from .errors import ConfigError
 
-#: names whose presence marks a folder as written by cosim (run, compare, sweep)
+#: names whose presence marks a folder as written by cosim (run, compare, sweep, bench)
 RUN_MARKERS = ("results.csv", "metrics.json", "system.json", "comparison.csv", "comparison.md",
-               "summary.csv", "sweep.json", ".cosim-writing")
+               "summary.csv", "sweep.json", "bench.json", ".cosim-writing")
 #: created exclusively in a folder given with --out while a command writes into it
 CLAIM = ".cosim-writing"
 

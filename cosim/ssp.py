@@ -37,6 +37,7 @@ from typing import Any, Mapping
 
 from .errors import ConfigError
 from .fmu_loader import check_archive, check_member_name, safe_extract
+from .system import system_from_dict
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -72,7 +73,12 @@ def _num(v: float) -> str:
 
 # ---------------------------------------------------------------------------- export
 def signal_models(system) -> list[str]:
-    """The signal FMU models the export of ``system`` needs."""
+    """The signal FMU models the export of ``system`` needs; ConfigError for a source kind
+    that has no signal FMU (multisine, moves: the master computes them)."""
+    for i, s in enumerate(system.sources, start=1):
+        if s.spec["kind"] not in SIGNAL_MODELS:
+            raise ConfigError(f"export-ssp: source #{i} is a {s.spec['kind']} source, which has no signal FMU "
+                              f"(exportable kinds: {', '.join(SIGNAL_MODELS)})")
     return sorted({SIGNAL_MODELS[s.spec["kind"]][0] for s in system.sources})
 
 
@@ -278,7 +284,6 @@ def _parameter_set(ps) -> dict:
 def import_ssp(path: str | Path, signal_fmus: bool = False, cache: Path | None = None):
     """Load an SSP file as a :class:`~cosim.system.System` (see the module docstring)."""
     from lxml import etree
-    from .system import system_from_dict
 
     path = Path(path)
     folder = extract_ssp(path, cache)

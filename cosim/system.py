@@ -2,7 +2,7 @@
 
 Contract:
   * A ``System`` is plain data. Build it with the dataclasses, with ``system_from_dict``
-    (the schema below) or with ``load_system(path)`` (TOML or JSON of that schema).
+    (the schema below) or with ``cosim.system_files.load_system(path)`` (TOML, JSON or SSP).
     ``System.to_dict()`` / ``to_json()`` give back the same schema (``system.json``).
   * ``System.validate()`` runs every check that needs no FMU (experiment, names of
     instances, inputs fed twice, order) and raises ``ConfigError`` with one line.
@@ -23,7 +23,7 @@ Schema (keys; everything is SI, times in s)::
     parameters = { R = 0.5 }        # parameter name -> number (bool for Boolean)
     connections = [ { from = "plant.theta", to = "controller.theta" } ]  # or [["a.y","b.u"]]
     [[sources]]
-    kind = "sine"                   # sine | step | ramp | constant | table (cosim.signals)
+    kind = "sine"                   # sine | step | ramp | constant | table | multisine | moves (cosim.signals)
     amplitude = 0.05                # ... fields of the kind
     targets = { "controller.theta_ref" = 0, "controller.omega_ref" = 1 }  # input -> derivative order
     [metrics]  (see cosim.metrics)  and  [[figures]]  (see cosim.plots)
@@ -41,7 +41,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -104,6 +103,7 @@ class EstimateSpec:
 class MetricsSpec:
     """Which columns the generic metrics use (see cosim.metrics)."""
     window_start: float = 0.0
+    window_end: float | None = None                  # None: to the end of the run
     tracking: tuple[str, str] | None = None          # (actual, reference)
     control: str | None = None
     estimates: dict[str, EstimateSpec] = field(default_factory=dict)
@@ -161,6 +161,9 @@ class System:
     name: str = ""
     base_dir: Path | None = None
     limits: dict[str, float] = field(default_factory=dict)   # "inst.out" or "default" -> bound
+    #: instances whose FMU was swapped in after the system was written (--plant,
+    #: --controller): their missing metric/figure columns are dropped (cosim.degrade)
+    swapped: set[str] = field(default_factory=set)
 
     # ------------------------------------------------------------------ limits
     @property
@@ -261,6 +264,11 @@ class System:
                 raise ConfigError(f"limits: bound of {ref!r} must be a number > 0 (inf = no bound), got {v!r}")
         if self.metrics is not None and not math.isfinite(self.metrics.window_start):
             raise ConfigError("metrics.window_start must be finite")
+        if self.metrics is not None and self.metrics.window_end is not None:
+            we = self.metrics.window_end
+            if not (math.isfinite(we) and we > self.metrics.window_start):
+                raise ConfigError(f"metrics.window_end must be finite and > window_start "
+                                  f"({self.metrics.window_start:g} s), got {we!r}")
         files = [f.file for f in self.figures]
         for f in self.figures:
             if files.count(f.file) > 1:
@@ -304,13 +312,16 @@ class System:
         d["sources"] = []
         for s in self.sources:
             sd = dict(s.spec)
-            if sd.get("kind") == "table" and self.base_dir is not None and not Path(sd["file"]).is_absolute():
+            if (sd.get("kind") == "table" and "file" in sd and self.base_dir is not None
+                    and not Path(sd["file"]).is_absolute()):
                 sd["file"] = str((Path(self.base_dir) / sd["file"]).resolve())
             sd["targets"] = dict(s.targets)
             d["sources"].append(sd)
         if self.metrics is not None:
             m = self.metrics
             md: dict[str, Any] = {"window_start": m.window_start}
+            if m.window_end is not None:
+                md["window_end"] = m.window_end
             if m.tracking:
                 md["tracking"] = {"actual": m.tracking[0], "reference": m.tracking[1]}
             if m.control:
@@ -417,7 +428,7 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
     metrics = None
     if "metrics" in d:
         m = d["metrics"]
-        _keys(m, {"window_start", "tracking", "control", "estimates"}, "metrics")
+        _keys(m, {"window_start", "window_end", "tracking", "control", "estimates"}, "metrics")
         tracking = None
         if "tracking" in m:
             _keys(m["tracking"], {"actual", "reference"}, "metrics.tracking")
@@ -433,6 +444,8 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
             est[str(k)] = EstimateSpec(_str(e["estimate"], f"metrics.estimates.{k}.estimate"),
                                        _str(e["truth"], f"metrics.estimates.{k}.truth"))
         metrics = MetricsSpec(window_start=_number(m.get("window_start", 0.0), "metrics.window_start"),
+                              window_end=(_number(m["window_end"], "metrics.window_end")
+                                          if m.get("window_end") is not None else None),
                               tracking=tracking,
                               control=_str(m["control"], "metrics.control") if "control" in m else None,
                               estimates=est)
@@ -465,47 +478,6 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
                     metrics=metrics, figures=figures, name=str(d.get("name", "")),
                     base_dir=Path(base_dir) if base_dir is not None else None)
     return system.validate()
-
-
-def _toml_loads(text: str) -> dict:
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover
-        import tomli as tomllib
-    return tomllib.loads(text)
-
-
-def load_system(path: str | Path) -> System:
-    """Load a system file: .json is JSON, .ssp an SSP 1.0 archive (cosim.ssp), anything
-    else TOML. ConfigError on any problem."""
-    path = Path(path)
-    if path.suffix.lower() == ".ssp":
-        from .ssp import import_ssp
-        return import_ssp(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise ConfigError(f"cannot read system file {path}: {e.strerror or e}")
-    try:
-        data = json.loads(text) if path.suffix.lower() == ".json" else _toml_loads(text)
-    except Exception as e:  # json.JSONDecodeError, tomllib.TOMLDecodeError
-        raise ConfigError(f"{path}: invalid {'JSON' if path.suffix.lower() == '.json' else 'TOML'}: {e}")
-    try:
-        return system_from_dict(data, base_dir=path.resolve().parent)
-    except ConfigError as e:
-        raise ConfigError(f"{path.name}: {e}") from None
-
-
-def load_builtin_system(name: str = "paper") -> System:
-    """Load a system shipped in the package (cosim/systems/<name>.toml)."""
-    from importlib import resources
-    files = resources.files("cosim") / "systems"
-    res = files / f"{name}.toml"
-    if not res.is_file():
-        avail = sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
-        raise ConfigError(f"no built-in system {name!r}{suggest(name, avail)}")
-    with resources.as_file(res) as p:
-        return load_system(p)
 
 
 def override(system: System, sets: list[str], models: Mapping[str, Any] | None = None) -> System:

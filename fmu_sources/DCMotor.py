@@ -1,6 +1,6 @@
 """DCMotor FMU: armature-controlled DC motor with LuGre friction and a load torque.
 
-Thin FMI wrapper around :mod:`fmu_sources.servo.plant_model`; see DESIGN.md section 2.
+Thin FMI wrapper around :mod:`fmu_sources.servo.plant_model`; see docs/design.md section 2.
 """
 import math
 
@@ -31,8 +31,7 @@ class DCMotor(ServoSlave):
         "dtheta/dt = omega; dz/dt = omega - sigma0 |omega| z / g(omega), g = F_c + (F_s - F_c) exp(-(omega/v_s)^2); "
         "T_friction = sigma0 z + sigma1 dz/dt + sigma2 omega. L = 0 selects the reduced model. "
         "Integrated inside doStep with internal steps of at most max_substep: exponential RK4 (ETDRK4, the "
-        "electrical pole exact; integrator = 1, default) or classical RK4 (integrator = 0). "
-        "Runs in any FMI 2.0 master whose process provides the Python runtime with numpy (pythonfmu)."
+        "electrical pole exact; integrator = 1, default) or classical RK4 (integrator = 0)."
     )
     DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
 
@@ -40,14 +39,16 @@ class DCMotor(ServoSlave):
         values = self.parameter_values()
         self.params = PlantParams.from_mapping(values)
         self._step = make_stepper(self.params, values["max_substep"], int(values["integrator"]))
+        self.inputs_feed_outputs = self.params.L == 0.0   # i_a is algebraic in u only when L = 0
         ia0 = values["i_a0"] if self.params.L > 0.0 else 0.0
         self.state = {"x": (values["theta0"], values["omega0"], ia0, values["z0"])}
 
     def update_outputs(self):
-        self.theta, self.omega, self.i_a, self.T_friction = outputs(self.state["x"], self.u, self.params)
+        self.out_values = list(outputs(self.state["x"], self.in_values[0], self.params))
 
     def advance(self, t, h):
-        x = self._step(self.state["x"], self.u, self.T_load, h)
+        u, T_load = self.in_values
+        x = self._step(self.state["x"], u, T_load, h)
         isfinite = math.isfinite
         if not (isfinite(x[0]) and isfinite(x[1]) and isfinite(x[2]) and isfinite(x[3])):
             raise InvalidValue(f"DCMotor: state became non-finite during the step from t = {t:.9g} s "

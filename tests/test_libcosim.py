@@ -35,7 +35,8 @@ from libcosimpy.CosimSlave import CosimLocalSlave  # noqa: E402
 from cosim.master import run_system  # noqa: E402
 from cosim.recorder import read_columns  # noqa: E402
 from cosim.signals import make_signal  # noqa: E402
-from cosim.system import load_builtin_system, system_from_dict  # noqa: E402
+from cosim.system import system_from_dict  # noqa: E402
+from cosim.system_files import load_builtin_system  # noqa: E402
 
 log_output_level(CosimLogLevel.ERROR)
 
@@ -50,17 +51,10 @@ PAPER_LINKS = [("plant.theta", "controller.theta"), ("plant.omega", "controller.
                ("load.y", "plant.T_load")]
 
 
-def controller_fmu(fmu_path):
-    try:
-        return fmu_path("AFSMC")
-    except Exception:  # the controllers are being written; fall back to the PD stand-in
-        from fixtures.build_test_fmus import build_fmus
-        return build_fmus()["fakectrl"]
-
-
 @pytest.fixture(scope="module")
 def fmus(fmu_path):
-    return {"plant": fmu_path("DCMotor"), "controller": controller_fmu(fmu_path),
+    # the real AFSMC: a failed build fails these tests, it is never replaced by a stand-in
+    return {"plant": fmu_path("DCMotor"), "controller": fmu_path("AFSMC"),
             "ref": fmu_path("SineSignal"), "load": fmu_path("SineSignal")}
 
 

@@ -7,7 +7,9 @@
 * every :class:`Port` of ``INPUTS`` and ``OUTPUTS`` becomes a continuous input or output;
 * :meth:`to_xml` completes what pythonfmu 0.7 leaves out of the modelDescription:
   ``UnitDefinitions``, the ``unit`` of every Real, the declared type
-  ``IntegerValuedReal`` of the Real parameters that take whole numbers only, ``dependencies`` of the outputs,
+  ``IntegerValuedReal`` of the Real parameters that take whole numbers only, ``dependencies``
+  of every output (all inputs where a port does not say), exclusive bounds as a vendor
+  annotation (``<Tool name="servo-cosim"><Range minExclusive="true"/>``),
   ``InitialUnknowns``, a GUID derived from the interface (stable across builds) and no
   build timestamp (unless ``SOURCE_DATE_EPOCH`` is set).
 
@@ -18,7 +20,7 @@ one ended (or at the start time, or at a restored FMU state) are refused. A prob
 logged with status ``fmi2Error`` and a message naming the variable, its value, the
 allowed range and the time; the call then fails. (pythonfmu's own binary cannot return fmi2Error from Python; the build
 wraps it in a small C shim that turns a call during which the slave logged an error
-into fmi2Error, see ``cosim/fmi_shim.c``.) After a failure every further ``do_step``
+into fmi2Error, see ``cosim/shim/fmi2_shim.c``.) After a failure every further ``do_step``
 fails too, so no master can continue on invalid values.
 
 Output semantics: :meth:`update_outputs` computes the outputs from the internal state
@@ -32,6 +34,16 @@ controller keeps the values it computed at ``t`` (held over the step).
 Subclasses implement :meth:`initialize_state`, :meth:`advance` and :meth:`update_outputs`. Their internal state is kept in
 ``self.state`` (a dict of floats and lists of floats) so that it can be saved and restored
 as a whole.
+
+Value storage (the per-step hot path): the inputs live in the list ``self.in_values``
+(``INPUTS`` order) and the outputs in ``self.out_values`` (``OUTPUTS`` order);
+:meth:`update_outputs` writes ``out_values`` once (one list). Every port is also an
+attribute (``self.u``, ``self.theta``: a property reading or writing its list entry), so
+slow paths, FMU state and tests address variables by name. :meth:`get_real` and
+:meth:`set_real` answer a request for the whole input or output vector, or any subset of
+the outputs, from these lists in one Python call, without a Python call per variable;
+any other request (parameters, mixed lists) goes through pythonfmu's per-variable
+getters and setters, with the same semantics.
 """
 from __future__ import annotations
 
@@ -54,8 +66,12 @@ from .parameters import Parameter
 from .units import base_unit_attributes
 
 #: appended to a modelDescription description that does not say what the FMU needs
-RUNTIME_REQUIREMENTS = (f"Run-time requirements: a CPython {sys.version_info.major}.{sys.version_info.minor} "
-                        "runtime in the importing process (pythonfmu) with numpy importable.")
+RUNTIME_REQUIREMENTS = (f"Model code in Python (pythonfmu), run by a CPython {sys.version_info.major}."
+                        f"{sys.version_info.minor} interpreter that the FMU's binary loads as a library into "
+                        "the importing process (no external tool), with numpy importable; see the "
+                        "documentation for SERVO_FMU_LIBPYTHON, PYTHONHOME and PYTHONPATH.")
+#: vendor annotation (ScalarVariable/Annotations/Tool) that marks a min/max as exclusive
+EXCLUSIVE_BOUNDS_TOOL = "servo-cosim"
 #: relative tolerance on currentCommunicationPoint against the FMU's time (round-off of t + h)
 STEP_TIME_TOLERANCE = 1e-9
 #: name of the SimpleType of Real parameters that take whole numbers only (see to_xml)
@@ -83,6 +99,16 @@ class InvalidValue(Exception):
     """Raised inside the slave for a value out of its allowed range."""
 
 
+def _port_property(store: str, index: int, doc: str) -> property:
+    """Attribute ``name`` of a port: entry ``index`` of the list ``self.<store>``."""
+    def fget(self):
+        return getattr(self, store)[index]
+
+    def fset(self, value):
+        getattr(self, store)[index] = value
+    return property(fget, fset, doc=doc)
+
+
 class ServoSlave(Fmi2Slave):
     """Base class of the project's FMUs (see the module docstring for the contract)."""
 
@@ -91,12 +117,25 @@ class ServoSlave(Fmi2Slave):
     OUTPUTS: Sequence[Port] = ()
     DESCRIPTION: str = ""
     DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
+    #: False when, with the current parameters, no output depends directly on an input: a
+    #: vector set of the inputs then leaves the outputs as they are instead of marking them
+    #: for recomputation (a subclass may set it in :meth:`initialize_state`)
+    inputs_feed_outputs: bool = True
 
     author = "servo-cosim developers"
     license = "MIT"
 
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        for i, port in enumerate(cls.INPUTS):
+            setattr(cls, port.name, _port_property("in_values", i, port.description))
+        for i, port in enumerate(cls.OUTPUTS):
+            setattr(cls, port.name, _port_property("out_values", i, port.description))
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self.in_values = [float(p.start) for p in self.INPUTS]
+        self.out_values = [float(p.start) for p in self.OUTPUTS]
         self.description = self.DESCRIPTION
         self.default_experiment = self.DEFAULT_EXPERIMENT
         self.failure: Optional[str] = None
@@ -122,6 +161,10 @@ class ServoSlave(Fmi2Slave):
                                         variability=Fmi2Variability.continuous,
                                         description=port.description,
                                         getter=self._output_getter(port.name)))
+        vr = {v.name: ref for ref, v in self.vars.items()}
+        self._in_vrs = [vr[p.name] for p in self.INPUTS]
+        self._out_vrs = [vr[p.name] for p in self.OUTPUTS]
+        self._out_pos = {vr[p.name]: i for i, p in enumerate(self.OUTPUTS)}
         self.guid = self._interface_guid()
         if type(self).__init__ is ServoSlave.__init__:   # else the subclass's __init__ calls it last
             self._check_model_description_guid()
@@ -177,13 +220,42 @@ class ServoSlave(Fmi2Slave):
 
     def _output_getter(self, name):
         def getter():
-            if self._dirty and self.failure is None:
-                if self._initialized:
-                    self._refresh_outputs()
-                else:
-                    self._initialization_outputs()
+            self._current_outputs()
             return getattr(self, name)
         return getter
+
+    def _current_outputs(self) -> list:
+        """``out_values``, recomputed first if an input changed since the last computation."""
+        if self._dirty and self.failure is None:
+            if self._initialized:
+                self._refresh_outputs()
+            else:
+                self._initialization_outputs()
+        return self.out_values
+
+    def get_real(self, vrs):
+        """Values of the Real variables ``vrs``: the outputs (all, or any of them) straight
+        from ``out_values``, anything else through pythonfmu's per-variable getters."""
+        if vrs == self._out_vrs:
+            return self._current_outputs()[:]
+        if not vrs:
+            return []
+        pos = self._out_pos
+        for vr in vrs:
+            if vr not in pos:
+                return super().get_real(vrs)
+        out = self._current_outputs()
+        return [out[pos[vr]] for vr in vrs]
+
+    def set_real(self, vrs, values):
+        """Set Real variables: the whole input vector in one assignment to ``in_values``
+        (outputs then recomputed lazily), anything else through pythonfmu's setters."""
+        if vrs == self._in_vrs and len(values) == len(vrs):
+            self.in_values[:] = values
+            if self.inputs_feed_outputs or not self._initialized:
+                self._dirty = True
+            return
+        super().set_real(vrs, values)
 
     def _initialization_outputs(self):
         """Outputs read in Initialization Mode (FMI 2.0 InitialUnknowns): computed from the
@@ -232,11 +304,13 @@ class ServoSlave(Fmi2Slave):
             self.log(f"{self.modelName}: cannot step after an earlier failure: {self.failure}",
                      Fmi2Status.error)
             return False
-        if not (math.isfinite(step_size) and step_size > 0.0):
+        if not 0.0 < step_size < math.inf:       # a finite number > 0 (NaN fails)
             self.fail(f"{self.modelName}: doStep with communicationStepSize = {step_size!r} s at "
                       f"t = {current_time!r} s; it must be a finite number > 0")
             return False
-        if not abs(current_time - self.time) <= STEP_TIME_TOLERANCE * max(1.0, abs(self.time)):
+        now = self.time
+        tol = STEP_TIME_TOLERANCE * (now if now > 1.0 else (-now if now < -1.0 else 1.0))
+        if not -tol <= current_time - now <= tol:   # |t - now| <= tol * max(1, |now|); NaN fails
             self.fail(f"{self.modelName}: doStep from currentCommunicationPoint = {current_time!r} s, but "
                       f"the FMU is at t = {self.time!r} s (a step starts where the previous one ended, at the "
                       "start time or at a restored FMU state)")
@@ -302,8 +376,9 @@ class ServoSlave(Fmi2Slave):
 
     def check_inputs(self, t: float) -> None:
         """Raise :class:`InvalidValue` if an input is NaN or infinite."""
-        for port in self.INPUTS:
-            value = getattr(self, port.name)
+        if all(map(math.isfinite, self.in_values)):
+            return
+        for port, value in zip(self.INPUTS, self.in_values):
             if not math.isfinite(value):
                 raise InvalidValue(f"{self.modelName}: input {port.name} = {value} at t = {t:.9g} s "
                                    "is not finite")
@@ -384,16 +459,25 @@ class ServoSlave(Fmi2Slave):
                     real.set("min", f"{p.xml_min:.16g}")
                 if p.xml_max is not None:
                     real.set("max", f"{p.xml_max:.16g}")
+                exclusive = {"minExclusive": p.low is not None and not p.low_inclusive,
+                             "maxExclusive": p.high is not None and not p.high_inclusive}
+                if any(exclusive.values()):
+                    # FMI min/max are inclusive: the exclusive ends (R > 0) as a vendor
+                    # annotation, which a master may read to refuse the bound value itself
+                    tool = SubElement(SubElement(sv, "Annotations"), "Tool", {"name": EXCLUSIVE_BOUNDS_TOOL})
+                    SubElement(tool, "Range", {k: "true" for k, v in exclusive.items() if v})
 
         structure = root.find("ModelStructure")
         for child in list(structure):
             structure.remove(child)
         outputs = SubElement(structure, "Outputs")
         initial = SubElement(structure, "InitialUnknowns")
+        all_inputs = tuple(p.name for p in self.INPUTS)
         for port in self.OUTPUTS:
-            attrs = {"index": str(index_of[port.name])}
-            if port.depends_on is not None:
-                attrs["dependencies"] = " ".join(str(index_of[n]) for n in port.depends_on)
+            # explicit everywhere (an empty list for none): some importers warn without it
+            needs = all_inputs if port.depends_on is None else port.depends_on
+            attrs = {"index": str(index_of[port.name]),
+                     "dependencies": " ".join(str(index_of[n]) for n in needs)}
             SubElement(outputs, "Unknown", attrs)
             # At initialisation every output may depend on parameters and inputs.
             SubElement(initial, "Unknown", {"index": str(index_of[port.name])})
