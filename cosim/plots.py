@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .output import save_figure
+
 from .recorder import READ_BLOCK_ROWS, count_rows, iter_column_blocks
 from .system import FigureSpec
 
@@ -215,7 +217,7 @@ def make_figures(figures: list[FigureSpec], csv_path: str | Path, out_dir: str |
                 dax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(3))
             fig.tight_layout()
             path = out_dir / f.file
-            fig.savefig(path, dpi=dpi)
+            save_figure(fig, path, dpi=dpi)
             written.append(path)
         finally:
             plt.close(fig)

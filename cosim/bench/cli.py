@@ -12,11 +12,14 @@ a Dask cluster); the baselines smc and pid are run too unless ``--baselines`` sa
 otherwise. Measures over the paper window and the converged window
 (:mod:`cosim.bench.plan`); scorecard columns in :mod:`cosim.bench.scorecard`.
 
-Output folder (``--out``, default ``runs/bench-<suite>-<time>``): ``runs.csv`` (one row
+Output folder (``--out``, default a new folder ``runs/bench-<suite>-<time>[-n]``, created
+atomically so two benchmarks started at once never share one): ``runs.csv`` (one row
 per finished run, appended and flushed as runs end: ``--resume`` skips them),
 ``bench.json`` (suite, seeds, windows, controllers, FMU digests, every case's sources),
 ``scorecard.csv``, ``scorecard.md``, ``ratios.png``, ``cases_paper.png``,
-``cases_converged.png``.
+``cases_converged.png``; every file but runs.csv is written under a temporary name and
+renamed into place (cosim.output). A folder that already holds a runs.csv is refused
+unless ``--resume``.
 
 Exit codes: 0 the suite ran (failed runs are data, listed in scorecard.md); 2 input
 refused before any run (one line: unknown suite, bad seeds, a controller file that is
@@ -35,6 +38,7 @@ import time
 from pathlib import Path
 
 from ..errors import ConfigError, suggest
+from ..output import atomic_write_text, check_fmu_dir, check_writable_folder, new_folder
 from .plan import BASELINES, DEFAULT_STOP_TIME, BenchPlan
 from .scorecard import MEASURES, WINDOWS, build_rows, make_figures, measure_columns, write_csv, write_markdown
 from .suite import TEST_SEEDS, TRAIN_SEEDS, suite_names
@@ -70,9 +74,9 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
                    help="run on a Dask cluster (tcp://host:8786) or 'local'; needs the 'dask' extra")
     p.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
                    help="timeout to reach the Dask scheduler (default 5 s)")
-    p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default runs/bench-<suite>-<time>)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: a new folder runs/bench-<suite>-<time>[-n])")
     p.add_argument("--resume", action="store_true", help="continue in --out: skip the runs already in runs.csv")
-    p.add_argument("--fmu-dir", type=Path, metavar="DIR", help="where built-in FMUs are built and cached")
+    p.add_argument("--fmu-dir", metavar="DIR", help="where built-in FMUs are built and cached")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
     return p
@@ -146,9 +150,7 @@ def _write_json(path: Path, data) -> None:
     text = json.dumps(data, indent=2, default=str)
     # a real newline after '[' only occurs in the layout (never inside a JSON string)
     text = re.sub(r"\[\n\s*([-+0-9.eE,\s]+?)\n\s*\]", lambda m: "[" + " ".join(m.group(1).split()) + "]", text)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(text + "\n")
-    os.replace(tmp, path)
+    atomic_write_text(path, text + "\n")
 
 
 def _print_summary(plan, rows) -> None:
@@ -177,11 +179,19 @@ def cmd_bench(args) -> int:
         raise ConfigError("--connect-timeout must be > 0")
     if args.suite not in suite_names():
         raise ConfigError(f"--suite {args.suite!r}: unknown suite{suggest(args.suite, suite_names())}")
+    if args.out is not None and str(args.out).strip() == "":
+        raise ConfigError("--out '': an empty path; give a folder (default: a new folder in runs/)")
+    out = Path(args.out).absolute() if args.out is not None else None
+    if out is not None and out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {args.out!r}: exists and is not a folder")
+    args.fmu_dir = check_fmu_dir(args.fmu_dir)
     plan = BenchPlan(args.controller, args.suite, args.seeds, args.stop_time, _baselines(args.baselines),
                      fmu_dir=args.fmu_dir)
-    out = args.out or Path("runs") / f"bench-{plan.suite}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
-    runs_csv, bench_json = out / "runs.csv", out / "bench.json"
-    if runs_csv.exists() and not args.resume:
+    stem = f"bench-{plan.suite}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+    # a default folder is new: nothing to check; it is created once the input is accepted
+    runs_csv = out / "runs.csv" if out is not None else None
+    bench_json = out / "bench.json" if out is not None else None
+    if runs_csv is not None and runs_csv.exists() and not args.resume:
         raise ConfigError(f"{runs_csv} exists: pass --resume to continue that benchmark, or choose another --out")
     if args.resume and bench_json.is_file():
         try:
@@ -195,7 +205,11 @@ def cmd_bench(args) -> int:
     if args.dask:
         client, cluster = dask_client(args.dask, workers, args.connect_timeout)
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        if out is None:     # a new folder of a unique name, created atomically
+            out = new_folder(Path("runs").absolute(), stem)
+            runs_csv, bench_json = out / "runs.csv", out / "bench.json"
+        else:
+            check_writable_folder("--out", out)
         store = Summary(runs_csv, RUN_COLUMNS, args.resume)
         _write_json(bench_json, plan.describe())
         runnable = [r for r in plan.runs if r.system is not None]

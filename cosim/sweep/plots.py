@@ -19,6 +19,7 @@ import math
 import textwrap
 from pathlib import Path
 
+from ..output import save_figure
 from ..plots import variable_units
 from .execute import MEASURES
 
@@ -158,7 +159,7 @@ def make_figures(plan, rows: list[dict], out: Path) -> list[Path]:
                      fontsize=9)
         fig.tight_layout()
         path = out / "histograms.png"
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path, dpi=110)
         plt.close(fig)
         written.append(path)
     elif len(design.grid) == 1:
@@ -183,7 +184,7 @@ def make_figures(plan, rows: list[dict], out: Path) -> list[Path]:
                                              width=int(11 * fig.get_figwidth()))), fontsize=9)
         fig.tight_layout()
         path = out / f"sweep_{safe(axis.name)}.png"
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path, dpi=110)
         plt.close(fig)
         written.append(path)
     elif len(design.grid) == 2:
@@ -223,7 +224,7 @@ def make_figures(plan, rows: list[dict], out: Path) -> list[Path]:
                                   width=int(11 * fig.get_figwidth()))
             fig.suptitle("\n".join(lines), fontsize=9)
             path = out / f"heatmap_{m}.png"
-            fig.savefig(path, dpi=110, bbox_inches="tight")
+            save_figure(fig, path, dpi=110, bbox_inches="tight")
             plt.close(fig)
             written.append(path)
     return written
