@@ -2,7 +2,8 @@
 floors of issue 11, pass/fail per case.
 
     python benchmarks/bench_floors.py [--workers 2] [--resume] [--seeds train,test] [--out docs/results/bench]
-    python benchmarks/bench_floors.py --quick --out /tmp/floors     # the code path only, seconds
+    python benchmarks/bench_floors.py --quick --out DIR   # the tiny suite, 3 s runs (a smoke test)
+    python benchmarks/bench_floors.py --no-run            # floors.md again from the scorecards in --out
 
 Runs, through the real command line (each run 30 s at 1 ms):
 
@@ -150,13 +151,19 @@ def main(argv=None) -> int:
     ap.add_argument("--stop-time", type=float, default=30.0)
     ap.add_argument("--resume", action="store_true", help="continue interrupted benches in --out")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "bench")
+    ap.add_argument("--no-run", action="store_true",
+                    help="run nothing: rebuild floors.md/.csv from the scorecards already in --out (every group "
+                         "asked for must be there, e.g. a standard-train/ folder copied from another bench)")
     ap.add_argument("--quick", action="store_true",
-                    help="check the script's code path only: the tiny suite (test seeds) instead of the standard "
-                         "suite, no robustness, 1 s runs (numbers not meaningful)")
+                    help="the tiny suite (two cases) on the first seed set, 3 s runs, no robustness suite: "
+                         "checks the script, measures nothing worth keeping; needs --out")
     args = ap.parse_args(argv)
     suite = "standard"
     if args.quick:
-        suite, args.seeds, args.no_robustness, args.stop_time = "tiny", "test", True, 1.0
+        if args.out.resolve() == (ROOT / "docs" / "results" / "bench").resolve():
+            ap.error("--quick needs --out DIR (it must not replace the committed reports)")
+        suite, args.stop_time, args.no_robustness = "tiny", 3.0, True
+        args.seeds = args.seeds.split(",")[0]
     sets = [s.strip() for s in args.seeds.split(",") if s.strip()]
     if not sets or any(s not in ("train", "test") for s in sets):
         ap.error("--seeds: test, train or test,train")
@@ -169,7 +176,13 @@ def main(argv=None) -> int:
     plan += [(suite, s) for s in ("train",) if s in sets]
     for suite, s in plan:
         g = f"{suite}-{s}" if s else suite
-        groups[g] = floors(run_bench(suite, s, args.out / g, args.workers, args.resume, args.stop_time), g)
+        if args.no_run:
+            card = args.out / g / "scorecard.csv"
+            if not card.is_file():
+                ap.error(f"--no-run: {card} does not exist")
+        else:
+            card = run_bench(suite, s, args.out / g, args.workers, args.resume, args.stop_time)
+        groups[g] = floors(card, g)
         if s != "train":
             judged.append(g)
     groups = {g: groups[g] for g in sorted(groups, key=lambda g: ("test" not in g, "train" in g))}

@@ -66,9 +66,12 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
+from ..output import (atomic_target, atomic_write_bytes, atomic_write_text, check_fmu_dir, check_writable_folder,
+                      new_folder, save_figure)
 from .design import (Axis, Design, Distribution, RandomParam, Study, apply_params, builtin_studies,
                            check_param_name, load_study, parse_assignment, parse_set_value, parse_values)
 from .execute import MEASURES
+from .plots import make_figures
 
 CONTROLLERS = {"afsmc": "AFSMC", "smc": "SMC", "pid": "PID"}
 ENV_CRASH = "COSIM_SWEEP_TEST_CRASH"                 # "index:marker" (tests only)
@@ -91,7 +94,7 @@ def _add_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--step", type=float, metavar="S", help="communication step [s]")
     g.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), help="coupling algorithm")
     g.add_argument("--window-start", type=float, metavar="S", help="start of the measures' window [s]")
-    g.add_argument("--fmu-dir", type=Path, metavar="DIR", help="where built-in FMUs are built and cached")
+    g.add_argument("--fmu-dir", metavar="DIR", help="where built-in FMUs are built and cached")
     d = p.add_argument_group("design (names: INSTANCE.PARAMETER or source.N.FIELD, N = 1-based index in [[sources]])")
     d.add_argument("--grid", action="append", default=[], metavar="NAME=VALUES",
                    help="grid axis: 'a,b,c', 'a:b:N' (N linearly spaced, ends included) or 'a:b:logN' "
@@ -110,7 +113,7 @@ def _add_options(p: argparse.ArgumentParser) -> None:
     e.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
                    help="timeout to reach the Dask scheduler (default 5 s)")
     o = p.add_argument_group("output")
-    o.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: runs/sweep-<study>-<time>)")
+    o.add_argument("--out", metavar="DIR", help="output folder (default: a new folder runs/sweep-<study>-<time>[-n])")
     o.add_argument("--resume", action="store_true",
                    help="continue the sweep in --out: skip the cases already in its summary.csv")
     o.add_argument("--retry-failed", action="store_true", help="with --resume: run failed cases again")
@@ -333,7 +336,9 @@ def _fmt(v) -> str:
 
 
 class Summary:
-    """summary.csv, appended and flushed row by row."""
+    """summary.csv, appended and flushed row by row (so --resume finds every finished case
+    after a crash; a row cut by a hard kill is dropped on resume), rewritten whole through
+    a temporary name when the sweep ends."""
 
     def __init__(self, path: Path, columns: list[str], resume: bool):
         self.path = path
@@ -343,7 +348,7 @@ class Summary:
             raw = path.read_bytes()
             if raw and not raw.endswith(b"\n"):          # a row cut by a hard kill: drop it
                 raw = raw[: raw.rfind(b"\n") + 1]
-                path.write_bytes(raw)
+                atomic_write_bytes(path, raw)
             reader = csv.reader(io.StringIO(raw.decode()))
             header = next(reader, None)
             if header != columns:
@@ -373,13 +378,11 @@ class Summary:
 
     def _rewrite(self, rows: list[dict]) -> None:
         self._f.close()
-        tmp = self.path.with_suffix(".csv.tmp")
-        with open(tmp, "w", newline="") as f:
+        with atomic_target(self.path) as tmp, open(tmp, "w", newline="") as f:
             w = csv.writer(f, lineterminator="\n")
             w.writerow(self.columns)
             for r in rows:
                 w.writerow([r.get(c, "") for c in self.columns])
-        os.replace(tmp, self.path)
         self._f = open(self.path, "a", newline="")
         self._w = csv.writer(self._f, lineterminator="\n")
 
@@ -439,114 +442,12 @@ class SweepProgress:
             print(file=sys.stderr, flush=True)
 
 
-# ---------------------------------------------------------------------- figures
+# ---------------------------------------------------------------------- figures: cosim.sweep.plots
 def _num(r: dict, key: str) -> float:
     try:
         return float(r.get(key, ""))
     except ValueError:
         return math.nan
-
-
-def make_figures(plan: Plan, rows: list[dict], out: Path) -> list[Path]:
-    """Measure against parameter (1-D), heat maps (2-D grid), histograms (Monte Carlo)."""
-    import matplotlib
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    design = plan.design
-    labels = design.controllers or [None]
-    ok = [r for r in rows if r.get("status") == "ok"]
-    measures = [m for m in MEASURES if any(math.isfinite(_num(r, m)) for r in ok)]
-    if not ok or not measures:
-        return []
-
-    def of(label):
-        return [r for r in ok if label is None or r.get("controller") == label]
-
-    written = []
-    ncol = min(3, len(measures))
-    nrow = math.ceil(len(measures) / ncol)
-    safe = lambda s: "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in s)
-    if design.random:
-        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
-        for ax, m in zip(axes.flat, measures):
-            for label in labels:
-                v = np.array([_num(r, m) for r in of(label)])
-                v = v[np.isfinite(v)]
-                if v.size:
-                    ax.hist(v, bins=min(30, max(5, int(np.sqrt(v.size)) + 1)), alpha=0.55,
-                            label=label or "cases")
-            ax.set_title(m, fontsize=9)
-            ax.set_ylabel("cases")
-            ax.grid(True, alpha=0.3)
-        axes.flat[0].legend(fontsize=8)
-        for ax in list(axes.flat)[len(measures):]:
-            ax.set_visible(False)
-        names = ", ".join(f"{r.name} ~ {r.dist.text}" for r in design.random)
-        fig.suptitle(f"{plan.name}: distributions over {len(ok)} cases ({names})", fontsize=9)
-        fig.tight_layout()
-        path = out / "histograms.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
-    elif len(design.grid) == 1:
-        axis = design.grid[0]
-        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
-        for ax, m in zip(axes.flat, measures):
-            for label in labels:
-                pts = sorted((_num(r, axis.name), _num(r, m)) for r in of(label))
-                if pts:
-                    ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=3, label=label or m)
-            if axis.log:
-                ax.set_xscale("log")
-            ax.set_xlabel(axis.name)
-            ax.set_title(m, fontsize=9)
-            ax.grid(True, alpha=0.3)
-        if design.controllers:
-            axes.flat[0].legend(fontsize=8)
-        for ax in list(axes.flat)[len(measures):]:
-            ax.set_visible(False)
-        fig.suptitle(f"{plan.name}: measures against {axis.name}", fontsize=9)
-        fig.tight_layout()
-        path = out / f"sweep_{safe(axis.name)}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
-    elif len(design.grid) == 2:
-        ax0, ax1 = design.grid
-        for m in measures:
-            fig, axes = plt.subplots(1, len(labels), figsize=(4.6 * len(labels) + 0.6, 3.8), squeeze=False)
-            grids = []
-            for label in labels:
-                z = np.full((len(ax1.values), len(ax0.values)), np.nan)
-                for r in of(label):
-                    try:
-                        i = ax1.values.index(_num(r, ax1.name))
-                        j = ax0.values.index(_num(r, ax0.name))
-                    except ValueError:
-                        continue
-                    z[i, j] = _num(r, m)
-                grids.append(z)
-            finite = np.concatenate([g[np.isfinite(g)] for g in grids])
-            vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-            for ax, label, z in zip(axes[0], labels, grids):
-                im = ax.imshow(np.ma.masked_invalid(z), origin="lower", aspect="auto", vmin=vmin, vmax=vmax,
-                               cmap="viridis")
-                ax.set_xticks(range(len(ax0.values)), [f"{v:.3g}" for v in ax0.values], fontsize=7)
-                ax.set_yticks(range(len(ax1.values)), [f"{v:.3g}" for v in ax1.values], fontsize=7)
-                ax.set_xlabel(ax0.name)
-                ax.set_ylabel(ax1.name)
-                ax.set_title(f"{label}: {m}" if label else m, fontsize=9)
-                for (i, j), v in np.ndenumerate(z):
-                    ax.text(j, i, "fail" if not np.isfinite(v) else f"{v:.2g}", ha="center", va="center",
-                            fontsize=6, color="w")
-            fig.colorbar(im, ax=list(axes[0]), shrink=0.9)
-            path = out / f"heatmap_{m}.png"
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            written.append(path)
-    return written
 
 
 # ---------------------------------------------------------------------- command
@@ -576,19 +477,26 @@ def cmd_sweep(args) -> int:
         raise ConfigError("--connect-timeout must be > 0")
     if args.retry_failed and not args.resume:
         raise ConfigError("--retry-failed needs --resume")
+    args.fmu_dir = check_fmu_dir(args.fmu_dir)
     plan = Plan(args)
-    out = args.out or Path("runs") / f"sweep-{plan.name}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
-    summary_path = out / "summary.csv"
-    sweep_json = out / "sweep.json"
+    if args.out is not None and str(args.out).strip() == "":
+        raise ConfigError("--out '': an empty path; give a folder (default: a new folder in runs/)")
+    out = Path(args.out).absolute() if args.out is not None else None
+    if out is not None and out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {args.out!r}: exists and is not a folder")
     if args.dry_run:
         print(f"{len(plan.cases)} cases ({', '.join(plan.columns[1:1 + len(plan.design.names) + bool(plan.design.controllers)])})")
         for c in plan.cases:
             print(f"  {c.case_id} " + (f"{c.controller} " if c.controller else "")
                   + " ".join(f"{k}={v!r}" for k, v in c.params.items()))
         return 0
-    if summary_path.exists() and not args.resume:
+    stem = f"sweep-{plan.name}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+    # a default folder is new: nothing to check; it is created once the input is accepted
+    summary_path = out / "summary.csv" if out is not None else None
+    sweep_json = out / "sweep.json" if out is not None else None
+    if summary_path is not None and summary_path.exists() and not args.resume:
         raise ConfigError(f"{summary_path} exists: pass --resume to continue that sweep, or choose another --out")
-    if args.resume and sweep_json.is_file():
+    if args.resume and sweep_json is not None and sweep_json.is_file():
         try:
             old = json.loads(sweep_json.read_text())
         except ValueError:
@@ -601,13 +509,15 @@ def cmd_sweep(args) -> int:
         from .execute import dask_client
         client, cluster = dask_client(args.dask, workers, args.connect_timeout)
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        if out is None:     # a new folder of a unique name, created atomically
+            out = new_folder(Path("runs").absolute(), stem)
+            summary_path, sweep_json = out / "summary.csv", out / "sweep.json"
+        else:
+            check_writable_folder("--out", out)
         summary = Summary(summary_path, plan.columns, args.resume)
         if args.retry_failed:
             summary.drop([cid for cid, r in summary.rows.items() if r.get("status") != "ok"])
-        tmp = sweep_json.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(plan.describe(), indent=2) + "\n")
-        os.replace(tmp, sweep_json)
+        atomic_write_text(sweep_json, json.dumps(plan.describe(), indent=2) + "\n")
         todo = [c for c in plan.cases if c.case_id not in summary.rows]
         skipped = len(plan.cases) - len(todo)
         engine = f"Dask {args.dask}" if args.dask else f"{min(workers, max(1, len(todo)))} local worker processes"
@@ -631,7 +541,7 @@ def cmd_sweep(args) -> int:
                 d = out / "runs" / case.case_id
                 d.mkdir(parents=True, exist_ok=True)
                 for name, data in files.items():
-                    (d / name).write_bytes(zlib.decompress(data))
+                    atomic_write_bytes(d / name, zlib.decompress(data))
             progress.update(res["status"] == "ok")
             state["n"] += 1
             if interrupt_after and state["n"] >= interrupt_after:
