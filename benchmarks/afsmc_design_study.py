@@ -42,12 +42,8 @@ VARIANTS = {
                                              "omega_span": 0.4},
     "observer of order 1": {"obs_order": 1},
     "tau_obs 3 ms": {"tau_obs": 0.003},
-    "tau_obs 8 ms": {"tau_obs": 0.008},
     "friction_rate 0.3": {"friction_rate": 0.3},
-    "friction_rate 0.03": {"friction_rate": 0.03},
     "load_rate 0.01 (load rules adapt)": {"load_rate": 0.01},
-    "omega_span 0.4": {"omega_span": 0.4},
-    "friction on zeta only (n_omega 1)": {"n_omega": 1},
 }
 def multisine(rng, t, band, amp, n=6):
     f = rng.uniform(band[0], band[1], n); ph = rng.uniform(0, 2*np.pi, n); a = rng.uniform(0.3, 1, n)
@@ -174,7 +170,7 @@ def main(argv=None):
     names = list(variants) + ["smc", "pid"]
     with ProcessPoolExecutor(2) as ex:
         res = list(ex.map(job, [(n, variants.get(n, {}), c) for n in names for c in cases]))
-        drifts = [] if args.quick else list(ex.map(drift, [("default", {}), ("friction_rate 0.3", {"friction_rate": 0.3})]))
+        drifts = [] if args.quick else list(ex.map(drift, [("default", {})]))
     tab = collections.defaultdict(dict)
     for n, c, m in res:
         tab[c][n] = m
