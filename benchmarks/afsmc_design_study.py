@@ -100,19 +100,21 @@ def make_case(family_ref, family_load, seed, T=10.0):
         L = 10*np.sin(2*np.pi*t)
     return t, ref, L
 
-def simulate(kind, cfg, t, ref, L, p=P):
+def simulate(kind, cfg, t, ref, L, p=P, omega_noise=0.0, seed=1):
     if kind == "pid":
         ev, adv, st = cl.pid_evaluate, cl.pid_advance, cl.pid_initial_state()
     else:
         ev, adv, st = cl.afsmc_evaluate, cl.afsmc_advance, cl.afsmc_initial_state(cfg)
     step = make_stepper(p, 2.5e-4)
+    rng = np.random.default_rng(seed)
     x = (0.0, 0.0, 0.0, 0.0)
     n = len(t)-1
     rows = np.zeros((n+1, 8))
     tr, wr, ar = ref
     for k in range(n+1):
         th, om, _, tf = outputs(x, 0.0, p)
-        smp = ev(cfg, st, tr[k], wr[k], ar[k], th, om)
+        om_meas = om + omega_noise * rng.standard_normal() if omega_noise else om
+        smp = ev(cfg, st, tr[k], wr[k], ar[k], th, om_meas)
         rows[k] = (t[k], th, tr[k], smp["u"], tf, L[k], smp["T_friction_hat"], smp["T_load_hat"])
         if k < n:
             st = adv(cfg, st, smp, H)
@@ -158,11 +160,42 @@ def drift(a):
     return name, measures(rows, 98.0)["fric"]
 
 
+def print_noise(noisy):
+    s = noisy["smc"]
+    print()
+    print("| paper case, omega noise 0.01 rad/s | rms [rad] | rms/SMC | TV [V/s] | TV/SMC | lumped nrmse |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for n, m in noisy.items():
+        print(f"| {n} | {m['rms']:.3g} | {m['rms'] / s['rms']:.2f} | {m['tv']:.0f} | {m['tv'] / s['tv']:.3f} | "
+              f"{m['lump']:.3f} |")
+
+
+def noise_check(a):
+    """Paper case with white noise of 0.01 rad/s on the measured omega (seed 1): the measures."""
+    name, overrides = a
+    t, ref, L = make_case("paper", "paper", 0)
+    if name == "smc":
+        kind, cfg = baselines()["smc"]
+    else:
+        kind, cfg = "afsmc", afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), **overrides))
+    return name, measures(simulate(kind, cfg, t, ref, L, omega_noise=0.01))
+
+
+NOISE_VARIANTS = {"default": {}, "observer of order 1": {"obs_order": 1}, "tau_obs 3 ms": {"tau_obs": 0.003},
+                  "smc": {}}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", type=Path, help="JSON object: name -> parameter overrides")
     ap.add_argument("--quick", action="store_true", help="default only, 4 cases, no drift check")
+    ap.add_argument("--noise-only", action="store_true", help="only the velocity-noise check")
     args = ap.parse_args(argv)
+    if args.noise_only:
+        with ProcessPoolExecutor(2) as ex:
+            noisy = dict(ex.map(noise_check, NOISE_VARIANTS.items()))
+        print_noise(noisy)
+        return 0
     variants = json.loads(args.variants.read_text()) if args.variants else dict(VARIANTS)
     cases = CASES
     if args.quick:
@@ -189,6 +222,9 @@ def main(argv=None):
         v = np.array(agg[n])
         print(f"| {n} | {v[:, 0].max():.2f} | {v[:, 1].max():.3f} | {v[:, 2].max():.3f} | {np.median(v[:, 2]):.3f} | "
               f"{v[:, 3].max():.2f} | {np.median(v[:, 3]):.2f} | {v[0, 4]:.3f} | {v[0, 5]:.3f} |")
+    if not args.quick:
+        with ProcessPoolExecutor(2) as ex:
+            print_noise(dict(ex.map(noise_check, NOISE_VARIANTS.items())))
     for n, f in drifts:
         print(f"drift check, {n}: friction nrmse over 98-100 s of the paper case: {f:.3f}")
     return 0
