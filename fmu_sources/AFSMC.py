@@ -1,9 +1,11 @@
 """AFSMC FMU: the paper's adaptive fuzzy sliding-mode position controller (docs/design.md section 3).
 
 Thin FMI wrapper around :mod:`fmu_sources.servo.control_laws` (``afsmc_evaluate`` /
-``afsmc_advance``); parameters and ports from :mod:`fmu_sources.servo.controller_parameters`.
+``afsmc_advance``, run through their exact specialisation :class:`~fmu_sources.servo.afsmc_fast.AfsmcKernel`);
+parameters and ports from :mod:`fmu_sources.servo.controller_parameters`.
 """
-from fmu_sources.servo.control_laws import afsmc_advance, afsmc_evaluate, afsmc_initial_state
+from fmu_sources.servo.afsmc_fast import AfsmcKernel
+from fmu_sources.servo.control_laws import afsmc_initial_state
 from fmu_sources.servo.controller_parameters import (AFSMC_PARAMETERS, CONTROLLER_INPUTS,
                                                      afsmc_config, controller_outputs,
                                                      relation_problems)
@@ -56,15 +58,16 @@ class AFSMC(ServoSlave):
 
     def initialize_state(self):
         self.config = afsmc_config(self.parameter_values())
+        self.kernel = AfsmcKernel(self.config)   # afsmc_evaluate/afsmc_advance, exactly, faster
         self.state = {"law": afsmc_initial_state(self.config), "held": {}}
 
     def update_outputs(self):
         try:
-            sample = afsmc_evaluate(self.config, self.state["law"], *self.in_values)
+            sample = self.kernel.evaluate(self.state["law"], *self.in_values)
         except FloatingPointError as exc:
             raise InvalidValue(f"AFSMC: {exc} at t = {self.time:.9g} s") from exc
         self.state["held"] = sample
         self.out_values = [sample[name] for name in OUTPUT_NAMES]
 
     def advance(self, t, h):
-        self.state["law"] = afsmc_advance(self.config, self.state["law"], self.state["held"], h)
+        self.state["law"] = self.kernel.advance(self.state["law"], self.state["held"], h)
