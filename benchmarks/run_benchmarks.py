@@ -386,10 +386,15 @@ def markdown(d):
     if bud:
         r = bud["outside_physics_over_physics"]
         ins = d.get("budget_instructions", {})
-        extra = (f"; {ins['outside_physics_over_physics']:.2f} in instructions"
-                 if "outside_physics_over_physics" in ins else "")
-        L.append(f"| loop time outside the models' arithmetic / the arithmetic (budget) | <= 1 | "
-                 f"{r:.2f} (CPU time{extra}) | {_ok(r <= 1.0)} |")
+        if "outside_physics_over_physics" in ins:
+            ri = ins["outside_physics_over_physics"]
+            verdict = ("met" if ri <= 1.0 and r <= 1.0 else
+                       "met in instructions, **not met** in CPU time" if ri <= 1.0 else "**not met**")
+            L.append(f"| loop outside the models' arithmetic / the arithmetic (budget) | <= 1 | "
+                     f"{ri:.2f} in instructions, {r:.2f} in CPU time | {verdict} |")
+        else:
+            L.append(f"| loop outside the models' arithmetic / the arithmetic (budget) | <= 1 | "
+                     f"{r:.2f} (CPU time) | {_ok(r <= 1.0)} |")
     L.append(f"| plant position error, defaults, 0.1/1/10 ms, 10 s | <= 1e-6 rad | {th_default:.2e} rad | "
              f"{_ok(th_default <= 1e-6)} |")
     if mem:
@@ -530,19 +535,27 @@ def limits_text(d):
         bb = bud["budget_us_per_step"]
         phys = bb["physics"]
         per = bud.get("physics_per_model_us", {})
+        ins = d.get("budget_instructions", {}).get("budget_instructions_per_step")
+        ins_text = ""
+        if ins:
+            total = d["budget_instructions"]["loop_instructions_per_step"]
+            ins_text = (f" In instructions (callgrind, independent of the load): {total / 1e3:.0f} k per step, of "
+                        f"which the arithmetic {ins['physics'] / 1e3:.0f} k, the FMI layer {ins['fmi'] / 1e3:.0f} k "
+                        f"(about 8.6 k instructions of ctypes per FMI call, eight calls per step), recording "
+                        f"{ins['recording'] / 1e3:.0f} k (17 values per row formatted with '%.17g'), master "
+                        f"{ins['master'] / 1e3:.0f} k, slave layer {ins['slave'] / 1e3:.0f} k.")
         L.append(
             f"* Real-time factor 50 needs <= 20 us per macro step for everything. Measured: {per_step:.1f} us "
-            f"wall with the FMI backend ({direct:.1f} us direct). The budget (CPU time, {bud['loop_us_per_step']:.1f} "
-            f"us per step in that run) shows what stops it: the models' arithmetic alone is {phys:.1f} us "
-            f"({', '.join(f'{k} {v:.1f} us' for k, v in per.items())}), plain Python that is already written "
-            "with locals and floats; everything around it (slave layer "
+            f"wall with the FMI backend ({direct:.1f} us direct), on a machine shared with other jobs (wall "
+            f"times then include waiting for a core). The budget (CPU time, {bud['loop_us_per_step']:.1f} us per "
+            f"step in that run) shows what stops it: the models' arithmetic alone is {phys:.1f} us "
+            f"({', '.join(f'{k} {v:.1f} us' for k, v in per.items())}), plain Python written with locals and "
+            f"floats; everything around it adds {bud['loop_us_per_step'] - phys:.1f} us (slave layer "
             f"{bb['slave']:.1f}, FMI layer {bb['fmi']:.1f}, master {bb['master']:.1f}, recording "
-            f"{bb['recording']:.1f} us) adds {bud['loop_us_per_step'] - phys:.1f} us, of which the FMI layer "
-            "(eight FMI calls per step through ctypes, the C shim and pythonfmu's C++ wrapper, which builds "
-            "Python lists per call) and the '%.17g' formatting of the 17 recorded values per row are the "
-            "largest parts that no Python change removes. So even with no bookkeeping at all, the arithmetic "
-            "alone exceeds 20 us: reaching 50 needs compiled models (C, or Cython inside the FMU) behind an "
-            "FMI layer that does not convert every value into a Python object, i.e. not pythonfmu.")
+            f"{bb['recording']:.1f} us).{ins_text} So even with no bookkeeping at all, the arithmetic alone "
+            "takes about the whole 20 us: reaching 50 needs compiled models (C, or Cython inside the FMU) "
+            "behind an FMI layer that does not turn every value into a Python object (not pythonfmu), and a "
+            "compiled CSV formatter for recording; the FMI calls through ctypes alone take several us per step.")
     else:
         L.append(f"* Real-time factor {b['rtf_fmi']:.1f}: not met ({per_step:.1f} us per step; "
                  f"direct {direct:.1f} us; models' arithmetic {models:.1f} us).")
