@@ -138,6 +138,17 @@ def test_the_same_fmu_twice_and_loaded_again(multi, fmus, alone):
     assert got[("p3", int(theta))] == alone[("p", int(theta))]
 
 
+def test_exit_with_instances_alive_and_libraries_loaded(multi, fmus, alone):
+    """A host that exits without freeing or unloading anything: pythonfmu's binary used to
+    free its interpreter holder twice at exit (glibc abort, status 134, now and then);
+    the shim empties it first. Repeated, because the abort was intermittent."""
+    m, a = fmus["DCMotor"], fmus["AFSMC"]
+    for _ in range(3):
+        proc = host(multi, *a.load("a"), *m.load("m"), *controller_run(a, "c"), *plant_run(m, "p"))
+        assert proc.returncode == 0, f"exit {proc.returncode}: {proc.stderr}"
+        assert values(proc) == {k: alone[k] for k in (("c", a.vr["u"]), ("p", m.vr["theta"]))}
+
+
 # ------------------------------------------------------------ without the build's Python
 def _same_length_missing(path: str) -> bytes:
     """A path of the same length as ``path`` that does not exist."""
@@ -226,12 +237,14 @@ def test_a_wrong_variable_of_the_host_is_named(multi, fmus, env, expected):
 
 
 def _can_unshare() -> bool:
+    if sys.base_prefix in ("/", "/usr"):    # a tmpfs there would hide the C library and the shell too
+        return False
     if os.geteuid() != 0 or shutil.which("unshare") is None:
         return False
     return subprocess.run(["unshare", "-m", "true"], capture_output=True).returncode == 0
 
 
-@pytest.mark.skipif(not _can_unshare(), reason="needs root and unshare -m (private mount namespace)")
+@pytest.mark.skipif(not _can_unshare(), reason="needs root, unshare -m (private mount namespace) and a Python outside /usr")
 @pytest.mark.parametrize("model", ["DCMotor", "AFSMC"])
 def test_build_python_hidden_by_a_mount_namespace(multi, fmus, alone, model):
     """The build's Python (its prefix and the environment's prefix) covered by empty tmpfs
