@@ -24,6 +24,8 @@ def random_values(rnd: random.Random) -> dict:
     v["n_q"] = float(rnd.randint(1, 21))
     v["n_theta"] = float(rnd.randint(1, 9))
     v["load_input"] = float(rnd.choice([0, 1]))
+    v["obs_order"] = float(rnd.choice([1, 2]))
+    v["tau_obs"] = rnd.choice([0.002, 0.0045, 0.02])
     v["load_rate"] = rnd.choice([0.0, 0.0, 0.5, 2.0])
     v["friction_rate"] = rnd.choice([0.1, 1.0, 3.0])
     v["phi"] = rnd.choice([0.0, 0.0, 0.05])

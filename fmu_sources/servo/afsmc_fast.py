@@ -56,6 +56,7 @@ class AfsmcKernel:
         self._eta_L = cfg.eta / cfg.load_rate if cfg.load_rate > 0.0 else 0.0
         self._plain_update = cfg.sigma_mod <= 0.0 and cfg.theta_max <= 0.0
         self._observer = cfg.load_input == LOAD_OBSERVER
+        self._two_stage = cfg.obs_order == 2
         self._gain_h = None
         self._gain = (0.0, 0.0)
 
@@ -67,13 +68,15 @@ class AfsmcKernel:
         if not self._fast:
             return afsmc_evaluate(cfg, state, theta_ref, omega_ref, alpha_ref, theta, omega)
         zeta = state["zeta"]
-        q = 0.0
+        q1 = q = 0.0
         if state["has_prev"]:
             displacement = theta - state["theta_prev"]      # bristle_update, inlined
             if displacement != 0.0:
                 sg = 1.0 if displacement > 0.0 else -1.0
                 zeta = sg + (zeta - sg) * math.exp(-abs(displacement) / cfg.z_c)
-            q = state["obs_p"] - state["obs_k"] * omega
+            q1 = q = state["obs_p"] - state["obs_k"] * omega
+            if self._two_stage:
+                q = state["obs_m"] + state["obs_a"] * (q1 - state["obs_m"])
         lam = cfg.lam                                        # sliding_variables, inlined
         e = theta - theta_ref
         de = omega - omega_ref
@@ -103,7 +106,7 @@ class AfsmcKernel:
         d = cfg.d
         sample = {"u": u, "s": s, "f_hat": f_hat, "T_friction_hat": f_F / d,
                   "T_load_hat": f_L / d, "u_unsat": u_unsat, "zeta": zeta, "theta": theta, "e": e,
-                  "omega": omega, "q": q, "f_F": f_F, "xi_F": xi_F, "xi_L": xi_L}
+                  "omega": omega, "q": q, "q1": q1, "f_F": f_F, "xi_F": xi_F, "xi_L": xi_L}
         isfinite = math.isfinite
         if not (isfinite(u) and isfinite(s) and isfinite(f_hat) and isfinite(u_unsat) and isfinite(zeta)
                 and isfinite(e) and isfinite(f_F) and isfinite(f_L) and isfinite(theta) and isfinite(q)):
@@ -125,9 +128,11 @@ class AfsmcKernel:
                 alpha = -math.expm1(-h / cfg.tau_obs)
                 self._gain, self._gain_h = (alpha, alpha / h), h
             alpha, k = self._gain
-            new["obs_p"] = (sample["q"] + alpha * (cfg.b * sample["u"] - cfg.a * sample["omega"] - sample["f_F"]
-                                                   - sample["q"]) + k * sample["omega"])
+            q1 = sample["q1"]
+            new["obs_p"] = (q1 + alpha * (cfg.b * sample["u"] - cfg.a * sample["omega"] - sample["f_F"]
+                                          - q1) + k * sample["omega"])
             new["obs_k"] = k
+            new["obs_m"], new["obs_a"] = sample["q"], alpha
         s = sample["s"]
         frozen = adaptation_frozen(s, cfg.b, sample["u_unsat"], cfg.u_max)
         xi_F = sample["xi_F"]
