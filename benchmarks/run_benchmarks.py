@@ -407,7 +407,9 @@ def markdown(d):
         L += ["## Before and after", "", f"Before: the sources of commit {bef['commit'][:10]} (git archive), "
               "measured by this script in a subprocess with its own FMU cache, after the runs of the working "
               "tree (After); wall times of separate moments, so on a shared machine the budget's CPU times and "
-              "instruction counts are the fairer comparison.", "",
+              "instruction counts are the fairer comparison. The models may differ between the two commits too "
+              "(a redesigned control law), so the controller rows and the budget's physics row may compare "
+              "different arithmetic; the other parts compare the same calls.", "",
               "| measure | before | after |", "| --- | --- | --- |",
               f"| paper scenario loop, FMI backend [s] (median) | {bb['median_s']['fmi']:.3f} | {b['median_s']['fmi']:.3f} |",
               f"| real-time factor | {bb['rtf_fmi']:.2f} | {b['rtf_fmi']:.2f} |",
