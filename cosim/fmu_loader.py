@@ -8,7 +8,9 @@ Contract:
     ``dependencies=""`` has no direct feedthrough; an absent attribute means it may
     depend on all inputs (feedthrough); a list means feedthrough iff it names an input.
   * ``check_system(system, models)`` raises ``ConfigError`` (one line, valid names and
-    nearest match) for unknown variables/parameters, wrong causality, non-Real types.
+    nearest match) for unknown variables/parameters, wrong causality, non-Real types,
+    values beyond the declared min/max, and a fraction or a boolean for an Integer
+    parameter or a Real one of declaredType ``IntegerValuedReal`` (whole numbers only).
   * Archives (``check_archive``, ``safe_extract``): before anything runs, ``ModelInfo.read``
     refuses with one line (ConfigError) a file that is not a zip, an entry whose name is
     absolute, has a drive letter, a ``..`` component or a backslash, a link entry, more
@@ -56,6 +58,9 @@ LOG_LINES_IN_MESSAGE = 5
 #: caps of an archive (FMU or SSP): total uncompressed size and number of entries
 MAX_UNCOMPRESSED_BYTES = 1 << 30
 MAX_MEMBERS = 10_000
+#: declaredType names of Real variables that take whole numbers only (this project's
+#: FMUs declare their counts, switches and seeds with the first)
+INTEGER_VALUED_TYPES = ("IntegerValuedReal",)
 _BINARY_EXT = {"linux64": ".so", "linux32": ".so", "darwin64": ".dylib", "win64": ".dll", "win32": ".dll"}
 
 
@@ -201,6 +206,7 @@ class VarInfo:
     max: float | None = None
     min_exclusive: bool = False  # the bound itself refused (vendor annotation, see exclusive_bounds)
     max_exclusive: bool = False
+    whole: bool = False          # a Real of declaredType INTEGER_VALUED_TYPES: whole numbers only
 
 
 @dataclass
@@ -249,7 +255,9 @@ class ModelInfo:
                               f"{', '.join(have) or 'none'})")
         exclusive = exclusive_bounds(path)
         variables = {v.name: VarInfo(v.name, v.valueReference, v.causality, v.type, _bound(v.min), _bound(v.max),
-                                     *exclusive.get(v.name, (False, False)))
+                                     *exclusive.get(v.name, (False, False)),
+                                     whole=v.type == "Real"
+                                     and getattr(v.declaredType, "name", None) in INTEGER_VALUED_TYPES)
                      for v in md.modelVariables}
         inputs = [v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
         outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
@@ -317,6 +325,10 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
             t = info.variables[p].type
             if t == "Integer" and (isinstance(value, bool) or float(value) != int(value)):
                 raise ConfigError(f"parameter {inst}.{p} is Integer, got {value!r}")
+            if info.variables[p].whole and (isinstance(value, bool) or float(value) != round(float(value))):
+                raise ConfigError(f"parameter {inst}.{p} takes whole numbers only (declaredType "
+                                  f"{INTEGER_VALUED_TYPES[0]} in {info.path.name}), got {value!r}"
+                                  f"{_range_hint(info.variables[p])}")
             if t == "Boolean" and not isinstance(value, bool) and value not in (0, 1):
                 raise ConfigError(f"parameter {inst}.{p} is Boolean, got {value!r}")
             if t not in ("Real", "Integer", "Boolean"):
@@ -327,12 +339,24 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
             below = lo is not None and not (x > lo if v.min_exclusive else x >= lo)
             above = hi is not None and not (x < hi if v.max_exclusive else x <= hi)
             if t != "Boolean" and (below or above):
-                lo_op, hi_op = ("<" if v.min_exclusive else "<="), ("<" if v.max_exclusive else "<=")
-                allowed = (f"{lo:g} {lo_op} {p} {hi_op} {hi:g}" if lo is not None and hi is not None
-                           else f"{p} {'>' if v.min_exclusive else '>='} {lo:g}" if lo is not None
-                           else f"{p} {hi_op} {hi:g}")
-                raise ConfigError(f"parameter {inst}.{p} = {value!r} is out of range; allowed range: {allowed} "
-                                  f"(from {info.path.name})")
+                raise ConfigError(f"parameter {inst}.{p} = {value!r} is out of range; allowed range: "
+                                  f"{_allowed(v)} (from {info.path.name})")
+
+
+def _allowed(v: VarInfo) -> str:
+    """The declared range of ``v`` as text ("0 < R <= 10"; "" if it has no bound)."""
+    lo, hi, p = v.min, v.max, v.name
+    lo_op, hi_op = ("<" if v.min_exclusive else "<="), ("<" if v.max_exclusive else "<=")
+    if lo is not None and hi is not None:
+        return f"{lo:g} {lo_op} {p} {hi_op} {hi:g}"
+    if lo is not None:
+        return f"{p} {'>' if v.min_exclusive else '>='} {lo:g}"
+    return f"{p} {hi_op} {hi:g}" if hi is not None else ""
+
+
+def _range_hint(v: VarInfo) -> str:
+    allowed = _allowed(v)
+    return f"; allowed: {allowed}" if allowed else ""
 
 
 # One logger and one pair of memory callbacks for the whole process, never freed: fmpy's
@@ -378,6 +402,9 @@ def _callbacks_for(sink):
 class FmuInstance:
     """One running FMU instance (see module docstring)."""
 
+    #: folder for the extracted FMU (None: the system's temporary folder)
+    temp_root: str | None = None
+
     def __init__(self, name: str, info: ModelInfo):
         from fmpy.fmi2 import FMU2Slave
         self.name = name
@@ -389,15 +416,23 @@ class FmuInstance:
         self._initialised = False
         self._broken: str | None = None   # "error"/"fatal" after such a status
         self.slave = None
-        self.unzip_dir = tempfile.mkdtemp(prefix=f"cosim_{name}_")
+        self.unzip_dir = tempfile.mkdtemp(prefix=f"cosim_{name}_", dir=self.temp_root)
+        cwd = os.getcwd()
         try:
             safe_extract(info.path, self.unzip_dir)
-            self.slave = FMU2Slave(guid=info.guid, unzipDirectory=self.unzip_dir,
-                                   modelIdentifier=info.model_identifier, instanceName=name)
-        except Exception as e:
+            try:
+                self.slave = FMU2Slave(guid=info.guid, unzipDirectory=self.unzip_dir,
+                                       modelIdentifier=info.model_identifier, instanceName=name)
+            finally:
+                # fmpy changes into the binaries folder to load the library and does not
+                # change back when loading fails
+                os.chdir(cwd)
+        except BaseException as e:
             self._remove_dir()
-            raise SimulationError(f"instance '{name}': cannot load {info.path}: {e}", instance=name,
-                                  function="load") from e
+            if not isinstance(e, Exception):
+                raise
+            raise SimulationError(f"instance '{name}': cannot load {info.path}: {' '.join(str(e).split())}",
+                                  instance=name, function="load") from None
         cb, self._log_key = _callbacks_for(self._on_log)
         self._callbacks = cb  # keep alive as long as the instance
         # value-reference arrays and C buffers for fast get/set of the recorded variables
@@ -427,8 +462,9 @@ class FmuInstance:
         """Build the SimulationError for a failed call of ``function`` at self.time."""
         lines = self.last_log()
         log = " | ".join(lines) if lines else "(no log lines)"
+        at = f" at t={self.time!r} s" if self.time == self.time else ""     # not before setup
         msg = (f"instance '{self.name}' ({self.info.model_name}): {function} returned status "
-               f"'{status}' at t={self.time!r} s{(': ' + detail) if detail else ''}; last FMU log: {log}")
+               f"'{status}'{at}{(': ' + detail) if detail else ''}; last FMU log: {log}")
         return SimulationError(msg, instance=self.name, function=function, status=status,
                                time=self.time, log_lines=list(self.log))
 
@@ -463,11 +499,23 @@ class FmuInstance:
         return self.fail(function, name)
 
     # ------------------------------------------------------------------ lifecycle
-    def instantiate(self, start_time: float, stop_time: float) -> None:
-        self.time = start_time
-        self._call("fmi2Instantiate", self.slave.instantiate, False, self._callbacks, True)
+    def create(self) -> None:
+        """fmi2Instantiate, once (``instantiate`` calls it if it was not called before)."""
+        if self._instantiated:
+            return
+        try:
+            self._call("fmi2Instantiate", self.slave.instantiate, False, self._callbacks, True)
+        except SimulationError as e:
+            if not e.log_lines:
+                raise
+            # fmpy says only "Failed to instantiate model"; the FMU's log says why
+            raise self.fail("fmi2Instantiate", "refused", "the FMU returned no instance") from None
         self._instantiated = True
         self._bind_hot_calls()
+
+    def instantiate(self, start_time: float, stop_time: float) -> None:
+        self.time = start_time
+        self.create()
         self._call("fmi2SetupExperiment", self.slave.setupExperiment, None, start_time, stop_time)
 
     def enter_initialization(self) -> None:

@@ -34,7 +34,11 @@ Contract of ``CoSimulation(system, models, instances, recorder).run(progress)``:
   SIGINT only sets a flag, checked between steps, so that it never lands inside an
   FMU's Python code (a pythonfmu FMU would turn it into fmi2Fatal) nor in a half-filled
   row; ``run`` then raises KeyboardInterrupt with ``self.k`` = the first step not done.
-  A second Ctrl-C raises at once. The previous handler is restored on return.
+  A step still running ``INTERRUPT_GRACE_S`` after the Ctrl-C (a long step) is
+  interrupted where it is (SIGALRM raises KeyboardInterrupt; inside a pythonfmu FMU that
+  becomes an FMI error of that step, which the caller reports as the interrupt because
+  ``self.interrupted`` is set); a second Ctrl-C raises at once. The previous handlers are
+  restored on return.
 """
 
 from __future__ import annotations
@@ -51,6 +55,8 @@ from .recorder import CsvRecorder
 from .system import System, split_ref
 
 ProgressFn = Callable[[int, int, float], None]   # (k, N, t_k)
+#: seconds a step may still run after Ctrl-C before it is interrupted where it is
+INTERRUPT_GRACE_S = 0.5
 
 
 def derive_order(system: System, models: Mapping[str, ModelInfo]) -> list[str]:
@@ -77,6 +83,54 @@ def derive_order(system: System, models: Mapping[str, ModelInfo]) -> list[str]:
             if d in remaining:
                 indeg[d] -= 1
     return order
+
+
+def algebraic_loop(system: System, models: Mapping[str, ModelInfo]) -> str | None:
+    """A one-line description of an algebraic loop that Gauss-Seidel breaks silently, or None.
+
+    An algebraic loop is a cycle of connections between instances whose source outputs
+    all have direct feedthrough: no step order gives every instance its inputs of the
+    same step. ``derive_order`` breaks it by declaration order, so the first instance of
+    the cycle reads the others' values of the previous step. None for Jacobi (every
+    connection reads the previous step's values anyway) and for an explicit ``order``
+    (the user chose where the loop is cut).
+    """
+    if system.algorithm != "gauss-seidel" or system.order is not None:
+        return None
+    succ: dict[str, list[str]] = {n: [] for n in system.instances}
+    for c in system.connections:
+        src, out = split_ref(c.source)
+        dst, _ = split_ref(c.target)
+        if src != dst and models[src].feedthrough.get(out, True) and dst not in succ[src]:
+            succ[src].append(dst)
+    state: dict[str, int] = {}          # 1 on the current path, 2 done
+    path: list[str] = []
+
+    def visit(n: str) -> list[str] | None:
+        state[n] = 1
+        path.append(n)
+        for d in succ[n]:
+            if state.get(d) == 1:
+                return path[path.index(d):] + [d]
+            if d not in state:
+                found = visit(d)
+                if found:
+                    return found
+        path.pop()
+        state[n] = 2
+        return None
+
+    for n in system.instances:
+        if n not in state:
+            cycle = visit(n)
+            if cycle:
+                order = derive_order(system, models)
+                first = next(m for m in order if m in cycle)
+                return (f"algebraic loop {' -> '.join(cycle)} (every output on it has direct feedthrough): "
+                        f"Gauss-Seidel runs {', '.join(order)} and '{first}' "
+                        "reads the others' values of the previous step; set 'order' in the system to choose "
+                        "where it is cut, or use --algorithm jacobi")
+    return None
 
 
 def _start_value(info: ModelInfo, name: str) -> float:
@@ -293,6 +347,27 @@ class CoSimulation:
         if self.interrupted:
             raise KeyboardInterrupt
         self.interrupted = True
+        # a step that does not reach the next boundary within INTERRUPT_GRACE_S is
+        # interrupted where it is: SIGALRM raises KeyboardInterrupt in the FMU's own Python
+        # code (pythonfmu) or as soon as a C FMU returns
+        try:
+            self._old_alarm = _signal.signal(_signal.SIGALRM, self._on_alarm)
+            _signal.setitimer(_signal.ITIMER_REAL, INTERRUPT_GRACE_S)
+        except (AttributeError, ValueError, OSError):  # pragma: no cover - no SIGALRM (Windows)
+            self._old_alarm = None
+
+    def _on_alarm(self, signum, frame) -> None:
+        if self.interrupted:
+            raise KeyboardInterrupt
+
+    def _disarm_alarm(self) -> None:
+        if getattr(self, "_old_alarm", None) is not None:
+            try:
+                _signal.setitimer(_signal.ITIMER_REAL, 0.0)
+                _signal.signal(_signal.SIGALRM, self._old_alarm)
+            except (ValueError, OSError):  # pragma: no cover
+                pass
+            self._old_alarm = None
 
     def _install_sigint(self):
         """Defer SIGINT to the next step boundary (see module docstring); returns the old handler."""
@@ -330,6 +405,7 @@ class CoSimulation:
             step(self.N, do_step=False)
         finally:
             self.wall_time_s = _time.perf_counter() - t0
+            self._disarm_alarm()
             if old_handler is not None:
                 try:
                     _signal.signal(_signal.SIGINT, old_handler)

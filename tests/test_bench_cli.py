@@ -143,6 +143,9 @@ def test_resume_runs_nothing_more_and_keeps_the_scorecard(bench, fmu_dir):
     (["--controller", "{plant}"], "not a controller FMU of this interface: no Real input theta_ref"),
     (["--controller", "smc", "SMC"], "'smc' is given twice"),
     (["--workers", "0"], "--workers"),
+    (["--out", ""], "--out '': an empty path"),
+    (["--out", "{notfmu}"], "exists and is not a folder"),
+    (["--fmu-dir", "{notfmu}"], "--fmu-dir"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, fmu_dir, extra, expected):
     notfmu = tmp_path / "text.fmu"

@@ -22,6 +22,8 @@ import math
 from pathlib import Path
 from typing import Iterable
 
+from ..output import atomic_target, atomic_write_text, save_figure
+
 MEASURES = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
             "friction_nrmse", "load_nrmse", "lumped_nrmse")
 UNITS = {"rms_tracking_error": "rad", "max_tracking_error": "rad", "control_tv_per_s": "V/s",
@@ -92,13 +94,11 @@ def _fmt(v) -> str:
 
 def write_csv(rows: list[dict], baselines: list[str], path: Path) -> None:
     cols = CASE_COLUMNS + measure_columns() + ratio_columns(baselines)
-    tmp = path.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as f:
+    with atomic_target(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(cols)
         for r in rows:
             w.writerow([_fmt(r.get(c, "")) for c in cols])
-    tmp.replace(path)
 
 
 def _stats(values: list[float]) -> tuple[float, float]:
@@ -186,9 +186,7 @@ def write_markdown(plan, rows: list[dict], path: Path, figures: list[Path]) -> N
     if figures:
         lines += ["", "## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figures]
     lines += ["", "Columns of scorecard.csv: see `cosim bench --help` and cosim/bench/scorecard.py.", ""]
-    tmp = path.with_suffix(".md.tmp")
-    tmp.write_text("\n".join(lines))
-    tmp.replace(path)
+    atomic_write_text(path, "\n".join(lines))
 
 
 # ---------------------------------------------------------------------- figures
@@ -248,7 +246,7 @@ def make_figures(plan, rows: list[dict], out: Path) -> list[Path]:
         fig.suptitle(f"Ratios to the baselines per case (bar = median) -- {title}", fontsize=10)
         fig.tight_layout()
         p = out / "ratios.png"
-        fig.savefig(p, dpi=110)
+        save_figure(fig, p, dpi=110)
         plt.close(fig)
         written.append(p)
 
@@ -276,7 +274,7 @@ def make_figures(plan, rows: list[dict], out: Path) -> list[Path]:
                      fontsize=10)
         fig.tight_layout()
         p = out / f"cases_{win}.png"
-        fig.savefig(p, dpi=110)
+        save_figure(fig, p, dpi=110)
         plt.close(fig)
         written.append(p)
     return written
