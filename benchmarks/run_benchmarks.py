@@ -580,9 +580,12 @@ def limits_text(d):
                  f"per-call wrapper (one fmpy getReal of one value: {m['fmpy_getReal_1_value_us']:.1f} us, the "
                  f"bare ctypes call: {m.get('raw_ctypes_fmi2GetReal_1_value_us', float('nan')):.1f} us).")
     else:
-        L.append(f"* FMI / direct = {b['fmi_over_direct']:.2f}: the FMI layer costs {per_step - direct:.1f} us per "
-                 f"macro step (one fmpy getReal of one value {m['fmpy_getReal_1_value_us']:.1f} us, the bare "
-                 f"ctypes call {m.get('raw_ctypes_fmi2GetReal_1_value_us', float('nan')):.1f} us).")
+        L.append(f"* FMI / direct = {b['fmi_over_direct']:.2f} (not met): the FMI layer costs {per_step - direct:.1f} "
+                 f"us per macro step (one fmpy getReal of one value {m['fmpy_getReal_1_value_us']:.1f} us, the bare "
+                 f"ctypes call {m.get('raw_ctypes_fmi2GetReal_1_value_us', float('nan')):.1f} us). The ratio grows as "
+                 "the Python shared by both backends shrinks: what is left of the FMI layer is eight calls per "
+                 "step through ctypes (about 8.6 k instructions each) and pythonfmu's C++ wrapper, which no "
+                 "change on the Python side removes (a C extension instead of ctypes would).")
     lc = d.get("libcosim", {})
     if "ours_over_libcosim" in lc:
         L.append(f"* ours / libcosim = {lc['ours_over_libcosim']:.2f} "
