@@ -3,6 +3,7 @@ floors of issue 11, pass/fail per case.
 
     python benchmarks/bench_floors.py [--workers 2] [--resume] [--seeds train,test] [--out docs/results/bench]
     python benchmarks/bench_floors.py --quick --out DIR   # the tiny suite, 3 s runs (a smoke test)
+    python benchmarks/bench_floors.py --no-run            # floors.md again from the scorecards in --out
 
 Runs, through the real command line (each run 30 s at 1 ms):
 
@@ -150,6 +151,9 @@ def main(argv=None) -> int:
     ap.add_argument("--stop-time", type=float, default=30.0)
     ap.add_argument("--resume", action="store_true", help="continue interrupted benches in --out")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "bench")
+    ap.add_argument("--no-run", action="store_true",
+                    help="run nothing: rebuild floors.md/.csv from the scorecards already in --out (every group "
+                         "asked for must be there, e.g. a standard-train/ folder copied from another bench)")
     ap.add_argument("--quick", action="store_true",
                     help="the tiny suite (two cases) on the first seed set, 3 s runs, no robustness suite: "
                          "checks the script, measures nothing worth keeping; needs --out")
@@ -166,15 +170,22 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     groups: dict[str, list[dict]] = {}
     judged = []
-    for s in sets:
-        g = f"{suite}-{s}"
-        groups[g] = floors(run_bench(suite, s, args.out / g, args.workers, args.resume, args.stop_time), g)
-        if s == "test":
+    # the judged groups first (test seeds, robustness), the information group (train) last
+    plan = [(suite, s) for s in ("test",) if s in sets]
+    plan += [] if args.no_robustness else [("robustness", None)]
+    plan += [(suite, s) for s in ("train",) if s in sets]
+    for suite, s in plan:
+        g = f"{suite}-{s}" if s else suite
+        if args.no_run:
+            card = args.out / g / "scorecard.csv"
+            if not card.is_file():
+                ap.error(f"--no-run: {card} does not exist")
+        else:
+            card = run_bench(suite, s, args.out / g, args.workers, args.resume, args.stop_time)
+        groups[g] = floors(card, g)
+        if s != "train":
             judged.append(g)
-    if not args.no_robustness:
-        groups["robustness"] = floors(run_bench("robustness", None, args.out / "robustness", args.workers,
-                                                args.resume, args.stop_time), "robustness")
-        judged.append("robustness")
+    groups = {g: groups[g] for g in sorted(groups, key=lambda g: ("test" not in g, "train" in g))}
     (args.out / "floors.md").write_text(render(groups, judged, args.stop_time))
     write_csv(groups, args.out / "floors.csv")
     n = sum(len(groups[g]) for g in judged)
