@@ -105,7 +105,7 @@ def test_one_sigint_in_long_steps_ends_the_run_promptly(fmu_dir, tmp_path):
         deadline = time.time() + 60
         while time.time() < deadline and not (out / "results.csv").exists():
             time.sleep(0.05)
-        time.sleep(1.0)                     # well inside the slow steps
+        time.sleep(4.0)                     # well inside the slow steps, a few done even on a loaded machine
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGINT)
         t0 = time.monotonic()
@@ -239,7 +239,7 @@ targets = ["src.u"]
         deadline = time.time() + 60
         while time.time() < deadline and not (out / "results.csv").exists():
             time.sleep(0.05)
-        time.sleep(2.0)                      # inside the 60 s step that starts at t = 0.5 s
+        time.sleep(6.0)                      # inside the 60 s step that starts at t = 0.5 s, even when loaded
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGINT)
         t0 = time.monotonic()
