@@ -137,9 +137,15 @@ def test_adaptive_step_moves_the_estimate_against_s():
     assert w == pytest.approx([1.0 - 0.2, 1.0 - 0.5, 1.0 - 0.3])  # -(2e-3/1e-4)(0.05) xi = -1 xi
 
 
+# non-unit coefficients, so that a multiplication for a division (or a swapped gain) shows
+OTHER_GAINS = {"d": 0.5, "a": 1.5, "b": 3.0, "K_d": 7.0, "w": 0.8, "lambda": 15.0, "eta": 2e-4,
+               "friction_rate": 0.5, "z_c": 0.02}
+
+
+@pytest.mark.parametrize("overrides", [{}, OTHER_GAINS], ids=["defaults", "other-gains"])
 @pytest.mark.parametrize("inputs", [(0.01, 0.1, -0.5, 0.004, 0.05), (-0.02, 0.2, 1.0, -0.015, -0.12)])
-def test_afsmc_sample_and_advance_by_hand(inputs):
-    cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
+def test_afsmc_sample_and_advance_by_hand(inputs, overrides):
+    cfg = afsmc_config({**defaults_of(AFSMC_PARAMETERS), **overrides})
     rng = np.random.default_rng(5)
     state = cl.afsmc_initial_state(cfg)
     state.update(theta_F=list(rng.normal(0, 2, cfg.friction_grid.size)),
@@ -150,6 +156,7 @@ def test_afsmc_sample_and_advance_by_hand(inputs):
     for key in ("u", "s", "f_hat", "T_friction_hat", "T_load_hat", "zeta"):
         assert smp[key] == pytest.approx(want[key], rel=1e-12, abs=1e-12), key
     assert smp["u_unsat"] == smp["u"] and smp["theta"] == inputs[3]
+    assert smp["e"] == pytest.approx(inputs[3] - inputs[0], rel=1e-15)
     assert abs(smp["f_hat"]) > 0.1 and abs(smp["zeta"] - 0.3) > 0.05  # the case exercises both parts
     h = 1e-3
     new = cl.afsmc_advance(cfg, state, smp, h)
@@ -168,9 +175,17 @@ def test_afsmc_first_sample_has_no_bristle_history():
     """Without a previous sample the bristle state stays zeta0 (no displacement yet)."""
     cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
     state = cl.afsmc_initial_state(cfg, zeta0=0.4)
+    assert state == {"theta_F": [0.0] * 35, "theta_L": [0.0] * 9, "zeta": 0.4, "theta_prev": 0.0,
+                     "has_prev": 0.0}
     smp = cl.afsmc_evaluate(cfg, state, 0.0, 0.0, 0.0, 0.5, 0.0)
     assert smp["zeta"] == 0.4
     assert smp["f_hat"] == 0.0  # zero weights
+    new = cl.afsmc_advance(cfg, state, smp, 1e-3)
+    assert (new["has_prev"], new["theta_prev"], new["zeta"]) == (1.0, 0.5, 0.4)
+    # the next sample sees the displacement 0.5 - 0.5 = 0: zeta unchanged; then -0.01: by hand
+    assert cl.afsmc_evaluate(cfg, new, 0.0, 0.0, 0.0, 0.5, 0.0)["zeta"] == 0.4
+    assert cl.afsmc_evaluate(cfg, new, 0.0, 0.0, 0.0, 0.49, 0.0)["zeta"] == pytest.approx(
+        -1.0 + 1.4 * math.exp(-0.01 / cfg.z_c))
 
 
 def test_smc_mode_has_no_estimate():
@@ -180,8 +195,10 @@ def test_smc_mode_has_no_estimate():
     # s = -0.1, alpha_r = -3: u = (a 0.3 + 0 - 3 + 10 * 0.1 + 20) / b
     assert smp["u"] == pytest.approx((cfg.a * 0.3 - 3.0 + 1.0 + 20.0) / cfg.b)
     assert smp["f_hat"] == smp["T_friction_hat"] == smp["T_load_hat"] == 0.0
+    assert smp["xi_F"] == [] and smp["xi_L"] == []
     new = cl.afsmc_advance(cfg, state, smp, 1e-3)
     assert new["theta_F"] == state["theta_F"] and new["theta_L"] == state["theta_L"]
+    assert (new["has_prev"], new["theta_prev"]) == (1.0, 0.04)
 
 
 def test_afsmc_saturation_freezes_adaptation():
@@ -201,6 +218,10 @@ def test_afsmc_refuses_non_finite():
     cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
     with pytest.raises(FloatingPointError, match="AFSMC: non-finite"):
         cl.afsmc_evaluate(cfg, cl.afsmc_initial_state(cfg), 0.0, 0.0, math.inf, 0.0, 0.0)
+    # with a voltage limit u stays finite while u_unsat is not: still refused
+    limited = afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), u_max=5.0))
+    with pytest.raises(FloatingPointError, match="u_unsat"):
+        cl.afsmc_evaluate(limited, cl.afsmc_initial_state(limited), 0.0, 0.0, math.inf, 0.0, 0.0)
 
 
 def test_pid_terms_by_hand():
@@ -317,6 +338,8 @@ def test_adapt_weights_options_by_hand():
 
 
 def test_frozen_and_bristle_edges_by_hand():
+    assert cl.adaptation_frozen(-0.01, 2.0, 30.0, 24.0)     # any push into the saturation, however small
+    assert not cl.adaptation_frozen(0.0, 2.0, 30.0, 24.0)   # s = 0: no push
     assert not cl.adaptation_frozen(-0.1, 2.0, 24.0, 24.0)   # at the limit, not beyond it
     assert cl.adaptation_frozen(0.1, -2.0, 30.0, 24.0)       # b < 0: s > 0 pushes u up
     assert not cl.adaptation_frozen(-0.1, -2.0, 30.0, 24.0)
@@ -324,3 +347,14 @@ def test_frozen_and_bristle_edges_by_hand():
     assert cl.bristle_update(0.37, 0.0, 0.01) == 0.37
     assert cl.bristle_update(0.0, -0.02, 0.01) == pytest.approx(-1.0 + math.exp(-2.0))
     assert cl.bristle_update(0.5, 0.005, 0.01) == pytest.approx(1.0 - 0.5 * math.exp(-0.5))
+
+
+def test_pid_tuning_and_initial_state_by_hand():
+    g = cl.pid_tuning(2.0, 4.0, 10.0, 5.0)
+    # K_der = (30 - 2)/4, K_p = 300/4, K_i = 1000/4, T_f = 1/(5 * 10), T_t = sqrt(K_der/K_i)
+    assert g == pytest.approx({"K_p": 75.0, "K_i": 250.0, "K_der": 7.0, "T_f": 0.02,
+                               "T_t": math.sqrt(7.0 / 250.0)})
+    assert cl.pid_initial_state() == {"I": 0.0, "D": 0.0, "h_last": 0.0, "has_prev": 0.0}
+    # a small derivative gain still defines lambda = K_p / K_der for the reported s
+    cfg = cl.PidConfig(K_p=1.0, K_i=0.0, K_der=0.5, T_f=0.01, T_t=1.0, u_max=0.0, k_ff=0.0, a=2.0, b=4.0)
+    assert cl.pid_evaluate(cfg, cl.pid_initial_state(), 0.1, 0.0, 0.0, 0.0, 0.0)["s"] == pytest.approx(-0.2)

@@ -150,3 +150,17 @@ def test_shape_size_and_symmetry_check():
         uniform_partition(0.0, 1.0, 3, 0.0)
     c, w = uniform_partition(0.0, 1.0, 5, 0.5)
     assert c.tolist() == [0.0, 0.25, 0.5, 0.75, 1.0] and w == 0.125
+
+
+def test_partition_edge_cases_and_messages():
+    c, w = uniform_partition(0.0, 2.0, 1, 0.8)
+    assert c.tolist() == [1.0] and w == 2.0          # one membership: the middle, width = length
+    with pytest.raises(ValueError, match="at least one membership, got 0"):
+        uniform_partition(0.0, 1.0, 0, 0.5)
+    with pytest.raises(ValueError, match=r"empty interval \[1.0, 1.0\]"):
+        uniform_partition(1.0, 1.0, 3, 0.5)
+    with pytest.raises(ValueError, match="overlap must be > 0, got -0.1"):
+        uniform_partition(0.0, 1.0, 3, -0.1)
+    # symmetry to an absolute 1e-12 by default: centres 5e-9 off near 0 are not symmetric
+    tiny = GaussianGrid((np.array([-1e-9, 6e-9]),), (1.0,))
+    assert not is_symmetric(tiny) and is_symmetric(tiny, tol=1e-8)

@@ -99,3 +99,44 @@ def test_plot_envelope_keeps_extremes_in_time_order():
     assert te.tolist() == [1.0, 2.0, 5.0, 7.0, 8.0, 9.0]
     assert ye.tolist() == [5.0, -1.0, -7.0, 3.0, 0.0, 9.0]
     assert envelope(t, y, 1)[1] is y
+
+
+def test_window_edges_and_degenerate_windows():
+    """The window tolerance is 1e-9 relative to the window start (absolute below 1 s); one row in
+    the window gives TV 0, a window of zero length or no rows gives NaN."""
+    assert window_mask([0.5 - 0.9e-9, 0.5 - 1.5e-9], 0.5).tolist() == [True, False]
+    assert window_mask([1000.0 - 0.9e-6, 1000.0 - 1.1e-6], 1000.0).tolist() == [True, False]
+    assert total_variation_per_s([5.0], [3.0], 2.0) == 0.0
+    assert total_variation_per_s([1.0, 4.0], [1.0, 1.5], 1.0) == pytest.approx(6.0)   # 3 over 0.5 s
+    assert math.isnan(total_variation_per_s([1.0, 2.0], [1.0, 2.0], 2.0))           # zero length
+    assert math.isnan(total_variation_per_s([1.0, 2.0], [1.0, 2.0], 3.0))           # no rows
+    assert math.isnan(max_abs([])) and math.isnan(nrmse([], []))
+
+
+def test_streaming_degenerate_blocks():
+    """Blocks before the window, a zero-truth estimate, one-row windows: the same NaN / values as
+    the whole-column measures."""
+    from cosim.metrics import StreamingMeasures
+    spec = MetricsSpec(window_start=1.0, tracking=("a", "b"), control="u",
+                       estimates={"e": EstimateSpec("x", "y"), "f": EstimateSpec("x", "z")})
+    acc = StreamingMeasures(spec)
+    r = acc.result()   # nothing yet
+    assert all(math.isnan(v) for v in r.values()) and set(r) == {
+        "rms_tracking_error", "max_tracking_error", "control_tv_per_s", "e_nrmse", "f_nrmse", "lumped_nrmse"}
+    block = {"time": np.array([0.0, 0.5]), "a": np.ones(2), "b": np.zeros(2), "u": np.ones(2),
+             "x": np.ones(2), "y": np.zeros(2), "z": np.ones(2)}
+    acc.add(block)      # entirely before the window
+    assert math.isnan(acc.result()["rms_tracking_error"])
+    block = {"time": np.array([1.0, 1.5]), "a": np.array([1.0, 3.0]), "b": np.zeros(2),
+             "u": np.array([2.0, -1.0]), "x": np.array([1.0, 1.0]), "y": np.zeros(2), "z": np.array([2.0, 2.0])}
+    acc.add(block)
+    r = acc.result()
+    assert r["rms_tracking_error"] == pytest.approx(math.sqrt(5.0)) and r["max_tracking_error"] == 3.0
+    assert r["control_tv_per_s"] == pytest.approx(3.0 / 0.5)
+    assert math.isnan(r["e_nrmse"])                       # truth 0: undefined
+    assert r["f_nrmse"] == pytest.approx(0.5)
+    assert r["lumped_nrmse"] == pytest.approx(nrmse([2.0, 2.0], [2.0, 2.0]))
+    whole = measures(spec, {k: np.concatenate([np.array([0.0, 0.5]) if k == "time" else np.ones(2), v])
+                            for k, v in block.items()})
+    for key in ("rms_tracking_error", "max_tracking_error", "control_tv_per_s", "f_nrmse"):
+        assert r[key] == pytest.approx(whole[key]), key

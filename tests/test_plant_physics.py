@@ -172,3 +172,13 @@ def test_integer_parameter_is_checked_by_its_table_entry():
     assert p.check(2.5) == "parameter n = 2.5 is not an integer"
     assert "is out of range; allowed range: 1 <= n <= 9" in p.check(0.5)
     assert Parameter("x", "1", 3.0, "a real", low=1.0, high=9.0).check(2.5) is None
+
+
+def test_reduced_coefficients_by_hand():
+    """a = (beta R + K_m K_b)/(J R), b = K_m/(J R), c = d = 1/J with no unit values."""
+    p = PlantParams(R=2.0, K_m=3.0, K_b=0.5, J=4.0, beta=0.1)
+    assert p.reduced_coefficients() == pytest.approx(((0.2 + 1.5) / 8.0, 3.0 / 8.0, 0.25, 0.25))
+    assert not p.reduced and PlantParams(L=0.0).reduced
+    # the reduced model's algebraic current, (u - K_b omega) / R
+    from fmu_sources.servo.plant_model import algebraic_current
+    assert algebraic_current(3.0, 2.0, p) == pytest.approx((3.0 - 1.0) / 2.0)

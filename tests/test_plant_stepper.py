@@ -103,7 +103,9 @@ def single_internal_step(p, integrator, omega):
 
 
 def assert_same_step(p, x, u, T, h, got, want):
-    scale = term_scale(p, x, u, T) * h * 4.0
+    # round-off scale of the increments: the terms at both ends of the step
+    end = tuple(want) if p.L else (want[0], want[1], 0.0, want[3])
+    scale = np.maximum(term_scale(p, x, u, T), term_scale(p, end, u, T)) * h * 4.0
     diff = np.abs(np.asarray(got) - want)
     assert np.all(diff <= 1e-11 * scale + 1e-15 * np.abs(want)), (diff, scale)
 
