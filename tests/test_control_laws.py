@@ -177,6 +177,7 @@ def test_afsmc_first_sample_has_no_bristle_history():
     state = cl.afsmc_initial_state(cfg, zeta0=0.4)
     assert state == {"theta_F": [0.0] * 35, "theta_L": [0.0] * 9, "zeta": 0.4, "theta_prev": 0.0,
                      "has_prev": 0.0}
+    assert cl.afsmc_initial_state(cfg)["zeta"] == 0.0  # at rest, bristles relaxed
     smp = cl.afsmc_evaluate(cfg, state, 0.0, 0.0, 0.0, 0.5, 0.0)
     assert smp["zeta"] == 0.4
     assert smp["f_hat"] == 0.0  # zero weights
@@ -314,6 +315,7 @@ def test_generic_pieces_by_hand():
     assert cl.sliding_mode_voltage(0.0, 0.2, 1.0, 0.0, 2.01, -4.0, 5.0, 2.0, 0.0) == pytest.approx(
         (1.0 - 1.0 - 2.0) / -4.0)
     assert cl.switching_function(0.1, 0.1) == 1.0 and cl.switching_function(-0.3, 0.1) == -1.0
+    assert cl.switching_function(0.3, 0.1) == 1.0
     assert cl.switching_function(-0.02, 0.1) == pytest.approx(-0.2) and cl.switching_function(0.0, 0.1) == 0.0
     assert cl.saturate(5.0, 24.0) == 5.0 and cl.saturate(-5.0, 24.0) == -5.0 and cl.saturate(-30.0, 0.0) == -30.0
     assert cl.saturate(24.0, 24.0) == 24.0
@@ -333,6 +335,9 @@ def test_adapt_weights_options_by_hand():
     dec = math.exp(-2.0 * 0.1)
     assert cl.adapt_weights([1.0, -2.0], xi, 0.2, 0.1, 1e-4, sigma_mod=2.0, frozen=True) == pytest.approx(
         [dec, -2.0 * dec])
+    # a slow leakage (sigma h small) is still the exact solution
+    dec = math.exp(-0.5 * 0.1)
+    assert cl.adapt_weights([1.0, 0.0], xi, 0.0, 0.1, 1e-4, sigma_mod=0.5) == pytest.approx([dec, 0.0])
     # numpy inputs give the same list
     assert cl.adapt_weights(np.array([0.0, 0.0]), np.array(xi), -0.2, 1e-3, 1e-4) == pytest.approx([0.5, 1.5])
 

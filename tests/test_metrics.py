@@ -118,25 +118,40 @@ def test_streaming_degenerate_blocks():
     the whole-column measures."""
     from cosim.metrics import StreamingMeasures
     spec = MetricsSpec(window_start=1.0, tracking=("a", "b"), control="u",
-                       estimates={"e": EstimateSpec("x", "y"), "f": EstimateSpec("x", "z")})
+                       estimates={"e": EstimateSpec("x", "y"), "f": EstimateSpec("x", "z"),
+                                  "g": EstimateSpec("x", "w")})
     acc = StreamingMeasures(spec)
     r = acc.result()   # nothing yet
     assert all(math.isnan(v) for v in r.values()) and set(r) == {
-        "rms_tracking_error", "max_tracking_error", "control_tv_per_s", "e_nrmse", "f_nrmse", "lumped_nrmse"}
+        "rms_tracking_error", "max_tracking_error", "control_tv_per_s", "e_nrmse", "f_nrmse", "g_nrmse",
+        "lumped_nrmse"}
     block = {"time": np.array([0.0, 0.5]), "a": np.ones(2), "b": np.zeros(2), "u": np.ones(2),
-             "x": np.ones(2), "y": np.zeros(2), "z": np.ones(2)}
+             "x": np.ones(2), "y": np.zeros(2), "z": np.ones(2), "w": np.ones(2)}
     acc.add(block)      # entirely before the window
     assert math.isnan(acc.result()["rms_tracking_error"])
     block = {"time": np.array([1.0, 1.5]), "a": np.array([1.0, 3.0]), "b": np.zeros(2),
-             "u": np.array([2.0, -1.0]), "x": np.array([1.0, 1.0]), "y": np.zeros(2), "z": np.array([2.0, 2.0])}
+             "u": np.array([2.0, -1.0]), "x": np.array([1.0, 1.0]), "y": np.zeros(2), "z": np.array([2.0, 2.0]),
+             "w": np.array([0.5, 0.5])}
     acc.add(block)
     r = acc.result()
     assert r["rms_tracking_error"] == pytest.approx(math.sqrt(5.0)) and r["max_tracking_error"] == 3.0
     assert r["control_tv_per_s"] == pytest.approx(3.0 / 0.5)
     assert math.isnan(r["e_nrmse"])                       # truth 0: undefined
     assert r["f_nrmse"] == pytest.approx(0.5)
-    assert r["lumped_nrmse"] == pytest.approx(nrmse([2.0, 2.0], [2.0, 2.0]))
+    assert r["g_nrmse"] == pytest.approx(1.0)              # err 0.5 over truth 0.5 (sum of squares < 1)
+    assert r["lumped_nrmse"] == pytest.approx(nrmse([3.0, 3.0], [2.5, 2.5]))  # 3 x vs 0 + 2 + 0.5
     whole = measures(spec, {k: np.concatenate([np.array([0.0, 0.5]) if k == "time" else np.ones(2), v])
                             for k, v in block.items()})
-    for key in ("rms_tracking_error", "max_tracking_error", "control_tv_per_s", "f_nrmse"):
+    for key in ("rms_tracking_error", "max_tracking_error", "control_tv_per_s", "f_nrmse", "g_nrmse"):
         assert r[key] == pytest.approx(whole[key]), key
+    # one row exactly at the window start: tracking defined, TV over a zero length undefined
+    one = StreamingMeasures(MetricsSpec(window_start=1.0, tracking=("a", "b"), control="u"))
+    one.add({"time": np.array([0.5, 1.0]), "a": np.array([0.0, 2.0]), "b": np.zeros(2), "u": np.ones(2)})
+    r = one.result()
+    assert r["rms_tracking_error"] == 2.0 and math.isnan(r["control_tv_per_s"])
+
+
+def test_json_safe_recurses():
+    obj = {"a": 1.5, "b": [2.0, math.inf, (3.0, math.nan)], "c": "x", "d": 3, "e": {"f": -math.inf, "g": 0.0}}
+    assert json_safe(obj) == {"a": 1.5, "b": [2.0, None, [3.0, None]], "c": "x", "d": 3,
+                              "e": {"f": None, "g": 0.0}}

@@ -183,11 +183,12 @@ def test_stepper_trajectory_matches_independent_reference(integrator, L, h, max_
     """advance() (the stepper) against the Radau solution of plant_reference, in process."""
     t, theta_ref, omega_ref = plant_reference.simulate(SEGMENTS, h, P={"L": L})
     p = PlantParams(L=L)
+    step = make_stepper(p, max_substep, integrator)  # what DCMotor.fmu calls (advance() caches it)
     x = (0.0, 0.0, 0.0, 0.0)
     th, om = [0.0], [0.0]
     for duration, u, T in SEGMENTS:
         for _ in range(int(round(duration / h))):
-            x = advance(x, u, T, h, p, max_substep, integrator)
+            x = step(x, u, T, h)
             th.append(x[0])
             om.append(x[1])
     assert np.ptp(omega_ref) > 0.5  # the profile moves both ways
@@ -220,3 +221,25 @@ def test_rate_limits_by_hand():
     assert rate_limits(PlantParams(beta=20.0))[0] == pytest.approx(5000.0)
     assert rate_limits(PlantParams(L=0.1, beta=20.0))[0] == pytest.approx(25.0)  # K_m K_b / R not counted
     assert rate_limits(PlantParams(F_s=3.0))[1] == pytest.approx(260.0 / 2.5 * 3.5)
+
+
+@pytest.mark.parametrize("integrator", [RK4, EXPONENTIAL])
+def test_fast_sliding_is_bounded_by_the_bristle_rate(integrator):
+    """At 20 rad/s the bristle dynamics have the rate sigma0 |omega| / g ~ 2000 1/s: with
+    max_substep at its largest (10 ms) the stepper must still shorten its internal steps
+    (rate_limits), and stay on the Radau solution of the independent transcription."""
+    from scipy.integrate import solve_ivp
+    p = PlantParams()
+    u, T, h, n = 24.0, 0.5, 1e-2, 10
+    om0 = 20.0
+    x0 = (0.0, om0, (u - p.K_b * om0) / p.R, (p.F_c - 1e-4) / p.sigma0)
+    P = dict(plant_reference.DEFAULTS)
+    sol = solve_ivp(lambda t, y: plant_reference.rhs(y, u, T, P), (0.0, n * h), list(x0), method="Radau",
+                    rtol=1e-10, atol=1e-12, t_eval=[(k + 1) * h for k in range(n)], max_step=1e-3)
+    assert sol.success
+    step = make_stepper(p, max_substep=1e-2, integrator=integrator)
+    x = x0
+    for k in range(n):
+        x = step(x, u, T, h)
+        assert abs(x[0] - sol.y[0, k]) <= 1e-6 and abs(x[1] - sol.y[1, k]) <= 1e-5, k
+    assert sol.y[1].min() > 15.0  # it really slides fast throughout
