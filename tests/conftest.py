@@ -15,6 +15,12 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 from cosim.build import build_fmu
+from hypothesis import Phase, settings
+
+# `--hypothesis-profile=mutation` (the mutmut configuration in pyproject.toml): fixed seed, no
+# shrinking and no example database, so that a mutant fails at its first counterexample.
+settings.register_profile("mutation", phases=[Phase.explicit, Phase.generate], database=None,
+                          derandomize=True, print_blob=False)
 from fmi_callbacks import make_callbacks
 
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]

@@ -6,10 +6,19 @@ import pytest
 
 from fmu_sources.servo import lugre
 from fmu_sources.servo.parameters import Parameter, validate
+from fmu_sources.servo import plant_model
 from fmu_sources.servo.plant_model import (EXPONENTIAL, PLANT_PARAMETERS, RK4, PlantParams, advance,
                                            derivatives, friction, outputs)
 
 P = PlantParams()
+
+
+@pytest.fixture(autouse=True)
+def fresh_steppers():
+    """Each test builds its own steppers: advance() caches them in a module global, which would
+    otherwise carry steppers (and any bug in building them) over from an earlier test."""
+    plant_model._STEPPERS.clear()
+    yield
 
 
 def run(p, u, T_load, duration, h=1e-3, x0=(0.0, 0.0, 0.0, 0.0), integrator=EXPONENTIAL):

@@ -3,12 +3,22 @@ random piecewise-constant inputs: finiteness, the bristle bound and dissipativit
 friction."""
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from fmu_sources.servo import plant_model
 from fmu_sources.servo.plant_model import PlantParams, advance, derivatives, friction
 
 H = 1e-3
+
+
+@pytest.fixture(autouse=True)
+def fresh_steppers():
+    """Each test builds its own steppers: advance() caches them in a module global, which would
+    otherwise carry steppers (and any bug in building them) over from an earlier test."""
+    plant_model._STEPPERS.clear()
+    yield
 
 
 def scaled(default, low=0.2, high=5.0):
