@@ -243,3 +243,19 @@ def test_fast_sliding_is_bounded_by_the_bristle_rate(integrator):
         x = step(x, u, T, h)
         assert abs(x[0] - sol.y[0, k]) <= 1e-6 and abs(x[1] - sol.y[1, k]) <= 1e-5, k
     assert sol.y[1].min() > 15.0  # it really slides fast throughout
+
+
+def test_advance_runs_the_stepper_it_is_asked_for():
+    """advance() is make_stepper(p, max_substep, integrator) applied: bit for bit, per integrator."""
+    pm._STEPPERS.clear()
+    p = PlantParams()
+    x, u, T, h = (0.01, 0.3, 1.1, 0.002), 2.0, 0.4, 1e-3
+    results = {}
+    for integrator in (RK4, EXPONENTIAL):
+        for max_substep in (2.5e-4, 5e-5):  # RK4 itself takes at most 0.5 L/R = 1e-4
+            want = make_stepper(p, max_substep, integrator)(x, u, T, h)
+            assert advance(x, u, T, h, p, max_substep, integrator) == want
+            assert advance(x, u, T, h, p, max_substep, integrator) == want  # cached: the same
+            results[integrator, max_substep] = want
+    assert len(set(results.values())) == 4  # each choice integrates differently (to round-off)
+    assert advance(x, u, T, h, p, 2.5e-4) == results[EXPONENTIAL, 2.5e-4]  # the documented default
