@@ -259,3 +259,23 @@ def test_advance_runs_the_stepper_it_is_asked_for():
             results[integrator, max_substep] = want
     assert len(set(results.values())) == 4  # each choice integrates differently (to round-off)
     assert advance(x, u, T, h, p, 2.5e-4) == results[EXPONENTIAL, 2.5e-4]  # the documented default
+
+
+def test_rate_limits_scale_with_inertia():
+    heavy = PlantParams(J=4.0, L=0.0, beta=100.0)   # damping (100 + 2.5 + 2.5 + 2) / 4 dominates
+    assert rate_limits(heavy)[0] == pytest.approx(107.0 / 4.0)
+    light = PlantParams(J=4.0, L=0.0)                # presliding sqrt(sigma0 / J) dominates
+    base, gain = rate_limits(light)
+    assert base == pytest.approx(math.sqrt(65.0))
+    assert gain == pytest.approx(260.0 / 2.3 * (1.0 + 2.5 / 4.0))
+
+
+@pytest.mark.parametrize("integrator", [RK4, EXPONENTIAL])
+@pytest.mark.parametrize("L", [1e-4, 0.0])
+def test_tiny_step(integrator, L):
+    """A communication step far below the internal one (1e-15 s) is one tiny internal step."""
+    p = PlantParams(L=L)
+    x = (0.1, 0.2, 0.3 if L else 0.0, 0.001)
+    got = make_stepper(p, 2.5e-4, integrator)(x, 1.0, 0.0, 1e-15)
+    np.testing.assert_allclose(got, x, rtol=0, atol=1e-10)
+    assert got[0] == pytest.approx(0.1 + 0.2e-15, abs=1e-20)
