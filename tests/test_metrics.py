@@ -105,6 +105,7 @@ def test_window_edges_and_degenerate_windows():
     """The window tolerance is 1e-9 relative to the window start (absolute below 1 s); one row in
     the window gives TV 0, a window of zero length or no rows gives NaN."""
     assert window_mask([0.5 - 0.9e-9, 0.5 - 1.5e-9], 0.5).tolist() == [True, False]
+    assert window_mask([1.0 - 1e-9], 1.0).tolist() == [True]   # "within 1e-9" includes 1e-9
     assert window_mask([1000.0 - 0.9e-6, 1000.0 - 1.1e-6], 1000.0).tolist() == [True, False]
     assert total_variation_per_s([5.0], [3.0], 2.0) == 0.0
     assert total_variation_per_s([1.0, 4.0], [1.0, 1.5], 1.0) == pytest.approx(6.0)   # 3 over 0.5 s
