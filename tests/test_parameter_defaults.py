@@ -107,3 +107,71 @@ def test_relation_problems():
     assert cp.relation_problems({"b": 0.0}) == [
         "parameter b = 0 rad/(V.s2) is out of range; allowed range: b != 0 (u = .../b)"]
     assert cp.relation_problems({"b": 2.0}) == [] and cp.relation_problems({}) == []
+
+
+def test_parameter_range_text_and_check_by_hand():
+    """Every form of range: both bounds exclusive, upper only, none; the messages word for word."""
+    from fmu_sources.servo.parameters import Parameter
+    open_ = Parameter("x", "", 0.5, "d", low=0.0, high=1.0, low_inclusive=False, high_inclusive=False)
+    assert open_.range_text() == "0 < x < 1"
+    assert open_.check(0.5) is None and open_.check(1.0) is not None and open_.check(0.0) is not None
+    assert open_.check(1.5) == "parameter x = 1.5 is out of range; allowed range: 0 < x < 1"
+    upper = Parameter("y", "V", 1.0, "d", high=5.0)
+    assert upper.range_text() == "y <= 5" and upper.check(5.0) is None
+    assert upper.check(6.0) == "parameter y = 6 V is out of range; allowed range: y <= 5"
+    strict = Parameter("y", "V", 1.0, "d", high=5.0, high_inclusive=False)
+    assert strict.range_text() == "y < 5" and strict.check(5.0) is not None and strict.check(4.9) is None
+    assert Parameter("w", "1", 0.0, "d").range_text() == "w finite"
+    assert Parameter("w", "1", 0.0, "d").check(math.inf) == "parameter w = inf 1 is out of range; allowed range: w finite"
+    assert Parameter("w", "1", 0.0, "d").check("abc") == "parameter w = 'abc' is not a number; allowed range: w finite"
+    closed = Parameter("n", "1", 1.0, "d", low=1.0, high=3.0)
+    assert closed.range_text() == "1 <= n <= 3" and closed.check(3.0) is None and closed.check(1.0) is None
+    assert (closed.xml_min, closed.xml_max) == (1.0, 3.0)
+
+
+def test_parameter_factories_and_port_tables():
+    """positive / nonnegative / finite / counts build the ranges their names say; the controllers'
+    five outputs with their units, and the baselines' 'always 0' note."""
+    from fmu_sources.servo.parameters import Parameter, finite, nonnegative, positive
+    assert positive("a", "m", 2.0, "d", source="paper") == Parameter(
+        "a", "m", 2.0, "d", low=0.0, low_inclusive=False, source="paper")
+    assert positive("a", "m", 2.0, "d").source == "chosen"
+    assert nonnegative("b", "s", 0.0, "d", source="paper") == Parameter("b", "s", 0.0, "d", low=0.0, source="paper")
+    assert nonnegative("b", "s", 0.0, "d").source == "chosen"
+    assert finite("c", "rad", -1.0, "d", source="paper") == Parameter("c", "rad", -1.0, "d", source="paper")
+    assert finite("c", "rad", -1.0, "d").source == "chosen"
+    assert cp._count("n", 7, 15, "rules") == Parameter("n", "1", 7.0, "rules (integer)", low=1.0, high=15.0,
+                                                       integer=True)
+    ports = cp.controller_outputs(estimates=True)
+    assert [(p.name, p.unit) for p in ports] == [("u", "V"), ("s", "rad/s"), ("f_hat", "rad/s2"),
+                                                 ("T_friction_hat", "N.m"), ("T_load_hat", "N.m")]
+    assert ports[0].description == "armature voltage command, held over the step"
+    assert ports[1].description == "sliding variable s = de + lambda e"
+    assert ports[2].description == "estimate of the lumped term f = c T_load + d T_friction"
+    assert ports[3].description == "friction part of the fuzzy compensation, in torque"
+    assert ports[4].description == "load part of the fuzzy compensation, in torque"
+    base = cp.controller_outputs(estimates=False, s_text="for comparison")
+    assert base[1].description == "for comparison"
+    note = " (always 0: this controller has no estimator)"
+    assert [p.description for p in base[2:]] == [p.description + note for p in ports[2:]]
+    assert all(p.start == 0.0 and p.depends_on is None for p in ports + base)
+
+
+def test_afsmc_config_carries_every_value():
+    """Non-default values for every AFSMC parameter reach the config (none falls back to a default)."""
+    v = dict(defaults_of(AFSMC_PARAMETERS), K_d=7.0, w=0.8, a=1.5, b=3.0, phi=0.05, u_max=12.0, d=0.5,
+             eta=2e-4, friction_rate=0.5, sigma_mod=0.1, theta_max=50.0, z_c=0.02, n_omega=5.0,
+             omega_span=0.3, n_zeta=3.0, n_theta=7.0, theta_span=0.1, mf_overlap=0.6, **{"lambda": 15.0})
+    cfg = afsmc_config(v)
+    assert (cfg.K_d, cfg.w, cfg.lam, cfg.a, cfg.b, cfg.phi, cfg.u_max, cfg.d, cfg.eta, cfg.friction_rate,
+            cfg.sigma_mod, cfg.theta_max, cfg.z_c) == (7.0, 0.8, 15.0, 1.5, 3.0, 0.05, 12.0, 0.5, 2e-4, 0.5,
+                                                       0.1, 50.0, 0.02)
+    assert cfg.adaptive and cfg.friction_odd
+    assert cfg.friction_grid.shape == (5, 3) and cfg.load_grid.shape == (7,)
+    assert cfg.friction_grid.centres[0].tolist() == pytest.approx([-0.3, -0.15, 0.0, 0.15, 0.3])
+    assert cfg.friction_grid.centres[1].tolist() == [-1.0, 0.0, 1.0]
+    assert cfg.load_grid.centres[0][0] == pytest.approx(-0.1) and cfg.load_grid.centres[0][-1] == pytest.approx(0.1)
+    assert cfg.friction_grid.widths == pytest.approx((0.6 * 0.15, 0.6 * 1.0))
+    assert cfg.load_grid.widths == pytest.approx((0.6 * 0.2 / 6,))
+    smc = afsmc_config(dict(defaults_of(SMC_PARAMETERS), phi=0.02, u_max=3.0), adaptive=False)
+    assert (smc.phi, smc.u_max, smc.adaptive) == (0.02, 3.0, False)
