@@ -103,7 +103,9 @@ def single_internal_step(p, integrator, omega):
 
 
 def assert_same_step(p, x, u, T, h, got, want):
-    scale = term_scale(p, x, u, T) * h * 4.0
+    # round-off scale of the increments: the terms at both ends of the step
+    end = tuple(want) if p.L else (want[0], want[1], 0.0, want[3])
+    scale = np.maximum(term_scale(p, x, u, T), term_scale(p, end, u, T)) * h * 4.0
     diff = np.abs(np.asarray(got) - want)
     assert np.all(diff <= 1e-11 * scale + 1e-15 * np.abs(want)), (diff, scale)
 
@@ -181,11 +183,12 @@ def test_stepper_trajectory_matches_independent_reference(integrator, L, h, max_
     """advance() (the stepper) against the Radau solution of plant_reference, in process."""
     t, theta_ref, omega_ref = plant_reference.simulate(SEGMENTS, h, P={"L": L})
     p = PlantParams(L=L)
+    step = make_stepper(p, max_substep, integrator)  # what DCMotor.fmu calls (advance() caches it)
     x = (0.0, 0.0, 0.0, 0.0)
     th, om = [0.0], [0.0]
     for duration, u, T in SEGMENTS:
         for _ in range(int(round(duration / h))):
-            x = advance(x, u, T, h, p, max_substep, integrator)
+            x = step(x, u, T, h)
             th.append(x[0])
             om.append(x[1])
     assert np.ptp(omega_ref) > 0.5  # the profile moves both ways
@@ -218,3 +221,61 @@ def test_rate_limits_by_hand():
     assert rate_limits(PlantParams(beta=20.0))[0] == pytest.approx(5000.0)
     assert rate_limits(PlantParams(L=0.1, beta=20.0))[0] == pytest.approx(25.0)  # K_m K_b / R not counted
     assert rate_limits(PlantParams(F_s=3.0))[1] == pytest.approx(260.0 / 2.5 * 3.5)
+
+
+@pytest.mark.parametrize("integrator", [RK4, EXPONENTIAL])
+def test_fast_sliding_is_bounded_by_the_bristle_rate(integrator):
+    """At 20 rad/s the bristle dynamics have the rate sigma0 |omega| / g ~ 2000 1/s: with
+    max_substep at its largest (10 ms) the stepper must still shorten its internal steps
+    (rate_limits), and stay on the Radau solution of the independent transcription."""
+    from scipy.integrate import solve_ivp
+    p = PlantParams()
+    u, T, h, n = 24.0, 0.5, 1e-2, 10
+    om0 = 20.0
+    x0 = (0.0, om0, (u - p.K_b * om0) / p.R, (p.F_c - 1e-4) / p.sigma0)
+    P = dict(plant_reference.DEFAULTS)
+    sol = solve_ivp(lambda t, y: plant_reference.rhs(y, u, T, P), (0.0, n * h), list(x0), method="Radau",
+                    rtol=1e-10, atol=1e-12, t_eval=[(k + 1) * h for k in range(n)], max_step=1e-3)
+    assert sol.success
+    step = make_stepper(p, max_substep=1e-2, integrator=integrator)
+    x = x0
+    for k in range(n):
+        x = step(x, u, T, h)
+        assert abs(x[0] - sol.y[0, k]) <= 1e-6 and abs(x[1] - sol.y[1, k]) <= 1e-5, k
+    assert sol.y[1].min() > 15.0  # it really slides fast throughout
+
+
+def test_advance_runs_the_stepper_it_is_asked_for():
+    """advance() is make_stepper(p, max_substep, integrator) applied: bit for bit, per integrator."""
+    pm._STEPPERS.clear()
+    p = PlantParams()
+    x, u, T, h = (0.01, 0.3, 1.1, 0.002), 2.0, 0.4, 1e-3
+    results = {}
+    for integrator in (RK4, EXPONENTIAL):
+        for max_substep in (2.5e-4, 5e-5):  # RK4 itself takes at most 0.5 L/R = 1e-4
+            want = make_stepper(p, max_substep, integrator)(x, u, T, h)
+            assert advance(x, u, T, h, p, max_substep, integrator) == want
+            assert advance(x, u, T, h, p, max_substep, integrator) == want  # cached: the same
+            results[integrator, max_substep] = want
+    assert len(set(results.values())) == 4  # each choice integrates differently (to round-off)
+    assert advance(x, u, T, h, p, 2.5e-4) == results[EXPONENTIAL, 2.5e-4]  # the documented default
+
+
+def test_rate_limits_scale_with_inertia():
+    heavy = PlantParams(J=4.0, L=0.0, beta=100.0)   # damping (100 + 2.5 + 2.5 + 2) / 4 dominates
+    assert rate_limits(heavy)[0] == pytest.approx(107.0 / 4.0)
+    light = PlantParams(J=4.0, L=0.0)                # presliding sqrt(sigma0 / J) dominates
+    base, gain = rate_limits(light)
+    assert base == pytest.approx(math.sqrt(65.0))
+    assert gain == pytest.approx(260.0 / 2.3 * (1.0 + 2.5 / 4.0))
+
+
+@pytest.mark.parametrize("integrator", [RK4, EXPONENTIAL])
+@pytest.mark.parametrize("L", [1e-4, 0.0])
+def test_tiny_step(integrator, L):
+    """A communication step far below the internal one (1e-15 s) is one tiny internal step."""
+    p = PlantParams(L=L)
+    x = (0.1, 0.2, 0.3 if L else 0.0, 0.001)
+    got = make_stepper(p, 2.5e-4, integrator)(x, 1.0, 0.0, 1e-15)
+    np.testing.assert_allclose(got, x, rtol=0, atol=1e-10)
+    assert got[0] == pytest.approx(0.1 + 0.2e-15, abs=1e-20)
