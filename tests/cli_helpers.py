@@ -37,3 +37,11 @@ def copy_fmus(dest: Path, fmu_path, models) -> Path:
     for m in models:
         (dest / f"{m}.fmu").write_bytes(fmu_path(m).read_bytes())
     return dest
+
+
+def interactive_sigint() -> None:
+    """``preexec_fn`` for a child that a test will interrupt: SIGINT at its default, as in a
+    terminal. A shell that starts a job in the background (``cmd &``, as a CI runner may) has
+    SIGINT ignored, children inherit that, and Python then leaves it ignored."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

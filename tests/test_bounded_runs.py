@@ -15,7 +15,7 @@ import zipfile
 
 import pytest
 
-from cli_helpers import COSIM, cli_env, copy_fmus, run_cli
+from cli_helpers import COSIM, cli_env, copy_fmus, interactive_sigint, run_cli
 from fixtures.build_test_fmus import build_fmus
 from fmu_sources.servo.plant_model import (MAX_SUBSTEPS, PlantParams, SubstepLimitError, make_stepper)
 
@@ -100,7 +100,8 @@ def test_one_sigint_in_long_steps_ends_the_run_promptly(fmu_dir, tmp_path):
     proc = subprocess.Popen([*COSIM, "run", "--step", "0.01", "--set", "plant.max_substep=2e-7", "--no-figures",
                              "--out", str(out)],
                             cwd=tmp_path, env=cli_env(fmu_dir, tmp_path, private_tmp=True),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=interactive_sigint)
     try:
         deadline = time.time() + 60
         while time.time() < deadline and not (out / "results.csv").exists():
@@ -234,7 +235,7 @@ targets = ["src.u"]
     out = tmp_path / "run"
     proc = subprocess.Popen([*COSIM, "run", "--system", str(path), "--out", str(out)], cwd=tmp_path,
                             env=cli_env(fmu_dir, tmp_path, private_tmp=True), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=interactive_sigint)
     try:
         deadline = time.time() + 60
         while time.time() < deadline and not (out / "results.csv").exists():

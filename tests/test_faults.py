@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cli_helpers import COSIM, cli_env, copy_fmus, run_cli
+from cli_helpers import COSIM, cli_env, copy_fmus, interactive_sigint, run_cli
 from fixtures.build_test_fmus import build_fmus
 
 PAPER = Path(__file__).parents[1] / "cosim" / "systems" / "paper.toml"
@@ -177,7 +177,7 @@ def test_ctrl_c_keeps_complete_rows_and_says_interrupted(fmus, fmu_dir, tmp_path
     proc = subprocess.Popen([*COSIM, "run", "--controller", str(fmus["fakectrl"]), "--stop-time", "60",
                              "--no-figures", "--out", str(out)],
                             cwd=tmp_path, env=cli_env(fmu_dir, tmp_path, private_tmp=True), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=interactive_sigint)
     try:
         deadline = time.time() + 60
         csv = out / "results.csv"
