@@ -61,9 +61,12 @@ def test_sigkilled_sweep_leaves_no_worker_and_no_work_folder(fmu_dir, tmp_path):
     workers = []
     try:
         assert proc.stdout.readline().startswith("sweep ")     # the cases are being submitted
-        time.sleep(4.0)                                         # both workers are inside their case
+        deadline = time.time() + 60                             # both workers inside their case
+        while time.time() < deadline and proc.poll() is None and len(_descendants(proc.pid)) < 3:
+            time.sleep(0.2)
+        time.sleep(1.0)
         workers = _descendants(proc.pid)
-        assert len(workers) >= 2, workers
+        assert proc.poll() is None and len(workers) >= 2, (workers, proc.poll())
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
         deadline = time.time() + 20
