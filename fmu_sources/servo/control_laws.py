@@ -38,13 +38,14 @@ first-order stages of time constant ``tau_obs``::
     tau_obs dq1/dt + q1 = b u - a omega - f_F - domega/dt,   tau_obs dq/dt + q = q1   [rad/s2]
 
 (``q = q1`` for ``obs_order = 1``), computed without differentiating omega (see
-:func:`observer_update`); the second stage divides the noise that a velocity
-measurement passes into ``q`` by about three at 1 ms and 5 ms. The load rules'
-consequents start at their centres (the identity map ``f_L = q`` up to the fuzzy
-interpolation), so the load part follows any load, whatever its shape, from the first
-samples on; they adapt by the same law with the learning rate ``eta / load_rate``
-(``load_rate = 0``, the default, keeps the identity). With ``load_input = 0`` the load rules take the shaft angle ``theta`` and
-start at zero (the earlier design, exact only where the load is a function of position).
+:func:`observer_update`); the second stage filters the noise that a measured velocity
+passes into ``q`` (with 0.01 rad/s of noise, lumped nrmse 0.25 -> 0.08 on the paper case;
+docs/controller_design.md). The load rules' consequents start at their centres (the
+identity map ``f_L = q`` up to the fuzzy interpolation), so the load part follows any
+load, whatever its shape, from the first samples on; they adapt by the same law with the
+learning rate ``eta / load_rate`` (``load_rate = 0``, the default, keeps the identity).
+With ``load_input = 0`` the load rules take the shaft angle ``theta`` and start at zero
+(the earlier design, exact only where the load is a function of position).
 
 PID (:func:`pid_evaluate`): ``u = u_ff + K_p e_p + I + D`` with ``e_p = theta_ref - theta``,
 ``D`` the low-pass filtered derivative action on the measured velocity error and ``I`` an
@@ -251,8 +252,8 @@ def afsmc_evaluate(cfg: AfsmcConfig, state: Mapping, theta_ref: float, omega_ref
     Returns a dict with the outputs ``u`` [V], ``s`` [rad/s], ``f_hat`` [rad/s2],
     ``T_friction_hat``, ``T_load_hat`` [N.m], and ``u_unsat`` [V], ``zeta`` [-],
     ``theta`` [rad], ``omega`` [rad/s], the observer output ``q`` and its first stage ``q1``
-    [rad/s2], the friction
-    part ``f_F`` [rad/s2], the regressors ``xi_F``, ``xi_L`` (lists) and ``e`` [rad].
+    [rad/s2], the friction part ``f_F`` [rad/s2], the regressors ``xi_F``, ``xi_L`` (lists)
+    and ``e`` [rad].
     """
     zeta = state["zeta"]
     q1 = q = 0.0
