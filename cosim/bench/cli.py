@@ -191,16 +191,9 @@ def cmd_bench(args) -> int:
     # a default folder is new: nothing to check; it is created once the input is accepted
     runs_csv = out / "runs.csv" if out is not None else None
     bench_json = out / "bench.json" if out is not None else None
-    if runs_csv is not None and runs_csv.exists() and not args.resume:
-        raise ConfigError(f"{runs_csv} exists: pass --resume to continue that benchmark, or choose another --out")
-    if args.resume and bench_json.is_file():
-        try:
-            old = json.loads(bench_json.read_text())
-        except ValueError:
-            old = {}
-        if old.get("digest") != plan.digest():
-            raise ConfigError(f"--resume: {out} holds another benchmark (suite, seeds, stop time, controllers or "
-                              f"FMUs differ); use another --out")
+    from ..sweep.cli import check_resume
+    check_resume(runs_csv, bench_json, plan.digest(), args.resume, "benchmark",
+                 "another benchmark (suite, seeds, stop time, controllers or FMUs differ)")
     client = cluster = None
     if args.dask:
         client, cluster = dask_client(args.dask, workers, args.connect_timeout)

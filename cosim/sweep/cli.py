@@ -335,6 +335,22 @@ def _fmt(v) -> str:
     return str(v)
 
 
+def check_resume(table: Path | None, meta: Path | None, digest: str, resume: bool, kind: str,
+                 other: str) -> None:
+    """Refuse, with one line, to write into a folder that holds a run table (``summary.csv``,
+    ``runs.csv``) unless ``resume``; and to resume from one whose description ``meta``
+    (``sweep.json``, ``bench.json``) records another ``digest`` (``other`` says what differs)."""
+    if table is not None and table.exists() and not resume:
+        raise ConfigError(f"{table} exists: pass --resume to continue that {kind}, or choose another --out")
+    if resume and meta is not None and meta.is_file():
+        try:
+            old = json.loads(meta.read_text())
+        except ValueError:
+            old = {}
+        if old.get("digest") != digest:
+            raise ConfigError(f"--resume: {meta.parent} holds {other}; use another --out")
+
+
 class Summary:
     """summary.csv, appended and flushed row by row (so --resume finds every finished case
     after a crash; a row cut by a hard kill is dropped on resume), rewritten whole through
@@ -494,16 +510,8 @@ def cmd_sweep(args) -> int:
     # a default folder is new: nothing to check; it is created once the input is accepted
     summary_path = out / "summary.csv" if out is not None else None
     sweep_json = out / "sweep.json" if out is not None else None
-    if summary_path is not None and summary_path.exists() and not args.resume:
-        raise ConfigError(f"{summary_path} exists: pass --resume to continue that sweep, or choose another --out")
-    if args.resume and sweep_json is not None and sweep_json.is_file():
-        try:
-            old = json.loads(sweep_json.read_text())
-        except ValueError:
-            old = {}
-        if old.get("digest") != plan.digest():
-            raise ConfigError(f"--resume: {out} holds another study (its systems or FMUs differ from this one's); "
-                              f"use another --out")
+    check_resume(summary_path, sweep_json, plan.digest(), args.resume, "sweep",
+                 "another study (its systems or FMUs differ from this one's)")
     client = cluster = None
     if args.dask:
         from .execute import dask_client
