@@ -422,6 +422,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"cosim: interrupted; results up to the last complete row are kept{_where()}", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of our output went away (`cosim ... | head`): stop quietly, as a shell tool
+        # does, and keep the interpreter's final flush from failing on the closed pipe
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except OSError as exc:
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"cosim: error: {where}{exc.strerror or exc}{_where()}", file=sys.stderr)

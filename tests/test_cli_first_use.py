@@ -140,3 +140,21 @@ def test_compare_of_runs_shorter_than_the_window_says_why(tmp_path, fmu_dir):
     assert p.returncode == 0, p.stderr
     assert "| afsmc | n/a |" in p.stdout
     assert p.stdout.count("no measures: the run ends at t = 1 s") == 1
+
+
+def test_output_into_a_closed_pipe_is_quiet(tmp_path, fmu_dir):
+    """`cosim run --list-scenarios | head -n 0`: the reader is gone before cosim writes. No
+    traceback and no 'Exception ignored' from the closed pipe; exit 141 (128 + SIGPIPE), as a
+    shell tool ends."""
+    import os
+    import subprocess
+    from cli_helpers import COSIM, cli_env
+    r, w = os.pipe()
+    os.close(r)                      # the reader has gone: every write gets EPIPE
+    try:
+        p = subprocess.run([*COSIM, "run", "--list-scenarios"], stdout=w, stderr=subprocess.PIPE, text=True,
+                           cwd=tmp_path, env=cli_env(fmu_dir, tmp_path))
+    finally:
+        os.close(w)
+    assert p.stderr == "", p.stderr
+    assert p.returncode == 141
