@@ -92,30 +92,36 @@ def test_stiff_parameter_set_answers_within_seconds(fmu_dir, tmp_path):
     assert list((tmp_path / "tmp").iterdir()) == []
 
 
-def test_one_sigint_in_long_steps_ends_the_run_promptly(fmu_dir, tmp_path):
-    """Steps of 10 ms with internal steps of at most 2e-7 s: 50000 internal steps, about
-    half a second, per step (the run would take minutes). One SIGINT ends the run within
-    seconds, exit 130, complete rows only."""
-    out = tmp_path / "run"
-    proc = subprocess.Popen([*COSIM, "run", "--step", "0.01", "--set", "plant.max_substep=2e-7", "--no-figures",
-                             "--out", str(out)],
-                            cwd=tmp_path, env=cli_env(fmu_dir, tmp_path, private_tmp=True),
+def interrupt_running(args, out, tmp_path, fmu_dir, settle, timeout):
+    """Start ``cosim ARGS``, wait until its results.csv exists and then ``settle`` seconds,
+    send one SIGINT; return the finished process and the seconds it took to end after it."""
+    proc = subprocess.Popen([*COSIM, *args], cwd=tmp_path, env=cli_env(fmu_dir, tmp_path, private_tmp=True),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=interactive_sigint)
     try:
         deadline = time.time() + 60
         while time.time() < deadline and not (out / "results.csv").exists():
             time.sleep(0.05)
-        time.sleep(4.0)                     # well inside the slow steps, a few done even on a loaded machine
+        time.sleep(settle)
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGINT)
         t0 = time.monotonic()
-        stdout, stderr = proc.communicate(timeout=30)
+        stdout, stderr = proc.communicate(timeout=timeout)
         waited = time.monotonic() - t0
     finally:
         if proc.poll() is None:
             proc.kill()
-    p = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr), waited
+
+
+def test_one_sigint_in_long_steps_ends_the_run_promptly(fmu_dir, tmp_path):
+    """Steps of 10 ms with internal steps of at most 2e-7 s: 50000 internal steps, about
+    half a second, per step (the run would take minutes). One SIGINT ends the run within
+    seconds, exit 130, complete rows only."""
+    out = tmp_path / "run"
+    p, waited = interrupt_running(["run", "--step", "0.01", "--set", "plant.max_substep=2e-7", "--no-figures",
+                                   "--out", str(out)], out, tmp_path, fmu_dir,
+                                  settle=4.0, timeout=30)  # well inside the slow steps, even when loaded
     assert "interrupted" in one_line(p, 130)
     assert waited < 10, waited
     m = complete_rows(out)
@@ -233,23 +239,9 @@ kind = "ramp"
 targets = ["src.u"]
 """)
     out = tmp_path / "run"
-    proc = subprocess.Popen([*COSIM, "run", "--system", str(path), "--out", str(out)], cwd=tmp_path,
-                            env=cli_env(fmu_dir, tmp_path, private_tmp=True), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=interactive_sigint)
-    try:
-        deadline = time.time() + 60
-        while time.time() < deadline and not (out / "results.csv").exists():
-            time.sleep(0.05)
-        time.sleep(6.0)                      # inside the 60 s step that starts at t = 0.5 s, even when loaded
-        assert proc.poll() is None, proc.communicate()
-        proc.send_signal(signal.SIGINT)
-        t0 = time.monotonic()
-        stdout, stderr = proc.communicate(timeout=50)
-        waited = time.monotonic() - t0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    p = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+    # inside the 60 s step that starts at t = 0.5 s, even when loaded
+    p, waited = interrupt_running(["run", "--system", str(path), "--out", str(out)], out, tmp_path, fmu_dir,
+                                  settle=6.0, timeout=50)
     assert "interrupted" in one_line(p, 130)
     assert waited < 10, waited
     m = complete_rows(out)
