@@ -38,6 +38,8 @@ P = PlantParams()
 #: the variants of docs/controller_design.md (parameter overrides of the AFSMC defaults)
 VARIANTS = {
     "default": {},
+    "phi = 0 (sgn(s), no boundary layer)": {"phi": 0.0},
+    "phi = 3e-3 (2 w h)": {"phi": 3e-3},
     "earlier design (load rules on theta)": {"load_input": 0, "load_rate": 1.0, "friction_rate": 0.3,
                                              "omega_span": 0.4},
     "observer of order 1": {"obs_order": 1},
@@ -181,7 +183,7 @@ def noise_check(a):
     return name, measures(simulate(kind, cfg, t, ref, L, omega_noise=0.01))
 
 
-NOISE_VARIANTS = {"default": {}, "observer of order 1": {"obs_order": 1}, "tau_obs 3 ms": {"tau_obs": 0.003},
+NOISE_VARIANTS = {"default": {}, "phi = 0": {"phi": 0.0}, "observer of order 1": {"obs_order": 1}, "tau_obs 3 ms": {"tau_obs": 0.003},
                   "smc": {}}
 
 

@@ -31,19 +31,19 @@ INTEGRATOR_DOCUMENTED = dict(max_substep=2.5e-4, integrator=1.0)
 # reduced model of the documented plant: a = (beta R + K_m K_b)/(J R), b = K_m/(J R), d = 1/J
 A_DOC, B_DOC, D_DOC = (0.01 * 0.5 + 1.0) / 0.5, 1.0 / 0.5, 1.0
 
-#: Sliding-mode part: the paper's K_d, lambda (docs/design.md section 3), options off.
-SLIDING_DOCUMENTED = dict(K_d=10.0, **{"lambda": 20.0}, a=A_DOC, b=B_DOC, phi=0.0, u_max=0.0)
+#: Sliding-mode part: the paper's K_d, lambda (docs/design.md section 3), no voltage limit.
+SLIDING_DOCUMENTED = dict(K_d=10.0, **{"lambda": 20.0}, a=A_DOC, b=B_DOC, u_max=0.0)
 
 #: AFSMC: paper w and eta; memberships, rates and the load observer of docs/design.md
 #: section 3.2 and docs/controller_design.md (load rules on the observer output q, the
-#: earlier theta rules kept for load_input = 0); z_c = F_c / sigma0.
-AFSMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=1.5, eta=1e-4, d=D_DOC, friction_rate=0.1, load_input=1.0,
+#: earlier theta rules kept for load_input = 0); z_c = F_c / sigma0; boundary layer phi = w h (1 ms).
+AFSMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=1.5, phi=1.5e-3, eta=1e-4, d=D_DOC, friction_rate=0.1, load_input=1.0,
                         tau_obs=4.5e-3, obs_order=2.0, load_rate=0.0, sigma_mod=0.0,
                         theta_max=0.0, z_c=2.5 / 260.0, n_omega=7.0, omega_span=1.0, n_zeta=5.0,
                         n_theta=9.0, theta_span=0.06, n_q=17.0, q_span=40.0, mf_overlap=0.8)
 
-#: SMC: switching gain 20 >= 1.5 x the measured bound 12.6 of |f| (docs/controller_design.md).
-SMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=20.0)
+#: SMC: switching gain 20 >= 1.5 x the measured bound 12.6 of |f| (docs/controller_design.md), sgn(s).
+SMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=20.0, phi=0.0)
 
 #: PID: triple pole at -80 rad/s, filter at 10 omega_0 (docs/controller_design.md), for b/(s(s+a)):
 #: K_der = (3 w0 - a)/b, K_p = 3 w0^2/b, K_i = w0^3/b, T_f = 1/(N w0), T_t = sqrt(K_der/K_i).
@@ -80,7 +80,7 @@ def test_configs_carry_the_table_values():
     assert (cfg.K_d, cfg.w, cfg.lam, cfg.eta, cfg.a, cfg.b, cfg.d) == pytest.approx(
         (v["K_d"], v["w"], v["lambda"], v["eta"], v["a"], v["b"], v["d"]))
     assert (cfg.friction_rate, cfg.z_c, cfg.phi, cfg.sigma_mod, cfg.theta_max, cfg.u_max) == pytest.approx(
-        (0.1, 2.5 / 260.0, 0.0, 0.0, 0.0, 0.0))
+        (0.1, 2.5 / 260.0, 1.5e-3, 0.0, 0.0, 0.0))
     assert (cfg.load_input, cfg.tau_obs, cfg.obs_order, cfg.load_rate) == pytest.approx((1, 4.5e-3, 2, 0.0))
     assert cfg.adaptive and cfg.friction_odd
     assert cfg.friction_grid.shape == (7, 5) and cfg.load_grid.shape == (17,)

@@ -65,13 +65,26 @@ SLIDING_PARAMETERS = (
     positive("lambda", "1/s", 20.0, "sliding-surface slope: s = de + lambda e", source="paper"),
     finite("a", "1/s", A_DEFAULT, "reduced model: domega/dt = -a omega + b u - f; " + _MODEL),
     finite("b", "rad/(V.s2)", B_DEFAULT, "reduced model input gain (must be nonzero); " + _MODEL),
-    nonnegative("phi", "rad/s", 0.0, "boundary layer: sw(s) = sat(s/phi); 0 = off, sgn(s) as in the paper"),
-    nonnegative("u_max", "V", 0.0, "voltage limit |u| <= u_max; 0 = off"),
 )
+VOLTAGE_LIMIT = nonnegative("u_max", "V", 0.0, "voltage limit |u| <= u_max; 0 = off")
+
+#: AFSMC boundary layer [rad/s]: w h at the paper's w = 1.5 rad/s2 and the default 1 ms sample time.
+#: Inside |s| < w h the sampled sgn(s) can only chatter (s changes sign every sample); sat(s/phi)
+#: with phi = w h takes s to about zero in one sample there instead (deadbeat) and equals sgn(s) outside.
+AFSMC_PHI_DEFAULT = 1.5e-3
+
+
+def boundary_layer(default: float, why: str) -> Parameter:
+    """The boundary-layer width ``phi`` of the switching function sw(s) [rad/s]."""
+    return nonnegative("phi", "rad/s", default, "boundary layer: sw(s) = sat(s/phi); 0 = sgn(s) as in the paper; "
+                       + why)
 
 AFSMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
     nonnegative("w", "rad/s2", 1.5, "switching gain of the reaching law", source="paper"),
 ) + SLIDING_PARAMETERS[1:] + (
+    boundary_layer(AFSMC_PHI_DEFAULT, "default w h at the paper's w and the 1 ms sample time (measured choice: "
+                   "no sample-to-sample chattering, same tracking)"),
+    VOLTAGE_LIMIT,
     positive("d", "1/(kg.m2)", D_DEFAULT, "reduced model: f = c T_load + d T_friction with c = d = 1/J; "
              "converts the fuzzy parts to N.m; " + _MODEL),
     positive("eta", "s2", 1e-4, "learning rate of the adaptive law dtheta/dt = -(1/eta) s xi (load rules)",
@@ -111,7 +124,10 @@ SMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
     nonnegative("w", "rad/s2", SMC_W_DEFAULT,
                 f"switching gain; default >= {SMC_MARGIN:g} x the measured bound {F_BOUND_MEASURED:g} of |f| "
                 "on the paper scenario, rounded up (measured choice)"),
-) + SLIDING_PARAMETERS[1:]
+) + SLIDING_PARAMETERS[1:] + (
+    boundary_layer(0.0, "default 0: classical SMC (a layer of 1.5e-3 changes its TV by 2 %, since w h >> phi)"),
+    VOLTAGE_LIMIT,
+)
 
 PID_PARAMETERS = (
     nonnegative("K_p", "V/rad", _PID["K_p"], f"proportional gain (triple pole at -{PID_OMEGA_0:g} rad/s)"),
