@@ -11,9 +11,12 @@ on the test seeds of the standard suite and the robustness scenarios, through th
 
 Each variant is the default AFSMC with some parameters changed (a JSON object of parameter
 values); the report prints per case and, per variant, the worst and median ratios to SMC and
-PID and the estimate nrmse, and a 100 s drift check of the friction weights on the paper case.
+PID and the estimate nrmse, and a 300 s drift check of the friction estimate on the paper case.
 
-Usage: ``python benchmarks/afsmc_design_study.py [--quick] [--variants FILE.json]``
+The sensor tables run the paper case through the product's sensor model (velocity noise, a
+one-sample delay, a 2^16-count encoder, all three: the robustness scenarios' effects).
+
+Usage: ``python benchmarks/afsmc_design_study.py [--quick] [--sensors-only] [--variants FILE.json]``
 """
 import argparse
 import collections
@@ -28,6 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from fmu_sources.servo import control_laws as cl  # noqa: E402
+from fmu_sources.servo import sensor_model  # noqa: E402
 from fmu_sources.servo.controller_parameters import (AFSMC_PARAMETERS, PID_PARAMETERS,  # noqa: E402
                                                      SMC_PARAMETERS, afsmc_config, defaults_of, pid_config)
 from fmu_sources.servo.plant_model import PlantParams, make_stepper, outputs  # noqa: E402
@@ -39,7 +43,9 @@ P = PlantParams()
 VARIANTS = {
     "default": {},
     "phi = 0 (sgn(s), no boundary layer)": {"phi": 0.0},
+    "phi = 1.5e-3 (w h)": {"phi": 1.5e-3},
     "phi = 3e-3 (2 w h)": {"phi": 3e-3},
+    "sigma_mod = 0.01 (leakage)": {"sigma_mod": 0.01},
     "earlier design (load rules on theta)": {"load_input": 0, "load_rate": 1.0, "friction_rate": 0.3,
                                              "omega_span": 0.4},
     "observer of order 1": {"obs_order": 1},
@@ -102,21 +108,27 @@ def make_case(family_ref, family_load, seed, T=10.0):
         L = 10*np.sin(2*np.pi*t)
     return t, ref, L
 
-def simulate(kind, cfg, t, ref, L, p=P, omega_noise=0.0, seed=1):
+def simulate(kind, cfg, t, ref, L, p=P, sensor=None):
+    """Closed loop at 1 ms; ``sensor`` (counts_per_rev, noise_std, seed, delay_samples) puts the
+    product's measurement model (fmu_sources/servo/sensor_model.py) between plant and controller."""
     if kind == "pid":
         ev, adv, st = cl.pid_evaluate, cl.pid_advance, cl.pid_initial_state()
     else:
         ev, adv, st = cl.afsmc_evaluate, cl.afsmc_advance, cl.afsmc_initial_state(cfg)
     step = make_stepper(p, 2.5e-4)
-    rng = np.random.default_rng(seed)
+    sens = sensor_model.initial_state()
     x = (0.0, 0.0, 0.0, 0.0)
     n = len(t)-1
     rows = np.zeros((n+1, 8))
     tr, wr, ar = ref
     for k in range(n+1):
         th, om, _, tf = outputs(x, 0.0, p)
-        om_meas = om + omega_noise * rng.standard_normal() if omega_noise else om
-        smp = ev(cfg, st, tr[k], wr[k], ar[k], th, om_meas)
+        th_meas, om_meas = th, om
+        if sensor is not None:
+            th_meas, om_meas = sensor_model.output(sens, th, om, sensor["counts_per_rev"], sensor["noise_std"],
+                                                   sensor["seed"], sensor["delay_samples"])
+            sens = sensor_model.advance(sens, th, om, sensor["counts_per_rev"], sensor["noise_std"], sensor["seed"])
+        smp = ev(cfg, st, tr[k], wr[k], ar[k], th_meas, om_meas)
         rows[k] = (t[k], th, tr[k], smp["u"], tf, L[k], smp["T_friction_hat"], smp["T_load_hat"])
         if k < n:
             st = adv(cfg, st, smp, H)
@@ -153,50 +165,79 @@ def job(a):
     return name, case, measures(simulate("afsmc", cfg, t, ref, L))
 
 
+#: long runs of the paper case: does the friction estimate settle or drift?
+DRIFT_VARIANTS = {"default": {}, "phi = 0 (sgn)": {"phi": 0.0}, "phi = 3e-3": {"phi": 3e-3},
+                  "sigma_mod = 0.01 (leakage)": {"sigma_mod": 0.01}}
+DRIFT_WINDOWS = (8.0, 38.0, 98.0, 198.0, 298.0)
+
+
 def drift(a):
-    """Friction weight norm every 20 s and friction nrmse over the last 2 s of 100 s, paper case."""
+    """Friction and lumped nrmse over [t0, t0 + 2] s for each t0 of DRIFT_WINDOWS, paper case, 300 s."""
     name, overrides = a
     cfg = afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), **overrides))
-    t, ref, L = make_case("paper", "paper", 0, T=100.0)
+    t, ref, L = make_case("paper", "paper", 0, T=300.0)
     rows = simulate("afsmc", cfg, t, ref, L)
-    return name, measures(rows, 98.0)["fric"]
+    return name, [measures(rows, t0, t0 + 2.0) for t0 in DRIFT_WINDOWS]
 
 
-def print_noise(noisy):
-    s = noisy["smc"]
+def print_drift(drifts):
     print()
-    print("| paper case, omega noise 0.01 rad/s | rms [rad] | rms/SMC | TV [V/s] | TV/SMC | lumped nrmse |")
-    print("| --- | --- | --- | --- | --- | --- |")
-    for n, m in noisy.items():
-        print(f"| {n} | {m['rms']:.3g} | {m['rms'] / s['rms']:.2f} | {m['tv']:.0f} | {m['tv'] / s['tv']:.3f} | "
-              f"{m['lump']:.3f} |")
+    print("| paper case, 300 s: friction / lumped nrmse over | "
+          + " | ".join(f"{t0:g}-{t0 + 2:g} s" for t0 in DRIFT_WINDOWS) + " |")
+    print("| --- |" + " --- |" * len(DRIFT_WINDOWS))
+    for n, ms in drifts:
+        print(f"| {n} | " + " | ".join(f"{m['fric']:.2f} / {m['lump']:.3f}" for m in ms) + " |")
 
 
-def noise_check(a):
-    """Paper case with white noise of 0.01 rad/s on the measured omega (seed 1): the measures."""
-    name, overrides = a
+#: the robustness scenarios' measurement effects (cosim/scenarios/sensor_*.toml), through the product's
+#: sensor model: counts per revolution, omega noise std [rad/s], seed, delay in samples
+SENSOR_CASES = {
+    "omega noise 0.01 rad/s": dict(counts_per_rev=0.0, noise_std=0.01, seed=1, delay_samples=0),
+    "one-sample delay": dict(counts_per_rev=0.0, noise_std=0.0, seed=1, delay_samples=1),
+    "2^16-count encoder": dict(counts_per_rev=65536.0, noise_std=0.0, seed=1, delay_samples=0),
+    "all three": dict(counts_per_rev=65536.0, noise_std=0.01, seed=1, delay_samples=1),
+}
+SENSOR_VARIANTS = {"default": {}, "phi = 0": {"phi": 0.0}, "phi = 1.5e-3 (w h)": {"phi": 1.5e-3},
+                   "observer of order 1": {"obs_order": 1}, "tau_obs 3 ms": {"tau_obs": 0.003}, "smc": {}}
+
+
+def print_sensors(results):
+    """One table per sensor case: the paper case's measures and the ratios to SMC."""
+    for case in SENSOR_CASES:
+        s = results[case, "smc"]
+        print()
+        print(f"| paper case, {case} | rms [rad] | rms/SMC | TV [V/s] | TV/SMC | lumped nrmse |")
+        print("| --- | --- | --- | --- | --- | --- |")
+        for n in SENSOR_VARIANTS:
+            m = results[case, n]
+            print(f"| {n} | {m['rms']:.3g} | {m['rms'] / s['rms']:.2f} | {m['tv']:.0f} | {m['tv'] / s['tv']:.3f} | "
+                  f"{m['lump']:.3f} |")
+
+
+def sensor_check(a):
+    """Paper case with one of SENSOR_CASES between plant and controller: the measures."""
+    case, name = a
     t, ref, L = make_case("paper", "paper", 0)
     if name == "smc":
         kind, cfg = baselines()["smc"]
     else:
-        kind, cfg = "afsmc", afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), **overrides))
-    return name, measures(simulate(kind, cfg, t, ref, L, omega_noise=0.01))
+        kind, cfg = "afsmc", afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), **SENSOR_VARIANTS[name]))
+    return (case, name), measures(simulate(kind, cfg, t, ref, L, sensor=SENSOR_CASES[case]))
 
 
-NOISE_VARIANTS = {"default": {}, "phi = 0": {"phi": 0.0}, "observer of order 1": {"obs_order": 1}, "tau_obs 3 ms": {"tau_obs": 0.003},
-                  "smc": {}}
+def sensor_jobs():
+    return [(c, n) for c in SENSOR_CASES for n in SENSOR_VARIANTS]
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", type=Path, help="JSON object: name -> parameter overrides")
     ap.add_argument("--quick", action="store_true", help="default only, 4 cases, no drift check")
-    ap.add_argument("--noise-only", action="store_true", help="only the velocity-noise check")
+    ap.add_argument("--sensors-only", action="store_true", help="only the sensor checks (noise, delay, encoder)")
     args = ap.parse_args(argv)
-    if args.noise_only:
+    if args.sensors_only:
         with ProcessPoolExecutor(2) as ex:
-            noisy = dict(ex.map(noise_check, NOISE_VARIANTS.items()))
-        print_noise(noisy)
+            print_sensors(dict(ex.map(sensor_check, sensor_jobs())))
         return 0
     variants = json.loads(args.variants.read_text()) if args.variants else dict(VARIANTS)
     cases = CASES
@@ -205,7 +246,7 @@ def main(argv=None):
     names = list(variants) + ["smc", "pid"]
     with ProcessPoolExecutor(2) as ex:
         res = list(ex.map(job, [(n, variants.get(n, {}), c) for n in names for c in cases]))
-        drifts = [] if args.quick else list(ex.map(drift, [("default", {})]))
+        drifts = [] if args.quick else list(ex.map(drift, DRIFT_VARIANTS.items()))
     tab = collections.defaultdict(dict)
     for n, c, m in res:
         tab[c][n] = m
@@ -226,9 +267,9 @@ def main(argv=None):
               f"{v[:, 3].max():.2f} | {np.median(v[:, 3]):.2f} | {v[0, 4]:.3f} | {v[0, 5]:.3f} |")
     if not args.quick:
         with ProcessPoolExecutor(2) as ex:
-            print_noise(dict(ex.map(noise_check, NOISE_VARIANTS.items())))
-    for n, f in drifts:
-        print(f"drift check, {n}: friction nrmse over 98-100 s of the paper case: {f:.3f}")
+            print_sensors(dict(ex.map(sensor_check, sensor_jobs())))
+    if drifts:
+        print_drift(drifts)
     return 0
 
 

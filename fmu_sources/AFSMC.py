@@ -22,7 +22,7 @@ class AFSMC(ServoSlave):
     OUTPUTS = controller_outputs(estimates=True)
     EQUATIONS = (
         "e = theta - theta_ref, de = omega - omega_ref, s = de + lambda e, alpha_r = alpha_ref - lambda de",
-        "u = sat_u_max((a omega + f_hat + alpha_r - K_d s - w sw(s)) / b), sw = sat(s/phi) (default phi = w h), "
+        "u = sat_u_max((a omega + f_hat + alpha_r - K_d s - w sw(s)) / b), sw = sat(s/phi) (default phi = 4/3 w h), "
         "sgn for phi = 0",
         "f_hat = f_F + f_L, f_F = theta_F^T xi_F(omega, zeta), f_L = theta_L^T xi_L(q)  (normalised Gaussian "
         "products, eq. 1-4; xi_L(theta) with load_input = 0)",
@@ -45,9 +45,10 @@ class AFSMC(ServoSlave):
         "a load of any shape in time (load_input = 0 selects the earlier design, load rules on theta, exact "
         "only where the load is a function of position); measured in docs/controller_design.md. "
         "Sampled-data: inputs sampled at t, u held over [t, t+h), weights integrated exactly for held s and "
-        "xi. The reaching term's sgn(s) is realised as sat(s/phi) with phi = 1.5e-3 rad/s = w h: outside the "
-        "layer it is sgn(s); inside, where the sampled sgn could only flip every sample, it takes s to zero in "
-        "one sample (phi = 0 gives the paper's sgn). Options (off by default): sigma-modification, projection theta_max, voltage "
+        "xi. The reaching term's sgn(s) is realised as sat(s/phi) with phi = 2e-3 rad/s = 4/3 w h: outside the "
+        "layer it is sgn(s); inside, where the sampled sgn could only flip u every sample, it takes s to a "
+        "quarter every sample (phi = 0 gives the paper's sgn). Options (off by default): sigma-modification (0.01/s keeps "
+        "the friction weights from drifting on long runs), projection theta_max, voltage "
         "limit u_max with adaptation anti-windup (the gradient step is dropped while u is saturated and the "
         "step would push further into saturation)."
     )

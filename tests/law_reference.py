@@ -34,21 +34,29 @@ def afsmc_expected(cfg, state, inputs):
     xi_L = cfg.load_grid((q if cfg.load_input == 1 else th,))
     f_F = float(np.dot(state["theta_F"], xi_F))
     f_L = float(np.dot(state["theta_L"], xi_L))
-    sgn = (s > 0) - (s < 0)
-    u = (cfg.a * om + f_F + f_L + (al_r - cfg.lam * de) - cfg.K_d * s - cfg.w * sgn) / cfg.b
+    sw = (s > 0) - (s < 0)                  # sgn(s), or the boundary layer sat(s / phi)
+    if cfg.phi > 0.0:
+        sw = min(1.0, max(-1.0, s / cfg.phi))
+    u = (cfg.a * om + f_F + f_L + (al_r - cfg.lam * de) - cfg.K_d * s - cfg.w * sw) / cfg.b
     return dict(u=u, s=s, f_hat=f_F + f_L, T_friction_hat=f_F / cfg.d, T_load_hat=f_L / cfg.d, zeta=zeta,
                 xi_F=xi_F, xi_L=xi_L, q=q, q1=q1, f_F=f_F, omega=om)
 
 
 def afsmc_weights_after(cfg, state, sample, h):
-    """(theta_F, theta_L) at t + h: theta -= (h/eta_i) s xi, the friction rules on the odd part of
-    xi_F (odd consequents) with eta_F = eta / friction_rate, the load rules with eta_L = eta / load_rate
-    (unchanged for load_rate = 0); no leakage, projection or saturation."""
-    s = sample["s"]
+    """(theta_F, theta_L) at t + h of dtheta/dt = -(1/eta_i) s xi - sigma_mod theta for held s and xi:
+    theta e^(-sigma h) - (1 - e^(-sigma h))/sigma (s xi / eta_i), which is theta - (h/eta_i) s xi at
+    sigma_mod = 0. The friction rules on the odd part of xi_F (odd consequents) with
+    eta_F = eta / friction_rate, the load rules with eta_L = eta / load_rate (unchanged for
+    load_rate = 0); no projection or saturation."""
+    s, sig = sample["s"], cfg.sigma_mod
+    decay = math.exp(-sig * h)
+    gain = (1.0 - decay) / sig if sig > 0.0 else h     # integral of e^(-sigma tau) over the step
     xi_F = np.asarray(sample["xi_F"])
     odd = 0.5 * (xi_F - xi_F[::-1])
-    theta_F = np.asarray(state["theta_F"]) - (h * cfg.friction_rate / cfg.eta) * s * odd
-    theta_L = np.asarray(state["theta_L"]) - (h * cfg.load_rate / cfg.eta) * s * np.asarray(sample["xi_L"])
+    theta_F = np.asarray(state["theta_F"]) * decay - (gain * cfg.friction_rate / cfg.eta) * s * odd
+    theta_L = np.asarray(state["theta_L"])
+    if cfg.load_rate > 0.0:
+        theta_L = theta_L * decay - (gain * cfg.load_rate / cfg.eta) * s * np.asarray(sample["xi_L"])
     return theta_F, theta_L
 
 

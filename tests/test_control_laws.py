@@ -232,7 +232,7 @@ def test_afsmc_refuses_non_finite():
 
 def test_afsmc_position_load_rules_adapt_by_the_paper_law():
     """load_input = 0 (earlier design): load rules on theta, from zero, at 1/eta * load_rate."""
-    v = dict(defaults_of(AFSMC_PARAMETERS), load_input=0.0, load_rate=1.0)
+    v = dict(defaults_of(AFSMC_PARAMETERS), load_input=0.0, load_rate=1.0, sigma_mod=0.0)
     cfg = afsmc_config(v)
     state = cl.afsmc_initial_state(cfg)
     assert state["theta_L"] == [0.0] * int(v["n_theta"])

@@ -121,19 +121,19 @@ def paper_results(paper_fmus):
     return {c: measures(run_pair(paper_fmus["DCMotor"], paper_fmus[c])) for c in ("AFSMC", "SMC", "PID")}
 
 
-# Floors about 20 % above what the default AFSMC measures through the FMUs (rms 2.13e-5 rad,
-# TV 21.3 V/s, nrmse friction 0.677, load 0.210, lumped 0.052), so that a broken adaptation
+# Floors about 20 % above what the default AFSMC measures through the FMUs (rms 2.82e-5 rad,
+# TV 21.3 V/s, nrmse friction 0.660, load 0.204, lumped 0.052), so that a broken adaptation
 # (wrong sign, width, rate or default) fails them; SMC, which has no estimator, measures rms
 # 3.20e-4 rad and TV 11900 V/s and meets none of them.
 def test_afsmc_tracks_within_floor(paper_results):
-    # measured 2.13e-5 rad (load observer, boundary layer phi = w h); SMC 3.2e-4, PID 1.05e-4
-    assert paper_results["AFSMC"]["rms_tracking_error"] <= 2.6e-5
-    assert paper_results["PID"]["rms_tracking_error"] > 2.6e-5  # the floor needs the estimator
+    # measured 2.82e-5 rad (load observer, boundary layer phi = 4/3 w h); SMC 3.2e-4, PID 1.05e-4
+    assert paper_results["AFSMC"]["rms_tracking_error"] <= 3.4e-5
+    assert paper_results["PID"]["rms_tracking_error"] > 3.4e-5  # the floor needs the estimator
 
 
 def test_afsmc_estimates_within_floors(paper_results):
     m = paper_results["AFSMC"]
-    # measured: lumped 0.052, load 0.210, friction 0.677 (the friction rules learn slowly:
+    # measured: lumped 0.052, load 0.204, friction 0.660 (the friction rules learn slowly:
     # about 0.1 after 100 s, tests/test_scenarios.py)
     assert m["lumped_nrmse"] <= 0.065
     assert m["load_nrmse"] <= 0.25
@@ -142,11 +142,11 @@ def test_afsmc_estimates_within_floors(paper_results):
 
 def test_afsmc_chatters_far_less_than_smc(paper_results):
     a, s = paper_results["AFSMC"], paper_results["SMC"]
-    # measured 21.3 V/s: inside |s| < phi = w h the switching term is linear, no sample-to-sample
+    # measured 21.3 V/s: inside |s| < phi = 4/3 w h the switching term is linear, no sample-to-sample
     # flip of w/b; with phi = 0 (the literal sgn) it is 1050 V/s, SMC 11900
     assert a["control_tv_per_s"] <= 26.0
     assert a["control_tv_per_s"] <= s["control_tv_per_s"] / 100.0
-    assert s["rms_tracking_error"] >= 10 * a["rms_tracking_error"]
+    assert s["rms_tracking_error"] >= 9 * a["rms_tracking_error"]  # measured 11.3
 
 
 def test_baselines_report_no_estimates_and_pid_tracks(paper_results):

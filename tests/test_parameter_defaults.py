@@ -36,8 +36,8 @@ SLIDING_DOCUMENTED = dict(K_d=10.0, **{"lambda": 20.0}, a=A_DOC, b=B_DOC, u_max=
 
 #: AFSMC: paper w and eta; memberships, rates and the load observer of docs/design.md
 #: section 3.2 and docs/controller_design.md (load rules on the observer output q, the
-#: earlier theta rules kept for load_input = 0); z_c = F_c / sigma0; boundary layer phi = w h (1 ms).
-AFSMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=1.5, phi=1.5e-3, eta=1e-4, d=D_DOC, friction_rate=0.1, load_input=1.0,
+#: earlier theta rules kept for load_input = 0); z_c = F_c / sigma0; boundary layer phi = 4/3 w h (1 ms).
+AFSMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=1.5, phi=2e-3, eta=1e-4, d=D_DOC, friction_rate=0.1, load_input=1.0,
                         tau_obs=4.5e-3, obs_order=2.0, load_rate=0.0, sigma_mod=0.0,
                         theta_max=0.0, z_c=2.5 / 260.0, n_omega=7.0, omega_span=1.0, n_zeta=5.0,
                         n_theta=9.0, theta_span=0.06, n_q=17.0, q_span=40.0, mf_overlap=0.8)
@@ -80,7 +80,7 @@ def test_configs_carry_the_table_values():
     assert (cfg.K_d, cfg.w, cfg.lam, cfg.eta, cfg.a, cfg.b, cfg.d) == pytest.approx(
         (v["K_d"], v["w"], v["lambda"], v["eta"], v["a"], v["b"], v["d"]))
     assert (cfg.friction_rate, cfg.z_c, cfg.phi, cfg.sigma_mod, cfg.theta_max, cfg.u_max) == pytest.approx(
-        (0.1, 2.5 / 260.0, 1.5e-3, 0.0, 0.0, 0.0))
+        (0.1, 2.5 / 260.0, 2e-3, 0.0, 0.0, 0.0))
     assert (cfg.load_input, cfg.tau_obs, cfg.obs_order, cfg.load_rate) == pytest.approx((1, 4.5e-3, 2, 0.0))
     assert cfg.adaptive and cfg.friction_odd
     assert cfg.friction_grid.shape == (7, 5) and cfg.load_grid.shape == (17,)

@@ -68,10 +68,15 @@ SLIDING_PARAMETERS = (
 )
 VOLTAGE_LIMIT = nonnegative("u_max", "V", 0.0, "voltage limit |u| <= u_max; 0 = off")
 
-#: AFSMC boundary layer [rad/s]: w h at the paper's w = 1.5 rad/s2 and the default 1 ms sample time.
-#: Inside |s| < w h the sampled sgn(s) can only chatter (s changes sign every sample); sat(s/phi)
-#: with phi = w h takes s to about zero in one sample there instead (deadbeat) and equals sgn(s) outside.
-AFSMC_PHI_DEFAULT = 1.5e-3
+#: AFSMC boundary layer [rad/s], 4/3 of w h at the paper's w = 1.5 rad/s2 and the default 1 ms
+#: sample time. A sampled sgn(s) cannot hold |s| below about w h: inside that band s changes sign
+#: every sample and u flips by 2 w / b. sat(s/phi) equals sgn(s) outside the layer; inside, the
+#: switching term is the linear gain w / phi, which per sample multiplies s by 1 - w h / phi = 0.25,
+#: and stays stable with a one-sample measurement delay (z^2 - z + w h / phi = 0: |z| = 0.87; at
+#: phi = w h the roots would be on the unit circle). Larger layers speed up the friction weights'
+#: drift (docs/controller_design.md).
+AFSMC_PHI_DEFAULT = 2e-3
+
 
 
 def boundary_layer(default: float, why: str) -> Parameter:
@@ -82,8 +87,9 @@ def boundary_layer(default: float, why: str) -> Parameter:
 AFSMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
     nonnegative("w", "rad/s2", 1.5, "switching gain of the reaching law", source="paper"),
 ) + SLIDING_PARAMETERS[1:] + (
-    boundary_layer(AFSMC_PHI_DEFAULT, "default w h at the paper's w and the 1 ms sample time (measured choice: "
-                   "no sample-to-sample chattering, same tracking)"),
+    boundary_layer(AFSMC_PHI_DEFAULT, "default 4/3 w h at the paper's w and the 1 ms sample time (measured "
+                   "choice: no sample-to-sample chattering, same worst-case tracking, stable with a one-sample "
+                   "delay)"),
     VOLTAGE_LIMIT,
     positive("d", "1/(kg.m2)", D_DEFAULT, "reduced model: f = c T_load + d T_friction with c = d = 1/J; "
              "converts the fuzzy parts to N.m; " + _MODEL),
@@ -103,7 +109,8 @@ AFSMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
     Parameter("load_rate", "1", 0.0, "adaptation gain of the load rules relative to 1/eta: eta_L = eta / load_rate; "
               "0 = consequents fixed at their start values (identity map of q for load_input = 1; measured choice)",
               low=0.0, high=10.0),
-    nonnegative("sigma_mod", "1/s", 0.0, "sigma-modification (leakage) of the adaptive law; 0 = off"),
+    nonnegative("sigma_mod", "1/s", 0.0, "sigma-modification (leakage) of the adaptive law; 0 = off (the paper's "
+                "law); 0.01 keeps the friction weights from drifting on long runs (docs/controller_design.md)"),
     nonnegative("theta_max", "rad/s2", 0.0, "projection bound |theta_i| <= theta_max of every rule consequent; 0 = off"),
     positive("z_c", "rad", Z_C_DEFAULT, "presliding displacement of the internal bristle state "
              "dzeta/dtheta = (1 - sgn(dtheta) zeta)/z_c; default F_c/sigma0 of the plant defaults"),
@@ -125,7 +132,7 @@ SMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
                 f"switching gain; default >= {SMC_MARGIN:g} x the measured bound {F_BOUND_MEASURED:g} of |f| "
                 "on the paper scenario, rounded up (measured choice)"),
 ) + SLIDING_PARAMETERS[1:] + (
-    boundary_layer(0.0, "default 0: classical SMC (a layer of 1.5e-3 changes its TV by 2 %, since w h >> phi)"),
+    boundary_layer(0.0, "default 0: classical SMC (at its w a layer of 2e-3 rad/s is crossed within one sample and changes its TV by about 2 %)"),
     VOLTAGE_LIMIT,
 )
 
