@@ -166,8 +166,12 @@ class OutputFolder:
         self._old: Path | None = None
         self._claim: Path | None = None
         self._created = True
+        self._parent: Path | None = None   # the default parent, if this created it
         if out is None:
-            self.path = new_folder(Path(default_parent).absolute(), stem)
+            parent = Path(default_parent).absolute()
+            if not parent.exists():
+                self._parent = parent
+            self.path = new_folder(parent, stem)
             self.work = self.path
             return
         if str(out).strip() == "":
@@ -226,6 +230,9 @@ class OutputFolder:
             # earlier output
             if self.work != self.path or self._created:
                 shutil.rmtree(self.work, ignore_errors=True)
+            if self._parent is not None:      # runs/ made for this output only: gone too
+                with contextlib.suppress(OSError):
+                    self._parent.rmdir()
             self._old = None
             return
         if self._old is not None:

@@ -52,6 +52,9 @@ from .signals import make_signal
 DEFAULT_OUTPUT_LIMIT = 1e6
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+#: Most communication steps of one run: 1e7 steps are hours of wall time and about 2 GB of
+#: results.csv; beyond it a run (stop_time = 1e300) would never end.
+MAX_STEPS = 10_000_000
 STEP_REL_TOL = 1e-9
 
 
@@ -218,6 +221,11 @@ class System:
             raise ConfigError(
                 f"stop_time - start_time = {span!r} s is not an integer multiple of step = {self.step!r} s "
                 f"(within {STEP_REL_TOL:g} relative); choose stop_time = start_time + N*step")
+        if n > MAX_STEPS:
+            raise ConfigError(
+                f"stop_time - start_time = {span:g} s with step = {self.step:g} s is {n:.3g} communication steps; "
+                f"allowed range: 1 <= steps <= {MAX_STEPS:g} (a longer run would not end in hours and would fill "
+                f"the disk with results.csv): shorten stop_time or lengthen step")
         if self.algorithm not in ALGORITHMS:
             raise ConfigError(f"unknown algorithm {self.algorithm!r}{suggest(str(self.algorithm), ALGORITHMS)}")
         if not self.instances:

@@ -8,7 +8,8 @@ from pythonfmu.default_experiment import DefaultExperiment
 
 from fmu_sources.servo.fmi_slave import InvalidValue, Port, ServoSlave
 from fmu_sources.servo.plant_model import (INITIAL_STATE_PARAMETERS, INTEGRATOR_PARAMETERS,
-                                           PLANT_PARAMETERS, PlantParams, make_stepper, outputs)
+                                           PLANT_PARAMETERS, PlantParams, make_stepper, outputs,
+                                           parameter_relations)
 
 
 class DCMotor(ServoSlave):
@@ -34,6 +35,9 @@ class DCMotor(ServoSlave):
         "electrical pole exact; integrator = 1, default) or classical RK4 (integrator = 0)."
     )
     DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
+
+    def check_parameter_relations(self):
+        return parameter_relations(PlantParams.from_mapping(self.parameter_values()))
 
     def initialize_state(self):
         values = self.parameter_values()

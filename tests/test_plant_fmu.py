@@ -30,7 +30,7 @@ def test_interface(fmu_path):
 
 @pytest.mark.parametrize("name,value,range_text", [
     ("R", 0.0, "R > 0"), ("R", -1.0, "R > 0"), ("J", 0.0, "J > 0"), ("J", -2.0, "J > 0"),
-    ("v_s", 0.0, "v_s > 0"), ("F_c", 0.0, "F_c > 0"), ("F_c", -1.0, "F_c > 0"), ("L", -1e-4, "L >= 0"),
+    ("v_s", 0.0, "v_s >= 1e-06"), ("F_c", 0.0, "F_c > 0"), ("F_c", -1.0, "F_c > 0"), ("L", -1e-4, "L >= 0"),
     ("sigma0", float("nan"), "sigma0 > 0"), ("max_substep", 1.0, "1e-07 <= max_substep <= 0.01"),
 ])
 def test_out_of_range_parameter_is_fmi2error(driver, fmu_path, name, value, range_text):

@@ -21,6 +21,10 @@ _PLANT = PlantParams()
 A_DEFAULT, B_DEFAULT, C_DEFAULT, D_DEFAULT = _PLANT.reduced_coefficients()
 #: Presliding displacement implied by the plant defaults, F_c / sigma0 [rad].
 Z_C_DEFAULT = _PLANT.F_c / _PLANT.sigma0
+#: Smallest half-range of a membership grid and smallest overlap: below them the Gaussians'
+#: ((x - c) / width)^2 overflows for ordinary inputs and every membership becomes nan.
+SPAN_MIN = 1e-6
+OVERLAP_MIN = 1e-3
 
 #: Measured bound of |f| = |c T_load + d T_friction| on the paper scenario [rad/s2]
 #: (benchmarks/controller_design.py, "smc" section: 12.6) and the margin applied to it.
@@ -95,16 +99,18 @@ AFSMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
     positive("z_c", "rad", Z_C_DEFAULT, "presliding displacement of the internal bristle state "
              "dzeta/dtheta = (1 - sgn(dtheta) zeta)/z_c; default F_c/sigma0 of the plant defaults"),
     _count("n_omega", 7, 15, "friction rules: memberships of omega, evenly spaced on [-omega_span, omega_span]"),
-    positive("omega_span", "rad/s", 1.0, "friction rules: half-range of the omega memberships"),
+    Parameter("omega_span", "rad/s", 1.0, "friction rules: half-range of the omega memberships", low=SPAN_MIN),
     _count("n_zeta", 5, 15, "friction rules: memberships of the bristle state zeta, evenly spaced on [-1, 1]"),
     _count("n_theta", 9, 25, "load rules (load_input = 0): memberships of theta, evenly spaced on "
            "[-theta_span, theta_span]"),
-    positive("theta_span", "rad", 0.06, "load rules (load_input = 0): half-range of the theta memberships"),
+    Parameter("theta_span", "rad", 0.06, "load rules (load_input = 0): half-range of the theta memberships",
+              low=SPAN_MIN),
     _count("n_q", 17, 41, "load rules (load_input = 1): memberships of the observer output q, evenly spaced on "
            "[-q_span, q_span]"),
-    positive("q_span", "rad/s2", 40.0, "load rules (load_input = 1): half-range of the q memberships; the load "
-             "part saturates beyond it"),
-    positive("mf_overlap", "1", 0.8, "Gaussian width of every membership / spacing of the centres"),
+    Parameter("q_span", "rad/s2", 40.0, "load rules (load_input = 1): half-range of the q memberships; the load "
+              "part saturates beyond it", low=SPAN_MIN),
+    Parameter("mf_overlap", "1", 0.8, "Gaussian width of every membership / spacing of the centres",
+              low=OVERLAP_MIN),
 )
 
 SMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (

@@ -23,6 +23,12 @@ from dataclasses import dataclass, fields
 from .lugre import bristle_rate, friction_torque, stribeck
 from .parameters import Parameter, finite, nonnegative, positive
 
+#: Smallest Stribeck velocity [rad/s]: 1e-6 rad/s is far below any encoder's resolution.
+V_S_MIN = 1e-6
+#: Largest ratio F_s/F_c or F_c/F_s: beyond it g(0) = F_c + (F_s - F_c) is lost to round-off
+#: (and to 0, a division by zero, once the ratio passes 2**53).
+FRICTION_RATIO_MAX = 1e6
+
 #: The plant's parameters: name, unit, default, range, description, source.
 PLANT_PARAMETERS: tuple = (
     positive("R", "Ohm", 0.5, "armature resistance"),
@@ -36,7 +42,8 @@ PLANT_PARAMETERS: tuple = (
     nonnegative("sigma2", "N.m.s/rad", 2.5, "LuGre viscous friction coefficient", source="paper"),
     positive("F_c", "N.m", 2.5, "Coulomb friction torque", source="paper"),
     positive("F_s", "N.m", 2.3, "static (breakaway) friction torque; the paper's value is below F_c (inverted Stribeck curve)", source="paper"),
-    positive("v_s", "rad/s", 0.01, "Stribeck velocity", source="paper"),
+    Parameter("v_s", "rad/s", 0.01, "Stribeck velocity (a velocity far below any encoder's resolution "
+              "makes no Stribeck effect: v_s >= 1e-6)", low=V_S_MIN, source="paper"),
 )
 
 #: Initial state, also FMU parameters.
@@ -100,6 +107,19 @@ class PlantParams:
         a = (self.beta * self.R + self.K_m * self.K_b) / (self.J * self.R)
         b = self.K_m / (self.J * self.R)
         return a, b, 1.0 / self.J, 1.0 / self.J
+
+
+def parameter_relations(p: PlantParams) -> list:
+    """Messages for the checks that involve several parameters (empty list: all hold)."""
+    problems = []
+    if not (p.F_c > 0.0 and p.F_s > 0.0 and math.isfinite(p.F_c) and math.isfinite(p.F_s)):
+        return problems           # out of their own ranges: reported by those checks
+    ratio = p.F_s / p.F_c
+    if not 1.0 / FRICTION_RATIO_MAX <= ratio <= FRICTION_RATIO_MAX:
+        problems.append(f"parameters F_s = {p.F_s:g} N.m and F_c = {p.F_c:g} N.m: their ratio F_s/F_c = {ratio:g} "
+                        f"is out of range; allowed range: {1.0 / FRICTION_RATIO_MAX:g} <= F_s/F_c <= "
+                        f"{FRICTION_RATIO_MAX:g}")
+    return problems
 
 
 def algebraic_current(u: float, omega: float, p: PlantParams) -> float:
@@ -312,25 +332,25 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
                 half = 0.5 * dt
                 # stage 1
                 o = om; zz = z
-                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                r = o * inv_vs; g = F_c + dF * exp(-r * r)
                 a3 = o - s0 * abs(o) * zz / g
                 a1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * a3 + s2 * o) * inv_J)
                 a0 = o
                 # stage 2
                 o = om + half * a1; zz = z + half * a3
-                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                r = o * inv_vs; g = F_c + dF * exp(-r * r)
                 b3 = o - s0 * abs(o) * zz / g
                 b1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * b3 + s2 * o) * inv_J)
                 b0 = o
                 # stage 3
                 o = om + half * b1; zz = z + half * b3
-                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                r = o * inv_vs; g = F_c + dF * exp(-r * r)
                 c3 = o - s0 * abs(o) * zz / g
                 c1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * c3 + s2 * o) * inv_J)
                 c0 = o
                 # stage 4
                 o = om + dt * c1; zz = z + dt * c3
-                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                r = o * inv_vs; g = F_c + dF * exp(-r * r)
                 d3 = o - s0 * abs(o) * zz / g
                 d1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * d3 + s2 * o) * inv_J)
                 d0 = o
@@ -352,25 +372,25 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
                 dt = remaining / n_left
                 half = 0.5 * dt
                 o = om; i = ia; zz = z
-                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                r = o * inv_vs; g = F_c + dF * exp(-r * r)
                 a3 = o - s0 * abs(o) * zz / g
                 a1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * a3 - s2 * o) * inv_J
                 a2 = (u - R * i - K_b * o) * inv_L
                 a0 = o
                 o = om + half * a1; i = ia + half * a2; zz = z + half * a3
-                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                r = o * inv_vs; g = F_c + dF * exp(-r * r)
                 b3 = o - s0 * abs(o) * zz / g
                 b1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * b3 - s2 * o) * inv_J
                 b2 = (u - R * i - K_b * o) * inv_L
                 b0 = o
                 o = om + half * b1; i = ia + half * b2; zz = z + half * b3
-                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                r = o * inv_vs; g = F_c + dF * exp(-r * r)
                 c3 = o - s0 * abs(o) * zz / g
                 c1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * c3 - s2 * o) * inv_J
                 c2 = (u - R * i - K_b * o) * inv_L
                 c0 = o
                 o = om + dt * c1; i = ia + dt * c2; zz = z + dt * c3
-                g = F_c + dF * exp(-(o * inv_vs) ** 2)
+                r = o * inv_vs; g = F_c + dF * exp(-r * r)
                 d3 = o - s0 * abs(o) * zz / g
                 d1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * d3 - s2 * o) * inv_J
                 d2 = (u - R * i - K_b * o) * inv_L
@@ -397,27 +417,27 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
             half = 0.5 * dt
             E, E2, Q, f1, f2, f3 = coefficients(dt)
             o = om; zz = z
-            g = F_c + dF * exp(-(o * inv_vs) ** 2)
+            r = o * inv_vs; g = F_c + dF * exp(-r * r)
             a3 = o - s0 * abs(o) * zz / g
             a1 = (K_m * ia - beta * o - T_load - s0 * zz - s1 * a3 - s2 * o) * inv_J
             a2 = u_L - Kb_L * o
             o = om + half * a1; zz = z + half * a3
             i_a = E2 * ia + Q * a2
-            g = F_c + dF * exp(-(o * inv_vs) ** 2)
+            r = o * inv_vs; g = F_c + dF * exp(-r * r)
             b3 = o - s0 * abs(o) * zz / g
             b1 = (K_m * i_a - beta * o - T_load - s0 * zz - s1 * b3 - s2 * o) * inv_J
             b2 = u_L - Kb_L * o
             b0 = o
             o = om + half * b1; zz = z + half * b3
             i_b = E2 * ia + Q * b2
-            g = F_c + dF * exp(-(o * inv_vs) ** 2)
+            r = o * inv_vs; g = F_c + dF * exp(-r * r)
             c3 = o - s0 * abs(o) * zz / g
             c1 = (K_m * i_b - beta * o - T_load - s0 * zz - s1 * c3 - s2 * o) * inv_J
             c2 = u_L - Kb_L * o
             c0 = o
             o = om + dt * c1; zz = z + dt * c3
             i_c = E2 * i_a + Q * (2.0 * c2 - a2)
-            g = F_c + dF * exp(-(o * inv_vs) ** 2)
+            r = o * inv_vs; g = F_c + dF * exp(-r * r)
             d3 = o - s0 * abs(o) * zz / g
             d1 = (K_m * i_c - beta * o - T_load - s0 * zz - s1 * d3 - s2 * o) * inv_J
             d2 = u_L - Kb_L * o

@@ -1,0 +1,89 @@
+"""Hostile command lines through the ``cosim`` entry point, as a careless user types them.
+
+Every refusal is one line on stderr naming the thing and its allowed range, exit 2 (or
+exit 1 for a value only the FMU can refuse at initialisation), never a traceback, never a
+hang: a parameter so small that (omega/v_s)^2 overflowed inside the plant's step
+(``--set plant.v_s=1e-300`` was accepted, then the step raised OverflowError), Gaussian
+widths so small that every membership became nan, F_c and F_s so far apart that
+g(0) = F_c + (F_s - F_c) rounded to 0 (ZeroDivisionError at initialisation), a stop time
+or a step that makes a run of 1e300 steps (it never ended).
+"""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from cli_helpers import copy_fmus, run_cli
+from fmu_sources.servo.plant_model import PlantParams, make_stepper, parameter_relations
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory, fmu_path):
+    return copy_fmus(tmp_path_factory.mktemp("hostile_fmus"), fmu_path, ("DCMotor", "AFSMC"))
+
+
+def cosim(*args, cwd, fmu_dir, timeout=120):
+    return run_cli(*args, cwd=cwd, fmu_dir=fmu_dir, private_tmp=True, timeout=timeout)
+
+
+def one_line(p, code):
+    assert p.returncode == code, (p.returncode, p.stdout, p.stderr)
+    assert "Traceback" not in p.stderr, p.stderr
+    lines = p.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("cosim: "), p.stderr
+    return lines[0]
+
+
+def nothing_written(tmp_path):
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["tmp"]
+    assert list((tmp_path / "tmp").iterdir()) == []
+
+
+# ------------------------------------------------------------------ tiny and huge parameters
+@pytest.mark.parametrize("assignment, range_text", [
+    ("plant.v_s=1e-300", "allowed range: v_s >= 1e-06"),
+    ("controller.omega_span=1e-300", "allowed range: omega_span >= 1e-06"),
+    ("controller.q_span=1e-300", "allowed range: q_span >= 1e-06"),
+    ("controller.mf_overlap=1e-300", "allowed range: mf_overlap >= 0.001"),
+])
+def test_tiny_parameter_is_refused_with_its_range(tmp_path, fmu_dir, assignment, range_text):
+    p = cosim("run", "--set", assignment, "--stop-time", "0.1", "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
+    msg = one_line(p, 2)
+    assert assignment.split("=")[0] in msg and range_text in msg, msg
+    nothing_written(tmp_path)
+
+
+@pytest.mark.parametrize("integrator", [0, 1])
+@pytest.mark.parametrize("L", [1e-4, 0.0])
+def test_stepper_does_not_overflow_for_a_tiny_stribeck_velocity(integrator, L):
+    """(omega * (1/v_s)) ** 2 raised OverflowError for v_s = 1e-300; squared by a product it
+    is inf, exp(-inf) = 0: g is F_c away from rest, as v_s -> 0 means."""
+    step = make_stepper(PlantParams(L=L, v_s=1e-300), 2.5e-4, integrator)
+    x = (0.0, 0.5, 0.0, 0.0)
+    for _ in range(3):
+        x = step(x, 1.0, 0.0, 1e-3)
+    assert all(math.isfinite(v) for v in x)
+
+
+def test_friction_levels_too_far_apart_are_refused_naming_both(tmp_path, fmu_dir):
+    """F_c = 1e300 made g(0) = F_c + (F_s - F_c) = 0: ZeroDivisionError during
+    initialisation. The plant now refuses the ratio, naming F_s, F_c and its range."""
+    assert parameter_relations(PlantParams()) == []
+    assert parameter_relations(PlantParams(F_c=1e6, F_s=1.0)) == []
+    assert "F_s/F_c" in parameter_relations(PlantParams(F_c=1e300))[0]
+    assert "F_s/F_c" in parameter_relations(PlantParams(F_s=1e7, F_c=1.0))[0]
+    p = cosim("run", "--set", "plant.F_c=1e300", "--stop-time", "0.1", "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
+    msg = one_line(p, 1)
+    assert "ZeroDivisionError" not in msg and "F_c = 1e+300" in msg
+    assert "allowed range: 1e-06 <= F_s/F_c <= 1e+06" in msg, msg
+
+
+@pytest.mark.parametrize("args", [["--stop-time", "1e300"], ["--stop-time", "1", "--step", "1e-300"],
+                                  ["--stop-time", "1e9"]], ids=["stop-1e300", "step-1e-300", "stop-1e9"])
+def test_a_run_of_astronomically_many_steps_is_refused(tmp_path, fmu_dir, args):
+    """It never ended (a hang); now one line names the step count and its range."""
+    p = cosim("run", *args, "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir, timeout=60)
+    msg = one_line(p, 2)
+    assert "communication steps; allowed range: 1 <= steps <= 1e+07" in msg, msg
+    nothing_written(tmp_path)
