@@ -8,6 +8,12 @@ Usage (see ``cosim sweep --help``)::
     cosim sweep --random plant.F_c=uniform:2:3 --samples 100 --seed 1 --controller afsmc,smc
     cosim sweep --study robustness --dask tcp://scheduler:8786
     cosim sweep --study robustness --out runs/rob --resume
+    cosim sweep --scenario actuator_limit --controller afsmc,pid --grid plant.J=0.8,1,1.2
+
+A scenario (``--scenario NAME``, or a scenario file as ``--system`` or as a study's
+``system``) is the base system, and its controller parameters are set on every
+controller the sweep runs: each case runs what ``cosim run`` with the same base,
+controller and ``--set`` runs.
 
 Names and value syntax: see ``cosim.sweep.design`` (``inst.param``, ``source.N.field``;
 ``a,b,c``, ``a:b:N``, ``a:b:logN``; ``uniform:LO:HI``, ``normal:MEAN:STD``,
@@ -83,7 +89,11 @@ def _add_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("what to run")
     g.add_argument("--study", metavar="NAME|FILE",
                    help=f"study file (TOML) or shipped study ({', '.join(builtin_studies()) or 'none'})")
-    g.add_argument("--system", metavar="FILE", help="base system (TOML/JSON); default: the study's, else the paper scenario")
+    g.add_argument("--system", metavar="FILE", help="base system (TOML, JSON, SSP or a scenario file); default: the "
+                                                  "study's, else the paper scenario")
+    g.add_argument("--scenario", metavar="NAME",
+                   help="a named robustness scenario as the base system (list: cosim run --list-scenarios); its "
+                        "controller parameters are set on every controller the sweep runs")
     g.add_argument("--plant", metavar="FILE.fmu", help="plant FMU to use instead of DCMotor")
     g.add_argument("--controller", metavar="LIST",
                    help="controller(s), comma-separated: afsmc, smc, pid or .fmu files; several = one more "
@@ -170,17 +180,42 @@ def _controller_fmu(value: str, base_dir: Path | None = None) -> tuple[str, str]
     return path.stem, str(path.resolve())
 
 
-def _base_system(args, study: Study):
-    from ..system_files import load_builtin_system, load_system
+def _scenario(args, study: Study):
+    """The scenario the base system comes from (--scenario, a scenario file as --system or
+    as the study's system), or None. Its controller parameters are set on each controller
+    after it is chosen, as ``cosim run`` does."""
+    from ..system_files import is_scenario_file, load_scenario_file
+    if getattr(args, "scenario", None):
+        if args.system:
+            raise ConfigError("--scenario and --system exclude each other")
+        from ..scenarios import load_scenario
+        return load_scenario(args.scenario)
+    path = _system_path(args, study)
+    if path is not None and is_scenario_file(path):
+        return load_scenario_file(path)
+    return None
+
+
+def _system_path(args, study: Study) -> Path | None:
+    """The base system file (--system, else the study's system file), or None."""
     if args.system:
-        system = load_system(args.system)
+        return Path(args.system)
+    s = study.system
+    if s and (s.endswith((".toml", ".json", ".ssp")) or "/" in s):
+        p = Path(s)
+        return p if p.is_absolute() or study.base_dir is None else study.base_dir / p
+    return None
+
+
+def _base_system(args, study: Study, scenario=None):
+    from ..system_files import load_builtin_system, load_system
+    path = _system_path(args, study)
+    if scenario is not None:
+        system = scenario.apply_controller_parameters(scenario.system)
+    elif path is not None:
+        system = load_system(path)
     elif study.system:
-        s = study.system
-        if s.endswith((".toml", ".json")) or "/" in s:
-            p = Path(s)
-            system = load_system(p if p.is_absolute() or study.base_dir is None else study.base_dir / p)
-        else:
-            system = load_builtin_system(s)
+        system = load_builtin_system(study.system)
     else:
         system = load_builtin_system("paper")
     for key in ("stop_time", "step", "algorithm"):
@@ -233,7 +268,8 @@ class Plan:
 
         self.study = load_study(args.study) if args.study else Study()
         self.name = self.study.name or (Path(args.study).stem if args.study else "custom")
-        base = _base_system(args, self.study)
+        self.scenario = _scenario(args, self.study)
+        base = _base_system(args, self.study, self.scenario)
         self.design = _design(args, self.study)
         ctrl_spec = args.controller.split(",") if args.controller else self.study.controllers
         controllers: dict[str, str] = {}
@@ -258,7 +294,11 @@ class Plan:
         self.variants = {}
         self.models = {}
         for label in (list(controllers) or [""]):
-            system = with_controller(base, controllers[label]) if label else base
+            system = base
+            if label:    # another controller: the scenario's controller parameters set on it again
+                system = with_controller(base, controllers[label])
+                if self.scenario is not None:
+                    system = self.scenario.apply_controller_parameters(system)
             models = load_models(system, fmu_dir=args.fmu_dir)
             for n in list(sets) + self.design.names:
                 check_param_name(system, n, models)

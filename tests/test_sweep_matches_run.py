@@ -1,0 +1,87 @@
+"""Every case of a sweep runs exactly the system a single ``cosim run`` with the same base
+(scenario file, ``--scenario``, a study naming a scenario file), controller and ``--set``
+runs: same parameters in system.json, same results.csv.
+
+Before the fix a sweep with ``--controller`` dropped the scenario's controller parameters
+(``controller_parameters = { u_max = 5.0 }``): its cases ran the controller unsaturated.
+"""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from cli_helpers import copy_fmus, run_cli
+
+SCENARIO = """\
+[scenario]
+description = "a scenario with controller parameters"
+base = "paper"
+controller_parameters = { u_max = 5.0 }
+[instances.plant.parameters]
+F_c = 3.0
+"""
+STOP = "0.4"
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory, fmu_path):
+    return copy_fmus(tmp_path_factory.mktemp("match_fmus"), fmu_path, ("DCMotor", "AFSMC", "SMC", "PID"))
+
+
+def parameters(run_dir):
+    d = json.loads((run_dir / "system.json").read_text())
+    return {k: v["parameters"] for k, v in d["instances"].items()}
+
+
+def sweep_runs(out):
+    """controller label -> its (single) case run folder of a sweep in ``out``."""
+    desc = json.loads((out / "sweep.json").read_text())
+    return {c["controller"]: out / "runs" / c["case_id"] for c in desc["cases"]}
+
+
+def run_one(tmp_path, fmu_dir, name, base, controller, sets):
+    out = tmp_path / name
+    p = run_cli("run", *base, "--controller", controller, *sum((["--set", s] for s in sets), []),
+                "--stop-time", STOP, "--no-figures", "--out", str(out), cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    return out
+
+
+def check_same(run_dir, case_dir):
+    assert parameters(case_dir) == parameters(run_dir)
+    assert (case_dir / "results.csv").read_text() == (run_dir / "results.csv").read_text()
+
+
+@pytest.mark.parametrize("how", ["system-file", "study-file"])
+def test_one_point_sweep_of_a_scenario_file_equals_cosim_run(tmp_path, fmu_dir, how):
+    (tmp_path / "scen").mkdir()
+    scen = tmp_path / "scen" / "limit.toml"
+    scen.write_text(SCENARIO)
+    sets = ["plant.sigma1=2.0"] if how == "study-file" else []
+    if how == "system-file":
+        where = ["--system", str(scen)]
+    else:   # the study names the scenario file relative to itself
+        (tmp_path / "scen" / "study.toml").write_text('name = "s"\nsystem = "limit.toml"\n'
+                                                      '[sets]\n"plant.sigma1" = 2.0\n')
+        where = ["--study", str(tmp_path / "scen" / "study.toml")]
+    p = run_cli("sweep", *where, "--controller", "afsmc,smc", "--grid", "plant.J=1.5", "--stop-time", STOP,
+                "--keep-runs", "--no-figures", "--no-progress", "--workers", "1", "--out", str(tmp_path / "sw"),
+                cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    cases = sweep_runs(tmp_path / "sw")
+    for ctrl in ("afsmc", "smc"):
+        run = run_one(tmp_path, fmu_dir, f"run-{ctrl}", ["--system", str(scen)], ctrl, ["plant.J=1.5", *sets])
+        assert parameters(run)["controller"] == {"u_max": 5.0}
+        check_same(run, cases[ctrl])
+
+
+def test_sweep_of_a_named_scenario_with_set_equals_cosim_run(tmp_path, fmu_dir):
+    p = run_cli("sweep", "--scenario", "actuator_limit", "--controller", "pid", "--grid", "plant.J=1.5",
+                "--set", "controller.u_max=6", "--stop-time", STOP, "--keep-runs", "--no-figures", "--no-progress",
+                "--workers", "1", "--out", str(tmp_path / "sw"), cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    run = run_one(tmp_path, fmu_dir, "run", ["--scenario", "actuator_limit"], "pid",
+                  ["plant.J=1.5", "controller.u_max=6"])
+    assert parameters(run)["controller"] == {"u_max": 6.0}
+    check_same(run, sweep_runs(tmp_path / "sw")["pid"])
