@@ -74,7 +74,7 @@ def usable(system: System, models: Mapping[str, Any]) -> tuple[System, dict]:
     return new, skipped
 
 
-def warning(skipped: dict) -> str:
+def warning(skipped: dict, where: str = "metrics.json") -> str:
     """One line naming the missing columns and everything dropped because of them."""
     parts = []
     if skipped.get("measures"):
@@ -84,4 +84,4 @@ def warning(skipped: dict) -> str:
     if skipped.get("series"):
         parts.append("series " + "; ".join(skipped["series"]))
     return (f"the chosen FMUs have no {', '.join(skipped['columns'])}: skipped "
-            + ("; ".join(parts) or "nothing") + " (listed under 'skipped' in metrics.json)")
+            + ("; ".join(parts) or "nothing") + f" (listed under 'skipped' in {where})")

@@ -135,3 +135,31 @@ def test_a_value_refused_at_initialisation_writes_no_run_folder(tmp_path, fmu_di
     assert p.returncode == 1, p.stderr
     assert "b != 0" in p.stderr and "Traceback" not in p.stderr
     assert not out.exists()
+
+
+def test_sweep_with_a_bare_plant_drops_what_cosim_run_drops(tmp_path, fmu_dir, bare):
+    """`cosim sweep --plant` refused the bare plant (exit 2: no plant.T_friction); now it
+    warns once, as `cosim run --plant` does, and every case has the measures of that run:
+    friction_nrmse and lumped_nrmse empty in summary.csv, 'skipped' in sweep.json and in
+    the case's metrics.json."""
+    out = tmp_path / "sweep"
+    p = run_cli("sweep", "--plant", str(bare), "--grid", "controller.eta=2e-4", "--stop-time", STOP, "--keep-runs",
+                "--no-figures", "--no-progress", "--workers", "1", "--out", str(out), cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    lines = warnings_of(p.stderr)
+    assert len(lines) == 1 and "plant.T_friction" in lines[0] and "sweep.json" in lines[0], p.stderr
+    assert "(0 failed)" in p.stdout
+    desc = json.loads((out / "sweep.json").read_text())
+    assert sorted(desc["skipped"][""]["measures"]) == ["friction_nrmse", "lumped_nrmse"]
+    [row] = list(__import__("csv").DictReader((out / "summary.csv").open()))
+    assert row["status"] == "ok" and row["friction_nrmse"] == "" and row["lumped_nrmse"] == ""
+    run = tmp_path / "run"
+    p = run_cli("run", "--plant", str(bare), "--set", "controller.eta=2e-4", "--stop-time", STOP, "--no-figures",
+                "--out", str(run), cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    single = json.loads((run / "metrics.json").read_text())
+    case = json.loads((out / "runs" / row["case_id"] / "metrics.json").read_text())
+    assert case["skipped"]["columns"] == ["plant.T_friction"]
+    for m in ("rms_tracking_error", "max_tracking_error", "control_tv_per_s", "load_nrmse"):
+        assert float(row[m]) == single[m], m
+    assert "friction_nrmse" not in case and "lumped_nrmse" not in case

@@ -237,6 +237,7 @@ def _base_system(args, study: Study, scenario=None):
         if not p.is_file():
             raise ConfigError(f"--plant {plant!r}: FMU file not found")
         system.instances["plant"].fmu = str(p.resolve())
+        system.swapped = set(system.swapped) | {"plant"}
     return system.validate()
 
 
@@ -263,6 +264,7 @@ class Plan:
 
     def __init__(self, args):
         from ..compare import with_controller
+        from ..degrade import usable
         from ..fmu_loader import check_system
         from ..master import load_models
 
@@ -293,6 +295,7 @@ class Plan:
         self.cases = self.design.cases()
         self.variants = {}
         self.models = {}
+        self.skipped: dict[str, dict] = {}      # label -> what cosim.degrade.usable dropped
         for label in (list(controllers) or [""]):
             system = base
             if label:    # another controller: the scenario's controller parameters set on it again
@@ -305,6 +308,8 @@ class Plan:
                 if n in sets and n in self.design.names:
                     raise ConfigError(f"parameter {n!r} is both fixed (--set/sets) and varied")
             system = apply_params(system, sets)
+            # what a swapped-in FMU cannot feed is dropped, as cosim run does (cosim.degrade)
+            system, self.skipped[label] = usable(system, models)
             self.variants[label] = system
             self.models[label] = models
         for case in self.cases:           # values: types, source fields, everything the master checks
@@ -329,7 +334,8 @@ class Plan:
                 if m.sha256 not in files:
                     files[m.sha256] = Path(m.path).read_bytes()
                 fmus[inst] = [m.sha256, Path(m.path).name]
-            variants[label] = {"system": system.to_dict(), "fmus": fmus}
+            variants[label] = {"system": system.to_dict(), "fmus": fmus,
+                               "skipped": self.skipped.get(label) or {}}
         crash = os.environ.get(ENV_CRASH)
         hook = None
         if crash:
@@ -358,6 +364,7 @@ class Plan:
             "samples": self.design.samples, "seed": self.design.seed,
             "controllers": {k: self.variants[k].instances["controller"].fmu for k in self.variants if k},
             "sets": self.sets,
+            "skipped": {k: v for k, v in self.skipped.items() if v},
             "systems": {k: v.to_dict() for k, v in self.variants.items()},
             "fmus": {k: {i: {"path": str(m.path), "sha256": m.sha256} for i, m in ms.items()}
                      for k, ms in self.models.items()},
@@ -535,6 +542,11 @@ def cmd_sweep(args) -> int:
         raise ConfigError("--retry-failed needs --resume")
     args.fmu_dir = check_fmu_dir(args.fmu_dir)
     plan = Plan(args)
+    from ..degrade import warning
+    # a sweep draws no run figures: only the measures matter
+    for text in dict.fromkeys(warning({"columns": sk["columns"], "measures": sk["measures"]}, "sweep.json")
+                              for sk in plan.skipped.values() if sk):
+        print(f"cosim: warning: {text}", file=sys.stderr)
     if args.out is not None and str(args.out).strip() == "":
         raise ConfigError("--out '': an empty path; give a folder (default: a new folder in runs/)")
     out = Path(args.out).absolute() if args.out is not None else None

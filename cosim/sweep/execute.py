@@ -303,6 +303,9 @@ def run_case(blob: dict, task: dict) -> dict:
             "stop_time": system.stop_time, "algorithm": system.algorithm,
             "fmus": {n: {"fmu": blob["variants"][label]["fmus"][n][1], "sha256": m.sha256,
                          "model_name": m.model_name} for n, m in models.items()}}
+    skipped = blob["variants"][label].get("skipped") or {}
+    if skipped:
+        info["skipped"] = skipped
     try:
         system.validate()
         (run_dir / "system.json").write_text(system.to_json())
@@ -315,6 +318,8 @@ def run_case(blob: dict, task: dict) -> dict:
             recorder.close()
             recorder = None
             measures = compute_metrics(system.metrics, run_dir / "results.csv")
+            for key in skipped.get("measures", ()):   # as cosim run does (cosim.degrade)
+                measures.pop(key, None)
             result["measures"] = json_safe(measures)
             if task.get("windows") and system.metrics is not None:   # {name: [start, end or None]}
                 result["windows"] = json_safe(compute_metrics_windows(system.metrics, run_dir / "results.csv",
