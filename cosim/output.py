@@ -29,13 +29,17 @@ Contract:
     When the block ends with an exception (input refused, Ctrl-C) before anything was
     written, the folder is removed again (if this created it) and an earlier output kept.
     A command killed with SIGKILL cannot clean up: it may leave its hidden
-    ``.NAME.new-*`` folder or the ``.cosim-writing`` claim (which ``--overwrite`` accepts);
-    the earlier output is then still intact.
+    ``.NAME.new-PID-*`` folder, a ``.NAME.PID-*.tmp`` file or the ``.cosim-writing`` claim
+    (which ``--overwrite`` accepts); the earlier output is then still intact. The next
+    command writing beside it removes those of dead processes (``remove_stale``).
+  * Files are written with the mode ``open()`` gives (0666 less the umask), not the 0600
+    of a temporary file.
 """
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -50,10 +54,75 @@ RUN_MARKERS = ("results.csv", "metrics.json", "system.json", "comparison.csv", "
 CLAIM = ".cosim-writing"
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+#: mode of the files written here: what open() would give them (mkstemp makes them 0600)
+FILE_MODE = 0o666 & ~_umask()
+
+
 def _tmp_name(path: Path) -> Path:
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-", suffix=".tmp", dir=path.parent)
+    with contextlib.suppress(OSError):
+        os.fchmod(fd, FILE_MODE)
     os.close(fd)
     return Path(name)
+
+
+def pid_alive(pid: int) -> bool:
+    """True if process ``pid`` exists and is no zombie (a process of another user counts)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+#: leftovers of a killed command, each named after its process: ``.NAME.new-PID-*`` and
+#: ``.NAME.old-PID-*`` (OutputFolder), ``.NAME.PID-*.tmp`` (atomic_target)
+_STALE = re.compile(r"^\.(?P<name>.+)\.(?P<kind>new|old)-(?P<pid>\d+)-[^/]*$|^\..+\.(?P<tpid>\d+)-[^/.]*\.tmp$")
+
+
+def remove_stale(folder: str | Path) -> list[Path]:
+    """Remove from ``folder`` the hidden leftovers of cosim commands that were killed
+    (SIGKILL cannot clean up): temporary files and ``.NAME.new-*`` folders of processes
+    that no longer run. A ``.NAME.old-*`` folder holding the earlier output of a folder
+    that is missing (killed between the two renames of ``--overwrite``) is moved back to
+    ``NAME`` instead: no result is lost. Returns what was removed or restored."""
+    folder = Path(folder)
+    done = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return done
+    for e in entries:
+        m = _STALE.match(e.name)
+        if not m:
+            continue
+        pid = int(m.group("pid") or m.group("tpid"))
+        if pid == os.getpid() or pid_alive(pid):
+            continue
+        path = Path(e.path)
+        with contextlib.suppress(OSError):
+            if m.group("kind") == "old" and (path / "old").is_dir() and not (folder / m.group("name")).exists():
+                os.replace(path / "old", folder / m.group("name"))
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
+            done.append(path)
+    return done
 
 
 @contextlib.contextmanager
@@ -179,6 +248,7 @@ class OutputFolder:
                               f"{default_parent}/)")
         path = Path(out).absolute()
         self.path = path
+        remove_stale(path.parent)          # what a killed command left beside its output
         if path.exists() and not path.is_dir():
             raise ConfigError(f"{option} {str(out)!r}: exists and is not a folder")
         if path.is_dir() and any(path.iterdir()):
@@ -201,7 +271,7 @@ class OutputFolder:
                                   f"cannot replace it")
             check_writable_folder(option, path.parent)
             self._old = path
-            self.work = Path(tempfile.mkdtemp(prefix=f".{path.name}.new-", dir=path.parent))
+            self.work = Path(tempfile.mkdtemp(prefix=f".{path.name}.new-{os.getpid()}-", dir=path.parent))
             return
         self._created = not path.exists()
         self.work = check_writable_folder(option, path)
@@ -242,7 +312,7 @@ class OutputFolder:
         """Move the new output onto the final path, the earlier one away (then deleted)."""
         if self._old is None:
             return
-        trash = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.old-", dir=self.path.parent))
+        trash = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.old-{os.getpid()}-", dir=self.path.parent))
         with contextlib.suppress(FileNotFoundError):   # moved away by a concurrent --overwrite
             os.replace(self._old, trash / "old")
         os.replace(self.work, self.path)

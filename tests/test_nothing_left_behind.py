@@ -73,7 +73,14 @@ def test_sigkilled_sweep_leaves_no_worker_and_no_work_folder(fmu_dir, tmp_path):
         while time.time() < deadline and any(_alive(w) for w in workers):
             time.sleep(0.1)
         assert not [w for w in workers if _alive(w)]
-        assert [n for n in os.listdir(tmp_path / "tmp") if n.startswith("cosim")] == []
+        assert len(str(tmp_path / "tmp")) <= 72       # so the client's folder is in it, not in /tmp
+        # the killed client cannot remove its multiprocessing folder (was pymp-*, now named
+        # after it): nothing else is left, and the next sweep removes it
+        assert os.listdir(tmp_path / "tmp") == [f"cosim_mp_{proc.pid}"]
+        p = run_cli(*SWEEP, "--grid", "plant.sigma0=250", "--stop-time", "0.2", "--window-start", "0.1",
+                    cwd=tmp_path, fmu_dir=fmu_dir, private_tmp=True, timeout=300)
+        assert p.returncode == 0, p.stderr
+        assert os.listdir(tmp_path / "tmp") == []
     finally:
         for w in [proc.pid, *workers]:
             if _alive(w):
@@ -98,3 +105,64 @@ def test_interrupted_sweep_leaves_the_temp_directory_empty(fmu_dir, tmp_path):
     while time.time() < deadline and os.listdir(tmp_path / "tmp"):
         time.sleep(0.1)
     assert sorted(os.listdir(tmp_path / "tmp")) == []
+
+
+def _dead_pid():
+    p = subprocess.Popen(["true"])
+    p.wait()
+    return p.pid
+
+
+def test_sigkilled_overwrite_leaves_nothing_after_the_next_run(fmu_dir, tmp_path):
+    """`cosim run --overwrite` writes into a hidden sibling .run.new-PID-* folder; SIGKILLed
+    it is left beside the run folder. The next command writing there removes it (its
+    process is gone); a normal --overwrite leaves nothing beside the run folder."""
+    out = tmp_path / "run"
+    p = run_cli("run", "--stop-time", "0.05", "--no-figures", "--out", str(out), cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    proc = subprocess.Popen([*COSIM, "run", "--stop-time", "600", "--no-figures", "--overwrite", "--out", str(out)],
+                            cwd=tmp_path, env=cli_env(fmu_dir, tmp_path, private_tmp=True),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and not list(tmp_path.glob(".run.new-*/results.csv")):
+            time.sleep(0.1)
+        assert list(tmp_path.glob(f".run.new-{proc.pid}-*/results.csv")), os.listdir(tmp_path)
+    finally:
+        proc.kill()
+        proc.wait(timeout=30)
+    assert (out / "metrics.json").is_file()          # the earlier run is intact
+    p = run_cli("run", "--stop-time", "0.05", "--no-figures", "--overwrite", "--out", str(out), cwd=tmp_path,
+                fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    assert sorted(os.listdir(tmp_path)) == ["run", "tmp"]
+
+
+def test_stale_leftovers_of_dead_processes_are_removed_and_an_earlier_output_restored(tmp_path):
+    """What remove_stale does with each leftover kind; a live process's are kept."""
+    from cosim.output import remove_stale
+    dead, alive = _dead_pid(), os.getppid()
+    (tmp_path / f".a.new-{dead}-x1").mkdir()
+    (tmp_path / f".a.new-{alive}-x2").mkdir()
+    (tmp_path / f".summary.csv.{dead}-abc.tmp").write_text("part")
+    (tmp_path / f".summary.csv.{alive}-abd.tmp").write_text("part")
+    (tmp_path / ".a.new-nopid").mkdir()                         # not named after a process: kept
+    old = tmp_path / f".b.old-{dead}-x3" / "old"                # killed between the two renames
+    old.mkdir(parents=True)
+    (old / "metrics.json").write_text("{}")
+    removed = remove_stale(tmp_path)
+    assert len(removed) == 3
+    assert sorted(os.listdir(tmp_path)) == sorted([f".a.new-{alive}-x2", f".summary.csv.{alive}-abd.tmp",
+                                                   ".a.new-nopid", "b"])
+    assert (tmp_path / "b" / "metrics.json").read_text() == "{}"
+
+
+def test_output_files_have_the_mode_open_gives(fmu_dir, tmp_path):
+    """Files went through mkstemp (mode 0600): other users could not read a shared run."""
+    p = run_cli(*SWEEP, "--grid", "plant.sigma0=250", "--stop-time", "0.2", "--window-start", "0.1", "--out", "sw",
+                cwd=tmp_path, fmu_dir=fmu_dir, private_tmp=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    mask = os.umask(0o022)
+    os.umask(mask)
+    for name in ("summary.csv", "sweep.json"):
+        assert (tmp_path / "sw" / name).stat().st_mode & 0o777 == 0o666 & ~mask, name

@@ -38,7 +38,7 @@ import time
 from pathlib import Path
 
 from ..errors import ConfigError, suggest
-from ..output import atomic_write_text, check_fmu_dir, check_writable_folder, new_folder
+from ..output import atomic_write_text, check_fmu_dir, check_writable_folder, new_folder, remove_stale
 from .plan import BASELINES, DEFAULT_STOP_TIME, BenchPlan
 from .scorecard import MEASURES, WINDOWS, build_rows, make_figures, measure_columns, write_csv, write_markdown
 from .suite import TEST_SEEDS, TRAIN_SEEDS, suite_names
@@ -203,6 +203,7 @@ def cmd_bench(args) -> int:
             runs_csv, bench_json = out / "runs.csv", out / "bench.json"
         else:
             check_writable_folder("--out", out)
+            remove_stale(out)          # temporary files of a killed earlier run of this command
         store = Summary(runs_csv, RUN_COLUMNS, args.resume)
         _write_json(bench_json, plan.describe())
         runnable = [r for r in plan.runs if r.system is not None]

@@ -73,7 +73,7 @@ from typing import Any
 
 from ..errors import ConfigError
 from ..output import (atomic_target, atomic_write_bytes, atomic_write_text, check_fmu_dir, check_writable_folder,
-                      new_folder, save_figure)
+                      new_folder, remove_stale, save_figure)
 from .design import (Axis, Design, Distribution, RandomParam, Study, apply_params, builtin_studies,
                            check_param_name, load_study, parse_assignment, parse_set_value, parse_values)
 from .execute import MEASURES
@@ -574,6 +574,7 @@ def cmd_sweep(args) -> int:
             summary_path, sweep_json = out / "summary.csv", out / "sweep.json"
         else:
             check_writable_folder("--out", out)
+            remove_stale(out)          # temporary files of a killed earlier run of this command
         summary = Summary(summary_path, plan.columns, args.resume)
         if args.retry_failed:
             summary.drop([cid for cid, r in summary.rows.items() if r.get("status") != "ok"])

@@ -40,6 +40,7 @@ import collections
 import hashlib
 import json
 import os
+import re
 import shutil
 import socket
 import sys
@@ -368,6 +369,53 @@ def _local_case(task: dict) -> dict:
     return run_case(_BLOB, task)
 
 
+#: this machine's temporary folders of cosim processes, each named after its process id
+_PROCESS_DIRS = re.compile(r"^cosim_(?:worker|mp|dask)_(\d+)(?:_|$)")
+
+
+def remove_stale_temp(root: str | None = None) -> None:
+    """Remove the temporary folders (``cosim_worker_PID_*``, ``cosim_mp_PID``,
+    ``cosim_dask_PID_*``) of cosim processes that no longer run: a sweep or a worker
+    killed with SIGKILL cannot remove its own."""
+    from ..output import pid_alive
+    root = root or tempfile.gettempdir()
+    try:
+        entries = list(os.scandir(root))
+    except OSError:
+        return
+    for e in entries:
+        m = _PROCESS_DIRS.match(e.name)
+        if m and int(m.group(1)) != os.getpid() and not pid_alive(int(m.group(1))):
+            try:
+                if e.is_dir(follow_symlinks=False):
+                    shutil.rmtree(e.path, ignore_errors=True)
+            except OSError:
+                pass
+
+
+def client_temp_dir() -> None:
+    """Make multiprocessing's temporary folder of this process (the fork server's socket;
+    by default ``$TMPDIR/pymp-*``) ``$TMPDIR/cosim_mp_PID``, removed at exit; a client
+    killed with SIGKILL leaves it, and the next sweep removes it (:func:`remove_stale_temp`)
+    instead of a ``pymp-*`` folder nobody can attribute. A socket path has at most 107
+    bytes: under a longer $TMPDIR the folder goes to /tmp."""
+    import multiprocessing.util as mpu
+    from multiprocessing import process
+    config = process.current_process()._config
+    if config.get("tempdir") is not None:
+        return               # already made (an earlier sweep in this process)
+    remove_stale_temp()
+    root = tempfile.gettempdir()
+    if len(os.fsencode(root)) > 72 and os.access("/tmp", os.W_OK | os.X_OK):
+        remove_stale_temp("/tmp")
+        root = "/tmp"
+    d = os.path.join(root, f"cosim_mp_{os.getpid()}")    # + /listener-XXXXXXXX: at most 107 bytes
+    shutil.rmtree(d, ignore_errors=True)                  # of a dead process that had this pid
+    os.mkdir(d, 0o700)
+    config["tempdir"] = d
+    mpu.Finalize(None, shutil.rmtree, args=(d, True), exitpriority=-100)
+
+
 def mp_context():
     """'forkserver' on Linux (its server imports only numpy/fmpy/cosim, never an FMU), else
     'spawn'. Never 'fork': the client may have loaded an FMU's embedded interpreter."""
@@ -389,6 +437,7 @@ def run_local(blob: dict, tasks: list[dict], workers: int, on_result: Callable[[
     attempts each; the other in-flight case of a broken pool is counted too, because
     concurrent.futures cannot tell which process died)."""
     pending = collections.deque(dict(t, attempt=1) for t in tasks)
+    client_temp_dir()
     ctx = mp_context()
     while pending:
         ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
@@ -463,7 +512,8 @@ def dask_client(address: str, workers: int, connect_timeout: float):
         # this Python-heavy workload (pythonfmu calls into Python at every FMI call)
         import weakref
         # the workers' scratch space in a folder of ours, removed with the cluster
-        scratch = tempfile.mkdtemp(prefix="cosim_dask_")
+        remove_stale_temp()
+        scratch = tempfile.mkdtemp(prefix=f"cosim_dask_{os.getpid()}_")
         with dask.config.set({"distributed.worker.profile.enabled": False, "temporary-directory": scratch}):
             cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                                dashboard_address=None, silence_logs=40)
