@@ -497,11 +497,16 @@ def override(system: System, sets: list[str], models: Mapping[str, Any] | None =
     (``cosim.fmu_loader.check_system``), with the same message.
     """
     new = copy.deepcopy(system)
+    given: dict[str, str] = {}
     for s in sets:
         if not isinstance(s, str) or "=" not in s:
             raise ConfigError(f"--set {s!r}: expected 'instance.parameter=value'")
         lhs, rhs = s.split("=", 1)
         inst, pname = split_ref(lhs.strip(), "--set target")
+        if f"{inst}.{pname}" in given:
+            raise ConfigError(f"--set {inst}.{pname} is given twice ({given[f'{inst}.{pname}']!r} and {s!r}); "
+                              "give each parameter once")
+        given[f"{inst}.{pname}"] = s
         if inst not in new.instances:
             raise ConfigError(f"--set {s!r}: unknown instance '{inst}'{suggest(inst, new.instances)}")
         text = rhs.strip()

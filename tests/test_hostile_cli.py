@@ -87,3 +87,32 @@ def test_a_run_of_astronomically_many_steps_is_refused(tmp_path, fmu_dir, args):
     msg = one_line(p, 2)
     assert "communication steps; allowed range: 1 <= steps <= 1e+07" in msg, msg
     nothing_written(tmp_path)
+
+
+# ------------------------------------------------------------------ sweep designs
+@pytest.mark.parametrize("args, words", [
+    (["--random", "plant.J=uniform:1:2", "--samples", "100000000"], ["--samples 100000000", "samples <= 100000"]),
+    (["--grid", "plant.J=1:2:100000000"], ["plant.J", "N = 100000000", "N <= 100000"]),
+    (["--grid", "plant.J=1:2:1000", "--grid", "plant.R=1:2:1000"], ["1000 x 1000 = 1000000 cases", "cases <= 100000"]),
+    (["--grid", "plant.J=1", "--window-start", "1e300"], ["--window-start 1e+300", "stop_time = 10 s"]),
+    (["--grid", "plant.J=1", "--set", "plant.R=1", "--set", "plant.R=2"], ["--set plant.R is given twice"]),
+], ids=["samples", "grid-N", "grid-product", "window-start", "set-twice"])
+def test_sweep_design_out_of_range_is_one_line(tmp_path, fmu_dir, args, words):
+    """A design of 1e8 cases was listed forever (even with --dry-run); now refused at once."""
+    p = cosim("sweep", *args, "--dry-run", cwd=tmp_path, fmu_dir=fmu_dir, timeout=60)
+    msg = one_line(p, 2)
+    for w in words:
+        assert w in msg, (w, msg)
+
+
+def test_sweep_whose_window_starts_after_the_stop_time_says_so(tmp_path, fmu_dir):
+    p = cosim("sweep", "--grid", "plant.J=1", "--stop-time", "1", "--dry-run", cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0 and "no measures" in one_line(p, 0) and "warning" in p.stderr
+
+
+def test_a_parameter_set_twice_is_refused(tmp_path, fmu_dir):
+    """--set plant.R=1 --set plant.R=2 silently ran with R = 2."""
+    p = cosim("run", "--set", "plant.R=1", "--set", " plant.R =2", "--stop-time", "0.1", "--no-figures",
+              cwd=tmp_path, fmu_dir=fmu_dir)
+    assert "--set plant.R is given twice" in one_line(p, 2)
+    nothing_written(tmp_path)

@@ -226,6 +226,9 @@ def _base_system(args, study: Study, scenario=None):
     if ws is not None:
         if system.metrics is None:
             raise ConfigError("--window-start: the system defines no metrics")
+        if not float(ws) < system.stop_time:
+            raise ConfigError(f"--window-start {float(ws):g} s is out of range; allowed range: window start < "
+                              f"stop_time = {system.stop_time:g} s (the measures' window would be empty)")
         system.metrics.window_start = float(ws)
     plant = args.plant or study.plant
     if plant:
@@ -289,9 +292,13 @@ class Plan:
                 controllers[label] = fmu
             self.design.controllers = list(controllers)
         sets: dict[str, Any] = dict(self.study.sets)
-        for s in args.sets:
+        given: dict[str, str] = {}
+        for s in args.sets:      # a --set overrides the study's sets; given twice it is ambiguous
             name, value = parse_assignment(s, "--set")
-            sets[name.strip()] = parse_set_value(value, f"--set {s}")
+            if name in given:
+                raise ConfigError(f"--set {name} is given twice ({given[name]!r} and {s!r}); give each parameter once")
+            given[name] = s
+            sets[name] = parse_set_value(value, f"--set {s}")
         self.cases = self.design.cases()
         self.variants = {}
         self.models = {}
@@ -322,6 +329,7 @@ class Plan:
                 desc = ", ".join(f"{k}={v!r}" for k, v in case.params.items())
                 raise ConfigError(f"case {desc}: {e}") from None
         self.sets = sets
+        self.stop_time = base.stop_time
         self.columns = (["case_id"] + (["controller"] if controllers else []) + self.design.names
                         + list(MEASURES) + ["status", "message", "wall_time_s", "loop_time_s", "worker", "attempts"])
 
@@ -531,6 +539,20 @@ def _statistics(plan: Plan, rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _warn(plan: Plan) -> None:
+    """The warnings of an accepted plan, each one line on stderr."""
+    from ..degrade import warning
+    m = next(iter(plan.variants.values())).metrics
+    if m is not None and not m.window_start < plan.stop_time:
+        print(f"cosim: warning: the measures' window starts at t = {m.window_start:g} s, not before "
+              f"stop_time = {plan.stop_time:g} s: the cases will have no measures (give --window-start)",
+              file=sys.stderr)
+    # a sweep draws no run figures: only the measures matter
+    for text in dict.fromkeys(warning({"columns": sk["columns"], "measures": sk["measures"]}, "sweep.json")
+                              for sk in plan.skipped.values() if sk):
+        print(f"cosim: warning: {text}", file=sys.stderr)
+
+
 def cmd_sweep(args) -> int:
     """Run the sweep described by the parsed ``args``; ConfigError for refused input."""
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
@@ -542,17 +564,13 @@ def cmd_sweep(args) -> int:
         raise ConfigError("--retry-failed needs --resume")
     args.fmu_dir = check_fmu_dir(args.fmu_dir)
     plan = Plan(args)
-    from ..degrade import warning
-    # a sweep draws no run figures: only the measures matter
-    for text in dict.fromkeys(warning({"columns": sk["columns"], "measures": sk["measures"]}, "sweep.json")
-                              for sk in plan.skipped.values() if sk):
-        print(f"cosim: warning: {text}", file=sys.stderr)
     if args.out is not None and str(args.out).strip() == "":
         raise ConfigError("--out '': an empty path; give a folder (default: a new folder in runs/)")
     out = Path(args.out).absolute() if args.out is not None else None
     if out is not None and out.exists() and not out.is_dir():
         raise ConfigError(f"--out {args.out!r}: exists and is not a folder")
     if args.dry_run:
+        _warn(plan)
         print(f"{len(plan.cases)} cases ({', '.join(plan.columns[1:1 + len(plan.design.names) + bool(plan.design.controllers)])})")
         for c in plan.cases:
             print(f"  {c.case_id} " + (f"{c.controller} " if c.controller else "")
@@ -579,6 +597,7 @@ def cmd_sweep(args) -> int:
         if args.retry_failed:
             summary.drop([cid for cid, r in summary.rows.items() if r.get("status") != "ok"])
         atomic_write_text(sweep_json, json.dumps(plan.describe(), indent=2) + "\n")
+        _warn(plan)
         todo = [c for c in plan.cases if c.case_id not in summary.rows]
         skipped = len(plan.cases) - len(todo)
         engine = f"Dask {args.dask}" if args.dask else f"{min(workers, max(1, len(todo)))} local worker processes"

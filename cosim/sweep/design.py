@@ -52,6 +52,9 @@ from ..errors import ConfigError, suggest
 from ..system import System, split_ref
 
 SOURCE_PREFIX = "source"
+#: Most cases of one sweep (each a full co-simulation: 1e5 of them are days of work);
+#: beyond it listing the design alone would not end.
+MAX_CASES = 100_000
 DISTRIBUTIONS = ("uniform", "normal", "loguniform")
 _NUMERIC_SOURCE_FIELDS = {
     "sine": ("amplitude", "frequency", "phase", "offset"),
@@ -102,6 +105,8 @@ def parse_values(text: Any, where: str) -> tuple[list[float], bool]:
         log, n = bool(m.group(1)), int(m.group(2))
         if n < 1:
             raise ConfigError(f"{where}: range {s!r} is empty (N = {n}; N must be >= 1)")
+        if n > MAX_CASES:
+            raise ConfigError(f"{where}: range {s!r}: N = {n} is out of range; allowed range: 1 <= N <= {MAX_CASES}")
         if n == 1 and a != b:
             raise ConfigError(f"{where}: range {s!r} has N = 1 but a != b (use a single value instead)")
         if log:
@@ -221,8 +226,19 @@ class Design:
             raise ConfigError(f"--samples must be an integer >= 1, got {self.samples!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError(f"--seed must be an integer >= 0, got {self.seed!r}")
+        if self.samples is not None and self.samples > MAX_CASES:
+            raise ConfigError(f"--samples {self.samples} is out of range; allowed range: 1 <= samples <= {MAX_CASES}")
         if not names and not self.controllers:
             raise ConfigError("nothing to vary: give --grid, --random (with --samples) or a study")
+        n = max(1, len(self.controllers or ()))
+        for axis in self.grid:
+            n *= len(axis.values)
+        n *= self.samples or 1
+        if n > MAX_CASES:
+            sizes = [str(len(self.controllers))] if self.controllers else []
+            sizes += [str(len(a.values)) for a in self.grid] + ([str(self.samples)] if self.samples else [])
+            raise ConfigError(f"the design has {' x '.join(sizes)} = {n} cases; allowed range: 1 <= cases <= "
+                              f"{MAX_CASES} (split the study)")
         return self
 
     def cases(self) -> list[Case]:
