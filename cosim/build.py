@@ -274,12 +274,19 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="build_fmus.py", description=(
         "Build every FMU in fmu_sources/ (or the ones named), post-process and validate them."))
     parser.add_argument("models", nargs="*", help="models to build (default: all)")
-    parser.add_argument("--out", "-o", type=Path, default=None,
+    parser.add_argument("--out", "-o", default=None,
                         help="output folder (default: the folder 'cosim run' takes its FMUs from, $COSIM_FMU_DIR "
                              "or ~/.cache/servo-cosim/fmus)")
     args = parser.parse_args(argv)
     if args.out is None:
         args.out = default_fmu_dir()
+    from .errors import ConfigError
+    from .output import check_writable_folder
+    try:
+        args.out = check_writable_folder("--out", args.out)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     models = discover_models()
     unknown = [m for m in args.models if m not in models]
     if unknown:

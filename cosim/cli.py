@@ -82,7 +82,7 @@ def _parser() -> argparse.ArgumentParser:
     b = sub.add_parser("build", help="build and validate the FMUs (same as python build_fmus.py)",
                        description="Build every FMU in fmu_sources/ (or those named), post-process and validate them.")
     b.add_argument("models", nargs="*", help="models to build (default: all)")
-    b.add_argument("--out", "-o", type=Path, default=None,
+    b.add_argument("--out", "-o", default=None,
                    help="output folder (default: where 'cosim run' takes its FMUs from: $COSIM_FMU_DIR or "
                         "~/.cache/servo-cosim/fmus; a run with --fmu-dir DIR uses a folder built elsewhere)")
 
@@ -285,7 +285,8 @@ def _cmd_run(args) -> int:
         system = _with_scenario_controller(args, with_controller(system, controller))
     label = (args.controller or "afsmc").lower() if not (args.controller or "").endswith(".fmu") else Path(args.controller).stem
     progress = Progress()
-    with OutputFolder(args.out, "runs", f"{label}-{_stamp()}", args.overwrite) as folder:
+    with OutputFolder(args.out, "runs", f"{label}-{_stamp()}", args.overwrite,
+                      inputs=_inputs(args, system)) as folder:
         system = _prepare(system, args.sets, args.fmu_dir)
         _CURRENT_OUT[:] = [folder.path]
         try:
@@ -307,9 +308,17 @@ def _shown(path: Path) -> Path:
         return path
 
 
-def _compare_folder(args):
+def _inputs(args, system) -> list:
+    """The files a command reads (its system file, the FMU folder, FMU and table files):
+    an --overwrite may not replace a folder that holds one."""
+    files = [Path(p) for p in (args.system, args.fmu_dir) if p]
+    files += system.input_files()
+    return files
+
+
+def _compare_folder(args, inputs=()):
     from .output import OutputFolder
-    return OutputFolder(args.out, "runs", f"compare-{_stamp()}", args.overwrite)
+    return OutputFolder(args.out, "runs", f"compare-{_stamp()}", args.overwrite, inputs=inputs)
 
 
 def _cmd_compare(args) -> int:
@@ -325,7 +334,8 @@ def _cmd_compare(args) -> int:
         controllers[c.lower() if c.lower() in CONTROLLERS else Path(c).stem] = _controller_fmu(c)
     from .system import override
     scen = _scenario(args)
-    with _compare_folder(args) as folder:
+    inputs = _inputs(args, system) + [Path(f) for f in controllers.values() if f.lower().endswith(".fmu")]
+    with _compare_folder(args, inputs) as folder:
         for fmu in controllers.values():
             _prepare(_with_scenario_controller(args, with_controller(system, fmu)), args.sets, args.fmu_dir)
         _CURRENT_OUT[:] = [folder.path]

@@ -20,8 +20,9 @@ Contract:
       command given the same folder at the same time is refused.
     - ``out`` a non-empty folder: refused (ConfigError, exit 2) unless ``overwrite``; with
       ``overwrite`` it must look like this program's output (it holds one of
-      ``RUN_MARKERS``), else it is refused too, so a mistyped path never loses a user's
-      files. The new output is written into a fresh hidden sibling folder which, when
+      ``RUN_MARKERS``) and hold none of the command's ``inputs`` (an FMU, a system or
+      table file, the FMU folder), else it is refused too, so a mistyped path never
+      loses a user's files. The new output is written into a fresh hidden sibling folder which, when
       the command ends (also after a failure or Ctrl-C), replaces the old folder whole:
       no stale file of the earlier run stays beside the new ones.
     - ``out`` "" (or naming a file, or an unwritable place): ConfigError with one line.
@@ -230,7 +231,7 @@ class OutputFolder:
     """The folder a command writes into (see the module docstring)."""
 
     def __init__(self, out: str | Path | None, default_parent: str | Path, stem: str,
-                 overwrite: bool = False, option: str = "--out"):
+                 overwrite: bool = False, option: str = "--out", inputs=()):
         self.option = option
         self._old: Path | None = None
         self._claim: Path | None = None
@@ -265,6 +266,11 @@ class OutputFolder:
             if not ours:
                 raise ConfigError(f"{option} {str(out)!r}: the folder is not empty and holds no cosim output "
                                   f"({', '.join(RUN_MARKERS[:3])}...); refusing to replace it even with --overwrite")
+            for f in inputs:      # replacing the folder would delete a file this command reads
+                f = Path(f).absolute()
+                if f == path or path in f.parents or path.resolve() in Path(f).resolve().parents:
+                    raise ConfigError(f"{option} {str(out)!r}: the folder holds {f.name}, an input of this command "
+                                      f"({f}); replacing the folder would delete it: choose another folder")
             cwd = Path.cwd().absolute()
             if cwd == path or path in cwd.parents:
                 raise ConfigError(f"{option} {str(out)!r}: the folder holds the current working folder; "

@@ -204,6 +204,18 @@ class System:
             p = Path(self.base_dir) / p
         return p.resolve()
 
+    def input_files(self) -> list[Path]:
+        """Absolute paths of the files this system reads: FMU paths and table CSV files."""
+        out = [p for p in (self.fmu_path(n) for n in self.instances) if p is not None]
+        for s in self.sources:
+            f = s.spec.get("file") if s.spec.get("kind") == "table" else None
+            if isinstance(f, str) and f:
+                p = Path(f).expanduser()
+                if not p.is_absolute() and self.base_dir is not None:
+                    p = Path(self.base_dir) / p
+                out.append(p.absolute())
+        return out
+
     # ------------------------------------------------------------------ validation
     def validate(self) -> "System":
         """Structural checks (no FMU needed); returns self; ConfigError on failure."""

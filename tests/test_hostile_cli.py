@@ -116,3 +116,36 @@ def test_a_parameter_set_twice_is_refused(tmp_path, fmu_dir):
               cwd=tmp_path, fmu_dir=fmu_dir)
     assert "--set plant.R is given twice" in one_line(p, 2)
     nothing_written(tmp_path)
+
+
+# ------------------------------------------------------------------ paths
+def test_overwrite_never_deletes_an_input_of_the_command(tmp_path, fmu_dir, fmu_path):
+    """`run --plant r/motor.fmu --out r --overwrite` replaced r whole: the FMU the user had
+    put there was deleted (and system.json named a file that no longer existed)."""
+    out = tmp_path / "r ü"                       # a space and a non-ASCII letter on the way
+    p = cosim("run", "--stop-time", "0.05", "--no-figures", "--out", str(out), cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    (out / "motor.fmu").write_bytes(fmu_path("DCMotor").read_bytes())
+    p = cosim("run", "--plant", str(out / "motor.fmu"), "--stop-time", "0.05", "--no-figures", "--out", str(out),
+              "--overwrite", cwd=tmp_path, fmu_dir=fmu_dir)
+    msg = one_line(p, 2)
+    assert "holds motor.fmu, an input of this command" in msg, msg
+    assert (out / "motor.fmu").is_file() and (out / "results.csv").is_file()
+    fmus = out / "fmus"                           # the FMU folder inside the run folder
+    copy_fmus(fmus, fmu_path, ("DCMotor", "AFSMC"))
+    p = run_cli("compare", "--controllers", "afsmc", "--stop-time", "0.05", "--no-figures", "--out", str(out),
+                "--overwrite", cwd=tmp_path, fmu_dir=fmus, private_tmp=True)
+    assert "holds fmus, an input of this command" in one_line(p, 2)
+    assert sorted(x.name for x in fmus.iterdir()) == ["AFSMC.fmu", "DCMotor.fmu"]
+
+
+@pytest.mark.parametrize("value, words", [("", "an empty path"), ("afile", "exists and is not a folder"),
+                                          ("afile/sub", "cannot create the folder")])
+def test_build_into_an_impossible_folder_is_one_line(tmp_path, fmu_dir, value, words):
+    """`cosim build --out FILE` ended with exit 1 'File exists'; `--out ''` built into the
+    working folder."""
+    (tmp_path / "afile").write_text("x")
+    p = cosim("build", "DCMotor", "--out", value, cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    assert p.stderr.count("\n") == 1 and words in p.stderr, p.stderr
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["afile", "tmp"]
