@@ -237,6 +237,8 @@ def load_table_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:
         raise ConfigError(f"table file {path}: not UTF-8 text (byte {e.start})") from None
+    if text.startswith("\ufeff"):     # a byte order mark (spreadsheet export): the first row was lost
+        text = text[1:]
     times: list[float] = []
     values: list[float] = []
     for lineno, raw in enumerate(text.splitlines(), start=1):
@@ -249,8 +251,8 @@ def load_table_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
         try:
             t, v = float(cells[0]), float(cells[1])
         except ValueError:
-            if not times and lineno == _first_content_line(text):
-                continue  # header line
+            if not times and lineno == _first_content_line(text) and not any(map(_is_number, cells)):
+                continue  # header line (no cell a number: '0,abc' is a malformed row, not a header)
             raise ConfigError(f"{path}:{lineno}: malformed row {raw.strip()!r} (numbers expected)")
         if not (math.isfinite(t) and math.isfinite(v)):
             raise ConfigError(f"{path}:{lineno}: non-finite value in row {raw.strip()!r}")
@@ -263,6 +265,14 @@ def load_table_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if not times:
         raise ConfigError(f"table file {path}: no data rows")
     return np.asarray(times), np.asarray(values)
+
+
+def _is_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
 
 
 def _first_content_line(text: str) -> int:

@@ -149,3 +149,39 @@ def test_build_into_an_impossible_folder_is_one_line(tmp_path, fmu_dir, value, w
     assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
     assert p.stderr.count("\n") == 1 and words in p.stderr, p.stderr
     assert sorted(x.name for x in tmp_path.iterdir()) == ["afile", "tmp"]
+
+
+# ------------------------------------------------------------------ table files
+def test_table_csv_with_a_byte_order_mark_keeps_its_first_row(tmp_path):
+    """A spreadsheet's UTF-8 export starts with a BOM: '\\ufeff0,1' failed to parse and was
+    taken for a header, silently dropping the row at t = 0."""
+    from cosim.signals import load_table_csv
+    f = tmp_path / "load.csv"
+    f.write_text("0,1\n1,2\n2,3\n", encoding="utf-8-sig")
+    t, v = load_table_csv(f)
+    assert list(t) == [0.0, 1.0, 2.0] and list(v) == [1.0, 2.0, 3.0]
+
+
+def test_table_csv_first_row_with_a_typo_is_no_header(tmp_path):
+    """'0,1O' (letter O) was skipped as a header line: the table silently lost its first row."""
+    from cosim.errors import ConfigError
+    from cosim.signals import load_table_csv
+    f = tmp_path / "load.csv"
+    f.write_text("0,1O\n1,2\n")
+    with pytest.raises(ConfigError, match=r"load.csv:1: malformed row '0,1O'"):
+        load_table_csv(f)
+    f.write_text("time,T_load\n0,1\n1,2\n")          # a real header is still skipped
+    assert list(load_table_csv(f)[0]) == [0.0, 1.0]
+
+
+def test_a_load_so_large_the_plant_diverges_names_the_inputs(tmp_path, fmu_dir):
+    """T_load = 1e308 from a table: the error blamed the parameter set alone."""
+    (tmp_path / "big.csv").write_text("time,T_load\n0,1e308\n1,1e308\n")
+    (tmp_path / "big.toml").write_text('[scenario]\nbase = "paper"\n[[sources]]\nkind = "sine"\namplitude = 0.05\n'
+                                       'frequency = 1.0\ntargets = { "controller.theta_ref" = 0, '
+                                       '"controller.omega_ref" = 1, "controller.alpha_ref" = 2 }\n[[sources]]\n'
+                                       'kind = "table"\nfile = "big.csv"\ntargets = { "plant.T_load" = 0 }\n')
+    p = cosim("run", "--system", str(tmp_path / "big.toml"), "--stop-time", "0.1", "--no-figures", "--out", "r",
+              cwd=tmp_path, fmu_dir=fmu_dir)
+    msg = one_line(p, 1)
+    assert "T_load = 1e+308 N.m" in msg and "or the inputs are not physically meaningful" in msg, msg

@@ -170,13 +170,15 @@ class SubstepLimitError(ValueError):
 
 
 def substep_limit_error(p: PlantParams, omega: float, h: float, max_substep: float,
-                        electrical_exact: bool) -> SubstepLimitError:
-    """The error for a step of ``h`` seconds that would need more than MAX_SUBSTEPS internal steps."""
+                        electrical_exact: bool, inputs: tuple | None = None) -> SubstepLimitError:
+    """The error for a step of ``h`` seconds that would need more than MAX_SUBSTEPS internal
+    steps (``inputs``: the step's (u, T_load), named when the state diverged)."""
     if not math.isfinite(omega):
         values = ", ".join(f"{f.name} = {getattr(p, f.name):.3g}" for f in fields(p))
+        held = (f" with the inputs u = {inputs[0]:.3g} V, T_load = {inputs[1]:.3g} N.m" if inputs else "")
         return SubstepLimitError(
-            f"the state diverged inside a communication step of {h:.3g} s (omega = {omega!r} rad/s): the "
-            f"parameter set is not physically meaningful ({values})")
+            f"the state diverged inside a communication step of {h:.3g} s{held} (omega = {omega!r} rad/s): the "
+            f"parameter set{' or the inputs are' if inputs else ' is'} not physically meaningful ({values})")
     current_implicit = p.L == 0.0 or electrical_exact
     damping = p.beta + p.sigma1 + p.sigma2 + (p.K_m * p.K_b / p.R if current_implicit else 0.0)
     _, gain = rate_limits(p, electrical_exact)
@@ -296,6 +298,7 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
 
     taken = 0             # internal steps taken in this call of step()
     step_h = 0.0          # its communication step, for the message
+    step_in = (0.0, 0.0)  # its inputs (u, T_load), for the message
     limit = MAX_SUBSTEPS + 1
 
     def n_substeps(om, remaining):
@@ -308,16 +311,17 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
         n = remaining / d - 1e-9 if d > 0.0 else math.inf
         taken += 1
         if not n + taken <= limit:      # taken + still needed > MAX_SUBSTEPS; also for inf/nan
-            raise substep_limit_error(p, om, step_h, max_substep, exponential)
+            raise substep_limit_error(p, om, step_h, max_substep, exponential, step_in)
         n = ceil(n)
         return n if n > 1 else 1
 
     def bounded(step):
         """``step`` with the count of internal steps reset for each call."""
         def call(x, u, T_load, h):
-            nonlocal taken, step_h
+            nonlocal taken, step_h, step_in
             taken = 0
             step_h = h
+            step_in = (u, T_load)
             return step(x, u, T_load, h)
         call.__doc__ = step.__doc__
         return call
