@@ -71,8 +71,16 @@ def _backend_option(p: argparse.ArgumentParser) -> None:
                         "classes in-process without the FMI layer (debugging, baseline)")
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with its refusal in one line (no usage block): what is wrong, and where
+    to read what is allowed. Subcommand parsers are of this class too."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cosim", description=(
+    parser = Parser(prog="cosim", description=(
         "Co-simulation of a DC servo motor (LuGre friction) with an adaptive fuzzy sliding-mode "
         "controller, as FMI 2.0 co-simulation FMUs."))
     parser.add_argument("--version", action="version", version=f"%(prog)s {version()}",

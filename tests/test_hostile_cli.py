@@ -31,7 +31,7 @@ def one_line(p, code):
     assert p.returncode == code, (p.returncode, p.stdout, p.stderr)
     assert "Traceback" not in p.stderr, p.stderr
     lines = p.stderr.splitlines()
-    assert len(lines) == 1 and lines[0].startswith("cosim: "), p.stderr
+    assert len(lines) == 1 and lines[0].startswith("cosim"), p.stderr
     return lines[0]
 
 
@@ -185,3 +185,24 @@ def test_a_load_so_large_the_plant_diverges_names_the_inputs(tmp_path, fmu_dir):
               cwd=tmp_path, fmu_dir=fmu_dir)
     msg = one_line(p, 1)
     assert "T_load = 1e+308 N.m" in msg and "or the inputs are not physically meaningful" in msg, msg
+
+
+# ------------------------------------------------------------------ option values
+@pytest.mark.parametrize("args, words", [
+    (["run", "--stop-time", "abc"], "cosim run: error: argument --stop-time: invalid float value: 'abc'"),
+    (["sweep", "--workers", "1.5"], "cosim sweep: error: argument --workers: invalid int value: '1.5'"),
+    (["bench"], "cosim bench: error: the following arguments are required: --controller"),
+    (["frob"], "cosim: error: argument COMMAND: invalid choice: 'frob'"),
+    (["sweep", "--grid", "plant.J=1", "--workers", "100000", "--dry-run"], "allowed range: 1 <= workers <= 1024"),
+    (["sweep", "--grid", "plant.J=1", "--workers", "-1", "--dry-run"], "allowed range: 1 <= workers <= 1024"),
+    (["sweep", "--grid", "plant.J=1", "--connect-timeout", "inf", "--dry-run"], "0 < connect-timeout <= 3600 s"),
+    (["bench", "--controller", "afsmc", "--workers", "0"], "allowed range: 1 <= workers <= 1024"),
+    (["bench", "--controller", "afsmc", "--connect-timeout", "nan"], "0 < connect-timeout <= 3600 s"),
+    (["bench", "--controller", "afsmc", "--seeds", "1,x"], "--seeds '1,x'"),
+], ids=lambda v: " ".join(v) if isinstance(v, list) else None)
+def test_option_value_refused_in_one_line(tmp_path, fmu_dir, args, words):
+    """argparse printed its usage block before the error; --workers 100000 started a
+    Dask LocalCluster of 100000 processes; --connect-timeout inf could wait forever."""
+    p = cosim(*args, cwd=tmp_path, fmu_dir=fmu_dir, timeout=60)
+    assert words in one_line(p, 2)
+    nothing_written(tmp_path)

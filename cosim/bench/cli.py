@@ -172,11 +172,8 @@ def _print_summary(plan, rows) -> None:
 def cmd_bench(args) -> int:
     """Run ``cosim bench`` for the parsed ``args``; ConfigError for refused input."""
     Summary, run_local, run_dask, dask_client = _engine()
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    if workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {workers}")
-    if not args.connect_timeout > 0:
-        raise ConfigError("--connect-timeout must be > 0")
+    from ..sweep.cli import check_engine_options
+    workers = check_engine_options(args.workers, args.connect_timeout)
     if args.suite not in suite_names():
         raise ConfigError(f"--suite {args.suite!r}: unknown suite{suggest(args.suite, suite_names())}")
     if args.out is not None and str(args.out).strip() == "":
@@ -196,7 +193,7 @@ def cmd_bench(args) -> int:
                  "another benchmark (suite, seeds, stop time, controllers or FMUs differ)")
     client = cluster = None
     if args.dask:
-        client, cluster = dask_client(args.dask, workers, args.connect_timeout)
+        client, cluster = dask_client(args.dask, min(workers, max(1, len(plan.runs))), args.connect_timeout)
     try:
         if out is None:     # a new folder of a unique name, created atomically
             out = new_folder(Path("runs").absolute(), stem)

@@ -149,7 +149,8 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="cosim sweep", description=_DESCRIPTION)
+    from ..cli import Parser
+    p = Parser(prog="cosim sweep", description=_DESCRIPTION)
     _add_options(p)
     return p
 
@@ -539,6 +540,23 @@ def _statistics(plan: Plan, rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+MAX_WORKERS = 1024            # worker processes of one sweep or benchmark
+MAX_CONNECT_TIMEOUT = 3600.0  # [s] to reach a Dask scheduler
+
+
+def check_engine_options(workers: int | None, connect_timeout: float | None) -> int:
+    """The number of workers (default: the cores) after checking --workers and
+    --connect-timeout against their ranges; ConfigError (one line) otherwise."""
+    workers = workers if workers is not None else (os.cpu_count() or 1)
+    if not 1 <= workers <= MAX_WORKERS:
+        raise ConfigError(f"--workers {workers} is out of range: --workers must be >= 1 and <= {MAX_WORKERS} "
+                          f"(allowed range: 1 <= workers <= {MAX_WORKERS})")
+    if connect_timeout is not None and not 0 < connect_timeout <= MAX_CONNECT_TIMEOUT:
+        raise ConfigError(f"--connect-timeout {connect_timeout!r} is out of range (allowed range: 0 < "
+                          f"connect-timeout <= {MAX_CONNECT_TIMEOUT:g} s)")
+    return workers
+
+
 def _warn(plan: Plan) -> None:
     """The warnings of an accepted plan, each one line on stderr."""
     from ..degrade import warning
@@ -555,11 +573,7 @@ def _warn(plan: Plan) -> None:
 
 def cmd_sweep(args) -> int:
     """Run the sweep described by the parsed ``args``; ConfigError for refused input."""
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    if workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {workers}")
-    if args.connect_timeout is not None and not args.connect_timeout > 0:
-        raise ConfigError("--connect-timeout must be > 0")
+    workers = check_engine_options(args.workers, args.connect_timeout)
     if args.retry_failed and not args.resume:
         raise ConfigError("--retry-failed needs --resume")
     args.fmu_dir = check_fmu_dir(args.fmu_dir)
@@ -585,7 +599,7 @@ def cmd_sweep(args) -> int:
     client = cluster = None
     if args.dask:
         from .execute import dask_client
-        client, cluster = dask_client(args.dask, workers, args.connect_timeout)
+        client, cluster = dask_client(args.dask, min(workers, len(plan.cases)), args.connect_timeout)
     try:
         if out is None:     # a new folder of a unique name, created atomically
             out = new_folder(Path("runs").absolute(), stem)
