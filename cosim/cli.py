@@ -339,7 +339,10 @@ def _cmd_compare(args) -> int:
         raise ConfigError("--controllers: empty list")
     controllers = {}
     for c in labels:
-        controllers[c.lower() if c.lower() in CONTROLLERS else Path(c).stem] = _controller_fmu(c)
+        label = c.lower() if c.lower() in CONTROLLERS else Path(c).stem
+        if label in controllers:
+            raise ConfigError(f"--controllers {args.controllers!r}: {label!r} is given twice")
+        controllers[label] = _controller_fmu(c)
     from .system import override
     scen = _scenario(args)
     inputs = _inputs(args, system) + [Path(f) for f in controllers.values() if f.lower().endswith(".fmu")]
@@ -415,6 +418,19 @@ def _cmd_export_ssp(args) -> int:
     return 0
 
 
+#: options whose empty value has its own message (an empty --out or export-ssp FILE)
+_OWN_EMPTY_CHECK = {"out", "file", "command"}
+
+
+def _refuse_empty(args) -> None:
+    """``--system ''`` (an unset shell variable) was taken as not given: the default ran
+    instead. Every option given an empty or blank text is refused."""
+    for key, value in vars(args).items():
+        if isinstance(value, str) and not value.strip() and key not in _OWN_EMPTY_CHECK:
+            raise ConfigError(f"--{key.replace('_', '-')} {value!r}: an empty value; give one or leave the "
+                              "option out")
+
+
 def _where() -> str:
     return f" (output so far in {_shown(_CURRENT_OUT[0])})" if _CURRENT_OUT and _CURRENT_OUT[0].is_dir() else ""
 
@@ -427,6 +443,7 @@ def main(argv=None) -> int:
                 "sweep": cmd_sweep, "bench": cmd_bench}
     _CURRENT_OUT.clear()
     try:
+        _refuse_empty(args)
         return handlers[args.command](args)
     except ConfigError as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)

@@ -199,6 +199,12 @@ def test_a_load_so_large_the_plant_diverges_names_the_inputs(tmp_path, fmu_dir):
     (["bench", "--controller", "afsmc", "--workers", "0"], "allowed range: 1 <= workers <= 1024"),
     (["bench", "--controller", "afsmc", "--connect-timeout", "nan"], "0 < connect-timeout <= 3600 s"),
     (["bench", "--controller", "afsmc", "--seeds", "1,x"], "--seeds '1,x'"),
+    (["run", "--system", ""], "--system '': an empty value"),        # ran the paper scenario for 10 s
+    (["run", "--plant", " "], "--plant ' ': an empty value"),
+    (["compare", "--controllers", ""], "--controllers '': an empty value"),
+    (["sweep", "--study", ""], "--study '': an empty value"),       # said 'nothing to vary'
+    (["sweep", "--grid", "plant.J=1", "--controller", "", "--dry-run"], "--controller '': an empty value"),
+    (["compare", "--controllers", "afsmc,AFSMC", "--stop-time", "0.1"], "'afsmc' is given twice"),
 ], ids=lambda v: " ".join(v) if isinstance(v, list) else None)
 def test_option_value_refused_in_one_line(tmp_path, fmu_dir, args, words):
     """argparse printed its usage block before the error; --workers 100000 started a

@@ -158,7 +158,9 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """``cosim sweep ARGS`` as a function (argv without the word 'sweep')."""
     args = _parser().parse_args(argv)
+    from ..cli import _refuse_empty
     try:
+        _refuse_empty(args)
         return cmd_sweep(args)
     except ConfigError as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)
