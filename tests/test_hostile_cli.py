@@ -212,3 +212,17 @@ def test_option_value_refused_in_one_line(tmp_path, fmu_dir, args, words):
     p = cosim(*args, cwd=tmp_path, fmu_dir=fmu_dir, timeout=60)
     assert words in one_line(p, 2)
     nothing_written(tmp_path)
+
+
+@pytest.mark.parametrize("content", [b"x,y\n1,2", b"\xff\xfe\x00garbage"], ids=["foreign-csv", "binary"])
+def test_resume_into_a_foreign_summary_leaves_it_as_it_was(tmp_path, fmu_dir, content):
+    """--resume 'repaired' a summary.csv not ending in a newline (a row cut by a kill)
+    before checking that it was this study's: a foreign file lost its last row, a binary
+    one everything."""
+    out = tmp_path / "sw"
+    out.mkdir()
+    (out / "summary.csv").write_bytes(content)
+    p = cosim("sweep", "--grid", "plant.J=1", "--stop-time", "0.1", "--out", str(out), "--resume", "--no-progress",
+              cwd=tmp_path, fmu_dir=fmu_dir)
+    assert "are not this study's" in one_line(p, 2)
+    assert (out / "summary.csv").read_bytes() == content

@@ -420,14 +420,20 @@ class Summary:
         self.rows: dict[str, dict] = {}
         if resume and path.is_file():
             raw = path.read_bytes()
-            if raw and not raw.endswith(b"\n"):          # a row cut by a hard kill: drop it
-                raw = raw[: raw.rfind(b"\n") + 1]
-                atomic_write_bytes(path, raw)
-            reader = csv.reader(io.StringIO(raw.decode()))
+            try:
+                text = raw.decode()
+            except UnicodeDecodeError:
+                text = ""
+            reader = csv.reader(io.StringIO(text))
             header = next(reader, None)
-            if header != columns:
+            if header != columns:      # checked before anything is changed: a foreign file stays as it is
                 raise ConfigError(f"{path}: its columns ({', '.join(header or [])}) are not this study's "
                                   f"({', '.join(columns)}); use another --out")
+            if not raw.endswith(b"\n"):                   # a row cut by a hard kill: drop it
+                raw = raw[: raw.rfind(b"\n") + 1]
+                atomic_write_bytes(path, raw)
+                reader = csv.reader(io.StringIO(raw.decode()))
+                next(reader, None)
             for r in reader:
                 if len(r) == len(columns):
                     self.rows[r[0]] = dict(zip(columns, r))
