@@ -329,6 +329,9 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
                 raise ConfigError(f"parameter {inst}.{p} takes whole numbers only (declaredType "
                                   f"{INTEGER_VALUED_TYPES[0]} in {info.path.name}), got {value!r}"
                                   f"{_range_hint(info.variables[p])}")
+            if t == "Real" and isinstance(value, bool):      # --set plant.R=true ran with R = 1
+                raise ConfigError(f"parameter {inst}.{p} is Real, got {str(value).lower()}: give a number"
+                                  f"{_range_hint(info.variables[p])}")
             if t == "Boolean" and not isinstance(value, bool) and value not in (0, 1):
                 raise ConfigError(f"parameter {inst}.{p} is Boolean, got {value!r}")
             if t not in ("Real", "Integer", "Boolean"):

@@ -110,6 +110,13 @@ def test_sweep_whose_window_starts_after_the_stop_time_says_so(tmp_path, fmu_dir
     assert p.returncode == 0 and "no measures" in one_line(p, 0) and "warning" in p.stderr
 
 
+def test_a_boolean_for_a_real_parameter_is_refused(tmp_path, fmu_dir):
+    """--set plant.R=true ran with R = 1."""
+    p = cosim("run", "--set", "plant.R=true", "--stop-time", "0.1", "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
+    assert "parameter plant.R is Real, got true: give a number; allowed: R > 0" in one_line(p, 2)
+    nothing_written(tmp_path)
+
+
 def test_a_parameter_set_twice_is_refused(tmp_path, fmu_dir):
     """--set plant.R=1 --set plant.R=2 silently ran with R = 2."""
     p = cosim("run", "--set", "plant.R=1", "--set", " plant.R =2", "--stop-time", "0.1", "--no-figures",
