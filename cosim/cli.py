@@ -435,8 +435,32 @@ def _where() -> str:
     return f" (output so far in {_shown(_CURRENT_OUT[0])})" if _CURRENT_OUT and _CURRENT_OUT[0].is_dir() else ""
 
 
+def _on_terminate(signum, frame) -> None:
+    """SIGTERM/SIGHUP (a CI timeout, a closed terminal) end a command as Ctrl-C does:
+    complete rows kept, metrics.json written, workers stopped, exit 130. Inside the
+    co-simulation loop the loop's own SIGINT handler defers it to the next step."""
+    import signal
+    handler = signal.getsignal(signal.SIGINT)
+    if callable(handler) and handler is not signal.default_int_handler:
+        handler(signal.SIGINT, frame)
+    else:
+        raise KeyboardInterrupt
+
+
+def _handle_termination() -> None:
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None and signal.getsignal(sig) is signal.SIG_DFL:
+            signal.signal(sig, _on_terminate)
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    _handle_termination()
     from .bench.cli import cmd_bench
     from .sweep import cmd_sweep
     handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,

@@ -282,7 +282,7 @@ class OutputFolder:
         self._created = not path.exists()
         self.work = check_writable_folder(option, path)
         try:       # two commands given the same new or empty folder: the second is refused
-            fd = os.open(path / CLAIM, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            fd = os.open(path / CLAIM, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)
             self._claim = path / CLAIM
             os.write(fd, str(os.getpid()).encode())
             os.close(fd)

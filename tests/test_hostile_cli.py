@@ -233,3 +233,41 @@ def test_resume_into_a_foreign_summary_leaves_it_as_it_was(tmp_path, fmu_dir, co
               cwd=tmp_path, fmu_dir=fmu_dir)
     assert "are not this study's" in one_line(p, 2)
     assert (out / "summary.csv").read_bytes() == content
+
+
+# ------------------------------------------------------------------ SIGTERM
+@pytest.mark.parametrize("sigint", ["default", "ignored"])
+def test_sigterm_ends_a_run_as_ctrl_c_does(tmp_path, fmu_dir, sigint):
+    """A CI timeout sends SIGTERM: the run died without metrics.json and left its
+    .cosim-writing claim. Now it ends as after Ctrl-C: exit 130, one line, complete rows,
+    metrics.json 'failed' with the time; also when SIGINT is ignored (a background job)."""
+    import json
+    import signal
+    import subprocess
+    import time
+    from cli_helpers import COSIM, cli_env
+
+    def preexec():
+        signal.signal(signal.SIGINT, signal.SIG_DFL if sigint == "default" else signal.SIG_IGN)
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([*COSIM, "run", "--stop-time", "600", "--no-figures", "--out", str(out)], cwd=tmp_path,
+                            env=cli_env(fmu_dir, tmp_path, private_tmp=True), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, preexec_fn=preexec)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and not (out / "results.csv").exists():
+            time.sleep(0.05)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    p = subprocess.CompletedProcess(proc.args, proc.returncode, "", err)
+    assert "interrupted" in one_line(p, 130)
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "failed" and m["message"].startswith("interrupted at t=")
+    lines = (out / "results.csv").read_text().splitlines()
+    assert len(lines) - 1 == m["steps_done"] and all(l.count(",") == lines[0].count(",") for l in lines)
+    assert not (out / ".cosim-writing").exists()
