@@ -419,7 +419,7 @@ def _cmd_export_ssp(args) -> int:
 
 
 #: options whose empty value has its own message (an empty --out or export-ssp FILE)
-_OWN_EMPTY_CHECK = {"out", "file", "command"}
+_OWN_EMPTY_CHECK = {"out", "file", "fmu_dir", "command"}
 
 
 def _refuse_empty(args) -> None:

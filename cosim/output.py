@@ -227,6 +227,37 @@ def _claimant(folder: Path) -> int | None:
     return pid
 
 
+@contextlib.contextmanager
+def claimed(folder: str | Path, option: str = "--out") -> Iterator[Path]:
+    """Hold the claim marker of ``folder`` (created exclusively, with this process id)
+    while the block runs: a second command writing into the same folder at the same time
+    is refused (ConfigError); the claim of a process that no longer runs is taken over."""
+    folder = Path(folder)
+    marker = folder / CLAIM
+    for _ in range(2):
+        try:
+            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)
+            break
+        except FileExistsError:
+            writer = _claimant(folder)
+            if writer is not None:
+                raise ConfigError(f"{option} {str(folder)!r}: another cosim command (process {writer}) is writing "
+                                  "into this folder; wait for it or choose another folder") from None
+            with contextlib.suppress(OSError):      # a killed command's claim
+                marker.unlink()
+        except OSError as e:
+            raise ConfigError(f"{option} {str(folder)!r}: the folder is not writable: {_why(e)}") from None
+    else:
+        raise ConfigError(f"{option} {str(folder)!r}: cannot claim the folder (another command claims it)")
+    os.write(fd, str(os.getpid()).encode())
+    os.close(fd)
+    try:
+        yield folder
+    finally:
+        with contextlib.suppress(OSError):
+            marker.unlink()
+
+
 class OutputFolder:
     """The folder a command writes into (see the module docstring)."""
 

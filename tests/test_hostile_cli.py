@@ -271,3 +271,25 @@ def test_sigterm_ends_a_run_as_ctrl_c_does(tmp_path, fmu_dir, sigint):
     lines = (out / "results.csv").read_text().splitlines()
     assert len(lines) - 1 == m["steps_done"] and all(l.count(",") == lines[0].count(",") for l in lines)
     assert not (out / ".cosim-writing").exists()
+
+
+# ------------------------------------------------------------------ two commands, one folder
+def test_sweep_into_a_folder_another_command_writes_is_refused(tmp_path, fmu_dir):
+    """Two sweeps given the same --out at once both wrote summary.csv (rows of one lost in
+    the other's). A sweep claims its folder; the claim of a dead process is taken over."""
+    import os
+    import subprocess
+    out = tmp_path / "sw"
+    out.mkdir()
+    (out / ".cosim-writing").write_text(str(os.getpid()))          # a live process writes here
+    args = ["sweep", "--grid", "plant.J=1", "--stop-time", "0.1", "--no-figures", "--no-progress", "--workers", "1",
+            "--out", str(out)]
+    p = cosim(*args, cwd=tmp_path, fmu_dir=fmu_dir)
+    assert f"another cosim command (process {os.getpid()}) is writing" in one_line(p, 2)
+    assert sorted(os.listdir(out)) == [".cosim-writing"]
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    (out / ".cosim-writing").write_text(str(dead.pid))               # a killed one's claim
+    p = cosim(*args, cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    assert sorted(os.listdir(out)) == ["summary.csv", "sweep.json"]

@@ -29,6 +29,7 @@ runs are kept: rerun with ``--resume``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import json
 import os
@@ -38,7 +39,7 @@ import time
 from pathlib import Path
 
 from ..errors import ConfigError, suggest
-from ..output import atomic_write_text, check_fmu_dir, check_writable_folder, new_folder, remove_stale
+from ..output import atomic_write_text, check_fmu_dir, check_writable_folder, claimed, new_folder, remove_stale
 from .plan import BASELINES, DEFAULT_STOP_TIME, BenchPlan
 from .scorecard import MEASURES, WINDOWS, build_rows, make_figures, measure_columns, write_csv, write_markdown
 from .suite import TEST_SEEDS, TRAIN_SEEDS, suite_names
@@ -194,12 +195,16 @@ def cmd_bench(args) -> int:
     client = cluster = None
     if args.dask:
         client, cluster = dask_client(args.dask, min(workers, max(1, len(plan.runs))), args.connect_timeout)
+    claim = contextlib.ExitStack()
     try:
         if out is None:     # a new folder of a unique name, created atomically
             out = new_folder(Path("runs").absolute(), stem)
             runs_csv, bench_json = out / "runs.csv", out / "bench.json"
         else:
             check_writable_folder("--out", out)
+            claim.enter_context(claimed(out))    # one command at a time writes into --out
+            check_resume(runs_csv, bench_json, plan.digest(), args.resume, "benchmark",
+                         "another benchmark (suite, seeds, stop time, controllers or FMUs differ)")   # again, claimed
             remove_stale(out)          # temporary files of a killed earlier run of this command
         store = Summary(runs_csv, RUN_COLUMNS, args.resume)
         _write_json(bench_json, plan.describe())
@@ -252,6 +257,7 @@ def cmd_bench(args) -> int:
               + (f", {len(figures)} figures" if figures else "") + (f" ({failed} runs failed)" if failed else ""))
         return 0
     finally:
+        claim.close()
         if client is not None:
             client.close()
         if cluster is not None:

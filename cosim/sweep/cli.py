@@ -58,6 +58,7 @@ count is printed); 2 input refused before any case ran (one line); 130 interrupt
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import datetime
 import hashlib
@@ -73,7 +74,7 @@ from typing import Any
 
 from ..errors import ConfigError
 from ..output import (atomic_target, atomic_write_bytes, atomic_write_text, check_fmu_dir, check_writable_folder,
-                      new_folder, remove_stale, save_figure)
+                      claimed, new_folder, remove_stale, save_figure)
 from .design import (Axis, Design, Distribution, RandomParam, Study, apply_params, builtin_studies,
                            check_param_name, load_study, parse_assignment, parse_set_value, parse_values)
 from .execute import MEASURES
@@ -608,12 +609,16 @@ def cmd_sweep(args) -> int:
     if args.dask:
         from .execute import dask_client
         client, cluster = dask_client(args.dask, min(workers, len(plan.cases)), args.connect_timeout)
+    claim = contextlib.ExitStack()
     try:
         if out is None:     # a new folder of a unique name, created atomically
             out = new_folder(Path("runs").absolute(), stem)
             summary_path, sweep_json = out / "summary.csv", out / "sweep.json"
         else:
             check_writable_folder("--out", out)
+            claim.enter_context(claimed(out))    # one command at a time writes into --out
+            check_resume(summary_path, sweep_json, plan.digest(), args.resume, "sweep",
+                         "another study (its systems or FMUs differ from this one's)")   # again, claimed
             remove_stale(out)          # temporary files of a killed earlier run of this command
         summary = Summary(summary_path, plan.columns, args.resume)
         if args.retry_failed:
@@ -676,6 +681,7 @@ def cmd_sweep(args) -> int:
             print("figures: " + ", ".join(str(p) for p in figures))
         return 0
     finally:
+        claim.close()
         if client is not None:
             client.close()
         if cluster is not None:
