@@ -439,11 +439,8 @@ def _on_terminate(signum, frame) -> None:
     """SIGTERM/SIGHUP (a CI timeout, a closed terminal) end a command as Ctrl-C does:
     complete rows kept, metrics.json written, workers stopped, exit 130. Inside the
     co-simulation loop the loop's own SIGINT handler defers it to the next step."""
-    import signal
-    handler = signal.getsignal(signal.SIGINT)
-    if callable(handler) and handler is not signal.default_int_handler:
-        handler(signal.SIGINT, frame)
-    else:
+    from .loop import interrupt_running
+    if not interrupt_running(frame):
         raise KeyboardInterrupt
 
 

@@ -55,6 +55,20 @@ from .recorder import CsvRecorder
 from .system import System, split_ref
 
 ProgressFn = Callable[[int, int, float], None]   # (k, N, t_k)
+#: the co-simulation running in the main thread, if any (see :func:`interrupt_running`)
+_RUNNING: list = []
+
+
+def interrupt_running(frame=None) -> bool:
+    """Interrupt the co-simulation running in the main thread as its Ctrl-C handler does
+    (at the next step boundary; the second request at once), also when SIGINT itself is
+    ignored (a background job): for SIGTERM. False if no co-simulation runs."""
+    if not _RUNNING:
+        return False
+    _RUNNING[-1]._on_sigint(_signal.SIGINT, frame)
+    return True
+
+
 #: seconds a step may still run after Ctrl-C before it is interrupted where it is
 INTERRUPT_GRACE_S = 0.5
 
@@ -387,6 +401,9 @@ class CoSimulation:
         self.interrupted = False
         old_handler = self._install_sigint()
         t0 = _time.perf_counter()
+        main = _threading.current_thread() is _threading.main_thread()
+        if main:
+            _RUNNING.append(self)
         try:
             self.initialise()
             step = self.step_gauss_seidel if self.system.algorithm == "gauss-seidel" else self.step_jacobi
@@ -404,6 +421,8 @@ class CoSimulation:
                 raise KeyboardInterrupt
             step(self.N, do_step=False)
         finally:
+            if main and _RUNNING and _RUNNING[-1] is self:
+                _RUNNING.pop()
             self.wall_time_s = _time.perf_counter() - t0
             self._disarm_alarm()
             if old_handler is not None:
