@@ -56,7 +56,8 @@ def _experiment_options(p: argparse.ArgumentParser) -> None:
                    help="a named robustness scenario instead of --system (list: cosim run --list-scenarios)")
     p.add_argument("--plant", metavar="FILE.fmu", help="plant FMU to use instead of DCMotor (same interface)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="INSTANCE.NAME=VALUE",
-                   help="set a parameter, e.g. plant.sigma0=300 (repeatable)")
+                   help="set a parameter, e.g. plant.sigma0=300, or a numeric field of the N-th signal "
+                        "source, e.g. source.2.amplitude=5 (as in cosim sweep; repeatable)")
     p.add_argument("--stop-time", type=float, metavar="SECONDS", help="stop time [s]")
     p.add_argument("--step", type=float, metavar="SECONDS", help="communication step [s]")
     p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), help="coupling algorithm")
@@ -411,6 +412,10 @@ def _cmd_export_ssp(args) -> int:
         from .compare import with_controller
         system = _with_scenario_controller(args, with_controller(system, _controller_fmu(args.controller)))
     system = _prepare(system, args.sets, args.fmu_dir)
+    from .degrade import usable
+    from .master import load_models
+    # what cosim run would run: without the measures a swapped-in FMU cannot feed
+    system = usable(system, load_models(system, fmu_dir=args.fmu_dir))[0]
     paths = resolve_fmus(system, fmu_dir=args.fmu_dir)
     signals = ensure_fmus(signal_models(system), args.fmu_dir)
     out = export_ssp(system, paths, signals, target)

@@ -168,6 +168,9 @@ def _remove_run_files(out: Path, created: bool) -> None:
         (out / name).unlink(missing_ok=True)
 
 
+_WARNED: set = set()     # warnings already printed by this process
+
+
 def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None = None,
                fmu_dir: Any = None, progress: ProgressFn | None = None, figures: bool = True,
                block_rows: int = 500, backend: str = "fmi") -> RunResult:
@@ -176,7 +179,8 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         raise ConfigError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
     models = load_models(system, resolver, fmu_dir)
     system, skipped = usable(system, models)
-    if skipped:
+    if skipped and warning(skipped) not in _WARNED:    # once per process (compare runs several)
+        _WARNED.add(warning(skipped))
         print(f"cosim: warning: {warning(skipped)}", file=sys.stderr)
     direct_models = check_direct(system) if backend == "direct" else {}
     out = Path(out_dir).absolute()     # never depend on the working folder (fmpy changes it)

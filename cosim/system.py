@@ -501,7 +501,9 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
 
 
 def override(system: System, sets: list[str], models: Mapping[str, Any] | None = None) -> System:
-    """Return a copy of ``system`` with ``"instance.name=value"`` parameter overrides.
+    """Return a copy of ``system`` with ``"instance.name=value"`` parameter overrides
+    (and ``"source.N.field=value"``: a numeric field of the N-th signal source, as in
+    ``cosim sweep``; cosim.sweep.design).
 
     Checks: syntax, known instance, value a finite float (or true/false). If ``models``
     (instance -> cosim.fmu_loader.ModelInfo) is given, the parameter name is checked now;
@@ -514,13 +516,29 @@ def override(system: System, sets: list[str], models: Mapping[str, Any] | None =
         if not isinstance(s, str) or "=" not in s:
             raise ConfigError(f"--set {s!r}: expected 'instance.parameter=value'")
         lhs, rhs = s.split("=", 1)
+        from .sweep.design import apply_params, check_param_name, is_source_param, parse_set_value
+        if is_source_param(lhs.strip()) and "source" not in new.instances:   # source.N.field, as in a sweep
+            name = lhs.strip()
+            if name in given:
+                raise ConfigError(f"--set {name} is given twice ({given[name]!r} and {s!r}); give each parameter once")
+            given[name] = s
+            try:
+                check_param_name(new, name)
+            except ConfigError as e:
+                raise ConfigError(f"--set {s!r}: {e}") from None
+            value = parse_set_value(rhs, f"--set {s!r}")
+            if isinstance(value, bool):
+                raise ConfigError(f"--set {s!r}: a source field takes a number")
+            new = apply_params(new, {name: value})
+            continue
         inst, pname = split_ref(lhs.strip(), "--set target")
         if f"{inst}.{pname}" in given:
             raise ConfigError(f"--set {inst}.{pname} is given twice ({given[f'{inst}.{pname}']!r} and {s!r}); "
                               "give each parameter once")
         given[f"{inst}.{pname}"] = s
         if inst not in new.instances:
-            raise ConfigError(f"--set {s!r}: unknown instance '{inst}'{suggest(inst, new.instances)}")
+            valid = list(new.instances) + (["source.N.field"] if new.sources else [])
+            raise ConfigError(f"--set {s!r}: unknown instance '{inst}'{suggest(inst, valid)}")
         text = rhs.strip()
         if text.lower() in ("true", "false"):
             value: Any = text.lower() == "true"

@@ -27,7 +27,7 @@ STOP = "3"
 
 @pytest.fixture(scope="module")
 def fmu_dir(tmp_path_factory, fmu_path):
-    return copy_fmus(tmp_path_factory.mktemp("bare_fmus"), fmu_path, ("DCMotor", "AFSMC"))
+    return copy_fmus(tmp_path_factory.mktemp("bare_fmus"), fmu_path, ("DCMotor", "AFSMC", "SMC"))
 
 
 @pytest.fixture(scope="module")
@@ -163,3 +163,20 @@ def test_sweep_with_a_bare_plant_drops_what_cosim_run_drops(tmp_path, fmu_dir, b
     for m in ("rms_tracking_error", "max_tracking_error", "control_tv_per_s", "load_nrmse"):
         assert float(row[m]) == single[m], m
     assert "friction_nrmse" not in case and "lumped_nrmse" not in case
+
+
+def test_compare_warns_once_and_an_exported_archive_runs(tmp_path, fmu_dir, bare):
+    """compare printed the same warning once per controller; export-ssp wrote measures the
+    plant cannot feed, so `cosim run --system` of the archive was refused (exit 2)."""
+    p = run_cli("compare", "--plant", str(bare), "--controllers", "afsmc,smc",
+                "--stop-time", STOP, "--no-figures", "--out", str(tmp_path / "cmp"), cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    assert len(warnings_of(p.stderr)) == 1, p.stderr
+    ssp = tmp_path / "bare.ssp"
+    p = run_cli("export-ssp", str(ssp), "--plant", str(bare), "--stop-time", STOP, cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    p = run_cli("run", "--system", str(ssp), "--no-figures", "--out", str(tmp_path / "run"), cwd=tmp_path,
+                fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["status"] == "ok" and "friction_nrmse" not in metrics and metrics["rms_tracking_error"] > 0

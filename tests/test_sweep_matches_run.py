@@ -85,3 +85,21 @@ def test_sweep_of_a_named_scenario_with_set_equals_cosim_run(tmp_path, fmu_dir):
                   ["plant.J=1.5", "controller.u_max=6"])
     assert parameters(run)["controller"] == {"u_max": 6.0}
     check_same(run, sweep_runs(tmp_path / "sw")["pid"])
+
+
+def test_a_signal_field_set_in_cosim_run_as_in_a_sweep(tmp_path, fmu_dir):
+    """A sweep varies source.2.amplitude; `cosim run --set source.2.amplitude=...` was
+    refused (unknown instance 'source'), so no single case could be reproduced."""
+    p = run_cli("sweep", "--grid", "source.2.amplitude=4.5", "--stop-time", STOP, "--keep-runs", "--no-figures",
+                "--no-progress", "--workers", "1", "--out", str(tmp_path / "sw"), cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    desc = json.loads((tmp_path / "sw" / "sweep.json").read_text())
+    case = tmp_path / "sw" / "runs" / desc["cases"][0]["case_id"]
+    out = tmp_path / "run"
+    p = run_cli("run", "--set", "source.2.amplitude=4.5", "--stop-time", STOP, "--no-figures", "--out", str(out),
+                cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    assert json.loads((out / "system.json").read_text())["sources"][1]["amplitude"] == 4.5
+    assert (case / "results.csv").read_text() == (out / "results.csv").read_text()
+    p = run_cli("run", "--set", "source.2.amplitud=4.5", "--stop-time", STOP, cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 2 and "did you mean 'amplitude'" in p.stderr, p.stderr
