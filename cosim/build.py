@@ -230,7 +230,13 @@ def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Op
         dest = out_dir / f"{model}.fmu"
         # written and validated under a private name, then renamed: a reader (another
         # process) sees the previous FMU or the new one, never a partial or unvalidated file
-        fd, name = tempfile.mkstemp(prefix=f".{model}.", suffix=".fmu.tmp", dir=out_dir)
+        from .output import FILE_MODE, remove_stale
+        remove_stale(out_dir)           # the partial FMU of a build that was killed
+        fd, name = tempfile.mkstemp(prefix=f".{model}.{os.getpid()}-", suffix=".fmu.tmp", dir=out_dir)
+        try:
+            os.fchmod(fd, FILE_MODE)     # readable as any built file (mkstemp: 0600), for a shared cache
+        except OSError:
+            pass
         os.close(fd)
         part = Path(name)
         try:

@@ -91,8 +91,8 @@ def pid_alive(pid: int) -> bool:
 
 
 #: leftovers of a killed command, each named after its process: ``.NAME.new-PID-*`` and
-#: ``.NAME.old-PID-*`` (OutputFolder), ``.NAME.PID-*.tmp`` (atomic_target)
-_STALE = re.compile(r"^\.(?P<name>.+)\.(?P<kind>new|old)-(?P<pid>\d+)-[^/]*$|^\..+\.(?P<tpid>\d+)-[^/.]*\.tmp$")
+#: ``.NAME.old-PID-*`` (OutputFolder), ``.NAME.PID-*.tmp`` (atomic_target, a built FMU)
+_STALE = re.compile(r"^\.(?P<name>.+)\.(?P<kind>new|old)-(?P<pid>\d+)-[^/]*$|^\..+\.(?P<tpid>\d+)-[^/]*\.tmp$")
 
 
 def remove_stale(folder: str | Path) -> list[Path]:

@@ -166,3 +166,18 @@ def test_output_files_have_the_mode_open_gives(fmu_dir, tmp_path):
     os.umask(mask)
     for name in ("summary.csv", "sweep.json"):
         assert (tmp_path / "sw" / name).stat().st_mode & 0o777 == 0o666 & ~mask, name
+
+
+def test_a_built_fmu_has_the_mode_open_gives_and_a_killed_builds_part_goes(fmu_dir, tmp_path):
+    """FMUs were built under mkstemp's 0600 (a shared FMU folder was unreadable to others);
+    the partial file of a killed build stayed in the folder for good."""
+    out = tmp_path / "fmus"
+    out.mkdir()
+    part = out / f".DCMotor.{_dead_pid()}-abc123.fmu.tmp"
+    part.write_bytes(b"partial")
+    p = run_cli("build", "DCMotor", "--out", str(out), cwd=tmp_path, fmu_dir=fmu_dir, private_tmp=True)
+    assert p.returncode == 0, p.stderr
+    assert sorted(os.listdir(out)) == ["DCMotor.fmu"]
+    mask = os.umask(0o022)
+    os.umask(mask)
+    assert (out / "DCMotor.fmu").stat().st_mode & 0o777 == 0o666 & ~mask
