@@ -512,7 +512,7 @@ def dask_client(address: str, workers: int, connect_timeout: float):
         # this Python-heavy workload (pythonfmu calls into Python at every FMI call)
         import weakref
         # the workers' scratch space in a folder of ours, removed with the cluster
-        remove_stale_temp()
+        client_temp_dir()            # multiprocessing's folder of the cluster's processes, named after us
         scratch = tempfile.mkdtemp(prefix=f"cosim_dask_{os.getpid()}_")
         with dask.config.set({"distributed.worker.profile.enabled": False, "temporary-directory": scratch}):
             cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
