@@ -94,8 +94,9 @@ def test_python_exception_in_an_fmu_exits_1_not_a_crash(fmus, fmu_dir, tmp_path,
 
 
 def test_error_from_our_plant_mid_run(fmus, fmu_dir, tmp_path):
-    """A load of 1e300 N.m from t = 0.5 s: the DCMotor's state overflows; it logs an error and
-    returns fmi2Error (through the build's shim), naming itself and the time."""
+    """A load of 1e300 N.m from t = 0.5 s: the DCMotor's state diverges; it logs an error and
+    returns fmi2Error (through the build's shim), naming itself, the time and the load (it
+    was an OverflowError of (omega/v_s)**2 before the stepper squared by a product)."""
     (tmp_path / "load.csv").write_text("time,T_load\n0,0\n0.5,1e300\n")
     text = PAPER.read_text().replace('''[[sources]]
 kind = "sine"
@@ -107,7 +108,8 @@ interpolation = "hold"''')
     (tmp_path / "s.toml").write_text(text)
     p = cosim("run", "--system", str(tmp_path / "s.toml"), "--controller", str(fmus["fakectrl"]),
               "--stop-time", "1", "--out", str(tmp_path / "run"), cwd=tmp_path, fmu_dir=fmu_dir)
-    _, msg = check_failed(tmp_path, p, code=1, words=["'plant'", "fmi2DoStep", "'error'", "t=0.5", "DCMotor: OverflowError"],
+    _, msg = check_failed(tmp_path, p, code=1, words=["'plant'", "fmi2DoStep", "'error'", "t=0.5", "DCMotor:", "state diverged",
+                                                           "T_load = 1e+300 N.m"],
                           rows=500)
 
 
