@@ -212,6 +212,8 @@ def test_a_load_so_large_the_plant_diverges_names_the_inputs(tmp_path, fmu_dir):
     (["sweep", "--study", ""], "--study '': an empty value"),       # said 'nothing to vary'
     (["sweep", "--grid", "plant.J=1", "--controller", "", "--dry-run"], "--controller '': an empty value"),
     (["compare", "--controllers", "afsmc,AFSMC", "--stop-time", "0.1"], "'afsmc' is given twice"),
+    (["sweep", "--grid", "plant.J=1", "--resume"], "--resume needs --out DIR"),     # started a new sweep
+    (["bench", "--controller", "afsmc", "--resume"], "--resume needs --out DIR"),
 ], ids=lambda v: " ".join(v) if isinstance(v, list) else None)
 def test_option_value_refused_in_one_line(tmp_path, fmu_dir, args, words):
     """argparse printed its usage block before the error; --workers 100000 started a

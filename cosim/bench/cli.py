@@ -175,6 +175,8 @@ def cmd_bench(args) -> int:
     Summary, run_local, run_dask, dask_client = _engine()
     from ..sweep.cli import check_engine_options
     workers = check_engine_options(args.workers, args.connect_timeout)
+    if args.resume and args.out is None:     # it started a new benchmark in a new folder
+        raise ConfigError("--resume needs --out DIR: the folder of the benchmark to continue")
     if args.suite not in suite_names():
         raise ConfigError(f"--suite {args.suite!r}: unknown suite{suggest(args.suite, suite_names())}")
     if args.out is not None and str(args.out).strip() == "":

@@ -583,6 +583,8 @@ def _warn(plan: Plan) -> None:
 def cmd_sweep(args) -> int:
     """Run the sweep described by the parsed ``args``; ConfigError for refused input."""
     workers = check_engine_options(args.workers, args.connect_timeout)
+    if args.resume and args.out is None:     # it started a new sweep in a new folder
+        raise ConfigError("--resume needs --out DIR: the folder of the sweep to continue")
     if args.retry_failed and not args.resume:
         raise ConfigError("--retry-failed needs --resume")
     args.fmu_dir = check_fmu_dir(args.fmu_dir)
