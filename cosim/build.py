@@ -230,7 +230,13 @@ def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Op
         dest = out_dir / f"{model}.fmu"
         # written and validated under a private name, then renamed: a reader (another
         # process) sees the previous FMU or the new one, never a partial or unvalidated file
-        fd, name = tempfile.mkstemp(prefix=f".{model}.", suffix=".fmu.tmp", dir=out_dir)
+        from .output import FILE_MODE, remove_stale
+        remove_stale(out_dir)           # the partial FMU of a build that was killed
+        fd, name = tempfile.mkstemp(prefix=f".{model}.{os.getpid()}-", suffix=".fmu.tmp", dir=out_dir)
+        try:
+            os.fchmod(fd, FILE_MODE)     # readable as any built file (mkstemp: 0600), for a shared cache
+        except OSError:
+            pass
         os.close(fd)
         part = Path(name)
         try:
@@ -274,12 +280,19 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="build_fmus.py", description=(
         "Build every FMU in fmu_sources/ (or the ones named), post-process and validate them."))
     parser.add_argument("models", nargs="*", help="models to build (default: all)")
-    parser.add_argument("--out", "-o", type=Path, default=None,
+    parser.add_argument("--out", "-o", default=None,
                         help="output folder (default: the folder 'cosim run' takes its FMUs from, $COSIM_FMU_DIR "
                              "or ~/.cache/servo-cosim/fmus)")
     args = parser.parse_args(argv)
     if args.out is None:
         args.out = default_fmu_dir()
+    from .errors import ConfigError
+    from .output import check_writable_folder
+    try:
+        args.out = check_writable_folder("--out", args.out)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     models = discover_models()
     unknown = [m for m in args.models if m not in models]
     if unknown:

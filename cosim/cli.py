@@ -56,7 +56,8 @@ def _experiment_options(p: argparse.ArgumentParser) -> None:
                    help="a named robustness scenario instead of --system (list: cosim run --list-scenarios)")
     p.add_argument("--plant", metavar="FILE.fmu", help="plant FMU to use instead of DCMotor (same interface)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="INSTANCE.NAME=VALUE",
-                   help="set a parameter, e.g. plant.sigma0=300 (repeatable)")
+                   help="set a parameter, e.g. plant.sigma0=300, or a numeric field of the N-th signal "
+                        "source, e.g. source.2.amplitude=5 (as in cosim sweep; repeatable)")
     p.add_argument("--stop-time", type=float, metavar="SECONDS", help="stop time [s]")
     p.add_argument("--step", type=float, metavar="SECONDS", help="communication step [s]")
     p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), help="coupling algorithm")
@@ -71,8 +72,16 @@ def _backend_option(p: argparse.ArgumentParser) -> None:
                         "classes in-process without the FMI layer (debugging, baseline)")
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with its refusal in one line (no usage block): what is wrong, and where
+    to read what is allowed. Subcommand parsers are of this class too."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cosim", description=(
+    parser = Parser(prog="cosim", description=(
         "Co-simulation of a DC servo motor (LuGre friction) with an adaptive fuzzy sliding-mode "
         "controller, as FMI 2.0 co-simulation FMUs."))
     parser.add_argument("--version", action="version", version=f"%(prog)s {version()}",
@@ -82,7 +91,7 @@ def _parser() -> argparse.ArgumentParser:
     b = sub.add_parser("build", help="build and validate the FMUs (same as python build_fmus.py)",
                        description="Build every FMU in fmu_sources/ (or those named), post-process and validate them.")
     b.add_argument("models", nargs="*", help="models to build (default: all)")
-    b.add_argument("--out", "-o", type=Path, default=None,
+    b.add_argument("--out", "-o", default=None,
                    help="output folder (default: where 'cosim run' takes its FMUs from: $COSIM_FMU_DIR or "
                         "~/.cache/servo-cosim/fmus; a run with --fmu-dir DIR uses a folder built elsewhere)")
 
@@ -285,7 +294,8 @@ def _cmd_run(args) -> int:
         system = _with_scenario_controller(args, with_controller(system, controller))
     label = (args.controller or "afsmc").lower() if not (args.controller or "").endswith(".fmu") else Path(args.controller).stem
     progress = Progress()
-    with OutputFolder(args.out, "runs", f"{label}-{_stamp()}", args.overwrite) as folder:
+    with OutputFolder(args.out, "runs", f"{label}-{_stamp()}", args.overwrite,
+                      inputs=_inputs(args, system)) as folder:
         system = _prepare(system, args.sets, args.fmu_dir)
         _CURRENT_OUT[:] = [folder.path]
         try:
@@ -307,9 +317,17 @@ def _shown(path: Path) -> Path:
         return path
 
 
-def _compare_folder(args):
+def _inputs(args, system) -> list:
+    """The files a command reads (its system file, the FMU folder, FMU and table files):
+    an --overwrite may not replace a folder that holds one."""
+    files = [Path(p) for p in (args.system, args.fmu_dir) if p]
+    files += system.input_files()
+    return files
+
+
+def _compare_folder(args, inputs=()):
     from .output import OutputFolder
-    return OutputFolder(args.out, "runs", f"compare-{_stamp()}", args.overwrite)
+    return OutputFolder(args.out, "runs", f"compare-{_stamp()}", args.overwrite, inputs=inputs)
 
 
 def _cmd_compare(args) -> int:
@@ -322,10 +340,14 @@ def _cmd_compare(args) -> int:
         raise ConfigError("--controllers: empty list")
     controllers = {}
     for c in labels:
-        controllers[c.lower() if c.lower() in CONTROLLERS else Path(c).stem] = _controller_fmu(c)
+        label = c.lower() if c.lower() in CONTROLLERS else Path(c).stem
+        if label in controllers:
+            raise ConfigError(f"--controllers {args.controllers!r}: {label!r} is given twice")
+        controllers[label] = _controller_fmu(c)
     from .system import override
     scen = _scenario(args)
-    with _compare_folder(args) as folder:
+    inputs = _inputs(args, system) + [Path(f) for f in controllers.values() if f.lower().endswith(".fmu")]
+    with _compare_folder(args, inputs) as folder:
         for fmu in controllers.values():
             _prepare(_with_scenario_controller(args, with_controller(system, fmu)), args.sets, args.fmu_dir)
         _CURRENT_OUT[:] = [folder.path]
@@ -390,6 +412,10 @@ def _cmd_export_ssp(args) -> int:
         from .compare import with_controller
         system = _with_scenario_controller(args, with_controller(system, _controller_fmu(args.controller)))
     system = _prepare(system, args.sets, args.fmu_dir)
+    from .degrade import usable
+    from .master import load_models
+    # what cosim run would run: without the measures a swapped-in FMU cannot feed
+    system = usable(system, load_models(system, fmu_dir=args.fmu_dir))[0]
     paths = resolve_fmus(system, fmu_dir=args.fmu_dir)
     signals = ensure_fmus(signal_models(system), args.fmu_dir)
     out = export_ssp(system, paths, signals, target)
@@ -397,18 +423,53 @@ def _cmd_export_ssp(args) -> int:
     return 0
 
 
+#: options whose empty value has its own message (an empty --out or export-ssp FILE)
+_OWN_EMPTY_CHECK = {"out", "file", "fmu_dir", "command"}
+
+
+def _refuse_empty(args) -> None:
+    """``--system ''`` (an unset shell variable) was taken as not given: the default ran
+    instead. Every option given an empty or blank text is refused."""
+    for key, value in vars(args).items():
+        if isinstance(value, str) and not value.strip() and key not in _OWN_EMPTY_CHECK:
+            raise ConfigError(f"--{key.replace('_', '-')} {value!r}: an empty value; give one or leave the "
+                              "option out")
+
+
 def _where() -> str:
     return f" (output so far in {_shown(_CURRENT_OUT[0])})" if _CURRENT_OUT and _CURRENT_OUT[0].is_dir() else ""
 
 
+def _on_terminate(signum, frame) -> None:
+    """SIGTERM/SIGHUP (a CI timeout, a closed terminal) end a command as Ctrl-C does:
+    complete rows kept, metrics.json written, workers stopped, exit 130. Inside the
+    co-simulation loop the loop's own SIGINT handler defers it to the next step."""
+    from .loop import interrupt_running
+    if not interrupt_running(frame):
+        raise KeyboardInterrupt
+
+
+def _handle_termination() -> None:
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None and signal.getsignal(sig) is signal.SIG_DFL:
+            signal.signal(sig, _on_terminate)
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    _handle_termination()
     from .bench.cli import cmd_bench
     from .sweep import cmd_sweep
     handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,
                 "sweep": cmd_sweep, "bench": cmd_bench}
     _CURRENT_OUT.clear()
     try:
+        _refuse_empty(args)
         return handlers[args.command](args)
     except ConfigError as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)

@@ -20,8 +20,9 @@ Contract:
       command given the same folder at the same time is refused.
     - ``out`` a non-empty folder: refused (ConfigError, exit 2) unless ``overwrite``; with
       ``overwrite`` it must look like this program's output (it holds one of
-      ``RUN_MARKERS``), else it is refused too, so a mistyped path never loses a user's
-      files. The new output is written into a fresh hidden sibling folder which, when
+      ``RUN_MARKERS``) and hold none of the command's ``inputs`` (an FMU, a system or
+      table file, the FMU folder), else it is refused too, so a mistyped path never
+      loses a user's files. The new output is written into a fresh hidden sibling folder which, when
       the command ends (also after a failure or Ctrl-C), replaces the old folder whole:
       no stale file of the earlier run stays beside the new ones.
     - ``out`` "" (or naming a file, or an unwritable place): ConfigError with one line.
@@ -29,13 +30,17 @@ Contract:
     When the block ends with an exception (input refused, Ctrl-C) before anything was
     written, the folder is removed again (if this created it) and an earlier output kept.
     A command killed with SIGKILL cannot clean up: it may leave its hidden
-    ``.NAME.new-*`` folder or the ``.cosim-writing`` claim (which ``--overwrite`` accepts);
-    the earlier output is then still intact.
+    ``.NAME.new-PID-*`` folder, a ``.NAME.PID-*.tmp`` file or the ``.cosim-writing`` claim
+    (which ``--overwrite`` accepts); the earlier output is then still intact. The next
+    command writing beside it removes those of dead processes (``remove_stale``).
+  * Files are written with the mode ``open()`` gives (0666 less the umask), not the 0600
+    of a temporary file.
 """
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -50,10 +55,75 @@ RUN_MARKERS = ("results.csv", "metrics.json", "system.json", "comparison.csv", "
 CLAIM = ".cosim-writing"
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+#: mode of the files written here: what open() would give them (mkstemp makes them 0600)
+FILE_MODE = 0o666 & ~_umask()
+
+
 def _tmp_name(path: Path) -> Path:
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-", suffix=".tmp", dir=path.parent)
+    with contextlib.suppress(OSError):
+        os.fchmod(fd, FILE_MODE)
     os.close(fd)
     return Path(name)
+
+
+def pid_alive(pid: int) -> bool:
+    """True if process ``pid`` exists and is no zombie (a process of another user counts)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+#: leftovers of a killed command, each named after its process: ``.NAME.new-PID-*`` and
+#: ``.NAME.old-PID-*`` (OutputFolder), ``.NAME.PID-*.tmp`` (atomic_target, a built FMU)
+_STALE = re.compile(r"^\.(?P<name>.+)\.(?P<kind>new|old)-(?P<pid>\d+)-[^/]*$|^\..+\.(?P<tpid>\d+)-[^/]*\.tmp$")
+
+
+def remove_stale(folder: str | Path) -> list[Path]:
+    """Remove from ``folder`` the hidden leftovers of cosim commands that were killed
+    (SIGKILL cannot clean up): temporary files and ``.NAME.new-*`` folders of processes
+    that no longer run. A ``.NAME.old-*`` folder holding the earlier output of a folder
+    that is missing (killed between the two renames of ``--overwrite``) is moved back to
+    ``NAME`` instead: no result is lost. Returns what was removed or restored."""
+    folder = Path(folder)
+    done = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return done
+    for e in entries:
+        m = _STALE.match(e.name)
+        if not m:
+            continue
+        pid = int(m.group("pid") or m.group("tpid"))
+        if pid == os.getpid() or pid_alive(pid):
+            continue
+        path = Path(e.path)
+        with contextlib.suppress(OSError):
+            if m.group("kind") == "old" and (path / "old").is_dir() and not (folder / m.group("name")).exists():
+                os.replace(path / "old", folder / m.group("name"))
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
+            done.append(path)
+    return done
 
 
 @contextlib.contextmanager
@@ -157,17 +227,52 @@ def _claimant(folder: Path) -> int | None:
     return pid
 
 
+@contextlib.contextmanager
+def claimed(folder: str | Path, option: str = "--out") -> Iterator[Path]:
+    """Hold the claim marker of ``folder`` (created exclusively, with this process id)
+    while the block runs: a second command writing into the same folder at the same time
+    is refused (ConfigError); the claim of a process that no longer runs is taken over."""
+    folder = Path(folder)
+    marker = folder / CLAIM
+    for _ in range(2):
+        try:
+            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)
+            break
+        except FileExistsError:
+            writer = _claimant(folder)
+            if writer is not None:
+                raise ConfigError(f"{option} {str(folder)!r}: another cosim command (process {writer}) is writing "
+                                  "into this folder; wait for it or choose another folder") from None
+            with contextlib.suppress(OSError):      # a killed command's claim
+                marker.unlink()
+        except OSError as e:
+            raise ConfigError(f"{option} {str(folder)!r}: the folder is not writable: {_why(e)}") from None
+    else:
+        raise ConfigError(f"{option} {str(folder)!r}: cannot claim the folder (another command claims it)")
+    os.write(fd, str(os.getpid()).encode())
+    os.close(fd)
+    try:
+        yield folder
+    finally:
+        with contextlib.suppress(OSError):
+            marker.unlink()
+
+
 class OutputFolder:
     """The folder a command writes into (see the module docstring)."""
 
     def __init__(self, out: str | Path | None, default_parent: str | Path, stem: str,
-                 overwrite: bool = False, option: str = "--out"):
+                 overwrite: bool = False, option: str = "--out", inputs=()):
         self.option = option
         self._old: Path | None = None
         self._claim: Path | None = None
         self._created = True
+        self._parent: Path | None = None   # the default parent, if this created it
         if out is None:
-            self.path = new_folder(Path(default_parent).absolute(), stem)
+            parent = Path(default_parent).absolute()
+            if not parent.exists():
+                self._parent = parent
+            self.path = new_folder(parent, stem)
             self.work = self.path
             return
         if str(out).strip() == "":
@@ -175,6 +280,7 @@ class OutputFolder:
                               f"{default_parent}/)")
         path = Path(out).absolute()
         self.path = path
+        remove_stale(path.parent)          # what a killed command left beside its output
         if path.exists() and not path.is_dir():
             raise ConfigError(f"{option} {str(out)!r}: exists and is not a folder")
         if path.is_dir() and any(path.iterdir()):
@@ -191,18 +297,23 @@ class OutputFolder:
             if not ours:
                 raise ConfigError(f"{option} {str(out)!r}: the folder is not empty and holds no cosim output "
                                   f"({', '.join(RUN_MARKERS[:3])}...); refusing to replace it even with --overwrite")
+            for f in inputs:      # replacing the folder would delete a file this command reads
+                f = Path(f).absolute()
+                if f == path or path in f.parents or path.resolve() in Path(f).resolve().parents:
+                    raise ConfigError(f"{option} {str(out)!r}: the folder holds {f.name}, an input of this command "
+                                      f"({f}); replacing the folder would delete it: choose another folder")
             cwd = Path.cwd().absolute()
             if cwd == path or path in cwd.parents:
                 raise ConfigError(f"{option} {str(out)!r}: the folder holds the current working folder; "
                                   f"cannot replace it")
             check_writable_folder(option, path.parent)
             self._old = path
-            self.work = Path(tempfile.mkdtemp(prefix=f".{path.name}.new-", dir=path.parent))
+            self.work = Path(tempfile.mkdtemp(prefix=f".{path.name}.new-{os.getpid()}-", dir=path.parent))
             return
         self._created = not path.exists()
         self.work = check_writable_folder(option, path)
         try:       # two commands given the same new or empty folder: the second is refused
-            fd = os.open(path / CLAIM, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            fd = os.open(path / CLAIM, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)
             self._claim = path / CLAIM
             os.write(fd, str(os.getpid()).encode())
             os.close(fd)
@@ -226,6 +337,9 @@ class OutputFolder:
             # earlier output
             if self.work != self.path or self._created:
                 shutil.rmtree(self.work, ignore_errors=True)
+            if self._parent is not None:      # runs/ made for this output only: gone too
+                with contextlib.suppress(OSError):
+                    self._parent.rmdir()
             self._old = None
             return
         if self._old is not None:
@@ -235,7 +349,7 @@ class OutputFolder:
         """Move the new output onto the final path, the earlier one away (then deleted)."""
         if self._old is None:
             return
-        trash = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.old-", dir=self.path.parent))
+        trash = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.old-{os.getpid()}-", dir=self.path.parent))
         with contextlib.suppress(FileNotFoundError):   # moved away by a concurrent --overwrite
             os.replace(self._old, trash / "old")
         os.replace(self.work, self.path)

@@ -52,6 +52,9 @@ from .signals import make_signal
 DEFAULT_OUTPUT_LIMIT = 1e6
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+#: Most communication steps of one run: 1e7 steps are hours of wall time and about 2 GB of
+#: results.csv; beyond it a run (stop_time = 1e300) would never end.
+MAX_STEPS = 10_000_000
 STEP_REL_TOL = 1e-9
 
 
@@ -201,6 +204,18 @@ class System:
             p = Path(self.base_dir) / p
         return p.resolve()
 
+    def input_files(self) -> list[Path]:
+        """Absolute paths of the files this system reads: FMU paths and table CSV files."""
+        out = [p for p in (self.fmu_path(n) for n in self.instances) if p is not None]
+        for s in self.sources:
+            f = s.spec.get("file") if s.spec.get("kind") == "table" else None
+            if isinstance(f, str) and f:
+                p = Path(f).expanduser()
+                if not p.is_absolute() and self.base_dir is not None:
+                    p = Path(self.base_dir) / p
+                out.append(p.absolute())
+        return out
+
     # ------------------------------------------------------------------ validation
     def validate(self) -> "System":
         """Structural checks (no FMU needed); returns self; ConfigError on failure."""
@@ -218,6 +233,11 @@ class System:
             raise ConfigError(
                 f"stop_time - start_time = {span!r} s is not an integer multiple of step = {self.step!r} s "
                 f"(within {STEP_REL_TOL:g} relative); choose stop_time = start_time + N*step")
+        if n > MAX_STEPS:
+            raise ConfigError(
+                f"stop_time - start_time = {span:g} s with step = {self.step:g} s is {n:.3g} communication steps; "
+                f"allowed range: 1 <= steps <= {MAX_STEPS:g} (a longer run would not end in hours and would fill "
+                f"the disk with results.csv): shorten stop_time or lengthen step")
         if self.algorithm not in ALGORITHMS:
             raise ConfigError(f"unknown algorithm {self.algorithm!r}{suggest(str(self.algorithm), ALGORITHMS)}")
         if not self.instances:
@@ -481,7 +501,9 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
 
 
 def override(system: System, sets: list[str], models: Mapping[str, Any] | None = None) -> System:
-    """Return a copy of ``system`` with ``"instance.name=value"`` parameter overrides.
+    """Return a copy of ``system`` with ``"instance.name=value"`` parameter overrides
+    (and ``"source.N.field=value"``: a numeric field of the N-th signal source, as in
+    ``cosim sweep``; cosim.sweep.design).
 
     Checks: syntax, known instance, value a finite float (or true/false). If ``models``
     (instance -> cosim.fmu_loader.ModelInfo) is given, the parameter name is checked now;
@@ -489,13 +511,34 @@ def override(system: System, sets: list[str], models: Mapping[str, Any] | None =
     (``cosim.fmu_loader.check_system``), with the same message.
     """
     new = copy.deepcopy(system)
+    given: dict[str, str] = {}
     for s in sets:
         if not isinstance(s, str) or "=" not in s:
             raise ConfigError(f"--set {s!r}: expected 'instance.parameter=value'")
         lhs, rhs = s.split("=", 1)
+        from .sweep.design import apply_params, check_param_name, is_source_param, parse_set_value
+        if is_source_param(lhs.strip()) and "source" not in new.instances:   # source.N.field, as in a sweep
+            name = lhs.strip()
+            if name in given:
+                raise ConfigError(f"--set {name} is given twice ({given[name]!r} and {s!r}); give each parameter once")
+            given[name] = s
+            try:
+                check_param_name(new, name)
+            except ConfigError as e:
+                raise ConfigError(f"--set {s!r}: {e}") from None
+            value = parse_set_value(rhs, f"--set {s!r}")
+            if isinstance(value, bool):
+                raise ConfigError(f"--set {s!r}: a source field takes a number")
+            new = apply_params(new, {name: value})
+            continue
         inst, pname = split_ref(lhs.strip(), "--set target")
+        if f"{inst}.{pname}" in given:
+            raise ConfigError(f"--set {inst}.{pname} is given twice ({given[f'{inst}.{pname}']!r} and {s!r}); "
+                              "give each parameter once")
+        given[f"{inst}.{pname}"] = s
         if inst not in new.instances:
-            raise ConfigError(f"--set {s!r}: unknown instance '{inst}'{suggest(inst, new.instances)}")
+            valid = list(new.instances) + (["source.N.field"] if new.sources else [])
+            raise ConfigError(f"--set {s!r}: unknown instance '{inst}'{suggest(inst, valid)}")
         text = rhs.strip()
         if text.lower() in ("true", "false"):
             value: Any = text.lower() == "true"

@@ -29,6 +29,7 @@ runs are kept: rerun with ``--resume``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import json
 import os
@@ -38,7 +39,7 @@ import time
 from pathlib import Path
 
 from ..errors import ConfigError, suggest
-from ..output import atomic_write_text, check_fmu_dir, check_writable_folder, new_folder
+from ..output import atomic_write_text, check_fmu_dir, check_writable_folder, claimed, new_folder, remove_stale
 from .plan import BASELINES, DEFAULT_STOP_TIME, BenchPlan
 from .scorecard import MEASURES, WINDOWS, build_rows, make_figures, measure_columns, write_csv, write_markdown
 from .suite import TEST_SEEDS, TRAIN_SEEDS, suite_names
@@ -172,11 +173,10 @@ def _print_summary(plan, rows) -> None:
 def cmd_bench(args) -> int:
     """Run ``cosim bench`` for the parsed ``args``; ConfigError for refused input."""
     Summary, run_local, run_dask, dask_client = _engine()
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    if workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {workers}")
-    if not args.connect_timeout > 0:
-        raise ConfigError("--connect-timeout must be > 0")
+    from ..sweep.cli import check_engine_options
+    workers = check_engine_options(args.workers, args.connect_timeout)
+    if args.resume and args.out is None:     # it started a new benchmark in a new folder
+        raise ConfigError("--resume needs --out DIR: the folder of the benchmark to continue")
     if args.suite not in suite_names():
         raise ConfigError(f"--suite {args.suite!r}: unknown suite{suggest(args.suite, suite_names())}")
     if args.out is not None and str(args.out).strip() == "":
@@ -196,13 +196,18 @@ def cmd_bench(args) -> int:
                  "another benchmark (suite, seeds, stop time, controllers or FMUs differ)")
     client = cluster = None
     if args.dask:
-        client, cluster = dask_client(args.dask, workers, args.connect_timeout)
+        client, cluster = dask_client(args.dask, min(workers, max(1, len(plan.runs))), args.connect_timeout)
+    claim = contextlib.ExitStack()
     try:
         if out is None:     # a new folder of a unique name, created atomically
             out = new_folder(Path("runs").absolute(), stem)
             runs_csv, bench_json = out / "runs.csv", out / "bench.json"
         else:
             check_writable_folder("--out", out)
+            claim.enter_context(claimed(out))    # one command at a time writes into --out
+            check_resume(runs_csv, bench_json, plan.digest(), args.resume, "benchmark",
+                         "another benchmark (suite, seeds, stop time, controllers or FMUs differ)")   # again, claimed
+            remove_stale(out)          # temporary files of a killed earlier run of this command
         store = Summary(runs_csv, RUN_COLUMNS, args.resume)
         _write_json(bench_json, plan.describe())
         runnable = [r for r in plan.runs if r.system is not None]
@@ -254,6 +259,7 @@ def cmd_bench(args) -> int:
               + (f", {len(figures)} figures" if figures else "") + (f" ({failed} runs failed)" if failed else ""))
         return 0
     finally:
+        claim.close()
         if client is not None:
             client.close()
         if cluster is not None:

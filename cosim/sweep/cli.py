@@ -8,6 +8,12 @@ Usage (see ``cosim sweep --help``)::
     cosim sweep --random plant.F_c=uniform:2:3 --samples 100 --seed 1 --controller afsmc,smc
     cosim sweep --study robustness --dask tcp://scheduler:8786
     cosim sweep --study robustness --out runs/rob --resume
+    cosim sweep --scenario actuator_limit --controller afsmc,pid --grid plant.J=0.8,1,1.2
+
+A scenario (``--scenario NAME``, or a scenario file as ``--system`` or as a study's
+``system``) is the base system, and its controller parameters are set on every
+controller the sweep runs: each case runs what ``cosim run`` with the same base,
+controller and ``--set`` runs.
 
 Names and value syntax: see ``cosim.sweep.design`` (``inst.param``, ``source.N.field``;
 ``a,b,c``, ``a:b:N``, ``a:b:logN``; ``uniform:LO:HI``, ``normal:MEAN:STD``,
@@ -52,6 +58,7 @@ count is printed); 2 input refused before any case ran (one line); 130 interrupt
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import datetime
 import hashlib
@@ -67,7 +74,7 @@ from typing import Any
 
 from ..errors import ConfigError
 from ..output import (atomic_target, atomic_write_bytes, atomic_write_text, check_fmu_dir, check_writable_folder,
-                      new_folder, save_figure)
+                      claimed, new_folder, remove_stale, save_figure)
 from .design import (Axis, Design, Distribution, RandomParam, Study, apply_params, builtin_studies,
                            check_param_name, load_study, parse_assignment, parse_set_value, parse_values)
 from .execute import MEASURES
@@ -83,7 +90,11 @@ def _add_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("what to run")
     g.add_argument("--study", metavar="NAME|FILE",
                    help=f"study file (TOML) or shipped study ({', '.join(builtin_studies()) or 'none'})")
-    g.add_argument("--system", metavar="FILE", help="base system (TOML/JSON); default: the study's, else the paper scenario")
+    g.add_argument("--system", metavar="FILE", help="base system (TOML, JSON, SSP or a scenario file); default: the "
+                                                  "study's, else the paper scenario")
+    g.add_argument("--scenario", metavar="NAME",
+                   help="a named robustness scenario as the base system (list: cosim run --list-scenarios); its "
+                        "controller parameters are set on every controller the sweep runs")
     g.add_argument("--plant", metavar="FILE.fmu", help="plant FMU to use instead of DCMotor")
     g.add_argument("--controller", metavar="LIST",
                    help="controller(s), comma-separated: afsmc, smc, pid or .fmu files; several = one more "
@@ -139,7 +150,8 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="cosim sweep", description=_DESCRIPTION)
+    from ..cli import Parser
+    p = Parser(prog="cosim sweep", description=_DESCRIPTION)
     _add_options(p)
     return p
 
@@ -147,7 +159,9 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """``cosim sweep ARGS`` as a function (argv without the word 'sweep')."""
     args = _parser().parse_args(argv)
+    from ..cli import _refuse_empty
     try:
+        _refuse_empty(args)
         return cmd_sweep(args)
     except ConfigError as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)
@@ -170,17 +184,42 @@ def _controller_fmu(value: str, base_dir: Path | None = None) -> tuple[str, str]
     return path.stem, str(path.resolve())
 
 
-def _base_system(args, study: Study):
-    from ..system_files import load_builtin_system, load_system
+def _scenario(args, study: Study):
+    """The scenario the base system comes from (--scenario, a scenario file as --system or
+    as the study's system), or None. Its controller parameters are set on each controller
+    after it is chosen, as ``cosim run`` does."""
+    from ..system_files import is_scenario_file, load_scenario_file
+    if getattr(args, "scenario", None):
+        if args.system:
+            raise ConfigError("--scenario and --system exclude each other")
+        from ..scenarios import load_scenario
+        return load_scenario(args.scenario)
+    path = _system_path(args, study)
+    if path is not None and is_scenario_file(path):
+        return load_scenario_file(path)
+    return None
+
+
+def _system_path(args, study: Study) -> Path | None:
+    """The base system file (--system, else the study's system file), or None."""
     if args.system:
-        system = load_system(args.system)
+        return Path(args.system)
+    s = study.system
+    if s and (s.endswith((".toml", ".json", ".ssp")) or "/" in s):
+        p = Path(s)
+        return p if p.is_absolute() or study.base_dir is None else study.base_dir / p
+    return None
+
+
+def _base_system(args, study: Study, scenario=None):
+    from ..system_files import load_builtin_system, load_system
+    path = _system_path(args, study)
+    if scenario is not None:
+        system = scenario.apply_controller_parameters(scenario.system)
+    elif path is not None:
+        system = load_system(path)
     elif study.system:
-        s = study.system
-        if s.endswith((".toml", ".json")) or "/" in s:
-            p = Path(s)
-            system = load_system(p if p.is_absolute() or study.base_dir is None else study.base_dir / p)
-        else:
-            system = load_builtin_system(s)
+        system = load_builtin_system(study.system)
     else:
         system = load_builtin_system("paper")
     for key in ("stop_time", "step", "algorithm"):
@@ -191,6 +230,9 @@ def _base_system(args, study: Study):
     if ws is not None:
         if system.metrics is None:
             raise ConfigError("--window-start: the system defines no metrics")
+        if not float(ws) < system.stop_time:
+            raise ConfigError(f"--window-start {float(ws):g} s is out of range; allowed range: window start < "
+                              f"stop_time = {system.stop_time:g} s (the measures' window would be empty)")
         system.metrics.window_start = float(ws)
     plant = args.plant or study.plant
     if plant:
@@ -202,6 +244,7 @@ def _base_system(args, study: Study):
         if not p.is_file():
             raise ConfigError(f"--plant {plant!r}: FMU file not found")
         system.instances["plant"].fmu = str(p.resolve())
+        system.swapped = set(system.swapped) | {"plant"}
     return system.validate()
 
 
@@ -228,12 +271,14 @@ class Plan:
 
     def __init__(self, args):
         from ..compare import with_controller
+        from ..degrade import usable
         from ..fmu_loader import check_system
         from ..master import load_models
 
         self.study = load_study(args.study) if args.study else Study()
         self.name = self.study.name or (Path(args.study).stem if args.study else "custom")
-        base = _base_system(args, self.study)
+        self.scenario = _scenario(args, self.study)
+        base = _base_system(args, self.study, self.scenario)
         self.design = _design(args, self.study)
         ctrl_spec = args.controller.split(",") if args.controller else self.study.controllers
         controllers: dict[str, str] = {}
@@ -251,20 +296,31 @@ class Plan:
                 controllers[label] = fmu
             self.design.controllers = list(controllers)
         sets: dict[str, Any] = dict(self.study.sets)
-        for s in args.sets:
+        given: dict[str, str] = {}
+        for s in args.sets:      # a --set overrides the study's sets; given twice it is ambiguous
             name, value = parse_assignment(s, "--set")
-            sets[name.strip()] = parse_set_value(value, f"--set {s}")
+            if name in given:
+                raise ConfigError(f"--set {name} is given twice ({given[name]!r} and {s!r}); give each parameter once")
+            given[name] = s
+            sets[name] = parse_set_value(value, f"--set {s}")
         self.cases = self.design.cases()
         self.variants = {}
         self.models = {}
+        self.skipped: dict[str, dict] = {}      # label -> what cosim.degrade.usable dropped
         for label in (list(controllers) or [""]):
-            system = with_controller(base, controllers[label]) if label else base
+            system = base
+            if label:    # another controller: the scenario's controller parameters set on it again
+                system = with_controller(base, controllers[label])
+                if self.scenario is not None:
+                    system = self.scenario.apply_controller_parameters(system)
             models = load_models(system, fmu_dir=args.fmu_dir)
             for n in list(sets) + self.design.names:
                 check_param_name(system, n, models)
                 if n in sets and n in self.design.names:
                     raise ConfigError(f"parameter {n!r} is both fixed (--set/sets) and varied")
             system = apply_params(system, sets)
+            # what a swapped-in FMU cannot feed is dropped, as cosim run does (cosim.degrade)
+            system, self.skipped[label] = usable(system, models)
             self.variants[label] = system
             self.models[label] = models
         for case in self.cases:           # values: types, source fields, everything the master checks
@@ -277,6 +333,7 @@ class Plan:
                 desc = ", ".join(f"{k}={v!r}" for k, v in case.params.items())
                 raise ConfigError(f"case {desc}: {e}") from None
         self.sets = sets
+        self.stop_time = base.stop_time
         self.columns = (["case_id"] + (["controller"] if controllers else []) + self.design.names
                         + list(MEASURES) + ["status", "message", "wall_time_s", "loop_time_s", "worker", "attempts"])
 
@@ -289,7 +346,8 @@ class Plan:
                 if m.sha256 not in files:
                     files[m.sha256] = Path(m.path).read_bytes()
                 fmus[inst] = [m.sha256, Path(m.path).name]
-            variants[label] = {"system": system.to_dict(), "fmus": fmus}
+            variants[label] = {"system": system.to_dict(), "fmus": fmus,
+                               "skipped": self.skipped.get(label) or {}}
         crash = os.environ.get(ENV_CRASH)
         hook = None
         if crash:
@@ -318,6 +376,7 @@ class Plan:
             "samples": self.design.samples, "seed": self.design.seed,
             "controllers": {k: self.variants[k].instances["controller"].fmu for k in self.variants if k},
             "sets": self.sets,
+            "skipped": {k: v for k, v in self.skipped.items() if v},
             "systems": {k: v.to_dict() for k, v in self.variants.items()},
             "fmus": {k: {i: {"path": str(m.path), "sha256": m.sha256} for i, m in ms.items()}
                      for k, ms in self.models.items()},
@@ -362,14 +421,20 @@ class Summary:
         self.rows: dict[str, dict] = {}
         if resume and path.is_file():
             raw = path.read_bytes()
-            if raw and not raw.endswith(b"\n"):          # a row cut by a hard kill: drop it
-                raw = raw[: raw.rfind(b"\n") + 1]
-                atomic_write_bytes(path, raw)
-            reader = csv.reader(io.StringIO(raw.decode()))
+            try:
+                text = raw.decode()
+            except UnicodeDecodeError:
+                text = ""
+            reader = csv.reader(io.StringIO(text))
             header = next(reader, None)
-            if header != columns:
+            if header != columns:      # checked before anything is changed: a foreign file stays as it is
                 raise ConfigError(f"{path}: its columns ({', '.join(header or [])}) are not this study's "
                                   f"({', '.join(columns)}); use another --out")
+            if not raw.endswith(b"\n"):                   # a row cut by a hard kill: drop it
+                raw = raw[: raw.rfind(b"\n") + 1]
+                atomic_write_bytes(path, raw)
+                reader = csv.reader(io.StringIO(raw.decode()))
+                next(reader, None)
             for r in reader:
                 if len(r) == len(columns):
                     self.rows[r[0]] = dict(zip(columns, r))
@@ -484,13 +549,42 @@ def _statistics(plan: Plan, rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+MAX_WORKERS = 1024            # worker processes of one sweep or benchmark
+MAX_CONNECT_TIMEOUT = 3600.0  # [s] to reach a Dask scheduler
+
+
+def check_engine_options(workers: int | None, connect_timeout: float | None) -> int:
+    """The number of workers (default: the cores) after checking --workers and
+    --connect-timeout against their ranges; ConfigError (one line) otherwise."""
+    workers = workers if workers is not None else (os.cpu_count() or 1)
+    if not 1 <= workers <= MAX_WORKERS:
+        raise ConfigError(f"--workers {workers} is out of range: --workers must be >= 1 and <= {MAX_WORKERS} "
+                          f"(allowed range: 1 <= workers <= {MAX_WORKERS})")
+    if connect_timeout is not None and not 0 < connect_timeout <= MAX_CONNECT_TIMEOUT:
+        raise ConfigError(f"--connect-timeout {connect_timeout!r} is out of range (allowed range: 0 < "
+                          f"connect-timeout <= {MAX_CONNECT_TIMEOUT:g} s)")
+    return workers
+
+
+def _warn(plan: Plan) -> None:
+    """The warnings of an accepted plan, each one line on stderr."""
+    from ..degrade import warning
+    m = next(iter(plan.variants.values())).metrics
+    if m is not None and not m.window_start < plan.stop_time:
+        print(f"cosim: warning: the measures' window starts at t = {m.window_start:g} s, not before "
+              f"stop_time = {plan.stop_time:g} s: the cases will have no measures (give --window-start)",
+              file=sys.stderr)
+    # a sweep draws no run figures: only the measures matter
+    for text in dict.fromkeys(warning({"columns": sk["columns"], "measures": sk["measures"]}, "sweep.json")
+                              for sk in plan.skipped.values() if sk):
+        print(f"cosim: warning: {text}", file=sys.stderr)
+
+
 def cmd_sweep(args) -> int:
     """Run the sweep described by the parsed ``args``; ConfigError for refused input."""
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    if workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {workers}")
-    if args.connect_timeout is not None and not args.connect_timeout > 0:
-        raise ConfigError("--connect-timeout must be > 0")
+    workers = check_engine_options(args.workers, args.connect_timeout)
+    if args.resume and args.out is None:     # it started a new sweep in a new folder
+        raise ConfigError("--resume needs --out DIR: the folder of the sweep to continue")
     if args.retry_failed and not args.resume:
         raise ConfigError("--retry-failed needs --resume")
     args.fmu_dir = check_fmu_dir(args.fmu_dir)
@@ -501,6 +595,7 @@ def cmd_sweep(args) -> int:
     if out is not None and out.exists() and not out.is_dir():
         raise ConfigError(f"--out {args.out!r}: exists and is not a folder")
     if args.dry_run:
+        _warn(plan)
         print(f"{len(plan.cases)} cases ({', '.join(plan.columns[1:1 + len(plan.design.names) + bool(plan.design.controllers)])})")
         for c in plan.cases:
             print(f"  {c.case_id} " + (f"{c.controller} " if c.controller else "")
@@ -515,17 +610,23 @@ def cmd_sweep(args) -> int:
     client = cluster = None
     if args.dask:
         from .execute import dask_client
-        client, cluster = dask_client(args.dask, workers, args.connect_timeout)
+        client, cluster = dask_client(args.dask, min(workers, len(plan.cases)), args.connect_timeout)
+    claim = contextlib.ExitStack()
     try:
         if out is None:     # a new folder of a unique name, created atomically
             out = new_folder(Path("runs").absolute(), stem)
             summary_path, sweep_json = out / "summary.csv", out / "sweep.json"
         else:
             check_writable_folder("--out", out)
+            claim.enter_context(claimed(out))    # one command at a time writes into --out
+            check_resume(summary_path, sweep_json, plan.digest(), args.resume, "sweep",
+                         "another study (its systems or FMUs differ from this one's)")   # again, claimed
+            remove_stale(out)          # temporary files of a killed earlier run of this command
         summary = Summary(summary_path, plan.columns, args.resume)
         if args.retry_failed:
             summary.drop([cid for cid, r in summary.rows.items() if r.get("status") != "ok"])
         atomic_write_text(sweep_json, json.dumps(plan.describe(), indent=2) + "\n")
+        _warn(plan)
         todo = [c for c in plan.cases if c.case_id not in summary.rows]
         skipped = len(plan.cases) - len(todo)
         engine = f"Dask {args.dask}" if args.dask else f"{min(workers, max(1, len(todo)))} local worker processes"
@@ -582,6 +683,7 @@ def cmd_sweep(args) -> int:
             print("figures: " + ", ".join(str(p) for p in figures))
         return 0
     finally:
+        claim.close()
         if client is not None:
             client.close()
         if cluster is not None:
