@@ -323,6 +323,12 @@ def test_pid_refuses_non_finite():
     cfg = pid_config(defaults_of(PID_PARAMETERS))
     with pytest.raises(FloatingPointError, match="PID: non-finite"):
         cl.pid_evaluate(cfg, cl.pid_initial_state(), math.nan, 0.0, 0.0, 0.0, 0.0)
+    # with a voltage limit u stays finite while u_unsat (the feedforward of an infinite
+    # alpha_ref) is not: every value is checked, not only u
+    limited = pid_config(dict(defaults_of(PID_PARAMETERS), u_max=5.0))
+    with pytest.raises(FloatingPointError) as exc:
+        cl.pid_evaluate(limited, cl.pid_initial_state(), 0.0, 0.0, math.inf, 0.0, 0.0)
+    assert str(exc.value) == "PID: non-finite value(s) {'u_unsat': inf}"
 
 
 def test_generic_pieces_by_hand():
