@@ -83,6 +83,9 @@ def test_quantize_by_hand():
     assert sm.quantize(1.0, 2 * math.pi / 0.25) == pytest.approx(1.0, abs=1e-15)   # 0.25 rad steps: 4 * 0.25
     assert sm.quantize(1.13, 2 * math.pi / 0.25) == pytest.approx(1.25, abs=1e-15)
     assert sm.quantize(1.12, 2 * math.pi / 0.25) == pytest.approx(1.0, abs=1e-15)
+    # one count per revolution (or half a count): steps of 2 pi (4 pi)
+    assert sm.quantize(4.0, 1.0) == 2 * math.pi and sm.quantize(3.0, 1.0) == 0.0
+    assert sm.quantize(7.0, 0.5) == 4 * math.pi
     # 0 (or less) counts: exact, as a float
     for counts in (0.0, -1.0):
         r = sm.quantize(1, counts)

@@ -86,7 +86,7 @@ def test_linear_table_by_hand_and_against_numpy():
     assert [t(x, 2) for x in (-1.0, 0.5, 3.0)] == [0.0, 0.0, 0.0]
     grid = np.linspace(-0.5, 3.5, 401)
     np.testing.assert_array_equal([t(x) for x in grid], np.interp(grid, TIMES, VALUES))
-    assert sh.table(0.5, TIMES, VALUES) == 2.0            # hold and order default to linear, value
+    assert sh.table(0.25, TIMES, VALUES) == 1.5           # hold and order default to linear, value
 
 
 def test_hold_table_by_hand():
@@ -131,6 +131,7 @@ def test_parse_table_separators_and_round_trip():
     ("0 1; -inf 1", "table point #2 '-inf 1': non-finite value"),
     ("0 1; 1 2; 1 3", "table point #3: time 1.0 is not greater than the previous time 1.0"),
     ("0 1; 2 2; 1.5 3", "table point #3: time 1.5 is not greater than the previous time 2.0"),
+    ("0 1; 1 2; 2 3; 1.5 4", "table point #4: time 1.5 is not greater than the previous time 2.0"),
 ])
 def test_parse_table_errors_word_for_word(text, message):
     with pytest.raises(ValueError) as exc:
