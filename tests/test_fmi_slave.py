@@ -76,6 +76,8 @@ def test_variables_are_registered_from_the_tables():
     s = Toy(instance_name="toy")
     names = [(v.name, str(v.causality), str(v.variability), v.description) for v in s.vars.values()]
     assert [n[0] for n in names] == ["gain", "count", "bias", "x", "z", "y", "rate", "both"]
+    assert [n[3] for n in names[3:]] == ["input x", "input z", "gain x + acc", "acc", "x + z"]
+    assert s.default_experiment is Toy.DEFAULT_EXPERIMENT
     assert names[0][3] == "the gain (paper)" and names[1][3] == "a count" and names[3][3] == "input x"
     assert [n[1] for n in names] == ["Fmi2Causality.parameter"] * 3 + ["Fmi2Causality.input"] * 2 + \
         ["Fmi2Causality.output"] * 3
@@ -148,6 +150,8 @@ def test_step_sizes_that_are_not_finite_and_positive_are_refused(h):
     (1.0, 0.9e-9, True), (1.0, 1.1e-9, False),
     (100.0, 0.9e-7, True), (100.0, -0.9e-7, True), (100.0, 1.1e-7, False), (100.0, -1.1e-7, False),
     (-100.0, 0.9e-7, True), (-100.0, -0.9e-7, True), (-100.0, 1.1e-7, False), (-100.0, -1.1e-7, False),
+    (1.5, 1.4e-9, True), (1.5, -1.4e-9, True), (-1.5, 1.4e-9, True), (-1.5, -1.4e-9, True),
+    (0.0, 1e-9, True), (0.0, -1e-9, True), (0.0, 1.01e-9, False),
     (0.5, math.nan, False),
 ])
 def test_step_start_tolerance_is_relative_above_one_second(now, offset, ok):
@@ -240,6 +244,8 @@ def test_fmu_state_round_trip_into_a_fresh_instance():
     failed = started(gain=-1.0)
     snap = failed._get_fmu_state()
     assert snap["failure"] == failed.failure and snap["initialized"] is False
+    other._set_fmu_state(snap)
+    assert other.failure == failed.failure and not other.do_step(0.0, 0.1)
 
 
 def test_guid_is_stable_and_follows_the_interface(tmp_path):
@@ -276,6 +282,12 @@ def test_model_description_additions_by_hand(monkeypatch):
     children = [c.tag for c in root]
     assert children[children.index("CoSimulation") + 1:children.index("CoSimulation") + 3] == \
         ["UnitDefinitions", "TypeDefinitions"]
+    assert {u.tag for u in root.find("UnitDefinitions")} == {"Unit"}
+    assert {u.tag for u in root.find("ModelStructure/Outputs")} == {"Unknown"}
+    assert {u.tag for u in root.find("ModelStructure/InitialUnknowns")} == {"Unknown"}
+    assert [e.tag for e in root.find("DefaultExperiment").iter()] == ["DefaultExperiment"]
+    assert {k: float(v) for k, v in root.find("DefaultExperiment").attrib.items()} == \
+        {"startTime": 0.0, "stopTime": 10.0, "stepSize": 1e-3}
     units = {u.get("name"): (u.find("BaseUnit").attrib if u.find("BaseUnit") is not None else None)
              for u in root.find("UnitDefinitions")}
     assert units == {"1": None, "N.m": {"kg": "1", "m": "2", "s": "-2"}, "V": {"kg": "1", "m": "2", "s": "-3", "A": "-1"},
@@ -283,7 +295,9 @@ def test_model_description_additions_by_hand(monkeypatch):
                      "rad/s": {"rad": "1", "s": "-1"}, "s": {"s": "1"}}
     assert [u.get("name") for u in root.find("UnitDefinitions")] == sorted(units)
     simple = root.find("TypeDefinitions/SimpleType")
-    assert simple.get("name") == "IntegerValuedReal" and simple.find("Real") is not None
+    assert simple.attrib == {"name": "IntegerValuedReal",
+                             "description": "a Real that takes whole numbers only (a count, a switch or a seed)"}
+    assert simple.find("Real") is not None
     svs = {sv.get("name"): sv for sv in root.find("ModelVariables")}
     gain, count, bias = (svs[n].find("Real") for n in ("gain", "count", "bias"))
     assert (gain.get("unit"), gain.get("min"), gain.get("max"), gain.get("declaredType")) == ("V/rad", "0", "10", None)
@@ -313,6 +327,67 @@ def test_model_description_additions_by_hand(monkeypatch):
     root = Plain(instance_name="p").to_xml()
     assert root.find("TypeDefinitions") is None and root.get("description") == "Runs in Python."
 
+    class Bare(Toy):              # no description at all: the run-time requirements alone
+        DESCRIPTION = ""
+
+    from fmu_sources.servo.fmi_slave import RUNTIME_REQUIREMENTS
+    assert Bare(instance_name="b").to_xml().get("description") == RUNTIME_REQUIREMENTS
+
+
+def interface(inputs, outputs, parameters=()):
+    class Same(ServoSlave):       # one model name: the GUID then depends on the interface alone
+        PARAMETERS = parameters
+        INPUTS = inputs
+        OUTPUTS = outputs
+
+        def advance(self, t, h):
+            pass
+    return Same(instance_name="s").guid
+
+
+def test_guid_depends_on_names_causality_units_and_parameters():
+    p, q = Port("p", "rad", "p"), Port("q", "rad", "q")
+    base = interface((p,), (q,), (Parameter("k", "1", 1.0, "k"),))
+    assert base == interface((p,), (q,), (Parameter("k", "1", 1.0, "another description"),))
+    others = [interface((p,), (Port("r", "rad", "q"),), (Parameter("k", "1", 1.0, "k"),)),     # a name
+              interface((), (p, q), (Parameter("k", "1", 1.0, "k"),)),                          # a causality
+              interface((p,), (Port("q", "s", "q"),), (Parameter("k", "1", 1.0, "k"),)),        # a unit
+              interface((p,), (q,), (Parameter("k", "1", 2.0, "k"),)),                          # a default
+              interface((p,), (q,), (Parameter("k", "s", 1.0, "k"),))]                          # a parameter unit
+    assert len({base, *others}) == 6
+
+
+def test_port_attributes_are_documented_list_entries():
+    class Local(Toy):
+        INPUTS = (Port("a", "rad", "input a"), Port("b", "rad", "input b"))
+        OUTPUTS = (Port("c", "V", "output c"),)
+
+        def update_outputs(self):
+            self.out_values = [self.a - self.b]
+
+    assert (Local.a.__doc__, Local.b.__doc__, Local.c.__doc__) == ("input a", "input b", "output c")
+    s = Local(instance_name="l")
+    s.b = 2.0
+    assert s.in_values == [0.0, 2.0] and s.b == 2.0
+    s.out_values[0] = 5.0
+    assert s.c == 5.0
+    s.c = 7.0
+    assert s.out_values == [7.0]
+
+
+def test_a_guid_mismatch_is_logged_as_fatal(tmp_path):
+    logged = []
+
+    class Logging(Toy):
+        def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
+            logged.append((status, msg))
+
+    (tmp_path / "resources").mkdir()
+    (tmp_path / "modelDescription.xml").write_text('<fmiModelDescription guid="{0000}"/>')
+    with pytest.raises(InvalidValue) as exc:
+        Logging(instance_name="g", resources=str(tmp_path / "resources"))
+    assert logged == [(Fmi2Status.fatal, str(exc.value))]
+
 
 def test_documentation_page_and_tables_by_hand():
     page = documentation.render(Toy)
@@ -331,6 +406,20 @@ def test_documentation_page_and_tables_by_hand():
         EQUATIONS = ("y = g x", "a < b")
 
     assert "<ul><li><code>y = g x</code></li><li><code>a &lt; b</code></li></ul>" in documentation.render(WithEquations)
+    assert ("<h2>Inputs</h2><table><thead><tr><th>name</th><th>unit</th><th>description</th></tr></thead><tbody>"
+            "<tr><td>x</td><td>rad</td><td>input x</td></tr><tr><td>z</td><td>rad/s</td><td>input z</td></tr>"
+            "</tbody></table>") in page
+    assert ("<h2>Outputs</h2><table><thead><tr><th>name</th><th>unit</th><th>description</th>"
+            "<th>direct dependency on</th></tr></thead>") in page
+    assert ("<h2>Parameters</h2><table><thead><tr><th>name</th><th>unit</th><th>default</th><th>allowed range</th>"
+            "<th>description</th><th>source</th></tr></thead>") in page
+
+    class TwoInputs(Toy):
+        OUTPUTS = (Port("y", "V", "from both", depends_on=("x", "z")),)
+
+    assert "<tr><td>y</td><td>V</td><td>from both</td><td>x, z</td></tr>" in documentation.render(TwoInputs)
+    assert documentation.markdown_ports_table((Port("flag", "", "a flag"),), ()).endswith(
+        "| `flag` | input | - | a flag |\n")
     assert documentation.markdown_parameter_table(Toy.PARAMETERS) == (
         "| name | unit | default | allowed range | description | source |\n"
         "| --- | --- | --- | --- | --- | --- |\n"
