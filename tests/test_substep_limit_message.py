@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import math
 
-from fmu_sources.servo.plant_model import MAX_SUBSTEPS, PlantParams, SubstepLimitError, substep_limit_error
+from fmu_sources.servo.plant_model import (MAX_SUBSTEPS, PlantParams, SubstepLimitError, make_stepper,
+                                          substep_limit_error)
 
 TAIL = "; the plant is too stiff for this parameter set (use physically meaningful values or a shorter communication step)"
 
@@ -68,3 +69,53 @@ def test_a_diverged_state_names_every_parameter():
             f"the state diverged inside a communication step of 0.5 s (omega = {omega!r} rad/s): the parameter "
             "set is not physically meaningful (R = 0.5, L = 0.0001, K_m = 1e+308, K_b = 1, J = 1, beta = 0.01, "
             "sigma0 = 260, sigma1 = 2.5, sigma2 = 2.5, F_c = 2.5, F_s = 2.3, v_s = 0.01)")
+
+
+def test_rates_with_other_units_of_the_parameters():
+    # the back-emf term K_m K_b / R = 1 * 2 / 0.5 = 4: damping (0.01 + 5 + 4) / 2 = 4.5
+    p = PlantParams(L=0.0, sigma0=1.0, J=2.0, K_b=2.0)
+    assert message(p, 0.0) == head("0.001", "4.5") + \
+        "the damping (beta + sigma1 + sigma2 + K_m K_b/R)/J with J = 2 kg.m2" + TAIL
+    # sqrt(sigma0 / J) = sqrt(1600 / 4) = 20
+    assert message(PlantParams(sigma0=1600.0, J=4.0), 0.0, exact=True) == head("0.001", "20") + \
+        "the presliding oscillation sqrt(sigma0/J) with sigma0 = 1.6e+03 N.m/rad, J = 4 kg.m2" + TAIL
+    # a rate below 1 1/s is still a rate: (0.5 + 0 + 0) / 1 = 0.5 is named, not max_substep
+    slow = PlantParams(L=0.0, K_m=0.0, beta=0.5, sigma0=0.0, sigma1=0.0, sigma2=0.0)
+    assert message(slow, 0.0, max_substep=10.0) == head("0.001", "0.5") + \
+        "the damping (beta + sigma1 + sigma2 + K_m K_b/R)/J with J = 1 kg.m2" + TAIL
+
+
+def test_the_stepper_counts_its_internal_steps_against_the_cap():
+    """max_substep d with h = (MAX_SUBSTEPS - 0.5) d: MAX_SUBSTEPS internal steps, allowed, twice
+    (each call counts afresh); h = (MAX_SUBSTEPS + 0.5) d: refused at once, in the words of
+    substep_limit_error; a state that is already infinite: the diverged-state message."""
+    d = 1e-7
+    step = make_stepper(PlantParams(), d, 0)
+    x = (0.0, 0.0, 0.0, 0.0)
+    for _ in range(2):
+        assert step(x, 0.0, 0.0, (MAX_SUBSTEPS - 0.5) * d) == x
+    try:
+        step(x, 0.0, 0.0, (MAX_SUBSTEPS + 0.5) * d)
+    except SubstepLimitError as exc:
+        assert str(exc) == head("0.01", "1e+07") + "max_substep = 1e-07 s" + TAIL
+    else:
+        raise AssertionError("a step of more than MAX_SUBSTEPS internal steps ran")
+    for omega in (math.inf, -math.inf, math.nan):
+        try:
+            make_stepper(PlantParams(), 1e-4, 0)((0.0, omega, 0.0, 0.0), 0.0, 0.0, 1e-3)
+        except SubstepLimitError as exc:
+            assert str(exc).startswith(f"the state diverged inside a communication step of 0.001 s (omega = {omega!r}")
+        else:
+            raise AssertionError("an infinite state was stepped")
+
+
+def test_the_cap_names_the_rate_of_the_integrator_in_use():
+    """beta = 1e9: 2e6 internal steps per ms. With the exponential integrator (1) the current
+    is exact, so the damping includes the back-emf loop; with RK4 (0) it does not."""
+    for integrator, text in ((1, " + K_m K_b/R"), (0, "")):
+        try:
+            make_stepper(PlantParams(beta=1e9), 1.0, integrator)((0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 1e-3)
+        except SubstepLimitError as exc:
+            assert str(exc) == head("0.001", "1e+09") + f"the damping (beta + sigma1 + sigma2{text})/J with J = 1 kg.m2" + TAIL
+        else:
+            raise AssertionError("ran")
