@@ -199,3 +199,38 @@ def test_json_safe_recurses():
     obj = {"a": 1.5, "b": [2.0, math.inf, (3.0, math.nan)], "c": "x", "d": 3, "e": {"f": -math.inf, "g": 0.0}}
     assert json_safe(obj) == {"a": 1.5, "b": [2.0, None, [3.0, None]], "c": "x", "d": 3,
                               "e": {"f": None, "g": 0.0}}
+
+
+def test_window_end_tolerance_is_relative_above_one():
+    # window_end 1.5: tolerance 1e-9 * 1.5; window_end 5: 5e-9
+    t = np.array([1.5, 1.5 + 1.2e-9, 1.5 + 1.8e-9])
+    assert window_mask(t, 0.0, 1.5).tolist() == [True, True, False]
+    t = np.array([5.0, 5.0 + 4e-9, 5.0 + 6e-9])
+    assert window_mask(t, 0.0, 5.0).tolist() == [True, True, False]
+    t = np.array([0.5, 0.5 + 0.9e-9, 0.5 + 1.1e-9])
+    assert window_mask(t, 0.0, 0.5).tolist() == [True, True, False]
+
+
+def test_measures_note_word_for_word():
+    from cosim.metrics import measures_note
+    assert measures_note(None, 1.0, {"rms_e": math.nan}) is None
+    spec = MetricsSpec(window_start=2.0)
+    assert measures_note(spec, 1.0, {}) == (
+        "no measures: the run ends at t = 1 s, before the start of the measure window t >= 2 s (the system's "
+        "[metrics] window_start); run past 2 s")
+    # the start's tolerance: 1e-9 below 1 s, relative above; at exactly start - tolerance: not before
+    half = MetricsSpec(window_start=0.5)
+    assert measures_note(half, 0.5 - 1e-9 * max(1.0, 0.5), {}) is None
+    assert measures_note(half, 0.5 - 1.5e-9, {}).startswith("no measures: the run ends at t = 0.5 s")
+    assert measures_note(MetricsSpec(window_start=4.0), 4.0 - 3e-9, {}) is None
+    assert measures_note(MetricsSpec(window_start=4.0), 4.0 - 5e-9, {}).startswith("no measures")
+    assert measures_note(MetricsSpec(window_start=-4.0), -4.0 - 3e-9, {}) is None
+    # undefined measures (NaN floats) are named; other values are not
+    values = {"rms_e": 0.1, "nrmse_f": math.nan, "count": 3, "tv_u": math.nan, "max_e": 0.0}
+    assert measures_note(MetricsSpec(window_start=1.0), 5.0, values) == (
+        "undefined over the window t >= 1 s: nrmse_f, tv_u (a true signal that is zero throughout, or a window "
+        "of one row)")
+    assert measures_note(MetricsSpec(window_start=1.0, window_end=3.5), 5.0, {"tv_u": math.nan}) == (
+        "undefined over the window 1 s <= t <= 3.5 s: tv_u (a true signal that is zero throughout, or a window "
+        "of one row)")
+    assert measures_note(MetricsSpec(window_start=1.0), 5.0, {"rms_e": 0.1, "count": 3}) is None
