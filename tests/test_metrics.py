@@ -209,6 +209,8 @@ def test_window_end_tolerance_is_relative_above_one():
     assert window_mask(t, 0.0, 5.0).tolist() == [True, True, False]
     t = np.array([0.5, 0.5 + 0.9e-9, 0.5 + 1.1e-9])
     assert window_mask(t, 0.0, 0.5).tolist() == [True, True, False]
+    # exactly at the end plus its tolerance: inside (both ends are inclusive)
+    assert window_mask(np.array([2.0 + 1e-9 * 2.0, 0.0 - 1e-9]), 0.0, 2.0).tolist() == [True, True]
 
 
 def test_measures_note_word_for_word():

@@ -119,3 +119,19 @@ def test_the_cap_names_the_rate_of_the_integrator_in_use():
             assert str(exc) == head("0.001", "1e+09") + f"the damping (beta + sigma1 + sigma2{text})/J with J = 1 kg.m2" + TAIL
         else:
             raise AssertionError("ran")
+
+
+def test_the_cap_counts_steps_taken_plus_steps_still_needed():
+    """u = 1.3e8 V accelerates the shaft to ~1.4e5 rad/s within 1.2 ms: the bristle rate, and
+    with it the estimate of the steps still needed, grows while the step runs. The cap is on
+    the steps taken plus those still needed (at the first estimate only a few are needed), so
+    this step is refused; 1.15e8 V (fewer in total) runs."""
+    x = (0.0, 0.0, 0.0, 0.0)
+    assert math.isfinite(make_stepper(PlantParams(), 1.0, 0)(x, 1.15e8, 0.0, 1.2e-3)[1])
+    try:
+        make_stepper(PlantParams(), 1.0, 0)(x, 1.3e8, 0.0, 1.2e-3)
+    except SubstepLimitError as exc:
+        assert str(exc).startswith(f"a communication step of 0.0012 s needs more than {MAX_SUBSTEPS} internal steps")
+        assert "comes from the bristle dynamics" in str(exc)
+    else:
+        raise AssertionError("a step of more than MAX_SUBSTEPS internal steps in total ran")
