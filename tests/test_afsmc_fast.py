@@ -166,22 +166,23 @@ def test_kernel_falls_back_to_the_reference_exactly_for_other_shapes():
 
 def test_the_fmu_configurations_run_the_kernel_not_the_reference(monkeypatch):
     """The FMUs' shapes (adaptive, friction on (omega, zeta), one load input) must take the
-    specialised loop, and the plain update without sigma-modification and projection must
-    not go through adapt_weights: a kernel that quietly delegated would still be bit-equal,
+    specialised loop, and the update without a projection (with or without sigma-modification)
+    must not go through adapt_weights: a kernel that quietly delegated would still be bit-equal,
     and the FMU's hot path would be the reference's speed."""
     def refuse(*args, **kwargs):
         raise AssertionError("the reference was called")
     monkeypatch.setattr(afsmc_fast, "afsmc_evaluate", refuse)
     monkeypatch.setattr(afsmc_fast, "afsmc_advance", refuse)
     monkeypatch.setattr(afsmc_fast, "adapt_weights", refuse)
-    for changes in ({}, dict(load_input=0.0, load_rate=1.0), dict(obs_order=1.0, u_max=2.0, phi=0.05)):
+    for changes in ({}, dict(load_input=0.0, load_rate=1.0), dict(obs_order=1.0, u_max=2.0, phi=0.05),
+                    dict(sigma_mod=0.5), dict(sigma_mod=0.5, load_rate=1.0)):
         cfg = afsmc_config(edge_values(**changes))
         kernel, state = AfsmcKernel(cfg), afsmc_initial_state(cfg)
         for k in range(3):
             sample = kernel.evaluate(state, 0.01, 0.1, 0.0, 0.002 * k, 0.05)
             state = kernel.advance(state, sample, 1e-3)
-    # sigma-modification or a projection bound: the general update, adapt_weights
-    for changes in (dict(sigma_mod=0.5), dict(theta_max=1.0), dict(theta_max=0.5, load_rate=1.0)):
+    # a projection bound: the general update, adapt_weights
+    for changes in (dict(theta_max=1.0), dict(theta_max=0.5, load_rate=1.0), dict(theta_max=1.0, sigma_mod=0.5)):
         cfg = afsmc_config(edge_values(**changes))
         kernel, state = AfsmcKernel(cfg), afsmc_initial_state(cfg)
         sample = kernel.evaluate(state, 0.01, 0.1, 0.0, 0.0, 0.05)

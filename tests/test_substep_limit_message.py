@@ -104,7 +104,8 @@ def test_the_stepper_counts_its_internal_steps_against_the_cap():
         try:
             make_stepper(PlantParams(), 1e-4, 0)((0.0, omega, 0.0, 0.0), 0.0, 0.0, 1e-3)
         except SubstepLimitError as exc:
-            assert str(exc).startswith(f"the state diverged inside a communication step of 0.001 s (omega = {omega!r}")
+            assert str(exc).startswith("the state diverged inside a communication step of 0.001 s with the inputs "
+                                       f"u = 0 V, T_load = 0 N.m (omega = {omega!r} rad/s)")
         else:
             raise AssertionError("an infinite state was stepped")
 
