@@ -161,6 +161,12 @@ def test_parameter_factories_and_port_tables():
     note = " (always 0: this controller has no estimator)"
     assert [p.description for p in base[2:]] == [p.description + note for p in ports[2:]]
     assert all(p.start == 0.0 and p.depends_on is None for p in ports + base)
+    assert cp.boundary_layer(0.25, "why") == Parameter(
+        "phi", "rad/s", 0.25, "boundary layer: sw(s) = sat(s/phi); 0 = sgn(s) as in the paper; why", low=0.0)
+    # the AFSMC's layer is 4/3 of w h at the paper's w and the 1 ms sample time; SMC keeps sgn(s)
+    afsmc_phi = {p.name: p for p in AFSMC_PARAMETERS}["phi"]
+    assert afsmc_phi.default == pytest.approx(4.0 / 3.0 * 1.5 * 1e-3) and afsmc_phi.source == "chosen"
+    assert {p.name: p for p in SMC_PARAMETERS}["phi"].default == 0.0
 
 
 def test_afsmc_config_carries_every_value():
