@@ -47,8 +47,8 @@ class AFSMC(ServoSlave):
         "Sampled-data: inputs sampled at t, u held over [t, t+h), weights integrated exactly for held s and "
         "xi. The reaching term's sgn(s) is realised as sat(s/phi) with phi = 2e-3 rad/s = 4/3 w h: outside the "
         "layer it is sgn(s); inside, where the sampled sgn could only flip u every sample, it takes s to a "
-        "quarter every sample (phi = 0 gives the paper's sgn). Options (off by default): sigma-modification (0.01/s keeps "
-        "the friction weights from drifting on long runs), projection theta_max, voltage "
+        "quarter every sample (phi = 0 gives the paper's sgn). Options (off by default): sigma-modification "
+        "(0.01/s keeps the friction weights from drifting on long runs), projection theta_max, voltage "
         "limit u_max with adaptation anti-windup (the gradient step is dropped while u is saturated and the "
         "step would push further into saturation)."
     )

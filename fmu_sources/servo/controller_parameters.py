@@ -82,7 +82,6 @@ VOLTAGE_LIMIT = nonnegative("u_max", "V", 0.0, "voltage limit |u| <= u_max; 0 = 
 AFSMC_PHI_DEFAULT = 2e-3
 
 
-
 def boundary_layer(default: float, why: str) -> Parameter:
     """The boundary-layer width ``phi`` of the switching function sw(s) [rad/s]."""
     return nonnegative("phi", "rad/s", default, "boundary layer: sw(s) = sat(s/phi); 0 = sgn(s) as in the paper; "
@@ -138,7 +137,8 @@ SMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
                 f"switching gain; default >= {SMC_MARGIN:g} x the measured bound {F_BOUND_MEASURED:g} of |f| "
                 "on the paper scenario, rounded up (measured choice)"),
 ) + SLIDING_PARAMETERS[1:] + (
-    boundary_layer(0.0, "default 0: classical SMC (at its w a layer of 2e-3 rad/s is crossed within one sample and changes its TV by about 2 %)"),
+    boundary_layer(0.0, "default 0: classical SMC (at its w a layer of 2e-3 rad/s is crossed within one sample "
+                   "and changes its TV by about 2 %)"),
     VOLTAGE_LIMIT,
 )
 
