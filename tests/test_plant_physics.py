@@ -191,3 +191,20 @@ def test_reduced_coefficients_by_hand():
     # the reduced model's algebraic current, (u - K_b omega) / R
     from fmu_sources.servo.plant_model import algebraic_current
     assert algebraic_current(3.0, 2.0, p) == pytest.approx((3.0 - 1.0) / 2.0)
+
+
+def test_friction_ratio_relation_word_for_word():
+    """F_s/F_c must lie in [1e-6, 1e6] (beyond, g(0) rounds the Stribeck curve to 0 or inf); the
+    bounds themselves are allowed; values outside their own ranges are left to those checks."""
+    relations = plant_model.parameter_relations
+    assert relations(PlantParams()) == []
+    assert relations(PlantParams(F_c=1e6, F_s=1.0)) == [] and relations(PlantParams(F_c=1.0, F_s=1e6)) == []
+    assert relations(PlantParams(F_c=1.0, F_s=1.0000001e6)) == [
+        "parameters F_s = 1e+06 N.m and F_c = 1 N.m: their ratio F_s/F_c = 1e+06 is out of range; "
+        "allowed range: 1e-06 <= F_s/F_c <= 1e+06"]
+    assert relations(PlantParams(F_c=2.5e7, F_s=2.0)) == [
+        "parameters F_s = 2 N.m and F_c = 2.5e+07 N.m: their ratio F_s/F_c = 8e-08 is out of range; "
+        "allowed range: 1e-06 <= F_s/F_c <= 1e+06"]
+    for bad in (dict(F_c=0.0), dict(F_s=0.0), dict(F_c=-1.0), dict(F_s=-1.0), dict(F_c=math.inf),
+                dict(F_s=math.nan), dict(F_c=math.nan, F_s=1e300)):
+        assert relations(PlantParams(**bad)) == [], bad

@@ -136,3 +136,18 @@ def test_the_cap_counts_steps_taken_plus_steps_still_needed():
         assert "comes from the bristle dynamics" in str(exc)
     else:
         raise AssertionError("a step of more than MAX_SUBSTEPS internal steps in total ran")
+
+
+def test_the_diverged_state_names_the_inputs_of_the_step():
+    """A non-finite state: the message names the held inputs (when given) and blames the parameter
+    set or the inputs; without inputs, the parameter set alone."""
+    values = ("R = 0.5, L = 0.0001, K_m = 1, K_b = 1, J = 1, beta = 0.01, sigma0 = 260, sigma1 = 2.5, "
+              "sigma2 = 2.5, F_c = 2.5, F_s = 2.3, v_s = 0.01")
+    with_inputs = substep_limit_error(PlantParams(), math.inf, 1e-3, 1e-4, False, inputs=(1.5, -2e30))
+    assert str(with_inputs) == (
+        "the state diverged inside a communication step of 0.001 s with the inputs u = 1.5 V, "
+        "T_load = -2e+30 N.m (omega = inf rad/s): the parameter set or the inputs are not physically "
+        f"meaningful ({values})")
+    alone = substep_limit_error(PlantParams(), -math.inf, 0.02, 1e-4, True)
+    assert str(alone) == ("the state diverged inside a communication step of 0.02 s (omega = -inf rad/s): the "
+                          f"parameter set is not physically meaningful ({values})")
