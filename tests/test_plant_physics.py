@@ -205,6 +205,9 @@ def test_friction_ratio_relation_word_for_word():
     assert relations(PlantParams(F_c=2.5e7, F_s=2.0)) == [
         "parameters F_s = 2 N.m and F_c = 2.5e+07 N.m: their ratio F_s/F_c = 8e-08 is out of range; "
         "allowed range: 1e-06 <= F_s/F_c <= 1e+06"]
+    assert relations(PlantParams(F_c=1.0, F_s=5e-7)) == [
+        "parameters F_s = 5e-07 N.m and F_c = 1 N.m: their ratio F_s/F_c = 5e-07 is out of range; "
+        "allowed range: 1e-06 <= F_s/F_c <= 1e+06"]
     for bad in (dict(F_c=0.0), dict(F_s=0.0), dict(F_c=-1.0), dict(F_s=-1.0), dict(F_c=math.inf),
                 dict(F_s=math.nan), dict(F_c=math.nan, F_s=1e300)):
         assert relations(PlantParams(**bad)) == [], bad
