@@ -53,6 +53,8 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable
 
+from ..output import pid_alive
+
 MEASURES = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
             "friction_nrmse", "load_nrmse", "lumped_nrmse")
 RETRIES = 2            # a case lost with its worker is tried at most 1 + RETRIES times
@@ -117,20 +119,6 @@ def _on_sigterm(signum, frame) -> None:
     os._exit(128 + signum)
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        with open(f"/proc/{pid}/stat") as f:          # a zombie is dead too
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except (OSError, IndexError):
-        return True
-
-
 def die_with(client_pid: int) -> None:
     """End this worker (SIGTERM semantics: work folder removed) when ``client_pid`` dies.
 
@@ -148,7 +136,7 @@ def die_with(client_pid: int) -> None:
             pass
 
     def watch():
-        while _alive(client_pid):
+        while pid_alive(client_pid):
             time.sleep(0.25)
         _on_sigterm(signal.SIGTERM, None)
 
@@ -377,7 +365,6 @@ def remove_stale_temp(root: str | None = None) -> None:
     """Remove the temporary folders (``cosim_worker_PID_*``, ``cosim_mp_PID``,
     ``cosim_dask_PID_*``) of cosim processes that no longer run: a sweep or a worker
     killed with SIGKILL cannot remove its own."""
-    from ..output import pid_alive
     root = root or tempfile.gettempdir()
     try:
         entries = list(os.scandir(root))
