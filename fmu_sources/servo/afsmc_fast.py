@@ -145,28 +145,25 @@ class AfsmcKernel:
                 new["theta_L"] = adapt_weights(state["theta_L"], sample["xi_L"], s, h, self._eta_L,
                                                cfg.sigma_mod, cfg.theta_max, frozen)
             return new
-        # adapt_weights without projection: theta decay - k r, k = (1 - decay)/sigma_mod (s/eta) for
-        # sigma_mod > 0, else theta - (h (s/eta)) r
+        # adapt_weights without projection, exact for held s and xi: theta e^(-sigma h) - k r with
+        # k = (1 - e^(-sigma h))/sigma (s/eta) for sigma_mod > 0, else theta - h (s/eta) r
         sig = cfg.sigma_mod
+        theta_F, theta_L = state["theta_F"], state["theta_L"]
         if sig > 0.0:
             decay = math.exp(-sig * h)
-            k = ((1.0 - decay) / sig) * (0.0 if frozen else s / self._eta_F)
-        else:
-            decay, k = 1.0, h * (0.0 if frozen else s / self._eta_F)
-        theta_F = state["theta_F"]
-        if sig > 0.0:
+            gain = (1.0 - decay) / sig
             theta_F = [w * decay for w in theta_F]
+            if cfg.load_rate > 0.0:
+                theta_L = [w * decay for w in theta_L]
+        else:
+            gain = h
+        k = gain * (0.0 if frozen else s / self._eta_F)
         if cfg.friction_odd:       # r = the odd part 0.5 (xi - reversed(xi)), as GaussianGrid.odd_list
             new["theta_F"] = [w - k * (0.5 * (a - b)) for w, a, b in zip(theta_F, xi_F, reversed(xi_F))]
         else:
             new["theta_F"] = [w - k * r for w, r in zip(theta_F, xi_F)]
         if cfg.load_rate > 0.0:
-            theta_L = state["theta_L"]
-            if sig > 0.0:
-                k = ((1.0 - decay) / sig) * (0.0 if frozen else s / self._eta_L)
-                theta_L = [w * decay for w in theta_L]
-            else:
-                k = h * (0.0 if frozen else s / self._eta_L)
+            k = gain * (0.0 if frozen else s / self._eta_L)
             new["theta_L"] = [w - k * r for w, r in zip(theta_L, sample["xi_L"])]
         return new
 
