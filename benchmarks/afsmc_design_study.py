@@ -155,14 +155,17 @@ CASES = [("paper", "paper", 0)] + [(r, l, s) for s, (r, l) in enumerate(
     (r, l) for r in ("sine", "multisine", "moves") for l in ("noise", "steps", "ramps", "offset", "sine", "const"))]
 
 
+def controller(name, overrides):
+    """(kind, config): the baseline ``smc`` or ``pid``, else the default AFSMC with ``overrides``."""
+    if name in ("smc", "pid"):
+        return baselines()[name]
+    return "afsmc", afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), **overrides))
+
+
 def job(a):
     name, overrides, case = a
     t, ref, L = make_case(*case)
-    if name in ("smc", "pid"):
-        k, c = baselines()[name]
-        return name, case, measures(simulate(k, c, t, ref, L))
-    cfg = afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), **overrides))
-    return name, case, measures(simulate("afsmc", cfg, t, ref, L))
+    return name, case, measures(simulate(*controller(name, overrides), t, ref, L))
 
 
 #: long runs of the paper case: does the friction estimate settle or drift?
@@ -174,9 +177,8 @@ DRIFT_WINDOWS = (8.0, 38.0, 98.0, 198.0, 298.0)
 def drift(a):
     """Friction and lumped nrmse over [t0, t0 + 2] s for each t0 of DRIFT_WINDOWS, paper case, 300 s."""
     name, overrides = a
-    cfg = afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), **overrides))
     t, ref, L = make_case("paper", "paper", 0, T=300.0)
-    rows = simulate("afsmc", cfg, t, ref, L)
+    rows = simulate(*controller(name, overrides), t, ref, L)
     return name, [measures(rows, t0, t0 + 2.0) for t0 in DRIFT_WINDOWS]
 
 
@@ -218,11 +220,8 @@ def sensor_check(a):
     """Paper case with one of SENSOR_CASES between plant and controller: the measures."""
     case, name = a
     t, ref, L = make_case("paper", "paper", 0)
-    if name == "smc":
-        kind, cfg = baselines()["smc"]
-    else:
-        kind, cfg = "afsmc", afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), **SENSOR_VARIANTS[name]))
-    return (case, name), measures(simulate(kind, cfg, t, ref, L, sensor=SENSOR_CASES[case]))
+    return (case, name), measures(simulate(*controller(name, SENSOR_VARIANTS[name]), t, ref, L,
+                                           sensor=SENSOR_CASES[case]))
 
 
 def sensor_jobs():
