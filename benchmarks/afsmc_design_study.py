@@ -39,7 +39,12 @@ from fmu_sources.servo.plant_model import PlantParams, make_stepper, outputs  # 
 H = 1e-3
 P = PlantParams()
 
-#: the variants of docs/controller_design.md (parameter overrides of the AFSMC defaults)
+#: the study's base: the paper's law on the fuzzy friction rules (estimator 0), with which the
+#: observer, boundary-layer and sensor tables of docs/controller_design.md were measured; the
+#: identified friction part (the default, estimator 1) is measured by benchmarks/split_study.py
+BASE = {"estimator": 0.0}
+
+#: the variants of docs/controller_design.md (parameter overrides of the study's base)
 VARIANTS = {
     "default": {},
     "phi = 0 (sgn(s), no boundary layer)": {"phi": 0.0},
@@ -159,7 +164,7 @@ def controller(name, overrides):
     """(kind, config): the baseline ``smc`` or ``pid``, else the default AFSMC with ``overrides``."""
     if name in ("smc", "pid"):
         return baselines()[name]
-    return "afsmc", afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), **overrides))
+    return "afsmc", afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), **{**BASE, **overrides}))
 
 
 def job(a):

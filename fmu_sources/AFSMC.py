@@ -24,33 +24,41 @@ class AFSMC(ServoSlave):
         "e = theta - theta_ref, de = omega - omega_ref, s = de + lambda e, alpha_r = alpha_ref - lambda de",
         "u = sat_u_max((a omega + f_hat + alpha_r - K_d s - w sw(s)) / b), sw = sat(s/phi) (default phi = 4/3 w h), "
         "sgn for phi = 0",
-        "f_hat = f_F + f_L, f_F = theta_F^T xi_F(omega, zeta), f_L = theta_L^T xi_L(q)  (normalised Gaussian "
-        "products, eq. 1-4; xi_L(theta) with load_input = 0)",
+        "f_hat = f_F + f_L, f_L = theta_L^T xi_L(q)  (normalised Gaussian memberships, eq. 1-4; xi_L(theta) with "
+        "load_input = 0)",
+        "estimator = 1: f_F = c_c zeta + c_s |omega| zeta + c_v omega (LuGre with zeta = sigma0 z / g), coefficients "
+        "by least squares on the residual y = G(b u - a omega - domega/dt): c_c, c_s on its part above 10 Hz "
+        "(3 high-pass stages of tau_id, memory T_id), c_v on the rest against omega_ref (tau_visc, T_visc), only "
+        "while |s| < s_gate",
+        "estimator = 0: f_F = theta_F^T xi_F(omega, zeta), theta_F(t+h) = theta_F - (h friction_rate/eta) s xi_F,odd "
+        "(the paper's law)",
         "zeta: bristle state, dzeta/dtheta = (1 - sgn(dtheta) zeta)/z_c, driven by the measured displacement",
         "q: load observer, tau_obs dq1/dt + q1 = b u - a omega - f_F - domega/dt, tau_obs dq/dt + q = q1 "
         "(obs_order = 2; q = q1 for 1), poles exact per sample",
-        "theta_F(t+h) = theta_F - (h friction_rate/eta) s xi_F,odd;  theta_L(t+h) = theta_L - (h load_rate/eta) s xi_L; "
-        "theta_L(0) = the q centres (identity map)",
+        "theta_L(t+h) = theta_L - (h load_rate/eta) s xi_L; theta_L(0) = the q centres (identity map)",
         "T_friction_hat = f_F / d,  T_load_hat = f_L / d  (c = d = 1/J)",
     )
     DESCRIPTION = (
         "Adaptive fuzzy sliding-mode position controller of a DC motor (paper eq. 12-21, 28 as corrected in "
         "docs/design.md): sliding surface s = de + lambda e, equivalent control from the reduced model (a, b), "
-        "fuzzy compensation f_hat of the lumped term c T_load + d T_friction with the Lyapunov adaptive law "
-        "dtheta/dt = -(1/eta) s xi, reaching term K_d s + w sgn(s). The compensation is split by structure: "
-        "a friction part, a fuzzy system of (omega, zeta) with odd consequents, where zeta in [-1, 1] is an "
-        "internal bristle (presliding) state driven by the measured shaft displacement (friction's memory), "
-        "and a load part, a fuzzy system of q, the output of an observer (two first-order stages) of the "
-        "reduced model's residual after the friction part, whose consequents start at the identity map, so that it follows "
-        "a load of any shape in time (load_input = 0 selects the earlier design, load rules on theta, exact "
-        "only where the load is a function of position); measured in docs/controller_design.md. "
-        "Sampled-data: inputs sampled at t, u held over [t, t+h), weights integrated exactly for held s and "
-        "xi. The reaching term's sgn(s) is realised as sat(s/phi) with phi = 2e-3 rad/s = 4/3 w h: outside the "
-        "layer it is sgn(s); inside, where the sampled sgn could only flip u every sample, it takes s to a "
-        "quarter every sample (phi = 0 gives the paper's sgn). Options (off by default): sigma-modification "
-        "(0.01/s keeps the friction weights from drifting on long runs), projection theta_max, voltage "
-        "limit u_max with adaptation anti-windup (the gradient step is dropped while u is saturated and the "
-        "step would push further into saturation)."
+        "compensation f_hat of the lumped term c T_load + d T_friction, reaching term K_d s + w sgn(s). The "
+        "compensation is split into a friction part and a load part, each reported in N.m. Friction part "
+        "(estimator = 1, default): the LuGre law written with an internal bristle state zeta in [-1, 1] driven by "
+        "the measured shaft displacement, f_F = c_c zeta + c_s |omega| zeta + c_v omega, its coefficients "
+        "identified online from the residual of the reduced model by least squares in two bands (the friction's "
+        "reversals above about 10 Hz, where a load of a few Hz has no content; the viscous term against the "
+        "reference velocity), with projection and an adaptation gate on |s|, so that the split converges and "
+        "stays converged; estimator = 0 gives the fuzzy friction rules of (omega, zeta) adapted by the paper's "
+        "law dtheta/dt = -(1/eta_F) s xi alone. Load part: a fuzzy system of q, the output of an observer (two "
+        "first-order stages) of the reduced model's residual after the friction part, whose consequents start "
+        "at the identity map, so that it follows a load of any shape in time (load_input = 0 selects load rules "
+        "on theta, exact only where the load is a function of position); measured in docs/controller_design.md. "
+        "Sampled-data: inputs sampled at t, u held over [t, t+h), every filter's pole exact for the step. The "
+        "reaching term's sgn(s) is realised as sat(s/phi) with phi = 2e-3 rad/s = 4/3 w h: outside the layer it "
+        "is sgn(s); inside, where the sampled sgn could only flip u every sample, it takes s to a quarter every "
+        "sample (phi = 0 gives the paper's sgn). Options (off by default): sigma-modification and projection "
+        "theta_max of the fuzzy rules, voltage limit u_max with adaptation anti-windup (the gradient step is "
+        "dropped while u is saturated and the step would push further into saturation)."
     )
 
     def check_parameter_relations(self):

@@ -36,6 +36,7 @@ def random_values(rnd: random.Random) -> dict:
     v["sigma_mod"] = rnd.choice([0.0, 0.0, 0.0, 0.5])
     v["theta_max"] = rnd.choice([0.0, 0.0, 0.0, 20.0])
     v["mf_overlap"] = rnd.choice([0.5, 0.8, 1.3])
+    v["estimator"] = 0.0        # the fuzzy friction rules: the kernel's specialised path
     return v
 
 
@@ -77,7 +78,7 @@ def test_kernel_equals_the_reference_with_defaults_and_for_smc():
 
 
 def test_kernel_reports_non_finite_values_like_the_reference():
-    cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
+    cfg = afsmc_config(edge_values())
     state = afsmc_initial_state(cfg)
     with pytest.raises(FloatingPointError, match="AFSMC: non-finite") as ref:
         afsmc_evaluate(cfg, state, 0.0, 0.0, 1e308, 0.0, -1e308)
@@ -110,7 +111,7 @@ def test_kernel_switching_term_is_zero_on_the_surface():
 
 
 def edge_values(**changes) -> dict:
-    return dict(defaults_of(AFSMC_PARAMETERS), **changes)
+    return dict(defaults_of(AFSMC_PARAMETERS), **{"estimator": 0.0, **changes})
 
 
 def test_kernel_equals_the_reference_on_the_edges_of_its_options():
@@ -148,7 +149,7 @@ def test_kernel_equals_the_reference_on_the_edges_of_its_options():
 def test_kernel_falls_back_to_the_reference_exactly_for_other_shapes():
     """A grid of another shape than the FMUs build goes to the reference, errors included;
     an SMC configuration (adaptive False) with grids still has no estimate."""
-    cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
+    cfg = afsmc_config(edge_values())
     three = GaussianGrid.uniform([(-1.0, 1.0), (-1.0, 1.0), (-1.0, 1.0)], [2, 2, 2], 0.8)
     two = GaussianGrid.uniform([(-1.0, 1.0), (-1.0, 1.0)], [2, 3], 0.8)
     for odd in (dataclasses.replace(cfg, friction_grid=three), dataclasses.replace(cfg, load_grid=two),

@@ -10,6 +10,9 @@ from fmu_sources.servo.controller_parameters import (AFSMC_PARAMETERS, PID_PARAM
 from fmu_sources.servo.fuzzy import GaussianGrid
 from law_reference import afsmc_expected, afsmc_weights_after, observer_after
 
+#: the fuzzy friction rules adapted by the paper's law (estimator 0), which these by-hand tests check
+PAPER_LAW = {"estimator": 0.0}
+
 
 @pytest.mark.parametrize("inputs", [
     (0.05, 0.2, -1.0, 0.04, 0.3),
@@ -145,7 +148,7 @@ OTHER_GAINS = {"d": 0.5, "a": 1.5, "b": 3.0, "K_d": 7.0, "w": 0.8, "lambda": 15.
 @pytest.mark.parametrize("overrides", [{}, OTHER_GAINS], ids=["defaults", "other-gains"])
 @pytest.mark.parametrize("inputs", [(0.01, 0.1, -0.5, 0.004, 0.05), (-0.02, 0.2, 1.0, -0.015, -0.12)])
 def test_afsmc_sample_and_advance_by_hand(inputs, overrides):
-    cfg = afsmc_config({**defaults_of(AFSMC_PARAMETERS), **overrides})
+    cfg = afsmc_config({**defaults_of(AFSMC_PARAMETERS), **PAPER_LAW, **overrides})
     rng = np.random.default_rng(5)
     state = cl.afsmc_initial_state(cfg)
     state.update(theta_F=list(rng.normal(0, 2, cfg.friction_grid.size)),
@@ -176,7 +179,7 @@ def test_afsmc_sample_and_advance_by_hand(inputs, overrides):
 
 def test_afsmc_first_sample_has_no_bristle_history():
     """Without a previous sample the bristle state stays zeta0 (no displacement yet)."""
-    cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
+    cfg = afsmc_config({**defaults_of(AFSMC_PARAMETERS), **PAPER_LAW})
     state = cl.afsmc_initial_state(cfg, zeta0=0.4)
     assert state == {"theta_F": [0.0] * 35, "theta_L": [float(c) for c in cfg.load_grid.centres[0]],
                      "zeta": 0.4, "theta_prev": 0.0, "has_prev": 0.0, "obs_p": 0.0, "obs_k": 0.0,
@@ -208,7 +211,7 @@ def test_smc_mode_has_no_estimate():
 
 
 def test_afsmc_saturation_freezes_adaptation():
-    v = dict(defaults_of(AFSMC_PARAMETERS), u_max=1.0)
+    v = dict(defaults_of(AFSMC_PARAMETERS), u_max=1.0, **PAPER_LAW)
     cfg = afsmc_config(v)
     state = cl.afsmc_initial_state(cfg)
     smp = cl.afsmc_evaluate(cfg, state, 0.5, 0.0, 0.0, 0.0, 0.0)  # e = -0.5: s = -10, u far above 1 V
@@ -221,18 +224,18 @@ def test_afsmc_saturation_freezes_adaptation():
 
 
 def test_afsmc_refuses_non_finite():
-    cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
+    cfg = afsmc_config({**defaults_of(AFSMC_PARAMETERS), **PAPER_LAW})
     with pytest.raises(FloatingPointError, match="AFSMC: non-finite"):
         cl.afsmc_evaluate(cfg, cl.afsmc_initial_state(cfg), 0.0, 0.0, math.inf, 0.0, 0.0)
     # with a voltage limit u stays finite while u_unsat is not: still refused
-    limited = afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), u_max=5.0))
+    limited = afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), u_max=5.0, **PAPER_LAW))
     with pytest.raises(FloatingPointError, match="u_unsat"):
         cl.afsmc_evaluate(limited, cl.afsmc_initial_state(limited), 0.0, 0.0, math.inf, 0.0, 0.0)
 
 
 def test_afsmc_position_load_rules_adapt_by_the_paper_law():
     """load_input = 0 (earlier design): load rules on theta, from zero, at 1/eta * load_rate."""
-    v = dict(defaults_of(AFSMC_PARAMETERS), load_input=0.0, load_rate=1.0, sigma_mod=0.0)
+    v = dict(defaults_of(AFSMC_PARAMETERS), load_input=0.0, load_rate=1.0, sigma_mod=0.0, **PAPER_LAW)
     cfg = afsmc_config(v)
     state = cl.afsmc_initial_state(cfg)
     assert state["theta_L"] == [0.0] * int(v["n_theta"])

@@ -177,16 +177,18 @@ def test_state_is_json(model):
     assert restored == slave.state
     assert "law" in restored and "held" in restored and "u" in restored["held"]
     if model == "AFSMC":
-        assert any(v != 0.0 for v in restored["law"]["theta_F"]) and restored["law"]["obs_k"] > 0.0
+        law = restored["law"]
+        assert law["obs_k"] > 0.0 and any(v != 0.0 for v in law["id_lp"]) and law["id_g"][0] > 0.0
 
 
 def test_afsmc_fmu_by_hand(controller_fmus):
-    """The AFSMC FMU's u, f_hat, estimates and weight update over three samples, against the law
-    written out (law_reference.py) with the memberships of the default config's grids."""
+    """The AFSMC FMU with the paper's law (``estimator = 0``): u, f_hat, estimates and weight update
+    over three samples, against the law written out (law_reference.py) with the memberships of
+    the default config's grids."""
     from fmu_sources.servo.controller_parameters import afsmc_config, defaults_of
     from law_reference import afsmc_expected, afsmc_weights_after, observer_after
 
-    cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
+    cfg = afsmc_config({**defaults_of(AFSMC_PARAMETERS), "estimator": 0.0})
     samples = [(0.01, 0.1, 0.0, 0.002, 0.05), (0.012, 0.1, 0.3, 0.003, 0.06), (0.0125, -0.2, 0.1, 0.0026, -0.1)]
     h = 1e-3
     state = {"theta_F": [0.0] * cfg.friction_grid.size, "theta_L": list(cfg.load_grid.centres[0]),
@@ -194,6 +196,7 @@ def test_afsmc_fmu_by_hand(controller_fmus):
              "obs_m": 0.0, "obs_a": 0.0}
     inst = Instance(controller_fmus["AFSMC"])
     try:
+        inst.set("estimator", 0.0)
         inst.fmu.exitInitializationMode()
         for k, values in enumerate(samples):
             for name, v in zip(("theta_ref", "omega_ref", "alpha_ref", "theta", "omega"), values):
@@ -209,5 +212,37 @@ def test_afsmc_fmu_by_hand(controller_fmus):
                      "obs_m": obs_m, "obs_a": obs_a}
         # the case exercises both parts of the compensation
         assert abs(want["T_friction_hat"]) > 1e-3 and abs(want["T_load_hat"]) > 1e-3
+    finally:
+        inst.close()
+
+
+def test_afsmc_fmu_runs_the_identified_law(controller_fmus):
+    """The default AFSMC FMU (identified friction part) gives, sample by sample, what the
+    reference functions afsmc_evaluate / afsmc_advance give (tests/test_friction_id.py checks
+    those against LuGre and exact least squares), near a tracked orbit so that the law adapts."""
+    import math
+
+    from fmu_sources.servo import control_laws as cl
+    from fmu_sources.servo.controller_parameters import afsmc_config, defaults_of
+
+    cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
+    state = cl.afsmc_initial_state(cfg)
+    h = 1e-3
+    inst = Instance(controller_fmus["AFSMC"])
+    try:
+        inst.fmu.exitInitializationMode()
+        for k in range(300):
+            t = k * h
+            w = 2 * math.pi
+            ref = (0.05 * math.sin(w * t), 0.05 * w * math.cos(w * t), -0.05 * w * w * math.sin(w * t))
+            values = (*ref, ref[0] + 1e-5 * math.sin(37 * t), ref[1] + 3e-4 * math.cos(53 * t))
+            for name, v in zip(("theta_ref", "omega_ref", "alpha_ref", "theta", "omega"), values):
+                inst.set(name, v)
+            want = cl.afsmc_evaluate(cfg, state, *values)
+            for name in OUTPUTS:
+                assert inst.get(name) == want[name], (k, name)
+            inst.fmu.doStep(t, h)
+            state = cl.afsmc_advance(cfg, state, want, h)
+        assert any(c != 0.0 for c in state["id_c"]) and abs(want["T_friction_hat"]) > 1e-3
     finally:
         inst.close()

@@ -121,23 +121,42 @@ def paper_results(paper_fmus):
     return {c: measures(run_pair(paper_fmus["DCMotor"], paper_fmus[c])) for c in ("AFSMC", "SMC", "PID")}
 
 
-# Floors about 20 % above what the default AFSMC measures through the FMUs (rms 2.82e-5 rad,
-# TV 21.3 V/s, nrmse friction 0.660, load 0.204, lumped 0.052), so that a broken adaptation
-# (wrong sign, width, rate or default) fails them; SMC, which has no estimator, measures rms
-# 3.20e-4 rad and TV 11900 V/s and meets none of them.
+@pytest.fixture(scope="session")
+def paper_law_results(paper_fmus):
+    """The AFSMC with ``estimator = 0``: the fuzzy friction rules adapted by the paper's law alone."""
+    return measures(run_pair(paper_fmus["DCMotor"], paper_fmus["AFSMC"], controller_parameters={"estimator": 0.0}))
+
+
+# Floors about 20 % above what the default AFSMC measures through the FMUs (rms 2.48e-5 rad,
+# TV 21 V/s, nrmse friction 0.037, load 0.053, lumped 0.046; benchmarks/split_study.py), so that a
+# broken estimator (wrong sign, band, memory or default) fails them; SMC, which has no estimator,
+# measures rms 3.20e-4 rad and TV 11900 V/s and meets none of them.
 def test_afsmc_tracks_within_floor(paper_results):
-    # measured 2.82e-5 rad (load observer, boundary layer phi = 4/3 w h); SMC 3.2e-4, PID 1.05e-4
-    assert paper_results["AFSMC"]["rms_tracking_error"] <= 3.4e-5
-    assert paper_results["PID"]["rms_tracking_error"] > 3.4e-5  # the floor needs the estimator
+    # measured 2.48e-5 rad (identified friction, load observer, boundary layer phi = 4/3 w h);
+    # SMC 3.2e-4, PID 1.05e-4
+    assert paper_results["AFSMC"]["rms_tracking_error"] <= 3.0e-5
+    assert paper_results["PID"]["rms_tracking_error"] > 3.0e-5  # the floor needs the estimator
 
 
 def test_afsmc_estimates_within_floors(paper_results):
+    """The paper's figures 2 and 3: friction and load each on top of its true torque."""
     m = paper_results["AFSMC"]
-    # measured: lumped 0.052, load 0.204, friction 0.660 (the friction rules learn slowly:
-    # about 0.1 after 100 s, tests/test_scenarios.py)
-    assert m["lumped_nrmse"] <= 0.065
-    assert m["load_nrmse"] <= 0.25
-    assert m["friction_nrmse"] <= 0.8
+    # measured: friction 0.037, load 0.053 (the observer's 9 ms lag on a 1 Hz load), lumped 0.046
+    assert m["friction_nrmse"] <= 0.05
+    assert m["load_nrmse"] <= 0.065
+    assert m["lumped_nrmse"] <= 0.055
+
+
+def test_the_papers_law_is_one_parameter_away(paper_law_results, paper_results):
+    """``estimator = 0`` gives back the fuzzy friction rules under the paper's adaptive law (the
+    earlier default, measured before the identified split: friction 0.660, load 0.204, lumped
+    0.052, rms 2.82e-5): the lumped estimate is as good, the split is not."""
+    m = paper_law_results
+    assert m["friction_nrmse"] == pytest.approx(0.660, abs=0.01)
+    assert m["load_nrmse"] == pytest.approx(0.204, abs=0.01)
+    assert m["lumped_nrmse"] == pytest.approx(0.052, abs=0.003)
+    assert m["rms_tracking_error"] == pytest.approx(2.82e-5, rel=0.03)
+    assert m["friction_nrmse"] > 10 * paper_results["AFSMC"]["friction_nrmse"]
 
 
 def test_afsmc_chatters_far_less_than_smc(paper_results):

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from fmu_sources.servo.friction_id import FrictionIdConfig
+
 from fmu_sources.servo import controller_parameters as cp
 from fmu_sources.servo.controller_parameters import (AFSMC_PARAMETERS, PID_PARAMETERS, SMC_PARAMETERS,
                                                      afsmc_config, defaults_of, pid_config)
@@ -40,7 +42,10 @@ SLIDING_DOCUMENTED = dict(K_d=10.0, **{"lambda": 20.0}, a=A_DOC, b=B_DOC, u_max=
 AFSMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=1.5, phi=2e-3, eta=1e-4, d=D_DOC, friction_rate=0.1, load_input=1.0,
                         tau_obs=4.5e-3, obs_order=2.0, load_rate=0.0, sigma_mod=0.0,
                         theta_max=0.0, z_c=2.5 / 260.0, n_omega=7.0, omega_span=1.0, n_zeta=5.0,
-                        n_theta=9.0, theta_span=0.06, n_q=17.0, q_span=40.0, mf_overlap=0.8)
+                        n_theta=9.0, theta_span=0.06, n_q=17.0, q_span=40.0, mf_overlap=0.8,
+                        # the identified friction part (docs/controller_design.md, "The split")
+                        estimator=1.0, tau_id=0.015, T_id=2.0, tau_visc=0.5, T_visc=10.0, p_id=100.0,
+                        s_gate=0.01, visc_max=20.0)
 
 #: SMC: switching gain 20 >= 1.5 x the measured bound 12.6 of |f| (docs/controller_design.md), sgn(s).
 SMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=20.0, phi=0.0)
@@ -82,7 +87,12 @@ def test_configs_carry_the_table_values():
     assert (cfg.friction_rate, cfg.z_c, cfg.phi, cfg.sigma_mod, cfg.theta_max, cfg.u_max) == pytest.approx(
         (0.1, 2.5 / 260.0, 2e-3, 0.0, 0.0, 0.0))
     assert (cfg.load_input, cfg.tau_obs, cfg.obs_order, cfg.load_rate) == pytest.approx((1, 4.5e-3, 2, 0.0))
-    assert cfg.adaptive and cfg.friction_odd
+    assert cfg.adaptive and cfg.friction_odd and cfg.estimator == 1
+    fid = cfg.friction_id
+    assert (fid.tau_id, fid.T_id, fid.tau_visc, fid.T_visc, fid.p_id, fid.s_gate, fid.visc_max) == pytest.approx(
+        tuple(v[k] for k in ("tau_id", "T_id", "tau_visc", "T_visc", "p_id", "s_gate", "visc_max")))
+    assert FrictionIdConfig() == fid       # the dataclass defaults are the table's
+    assert afsmc_config({**defaults_of(AFSMC_PARAMETERS), "estimator": 0.0}).estimator == 0
     assert cfg.friction_grid.shape == (7, 5) and cfg.load_grid.shape == (17,)
     assert cfg.friction_grid.centres[0][0] == -1.0 and cfg.friction_grid.centres[0][-1] == 1.0
     assert cfg.friction_grid.centres[1].tolist() == [-1.0, -0.5, 0.0, 0.5, 1.0]
@@ -183,7 +193,12 @@ def test_afsmc_config_carries_every_value():
     # the observer input: n_q memberships on [-q_span, q_span]
     q_cfg = afsmc_config(dict(v, load_input=1.0, n_q=5.0, q_span=20.0))
     assert q_cfg.load_grid.centres[0].tolist() == pytest.approx([-20.0, -10.0, 0.0, 10.0, 20.0])
-    assert cfg.adaptive and cfg.friction_odd
+    assert cfg.adaptive and cfg.friction_odd and cfg.estimator == 1
+    fid = cfg.friction_id
+    assert (fid.tau_id, fid.T_id, fid.tau_visc, fid.T_visc, fid.p_id, fid.s_gate, fid.visc_max) == pytest.approx(
+        tuple(v[k] for k in ("tau_id", "T_id", "tau_visc", "T_visc", "p_id", "s_gate", "visc_max")))
+    assert FrictionIdConfig() == fid       # the dataclass defaults are the table's
+    assert afsmc_config({**defaults_of(AFSMC_PARAMETERS), "estimator": 0.0}).estimator == 0
     assert cfg.friction_grid.shape == (5, 3) and cfg.load_grid.shape == (7,)
     assert cfg.friction_grid.centres[0].tolist() == pytest.approx([-0.3, -0.15, 0.0, 0.15, 0.3])
     assert cfg.friction_grid.centres[1].tolist() == [-1.0, 0.0, 1.0]

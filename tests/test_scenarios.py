@@ -180,10 +180,11 @@ def test_cli_list_and_run_scenario(tmp_path, fmu_path):
 # --------------------------------------------------------------------------- 100 s
 def test_100s_run_no_weight_drift(fmu_path, tmp_path):
     """The paper scenario for 100 s at 1 ms (about 20 s of wall time) through the master's
-    loop, reading the AFSMC's weights through the FMU state every second: the weights stay
-    bounded and the load rules (fixed identity map of the observer) do not move; the friction
-    and lumped estimates of the last 10 s are not worse than those of seconds 10-20 (the
-    friction rules are still learning), and neither is the tracking error."""
+    loop, reading the AFSMC's coefficients through the FMU state every second: the friction
+    coefficients settle (their norm moves by less than 1 % from 20 s on) and the load rules
+    (fixed identity map of the observer) do not move; the friction estimate of the last 10 s
+    is within 0.05 of the true friction's rms and not worse than that of seconds 10-20, and
+    neither are the lumped estimate and the tracking error."""
     from cosim.fmu_loader import FmuInstance
     from cosim.loop import CoSimulation
     from cosim.master import load_models
@@ -202,8 +203,8 @@ def test_100s_run_no_weight_drift(fmu_path, tmp_path):
         st = slave.getFMUstate()
         law = json.loads(bytes(slave.serializeFMUstate(st)).decode())["state"]["law"]
         slave.freeFMUstate(st)
-        norms.append((t, np.linalg.norm(law["theta_F"]), np.linalg.norm(law["theta_L"]),
-                      max(np.abs(law["theta_F"]).max(), np.abs(law["theta_L"]).max())))
+        norms.append((t, np.linalg.norm(law["id_c"]), np.linalg.norm(law["theta_L"]),
+                      max(np.abs(law["id_c"]).max(), np.abs(law["theta_L"]).max())))
 
     try:
         sim.run(progress)
@@ -216,6 +217,8 @@ def test_100s_run_no_weight_drift(fmu_path, tmp_path):
     end = w[-1]
     assert np.all(np.isfinite(w)) and w[:, 3].max() < 50
     assert end[2] == at20[2]
+    late = w[w[:, 0] >= 20.0, 1]
+    assert late.max() - late.min() <= 0.01 * late.max()
     cols = read_columns(tmp_path / "results.csv", ["time", "plant.theta", "controller.theta_ref",
                                                    "plant.T_friction", "controller.T_friction_hat",
                                                    "plant.T_load", "controller.T_load_hat"])
@@ -224,6 +227,7 @@ def test_100s_run_no_weight_drift(fmu_path, tmp_path):
     assert rms(e, 90.0, 100.1) <= 1.2 * rms(e, 10.0, 20.0) + 1e-6
     f_err = cols["controller.T_friction_hat"] - cols["plant.T_friction"]
     lumped_err = f_err + cols["controller.T_load_hat"] - cols["plant.T_load"]
-    assert rms(f_err, 90.0, 100.1) <= 0.85 * rms(f_err, 10.0, 20.0)
+    assert rms(f_err, 90.0, 100.1) <= 0.05 * rms(cols["plant.T_friction"], 90.0, 100.1)
+    assert rms(f_err, 90.0, 100.1) <= 1.05 * rms(f_err, 10.0, 20.0)
     assert rms(lumped_err, 90.0, 100.1) <= 1.05 * rms(lumped_err, 10.0, 20.0)
     assert np.abs(e[t >= 2.0]).max() < 2.5e-3

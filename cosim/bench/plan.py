@@ -152,6 +152,15 @@ class BenchPlan:
                 except ConfigError as e:
                     raise ConfigError(f"case {case.name} with controller {label}: {e}") from None
                 run.system, run.models = system, models
+        # how much of each case's load is a function of the orbit (scorecard: "split not identifiable")
+        from .identifiability import load_state_r2
+        first = {}
+        for run in self.runs:
+            if run.system is not None:
+                first.setdefault(run.case.name, run.system)
+        start, end = self.windows["paper"][0], self.stop_time
+        self.split_r2 = {c.name: (load_state_r2(first[c.name], start, end) if c.name in first else float("nan"))
+                         for c in self.cases}
 
     def blob(self) -> dict:
         """The sweep engine's payload: one variant per runnable (case, controller)."""

@@ -8,12 +8,15 @@ ref_family, seed, seed_set`` (train / test / other, empty for seedless cases),
 ``W_max_tracking_error`` [rad], ``W_control_tv_per_s`` [V/s], ``W_friction_nrmse``,
 ``W_load_nrmse``, ``W_lumped_nrmse`` [-] and, for each baseline B run, the ratios
 ``W_rms_vs_B``, ``W_max_vs_B``, ``W_tv_vs_B`` = this controller's measure / B's on the
-same case (< 1: better than B). Empty cells: not available (failed run, no estimate
-output, zero denominator).
+same case (< 1: better than B), and ``split_r2``: the share of the case's load explained by
+the reference's position and velocity (cosim/bench/identifiability.py; from 0.9 on the case is
+marked "split not identifiable": no estimator can tell such a load from friction by the data).
+Empty cells: not available (failed run, no estimate output, zero denominator).
 
 The summary (scorecard.md) gives per controller and window the median and the worst
 (largest) value over the cases where the controller ran, and how many runs failed; a
-failed run is counted, never silently dropped.
+failed run is counted, never silently dropped. The friction and load nrmse are summarised
+over the cases whose split is identifiable, and listed for every case.
 """
 from __future__ import annotations
 
@@ -23,6 +26,7 @@ from pathlib import Path
 from typing import Iterable
 
 from ..output import atomic_target, atomic_write_text, save_figure
+from .identifiability import R2_LIMIT, identifiable
 
 MEASURES = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
             "friction_nrmse", "load_nrmse", "lumped_nrmse")
@@ -65,7 +69,7 @@ def build_rows(plan, results: dict[str, dict]) -> list[dict]:
         c = run.case
         row = {"case": c.name, "family": c.family, "load_family": c.load_family, "ref_family": c.ref_family,
                "seed": "" if c.seed is None else c.seed, "seed_set": plan.seed_set(c.seed),
-               "controller": run.controller}
+               "controller": run.controller, "split_r2": plan.split_r2.get(c.name, math.nan)}
         if run.skipped:
             row.update(status="skipped", message=run.skipped)
         elif raw is None:
@@ -93,7 +97,7 @@ def _fmt(v) -> str:
 
 
 def write_csv(rows: list[dict], baselines: list[str], path: Path) -> None:
-    cols = CASE_COLUMNS + measure_columns() + ratio_columns(baselines)
+    cols = CASE_COLUMNS + measure_columns() + ratio_columns(baselines) + ["split_r2"]
     with atomic_target(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(cols)
@@ -117,6 +121,11 @@ def summary(rows: list[dict], controllers: list[str], baselines: list[str]) -> d
              "skipped": sum(r["status"] == "skipped" for r in sel)}
         for col in measure_columns() + ratio_columns(baselines):
             d[col] = _stats([r.get(col, math.nan) for r in sel if r["status"] == "ok"])
+        split = [r for r in sel if r["status"] == "ok" and identifiable(r.get("split_r2", math.nan)) is not False]
+        d["identifiable"] = len(split)
+        for w in WINDOWS:
+            for m in ("friction_nrmse", "load_nrmse"):
+                d[f"{w}_{m}_identifiable"] = _stats([r.get(f"{w}_{m}", math.nan) for r in split])
         out[lab] = d
     return out
 
@@ -160,6 +169,24 @@ def write_markdown(plan, rows: list[dict], path: Path, figures: list[Path]) -> N
             cells += [f"{_g(s[c][0])} / {_g(s[c][1])}" for c in cols]
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
+    est_ctrls = [lab for lab in ctrls if any(math.isfinite(r.get("paper_friction_nrmse", math.nan))
+                                             for r in rows if r["controller"] == lab)]
+    if est_ctrls:
+        n_not = sum(identifiable(plan.split_r2.get(c.name, math.nan)) is False for c in plan.cases)
+        lines += ["### Friction and load estimates", "",
+                  f"nrmse of each estimate against its true torque, median / worst over the cases whose split is "
+                  f"identifiable ({len(plan.cases) - n_not} of {len(plan.cases)}; marked below where at least "
+                  f"{R2_LIMIT:g} of the load's energy is a combination of theta_ref and omega_ref).", "",
+                  "| controller | cases | " + " | ".join(f"{win} {m} median / worst" for win in WINDOWS
+                                                     for m in ("friction_nrmse", "load_nrmse")) + " |",
+                  "|" + "---|" * (2 + 2 * len(WINDOWS))]
+        for lab in est_ctrls:
+            s = stats[lab]
+            cells = [lab, str(s["identifiable"])]
+            cells += [f"{_g(s[f'{win}_{m}_identifiable'][0])} / {_g(s[f'{win}_{m}_identifiable'][1])}"
+                      for win in WINDOWS for m in ("friction_nrmse", "load_nrmse")]
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
     lines += ["## Per case (paper window | converged window)", "",
               "rms tracking error [rad] per controller; `x` = failed, `-` = skipped.", ""]
     head = ["case", "family"] + [f"{lab} paper" for lab in ctrls] + [f"{lab} converged" for lab in ctrls]
@@ -179,6 +206,21 @@ def write_markdown(plan, rows: list[dict], path: Path, figures: list[Path]) -> N
         cells += [cell(by.get((case.name, lab)), "paper_rms_tracking_error") for lab in ctrls]
         cells += [cell(by.get((case.name, lab)), "converged_rms_tracking_error") for lab in ctrls]
         lines.append("| " + " | ".join(cells) + " |")
+    if est_ctrls:
+        lines += ["", "Friction and load nrmse per case (paper | converged window); `split` marks the cases "
+                  "whose load is a function of the orbit (share of its energy explained by theta_ref and "
+                  "omega_ref in brackets), where no estimator can tell it from friction by the data.", ""]
+        head = ["case", "split"] + [f"{lab} {m} {win}" for lab in est_ctrls for m in ("friction", "load")
+                                    for win in WINDOWS]
+        lines.append("| " + " | ".join(head) + " |")
+        lines.append("|" + "---|" * len(head))
+        for case in plan.cases:
+            r2 = plan.split_r2.get(case.name, math.nan)
+            mark = {True: "", False: f"not identifiable ({r2:.2f})", None: "n/a"}[identifiable(r2)]
+            cells = [case.name, mark]
+            cells += [cell(by.get((case.name, lab)), f"{win}_{m}_nrmse") for lab in est_ctrls
+                      for m in ("friction", "load") for win in WINDOWS]
+            lines.append("| " + " | ".join(cells) + " |")
     bad = [r for r in rows if r["status"] not in ("ok",)]
     if bad:
         lines += ["", "## Runs that did not complete", ""]

@@ -16,14 +16,16 @@ faster by doing per configuration what the reference does per call:
 * the observer's gain ``1 - exp(-h/tau)`` computed once per step size.
 
 Options that are rare in a run (sigma-modification, projection, a grid with more than two
-inputs) use the reference helpers themselves, so they stay exact too.
+inputs) use the reference helpers themselves, so they stay exact too, and so does the
+identified friction part (``estimator = 1``, :mod:`.friction_id`), which has no fuzzy
+friction rules to specialise.
 """
 from __future__ import annotations
 
 import math
 from typing import Mapping
 
-from .control_laws import (LOAD_OBSERVER, AfsmcConfig, _check_finite, adapt_weights, adaptation_frozen,
+from .control_laws import (ESTIMATOR_PAPER, LOAD_OBSERVER, AfsmcConfig, _check_finite, adapt_weights, adaptation_frozen,
                            afsmc_advance, afsmc_evaluate, observer_update)
 
 
@@ -50,8 +52,11 @@ class AfsmcKernel:
                               for c, w in zip(cfg.friction_grid.centres, cfg.friction_grid.widths))
         self._parts_L = tuple((tuple(float(v) for v in c), float(w))
                               for c, w in zip(cfg.load_grid.centres, cfg.load_grid.widths))
-        # the fast path covers the shapes the FMUs build: friction (omega, zeta), load (q or theta)
-        self._fast = (cfg.adaptive and len(self._parts_F) == 2 and len(self._parts_L) == 1)
+        # the fast path covers the shapes the FMUs build with the fuzzy friction rules (estimator 0):
+        # friction (omega, zeta), load (q or theta); the identified friction part (estimator 1) has
+        # no friction rules to specialise and runs the reference functions themselves
+        self._fast = (cfg.adaptive and cfg.estimator == ESTIMATOR_PAPER and len(self._parts_F) == 2
+                      and len(self._parts_L) == 1)
         self._eta_F = cfg.eta / cfg.friction_rate
         self._eta_L = cfg.eta / cfg.load_rate if cfg.load_rate > 0.0 else 0.0
         self._plain_update = cfg.theta_max <= 0.0
@@ -106,11 +111,12 @@ class AfsmcKernel:
         d = cfg.d
         sample = {"u": u, "s": s, "f_hat": f_hat, "T_friction_hat": f_F / d,
                   "T_load_hat": f_L / d, "u_unsat": u_unsat, "zeta": zeta, "theta": theta, "e": e,
-                  "omega": omega, "q": q, "q1": q1, "f_F": f_F, "xi_F": xi_F, "xi_L": xi_L}
+                  "omega": omega, "q": q, "q1": q1, "f_F": f_F, "xi_F": xi_F, "xi_L": xi_L,
+                  "y": 0.0, "y1": 0.0, "ident": None}
         isfinite = math.isfinite
         if not (isfinite(u) and isfinite(s) and isfinite(f_hat) and isfinite(u_unsat) and isfinite(zeta)
                 and isfinite(e) and isfinite(f_F) and isfinite(f_L) and isfinite(theta) and isfinite(q)):
-            _check_finite("AFSMC", {k: v for k, v in sample.items() if not isinstance(v, list)})
+            _check_finite("AFSMC", {k: v for k, v in sample.items() if isinstance(v, float)})
         return sample
 
     # ------------------------------------------------------------------ advance

@@ -21,8 +21,15 @@ basis expansion, eq. 1-4) and adapts ``theta`` by eq. 28 corrected,
 The AFSMC's compensation is split into a friction part and a load part (see
 :func:`afsmc_evaluate` and docs/controller_design.md)::
 
-    f_hat = f_F + f_L,   f_F = theta_F^T xi_F(omega, zeta),   f_L = theta_L^T xi_L(y)
+    f_hat = f_F + f_L,   f_L = theta_L^T xi_L(y)
     T_friction_hat = f_F / d,   T_load_hat = f_L / d                      (c = d = 1/J)
+
+With ``estimator = ESTIMATOR_IDENTIFIED`` (the FMU's default) the friction part is the LuGre
+law ``f_F = c_c zeta + c_s |omega| zeta + c_v omega`` whose coefficients
+:mod:`.friction_id` identifies from the residual of the reduced model (the observer's two
+stages applied to ``b u - a omega - domega/dt``, carried as ``id_p``/``id_m`` like the
+observer's ``obs_p``/``obs_m``); with ``ESTIMATOR_PAPER`` it is the fuzzy system
+``f_F = theta_F^T xi_F(omega, zeta)`` adapted by the paper's law from ``s``.
 
 ``zeta`` in [-1, 1] is a normalised bristle (presliding) state driven by the measured
 shaft displacement, the rate-independent LuGre/Dahl bristle law at constant Stribeck
@@ -66,6 +73,9 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from .friction_id import FrictionIdConfig, friction_part, identify
+from .friction_id import initial_state as friction_id_initial_state
+from .friction_id import step_gains
 from .fuzzy import GaussianGrid
 
 
@@ -173,6 +183,8 @@ def _check_finite(name: str, values: Mapping[str, float]) -> None:
 # ------------------------------------------------------------------------ AFSMC
 LOAD_POSITION = 0  #: load rules on the shaft angle theta (earlier design)
 LOAD_OBSERVER = 1  #: load rules on the observed load acceleration q (default)
+ESTIMATOR_PAPER = 0       #: friction rules of (omega, zeta) adapted by the paper's law from s alone
+ESTIMATOR_IDENTIFIED = 1  #: LuGre-structured friction identified from the residual (default)
 
 
 def observer_update(q: float, omega: float, u: float, f_F: float, a: float, b: float,
@@ -206,7 +218,10 @@ class AfsmcConfig:
     ``tau_obs`` [s] is the time constant of each of the load observer's ``obs_order``
     stages and ``load_rate`` the adaptation
     gain of the load rules relative to ``1/eta`` (0: consequents fixed). Set
-    ``adaptive = False`` and ``f_hat`` stays 0 (classical SMC).
+    ``adaptive = False`` and ``f_hat`` stays 0 (classical SMC). ``estimator`` chooses the
+    friction part: ``ESTIMATOR_PAPER`` (the fuzzy friction rules, adapted by the paper's law
+    from ``s``) or ``ESTIMATOR_IDENTIFIED`` (:mod:`.friction_id`, configured by
+    ``friction_id``; the friction rules are then not used).
     """
 
     K_d: float
@@ -230,6 +245,8 @@ class AfsmcConfig:
     theta_max: float = 0.0
     u_max: float = 0.0
     adaptive: bool = True
+    estimator: int = ESTIMATOR_PAPER
+    friction_id: FrictionIdConfig = FrictionIdConfig()
 
 
 def afsmc_initial_state(cfg: AfsmcConfig, zeta0: float = 0.0) -> dict:
@@ -240,9 +257,12 @@ def afsmc_initial_state(cfg: AfsmcConfig, zeta0: float = 0.0) -> dict:
         theta_L = [float(c) for c in cfg.load_grid.centres[0]]
     else:
         theta_L = [0.0] * cfg.load_grid.size
-    return {"theta_F": [0.0] * cfg.friction_grid.size, "theta_L": theta_L,
-            "zeta": float(zeta0), "theta_prev": 0.0, "has_prev": 0.0, "obs_p": 0.0, "obs_k": 0.0,
-            "obs_m": 0.0, "obs_a": 0.0}
+    state = {"theta_F": [0.0] * cfg.friction_grid.size, "theta_L": theta_L,
+             "zeta": float(zeta0), "theta_prev": 0.0, "has_prev": 0.0, "obs_p": 0.0, "obs_k": 0.0,
+             "obs_m": 0.0, "obs_a": 0.0}
+    if cfg.adaptive and cfg.estimator == ESTIMATOR_IDENTIFIED:
+        state.update(friction_id_initial_state(cfg.friction_id), id_p=0.0, id_m=0.0)
+    return state
 
 
 def afsmc_evaluate(cfg: AfsmcConfig, state: Mapping, theta_ref: float, omega_ref: float,
@@ -256,17 +276,29 @@ def afsmc_evaluate(cfg: AfsmcConfig, state: Mapping, theta_ref: float, omega_ref
     and ``e`` [rad].
     """
     zeta = state["zeta"]
-    q1 = q = 0.0
+    identified = cfg.adaptive and cfg.estimator == ESTIMATOR_IDENTIFIED
+    q1 = q = y1 = y = 0.0
     if state["has_prev"]:
         zeta = bristle_update(zeta, theta - state["theta_prev"], cfg.z_c)
         q1 = q = state["obs_p"] - state["obs_k"] * omega
         if cfg.obs_order == 2:  # second stage, pole exact for the last step: m + alpha (q1 - m)
             q = state["obs_m"] + state["obs_a"] * (q1 - state["obs_m"])
+        if identified:      # the residual itself, through the same stages (no f_F subtracted)
+            y1 = y = state["id_p"] - state["obs_k"] * omega
+            if cfg.obs_order == 2:
+                y = state["id_m"] + state["obs_a"] * (y1 - state["id_m"])
     e, de, s, alpha_r = sliding_variables(theta_ref, omega_ref, alpha_ref, theta, omega, cfg.lam)
+    ident = None
     if cfg.adaptive:
-        xi_F = cfg.friction_grid.basis((omega, zeta))
+        if identified:
+            xi_F = []
+            if state["has_prev"]:
+                ident = identify(cfg.friction_id, state, state["obs_a"], y, omega, zeta, omega_ref, s)
+            f_F = friction_part(ident["id_c"] if ident else state["id_c"], omega, zeta)
+        else:
+            xi_F = cfg.friction_grid.basis((omega, zeta))
+            f_F = _dot(state["theta_F"], xi_F)
         xi_L = cfg.load_grid.basis((q if cfg.load_input == LOAD_OBSERVER else theta,))
-        f_F = _dot(state["theta_F"], xi_F)
         f_L = _dot(state["theta_L"], xi_L)
     else:
         xi_F = []
@@ -277,11 +309,13 @@ def afsmc_evaluate(cfg: AfsmcConfig, state: Mapping, theta_ref: float, omega_ref
     u = saturate(u_unsat, cfg.u_max)
     sample = {"u": u, "s": s, "f_hat": f_hat, "T_friction_hat": f_F / cfg.d,
               "T_load_hat": f_L / cfg.d, "u_unsat": u_unsat, "zeta": zeta, "theta": theta, "e": e,
-              "omega": omega, "q": q, "q1": q1, "f_F": f_F, "xi_F": xi_F, "xi_L": xi_L}
+              "omega": omega, "q": q, "q1": q1, "f_F": f_F, "xi_F": xi_F, "xi_L": xi_L,
+              "y": y, "y1": y1, "ident": ident}
     isfinite = math.isfinite
     if not (isfinite(u) and isfinite(s) and isfinite(f_hat) and isfinite(u_unsat) and isfinite(zeta)
-            and isfinite(e) and isfinite(f_F) and isfinite(f_L) and isfinite(theta) and isfinite(q)):
-        _check_finite("AFSMC", {k: v for k, v in sample.items() if not isinstance(v, list)})
+            and isfinite(e) and isfinite(f_F) and isfinite(f_L) and isfinite(theta) and isfinite(q)
+            and isfinite(y)):
+        _check_finite("AFSMC", {k: v for k, v in sample.items() if isinstance(v, float)})
     return sample
 
 
@@ -307,16 +341,26 @@ def afsmc_advance(cfg: AfsmcConfig, state: Mapping, sample: Mapping, h: float) -
     new["has_prev"] = 1.0
     if not cfg.adaptive:
         return new
+    identified = cfg.estimator == ESTIMATOR_IDENTIFIED
     if cfg.load_input == LOAD_OBSERVER:
         new["obs_p"], new["obs_k"] = observer_update(sample["q1"], sample["omega"], sample["u"], sample["f_F"],
                                                      cfg.a, cfg.b, h, cfg.tau_obs)
         new["obs_m"], new["obs_a"] = sample["q"], -math.expm1(-h / cfg.tau_obs)
+    if identified:
+        # the residual's stages: observer_update without f_F; then the identification's new state
+        new["id_p"], new["obs_k"] = observer_update(sample["y1"], sample["omega"], sample["u"], 0.0,
+                                                    cfg.a, cfg.b, h, cfg.tau_obs)
+        new["id_m"], new["obs_a"] = sample["y"], -math.expm1(-h / cfg.tau_obs)
+        if sample["ident"] is not None:
+            new.update(sample["ident"])
+        new["id_g"] = step_gains(cfg.friction_id, h)
     frozen = adaptation_frozen(sample["s"], cfg.b, sample["u_unsat"], cfg.u_max)
-    xi_F = sample["xi_F"]
-    if cfg.friction_odd:
-        xi_F = cfg.friction_grid.odd_list(xi_F)
-    new["theta_F"] = adapt_weights(state["theta_F"], xi_F, sample["s"], h, cfg.eta / cfg.friction_rate,
-                                   cfg.sigma_mod, cfg.theta_max, frozen)
+    if not identified:
+        xi_F = sample["xi_F"]
+        if cfg.friction_odd:
+            xi_F = cfg.friction_grid.odd_list(xi_F)
+        new["theta_F"] = adapt_weights(state["theta_F"], xi_F, sample["s"], h, cfg.eta / cfg.friction_rate,
+                                       cfg.sigma_mod, cfg.theta_max, frozen)
     if cfg.load_rate > 0.0:
         new["theta_L"] = adapt_weights(state["theta_L"], sample["xi_L"], sample["s"], h,
                                        cfg.eta / cfg.load_rate, cfg.sigma_mod, cfg.theta_max, frozen)

@@ -11,7 +11,8 @@ Values marked "measured" are design choices justified by ``benchmarks/controller
 from __future__ import annotations
 
 
-from .control_laws import LOAD_OBSERVER, AfsmcConfig, PidConfig, pid_tuning
+from .control_laws import ESTIMATOR_IDENTIFIED, LOAD_OBSERVER, AfsmcConfig, PidConfig, pid_tuning
+from .friction_id import FrictionIdConfig
 from .fmi_slave import Port
 from .fuzzy import GaussianGrid
 from .parameters import Parameter, finite, nonnegative, positive
@@ -96,9 +97,24 @@ AFSMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
     VOLTAGE_LIMIT,
     positive("d", "1/(kg.m2)", D_DEFAULT, "reduced model: f = c T_load + d T_friction with c = d = 1/J; "
              "converts the fuzzy parts to N.m; " + _MODEL),
-    positive("eta", "s2", 1e-4, "learning rate of the adaptive law dtheta/dt = -(1/eta) s xi (load rules)",
-             source="paper"),
-    Parameter("friction_rate", "1", 0.1, "adaptation gain of the friction rules relative to 1/eta: "
+    positive("eta", "s2", 1e-4, "learning rate of the adaptive law dtheta/dt = -(1/eta) s xi (load rules; "
+             "friction rules with estimator = 0)", source="paper"),
+    Parameter("estimator", "1", 1.0, "friction part: 1 = LuGre-structured f_F = c_c zeta + c_s |omega| zeta + "
+              "c_v omega identified from the reduced model's residual (default; the split of friction and load "
+              "converges and stays), 0 = the fuzzy friction rules of (omega, zeta) adapted by the paper's law "
+              "dtheta/dt = -(1/eta_F) s xi alone (the earlier default)", low=0.0, high=1.0, integer=True),
+    positive("tau_id", "s", 0.015, "estimator = 1: time constant of each of the 3 high-pass stages that "
+             "separate the friction's reversals from the load (corner about 10 Hz; measured choice)"),
+    positive("T_id", "s", 2.0, "estimator = 1: memory (forgetting time) of the least squares of c_c, c_s"),
+    positive("tau_visc", "s", 0.5, "estimator = 1: high-pass time constant of the viscous coefficient's band"),
+    positive("T_visc", "s", 10.0, "estimator = 1: memory of the least squares of the viscous coefficient c_v"),
+    positive("p_id", "1", 100.0, "estimator = 1: initial covariance of each coefficient (trace bound 10 p_id; "
+             "c_v starts at 0.1 p_id)"),
+    positive("s_gate", "rad/s", 0.01, "estimator = 1: the coefficients adapt only while |s| < s_gate (not in "
+             "the transient of a load step or of the start)"),
+    nonnegative("visc_max", "1/s", 20.0, "estimator = 1: projection 0 <= c_v <= visc_max of the viscous "
+                "coefficient"),
+    Parameter("friction_rate", "1", 0.1, "estimator = 0: adaptation gain of the friction rules relative to 1/eta: "
               "eta_F = eta / friction_rate (1 = the paper's uniform eta; measured choice)", low=0.0, high=10.0,
               low_inclusive=False),
     Parameter("load_input", "1", 1.0, "input of the load rules: 1 = load observer q (default; follows any load), "
@@ -163,6 +179,10 @@ def relation_problems(values: dict) -> list:
     return problems
 
 
+#: the AFSMC parameters that configure :class:`~.friction_id.FrictionIdConfig` (same names)
+FRICTION_ID_PARAMETERS = ("tau_id", "T_id", "tau_visc", "T_visc", "p_id", "s_gate", "visc_max")
+
+
 def afsmc_config(values: dict, adaptive: bool = True) -> AfsmcConfig:
     """:class:`AfsmcConfig` from a parameter mapping (the FMU's values, or defaults)."""
     v = dict(values)
@@ -184,7 +204,9 @@ def afsmc_config(values: dict, adaptive: bool = True) -> AfsmcConfig:
                        obs_order=int(v.get("obs_order", 2)),
                        load_rate=v.get("load_rate", 0.0), phi=v["phi"],
                        sigma_mod=v.get("sigma_mod", 0.0), theta_max=v.get("theta_max", 0.0),
-                       u_max=v["u_max"], adaptive=adaptive)
+                       u_max=v["u_max"], adaptive=adaptive,
+                       estimator=int(v.get("estimator", ESTIMATOR_IDENTIFIED)),
+                       friction_id=FrictionIdConfig(**{k: float(v[k]) for k in FRICTION_ID_PARAMETERS if k in v}))
 
 
 def pid_config(values: dict) -> PidConfig:

@@ -1,0 +1,216 @@
+"""The AFSMC's identified friction part (fmu_sources/servo/friction_id.py), in-process.
+
+Against independent references: the LuGre law itself (the friction model is exact for a
+constant Stribeck level), exact least squares on noise-free synthetic data, and closed loops
+of the product's plant stepper and control law on a reference and a load that appear
+nowhere else in the project (the split must converge where the load is no function of the
+state), plus a 100 s run that fails if the coefficients drift.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+
+import numpy as np
+import pytest
+
+from fmu_sources.servo import control_laws as cl
+from fmu_sources.servo import friction_id as fid
+from fmu_sources.servo.afsmc_fast import AfsmcKernel
+from fmu_sources.servo.controller_parameters import AFSMC_PARAMETERS, afsmc_config, defaults_of
+from fmu_sources.servo.plant_model import PlantParams, friction, make_stepper, outputs
+
+H = 1e-3
+
+
+def test_the_friction_model_is_the_lugre_law_at_constant_stribeck_level():
+    """T = sigma0 z + sigma1 dz/dt + sigma2 omega equals g zeta - sigma1 |omega| zeta +
+    (sigma1 + sigma2) omega with zeta = sigma0 z / g, for F_s = F_c (g constant)."""
+    rnd = random.Random(3)
+    for _ in range(200):
+        F = rnd.uniform(0.5, 5.0)
+        p = PlantParams(sigma0=rnd.uniform(50, 500), sigma1=rnd.uniform(0, 5), sigma2=rnd.uniform(0, 5),
+                        F_c=F, F_s=F, J=rnd.uniform(0.5, 2.0))
+        d = 1.0 / p.J
+        omega = rnd.uniform(-2, 2)
+        zeta = rnd.uniform(-1, 1)
+        z = zeta * F / p.sigma0
+        c = [d * F, -d * p.sigma1, d * (p.sigma1 + p.sigma2)]
+        assert fid.friction_part(c, omega, zeta) == pytest.approx(d * friction(omega, z, p), rel=1e-12, abs=1e-12)
+
+
+def _synthetic(c_true, n, seed, load=lambda k: 0.0, s=lambda k: 0.0):
+    """Run :func:`identify` on a residual that is exactly the friction model (plus ``load``),
+    pushed through the same two stages the observer applies; omega_ref = omega."""
+    cfg = fid.FrictionIdConfig()
+    st = fid.initial_state(cfg)
+    st["id_g"] = fid.step_gains(cfg, H)
+    a = -math.expm1(-H / 0.0045)
+    rng = np.random.default_rng(seed)
+    freqs = rng.uniform(0.3, 2.5, 3)
+    y1 = y = 0.0
+    zeta, theta_prev = 0.0, 0.0
+    for k in range(n):
+        t = k * H
+        theta = sum(0.04 * math.sin(2 * math.pi * f * t + i) for i, f in enumerate(freqs))
+        omega = sum(0.04 * 2 * math.pi * f * math.cos(2 * math.pi * f * t + i) for i, f in enumerate(freqs))
+        zeta = cl.bristle_update(zeta, theta - theta_prev, 2.5 / 260) if k else 0.0
+        theta_prev = theta
+        r = fid.friction_part(c_true, omega, zeta) + load(k)
+        y1 += a * (r - y1)
+        y += a * (y1 - y)
+        st = fid.identify(cfg, st, a, y, omega, zeta, omega, s(k))
+    return st
+
+
+def test_identify_recovers_the_coefficients_from_exact_data():
+    c_true = [2.3, -1.7, 4.1]
+    st = _synthetic(c_true, 20000, 1)
+    assert st["id_c"] == pytest.approx(c_true, rel=0.02)
+    P00, P01, P11 = st["id_P"]
+    assert P00 > 0 and P11 > 0 and P00 * P11 > P01 * P01        # covariance positive definite
+
+
+def test_a_slow_load_does_not_enter_the_friction_coefficients():
+    """A 0.7 Hz load of 8 rad/s2 (twice the friction) on top: the high band does not see it and
+    the low band's regressor (the reference velocity) is uncorrelated with it."""
+    c_true = [2.3, -1.7, 4.1]
+    st = _synthetic(c_true, 30000, 2, load=lambda k: 8.0 * math.sin(2 * math.pi * 0.7 * k * H + 0.3))
+    assert st["id_c"][0] == pytest.approx(c_true[0], rel=0.05)
+    assert st["id_c"][1] == pytest.approx(c_true[1], abs=0.4)
+    assert st["id_c"][2] == pytest.approx(c_true[2], abs=0.6)
+
+
+def test_the_gate_freezes_the_coefficients():
+    """While |s| >= s_gate nothing adapts (the transient of a load step or of the start)."""
+    st = _synthetic([2.3, -1.7, 4.1], 3000, 4, s=lambda k: 0.01)
+    assert st["id_c"] == [0.0, 0.0, 0.0]
+    st = _synthetic([2.3, -1.7, 4.1], 3000, 4, s=lambda k: 0.0099)
+    assert st["id_c"][0] > 1.0
+
+
+def test_projection_and_covariance_guard():
+    cfg = fid.FrictionIdConfig()
+    st = fid.initial_state(cfg)
+    st["id_g"] = fid.step_gains(cfg, H)
+    st["id_c"] = [-1.0, 0.0, 50.0]          # outside the bounds: projected at the next update
+    st["id_P"] = [1.0, 2.0, 1.0]            # not positive definite: restarted
+    out = fid.identify(cfg, st, 0.2, 1.0, 0.1, 0.5, 0.1, 0.0)
+    assert out["id_c"][0] == 0.0 and out["id_c"][2] == cfg.visc_max
+    assert out["id_P"] == [cfg.p_id, 0.0, cfg.p_id]
+    assert st["id_c"] == [-1.0, 0.0, 50.0]   # pure: the input state is unchanged
+    big = dict(fid.initial_state(cfg), id_g=fid.step_gains(cfg, H), id_P=[900.0, 0.0, 900.0])
+    out = fid.identify(cfg, big, 0.2, 1.0, 0.0, 0.0, 0.0, 0.0)   # no excitation: P / lambda
+    assert out["id_P"][0] + out["id_P"][2] == pytest.approx(fid.P_TRACE_FACTOR * cfg.p_id)
+
+
+def test_step_gains_are_exact_poles():
+    cfg = fid.FrictionIdConfig(tau_id=0.02, T_id=3.0, tau_visc=0.4, T_visc=7.0)
+    a_hp, a_lf, l_h, l_v = fid.step_gains(cfg, 2e-3)
+    assert 1 - a_hp == pytest.approx(math.exp(-0.1)) and 1 - a_lf == pytest.approx(math.exp(-2e-3 / 0.4))
+    assert l_h == pytest.approx(math.exp(-2e-3 / 3.0)) and l_v == pytest.approx(math.exp(-2e-3 / 7.0))
+
+
+# ------------------------------------------------------------------ closed loops
+def closed_loop(t_end, ref, load, overrides=None, plant=None):
+    """The product's plant stepper and AFSMC kernel at 1 ms; rows (t, T_f, T_L, T_f_hat, T_L_hat, e)."""
+    p = plant or PlantParams()
+    cfg = afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), **(overrides or {})))
+    kern = AfsmcKernel(cfg)
+    step = make_stepper(p, 2.5e-4)
+    x = (0.0, 0.0, 0.0, 0.0)
+    st = cl.afsmc_initial_state(cfg)
+    n = int(round(t_end / H))
+    rows = np.empty((n + 1, 6))
+    norms = []
+    for k in range(n + 1):
+        t = k * H
+        th, om, _, tf = outputs(x, 0.0, p)
+        r = ref(t)
+        smp = kern.evaluate(st, r[0], r[1], r[2], th, om)
+        rows[k] = (t, tf, load(t), smp["T_friction_hat"], smp["T_load_hat"], th - r[0])
+        if k < n:
+            st = kern.advance(st, smp, H)
+            x = step(x, smp["u"], load(t), H)
+        if k % 1000 == 0:
+            norms.append(math.sqrt(sum(c * c for c in st.get("id_c", ()))))
+    return rows, norms
+
+
+def _rms(v):
+    return float(np.sqrt(np.mean(np.square(v))))
+
+
+def window(rows, t0, t1):
+    r = rows[(rows[:, 0] >= t0 - 1e-9) & (rows[:, 0] <= t1 + 1e-9)]
+    f_err = _rms(r[:, 3] - r[:, 1]) / _rms(r[:, 1])
+    l_err = _rms(r[:, 4] - r[:, 2]) / max(_rms(r[:, 2]), _rms(r[:, 1]))
+    return f_err, l_err
+
+
+def chirpy_reference(t):
+    """Two sines at 0.45 and 1.3 Hz (an orbit of no test elsewhere)."""
+    w1, w2 = 2 * math.pi * 0.45, 2 * math.pi * 1.3
+    return (0.04 * math.sin(w1 * t) + 0.025 * math.sin(w2 * t + 1.0),
+            0.04 * w1 * math.cos(w1 * t) + 0.025 * w2 * math.cos(w2 * t + 1.0),
+            -0.04 * w1 * w1 * math.sin(w1 * t) - 0.025 * w2 * w2 * math.sin(w2 * t + 1.0))
+
+
+def gusty_load(t):
+    """A load that is no function of the state: offset, a 0.23 Hz swing and a 1.9 Hz ripple."""
+    return -3.0 + 4.0 * math.sin(2 * math.pi * 0.23 * t + 0.4) + 1.5 * math.sin(2 * math.pi * 1.9 * t)
+
+
+def test_the_split_converges_on_a_load_that_is_no_function_of_the_state():
+    rows, _ = closed_loop(20.0, chirpy_reference, gusty_load)
+    f_err, l_err = window(rows, 18.0, 20.0)
+    assert f_err <= 0.15 and l_err <= 0.15
+    # with the paper's law the friction rules take what the observer leaves: no split
+    rows0, _ = closed_loop(20.0, chirpy_reference, gusty_load, {"estimator": 0.0})
+    f0, _ = window(rows0, 18.0, 20.0)
+    assert f0 > 2 * f_err and f0 > 0.3
+
+
+def paper_reference(t):
+    w = 2 * math.pi
+    return 0.05 * math.sin(w * t), 0.05 * w * math.cos(w * t), -0.05 * w * w * math.sin(w * t)
+
+
+def test_the_friction_coefficients_settle_and_stay_on_a_long_run():
+    """Paper scenario, 100 s: the friction estimate is right in every late window and the
+    coefficients' norm stops moving once converged (no drift)."""
+    rows, norms = closed_loop(100.0, paper_reference, lambda t: 10.0 * math.sin(2 * math.pi * t))
+    for t0 in (8.0, 38.0, 68.0, 98.0):
+        f_err, l_err = window(rows, t0, t0 + 2.0)
+        assert f_err <= 0.06, t0
+        assert l_err <= 0.06, t0
+    late = norms[40:]
+    assert max(late) - min(late) <= 0.005 * max(late)
+    assert float(np.max(np.abs(rows[20000:, 5]))) < 6e-5
+
+
+def test_the_kernel_runs_the_identified_law_exactly():
+    """The FMU's kernel and the reference functions give the same samples, bit for bit."""
+    cfg = afsmc_config(dict(defaults_of(AFSMC_PARAMETERS), u_max=3.0))
+    kern = AfsmcKernel(cfg)
+    rnd = random.Random(11)
+    a = b = cl.afsmc_initial_state(cfg)
+    for k in range(400):
+        ref = paper_reference(k * H)        # near the reference (|s| below the gate), so the law adapts
+        inputs = [*ref, ref[0] + rnd.gauss(0, 2e-5), ref[1] + rnd.gauss(0, 2e-4)]
+        sa = cl.afsmc_evaluate(cfg, a, *inputs)
+        sb = kern.evaluate(b, *inputs)
+        assert sa == sb
+        a, b = cl.afsmc_advance(cfg, a, sa, H), kern.advance(b, sb, H)
+        assert a == b
+    assert any(c != 0.0 for c in a["id_c"])
+
+
+def test_other_step_sizes_keep_the_filters_exact():
+    """The gains follow the step actually taken (a 2 ms run identifies the same friction)."""
+    cfg = dataclasses.replace(afsmc_config(defaults_of(AFSMC_PARAMETERS)))
+    st = cl.afsmc_initial_state(cfg)
+    smp = cl.afsmc_evaluate(cfg, st, 0.0, 0.1, 0.0, 0.0, 0.0)
+    st2 = cl.afsmc_advance(cfg, st, smp, 2e-3)
+    assert st2["id_g"] == fid.step_gains(cfg.friction_id, 2e-3)
