@@ -8,9 +8,20 @@ signal source becomes a component running one of the project's signal FMUs
 (``SineSignal``, ``StepSignal``, ``RampSignal``, ``ConstantSignal``, ``TableSignal``) whose
 outputs ``y``, ``dy``, ``d2y`` are connected to the targets of derivative order 0, 1, 2.
 ``ssd:DefaultExperiment`` carries start and stop time and, as libcosim reads it, the step
-as ``osp:Algorithm/osp:FixedStepAlgorithm/@baseStepSize``. A top-level annotation of type
-``org.servo-cosim`` keeps what SSP has no place for (coupling algorithm, order, metrics,
-figures, which components are signal sources) so that the import restores the system.
+as ``osp:Algorithm/osp:FixedStepAlgorithm/@baseStepSize``.
+
+Every name the SSD gives (the SSD itself, the system, each component) is an identifier
+``^[a-zA-Z][a-zA-Z0-9_]*$`` (:func:`identifier`), as OMSimulator requires; where that changes a
+name (the system's name ``"paper scenario: ..."``, an instance ``"plant 2"``), the original is
+kept in the element's ``description`` attribute. The system's ``ssd:Annotations`` hold, in
+this order, OMSimulator's ``org.openmodelica`` annotation
+(``oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster``, the step again;
+OMSimulator reads only the first annotation there and creates no system without it) and
+ours, of type ``org.servo-cosim``, which keeps what SSP has no place for (coupling algorithm,
+order, metrics, figures, which components are signal sources, the instance name of each
+component) so that the import restores the system. (OMSimulator refuses an SSD with a
+top-level ``ssd:Annotations`` block; archives of earlier versions had ours there, and the
+import still reads it.)
 
 Import (:func:`import_ssp`) extracts the archive, refusing entries with absolute paths,
 ``..`` components or links, into a cache folder keyed by the archive's sha256 (the FMU
@@ -21,14 +32,17 @@ default: results have the same columns as the original run) or stay FMU instance
 (``signal_fmus=True``). An SSD without the annotation is imported generically, with the
 ``jacobi`` algorithm (the coupling of libcosim's fixed-step algorithm).
 
-Coupling: libcosim steps every component from the values after the previous step (our
-``jacobi``); our master uses the algorithm stored in the annotation.
+Coupling: libcosim and Ecos step every component from the values after the previous step
+(our ``jacobi``); OMSimulator's fixed-step master (``oms-ma``) feeds an output that depends
+directly on an input within the step, in the order of the dependency graph (our
+``gauss-seidel``); our master uses the algorithm stored in the annotation.
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import os
+import re
 import shutil
 import tempfile
 import zipfile
@@ -44,10 +58,16 @@ NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
     "servo": "urn:servo-cosim:ssp",
 }
 SERVO_ANNOTATION = "org.servo-cosim"
 OSP_ANNOTATION = "com.opensimulationplatform"
+OMS_ANNOTATION = "org.openmodelica"
+#: OMSimulator's fixed-step master for weakly coupled (co-simulation) systems
+OMS_FIXED_STEP_MASTER = "oms-ma"
+#: what OMSimulator accepts as a model, system or component name
+IDENTIFIER = re.compile(r"[a-zA-Z][a-zA-Z0-9_]*\Z")
 SSD_NAME = "SystemStructure.ssd"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 
@@ -101,16 +121,36 @@ def _source_parameters(spec: Mapping[str, Any], base_dir) -> dict:
     return params
 
 
-def _source_names(system) -> list[str]:
-    names, used = [], set(system.instances)
+def identifier(name: str, used: set | frozenset = frozenset()) -> str:
+    """``name`` as an identifier ``^[a-zA-Z][a-zA-Z0-9_]*$`` not in ``used``.
+
+    An identifier is kept as it is; otherwise every run of other characters becomes one
+    ``_`` (``"paper scenario: DC motor"`` -> ``paper_scenario_DC_motor``), a name that does
+    not start with a letter gets ``x`` in front (``"2nd"`` -> ``x2nd``), an empty result is
+    ``x``, and ``_2``, ``_3``, ... are appended until the name is not in ``used``.
+    """
+    base = name if IDENTIFIER.match(name) else re.sub(r"[^a-zA-Z0-9]+", "_", name).strip("_")
+    if not base[:1].isascii() or not base[:1].isalpha():
+        base = "x" + base
+    candidate, k = base, 2
+    while candidate in used:
+        candidate, k = f"{base}_{k}", k + 1
+    return candidate
+
+
+def element_names(system) -> tuple[dict, list]:
+    """SSD names: instance -> component name, and the names of the signal components
+    (``source<i>_<kind>``), all identifiers and distinct."""
+    used: set = set()
+    instances = {}
+    for name in system.instances:
+        instances[name] = identifier(name, used)
+        used.add(instances[name])
+    sources = []
     for i, s in enumerate(system.sources, start=1):
-        base = f"source{i}_{s.spec['kind']}"
-        name = base
-        while name in used:
-            name += "_"
-        used.add(name)
-        names.append(name)
-    return names
+        sources.append(identifier(f"source{i}_{s.spec['kind']}", used))
+        used.add(sources[-1])
+    return instances, sources
 
 
 def export_ssp(system, fmu_paths: Mapping[str, Path], signal_fmus: Mapping[str, Path], out: str | Path) -> Path:
@@ -139,13 +179,19 @@ def export_ssp(system, fmu_paths: Mapping[str, Path], signal_fmus: Mapping[str, 
             contents[name] = Path(path)
         return files[digest]
 
+    title = system.name or "system"
     root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=dict(NS),
-                         version="1.0", name=system.name or "system")
+                         version="1.0", name=identifier(title))
+    if root.get("name") != title:
+        root.set("description", title)
     sysel = etree.SubElement(root, _q("ssd", "System"), name="system")
     elements = etree.SubElement(sysel, _q("ssd", "Elements"))
+    element_of, source_elements = element_names(system)
 
-    def component(name: str, source: str, info, params: Mapping[str, Any]):
+    def component(name: str, source: str, info, params: Mapping[str, Any], title: str):
         comp = etree.SubElement(elements, _q("ssd", "Component"), name=name, type=FMU_TYPE, source=source)
+        if title != name:
+            comp.set("description", title)
         conns = etree.SubElement(comp, _q("ssd", "Connectors"))
         for kind, names in (("input", info.inputs), ("output", info.outputs)):
             for v in names:
@@ -168,26 +214,31 @@ def export_ssp(system, fmu_paths: Mapping[str, Path], signal_fmus: Mapping[str, 
                 else:
                     etree.SubElement(pe, _q("ssv", "Real"), value=_num(value))
 
+    def endpoint(ref: str) -> tuple:
+        instance, variable = ref.split(".", 1)
+        return element_of[instance], variable
+
     for name, spec in system.instances.items():
         path = Path(fmu_paths[name])
-        component(name, resource(path, models[name].model_identifier), models[name], spec.parameters)
-    links = [(c.source, c.target) for c in system.connections]
+        component(element_of[name], resource(path, models[name].model_identifier), models[name], spec.parameters,
+                  name)
+    links = [(endpoint(c.source), endpoint(c.target)) for c in system.connections]
     source_info = []
-    for sname, s in zip(_source_names(system), system.sources):
+    for sname, s in zip(source_elements, system.sources):
         model = SIGNAL_MODELS[s.spec["kind"]][0]
         if model not in signal_fmus:
             raise ConfigError(f"export-ssp: no FMU for signal model {model}")
         info = ModelInfo.read(signal_fmus[model])
-        component(sname, resource(Path(signal_fmus[model]), model), info, _source_parameters(s.spec, system.base_dir))
+        component(sname, resource(Path(signal_fmus[model]), model), info, _source_parameters(s.spec, system.base_dir),
+                  sname)
         for tgt, order in s.targets.items():
-            links.append((f"{sname}.{ORDER_OUTPUT[int(order)]}", tgt))
+            links.append(((sname, ORDER_OUTPUT[int(order)]), endpoint(tgt)))
         spec = dict(s.spec)
         if spec.get("kind") == "table":
             spec.pop("file", None)
         source_info.append({"component": sname, "spec": spec, "targets": dict(s.targets)})
     cel = etree.SubElement(sysel, _q("ssd", "Connections"))
-    for a, b in links:
-        (ae, ac), (be, bc) = a.split(".", 1), b.split(".", 1)
+    for (ae, ac), (be, bc) in links:
         etree.SubElement(cel, _q("ssd", "Connection"), startElement=ae, startConnector=ac, endElement=be,
                          endConnector=bc)
 
@@ -201,9 +252,15 @@ def export_ssp(system, fmu_paths: Mapping[str, Path], signal_fmus: Mapping[str, 
     d = system.to_dict()
     extra = {k: d[k] for k in ("name", "algorithm", "order", "metrics", "figures", "step") if k in d}
     extra["sources"] = source_info
-    top = etree.SubElement(etree.SubElement(root, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
-                           type=SERVO_ANNOTATION)
-    etree.SubElement(top, _q("servo", "System")).text = json.dumps(extra, sort_keys=True)
+    extra["instances"] = {element: instance for instance, element in element_of.items()}
+    annotations = etree.SubElement(sysel, _q("ssd", "Annotations"))
+    # OMSimulator reads the first annotation only: its own goes first
+    oms = etree.SubElement(etree.SubElement(annotations, _q("ssc", "Annotation"), type=OMS_ANNOTATION),
+                           _q("oms", "Annotations"))
+    etree.SubElement(etree.SubElement(oms, _q("oms", "SimulationInformation")), _q("oms", "FixedStepMaster"),
+                     description=OMS_FIXED_STEP_MASTER, stepSize=_num(system.step))
+    ours = etree.SubElement(annotations, _q("ssc", "Annotation"), type=SERVO_ANNOTATION)
+    etree.SubElement(ours, _q("servo", "System")).text = json.dumps(extra, sort_keys=True)
 
     validate_ssd(root)
     ssd = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
@@ -281,6 +338,29 @@ def _parameter_set(ps) -> dict:
     return {p.get("name"): _parameter_value(p) for p in ps.findall(f"{_q('ssv', 'Parameters')}/{_q('ssv', 'Parameter')}")}
 
 
+def _renamed(ref: str, names: Mapping[str, str]) -> str:
+    """``component.variable`` with the component's instance name."""
+    element, variable = ref.split(".", 1)
+    return f"{names.get(element, element)}.{variable}"
+
+
+def _instance_names(mapping, components: Mapping[str, Any], path: Path) -> dict:
+    """The annotation's component -> instance names, checked: a dict of strings whose keys
+    are components of the SSD and whose values are distinct (else ConfigError)."""
+    if not mapping:
+        return {}
+    if not isinstance(mapping, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in mapping.items()):
+        raise ConfigError(f"{path.name}: the {SERVO_ANNOTATION} annotation's 'instances' must map component names "
+                          "to instance names")
+    mapping = {k: v for k, v in mapping.items() if k in components}
+    names = [mapping.get(n, n) for n in components]
+    clash = sorted({n for n in names if names.count(n) > 1})
+    if clash:
+        raise ConfigError(f"{path.name}: the {SERVO_ANNOTATION} annotation gives two components the instance "
+                          f"name {clash[0]!r}")
+    return mapping
+
+
 def import_ssp(path: str | Path, signal_fmus: bool = False, cache: Path | None = None):
     """Load an SSP file as a :class:`~cosim.system.System` (see the module docstring)."""
     from lxml import etree
@@ -294,7 +374,8 @@ def import_ssp(path: str | Path, signal_fmus: bool = False, cache: Path | None =
     validate_ssd(root)
     sysel = root.find(_q("ssd", "System"))
     extra: dict = {}
-    for ann in root.findall(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"):
+    path_ = f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"
+    for ann in root.findall(path_) + sysel.findall(path_):    # top level: archives of earlier versions
         if ann.get("type") == SERVO_ANNOTATION:
             el = ann.find(_q("servo", "System"))
             extra = json.loads(el.text) if el is not None and el.text else {}
@@ -353,6 +434,12 @@ def import_ssp(path: str | Path, signal_fmus: bool = False, cache: Path | None =
             targets = {f"{ee}.{ec}": OUTPUT_ORDER[sc] for se, sc, ee, ec in connections if se == comp}
             connections = [c for c in connections if c[0] != comp]
             sources.append({**spec, "targets": targets})
+    renamed = _instance_names(extra.get("instances"), instances, path)
+    if renamed:      # component name -> the instance name it was exported from
+        instances = {renamed.get(n, n): v for n, v in instances.items()}
+        connections = [(renamed.get(a, a), b, renamed.get(c, c), e) for a, b, c, e in connections]
+        for source in sources:
+            source["targets"] = {_renamed(t, renamed): o for t, o in source["targets"].items()}
     d = {"start_time": start, "stop_time": stop, "step": step,
          "algorithm": extra.get("algorithm", "jacobi"), "instances": instances,
          "connections": [{"from": f"{a}.{b}", "to": f"{c}.{e}"} for a, b, c, e in connections],
