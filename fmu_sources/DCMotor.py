@@ -20,11 +20,16 @@ class DCMotor(ServoSlave):
         Port("u", "V", "armature voltage"),
         Port("T_load", "N.m", "external load torque (opposes positive motion when positive)"),
     )
+    # Initialization Mode: the state is (theta0, omega0, i_a0 or the algebraic current, z0)
     OUTPUTS = (
-        Port("theta", "rad", "shaft angle", depends_on=()),
-        Port("omega", "rad/s", "shaft angular velocity", depends_on=()),
-        Port("i_a", "A", "armature current (algebraic in u when L = 0)", depends_on=("u",)),
-        Port("T_friction", "N.m", "LuGre friction torque consistent with the state", depends_on=()),
+        Port("theta", "rad", "shaft angle", depends_on=(),
+             initial_depends_on=("theta0",), initial_constant=("theta0",)),
+        Port("omega", "rad/s", "shaft angular velocity", depends_on=(),
+             initial_depends_on=("omega0",), initial_constant=("omega0",)),
+        Port("i_a", "A", "armature current (algebraic in u when L = 0)", depends_on=("u",),
+             initial_depends_on=("u", "R", "L", "K_b", "omega0", "i_a0")),
+        Port("T_friction", "N.m", "LuGre friction torque consistent with the state", depends_on=(),
+             initial_depends_on=("omega0", "z0", "sigma0", "sigma1", "sigma2", "F_c", "F_s", "v_s")),
     )
     DESCRIPTION = (
         "Armature-controlled DC motor with LuGre dynamic friction and an external load torque: "

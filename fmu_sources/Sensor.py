@@ -27,8 +27,11 @@ class Sensor(ServoSlave):
         Port("omega_in", "rad/s", "true shaft angular velocity (from the plant)"),
     )
     OUTPUTS = (
-        Port("theta", "rad", "measured shaft angle (quantised, delayed)", depends_on=("theta_in",)),
-        Port("omega", "rad/s", "measured shaft angular velocity (noisy, delayed)", depends_on=("omega_in",)),
+        # Initialization Mode: the measurement of the first sample (no earlier one to delay)
+        Port("theta", "rad", "measured shaft angle (quantised, delayed)", depends_on=("theta_in",),
+             initial_depends_on=("theta_in", "counts_per_rev")),
+        Port("omega", "rad/s", "measured shaft angular velocity (noisy, delayed)", depends_on=("omega_in",),
+             initial_depends_on=("omega_in", "noise_std", "seed"), initial_constant=("omega_in",)),
     )
     EQUATIONS = (
         "theta_m(t_k) = q round(theta_in(t_k) / q), q = 2 pi / counts_per_rev (counts_per_rev = 0: theta_in)",

@@ -313,8 +313,12 @@ def test_model_description_additions_by_hand(monkeypatch):
     outputs = [u.attrib for u in root.find("ModelStructure/Outputs")]
     assert outputs == [{"index": index["y"], "dependencies": index["x"]}, {"index": index["rate"], "dependencies": ""},
                        {"index": index["both"], "dependencies": f"{index['x']} {index['z']}"}]
+    # Initialization Mode, by default: the direct inputs and every parameter (ascending indices)
+    params = " ".join(index[n] for n in ("gain", "count", "bias"))
     assert [u.attrib for u in root.find("ModelStructure/InitialUnknowns")] == \
-        [{"index": index[n]} for n in ("y", "rate", "both")]
+        [{"index": index["y"], "dependencies": f"{params} {index['x']}"},
+         {"index": index["rate"], "dependencies": params},
+         {"index": index["both"], "dependencies": f"{params} {index['x']} {index['z']}"}]
     assert [c.tag for c in root.find("ModelStructure")] == ["Outputs", "InitialUnknowns"]
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "86400")
     root = Toy(instance_name="toy").to_xml()
@@ -332,6 +336,39 @@ def test_model_description_additions_by_hand(monkeypatch):
 
     from fmu_sources.servo.fmi_slave import RUNTIME_REQUIREMENTS
     assert Bare(instance_name="b").to_xml().get("description") == RUNTIME_REQUIREMENTS
+
+
+def test_initial_unknowns_as_declared_and_a_wrong_declaration_refused():
+    class Declared(Toy):          # rate starts at bias (constant factor); y from x and gain; both from nothing
+        OUTPUTS = (Port("y", "V", "", depends_on=("x",), initial_depends_on=("x", "gain")),
+                   Port("rate", "s", "", depends_on=(), initial_depends_on=("bias",), initial_constant=("bias",)),
+                   Port("both", "N.m", "", initial_depends_on=()))
+
+    root = Declared(instance_name="d").to_xml()
+    index = {sv.get("name"): str(i) for i, sv in enumerate(root.find("ModelVariables"), start=1)}
+    assert [u.attrib for u in root.find("ModelStructure/InitialUnknowns")] == [
+        {"index": index["y"], "dependencies": f"{index['gain']} {index['x']}"},
+        {"index": index["rate"], "dependencies": index["bias"], "dependenciesKind": "constant"},
+        {"index": index["both"], "dependencies": ""}]
+    html = documentation.render(Declared)
+    assert "<td>x, gain</td>" in html and "<td>bias</td></tr>" in html and "<td>none</td></tr>" in html
+
+    class Mixed(Toy):             # kinds follow the ascending indices: gain (constant) before x (dependent)
+        OUTPUTS = (Port("y", "V", "", depends_on=("x",), initial_depends_on=("x", "gain"), initial_constant=("gain",)),
+                   Toy.OUTPUTS[1], Toy.OUTPUTS[2])
+
+    y = Mixed(instance_name="m").to_xml().find("ModelStructure/InitialUnknowns/Unknown")
+    assert y.get("dependenciesKind") == "constant dependent"
+
+    for wrong, constant, message in (
+            (("x", "y"), (), "Wrong: output y: initial dependency 'y' is neither an input nor a parameter"),
+            (("x",), ("gain",), "Wrong: output y: 'gain' is declared constant but is not among its initial dependencies")):
+        class Wrong(Toy):         # an output is no known; a constant known must be among the dependencies
+            OUTPUTS = (Port("y", "V", "", initial_depends_on=wrong, initial_constant=constant),)
+
+        with pytest.raises(ValueError) as exc:
+            Wrong(instance_name="w").to_xml()
+        assert str(exc.value) == message
 
 
 def interface(inputs, outputs, parameters=()):
@@ -395,9 +432,10 @@ def test_documentation_page_and_tables_by_hand():
     assert ("<tr><td>gain</td><td>V/rad</td><td>2</td><td>0 &lt; gain &lt;= 10</td><td>the gain</td>"
             "<td>paper</td></tr>") in page
     assert "<tr><td>x</td><td>rad</td><td>input x</td></tr>" in page
-    assert "<tr><td>y</td><td>V</td><td>gain x + acc</td><td>x</td></tr>" in page
-    assert "<tr><td>rate</td><td>s</td><td>acc</td><td>none (state only)</td></tr>" in page
-    assert "<tr><td>both</td><td>N.m</td><td>x + z</td><td>all inputs</td></tr>" in page
+    assert "<tr><td>y</td><td>V</td><td>gain x + acc</td><td>x</td><td>x, every parameter</td></tr>" in page
+    assert "<tr><td>rate</td><td>s</td><td>acc</td><td>none (state only)</td><td>every parameter</td></tr>" in page
+    assert ("<tr><td>both</td><td>N.m</td><td>x + z</td><td>all inputs</td><td>all inputs and every parameter</td>"
+            "</tr>") in page
     assert "<th>name</th><th>unit</th><th>default</th><th>allowed range</th>" in page
     assert "<p>start 0.0 s, stop 10.0 s, communication step 0.001 s.</p>" in page
     assert "<h2>Equations</h2><ul></ul>" in page
@@ -410,14 +448,14 @@ def test_documentation_page_and_tables_by_hand():
             "<tr><td>x</td><td>rad</td><td>input x</td></tr><tr><td>z</td><td>rad/s</td><td>input z</td></tr>"
             "</tbody></table>") in page
     assert ("<h2>Outputs</h2><table><thead><tr><th>name</th><th>unit</th><th>description</th>"
-            "<th>direct dependency on</th></tr></thead>") in page
+            "<th>direct dependency on</th><th>in Initialization Mode depends on</th></tr></thead>") in page
     assert ("<h2>Parameters</h2><table><thead><tr><th>name</th><th>unit</th><th>default</th><th>allowed range</th>"
             "<th>description</th><th>source</th></tr></thead>") in page
 
     class TwoInputs(Toy):
         OUTPUTS = (Port("y", "V", "from both", depends_on=("x", "z")),)
 
-    assert "<tr><td>y</td><td>V</td><td>from both</td><td>x, z</td></tr>" in documentation.render(TwoInputs)
+    assert "<tr><td>y</td><td>V</td><td>from both</td><td>x, z</td><td>x, z, every parameter</td></tr>" in documentation.render(TwoInputs)
     assert documentation.markdown_ports_table((Port("flag", "", "a flag"),), ()).endswith(
         "| `flag` | input | - | a flag |\n")
     assert documentation.markdown_parameter_table(Toy.PARAMETERS) == (

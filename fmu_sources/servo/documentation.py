@@ -15,6 +15,15 @@ def _table(headers, rows) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
+def _initial_dependencies(port) -> str:
+    """What the value of ``port`` read in Initialization Mode depends on, in words."""
+    if port.initial_depends_on is not None:
+        return ", ".join(port.initial_depends_on) or "none"
+    if port.depends_on is None:
+        return "all inputs and every parameter"
+    return ", ".join((*port.depends_on, "every parameter"))
+
+
 def render(slave_class) -> str:
     """HTML page describing ``slave_class`` (a :class:`~.fmi_slave.ServoSlave` subclass)."""
     name = slave_class.__name__
@@ -22,7 +31,8 @@ def render(slave_class) -> str:
               for p in slave_class.PARAMETERS]
     inputs = [(p.name, p.unit, p.description) for p in slave_class.INPUTS]
     outputs = [(p.name, p.unit, p.description,
-                "all inputs" if p.depends_on is None else (", ".join(p.depends_on) or "none (state only)"))
+                "all inputs" if p.depends_on is None else (", ".join(p.depends_on) or "none (state only)"),
+                _initial_dependencies(p))
                for p in slave_class.OUTPUTS]
     equations = "".join(f"<li><code>{escape(line)}</code></li>" for line in getattr(slave_class, "EQUATIONS", ()))
     de = slave_class.DEFAULT_EXPERIMENT
@@ -35,7 +45,8 @@ td,th{{border:1px solid #999;padding:2px 6px;text-align:left}}</style></head>
 <p>{escape(slave_class.DESCRIPTION)}</p>
 <h2>Equations</h2><ul>{equations}</ul>
 <h2>Inputs</h2>{_table(("name", "unit", "description"), inputs)}
-<h2>Outputs</h2>{_table(("name", "unit", "description", "direct dependency on"), outputs)}
+<h2>Outputs</h2>{_table(("name", "unit", "description", "direct dependency on",
+                          "in Initialization Mode depends on"), outputs)}
 <h2>Parameters</h2>{_table(("name", "unit", "default", "allowed range", "description", "source"), params)}
 <h2>Default experiment</h2>
 <p>start {de.start_time} s, stop {de.stop_time} s, communication step {de.step_size} s.</p>

@@ -10,7 +10,8 @@
   ``IntegerValuedReal`` of the Real parameters that take whole numbers only, ``dependencies``
   of every output (all inputs where a port does not say), exclusive bounds as a vendor
   annotation (``<Tool name="servo-cosim"><Range minExclusive="true"/>``),
-  ``InitialUnknowns``, a GUID derived from the interface (stable across builds) and no
+  ``InitialUnknowns`` with the ``dependencies`` of every value read in Initialization Mode
+  (see :class:`Port`), a GUID derived from the interface (stable across builds) and no
   build timestamp (unless ``SOURCE_DATE_EPOCH`` is set).
 
 Error contract, valid in any FMI master: parameters are checked when initialisation
@@ -86,6 +87,14 @@ class Port:
     ``depends_on`` (outputs only) lists the inputs the output depends on directly
     (``()`` for an output computed from internal state alone, ``None`` for all inputs);
     it becomes the ``dependencies`` attribute of ModelStructure/Outputs.
+
+    ``initial_depends_on`` (outputs only) lists the knowns, inputs and parameters, that the
+    value read in Initialization Mode depends on (the state is then the initial state, a
+    function of the parameters); ``None``: the inputs of ``depends_on`` and every
+    parameter. It becomes the ``dependencies`` attribute of ModelStructure/InitialUnknowns.
+    ``initial_constant`` names those of them that enter that value with a constant factor
+    (``theta = theta0``): ``dependenciesKind="constant"`` for them, ``"dependent"`` for the
+    others (the attribute is written only where one is constant).
     """
 
     name: str
@@ -93,6 +102,13 @@ class Port:
     description: str
     start: float = 0.0
     depends_on: Optional[tuple] = None
+    initial_depends_on: Optional[tuple] = None
+    initial_constant: tuple = ()
+
+
+def _indices(names, index_of: dict) -> str:
+    """The ScalarVariable indices of ``names``, ascending (as FMI 2.0 orders them)."""
+    return " ".join(str(i) for i in sorted({index_of[n] for n in names}))
 
 
 class InvalidValue(Exception):
@@ -467,18 +483,46 @@ class ServoSlave(Fmi2Slave):
                     tool = SubElement(SubElement(sv, "Annotations"), "Tool", {"name": EXCLUSIVE_BOUNDS_TOOL})
                     SubElement(tool, "Range", {k: "true" for k, v in exclusive.items() if v})
 
+        parameters = [sv.get("name") for sv in root.find("ModelVariables") if sv.get("causality") == "parameter"]
         structure = root.find("ModelStructure")
         for child in list(structure):
             structure.remove(child)
         outputs = SubElement(structure, "Outputs")
         initial = SubElement(structure, "InitialUnknowns")
-        all_inputs = tuple(p.name for p in self.INPUTS)
         for port in self.OUTPUTS:
-            # explicit everywhere (an empty list for none): some importers warn without it
-            needs = all_inputs if port.depends_on is None else port.depends_on
-            attrs = {"index": str(index_of[port.name]),
-                     "dependencies": " ".join(str(index_of[n]) for n in needs)}
-            SubElement(outputs, "Unknown", attrs)
-            # At initialisation every output may depend on parameters and inputs.
-            SubElement(initial, "Unknown", {"index": str(index_of[port.name])})
+            # explicit everywhere (an empty list for none): some importers warn without it,
+            # and OMSimulator takes a missing list at initialisation as "every input", which
+            # closes an algebraic loop through any feedback connection
+            SubElement(outputs, "Unknown", {"index": str(index_of[port.name]),
+                                            "dependencies": _indices(self.direct_inputs(port), index_of)})
+            knowns = self.initial_knowns(port, parameters)
+            attrs = {"index": str(index_of[port.name]), "dependencies": _indices(knowns, index_of)}
+            if port.initial_constant:
+                attrs["dependenciesKind"] = " ".join(
+                    "constant" if n in port.initial_constant else "dependent"
+                    for n in sorted(knowns, key=index_of.__getitem__))
+            SubElement(initial, "Unknown", attrs)
         return root
+
+    def direct_inputs(self, port: Port) -> tuple:
+        """The inputs ``port`` depends on directly at a communication point."""
+        return tuple(p.name for p in self.INPUTS) if port.depends_on is None else tuple(port.depends_on)
+
+    def initial_knowns(self, port: Port, parameters: Sequence[str]) -> tuple:
+        """The inputs and parameters (``parameters``: every variable of causality parameter)
+        that the value of ``port`` read in Initialization Mode depends on; ValueError for a
+        declaration that names anything else."""
+        if port.initial_depends_on is None:
+            knowns = self.direct_inputs(port) + tuple(parameters)
+        else:
+            knowns = tuple(port.initial_depends_on)
+        allowed = {p.name for p in self.INPUTS} | set(parameters)
+        for name in knowns:
+            if name not in allowed:
+                raise ValueError(f"{self.modelName}: output {port.name}: initial dependency {name!r} is neither an "
+                                 "input nor a parameter")
+        for name in port.initial_constant:
+            if name not in knowns:
+                raise ValueError(f"{self.modelName}: output {port.name}: {name!r} is declared constant but is not "
+                                 "among its initial dependencies")
+        return knowns
