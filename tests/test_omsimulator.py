@@ -18,6 +18,7 @@ CI has none, it is skipped there): OMSimulator runs the archive of ``cosim expor
 (default, ``--controller smc``, and with ``--set``) with exit 0, no error line and no
 algebraic loop, and its trajectory equals ``cosim run --algorithm gauss-seidel`` to 1e-9 rad
 (its fixed-step master feeds an output that depends directly on an input within the step).
+Its CSV has two rows per communication point, the second with the controller's new ``u``.
 """
 from __future__ import annotations
 
@@ -232,6 +233,14 @@ def test_omsimulator_runs_the_archive_like_our_gauss_seidel(options, fmu_dir, ca
     assert np.abs(ours["time"][k] - oms["time"]).max() <= 1e-12
     err = np.abs(oms["plant.theta"] - ours["plant.theta"][k]).max()
     assert err <= 1e-9, f"OMSimulator vs cosim run --algorithm gauss-seidel: {err:.3g} rad"
+    assert np.abs(oms["plant.omega"] - ours["plant.omega"][k]).max() <= 1e-8
+    # two rows per communication point: after the step (u still the value held over it), then
+    # with the inputs of t passed on; the last one is our row of t (its CSV has 12 digits)
+    last = np.r_[oms["time"][1:] != oms["time"][:-1], True]
+    u = oms["controller.u"]
+    assert np.abs(u[last] - ours["controller.u"][k[last]]).max() <= 1e-10 * max(1.0, np.abs(u).max())
+    held = ~last & (k > 0) & (k < k[-1])       # (at the stop time both rows have the final u)
+    assert np.abs(u[held] - ours["controller.u"][k[held] - 1]).max() <= 1e-10 * max(1.0, np.abs(u).max())
     assert np.abs(oms["plant.theta"]).max() > 0.04        # it tracked the reference
     if options and options[0] == "--set":                 # the values reached OMSimulator: the default differs
         cosim("run", "--stop-time", str(stop), "--algorithm", "gauss-seidel", "--out", "default", "--no-figures",
