@@ -125,8 +125,9 @@ def _parser() -> argparse.ArgumentParser:
                            "Write the system that 'cosim run' with the same options would run as an SSP 1.0 "
                            "archive: SystemStructure.ssd with parameter values, the FMUs under resources/, the "
                            "signal sources as signal FMUs, start/stop time in DefaultExperiment and the step as "
-                           "libcosim reads it. Run it with 'cosim run --system FILE.ssp' or in libcosim "
-                           "(CosimExecution.from_ssp_file)."))
+                           "libcosim and OMSimulator read it. Run it with 'cosim run --system FILE.ssp', in libcosim "
+                           "(CosimExecution.from_ssp_file), Ecos (ecos simulate --path FILE.ssp --parameterSet "
+                           "parameters) or OMSimulator (OMSimulator --stopTime=T FILE.ssp)."))
     e.add_argument("file", metavar="FILE.ssp", help="archive to write (written whole: a temporary name renamed)")
     _experiment_options(e)
     e.add_argument("--controller", metavar="afsmc|smc|pid|FILE.fmu", help="controller (default: afsmc)")
