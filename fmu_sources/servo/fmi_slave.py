@@ -500,7 +500,7 @@ class ServoSlave(Fmi2Slave):
             if port.initial_constant:
                 attrs["dependenciesKind"] = " ".join(
                     "constant" if n in port.initial_constant else "dependent"
-                    for n in sorted(knowns, key=index_of.__getitem__))
+                    for n in sorted(set(knowns), key=index_of.__getitem__))
             SubElement(initial, "Unknown", attrs)
         return root
 
