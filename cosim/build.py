@@ -41,6 +41,8 @@ import zipfile
 from pathlib import Path
 from typing import Iterable, Optional
 
+from .errors import BuildError  # noqa: F401  (raised here; documented in cosim.errors)
+
 PACKAGE_ROOT = Path(__file__).resolve().parent
 SOURCES = PACKAGE_ROOT.parent / "fmu_sources"
 SHARED_PACKAGE = SOURCES / "servo"
@@ -49,8 +51,6 @@ BUILD_INFO = "resources/build_info.json"
 FIXED_DATE = (1980, 1, 1, 0, 0, 0)
 
 
-class BuildError(Exception):
-    """An FMU could not be built or failed validation."""
 
 
 def default_fmu_dir() -> Path:
@@ -277,7 +277,7 @@ def ensure_fmus(names: Iterable[str], fmu_dir: Optional[Path] = None) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="build_fmus.py", description=(
+    parser = argparse.ArgumentParser(prog="build_fmus.py", allow_abbrev=False, description=(
         "Build every FMU in fmu_sources/ (or the ones named), post-process and validate them."))
     parser.add_argument("models", nargs="*", help="models to build (default: all)")
     parser.add_argument("--out", "-o", default=None,
@@ -291,19 +291,19 @@ def main(argv=None) -> int:
     try:
         args.out = check_writable_folder("--out", args.out)
     except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
     models = discover_models()
     unknown = [m for m in args.models if m not in models]
     if unknown:
-        print(f"error: unknown model(s) {', '.join(unknown)}; known: {', '.join(models)}", file=sys.stderr)
+        print(f"{parser.prog}: error: unknown model(s) {', '.join(unknown)}; known: {', '.join(models)}", file=sys.stderr)
         return 2
     try:
         for model in args.models or models:
             path = build_fmu(model, args.out, models[model])
             print(f"built and validated {path}")
     except BuildError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"{parser.prog}: build failed: {exc}", file=sys.stderr)
         return 1
     return 0
 

@@ -1,4 +1,10 @@
-"""The ``cosim`` command line: build the FMUs, run a co-simulation, compare controllers.
+"""The ``cosim`` command line: build the FMUs, run a co-simulation, compare controllers,
+sweep parameters, benchmark controllers, export SSP.
+
+Every option of every subcommand is parsed here (and only here); each command then calls
+the Python API (:mod:`cosim.api`, the engines :mod:`cosim.sweep.runner` and
+:mod:`cosim.bench.runner`) and prints what it returns. Abbreviated options are not
+accepted (``--controller`` is never taken for ``--controllers``).
 
 Exit codes: 0 success; 1 a run failed (results up to the failure are kept); 2 input
 refused before anything ran (one line on stderr); 130 interrupted by Ctrl-C.
@@ -7,12 +13,12 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import os
 import sys
 import time
 from pathlib import Path
 
-from .build import BuildError
-from .errors import ConfigError, SimulationError
+from .errors import BuildError, ConfigError, SimulationError
 
 CONTROLLERS = {"afsmc": "AFSMC", "smc": "SMC", "pid": "PID"}
 SUMMARY_KEYS = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
@@ -22,31 +28,9 @@ QUIET_SECONDS = 3.0  # runs shorter than this print no progress
 
 def version() -> str:
     """The installed distribution's version (pyproject.toml), or "unknown" when running
-    from a source tree that was never installed."""
-    from importlib.metadata import PackageNotFoundError, version as dist_version
-    try:
-        return dist_version("servo-cosim")
-    except PackageNotFoundError:
-        return "unknown (not installed)"
-
-
-def _controller_fmu(value: str) -> str:
-    key = value.lower()
-    if key in CONTROLLERS:
-        return CONTROLLERS[key]
-    path = Path(value)
-    if path.suffix.lower() != ".fmu":
-        raise ConfigError(f"--controller {value!r}: expected one of {', '.join(CONTROLLERS)} or a file ending in .fmu")
-    if not path.is_file():
-        raise ConfigError(f"--controller {value!r}: FMU file not found")
-    return str(path.resolve())
-
-
-def _fmu_file(option: str, value: str) -> str:
-    path = Path(value)
-    if not path.is_file():
-        raise ConfigError(f"{option} {value!r}: FMU file not found")
-    return str(path.resolve())
+    from a source tree that was never installed (``cosim.__version__``)."""
+    from . import __version__
+    return __version__
 
 
 def _experiment_options(p: argparse.ArgumentParser) -> None:
@@ -74,10 +58,120 @@ def _backend_option(p: argparse.ArgumentParser) -> None:
 
 class Parser(argparse.ArgumentParser):
     """argparse with its refusal in one line (no usage block): what is wrong, and where
-    to read what is allowed. Subcommand parsers are of this class too."""
+    to read what is allowed; no abbreviated options (``allow_abbrev=False``: a prefix of
+    an option is an unknown option, never another one). Subcommand parsers are of this
+    class too."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs["allow_abbrev"] = False
+        super().__init__(*args, **kwargs)
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
+def _sweep_options(p: argparse.ArgumentParser) -> None:
+    from .sweep.design import builtin_studies
+    g = p.add_argument_group("what to run")
+    g.add_argument("--study", metavar="NAME|FILE",
+                   help=f"study file (TOML) or shipped study ({', '.join(builtin_studies()) or 'none'})")
+    g.add_argument("--system", metavar="FILE", help="base system (TOML, JSON, SSP or a scenario file); default: the "
+                                                  "study's, else the paper scenario")
+    g.add_argument("--scenario", metavar="NAME",
+                   help="a named robustness scenario as the base system (list: cosim run --list-scenarios); its "
+                        "controller parameters are set on every controller the sweep runs")
+    g.add_argument("--plant", metavar="FILE.fmu", help="plant FMU to use instead of DCMotor")
+    g.add_argument("--controller", metavar="LIST",
+                   help="controller(s), comma-separated: afsmc, smc, pid or .fmu files; several = one more "
+                        "design dimension (column 'controller'); default: the system's controller")
+    g.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
+                   help="fixed value for every case, e.g. plant.sigma1=2.5 or source.2.frequency=2 (repeatable)")
+    g.add_argument("--stop-time", type=float, metavar="S", help="stop time [s]")
+    g.add_argument("--step", type=float, metavar="S", help="communication step [s]")
+    g.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), help="coupling algorithm")
+    g.add_argument("--window-start", type=float, metavar="S", help="start of the measures' window [s]")
+    g.add_argument("--fmu-dir", metavar="DIR", help="where built-in FMUs are built and cached")
+    d = p.add_argument_group("design (names: INSTANCE.PARAMETER or source.N.FIELD, N = 1-based index in [[sources]])")
+    d.add_argument("--grid", action="append", default=[], metavar="NAME=VALUES",
+                   help="grid axis: 'a,b,c', 'a:b:N' (N linearly spaced, ends included) or 'a:b:logN' "
+                        "(log-spaced); several --grid make a full grid (repeatable)")
+    d.add_argument("--random", action="append", default=[], metavar="NAME=DIST",
+                   help="Monte Carlo parameter: uniform:LO:HI, normal:MEAN:STD or loguniform:LO:HI (repeatable); "
+                        "combined with the grid as a product")
+    d.add_argument("--samples", type=int, metavar="N", help="number of Monte Carlo samples")
+    d.add_argument("--seed", type=int, metavar="N", help="random seed (default: the study's, else 0)")
+    e = p.add_argument_group("execution")
+    e.add_argument("--workers", type=int, default=None, metavar="N",
+                   help=f"worker processes (default: the number of cores, {os.cpu_count()})")
+    e.add_argument("--dask", metavar="ADDRESS",
+                   help="run on a Dask distributed cluster (tcp://host:8786), or 'local' for a LocalCluster with "
+                        "--workers processes; needs the 'dask' extra")
+    e.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
+                   help="timeout to reach the Dask scheduler (default 5 s)")
+    o = p.add_argument_group("output")
+    o.add_argument("--out", metavar="DIR", help="output folder (default: a new folder runs/sweep-<study>-<time>[-n])")
+    o.add_argument("--resume", action="store_true",
+                   help="continue the sweep in --out: skip the cases already in its summary.csv")
+    o.add_argument("--retry-failed", action="store_true", help="with --resume: run failed cases again")
+    o.add_argument("--keep-runs", action="store_true",
+                   help="keep every case's run folder (results.csv, metrics.json, system.json) in DIR/runs/<case_id>")
+    o.add_argument("--no-figures", action="store_true", help="skip the sweep figures")
+    o.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    o.add_argument("--dry-run", action="store_true", help="check everything, list the cases, run nothing")
+
+
+def _bench_options(p: argparse.ArgumentParser) -> None:
+    from .bench.plan import BASELINES, CONVERGED_LENGTH, DEFAULT_STOP_TIME, PAPER_WINDOW
+    p.add_argument("--controller", nargs="+", required=True, metavar="CTRL",
+                   help="controllers (space- or comma-separated): afsmc, smc, pid or .fmu files with the "
+                        "controller interface")
+    from .bench.suite import suite_names
+    p.add_argument("--suite", default="standard", metavar="NAME", help=f"{' | '.join(suite_names())} (default standard)")
+    p.add_argument("--seeds", default="train", metavar="SEEDS",
+                   help="train (default), test, or integers and ranges: 7,8 or 10-14 (ignored by robustness)")
+    p.add_argument("--stop-time", type=float, default=DEFAULT_STOP_TIME, metavar="S",
+                   help=f"length T of every run [s] (default {DEFAULT_STOP_TIME:g}); the windows follow it: paper "
+                        f"[{PAPER_WINDOW[0]:g}, min(T, {PAPER_WINDOW[1]:g})] s, converged the last "
+                        f"{CONVERGED_LENGTH:g} s (see the description)")
+    p.add_argument("--baselines", default=",".join(BASELINES), metavar="LIST",
+                   help="comma-separated baselines the ratios refer to, run if not listed in --controller "
+                        "(default smc,pid; 'none' for none)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help=f"worker processes (default: the number of cores, {os.cpu_count()})")
+    p.add_argument("--dask", metavar="ADDRESS",
+                   help="run on a Dask cluster (tcp://host:8786) or 'local'; needs the 'dask' extra")
+    p.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
+                   help="timeout to reach the Dask scheduler (default 5 s)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: a new folder runs/bench-<suite>-<time>[-n]); "
+                                                "a folder holding other output (a run, a sweep) is refused")
+    p.add_argument("--resume", action="store_true", help="continue in --out: skip the runs already in runs.csv")
+    p.add_argument("--fmu-dir", metavar="DIR", help="where built-in FMUs are built and cached")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+
+
+def _bench_texts() -> tuple[str, str]:
+    from .bench.plan import CONVERGED_LENGTH, PAPER_WINDOW
+    from .bench.suite import TEST_SEEDS, TRAIN_SEEDS, suite_names
+    a, b = PAPER_WINDOW
+    c = CONVERGED_LENGTH
+    description = ("Run every controller through every case of a scenario suite and write a scorecard: per "
+                   "case rms, max, control TV and estimate nrmse over two windows, ratios to the baselines smc "
+                   "and pid, per controller median and worst. The windows depend on the run length T "
+                   f"(--stop-time): paper = [{a:g}, {b:g}] s and converged = the last {c:g} s, [T - {c:g}, T], "
+                   f"when T >= {5 * c:g} s (the default T = 30 s); for a shorter run paper = [{a:g}, T] "
+                   f"(T > {a:g} s; [T/5, T] if T <= {a:g} s) and converged = the last T/5. bench.json and "
+                   "scorecard.md record the windows used.")
+    epilog = (f"suites: {', '.join(suite_names())}. Seeds: train = {TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]} (develop "
+              f"on these), test = {TEST_SEEDS[0]}-{TEST_SEEDS[-1]} (report on these), or integers/ranges "
+              "such as 7,8 or 10-14. A controller FMU needs Real inputs theta_ref, omega_ref, alpha_ref, "
+              "theta, omega and the output u (T_friction_hat, T_load_hat for the estimate measures).")
+    return description, epilog
+
+
+_SWEEP_DESCRIPTION = ("Run a parameter study: every case is a full co-simulation with the measures of "
+                      "docs/design.md section 5, on local worker processes (default) or a Dask cluster. Writes "
+                      "summary.csv (one row per case), sweep.json and figures.")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -127,89 +221,26 @@ def _parser() -> argparse.ArgumentParser:
                            "signal sources as signal FMUs, start/stop time in DefaultExperiment and the step as "
                            "libcosim reads it. Run it with 'cosim run --system FILE.ssp' or in libcosim "
                            "(CosimExecution.from_ssp_file)."))
-    e.add_argument("file", metavar="FILE.ssp", help="archive to write (written whole: a temporary name renamed)")
+    e.add_argument("file", metavar="FILE.ssp", help="archive to write (written whole: a temporary name renamed); "
+                                                    "an existing file only with --overwrite")
     _experiment_options(e)
     e.add_argument("--controller", metavar="afsmc|smc|pid|FILE.fmu", help="controller (default: afsmc)")
+    e.add_argument("--overwrite", action="store_true", help="replace FILE.ssp if it exists")
 
-    from .sweep import add_sweep_parser
-    add_sweep_parser(sub)
-    from .bench.cli import add_bench_parser
-    add_bench_parser(sub)
+    s = sub.add_parser("sweep", help="parameter study (grid, ranges, Monte Carlo) over many co-simulations",
+                       description=_SWEEP_DESCRIPTION)
+    _sweep_options(s)
+    description, epilog = _bench_texts()
+    bp = sub.add_parser("bench", help="score controllers on a scenario suite (scorecard.csv/.md, figures)",
+                        description=description, epilog=epilog)
+    _bench_options(bp)
     return parser
 
 
-def _scenario(args):
-    """The scenario named by --scenario or given as a scenario file to --system, or None."""
-    from .system_files import is_scenario_file, load_scenario_file
-    if not getattr(args, "scenario", None):
-        if args.system and is_scenario_file(args.system):
-            return load_scenario_file(args.system)
-        return None
-    if args.system:
-        raise ConfigError("--scenario and --system exclude each other")
-    from .scenarios import load_scenario
-    return load_scenario(args.scenario)
-
-
-def _with_scenario_controller(args, system):
-    """Apply the scenario's controller parameters (after the controller was chosen)."""
-    scen = _scenario(args)
-    return scen.apply_controller_parameters(system) if scen is not None else system
-
-
-def _load_system(args):
-    from .system_files import load_builtin_system, load_system
-
-    scen = _scenario(args)
-    if scen is not None:
-        system = scen.apply_controller_parameters(scen.system)
-    else:
-        system = load_system(args.system) if args.system else load_builtin_system("paper")
-    if args.stop_time is not None:
-        system.stop_time = args.stop_time
-    if args.step is not None:
-        system.step = args.step
-    if args.algorithm:
-        system.algorithm = args.algorithm
-    if args.plant:
-        if "plant" not in system.instances:
-            raise ConfigError(f"--plant: the system has no instance named 'plant' (instances: {', '.join(system.instances)})")
-        system.instances["plant"].fmu = _fmu_file("--plant", args.plant)
-        system.swapped = set(system.swapped) | {"plant"}
-    return system
-
-
-def _fmu_dir(args):
-    """--fmu-dir (or $COSIM_FMU_DIR) checked: a folder, or one that can be created."""
-    from .output import check_fmu_dir
-    return check_fmu_dir(args.fmu_dir)
-
-
-def _prepare(system, sets, fmu_dir):
-    """Apply ``--set`` and check everything that can be checked before a run.
-
-    Resolves (and if needed builds) the FMUs and checks every name of the system, the
-    ``--set`` parameters included, against their modelDescriptions; ConfigError otherwise.
-    Warns (one line on stderr) about an algebraic loop the step order breaks.
-    """
-    from .loop import algebraic_loop
-    from .master import load_models
-    from .system import override
-
-    system = override(system, sets)
-    try:
-        models = load_models(system, fmu_dir=fmu_dir)
-    except OSError as e:
-        raise ConfigError(f"cannot write {e.filename or 'the FMU folder'}: {e.strerror or e} (the built-in FMUs "
-                          "are built in --fmu-dir, $COSIM_FMU_DIR or ~/.cache/servo-cosim/fmus)") from None
-    loop = algebraic_loop(system, models)
-    if loop and loop not in _WARNED:
-        _WARNED.add(loop)
-        print(f"cosim: warning: {loop}", file=sys.stderr)
-    return system
-
-
-_WARNED: set = set()     # warnings already printed by this command (compare prepares once per controller)
+def _api_args(args) -> dict:
+    """The Python API's arguments for the experiment options of run, compare and export-ssp."""
+    return {"system": args.system, "scenario": args.scenario, "plant": args.plant, "params": list(args.sets),
+            "stop_time": args.stop_time, "step": args.step, "algorithm": args.algorithm, "fmu_dir": args.fmu_dir}
 
 
 class Progress:
@@ -256,8 +287,12 @@ def _summary(metrics: dict) -> str:
 
 
 def _cmd_build(args) -> int:
-    from .build import main as build_main
-    return build_main([*args.models, *(["--out", str(args.out)] if args.out is not None else [])])
+    from .api import build
+    if args.out is not None and str(args.out).strip() == "":
+        raise ConfigError("--out '': an empty path; give a folder")
+    for path in build(args.models or None, out=args.out).values():
+        print(f"built and validated {path}", flush=True)
+    return 0
 
 
 def _cmd_list_scenarios() -> int:
@@ -273,37 +308,21 @@ def _stamp() -> str:
     return f"{datetime.datetime.now():%Y%m%d-%H%M%S}"
 
 
-#: the output folder of the running command, named in the one-line failure message
-_CURRENT_OUT: list = []
-
-
 def _cmd_run(args) -> int:
-    from .master import run_system
-    from .output import OutputFolder
+    from .api import NewFolder, run
 
     if args.list_scenarios:
         return _cmd_list_scenarios()
-    args.fmu_dir = _fmu_dir(args)
-    system = _load_system(args)
-    controller = None
-    if args.controller:
-        if "controller" not in system.instances:
-            raise ConfigError("--controller: the system has no instance named 'controller'")
-        controller = _controller_fmu(args.controller)
-        from .compare import with_controller
-        system = _with_scenario_controller(args, with_controller(system, controller))
-    label = (args.controller or "afsmc").lower() if not (args.controller or "").endswith(".fmu") else Path(args.controller).stem
+    label = (args.controller or "afsmc").lower() if not (args.controller or "").endswith(".fmu") \
+        else Path(args.controller).stem
     progress = Progress()
-    with OutputFolder(args.out, "runs", f"{label}-{_stamp()}", args.overwrite,
-                      inputs=_inputs(args, system)) as folder:
-        system = _prepare(system, args.sets, args.fmu_dir)
-        _CURRENT_OUT[:] = [folder.path]
-        try:
-            result = run_system(system, folder.work, fmu_dir=args.fmu_dir, progress=progress,
-                                figures=not args.no_figures, backend=args.backend)
-        finally:
-            progress.done()
-    print(f"run folder: {_shown(folder.path)}")
+    try:
+        result = run(**_api_args(args), controller=args.controller, backend=args.backend,
+                     out=args.out if args.out is not None else NewFolder("runs", f"{label}-{_stamp()}"),
+                     overwrite=args.overwrite, figures=not args.no_figures, progress=progress)
+    finally:
+        progress.done()
+    print(f"run folder: {_shown(result.folder)}")
     print(f"steps: {result.steps}, co-simulation loop {result.wall_time_s:.2f} s")
     print(_summary(result.metrics))
     return 0
@@ -317,75 +336,27 @@ def _shown(path: Path) -> Path:
         return path
 
 
-def _inputs(args, system) -> list:
-    """The files a command reads (its system file, the FMU folder, FMU and table files):
-    an --overwrite may not replace a folder that holds one."""
-    files = [Path(p) for p in (args.system, args.fmu_dir) if p]
-    files += system.input_files()
-    return files
-
-
-def _compare_folder(args, inputs=()):
-    from .output import OutputFolder
-    return OutputFolder(args.out, "runs", f"compare-{_stamp()}", args.overwrite, inputs=inputs)
-
-
 def _cmd_compare(args) -> int:
-    from .compare import compare_controllers, with_controller
+    from .api import NewFolder, compare
 
-    args.fmu_dir = _fmu_dir(args)
-    system = _load_system(args)
     labels = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not labels:
         raise ConfigError("--controllers: empty list")
-    controllers = {}
+    from .api import controller_label
+    seen = set()
     for c in labels:
-        label = c.lower() if c.lower() in CONTROLLERS else Path(c).stem
-        if label in controllers:
-            raise ConfigError(f"--controllers {args.controllers!r}: {label!r} is given twice")
-        controllers[label] = _controller_fmu(c)
-    from .system import override
-    scen = _scenario(args)
-    inputs = _inputs(args, system) + [Path(f) for f in controllers.values() if f.lower().endswith(".fmu")]
-    with _compare_folder(args, inputs) as folder:
-        for fmu in controllers.values():
-            _prepare(_with_scenario_controller(args, with_controller(system, fmu)), args.sets, args.fmu_dir)
-        _CURRENT_OUT[:] = [folder.path]
-        if scen is not None and scen.controller_parameters:
-            results = _compare_scenario(args, scen, override(system, args.sets), controllers, folder.work)
-        else:
-            results = compare_controllers(override(system, args.sets), controllers, folder.work,
-                                          fmu_dir=args.fmu_dir,
-                                          progress_factory=lambda label: Progress(f"{label}: "),
-                                          figures=not args.no_figures, backend=args.backend)
-        table = (folder.work / "comparison.md").read_text()
-    out = _shown(folder.path)
-    print(table, end="")
-    _print_notes(results)
+        if controller_label(c) in seen:
+            raise ConfigError(f"--controllers {args.controllers!r}: {controller_label(c)!r} is given twice")
+        seen.add(controller_label(c))
+    result = compare(labels, **_api_args(args), backend=args.backend,
+                     out=args.out if args.out is not None else NewFolder("runs", f"compare-{_stamp()}"),
+                     overwrite=args.overwrite, figures=not args.no_figures,
+                     progress=lambda label: Progress(f"{label}: "))
+    out = _shown(result.folder)
+    print((result.folder / "comparison.md").read_text(), end="")
+    _print_notes(result.results)
     print(f"written: {out / 'comparison.csv'}, {out / 'comparison.md'}")
     return 0
-
-
-def _compare_scenario(args, scen, system, controllers, out: Path) -> dict:
-    """compare_controllers for a scenario with controller parameters: they are set on
-    each controller after it is chosen (compare_controllers would drop them). Returns
-    label -> run result."""
-    from .compare import overlay_figures, with_controller, write_table
-    from .master import run_system
-    from .system import override
-    results = {}
-    for label, fmu in controllers.items():
-        progress = Progress(f"{label}: ")
-        try:
-            sys_l = override(scen.apply_controller_parameters(with_controller(system, fmu)), args.sets)
-            results[label] = run_system(sys_l, out / label, fmu_dir=args.fmu_dir, progress=progress,
-                                        figures=not args.no_figures, backend=args.backend)
-        finally:
-            progress.done()
-    write_table({k: r.metrics for k, r in results.items()}, out)
-    if not args.no_figures:
-        overlay_figures({k: r.run_dir / "results.csv" for k, r in results.items()}, system, out)
-    return results
 
 
 def _print_notes(results: dict) -> None:
@@ -396,31 +367,24 @@ def _print_notes(results: dict) -> None:
 
 
 def _cmd_export_ssp(args) -> int:
-    from .build import ensure_fmus
-    from .master import resolve_fmus
-    from .output import check_output_file
-    from .ssp import export_ssp, signal_models
+    from .api import export_ssp, prepare
 
-    if not str(args.file).lower().endswith(".ssp"):
-        raise ConfigError(f"export-ssp: {str(args.file)!r} must end in .ssp")
-    target = check_output_file("export-ssp", args.file)
-    args.fmu_dir = _fmu_dir(args)
-    system = _load_system(args)
-    if args.controller:
-        if "controller" not in system.instances:
-            raise ConfigError("--controller: the system has no instance named 'controller'")
-        from .compare import with_controller
-        system = _with_scenario_controller(args, with_controller(system, _controller_fmu(args.controller)))
-    system = _prepare(system, args.sets, args.fmu_dir)
-    from .degrade import usable
-    from .master import load_models
-    # what cosim run would run: without the measures a swapped-in FMU cannot feed
-    system = usable(system, load_models(system, fmu_dir=args.fmu_dir))[0]
-    paths = resolve_fmus(system, fmu_dir=args.fmu_dir)
-    signals = ensure_fmus(signal_models(system), args.fmu_dir)
-    out = export_ssp(system, paths, signals, target)
+    out = export_ssp(args.file, **_api_args(args), controller=args.controller, overwrite=args.overwrite)
+    system = prepare(**_api_args(args), controller=args.controller)
     print(f"written: {_shown(out)} ({len(system.instances)} FMU instances, {len(system.sources)} signal sources)")
     return 0
+
+
+def _cmd_sweep(args) -> int:
+    from .sweep.runner import SweepOptions, run_sweep
+    outcome = run_sweep(SweepOptions.from_namespace(args), echo=lambda line: print(line, flush=True))
+    return 130 if outcome.interrupted else 0
+
+
+def _cmd_bench(args) -> int:
+    from .bench.runner import BenchOptions, run_bench
+    outcome = run_bench(BenchOptions.from_namespace(args), echo=lambda line: print(line, flush=True))
+    return 130 if outcome.interrupted else 0
 
 
 #: options whose empty value has its own message (an empty --out or export-ssp FILE)
@@ -436,8 +400,11 @@ def _refuse_empty(args) -> None:
                               "option out")
 
 
-def _where() -> str:
-    return f" (output so far in {_shown(_CURRENT_OUT[0])})" if _CURRENT_OUT and _CURRENT_OUT[0].is_dir() else ""
+def _where(exc: BaseException) -> str:
+    """Where the output so far is, for the one-line failure message (the run folder the
+    API noted on the exception, if it exists)."""
+    folder = getattr(exc, "cosim_folder", None)
+    return f" (output so far in {_shown(Path(folder))})" if folder is not None and Path(folder).is_dir() else ""
 
 
 def _on_terminate(signum, frame) -> None:
@@ -463,11 +430,8 @@ def _handle_termination() -> None:
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     _handle_termination()
-    from .bench.cli import cmd_bench
-    from .sweep import cmd_sweep
     handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,
-                "sweep": cmd_sweep, "bench": cmd_bench}
-    _CURRENT_OUT.clear()
+                "sweep": _cmd_sweep, "bench": _cmd_bench}
     try:
         _refuse_empty(args)
         return handlers[args.command](args)
@@ -475,13 +439,13 @@ def main(argv=None) -> int:
         print(f"cosim: error: {exc}", file=sys.stderr)
         return 2
     except SimulationError as exc:
-        print(f"cosim: run failed: {exc}{_where()}", file=sys.stderr)
+        print(f"cosim: run failed: {exc}{_where(exc)}", file=sys.stderr)
         return 1
     except BuildError as exc:
         print(f"cosim: build failed: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print(f"cosim: interrupted; results up to the last complete row are kept{_where()}", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        print(f"cosim: interrupted; results up to the last complete row are kept{_where(exc)}", file=sys.stderr)
         return 130
     except BrokenPipeError:
         # the reader of our output went away (`cosim ... | head`): stop quietly, as a shell tool
@@ -491,14 +455,14 @@ def main(argv=None) -> int:
         return 141
     except OSError as exc:
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"cosim: error: {where}{exc.strerror or exc}{_where()}", file=sys.stderr)
+        print(f"cosim: error: {where}{exc.strerror or exc}{_where(exc)}", file=sys.stderr)
         return 1
     except Exception as exc:      # a bug: still one line (COSIM_TRACEBACK=1 shows where)
         import os
         if os.environ.get("COSIM_TRACEBACK"):
             raise
         text = " ".join(str(exc).split())
-        print(f"cosim: internal error: {type(exc).__name__}: {text}{_where()} (COSIM_TRACEBACK=1 shows the "
+        print(f"cosim: internal error: {type(exc).__name__}: {text}{_where(exc)} (COSIM_TRACEBACK=1 shows the "
               "traceback)", file=sys.stderr)
         return 1
 

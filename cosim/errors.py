@@ -7,7 +7,14 @@ Contract:
   * ``SimulationError(message, ...)`` -- an FMU call failed or produced a non-finite
     value during a run. ``str(err)`` names the instance, the FMI function, the status,
     the communication time t_k and ends with the FMU's last log lines. The structured
-    fields are available as attributes for programmatic use.
+    fields are available as attributes for programmatic use. Raised by the Python API
+    (``cosim.run``), it also carries ``result``: a ``cosim.RunResult`` of the rows before
+    the failure (None when nothing ran), and ``cosim_folder``: the run folder that keeps
+    them (None for a run kept in memory).
+  * ``BuildError(message)`` -- an FMU could not be built or failed validation.
+  * All three are ``CosimError``; ``cosim`` prints ``cosim: error: <message>`` (exit 2)
+    for a ConfigError, ``cosim: run failed: <message>`` (exit 1) for a SimulationError and
+    ``cosim: build failed: <message>`` (exit 1) for a BuildError.
 """
 
 from __future__ import annotations
@@ -39,6 +46,12 @@ class SimulationError(CosimError, RuntimeError):
         self.status = status
         self.time = time
         self.log_lines = list(log_lines)
+        self.result = None          # cosim.RunResult of the rows before the failure (Python API)
+        self.cosim_folder = None    # the run folder holding them, if any
+
+
+class BuildError(CosimError, RuntimeError):
+    """An FMU could not be built or failed validation; the message is one line."""
 
 
 def suggest(name: str, valid: Iterable[str]) -> str:

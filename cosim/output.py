@@ -51,6 +51,14 @@ from .errors import ConfigError
 #: names whose presence marks a folder as written by cosim (run, compare, sweep, bench)
 RUN_MARKERS = ("results.csv", "metrics.json", "system.json", "comparison.csv", "comparison.md",
                "summary.csv", "sweep.json", "bench.json", ".cosim-writing")
+#: the files that mark each kind of cosim output; a sweep or a benchmark writes only into a
+#: folder that is new, empty or holds its own kind (:func:`check_study_folder`)
+OUTPUT_KINDS = {
+    "run": ("results.csv", "metrics.json", "system.json"),
+    "comparison": ("comparison.csv", "comparison.md"),
+    "sweep": ("summary.csv", "sweep.json"),
+    "benchmark": ("runs.csv", "bench.json", "scorecard.csv", "scorecard.md"),
+}
 #: created exclusively in a folder given with --out while a command writes into it
 CLAIM = ".cosim-writing"
 
@@ -208,6 +216,42 @@ def check_output_file(option: str, value: str | Path) -> Path:
         raise ConfigError(f"{option} {str(value)!r}: is a folder; give a file name")
     check_writable_folder(f"{option} {str(value)!r}: folder", path.parent)
     return path
+
+
+def output_kinds(folder: str | Path) -> dict[str, str]:
+    """The kinds of cosim output ``folder`` holds: kind -> the first of its files found."""
+    found = {}
+    for kind, names in OUTPUT_KINDS.items():
+        for n in names:
+            if (Path(folder) / n).exists():
+                found[kind] = n
+                break
+    return found
+
+
+def check_study_folder(folder: str | Path, kind: str, option: str = "--out") -> None:
+    """Refuse (ConfigError, one line) to write a ``kind`` ("sweep", "benchmark") into
+    ``folder`` when it holds another kind of output (a run, a comparison, the other kind
+    of study) or is not empty without holding a ``kind``: the files would be mixed. A
+    missing or empty folder (hidden leftovers of a killed command aside) is accepted."""
+    folder = Path(folder)
+    try:
+        entries = sorted(e for e in os.listdir(folder) if not e.startswith("."))
+    except (FileNotFoundError, NotADirectoryError):
+        return
+    except OSError as e:
+        raise ConfigError(f"{option} {str(folder)!r}: cannot read the folder: {_why(e)}") from None
+    if not entries:
+        return
+    kinds = output_kinds(folder)
+    other = [k for k in kinds if k != kind]
+    if other:
+        raise ConfigError(f"{option} {str(folder)!r}: the folder holds a {other[0]} ({kinds[other[0]]}), not a "
+                          f"{kind}; choose another folder")
+    if kind not in kinds:
+        shown = ", ".join(entries[:3]) + (", ..." if len(entries) > 3 else "")
+        raise ConfigError(f"{option} {str(folder)!r}: the folder is not empty ({shown}) and holds no {kind}; "
+                          f"choose another folder")
 
 
 def _claimant(folder: Path) -> int | None:

@@ -8,7 +8,9 @@ Contract:
     instances, inputs fed twice, order) and raises ``ConfigError`` with one line.
     Checks that need the FMUs' modelDescription (variable names, causality, type,
     parameter names) are in ``cosim.fmu_loader.check_system``.
-  * ``override(system, ["inst.name=value", ...])`` returns a copy with parameters set.
+  * ``override(system, ["inst.name=value", ...])`` returns a copy with parameters set;
+    ``check_param_name``, ``apply_params`` and ``parse_set_value`` are its parts (also
+    used by ``cosim sweep`` and the Python API): names ``inst.param`` or ``source.N.field``.
 
 Schema (keys; everything is SI, times in s)::
 
@@ -500,6 +502,90 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
     return system.validate()
 
 
+# ---------------------------------------------------------------------- parameter assignment
+# Names (as in ``--set``, ``cosim sweep`` and the Python API's ``params``): ``<instance>.<parameter>``
+# an FMU parameter; ``source.<N>.<field>`` a numeric field of the N-th (1-based) signal source.
+SOURCE_PREFIX = "source"
+_NUMERIC_SOURCE_FIELDS = {
+    "sine": ("amplitude", "frequency", "phase", "offset"),
+    "step": ("time", "before", "after"),
+    "ramp": ("start", "slope", "offset", "stop"),
+    "constant": ("value",),
+    "table": (),
+}
+
+
+def is_source_param(name: str) -> bool:
+    parts = name.split(".")
+    return len(parts) == 3 and parts[0] == SOURCE_PREFIX and parts[1].strip().lstrip("+-").isdigit()
+
+
+def _describe_sources(system: System) -> str:
+    if not system.sources:
+        return "the system has no sources"
+    items = [f"source.{i + 1} ({s.spec.get('kind')} -> {', '.join(s.targets)})" for i, s in enumerate(system.sources)]
+    return "sources: " + "; ".join(items)
+
+
+def check_param_name(system: System, name: str, models: Mapping[str, Any] | None = None) -> None:
+    """ConfigError (one line) if ``name`` is not a settable parameter of ``system``."""
+    if is_source_param(name):
+        _, idx, fld = name.split(".")
+        i = int(idx)
+        if not 1 <= i <= len(system.sources):
+            raise ConfigError(f"parameter {name!r}: no source number {i} ({_describe_sources(system)})")
+        kind = system.sources[i - 1].spec.get("kind")
+        valid = _NUMERIC_SOURCE_FIELDS.get(kind, ())
+        if fld not in valid:
+            raise ConfigError(f"parameter {name!r}: source.{i} is a {kind} source without a numeric field "
+                              f"'{fld}'{suggest(fld, valid)}")
+        return
+    if name.startswith(SOURCE_PREFIX + ".") and SOURCE_PREFIX not in system.instances:
+        raise ConfigError(f"parameter {name!r}: signal parameters are 'source.N.field' with N = 1.."
+                          f"{len(system.sources)} ({_describe_sources(system)})")
+    if name == "controller":
+        raise ConfigError("'controller' is not a parameter: vary the controller with --controller a,b")
+    inst, pname = split_ref(name, "parameter")
+    if inst not in system.instances:
+        valid = list(system.instances) + ([f"{SOURCE_PREFIX}.N"] if system.sources else [])
+        raise ConfigError(f"parameter {name!r}: unknown instance '{inst}'{suggest(inst, valid)}")
+    if models is not None and inst in models:
+        info = models[inst]
+        if pname not in info.parameter_names:
+            raise ConfigError(f"parameter {name!r}: instance '{inst}' ({info.model_name}) has no parameter "
+                              f"'{pname}'{suggest(pname, info.parameter_names)}")
+
+
+def apply_params(system: System, values: Mapping[str, Any]) -> System:
+    """Copy of ``system`` with instance parameters and source fields set (no checks
+    beyond the name syntax; ``check_param_name`` does the checks)."""
+    new = copy.deepcopy(system)
+    for name, value in values.items():
+        if is_source_param(name):
+            _, idx, fld = name.split(".")
+            src = new.sources[int(idx) - 1]
+            src.spec = {**src.spec, fld: float(value)}
+        else:
+            inst, pname = split_ref(name, "parameter")
+            new.instances[inst].parameters[pname] = value
+    return new
+
+
+def parse_set_value(text: str, where: str) -> Any:
+    """The value of a ``NAME=VALUE`` assignment: ``true``/``false`` (any case) as a bool,
+    anything else as a finite float; ConfigError naming ``where`` otherwise."""
+    t = str(text).strip()
+    if t.lower() in ("true", "false"):
+        return t.lower() == "true"
+    try:
+        v = float(t)
+    except ValueError:
+        raise ConfigError(f"{where}: {t!r} is not a number") from None
+    if not math.isfinite(v):
+        raise ConfigError(f"{where}: {t!r} is not finite")
+    return v
+
+
 def override(system: System, sets: list[str], models: Mapping[str, Any] | None = None) -> System:
     """Return a copy of ``system`` with ``"instance.name=value"`` parameter overrides
     (and ``"source.N.field=value"``: a numeric field of the N-th signal source, as in
@@ -516,7 +602,6 @@ def override(system: System, sets: list[str], models: Mapping[str, Any] | None =
         if not isinstance(s, str) or "=" not in s:
             raise ConfigError(f"--set {s!r}: expected 'instance.parameter=value'")
         lhs, rhs = s.split("=", 1)
-        from .sweep.design import apply_params, check_param_name, is_source_param, parse_set_value
         if is_source_param(lhs.strip()) and "source" not in new.instances:   # source.N.field, as in a sweep
             name = lhs.strip()
             if name in given:

@@ -1,13 +1,18 @@
 """cosim sweep: refused input is one line and exit code 2 before any case runs; --help."""
-import argparse
 import subprocess
 import sys
 
 import pytest
 
 from cosim import sweep
+from cosim.cli import main as cli_main
 from fixtures.build_test_fmus import build_fmus
 
+
+
+def sweep_main(argv) -> int:
+    """``cosim sweep ARGV`` in this process."""
+    return cli_main(["sweep", *argv])
 
 @pytest.fixture(scope="module")
 def fmus(fmu_path):
@@ -40,7 +45,7 @@ def test_bad_input_one_line_exit_2_nothing_run(tmp_path, fmus, capsys, args, exp
     argv = ["--plant", fmus["plant"], "--stop-time", "0.5", "--out", str(out), *args]
     if "--controller" not in args:
         argv += ["--controller", fmus["ctrl"]]
-    rc = sweep.main(argv)
+    rc = sweep_main(argv)
     err = capsys.readouterr().err
     assert rc == 2, err
     assert err.count("\n") == 1 and err.startswith("cosim: error:") and expected in err, err
@@ -48,20 +53,19 @@ def test_bad_input_one_line_exit_2_nothing_run(tmp_path, fmus, capsys, args, exp
 
 
 def test_help_and_parser_wiring():
-    p = subprocess.run([sys.executable, "-m", "cosim.sweep", "--help"], capture_output=True, text=True, timeout=60)
+    p = subprocess.run([sys.executable, "-m", "cosim", "sweep", "--help"], capture_output=True, text=True, timeout=60)
     assert p.returncode == 0 and "usage: cosim sweep" in p.stdout
     for opt in ("--grid", "--random", "--samples", "--seed", "--study", "--workers", "--dask", "--resume",
                 "--keep-runs", "a:b:logN", "source.N"):
         assert opt in p.stdout, opt
-    parser = argparse.ArgumentParser(prog="cosim")
-    sub = parser.add_subparsers(dest="command")
-    sweep.add_sweep_parser(sub)
-    args = parser.parse_args(["sweep", "--grid", "plant.R=1,2", "--workers", "3"])
-    assert args.func is sweep.cmd_sweep and args.grid == ["plant.R=1,2"] and args.workers == 3
+    from cosim.cli import _parser
+    args = _parser().parse_args(["sweep", "--grid", "plant.R=1,2", "--workers", "3"])
+    opts = sweep.SweepOptions.from_namespace(args)
+    assert args.command == "sweep" and opts.grid == ["plant.R=1,2"] and opts.workers == 3
 
 
 def test_dry_run_lists_cases(tmp_path, fmus, capsys):
-    rc = sweep.main(["--plant", fmus["plant"], "--controller", fmus["ctrl"], "--grid", "plant.F_c=1:3:3",
+    rc = sweep_main(["--plant", fmus["plant"], "--controller", fmus["ctrl"], "--grid", "plant.F_c=1:3:3",
                      "--grid", "source.2.amplitude=0,10", "--dry-run", "--out", str(tmp_path / "o")])
     assert rc == 0 and capsys.readouterr().out.startswith("6 cases")
     assert not (tmp_path / "o").exists()

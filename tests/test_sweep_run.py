@@ -8,6 +8,7 @@ import json
 import pytest
 
 from cosim import sweep
+from cosim.cli import main as cli_main
 from cosim.compare import with_controller
 from cosim.master import run_system
 from cosim.sweep.design import apply_params
@@ -17,6 +18,11 @@ from fixtures.build_test_fmus import build_fmus
 MEASURES = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
             "friction_nrmse", "load_nrmse", "lumped_nrmse")
 
+
+
+def sweep_main(argv) -> int:
+    """``cosim sweep ARGV`` in this process."""
+    return cli_main(["sweep", *argv])
 
 @pytest.fixture(scope="module")
 def fmus(fmu_path):
@@ -46,9 +52,9 @@ def test_local_and_dask_agree_and_lost_workers_cases_are_rerun(tmp_path, fmus, m
     pytest.importorskip("distributed")
     marker_local, marker_dask = tmp_path / "crashed_local", tmp_path / "crashed_dask"
     monkeypatch.setenv(sweep.ENV_CRASH, f"2:{marker_local}")
-    assert sweep.main(base_args(fmus, tmp_path / "local", *GRID, "--workers", "2")) == 0
+    assert sweep_main(base_args(fmus, tmp_path / "local", *GRID, "--workers", "2")) == 0
     monkeypatch.setenv(sweep.ENV_CRASH, f"3:{marker_dask}")
-    assert sweep.main(base_args(fmus, tmp_path / "dask", *GRID, "--workers", "2", "--dask", "local")) == 0
+    assert sweep_main(base_args(fmus, tmp_path / "dask", *GRID, "--workers", "2", "--dask", "local")) == 0
     assert marker_local.is_file() and marker_dask.is_file()   # a worker did die in each run
     local = read_summary(tmp_path / "local" / "summary.csv")
     dask = read_summary(tmp_path / "dask" / "summary.csv")
@@ -81,16 +87,16 @@ def test_local_and_dask_agree_and_lost_workers_cases_are_rerun(tmp_path, fmus, m
 def test_resume_after_interruption_runs_only_missing_cases(tmp_path, fmus, monkeypatch, capsys):
     out = tmp_path / "sw"
     monkeypatch.setenv(sweep.ENV_INTERRUPT, "2")
-    assert sweep.main(base_args(fmus, out, *GRID, "--workers", "2", "--no-figures")) == 130
+    assert sweep_main(base_args(fmus, out, *GRID, "--workers", "2", "--no-figures")) == 130
     err = capsys.readouterr().err
     assert "rerun with --resume" in err
     first = read_summary(out / "summary.csv")
     assert len(first) == 2 and all(r["status"] == "ok" for r in first)
     # without --resume the folder is refused
     monkeypatch.delenv(sweep.ENV_INTERRUPT)
-    assert sweep.main(base_args(fmus, out, *GRID, "--no-figures")) == 2
+    assert sweep_main(base_args(fmus, out, *GRID, "--no-figures")) == 2
     assert "pass --resume" in capsys.readouterr().err
-    assert sweep.main(base_args(fmus, out, *GRID, "--workers", "2", "--no-figures", "--resume")) == 0
+    assert sweep_main(base_args(fmus, out, *GRID, "--workers", "2", "--no-figures", "--resume")) == 0
     text = capsys.readouterr().out
     assert "6 cases, 2 already in summary.csv, 4 to run" in text
     final = read_summary(out / "summary.csv")
@@ -98,10 +104,10 @@ def test_resume_after_interruption_runs_only_missing_cases(tmp_path, fmus, monke
     by_id = {r["case_id"]: r for r in final}
     for r in first:                       # the finished cases were not run again
         assert by_id[r["case_id"]] == r
-    assert sweep.main(base_args(fmus, out, *GRID, "--no-figures", "--resume")) == 0
+    assert sweep_main(base_args(fmus, out, *GRID, "--no-figures", "--resume")) == 0
     assert "6 already in summary.csv, 0 to run" in capsys.readouterr().out
     # a resume with another base system is refused
-    assert sweep.main(base_args(fmus, out, *GRID, "--no-figures", "--resume", "--set", "plant.R=0.6")) == 2
+    assert sweep_main(base_args(fmus, out, *GRID, "--no-figures", "--resume", "--set", "plant.R=0.6")) == 2
     assert "holds another study" in capsys.readouterr().err
 
 
@@ -110,7 +116,7 @@ def test_failing_cases_are_recorded_and_the_sweep_goes_on(tmp_path, fmus, capsys
     system.write_text(f'stop_time = 0.5\nstep = 0.01\n[instances.f]\nfmu = "{fmus["faulty"]}"\n'
                       '[[sources]]\nkind = "constant"\nvalue = 1.0\ntargets = { "f.u" = 0 }\n')
     out = tmp_path / "sw"
-    rc = sweep.main(["--system", str(system), "--grid", "f.fail_at=-1,0.2", "--grid", "f.mode=0,1,2",
+    rc = sweep_main(["--system", str(system), "--grid", "f.fail_at=-1,0.2", "--grid", "f.mode=0,1,2",
                      "--workers", "2", "--no-progress", "--out", str(out)])
     assert rc == 0
     rows = read_summary(out / "summary.csv")
@@ -125,7 +131,7 @@ def test_failing_cases_are_recorded_and_the_sweep_goes_on(tmp_path, fmus, capsys
 
 def test_keep_runs_one_dimensional_and_monte_carlo_figures(tmp_path, fmus, capsys):
     out = tmp_path / "one"
-    assert sweep.main(base_args(fmus, out, "--grid", "controller.kp=100:400:log3", "--workers", "1",
+    assert sweep_main(base_args(fmus, out, "--grid", "controller.kp=100:400:log3", "--workers", "1",
                                 "--keep-runs")) == 0
     rows = read_summary(out / "summary.csv")
     assert [float(r["controller.kp"]) for r in rows] == [100.0, 200.0, 400.0]
@@ -136,7 +142,7 @@ def test_keep_runs_one_dimensional_and_monte_carlo_figures(tmp_path, fmus, capsy
         assert (run / "results.csv").read_text().count("\n") == 1 + 501 and (run / "system.json").is_file()
     assert (out / "sweep_controller.kp.png").stat().st_size > 5000
     out = tmp_path / "mc"
-    assert sweep.main(base_args(fmus, out, "--random", "plant.F_c=uniform:2:3", "--random",
+    assert sweep_main(base_args(fmus, out, "--random", "plant.F_c=uniform:2:3", "--random",
                                 "plant.sigma0=normal:260:20", "--samples", "4", "--seed", "3",
                                 "--workers", "2")) == 0
     rows = read_summary(out / "summary.csv")

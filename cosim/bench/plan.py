@@ -189,6 +189,16 @@ class BenchPlan:
             self._digest = hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
         return self._digest
 
+    def settings(self) -> dict:
+        """The settings a benchmark is recognised by in bench.json (suite, seeds, stop time,
+        windows, baselines, each controller's FMU digest), compared item by item when a
+        ``--resume`` is refused so that the message says what differs."""
+        sha = {lab: next((r.models["controller"].sha256 for r in self.runs if r.controller == lab and r.models),
+                         None) for lab in self.controllers}
+        return {"suite": self.suite, "seeds": self.case_seeds, "stop_time": self.stop_time,
+                "windows": {k: list(v) for k, v in self.windows.items()}, "baselines": self.baselines,
+                "controllers": {lab: {"fmu": fmu, "sha256": sha[lab]} for lab, fmu in self.controllers.items()}}
+
     def seed_label(self) -> str:
         """The seeds the cases use, e.g. 'test (100-104)' or '7, 8'."""
         from .suite import TEST_SEEDS, TRAIN_SEEDS
@@ -208,7 +218,8 @@ class BenchPlan:
 
     def describe(self) -> dict:
         return {"suite": self.suite, "seeds": self.case_seeds, "seed_text": self.seed_text, "stop_time": self.stop_time,
-                "windows": self.windows, "digest": self.digest(), "controllers": self.controllers,
+                "windows": self.windows, "digest": self.digest(), "settings": self.settings(),
+                "controllers": self.controllers,
                 "baselines": self.baselines,
                 "fmus": {lab: {"sha256": next((r.models["controller"].sha256 for r in self.runs
                                                 if r.controller == lab and r.models), None)}

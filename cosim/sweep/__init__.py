@@ -2,10 +2,12 @@
 
   * ``cosim.sweep.design``  -- what varies over which values (grids, random designs, study files)
   * ``cosim.sweep.execute`` -- running the cases (worker side, local processes, Dask)
-  * ``cosim.sweep.cli``     -- the command line, the plan, ``summary.csv``, figures
+  * ``cosim.sweep.runner``  -- a whole sweep: the plan, ``summary.csv``, ``sweep.json``, figures
+    (``run_sweep(SweepOptions(...))``; the command line in cosim.cli and ``cosim.sweep()``
+    of the Python API call it)
 """
-from .cli import (CONTROLLERS, ENV_CRASH, ENV_INTERRUPT, MEASURES, add_sweep_parser, cmd_sweep, main,
-                  make_figures)
+from .runner import (CONTROLLERS, ENV_CRASH, ENV_INTERRUPT, MEASURES, SweepOptions, SweepOutcome, make_figures,
+                     run_sweep)
 
-__all__ = ["CONTROLLERS", "ENV_CRASH", "ENV_INTERRUPT", "MEASURES", "add_sweep_parser", "cmd_sweep", "main",
-           "make_figures"]
+__all__ = ["CONTROLLERS", "ENV_CRASH", "ENV_INTERRUPT", "MEASURES", "SweepOptions", "SweepOutcome", "make_figures",
+           "run_sweep"]

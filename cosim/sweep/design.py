@@ -49,20 +49,13 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import ConfigError, suggest
-from ..system import System, split_ref
+from ..system import (SOURCE_PREFIX, System, apply_params, check_param_name, is_source_param,  # noqa: F401
+                      parse_set_value, split_ref)
 
-SOURCE_PREFIX = "source"
 #: Most cases of one sweep (each a full co-simulation: 1e5 of them are days of work);
 #: beyond it listing the design alone would not end.
 MAX_CASES = 100_000
 DISTRIBUTIONS = ("uniform", "normal", "loguniform")
-_NUMERIC_SOURCE_FIELDS = {
-    "sine": ("amplitude", "frequency", "phase", "offset"),
-    "step": ("time", "before", "after"),
-    "ramp": ("start", "slope", "offset", "stop"),
-    "constant": ("value",),
-    "table": (),
-}
 
 
 # ---------------------------------------------------------------------- numbers
@@ -274,70 +267,6 @@ def parse_assignment(text: str, option: str) -> tuple[str, str]:
     if not name:
         raise ConfigError(f"{option} {text!r}: empty parameter name")
     return name, value
-
-
-# ---------------------------------------------------------------------- applying values
-def is_source_param(name: str) -> bool:
-    parts = name.split(".")
-    return len(parts) == 3 and parts[0] == SOURCE_PREFIX and parts[1].strip().lstrip("+-").isdigit()
-
-
-def _describe_sources(system: System) -> str:
-    if not system.sources:
-        return "the system has no sources"
-    items = [f"source.{i + 1} ({s.spec.get('kind')} -> {', '.join(s.targets)})" for i, s in enumerate(system.sources)]
-    return "sources: " + "; ".join(items)
-
-
-def check_param_name(system: System, name: str, models: Mapping[str, Any] | None = None) -> None:
-    """ConfigError (one line) if ``name`` is not a settable parameter of ``system``."""
-    if is_source_param(name):
-        _, idx, fld = name.split(".")
-        i = int(idx)
-        if not 1 <= i <= len(system.sources):
-            raise ConfigError(f"parameter {name!r}: no source number {i} ({_describe_sources(system)})")
-        kind = system.sources[i - 1].spec.get("kind")
-        valid = _NUMERIC_SOURCE_FIELDS.get(kind, ())
-        if fld not in valid:
-            raise ConfigError(f"parameter {name!r}: source.{i} is a {kind} source without a numeric field "
-                              f"'{fld}'{suggest(fld, valid)}")
-        return
-    if name.startswith(SOURCE_PREFIX + ".") and SOURCE_PREFIX not in system.instances:
-        raise ConfigError(f"parameter {name!r}: signal parameters are 'source.N.field' with N = 1.."
-                          f"{len(system.sources)} ({_describe_sources(system)})")
-    if name == "controller":
-        raise ConfigError("'controller' is not a parameter: vary the controller with --controller a,b")
-    inst, pname = split_ref(name, "parameter")
-    if inst not in system.instances:
-        valid = list(system.instances) + ([f"{SOURCE_PREFIX}.N"] if system.sources else [])
-        raise ConfigError(f"parameter {name!r}: unknown instance '{inst}'{suggest(inst, valid)}")
-    if models is not None and inst in models:
-        info = models[inst]
-        if pname not in info.parameter_names:
-            raise ConfigError(f"parameter {name!r}: instance '{inst}' ({info.model_name}) has no parameter "
-                              f"'{pname}'{suggest(pname, info.parameter_names)}")
-
-
-def apply_params(system: System, values: Mapping[str, Any]) -> System:
-    """Copy of ``system`` with instance parameters and source fields set (no checks
-    beyond the name syntax; ``check_param_name`` does the checks)."""
-    new = copy.deepcopy(system)
-    for name, value in values.items():
-        if is_source_param(name):
-            _, idx, fld = name.split(".")
-            src = new.sources[int(idx) - 1]
-            src.spec = {**src.spec, fld: float(value)}
-        else:
-            inst, pname = split_ref(name, "parameter")
-            new.instances[inst].parameters[pname] = value
-    return new
-
-
-def parse_set_value(text: str, where: str) -> Any:
-    t = str(text).strip()
-    if t.lower() in ("true", "false"):
-        return t.lower() == "true"
-    return _float(t, where)
 
 
 # ---------------------------------------------------------------------- study files

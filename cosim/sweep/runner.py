@@ -57,7 +57,6 @@ count is printed); 2 input refused before any case ran (one line); 130 interrupt
 """
 from __future__ import annotations
 
-import argparse
 import contextlib
 import csv
 import datetime
@@ -70,11 +69,12 @@ import sys
 import time
 import zlib
 from pathlib import Path
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from ..errors import ConfigError
 from ..output import (atomic_target, atomic_write_bytes, atomic_write_text, check_fmu_dir, check_writable_folder,
-                      claimed, new_folder, remove_stale, save_figure)
+                      check_study_folder, claimed, new_folder, remove_stale, save_figure)
 from .design import (Axis, Design, Distribution, RandomParam, Study, apply_params, builtin_studies,
                            check_param_name, load_study, parse_assignment, parse_set_value, parse_values)
 from .execute import MEASURES
@@ -85,87 +85,54 @@ ENV_CRASH = "COSIM_SWEEP_TEST_CRASH"                 # "index:marker" (tests onl
 ENV_INTERRUPT = "COSIM_SWEEP_TEST_INTERRUPT_AFTER"   # "K" (tests only)
 
 
-# ---------------------------------------------------------------------- parser
-def _add_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("what to run")
-    g.add_argument("--study", metavar="NAME|FILE",
-                   help=f"study file (TOML) or shipped study ({', '.join(builtin_studies()) or 'none'})")
-    g.add_argument("--system", metavar="FILE", help="base system (TOML, JSON, SSP or a scenario file); default: the "
-                                                  "study's, else the paper scenario")
-    g.add_argument("--scenario", metavar="NAME",
-                   help="a named robustness scenario as the base system (list: cosim run --list-scenarios); its "
-                        "controller parameters are set on every controller the sweep runs")
-    g.add_argument("--plant", metavar="FILE.fmu", help="plant FMU to use instead of DCMotor")
-    g.add_argument("--controller", metavar="LIST",
-                   help="controller(s), comma-separated: afsmc, smc, pid or .fmu files; several = one more "
-                        "design dimension (column 'controller'); default: the system's controller")
-    g.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
-                   help="fixed value for every case, e.g. plant.sigma1=2.5 or source.2.frequency=2 (repeatable)")
-    g.add_argument("--stop-time", type=float, metavar="S", help="stop time [s]")
-    g.add_argument("--step", type=float, metavar="S", help="communication step [s]")
-    g.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), help="coupling algorithm")
-    g.add_argument("--window-start", type=float, metavar="S", help="start of the measures' window [s]")
-    g.add_argument("--fmu-dir", metavar="DIR", help="where built-in FMUs are built and cached")
-    d = p.add_argument_group("design (names: INSTANCE.PARAMETER or source.N.FIELD, N = 1-based index in [[sources]])")
-    d.add_argument("--grid", action="append", default=[], metavar="NAME=VALUES",
-                   help="grid axis: 'a,b,c', 'a:b:N' (N linearly spaced, ends included) or 'a:b:logN' "
-                        "(log-spaced); several --grid make a full grid (repeatable)")
-    d.add_argument("--random", action="append", default=[], metavar="NAME=DIST",
-                   help="Monte Carlo parameter: uniform:LO:HI, normal:MEAN:STD or loguniform:LO:HI (repeatable); "
-                        "combined with the grid as a product")
-    d.add_argument("--samples", type=int, metavar="N", help="number of Monte Carlo samples")
-    d.add_argument("--seed", type=int, metavar="N", help="random seed (default: the study's, else 0)")
-    e = p.add_argument_group("execution")
-    e.add_argument("--workers", type=int, default=None, metavar="N",
-                   help=f"worker processes (default: the number of cores, {os.cpu_count()})")
-    e.add_argument("--dask", metavar="ADDRESS",
-                   help="run on a Dask distributed cluster (tcp://host:8786), or 'local' for a LocalCluster with "
-                        "--workers processes; needs the 'dask' extra")
-    e.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
-                   help="timeout to reach the Dask scheduler (default 5 s)")
-    o = p.add_argument_group("output")
-    o.add_argument("--out", metavar="DIR", help="output folder (default: a new folder runs/sweep-<study>-<time>[-n])")
-    o.add_argument("--resume", action="store_true",
-                   help="continue the sweep in --out: skip the cases already in its summary.csv")
-    o.add_argument("--retry-failed", action="store_true", help="with --resume: run failed cases again")
-    o.add_argument("--keep-runs", action="store_true",
-                   help="keep every case's run folder (results.csv, metrics.json, system.json) in DIR/runs/<case_id>")
-    o.add_argument("--no-figures", action="store_true", help="skip the sweep figures")
-    o.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    o.add_argument("--dry-run", action="store_true", help="check everything, list the cases, run nothing")
+# ---------------------------------------------------------------------- options
+@dataclass
+class SweepOptions:
+    """What a sweep runs and where (the options of ``cosim sweep``, parsed in cosim.cli;
+    the Python API's ``cosim.sweep`` fills the same fields). ``sets``, ``grid`` and
+    ``random`` hold ``NAME=VALUE`` texts as on the command line; ``controller`` is a
+    comma-separated list."""
+    study: str | None = None
+    system: str | None = None
+    scenario: str | None = None
+    plant: str | None = None
+    controller: str | None = None
+    sets: list = field(default_factory=list)
+    stop_time: float | None = None
+    step: float | None = None
+    algorithm: str | None = None
+    window_start: float | None = None
+    fmu_dir: Any = None
+    grid: list = field(default_factory=list)
+    random: list = field(default_factory=list)
+    samples: int | None = None
+    seed: int | None = None
+    workers: int | None = None
+    dask: str | None = None
+    connect_timeout: float = 5.0
+    out: Any = None
+    resume: bool = False
+    retry_failed: bool = False
+    keep_runs: bool = False
+    no_figures: bool = False
+    no_progress: bool = False
+    dry_run: bool = False
+
+    @classmethod
+    def from_namespace(cls, ns) -> "SweepOptions":
+        """The fields of an ``argparse`` namespace (other attributes ignored)."""
+        return cls(**{f.name: getattr(ns, f.name) for f in fields(cls) if hasattr(ns, f.name)})
 
 
-_DESCRIPTION = ("Run a parameter study: every case is a full co-simulation with the measures of docs/design.md "
-                "section 5, on local worker processes (default) or a Dask cluster. Writes summary.csv (one row "
-                "per case), sweep.json and figures.")
-
-
-def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
-    """Add the ``sweep`` subcommand to ``subparsers`` (of ``cosim``); returns its parser."""
-    p = subparsers.add_parser("sweep", help="parameter study (grid, ranges, Monte Carlo) over many co-simulations",
-                              description=_DESCRIPTION)
-    _add_options(p)
-    p.set_defaults(func=cmd_sweep)
-    return p
-
-
-def _parser() -> argparse.ArgumentParser:
-    from ..cli import Parser
-    p = Parser(prog="cosim sweep", description=_DESCRIPTION)
-    _add_options(p)
-    return p
-
-
-def main(argv=None) -> int:
-    """``cosim sweep ARGS`` as a function (argv without the word 'sweep')."""
-    args = _parser().parse_args(argv)
-    from ..cli import _refuse_empty
-    try:
-        _refuse_empty(args)
-        return cmd_sweep(args)
-    except ConfigError as exc:
-        print(f"cosim: error: {exc}", file=sys.stderr)
-        return 2
+@dataclass
+class SweepOutcome:
+    """What a finished (or interrupted) sweep left: its folder and rows (summary.csv)."""
+    out: Path
+    rows: list = field(default_factory=list)
+    failed: int = 0
+    figures: list = field(default_factory=list)
+    interrupted: bool = False
+    cases: list = field(default_factory=list)
 
 
 # ---------------------------------------------------------------------- set-up
@@ -356,8 +323,10 @@ class Plan:
         return {"key": self.digest(), "files": files, "variants": variants, "keep_runs": keep_runs,
                 "test_crash": hook}
 
-    def digest(self) -> str:
-        """Digest of what every case shares: systems (FMU paths replaced by their sha256)."""
+    def settings(self) -> dict:
+        """What every case shares, per controller label: the system (FMU paths replaced by
+        their sha256, without figures and name). Its digest is the study's identity for
+        ``--resume``; sweep.json records it so that a refused resume says what differs."""
         data = {}
         for label, system in self.variants.items():
             d = system.to_dict()
@@ -366,11 +335,15 @@ class Plan:
             d.pop("figures", None)
             d.pop("name", None)
             data[label] = d
-        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+        return data
+
+    def digest(self) -> str:
+        """Digest of what every case shares: systems (FMU paths replaced by their sha256)."""
+        return hashlib.sha256(json.dumps(self.settings(), sort_keys=True).encode()).hexdigest()
 
     def describe(self) -> dict:
         return {
-            "study": self.name, "digest": self.digest(), "columns": self.columns,
+            "study": self.name, "digest": self.digest(), "settings": self.settings(), "columns": self.columns,
             "grid": [{"name": a.name, "values": a.values, "log": a.log} for a in self.design.grid],
             "random": [{"name": r.name, "distribution": r.dist.text} for r in self.design.random],
             "samples": self.design.samples, "seed": self.design.seed,
@@ -394,11 +367,40 @@ def _fmt(v) -> str:
     return str(v)
 
 
+def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested dicts as ``{"a.b.c": value}`` (lists and other values are leaves)."""
+    if isinstance(data, dict) and data:
+        out: dict[str, Any] = {}
+        for k, v in data.items():
+            out.update(_flat(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    return {prefix: data}
+
+
+def settings_differences(old: Any, new: Any, limit: int = 4) -> str:
+    """What differs between two settings records (nested dicts), old vs new, in one line:
+    ``"stop_time: 2.0 (was 10.0); plant.R: 0.6 (was 0.5)"``, at most ``limit`` items and how
+    many more."""
+    a, b = _flat(old), _flat(new)
+    diffs = []
+    for key in list(dict.fromkeys([*a, *b])):
+        if a.get(key, "<none>") != b.get(key, "<none>"):
+            was = json.dumps(a[key]) if key in a else "not set"
+            now = json.dumps(b[key]) if key in b else "not set"
+            diffs.append(f"{key}: {now} (was {was})")
+    text = "; ".join(diffs[:limit])
+    if len(diffs) > limit:
+        text += f"; and {len(diffs) - limit} more"
+    return text
+
+
 def check_resume(table: Path | None, meta: Path | None, digest: str, resume: bool, kind: str,
-                 other: str) -> None:
+                 other: str, settings: Any = None) -> None:
     """Refuse, with one line, to write into a folder that holds a run table (``summary.csv``,
     ``runs.csv``) unless ``resume``; and to resume from one whose description ``meta``
-    (``sweep.json``, ``bench.json``) records another ``digest`` (``other`` says what differs)."""
+    (``sweep.json``, ``bench.json``) records another ``digest``. The refusal says what
+    differs: ``settings`` (this study's) against the ``settings`` recorded in ``meta``, new
+    value and old; ``other`` says what may differ when ``meta`` records no settings."""
     if table is not None and table.exists() and not resume:
         raise ConfigError(f"{table} exists: pass --resume to continue that {kind}, or choose another --out")
     if resume and meta is not None and meta.is_file():
@@ -406,8 +408,14 @@ def check_resume(table: Path | None, meta: Path | None, digest: str, resume: boo
             old = json.loads(meta.read_text())
         except ValueError:
             old = {}
+        if not isinstance(old, dict):
+            old = {}
         if old.get("digest") != digest:
-            raise ConfigError(f"--resume: {meta.parent} holds {other}; use another --out")
+            diff = ""
+            if settings is not None and isinstance(old.get("settings"), dict):
+                diff = settings_differences(old["settings"], json.loads(json.dumps(settings, default=str)))
+            what = f"a {kind} with other settings: {diff}" if diff else other
+            raise ConfigError(f"--resume: {meta.parent} holds {what}; use another --out")
 
 
 class Summary:
@@ -580,8 +588,13 @@ def _warn(plan: Plan) -> None:
         print(f"cosim: warning: {text}", file=sys.stderr)
 
 
-def cmd_sweep(args) -> int:
-    """Run the sweep described by the parsed ``args``; ConfigError for refused input."""
+def run_sweep(args: SweepOptions, echo=None) -> SweepOutcome:
+    """Run the sweep described by ``args`` (SweepOptions); ConfigError for refused input.
+
+    ``echo(line)`` gets the lines ``cosim sweep`` prints on stdout (None: silent); warnings
+    and the progress line (unless ``no_progress``) go to stderr. Returns the outcome; an
+    interrupted sweep returns with ``interrupted`` set (its finished cases kept)."""
+    echo = echo or (lambda line: None)
     workers = check_engine_options(args.workers, args.connect_timeout)
     if args.resume and args.out is None:     # it started a new sweep in a new folder
         raise ConfigError("--resume needs --out DIR: the folder of the sweep to continue")
@@ -596,17 +609,19 @@ def cmd_sweep(args) -> int:
         raise ConfigError(f"--out {args.out!r}: exists and is not a folder")
     if args.dry_run:
         _warn(plan)
-        print(f"{len(plan.cases)} cases ({', '.join(plan.columns[1:1 + len(plan.design.names) + bool(plan.design.controllers)])})")
+        echo(f"{len(plan.cases)} cases ({', '.join(plan.columns[1:1 + len(plan.design.names) + bool(plan.design.controllers)])})")
         for c in plan.cases:
-            print(f"  {c.case_id} " + (f"{c.controller} " if c.controller else "")
-                  + " ".join(f"{k}={v!r}" for k, v in c.params.items()))
-        return 0
+            echo(f"  {c.case_id} " + (f"{c.controller} " if c.controller else "")
+                 + " ".join(f"{k}={v!r}" for k, v in c.params.items()))
+        return SweepOutcome(out, cases=plan.cases)
+    if out is not None:
+        check_study_folder(out, "sweep")    # not into a run, a comparison or a benchmark
     stem = f"sweep-{plan.name}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
     # a default folder is new: nothing to check; it is created once the input is accepted
     summary_path = out / "summary.csv" if out is not None else None
     sweep_json = out / "sweep.json" if out is not None else None
     check_resume(summary_path, sweep_json, plan.digest(), args.resume, "sweep",
-                 "another study (its systems or FMUs differ from this one's)")
+                 "another study (its systems or FMUs differ from this one's)", plan.settings())
     client = cluster = None
     if args.dask:
         from .execute import dask_client
@@ -619,8 +634,10 @@ def cmd_sweep(args) -> int:
         else:
             check_writable_folder("--out", out)
             claim.enter_context(claimed(out))    # one command at a time writes into --out
+            check_study_folder(out, "sweep")    # not into a run, a comparison or a benchmark
             check_resume(summary_path, sweep_json, plan.digest(), args.resume, "sweep",
-                         "another study (its systems or FMUs differ from this one's)")   # again, claimed
+                         "another study (its systems or FMUs differ from this one's)",
+                         plan.settings())   # again, claimed
             remove_stale(out)          # temporary files of a killed earlier run of this command
         summary = Summary(summary_path, plan.columns, args.resume)
         if args.retry_failed:
@@ -630,8 +647,8 @@ def cmd_sweep(args) -> int:
         todo = [c for c in plan.cases if c.case_id not in summary.rows]
         skipped = len(plan.cases) - len(todo)
         engine = f"Dask {args.dask}" if args.dask else f"{min(workers, max(1, len(todo)))} local worker processes"
-        print(f"sweep {plan.name}: {len(plan.cases)} cases, {skipped} already in summary.csv, "
-              f"{len(todo)} to run on {engine}; output {out}", flush=True)
+        echo(f"sweep {plan.name}: {len(plan.cases)} cases, {skipped} already in summary.csv, "
+             f"{len(todo)} to run on {engine}; output {out}")
         by_id = {c.case_id: c for c in plan.cases}
         progress = SweepProgress(len(todo), enabled=not args.no_progress)
         interrupt_after = int(os.environ.get(ENV_INTERRUPT, "0") or 0)
@@ -671,17 +688,17 @@ def cmd_sweep(args) -> int:
             summary.close()
             print(f"cosim: sweep interrupted; {len(summary.rows)} finished cases are in {summary_path}; "
                   f"rerun with --resume to run the other ones", file=sys.stderr)
-            return 130
+            return SweepOutcome(out, list(summary.rows.values()), interrupted=True, cases=plan.cases)
         progress.close()
         summary.finish([c.case_id for c in plan.cases])
         rows = [summary.rows[c.case_id] for c in plan.cases if c.case_id in summary.rows]
         failed = sum(1 for r in rows if r.get("status") != "ok")
         figures = [] if args.no_figures else make_figures(plan, rows, out)
-        print(_statistics(plan, rows))
-        print(f"{len(rows)} cases in {summary_path} ({failed} failed)")
+        echo(_statistics(plan, rows))
+        echo(f"{len(rows)} cases in {summary_path} ({failed} failed)")
         if figures:
-            print("figures: " + ", ".join(str(p) for p in figures))
-        return 0
+            echo("figures: " + ", ".join(str(p) for p in figures))
+        return SweepOutcome(out, rows, failed, figures, cases=plan.cases)
     finally:
         claim.close()
         if client is not None:
@@ -689,6 +706,3 @@ def cmd_sweep(args) -> int:
         if cluster is not None:
             cluster.close()
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -28,7 +28,6 @@ runs are kept: rerun with ``--resume``).
 """
 from __future__ import annotations
 
-import argparse
 import contextlib
 import datetime
 import json
@@ -36,10 +35,13 @@ import os
 import re
 import sys
 import time
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 from ..errors import ConfigError, suggest
-from ..output import atomic_write_text, check_fmu_dir, check_writable_folder, claimed, new_folder, remove_stale
+from ..output import (atomic_write_text, check_fmu_dir, check_study_folder, check_writable_folder, claimed, new_folder,
+                      remove_stale)
 from .plan import BASELINES, DEFAULT_STOP_TIME, BenchPlan
 from .scorecard import MEASURES, WINDOWS, build_rows, make_figures, measure_columns, write_csv, write_markdown
 from .suite import TEST_SEEDS, TRAIN_SEEDS, suite_names
@@ -48,39 +50,40 @@ RUN_COLUMNS = ["case_id", "case", "controller", "status", "message", "wall_time_
                *measure_columns()]
 
 
-def add_bench_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "bench", help="score controllers on a scenario suite (scorecard.csv/.md, figures)",
-        description=("Run every controller through every case of a scenario suite and write a scorecard: per "
-                     "case rms, max, control TV and estimate nrmse over the paper window [2, 10] s and the "
-                     "last 2 s, ratios to the baselines smc and pid, per controller median and worst."),
-        epilog=(f"suites: {', '.join(suite_names())}. Seeds: train = {TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]} (develop "
-                f"on these), test = {TEST_SEEDS[0]}-{TEST_SEEDS[-1]} (report on these), or integers/ranges "
-                "such as 7,8 or 10-14. A controller FMU needs Real inputs theta_ref, omega_ref, alpha_ref, "
-                "theta, omega and the output u (T_friction_hat, T_load_hat for the estimate measures)."))
-    p.add_argument("--controller", nargs="+", required=True, metavar="CTRL",
-                   help="controllers (space- or comma-separated): afsmc, smc, pid or .fmu files with the "
-                        "controller interface")
-    p.add_argument("--suite", default="standard", metavar="NAME", help=f"{' | '.join(suite_names())} (default standard)")
-    p.add_argument("--seeds", default="train", metavar="SEEDS",
-                   help="train (default), test, or integers and ranges: 7,8 or 10-14 (ignored by robustness)")
-    p.add_argument("--stop-time", type=float, default=DEFAULT_STOP_TIME, metavar="S",
-                   help=f"length of every run [s] (default {DEFAULT_STOP_TIME:g})")
-    p.add_argument("--baselines", default=",".join(BASELINES), metavar="LIST",
-                   help="comma-separated baselines the ratios refer to, run if not listed in --controller "
-                        "(default smc,pid; 'none' for none)")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help=f"worker processes (default: the number of cores, {os.cpu_count()})")
-    p.add_argument("--dask", metavar="ADDRESS",
-                   help="run on a Dask cluster (tcp://host:8786) or 'local'; needs the 'dask' extra")
-    p.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
-                   help="timeout to reach the Dask scheduler (default 5 s)")
-    p.add_argument("--out", metavar="DIR", help="output folder (default: a new folder runs/bench-<suite>-<time>[-n])")
-    p.add_argument("--resume", action="store_true", help="continue in --out: skip the runs already in runs.csv")
-    p.add_argument("--fmu-dir", metavar="DIR", help="where built-in FMUs are built and cached")
-    p.add_argument("--no-figures", action="store_true", help="skip the figures")
-    p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
-    return p
+@dataclass
+class BenchOptions:
+    """What a benchmark runs and where (the options of ``cosim bench``, parsed in cosim.cli;
+    the Python API's ``cosim.bench`` fills the same fields). ``controller`` is a list of
+    items, each a name, an .fmu path or a comma-separated list of them; ``baselines`` a
+    comma-separated text (``none`` for none)."""
+    controller: list = field(default_factory=list)
+    suite: str = "standard"
+    seeds: str = "train"
+    stop_time: float = DEFAULT_STOP_TIME
+    baselines: str = ",".join(BASELINES)
+    workers: int | None = None
+    dask: str | None = None
+    connect_timeout: float = 5.0
+    out: Any = None
+    resume: bool = False
+    fmu_dir: Any = None
+    no_figures: bool = False
+    no_progress: bool = False
+
+    @classmethod
+    def from_namespace(cls, ns) -> "BenchOptions":
+        """The fields of an ``argparse`` namespace (other attributes ignored)."""
+        return cls(**{f.name: getattr(ns, f.name) for f in fields(cls) if hasattr(ns, f.name)})
+
+
+@dataclass
+class BenchOutcome:
+    """What a finished (or interrupted) benchmark left: its folder and scorecard rows."""
+    out: Path
+    rows: list = field(default_factory=list)
+    failed: int = 0
+    figures: list = field(default_factory=list)
+    interrupted: bool = False
 
 
 def _hms(s: float) -> str:
@@ -90,7 +93,7 @@ def _hms(s: float) -> str:
 
 def _engine():
     """The sweep engine's pieces bench runs on: (Summary, run_local, run_dask, dask_client)."""
-    from ..sweep.cli import Summary
+    from ..sweep.runner import Summary
     from ..sweep.execute import dask_client, run_dask, run_local
     return Summary, run_local, run_dask, dask_client
 
@@ -154,11 +157,11 @@ def _write_json(path: Path, data) -> None:
     atomic_write_text(path, text + "\n")
 
 
-def _print_summary(plan, rows) -> None:
+def _print_summary(plan, rows, echo) -> None:
     from .scorecard import summary
     stats = summary(rows, list(plan.controllers), plan.baselines)
     for win in WINDOWS:
-        print(f"{win} window [{plan.windows[win][0]:g}, {plan.windows[win][1]:g}] s, median (worst):")
+        echo(f"{win} window [{plan.windows[win][0]:g}, {plan.windows[win][1]:g}] s, median (worst):")
         for lab, s in stats.items():
             parts = [f"rms {s[f'{win}_rms_tracking_error'][0]:.3g} ({s[f'{win}_rms_tracking_error'][1]:.3g}) rad",
                      f"TV {s[f'{win}_control_tv_per_s'][0]:.3g} ({s[f'{win}_control_tv_per_s'][1]:.3g}) V/s"]
@@ -167,13 +170,18 @@ def _print_summary(plan, rows) -> None:
                     r = s[f"{win}_rms_vs_{b}"]
                     parts.append(f"rms/{b} {r[0]:.3g} ({r[1]:.3g})")
             fails = f", {s['failed']} failed" if s["failed"] else ""
-            print(f"  {lab:10s} {s['ok']}/{s['runs']} ok{fails}: " + ", ".join(parts))
+            echo(f"  {lab:10s} {s['ok']}/{s['runs']} ok{fails}: " + ", ".join(parts))
 
 
-def cmd_bench(args) -> int:
-    """Run ``cosim bench`` for the parsed ``args``; ConfigError for refused input."""
+def run_bench(args: BenchOptions, echo=None) -> BenchOutcome:
+    """Run the benchmark described by ``args`` (BenchOptions); ConfigError for refused input.
+
+    ``echo(line)`` gets the lines ``cosim bench`` prints on stdout (None: silent); the
+    progress line (unless ``no_progress``) goes to stderr. An interrupted benchmark returns
+    with ``interrupted`` set (its finished runs kept in runs.csv)."""
+    echo = echo or (lambda line: None)
     Summary, run_local, run_dask, dask_client = _engine()
-    from ..sweep.cli import check_engine_options
+    from ..sweep.runner import check_engine_options
     workers = check_engine_options(args.workers, args.connect_timeout)
     if args.resume and args.out is None:     # it started a new benchmark in a new folder
         raise ConfigError("--resume needs --out DIR: the folder of the benchmark to continue")
@@ -191,9 +199,11 @@ def cmd_bench(args) -> int:
     # a default folder is new: nothing to check; it is created once the input is accepted
     runs_csv = out / "runs.csv" if out is not None else None
     bench_json = out / "bench.json" if out is not None else None
-    from ..sweep.cli import check_resume
+    from ..sweep.runner import check_resume
+    if out is not None:
+        check_study_folder(out, "benchmark")    # not into a run, a comparison or a sweep
     check_resume(runs_csv, bench_json, plan.digest(), args.resume, "benchmark",
-                 "another benchmark (suite, seeds, stop time, controllers or FMUs differ)")
+                 "another benchmark (suite, seeds, stop time, controllers or FMUs differ)", plan.settings())
     client = cluster = None
     if args.dask:
         client, cluster = dask_client(args.dask, min(workers, max(1, len(plan.runs))), args.connect_timeout)
@@ -205,8 +215,10 @@ def cmd_bench(args) -> int:
         else:
             check_writable_folder("--out", out)
             claim.enter_context(claimed(out))    # one command at a time writes into --out
+            check_study_folder(out, "benchmark")
             check_resume(runs_csv, bench_json, plan.digest(), args.resume, "benchmark",
-                         "another benchmark (suite, seeds, stop time, controllers or FMUs differ)")   # again, claimed
+                         "another benchmark (suite, seeds, stop time, controllers or FMUs differ)",
+                         plan.settings())   # again, claimed
             remove_stale(out)          # temporary files of a killed earlier run of this command
         store = Summary(runs_csv, RUN_COLUMNS, args.resume)
         _write_json(bench_json, plan.describe())
@@ -214,10 +226,9 @@ def cmd_bench(args) -> int:
         todo = {r.run_id for r in runnable if r.run_id not in store.rows}
         skipped = len(plan.runs) - len(runnable)
         engine = f"Dask {args.dask}" if args.dask else f"{min(workers, max(1, len(todo)))} local worker processes"
-        print(f"bench {plan.suite}: {len(plan.cases)} cases x {len(plan.controllers)} controllers "
+        echo(f"bench {plan.suite}: {len(plan.cases)} cases x {len(plan.controllers)} controllers "
               f"({', '.join(plan.controllers)}), {len(runnable) - len(todo)} runs already in runs.csv, "
-              f"{len(todo)} to run on {engine}" + (f", {skipped} skipped" if skipped else "") + f"; output {out}",
-              flush=True)
+              f"{len(todo)} to run on {engine}" + (f", {skipped} skipped" if skipped else "") + f"; output {out}")
         progress = BenchProgress(len(todo), enabled=not args.no_progress)
         by_id = {r.run_id: r for r in plan.runs}
 
@@ -246,18 +257,18 @@ def cmd_bench(args) -> int:
             store.close()
             print(f"cosim: bench interrupted; {len(store.rows)} finished runs are in {runs_csv}; "
                   f"rerun with --resume to run the other ones", file=sys.stderr)
-            return 130
+            return BenchOutcome(out, interrupted=True)
         progress.close()
         store.finish([r.run_id for r in plan.runs])
         rows = build_rows(plan, store.rows)
         write_csv(rows, plan.baselines, out / "scorecard.csv")
         figures = [] if args.no_figures else make_figures(plan, rows, out)
         write_markdown(plan, rows, out / "scorecard.md", figures)
-        _print_summary(plan, rows)
+        _print_summary(plan, rows, echo)
         failed = sum(r["status"] not in ("ok", "skipped") for r in rows)
-        print(f"written: {out / 'scorecard.csv'}, {out / 'scorecard.md'}"
-              + (f", {len(figures)} figures" if figures else "") + (f" ({failed} runs failed)" if failed else ""))
-        return 0
+        echo(f"written: {out / 'scorecard.csv'}, {out / 'scorecard.md'}"
+             + (f", {len(figures)} figures" if figures else "") + (f" ({failed} runs failed)" if failed else ""))
+        return BenchOutcome(out, rows, failed, figures)
     finally:
         claim.close()
         if client is not None:

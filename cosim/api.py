@@ -1,0 +1,944 @@
+"""The Python API: what the ``cosim`` command does, as functions that return arrays and records.
+
+Everything here is also reachable as ``cosim.<name>`` (``import cosim`` itself loads none of
+it until a name is used). The command line (:mod:`cosim.cli`) parses its options and calls
+these functions; the refusals are the same :class:`ConfigError` lines.
+
+Runs are in memory by default: nothing is written where you work (the co-simulation passes
+through a private temporary folder, removed when the call returns). Give ``out`` to keep a
+run folder as ``cosim run --out`` writes it; the same rules apply: an existing run folder is
+refused unless ``overwrite=True``, which replaces it whole (no file of the earlier run stays),
+and a folder holding anything that is not cosim output is never replaced.
+
+Arguments shared by :func:`run`, :func:`compare`, :func:`prepare` and :func:`export_ssp`:
+
+* ``system``: ``None`` (the paper's system), the name of a built-in system
+  (:func:`list_systems`), a system file (TOML, JSON, SSP or a scenario file) or a
+  :class:`~cosim.system.System`;
+* ``scenario``: a named scenario (:func:`list_scenarios`) or a scenario file, instead of
+  ``system``; its controller parameters are set on whichever controller runs;
+* ``controller``: ``"afsmc"``, ``"smc"``, ``"pid"`` or the path of an FMU with the
+  controller interface; ``plant``: the path of a plant FMU (instead of DCMotor);
+* ``params``: parameters as ``{"instance.name": value}`` (``--set``; also
+  ``"source.N.field"``, a numeric field of the N-th signal source); the names are checked
+  against the FMUs' modelDescriptions (:func:`parameters` lists them);
+* ``stop_time``, ``step`` [s], ``algorithm`` (``"gauss-seidel"`` or ``"jacobi"``),
+  ``backend`` (``"fmi"`` or ``"direct"``), ``fmu_dir`` (where built-in FMUs are built
+  and cached; default ``$COSIM_FMU_DIR`` or ``~/.cache/servo-cosim/fmus``).
+
+Errors: :class:`ConfigError` (input refused before anything ran; one line, the message
+``cosim`` prints after ``cosim: error:``), :class:`SimulationError` (a run failed; its
+``result`` holds the rows up to the failure), :class:`BuildError` (an FMU could not be
+built); all are :class:`CosimError`.
+"""
+from __future__ import annotations
+
+import contextlib
+import copy
+import csv
+import json
+import numbers
+import os
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
+
+import numpy as np
+
+from .errors import BuildError, ConfigError, CosimError, SimulationError
+from .system import System, system_from_dict
+
+__all__ = ["BenchResult", "BuildError", "Comparison", "ConfigError", "CosimError", "NewFolder", "RunResult",
+           "SimulationError", "SweepResult", "benchmark", "build", "compare", "export_ssp", "list_scenarios",
+           "list_systems", "load", "parameter_sweep", "parameters", "prepare", "run"]
+
+#: built-in controllers by the names the command line takes
+CONTROLLERS = {"afsmc": "AFSMC", "smc": "SMC", "pid": "PID"}
+#: metrics.json keys that describe the run rather than measure it
+RUN_INFO_KEYS = ("status", "message", "wall_time_s", "steps", "steps_done", "step", "start_time", "stop_time",
+                 "algorithm", "order", "fmus", "controller", "backend", "skipped", "measures_note")
+#: text columns of summary.csv, runs.csv and scorecard.csv (every other column is a number)
+TEXT_COLUMNS = ("case_id", "case", "controller", "status", "message", "worker", "family", "seed_set", "base")
+
+ProgressFn = Callable[[int, int, float], None]
+
+
+# ---------------------------------------------------------------------- folders
+@dataclass(frozen=True)
+class NewFolder:
+    """``out=NewFolder(parent, stem)``: a new folder ``parent/stem`` of a unique name
+    (``stem-2``, ``stem-3``... when it exists), created atomically when the run starts and
+    removed again if the input is refused (what ``cosim run`` does without ``--out``)."""
+    parent: str | Path
+    stem: str
+
+
+def _output_folder(out, overwrite: bool, inputs=()):
+    from .output import OutputFolder
+    if isinstance(out, NewFolder):
+        return OutputFolder(None, out.parent, out.stem, False, inputs=inputs)
+    return OutputFolder(out, "runs", "run", overwrite, inputs=inputs)
+
+
+@contextlib.contextmanager
+def _noting_folder(path: Path) -> Iterator[None]:
+    """Exceptions leaving the block carry ``cosim_folder``: where the output so far is."""
+    try:
+        yield
+    except BaseException as e:      # noqa: B902 - re-raised
+        with contextlib.suppress(AttributeError, TypeError):
+            e.cosim_folder = path
+        raise
+
+
+# ---------------------------------------------------------------------- reading results
+def _read_table(path: Path) -> tuple[list[str], list[list[str]]]:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return (rows[0] if rows else []), rows[1:]
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text) if text != "" else float("nan")
+    except ValueError:
+        return float("nan")
+
+
+def records_array(header: Sequence[str], rows: Sequence[Sequence[str]]) -> np.ndarray:
+    """A CSV table as a numpy structured array with the header's names as fields: the
+    columns of TEXT_COLUMNS and any column that is not all numbers are text (str), the
+    others float64 (an empty cell is NaN)."""
+    kinds = {}
+    for j, name in enumerate(header):
+        values = [r[j] for r in rows if j < len(r)]
+        numeric = name not in TEXT_COLUMNS
+        if numeric:
+            for v in values:
+                if v == "":
+                    continue
+                try:
+                    float(v)
+                except ValueError:
+                    numeric = False
+                    break
+        width = max([len(v) for v in values] + [1])
+        kinds[name] = "f8" if numeric else f"U{width}"
+    arr = np.empty(len(rows), dtype=[(n, kinds[n]) for n in header])
+    for j, name in enumerate(header):
+        col = [r[j] if j < len(r) else "" for r in rows]
+        arr[name] = [_number(v) for v in col] if kinds[name] == "f8" else col
+    return arr
+
+
+def _records(arr: np.ndarray) -> list[dict]:
+    """Rows of a structured array as dicts (NaN -> None, numpy scalars -> Python values)."""
+    out = []
+    for row in arr:
+        d = {}
+        for name in arr.dtype.names:
+            v = row[name].item()
+            d[name] = None if isinstance(v, float) and v != v else v
+        out.append(d)
+    return out
+
+
+def read_results(path: str | Path) -> np.ndarray:
+    """A results.csv as a structured array: one float64 field per column, named exactly
+    as the column (``"time"``, ``"plant.theta"``, ...), one element per row; the values
+    are the file's to the last bit (it holds ``%.17g``)."""
+    path = Path(path)
+    with open(path) as f:
+        header = f.readline().rstrip("\n").split(",")
+    dtype = np.dtype([(c, "f8") for c in header])
+    import warnings
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "loadtxt: input contained no data", UserWarning)
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=float)
+    out = np.empty(len(data), dtype=dtype)
+    for j, c in enumerate(header):
+        out[c] = data[:, j] if len(data) else []
+    return out
+
+
+def write_results(trajectories: np.ndarray, path: str | Path) -> Path:
+    """Write a structured array of :func:`read_results` as results.csv, byte for byte as
+    the master's recorder writes it (header, then ``%.17g`` values), through a temporary
+    name renamed into place."""
+    from .output import atomic_target
+    names = trajectories.dtype.names
+    row = ",".join(["%.17g"] * len(names)) + "\n"
+    block = 10_000
+    with atomic_target(path) as tmp, open(tmp, "w", newline="") as f:
+        f.write(",".join(names) + "\n")
+        for a in range(0, len(trajectories), block):
+            part = trajectories[a:a + block]
+            flat = np.column_stack([part[n] for n in names]).ravel().tolist() if len(part) else []
+            f.write((row * len(part)) % tuple(flat))
+    return Path(path)
+
+
+# ---------------------------------------------------------------------- results
+@dataclass
+class RunResult:
+    """One co-simulation run: what ``cosim run`` writes into its run folder, in memory.
+
+    * ``trajectories``: numpy structured array, one float64 field per results.csv column,
+      named exactly as the column (``res.trajectories["plant.theta"]``, or ``res["plant.theta"]``),
+      one element per communication point t_k (row k: inputs as set for [t_k, t_k + h),
+      outputs as read at t_k);
+    * ``metrics``: the metrics.json record (measures, ``status``, ``steps``, the FMUs...);
+      ``measures``: its measures alone (``rms_tracking_error``, ... as the system defines them);
+    * ``system``: the :class:`~cosim.system.System` as run (system.json: FMU paths resolved);
+    * ``folder``: the run folder, or None for a run kept in memory.
+    """
+    trajectories: np.ndarray
+    metrics: dict
+    system: System
+    folder: Path | None = None
+    _system_json: str = field(default="", repr=False)
+
+    @classmethod
+    def from_folder(cls, folder: str | Path, keep_folder: bool = True) -> "RunResult":
+        folder = Path(folder).absolute()
+        for name in ("results.csv", "metrics.json", "system.json"):
+            if not (folder / name).is_file():
+                raise ConfigError(f"{folder}: not a run folder (no {name})")
+        try:
+            metrics = json.loads((folder / "metrics.json").read_text())
+            system_text = (folder / "system.json").read_text()
+            system = system_from_dict(json.loads(system_text), base_dir=folder)
+        except ValueError as e:
+            raise ConfigError(f"{folder}: cannot read the run: {' '.join(str(e).split())}") from None
+        return cls(read_results(folder / "results.csv"), metrics, system, folder if keep_folder else None,
+                   system_text)
+
+    # -------------------------------------------------------------- the record
+    @property
+    def status(self) -> str:
+        """``"ok"`` or ``"failed"``."""
+        return self.metrics.get("status", "")
+
+    @property
+    def message(self) -> str:
+        """Why the run failed ("" if it did not)."""
+        return self.metrics.get("message", "")
+
+    @property
+    def steps(self) -> int:
+        """Communication steps done."""
+        return int(self.metrics.get("steps", self.metrics.get("steps_done", 0)))
+
+    @property
+    def wall_time_s(self) -> float:
+        """Wall time of the co-simulation loop alone [s]."""
+        return float(self.metrics.get("wall_time_s", 0.0))
+
+    @property
+    def measures(self) -> dict:
+        """The measures of metrics.json (None where undefined, ``measures_note`` says why)."""
+        return {k: v for k, v in self.metrics.items() if k not in RUN_INFO_KEYS}
+
+    @property
+    def columns(self) -> list[str]:
+        """The results.csv column names, in file order."""
+        return list(self.trajectories.dtype.names)
+
+    def __getitem__(self, column: str) -> np.ndarray:
+        if column not in self.trajectories.dtype.names:
+            from .errors import suggest
+            raise KeyError(f"no column {column!r}{suggest(column, self.columns)}")
+        return self.trajectories[column]
+
+    # -------------------------------------------------------------- writing
+    @contextlib.contextmanager
+    def _csv(self) -> Iterator[Path]:
+        if self.folder is not None and (self.folder / "results.csv").is_file():
+            yield self.folder / "results.csv"
+            return
+        with tempfile.TemporaryDirectory(prefix="cosim-plot-") as tmp:
+            yield write_results(self.trajectories, Path(tmp) / "results.csv")
+
+    def plot(self, folder: str | Path | None = None, *, overwrite: bool = False) -> list[Path]:
+        """Draw the system's figures (the paper's figures 2-6 for its system) as PNG files
+        into ``folder`` and return their paths. Without ``folder``, into the run folder
+        (a run kept in memory needs one). A folder that holds files is refused unless
+        ``overwrite``; then the figure files of the same names are replaced, nothing else."""
+        from .output import check_writable_folder
+        from .plots import make_figures, run_subtitle
+        if folder is None:
+            if self.folder is None:
+                raise ConfigError("plot: this run was kept in memory; give the folder to draw into, plot(folder)")
+            target = self.folder
+        else:
+            target = Path(folder).absolute()
+            if target.is_dir() and any(target.iterdir()) and not overwrite and target != self.folder:
+                raise ConfigError(f"plot {str(folder)!r}: the folder is not empty; pass overwrite=True to replace "
+                                  "its figures, or choose another folder")
+            check_writable_folder("plot", target)
+        models = {n: f.get("model_name", "") for n, f in (self.metrics.get("fmus") or {}).items()
+                  if isinstance(f, dict)}
+        with self._csv() as csv_path:
+            return make_figures(self.system.figures, csv_path, target,
+                                subtitle=run_subtitle(self.system.name, models))
+
+    def save(self, folder: str | Path, *, overwrite: bool = False, figures: bool = True) -> Path:
+        """Write this run as a run folder (results.csv, metrics.json, system.json and, if
+        ``figures``, the figures), as ``cosim run --out folder`` writes it: an existing run
+        folder is refused unless ``overwrite``, which replaces it whole. Returns the folder,
+        which this result then refers to."""
+        from .output import atomic_write_text
+        with _output_folder(folder, overwrite) as out:
+            write_results(self.trajectories, out.work / "results.csv")
+            atomic_write_text(out.work / "metrics.json", json.dumps(self.metrics, indent=2) + "\n")
+            atomic_write_text(out.work / "system.json", self._system_json or self.system.to_json())
+            if figures:
+                kept, self.folder = self.folder, out.work
+                try:
+                    self.plot(out.work, overwrite=True)
+                finally:
+                    self.folder = kept
+        self.folder = out.path
+        return out.path
+
+    def __repr__(self) -> str:
+        where = f", folder={str(self.folder)!r}" if self.folder else ""
+        return (f"RunResult(status={self.status!r}, steps={self.steps}, columns={len(self.columns)}, "
+                f"measures={self.measures!r}{where})")
+
+
+def _compare_measures():
+    from .compare import MEASURES
+    return MEASURES
+
+
+@dataclass
+class Comparison:
+    """Controllers run on the same system (``cosim compare``): ``results`` maps each
+    controller's label to its :class:`RunResult`; ``table`` is comparison.csv as a
+    structured array (``controller`` and one float64 field per measure, NaN where
+    undefined), ``rows`` the same as dicts."""
+    results: dict
+    system: System
+    folder: Path | None = None
+
+    @property
+    def table(self) -> np.ndarray:
+        measures = _compare_measures()
+        width = max([len(k) for k in self.results] + [1])
+        arr = np.empty(len(self.results), dtype=[("controller", f"U{width}")] + [(m, "f8") for m in measures])
+        for i, (label, r) in enumerate(self.results.items()):
+            arr[i]["controller"] = label
+            for m in measures:
+                v = r.metrics.get(m)
+                arr[i][m] = float("nan") if v is None else float(v)
+        return arr
+
+    @property
+    def rows(self) -> list[dict]:
+        return _records(self.table)
+
+    def plot(self, folder: str | Path | None = None, *, overwrite: bool = False) -> list[Path]:
+        """The overlay figures of ``cosim compare`` (tracking error and control input of
+        every controller) into ``folder`` (default: the comparison's folder); a folder
+        that holds files is refused unless ``overwrite`` (the figures are replaced)."""
+        from .compare import overlay_figures
+        from .output import check_writable_folder
+        if folder is None:
+            if self.folder is None:
+                raise ConfigError("plot: this comparison was kept in memory; give the folder to draw into, "
+                                  "plot(folder)")
+            target = self.folder
+        else:
+            target = Path(folder).absolute()
+            if target.is_dir() and any(target.iterdir()) and not overwrite and target != self.folder:
+                raise ConfigError(f"plot {str(folder)!r}: the folder is not empty; pass overwrite=True to replace "
+                                  "its figures, or choose another folder")
+            check_writable_folder("plot", target)
+        with contextlib.ExitStack() as stack:
+            csvs = {label: stack.enter_context(r._csv()) for label, r in self.results.items()}
+            # the units of the axes come from the FMUs a run's metrics.json names
+            with tempfile.TemporaryDirectory(prefix="cosim-plot-") as tmp:
+                runs = {}
+                for label, path in csvs.items():
+                    d = Path(tmp) / f"run{len(runs)}"
+                    d.mkdir()
+                    os.symlink(path, d / "results.csv")
+                    (d / "metrics.json").write_text(json.dumps(self.results[label].metrics))
+                    runs[label] = d / "results.csv"
+                return overlay_figures(runs, self.system, target)
+
+
+@dataclass
+class SweepResult:
+    """A parameter study (``cosim sweep``): ``summary`` is summary.csv as a structured
+    array (``case_id``, ``controller`` if several ran, one float64 field per varied
+    parameter named as given, the measures, ``status``, ``message``, ``wall_time_s``,
+    ``loop_time_s``, ``worker``, ``attempts``), ``rows`` the same as dicts; ``folder`` the
+    study's folder (None if kept in memory); ``description`` is sweep.json."""
+    summary: np.ndarray
+    description: dict
+    folder: Path | None = None
+    figures: list = field(default_factory=list)
+
+    @classmethod
+    def from_folder(cls, folder: str | Path, keep_folder: bool = True) -> "SweepResult":
+        folder = Path(folder).absolute()
+        if not (folder / "summary.csv").is_file():
+            raise ConfigError(f"{folder}: not a sweep folder (no summary.csv)")
+        header, rows = _read_table(folder / "summary.csv")
+        try:
+            desc = json.loads((folder / "sweep.json").read_text()) if (folder / "sweep.json").is_file() else {}
+        except ValueError:
+            desc = {}
+        figures = sorted(folder.glob("*.png")) if keep_folder else []
+        return cls(records_array(header, rows), desc, folder if keep_folder else None, figures)
+
+    @property
+    def rows(self) -> list[dict]:
+        return _records(self.summary)
+
+    @property
+    def failed(self) -> int:
+        """Cases whose status is not ok."""
+        return int(np.sum(self.summary["status"] != "ok")) if len(self.summary) else 0
+
+
+@dataclass
+class BenchResult:
+    """A controller benchmark (``cosim bench``): ``scorecard`` is scorecard.csv as a
+    structured array (one element per case and controller: the measures over both
+    windows and the ratios to the baselines), ``runs`` is runs.csv, ``description``
+    bench.json (suite, seeds, windows, controllers); ``folder`` None if kept in memory."""
+    scorecard: np.ndarray
+    runs: np.ndarray
+    description: dict
+    folder: Path | None = None
+    figures: list = field(default_factory=list)
+
+    @classmethod
+    def from_folder(cls, folder: str | Path, keep_folder: bool = True) -> "BenchResult":
+        folder = Path(folder).absolute()
+        for name in ("scorecard.csv", "runs.csv"):
+            if not (folder / name).is_file():
+                raise ConfigError(f"{folder}: not a benchmark folder (no {name})")
+        try:
+            desc = json.loads((folder / "bench.json").read_text()) if (folder / "bench.json").is_file() else {}
+        except ValueError:
+            desc = {}
+        figures = sorted(folder.glob("*.png")) if keep_folder else []
+        return cls(records_array(*_read_table(folder / "scorecard.csv")), records_array(*_read_table(folder / "runs.csv")),
+                   desc, folder if keep_folder else None, figures)
+
+    @property
+    def rows(self) -> list[dict]:
+        """The scorecard as dicts."""
+        return _records(self.scorecard)
+
+    @property
+    def windows(self) -> dict:
+        """The measure windows used: name -> [start, end] [s]."""
+        return dict(self.description.get("windows", {}))
+
+
+def load(folder: str | Path):
+    """The result of a folder written by ``cosim run``, ``compare``, ``sweep`` or ``bench``
+    (or by this API with ``out``): a :class:`RunResult`, :class:`Comparison`,
+    :class:`SweepResult` or :class:`BenchResult`. ConfigError if it holds none."""
+    from .output import output_kinds
+    folder = Path(folder).absolute()
+    if not folder.is_dir():
+        raise ConfigError(f"load {str(folder)!r}: no such folder")
+    kinds = output_kinds(folder)
+    if "benchmark" in kinds:
+        return BenchResult.from_folder(folder)
+    if "sweep" in kinds:
+        return SweepResult.from_folder(folder)
+    if "comparison" in kinds:
+        header, rows = _read_table(folder / "comparison.csv") if (folder / "comparison.csv").is_file() else ([], [])
+        labels = [r[0] for r in rows if r]
+        results = {lab: RunResult.from_folder(folder / lab) for lab in labels}
+        system = next(iter(results.values())).system if results else None
+        return Comparison(results, system, folder)
+    if "run" in kinds:
+        return RunResult.from_folder(folder)
+    raise ConfigError(f"load {str(folder)!r}: the folder holds no cosim output (results.csv, comparison.csv, "
+                      "summary.csv or scorecard.csv)")
+
+
+# ---------------------------------------------------------------------- what runs
+def list_scenarios() -> dict[str, str]:
+    """The named scenarios: name -> one-line description (``cosim run --list-scenarios``)."""
+    from .scenarios import list_scenarios as _list
+    return _list()
+
+
+def list_systems() -> list[str]:
+    """The names of the systems shipped in the package (``"paper"``)."""
+    from .system_files import builtin_systems_folder
+    return sorted(p.stem for p in builtin_systems_folder().glob("*.toml"))
+
+
+def _controller_fmu(value: str) -> str:
+    """The system's ``fmu`` for a controller name or .fmu path (ConfigError otherwise)."""
+    if not isinstance(value, (str, os.PathLike)):
+        raise ConfigError(f"--controller {value!r}: expected one of {', '.join(CONTROLLERS)} or a file ending in .fmu")
+    value = str(value)
+    key = value.lower()
+    if key in CONTROLLERS:
+        return CONTROLLERS[key]
+    path = Path(value)
+    if path.suffix.lower() != ".fmu":
+        raise ConfigError(f"--controller {value!r}: expected one of {', '.join(CONTROLLERS)} or a file ending in .fmu")
+    if not path.is_file():
+        raise ConfigError(f"--controller {value!r}: FMU file not found")
+    return str(path.resolve())
+
+
+def controller_label(value: str) -> str:
+    """The label of a controller in tables and folders: its name, or the FMU's file stem."""
+    value = str(value)
+    return value.lower() if value.lower() in CONTROLLERS else Path(value).stem
+
+
+def _fmu_file(option: str, value) -> str:
+    path = Path(value)
+    if not path.is_file():
+        raise ConfigError(f"{option} {str(value)!r}: FMU file not found")
+    return str(path.resolve())
+
+
+def _is_path(value) -> bool:
+    text = str(value)
+    return isinstance(value, os.PathLike) or text.lower().endswith((".toml", ".json", ".ssp")) or "/" in text \
+        or "\\" in text or Path(text).is_file()
+
+
+def _scenario_of(system, scenario):
+    """The Scenario given (a name or a scenario file), or the one ``system`` is a file of."""
+    from .system_files import is_scenario_file, load_scenario_file
+    if scenario is not None:
+        if system is not None:
+            raise ConfigError("--scenario and --system exclude each other")
+        if not isinstance(scenario, (str, os.PathLike)) or not str(scenario).strip():
+            raise ConfigError(f"--scenario {scenario!r}: give a scenario name (list_scenarios()) or a scenario file")
+        if _is_path(scenario):
+            return load_scenario_file(scenario)
+        from .scenarios import load_scenario
+        return load_scenario(str(scenario))
+    if isinstance(system, (str, os.PathLike)) and _is_path(system) and is_scenario_file(system):
+        return load_scenario_file(system)
+    return None
+
+
+def _base_system(system, scen) -> System:
+    from .system_files import load_builtin_system, load_system
+    if scen is not None:
+        return scen.apply_controller_parameters(scen.system)
+    if system is None:
+        return load_builtin_system("paper")
+    if isinstance(system, System):
+        return copy.deepcopy(system).validate()
+    if not isinstance(system, (str, os.PathLike)) or not str(system).strip():
+        raise ConfigError(f"--system {system!r}: give a System, a system file or a built-in system name "
+                          f"({', '.join(list_systems())})")
+    if _is_path(system):
+        return load_system(system)
+    name = str(system)
+    if name in list_systems():
+        return load_builtin_system(name)
+    hint = f"; {name!r} is a scenario: pass scenario={name!r}" if name in list_scenarios() else ""
+    from .errors import suggest
+    raise ConfigError(f"--system {name!r}: no such file and no built-in system{suggest(name, list_systems())}{hint}")
+
+
+@dataclass
+class _Setup:
+    """A system assembled from the arguments, not yet checked against the FMUs."""
+    system: System
+    scenario: Any
+    sets: list
+    inputs: list
+
+
+def _sets(params) -> list[str]:
+    """``params`` ({name: value} or "name=value" texts) as ``--set`` texts."""
+    if params is None:
+        return []
+    if isinstance(params, str):
+        raise ConfigError(f"params {params!r}: expected a dict such as {{'controller.eta': 2e-4}}")
+    if isinstance(params, Mapping):
+        out = []
+        for k, v in params.items():
+            if isinstance(v, bool):
+                text = "true" if v else "false"
+            elif isinstance(v, numbers.Real):
+                text = repr(float(v))
+            elif isinstance(v, str):
+                text = v
+            else:
+                raise ConfigError(f"--set {k!s}={v!r}: the value must be a number or a boolean")
+            out.append(f"{k}={text}")
+        return out
+    return [str(s) for s in params]
+
+
+def _assemble(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None,
+              step=None, algorithm=None, fmu_dir=None) -> _Setup:
+    scen = _scenario_of(system, scenario)
+    base = _base_system(system, scen)
+    if stop_time is not None:
+        base.stop_time = stop_time
+    if step is not None:
+        base.step = step
+    if algorithm:
+        base.algorithm = algorithm
+    if plant:
+        if "plant" not in base.instances:
+            raise ConfigError(f"--plant: the system has no instance named 'plant' (instances: "
+                              f"{', '.join(base.instances)})")
+        base.instances["plant"].fmu = _fmu_file("--plant", plant)
+        base.swapped = set(base.swapped) | {"plant"}
+    if controller:
+        if "controller" not in base.instances:
+            raise ConfigError("--controller: the system has no instance named 'controller'")
+        from .compare import with_controller
+        base = with_controller(base, _controller_fmu(controller))
+        if scen is not None:
+            base = scen.apply_controller_parameters(base)
+    inputs = [Path(p) for p in (system, scenario) if isinstance(p, (str, os.PathLike)) and _is_path(p)]
+    inputs += [Path(fmu_dir)] if fmu_dir is not None else []
+    return _Setup(base, scen, _sets(params), inputs + base.input_files())
+
+
+_WARNED: set = set()     # warnings already printed by this process
+
+
+def _check(system: System, sets: list, fmu_dir) -> System:
+    """``--set`` applied and every name checked against the FMUs' modelDescriptions (the
+    built-in FMUs built if needed); one warning line about an algebraic loop."""
+    from .loop import algebraic_loop
+    from .master import load_models
+    from .system import override
+    system = override(system, sets)
+    try:
+        models = load_models(system, fmu_dir=fmu_dir)
+    except OSError as e:
+        raise ConfigError(f"cannot write {e.filename or 'the FMU folder'}: {e.strerror or e} (the built-in FMUs "
+                          "are built in --fmu-dir, $COSIM_FMU_DIR or ~/.cache/servo-cosim/fmus)") from None
+    loop = algebraic_loop(system, models)
+    if loop and loop not in _WARNED:
+        _WARNED.add(loop)
+        print(f"cosim: warning: {loop}", file=sys.stderr)
+    return system
+
+
+def _fmu_dir(fmu_dir):
+    from .output import check_fmu_dir
+    return check_fmu_dir(fmu_dir)
+
+
+def prepare(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None,
+            step=None, algorithm=None, fmu_dir=None) -> System:
+    """The :class:`~cosim.system.System` that :func:`run` with the same arguments runs,
+    every name checked against the FMUs (built if needed); ConfigError otherwise."""
+    fmu_dir = _fmu_dir(fmu_dir)
+    setup = _assemble(system, scenario=scenario, controller=controller, plant=plant, params=params,
+                      stop_time=stop_time, step=step, algorithm=algorithm, fmu_dir=fmu_dir)
+    return _check(setup.system, setup.sets, fmu_dir)
+
+
+def parameters(model, *, fmu_dir=None) -> dict[str, dict]:
+    """The parameters of a model, read from its FMU's modelDescription: name -> ``{"start",
+    "unit", "min", "max", "description"}`` (None where not declared). ``model`` is a
+    controller name (``"afsmc"``), a built-in model name (``"DCMotor"``) or an .fmu path."""
+    from .fmu_loader import ModelInfo
+    text = str(model)
+    if text.lower().endswith(".fmu") or "/" in text:
+        path = Path(_fmu_file("parameters", text))
+    else:
+        from .build import discover_models, ensure_fmus
+        name = CONTROLLERS.get(text.lower(), text)
+        known = discover_models()
+        if name not in known:
+            from .errors import suggest
+            raise ConfigError(f"parameters {text!r}: no built-in model of that name"
+                              f"{suggest(name, list(known) + list(CONTROLLERS))}")
+        path = Path(ensure_fmus([name], _fmu_dir(fmu_dir))[name])
+    info = ModelInfo.read(path)
+    out = {}
+    for v in info.description.modelVariables:
+        if v.causality != "parameter":
+            continue
+        unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+        start = v.start
+        if isinstance(start, str):
+            with contextlib.suppress(ValueError):
+                start = {"true": True, "false": False}.get(start.lower(), None) if v.type == "Boolean" \
+                    else float(start)
+        var = info.variables.get(v.name)
+        out[v.name] = {"start": start, "unit": unit, "min": var.min if var else None,
+                       "max": var.max if var else None, "description": v.description or ""}
+    return out
+
+
+# ---------------------------------------------------------------------- running
+def _run_prepared(setup: _Setup, fmu_dir, out, overwrite: bool, figures: bool, progress, backend: str,
+                  folder_ready: Callable[[Path], None] | None = None) -> RunResult:
+    from .master import run_system
+    if out is None:
+        system = _check(setup.system, setup.sets, fmu_dir)
+        with tempfile.TemporaryDirectory(prefix="cosim-run-") as tmp:
+            work = Path(tmp) / "run"
+            try:
+                run_system(system, work, fmu_dir=fmu_dir, progress=progress, figures=False, backend=backend)
+            except SimulationError as e:
+                if (work / "metrics.json").is_file():
+                    e.result = RunResult.from_folder(work, keep_folder=False)
+                raise
+            return RunResult.from_folder(work, keep_folder=False)
+    with _output_folder(out, overwrite, setup.inputs) as folder:
+        system = _check(setup.system, setup.sets, fmu_dir)
+        if folder_ready is not None:
+            folder_ready(folder.path)
+        with _noting_folder(folder.path):
+            run_system(system, folder.work, fmu_dir=fmu_dir, progress=progress, figures=figures, backend=backend)
+    return RunResult.from_folder(folder.path)
+
+
+def run(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None, step=None,
+        algorithm=None, backend: str = "fmi", fmu_dir=None, out=None, overwrite: bool = False,
+        figures: bool = True, progress: ProgressFn | None = None) -> RunResult:
+    """Run one co-simulation and return its :class:`RunResult` (``cosim run``).
+
+    In memory unless ``out`` (a folder path, or :class:`NewFolder`) is given: then the run
+    folder is written as ``cosim run --out`` writes it (with the figures unless
+    ``figures=False``; an existing run folder only with ``overwrite=True``, replaced
+    whole). ``progress(k, N, t_k)`` is called about 100 times. A run that fails raises
+    :class:`SimulationError` whose ``result`` holds the rows before the failure (and, with
+    ``out``, the folder keeps them)."""
+    fmu_dir = _fmu_dir(fmu_dir)
+    setup = _assemble(system, scenario=scenario, controller=controller, plant=plant, params=params,
+                      stop_time=stop_time, step=step, algorithm=algorithm, fmu_dir=fmu_dir)
+    return _run_prepared(setup, fmu_dir, out, overwrite, figures, progress, backend)
+
+
+def _controller_map(controllers) -> dict[str, str]:
+    """label -> controller (name or .fmu path) from a list, a comma-separated text or a dict."""
+    if isinstance(controllers, Mapping):
+        items = [(str(k), v) for k, v in controllers.items()]
+    else:
+        if isinstance(controllers, (str, os.PathLike)):
+            controllers = [c for c in str(controllers).split(",")]
+        items = [(controller_label(str(c).strip()), str(c).strip()) for c in controllers if str(c).strip()]
+    if not items:
+        raise ConfigError("--controllers: empty list")
+    out: dict[str, str] = {}
+    for label, c in items:
+        if label in out:
+            raise ConfigError(f"--controllers: {label!r} is given twice")
+        out[label] = c
+    return out
+
+
+def compare(controllers=("afsmc", "smc", "pid"), system=None, *, scenario=None, plant=None, params=None,
+            stop_time=None, step=None, algorithm=None, backend: str = "fmi", fmu_dir=None, out=None,
+            overwrite: bool = False, figures: bool = True,
+            progress: Callable[[str], Any] | None = None) -> Comparison:
+    """Run the same system with each controller (``cosim compare``) and return the
+    :class:`Comparison`. ``controllers``: names or .fmu paths (a list, a comma-separated
+    text, or a dict label -> controller). Each controller gets the scenario's controller
+    parameters and ``params``. With ``out``, the folder holds one run folder per
+    controller, comparison.csv, comparison.md and the overlay figures (rules of
+    :func:`run`). ``progress(label)`` may return a progress callback for that run (with an
+    optional ``done()``)."""
+    fmu_dir = _fmu_dir(fmu_dir)
+    base = _assemble(system, scenario=scenario, plant=plant, params=params, stop_time=stop_time, step=step,
+                     algorithm=algorithm, fmu_dir=fmu_dir)
+    labels = _controller_map(controllers)
+    if "controller" not in base.system.instances:
+        raise ConfigError("--controller: the system has no instance named 'controller'")
+    fmus = {label: _controller_fmu(c) for label, c in labels.items()}
+    inputs = base.inputs + [Path(f) for f in fmus.values() if f.lower().endswith(".fmu")]
+
+    def setups() -> dict[str, System]:
+        from .compare import with_controller
+        out_s = {}
+        for label, fmu in fmus.items():
+            s = with_controller(base.system, fmu)
+            if base.scenario is not None:
+                s = base.scenario.apply_controller_parameters(s)
+            out_s[label] = _check(s, base.sets, fmu_dir)
+        return out_s
+
+    def run_all(work: Path, keep: bool, draw: bool) -> dict:
+        from .compare import overlay_figures, write_table
+        from .master import run_system
+        systems = setups()
+        done = {}
+        for label, s in systems.items():
+            cb = progress(label) if progress is not None else None
+            try:
+                run_system(s, work / label, fmu_dir=fmu_dir, progress=cb, figures=draw, backend=backend)
+            finally:
+                if cb is not None and hasattr(cb, "done"):
+                    cb.done()
+            done[label] = work / label
+        results = {label: RunResult.from_folder(d, keep_folder=keep) for label, d in done.items()}
+        write_table({k: r.metrics for k, r in results.items()}, work)
+        if draw:
+            overlay_figures({k: d / "results.csv" for k, d in done.items()}, base.system, work)
+        return results
+
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix="cosim-compare-") as tmp:
+            results = run_all(Path(tmp), keep=False, draw=False)
+        return Comparison(results, base.system, None)
+    with _output_folder(out, overwrite, inputs) as folder:
+        with _noting_folder(folder.path):
+            run_all(folder.work, keep=True, draw=figures)
+    return load(folder.path)
+
+
+def export_ssp(file, system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None,
+               step=None, algorithm=None, fmu_dir=None, overwrite: bool = False) -> Path:
+    """Write the system that :func:`run` with the same arguments runs as an SSP 1.0 archive
+    (``cosim export-ssp``): SystemStructure.ssd, the FMUs under resources/, the signal
+    sources as signal FMUs. An existing ``file`` is refused unless ``overwrite``. Returns
+    its absolute path."""
+    from .build import ensure_fmus
+    from .degrade import usable
+    from .master import load_models, resolve_fmus
+    from .output import check_output_file
+    from .ssp import export_ssp as _export, signal_models
+    if not str(file).lower().endswith(".ssp"):
+        raise ConfigError(f"export-ssp: {str(file)!r} must end in .ssp")
+    target = check_output_file("export-ssp", file)
+    if target.exists() and not overwrite:
+        raise ConfigError(f"export-ssp {str(file)!r}: the file exists; pass --overwrite to replace it, or choose "
+                          "another name")
+    fmu_dir = _fmu_dir(fmu_dir)
+    setup = _assemble(system, scenario=scenario, controller=controller, plant=plant, params=params,
+                      stop_time=stop_time, step=step, algorithm=algorithm, fmu_dir=fmu_dir)
+    system = _check(setup.system, setup.sets, fmu_dir)
+    # what cosim run would run: without the measures a swapped-in FMU cannot feed
+    system = usable(system, load_models(system, fmu_dir=fmu_dir))[0]
+    paths = resolve_fmus(system, fmu_dir=fmu_dir)
+    signals = ensure_fmus(signal_models(system), fmu_dir)
+    return Path(_export(system, paths, signals, target))
+
+
+def build(models: Iterable[str] | None = None, *, out=None) -> dict[str, Path]:
+    """Build and validate the built-in FMUs named in ``models`` (default: all of
+    ``fmu_sources/``) into ``out`` (default: where runs take their FMUs from,
+    ``$COSIM_FMU_DIR`` or ``~/.cache/servo-cosim/fmus``); model name -> FMU path.
+    ConfigError for an unknown model or an unusable folder, BuildError if a build fails."""
+    from .build import build_fmu, default_fmu_dir, discover_models
+    from .output import check_writable_folder
+    folder = check_writable_folder("--out", out if out is not None else default_fmu_dir())
+    known = discover_models()
+    names = list(models) if models is not None else list(known)
+    unknown = [m for m in names if m not in known]
+    if unknown:
+        raise ConfigError(f"unknown model(s) {', '.join(unknown)}; known: {', '.join(known)}")
+    return {m: build_fmu(m, folder, known[m]) for m in (names or known)}
+
+
+# ---------------------------------------------------------------------- studies
+def _values_text(values) -> str:
+    if isinstance(values, str):
+        return values
+    if isinstance(values, numbers.Real):
+        return repr(float(values))
+    return ",".join(repr(float(v)) if isinstance(v, numbers.Real) and not isinstance(v, bool) else str(v)
+                    for v in values)
+
+
+def _assignments(mapping, option: str, convert=str) -> list[str]:
+    if mapping is None:
+        return []
+    if isinstance(mapping, str) or not isinstance(mapping, Mapping):
+        raise ConfigError(f"{option} {mapping!r}: expected a dict of parameter name -> values")
+    return [f"{k}={convert(v)}" for k, v in mapping.items()]
+
+
+@contextlib.contextmanager
+def _system_file(system, tmp: Path) -> Iterator[str | None]:
+    """A study's base system as a file: a System or a built-in system name is written as JSON."""
+    if system is None or (isinstance(system, (str, os.PathLike)) and _is_path(system)):
+        yield None if system is None else str(system)
+        return
+    s = _base_system(system, None)
+    path = tmp / "system.json"
+    path.write_text(s.to_json())
+    yield str(path)
+
+
+def parameter_sweep(grid: Mapping | None = None, *, random: Mapping | None = None, samples: int | None = None,
+          seed: int | None = None, study=None, system=None, scenario=None, plant=None, controllers=None,
+          params=None, stop_time=None, step=None, algorithm=None, window_start=None, workers: int | None = None,
+          dask: str | None = None, fmu_dir=None, out=None, resume: bool = False, retry_failed: bool = False,
+          keep_runs: bool = False, figures: bool = True, progress: bool = False) -> SweepResult:
+    """Run a parameter study (``cosim sweep``) and return its :class:`SweepResult`.
+
+    ``grid``: name -> values (a list of numbers, or a text ``"a,b,c"``, ``"a:b:N"``,
+    ``"a:b:logN"``); ``random``: name -> distribution (``"uniform:LO:HI"``,
+    ``"normal:MEAN:STD"``, ``"loguniform:LO:HI"``) with ``samples`` and ``seed``;
+    ``study``: a shipped study name or a study file; ``controllers``: one more design
+    dimension (list or comma-separated text). Names are ``instance.parameter`` or
+    ``source.N.field``. Runs on ``workers`` local processes (default: the cores) or the
+    Dask cluster at ``dask`` (``"local"`` for one on this machine). In memory unless
+    ``out`` (then summary.csv, sweep.json and figures there; ``resume`` continues it)."""
+    from .sweep.runner import SweepOptions, run_sweep
+    if isinstance(controllers, (list, tuple)):
+        controllers = ",".join(str(c) for c in controllers)
+    with tempfile.TemporaryDirectory(prefix="cosim-sweep-") as tmp, _system_file(system, Path(tmp)) as sysfile:
+        opts = SweepOptions(study=None if study is None else str(study), system=sysfile,
+                            scenario=None if scenario is None else str(scenario),
+                            plant=None if plant is None else str(plant), controller=controllers,
+                            sets=_sets(params), stop_time=stop_time, step=step, algorithm=algorithm,
+                            window_start=window_start, fmu_dir=fmu_dir,
+                            grid=_assignments(grid, "grid", _values_text),
+                            random=_assignments(random, "random"), samples=samples, seed=seed, workers=workers,
+                            dask=dask, out=str(out) if out is not None else str(Path(tmp) / "sweep"),
+                            resume=resume, retry_failed=retry_failed, keep_runs=keep_runs and out is not None,
+                            no_figures=not figures or out is None, no_progress=not progress)
+        if out is None and resume:
+            raise ConfigError("--resume needs --out DIR: the folder of the sweep to continue")
+        outcome = run_sweep(opts)
+        if outcome.interrupted:
+            raise KeyboardInterrupt
+        return SweepResult.from_folder(outcome.out, keep_folder=out is not None)
+
+
+def benchmark(controllers, *, suite: str = "standard", seeds="train", stop_time: float | None = None,
+          baselines=("smc", "pid"), workers: int | None = None, dask: str | None = None, fmu_dir=None, out=None,
+          resume: bool = False, figures: bool = True, progress: bool = False) -> BenchResult:
+    """Score controllers on a scenario suite (``cosim bench``) and return the
+    :class:`BenchResult`. ``controllers``: names or .fmu paths with the controller
+    interface; ``suite``: ``standard``, ``robustness`` or ``tiny``; ``seeds``: ``"train"``,
+    ``"test"``, or integers (``[7, 8]``, ``"10-14"``); ``stop_time`` [s] (default 30) sets
+    the windows (:func:`cosim.bench.plan.windows_for`); ``baselines``: the controllers
+    the ratios refer to (``()`` for none). In memory unless ``out``."""
+    from .bench.plan import DEFAULT_STOP_TIME
+    from .bench.runner import BenchOptions, run_bench
+    if isinstance(controllers, (str, os.PathLike)):
+        controllers = [str(controllers)]
+    if isinstance(seeds, (list, tuple)):
+        seeds = ",".join(str(s) for s in seeds)
+    if isinstance(baselines, (list, tuple)):
+        baselines = ",".join(baselines) if baselines else "none"
+    with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
+        opts = BenchOptions(controller=[str(c) for c in controllers], suite=str(suite), seeds=str(seeds),
+                            stop_time=DEFAULT_STOP_TIME if stop_time is None else stop_time,
+                            baselines=str(baselines), workers=workers, dask=dask,
+                            out=str(out) if out is not None else str(Path(tmp) / "bench"), resume=resume,
+                            fmu_dir=fmu_dir, no_figures=not figures or out is None, no_progress=not progress)
+        if out is None and resume:
+            raise ConfigError("--resume needs --out DIR: the folder of the benchmark to continue")
+        outcome = run_bench(opts)
+        if outcome.interrupted:
+            raise KeyboardInterrupt
+        return BenchResult.from_folder(outcome.out, keep_folder=out is not None)
