@@ -7,13 +7,13 @@ The Python API (module :mod:`cosim.api`, documented in docs/api.md)::
     res = cosim.run(stop_time=2.0, params={"plant.sigma0": 300})   # the paper's system, AFSMC
     res["plant.theta"], res.measures, res.system                   # arrays keyed by results.csv columns
     res.plot("figures")                                            # the paper's figures 2-6 as PNG
-    cmp = cosim.compare(["afsmc", "pid"], stop_time=2.0)           # cmp.table: one row per controller
+    cmp = cosim.compare_controllers(["afsmc", "pid"], stop_time=2.0)   # cmp.table: a row per controller
     sw = cosim.parameter_sweep({"plant.F_c": [1.5, 2.5]}, stop_time=2.0)   # sw.summary: a row per case
     b = cosim.benchmark(["afsmc"], suite="tiny", stop_time=2.0)    # b.scorecard
     cosim.load("runs/afsmc-...")                                   # a folder the command line wrote
 
-Functions: ``run``, ``compare``, ``parameter_sweep``, ``benchmark``, ``load``, ``prepare``, ``export_ssp``,
-``build``, ``parameters``, ``list_scenarios``, ``list_systems``. Results: ``RunResult``,
+Functions: ``run``, ``compare_controllers``, ``parameter_sweep``, ``benchmark``, ``load``, ``prepare``,
+``export_ssp``, ``build_fmus``, ``parameters``, ``list_scenarios``, ``list_systems``. Results: ``RunResult``,
 ``Comparison``, ``SweepResult``, ``BenchResult``; ``NewFolder``. Errors: ``CosimError`` and
 its subclasses ``ConfigError``, ``SimulationError``, ``BuildError``. ``__version__``.
 
@@ -32,8 +32,8 @@ except _NotInstalled:       # a source tree that was never installed
     __version__ = "unknown (not installed)"
 
 #: the names of the Python API, loaded from cosim.api when first used
-_API = ("BenchResult", "Comparison", "NewFolder", "RunResult", "SweepResult", "benchmark", "build", "compare",
-        "export_ssp", "list_scenarios", "list_systems", "load", "parameter_sweep", "parameters", "prepare", "run")
+_API = ("BenchResult", "Comparison", "NewFolder", "RunResult", "SweepResult", "benchmark", "build_fmus",
+        "compare_controllers", "export_ssp", "list_scenarios", "list_systems", "load", "parameter_sweep", "parameters", "prepare", "run")
 
 __all__ = ["BuildError", "ConfigError", "CosimError", "SimulationError", "__version__", *_API]
 

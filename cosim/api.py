@@ -10,7 +10,7 @@ run folder as ``cosim run --out`` writes it; the same rules apply: an existing r
 refused unless ``overwrite=True``, which replaces it whole (no file of the earlier run stays),
 and a folder holding anything that is not cosim output is never replaced.
 
-Arguments shared by :func:`run`, :func:`compare`, :func:`prepare` and :func:`export_ssp`:
+Arguments shared by :func:`run`, :func:`compare_controllers`, :func:`prepare` and :func:`export_ssp`:
 
 * ``system``: ``None`` (the paper's system), the name of a built-in system
   (:func:`list_systems`), a system file (TOML, JSON, SSP or a scenario file) or a
@@ -51,7 +51,8 @@ from .errors import BuildError, ConfigError, CosimError, SimulationError
 from .system import System, system_from_dict
 
 __all__ = ["BenchResult", "BuildError", "Comparison", "ConfigError", "CosimError", "NewFolder", "RunResult",
-           "SimulationError", "SweepResult", "benchmark", "build", "compare", "export_ssp", "list_scenarios",
+           "SimulationError", "SweepResult", "benchmark", "build_fmus", "compare_controllers", "export_ssp",
+           "list_scenarios",
            "list_systems", "load", "parameter_sweep", "parameters", "prepare", "run"]
 
 #: built-in controllers by the names the command line takes
@@ -198,7 +199,7 @@ class RunResult:
     metrics: dict
     system: System
     folder: Path | None = None
-    _system_json: str = field(default="", repr=False)
+    _system_json = ""          # system.json as the master wrote it (set by from_folder), written back by save
 
     @classmethod
     def from_folder(cls, folder: str | Path, keep_folder: bool = True) -> "RunResult":
@@ -212,8 +213,9 @@ class RunResult:
             system = system_from_dict(json.loads(system_text), base_dir=folder)
         except ValueError as e:
             raise ConfigError(f"{folder}: cannot read the run: {' '.join(str(e).split())}") from None
-        return cls(read_results(folder / "results.csv"), metrics, system, folder if keep_folder else None,
-                   system_text)
+        result = cls(read_results(folder / "results.csv"), metrics, system, folder if keep_folder else None)
+        result._system_json = system_text
+        return result
 
     # -------------------------------------------------------------- the record
     @property
@@ -326,6 +328,7 @@ class Comparison:
 
     @property
     def table(self) -> np.ndarray:
+        """comparison.csv as a structured array: ``controller``, then one float64 field per measure."""
         measures = _compare_measures()
         width = max([len(k) for k in self.results] + [1])
         arr = np.empty(len(self.results), dtype=[("controller", f"U{width}")] + [(m, "f8") for m in measures])
@@ -338,6 +341,7 @@ class Comparison:
 
     @property
     def rows(self) -> list[dict]:
+        """The table as dicts (None where a measure is undefined)."""
         return _records(self.table)
 
     def plot(self, folder: str | Path | None = None, *, overwrite: bool = False) -> list[Path]:
@@ -398,6 +402,7 @@ class SweepResult:
 
     @property
     def rows(self) -> list[dict]:
+        """summary.csv as dicts (None where a value is missing)."""
         return _records(self.summary)
 
     @property
@@ -743,7 +748,7 @@ def _controller_map(controllers) -> dict[str, str]:
     return out
 
 
-def compare(controllers=("afsmc", "smc", "pid"), system=None, *, scenario=None, plant=None, params=None,
+def compare_controllers(controllers=("afsmc", "smc", "pid"), system=None, *, scenario=None, plant=None, params=None,
             stop_time=None, step=None, algorithm=None, backend: str = "fmi", fmu_dir=None, out=None,
             overwrite: bool = False, figures: bool = True,
             progress: Callable[[str], Any] | None = None) -> Comparison:
@@ -830,7 +835,7 @@ def export_ssp(file, system=None, *, scenario=None, controller=None, plant=None,
     return Path(_export(system, paths, signals, target))
 
 
-def build(models: Iterable[str] | None = None, *, out=None) -> dict[str, Path]:
+def build_fmus(models: Iterable[str] | None = None, *, out=None) -> dict[str, Path]:
     """Build and validate the built-in FMUs named in ``models`` (default: all of
     ``fmu_sources/``) into ``out`` (default: where runs take their FMUs from,
     ``$COSIM_FMU_DIR`` or ``~/.cache/servo-cosim/fmus``); model name -> FMU path.

@@ -287,10 +287,10 @@ def _summary(metrics: dict) -> str:
 
 
 def _cmd_build(args) -> int:
-    from .api import build
+    from .api import build_fmus
     if args.out is not None and str(args.out).strip() == "":
         raise ConfigError("--out '': an empty path; give a folder")
-    for path in build(args.models or None, out=args.out).values():
+    for path in build_fmus(args.models or None, out=args.out).values():
         print(f"built and validated {path}", flush=True)
     return 0
 
@@ -337,7 +337,7 @@ def _shown(path: Path) -> Path:
 
 
 def _cmd_compare(args) -> int:
-    from .api import NewFolder, compare
+    from .api import NewFolder, compare_controllers
 
     labels = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not labels:
@@ -348,7 +348,7 @@ def _cmd_compare(args) -> int:
         if controller_label(c) in seen:
             raise ConfigError(f"--controllers {args.controllers!r}: {controller_label(c)!r} is given twice")
         seen.add(controller_label(c))
-    result = compare(labels, **_api_args(args), backend=args.backend,
+    result = compare_controllers(labels, **_api_args(args), backend=args.backend,
                      out=args.out if args.out is not None else NewFolder("runs", f"compare-{_stamp()}"),
                      overwrite=args.overwrite, figures=not args.no_figures,
                      progress=lambda label: Progress(f"{label}: "))

@@ -28,14 +28,20 @@ class CosimError(Exception):
 
 
 class ConfigError(CosimError, ValueError):
-    """Invalid system description; the message is a single line."""
+    """Input refused before anything ran (a system, an option, a parameter name or value,
+    a folder); ``str(err)`` is one line naming the thing and what is allowed, the line
+    ``cosim`` prints after ``cosim: error:``."""
 
     def __init__(self, message: str):
         super().__init__(" ".join(str(message).split("\n")))
 
 
 class SimulationError(CosimError, RuntimeError):
-    """A run failed. Attributes: instance, function, status, time, log_lines."""
+    """A run failed (an FMU call failed, a value diverged); ``str(err)`` is the line
+    ``cosim`` prints after ``cosim: run failed:``. Attributes: ``instance``, ``function``,
+    ``status``, ``time``, ``log_lines``; from the Python API also ``result`` (the rows
+    before the failure as a ``cosim.RunResult``, or None) and ``cosim_folder`` (the run
+    folder keeping them, or None)."""
 
     def __init__(self, message: str, *, instance: str | None = None,
                  function: str | None = None, status: str | None = None,

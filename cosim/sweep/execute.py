@@ -37,6 +37,7 @@ windows (``result["windows"]``, one pass over results.csv).
 from __future__ import annotations
 
 import collections
+import contextlib
 import hashlib
 import json
 import os
@@ -415,6 +416,27 @@ def mp_context():
     return mp.get_context("spawn")
 
 
+@contextlib.contextmanager
+def main_script_hidden():
+    """While worker processes start, the client's ``__main__`` script is hidden from them.
+
+    multiprocessing's spawn and forkserver run the parent's main script again in every
+    child (as ``__mp_main__``), so a user's script that calls ``cosim.parameter_sweep`` at
+    its top level, without an ``if __name__ == "__main__":`` guard, would run again in each
+    worker. The workers need nothing of it: their tasks live in this module."""
+    main = sys.modules.get("__main__")
+    saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if main is not None and k in main.__dict__}
+    try:
+        if "__file__" in saved:
+            del main.__file__
+        if "__spec__" in saved:
+            main.__spec__ = None
+        yield
+    finally:
+        if main is not None:
+            main.__dict__.update(saved)
+
+
 def run_local(blob: dict, tasks: list[dict], workers: int, on_result: Callable[[dict], None],
               retries: int = RETRIES) -> None:
     """Run ``tasks`` on ``workers`` processes; ``on_result(result)`` as each case ends.
@@ -436,7 +458,8 @@ def run_local(blob: dict, tasks: list[dict], workers: int, on_result: Callable[[
                 while pending and len(inflight) < workers:
                     t = pending.popleft()
                     try:
-                        inflight[ex.submit(_local_case, t)] = t
+                        with main_script_hidden():      # submit starts the worker processes
+                            inflight[ex.submit(_local_case, t)] = t
                     except BrokenProcessPool:
                         pending.appendleft(t)
                         break

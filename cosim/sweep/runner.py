@@ -368,8 +368,9 @@ def _fmt(v) -> str:
 
 
 def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
-    """Nested dicts as ``{"a.b.c": value}`` (lists and other values are leaves)."""
-    if isinstance(data, dict) and data:
+    """Nested dicts as ``{"a.b.c": value}`` (lists and other values are leaves; an empty
+    dict has no entries)."""
+    if isinstance(data, dict):
         out: dict[str, Any] = {}
         for k, v in data.items():
             out.update(_flat(v, f"{prefix}.{k}" if prefix else str(k)))
@@ -378,8 +379,8 @@ def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
 
 
 def settings_differences(old: Any, new: Any, limit: int = 4) -> str:
-    """What differs between two settings records (nested dicts), old vs new, in one line:
-    ``"stop_time: 2.0 (was 10.0); plant.R: 0.6 (was 0.5)"``, at most ``limit`` items and how
+    """What differs between two settings records (nested dicts), old -> new, in one line:
+    ``"stop_time: 10.0 -> 2.0; plant.R: not set -> 0.6"``, at most ``limit`` items and how
     many more."""
     a, b = _flat(old), _flat(new)
     diffs = []
@@ -387,7 +388,7 @@ def settings_differences(old: Any, new: Any, limit: int = 4) -> str:
         if a.get(key, "<none>") != b.get(key, "<none>"):
             was = json.dumps(a[key]) if key in a else "not set"
             now = json.dumps(b[key]) if key in b else "not set"
-            diffs.append(f"{key}: {now} (was {was})")
+            diffs.append(f"{key}: {was} -> {now}")
     text = "; ".join(diffs[:limit])
     if len(diffs) > limit:
         text += f"; and {len(diffs) - limit} more"
@@ -414,7 +415,7 @@ def check_resume(table: Path | None, meta: Path | None, digest: str, resume: boo
             diff = ""
             if settings is not None and isinstance(old.get("settings"), dict):
                 diff = settings_differences(old["settings"], json.loads(json.dumps(settings, default=str)))
-            what = f"a {kind} with other settings: {diff}" if diff else other
+            what = f"{other.split(' (')[0]}; what differs (recorded -> now): {diff}" if diff else other
             raise ConfigError(f"--resume: {meta.parent} holds {what}; use another --out")
 
 
