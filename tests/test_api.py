@@ -215,17 +215,6 @@ def test_readme_python_example_runs_as_written(tmp_path, monkeypatch):
     assert cosim.load(tmp_path / "my_run").status == "ok"
 
 
-def test_api_tour_runs(tmp_path):
-    import subprocess
-    p = subprocess.run([sys.executable, str(ROOT / "examples" / "api_tour.py"), str(tmp_path / "tour"),
-                        "--stop-time", "2.05"], capture_output=True, text=True, timeout=600, cwd=tmp_path,
-                       env={**os.environ, "MPLBACKEND": "Agg"})
-    assert p.returncode == 0, p.stderr
-    assert "tour done" in p.stdout and "4 cases, 0 failed" in p.stdout and "refused:" in p.stdout
-    assert len(list((tmp_path / "tour" / "paper").glob("*.png"))) == 5
-    assert len(list((tmp_path / "tour" / "compare").glob("*.png"))) == 2
-
-
 def test_docs_api_md_is_generated_from_the_docstrings():
     import subprocess
     p = subprocess.run([sys.executable, str(ROOT / "docs" / "api_reference.py"), "--check"], capture_output=True,

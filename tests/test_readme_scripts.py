@@ -36,6 +36,9 @@ QUICK = {
     "benchmarks/bench_floors.py": (["--quick", "--workers", "1", "--out", "{out}/bench"],
                                    ["bench/floors.md", "bench/floors.csv", "bench/tiny-test/scorecard.md"]),
     "benchmarks/afsmc_design_study.py": (["--quick"], []),
+    "docs/api_reference.py": (["--check"], []),
+    "examples/api_tour.py": (["{out}/tour", "--stop-time", "2.05"],
+                             ["tour/tour.txt", "tour/paper/fig2_friction.png", "tour/compare/compare_tracking_error.png"]),
 }
 
 

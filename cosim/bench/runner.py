@@ -1,4 +1,6 @@
-"""``cosim bench``: run controllers through a scenario suite and write a scorecard.
+"""``cosim bench``: run controllers through a scenario suite and write a scorecard
+(``run_bench(BenchOptions(...))``; the options are parsed in cosim.cli, ``cosim.benchmark``
+of the Python API fills them too).
 
 Usage::
 
@@ -19,7 +21,9 @@ per finished run, appended and flushed as runs end: ``--resume`` skips them),
 ``scorecard.csv``, ``scorecard.md``, ``ratios.png``, ``cases_paper.png``,
 ``cases_converged.png``; every file but runs.csv is written under a temporary name and
 renamed into place (cosim.output). A folder that already holds a runs.csv is refused
-unless ``--resume``.
+unless ``--resume`` (and a resume whose settings differ from bench.json's ``settings`` is
+refused with what differs); a folder holding other output (a run, a comparison, a sweep)
+or files that are not a benchmark is refused (``cosim.output.check_study_folder``).
 
 Exit codes: 0 the suite ran (failed runs are data, listed in scorecard.md); 2 input
 refused before any run (one line: unknown suite, bad seeds, a controller file that is

@@ -1,5 +1,7 @@
 """``cosim sweep``: a parameter study, each case a full co-simulation with the measures
-of docs/design.md section 5, on local worker processes or a Dask cluster.
+of docs/design.md section 5, on local worker processes or a Dask cluster
+(``run_sweep(SweepOptions(...))``; the options are parsed in cosim.cli, and
+``cosim.parameter_sweep`` of the Python API fills them too).
 
 Usage (see ``cosim sweep --help``)::
 
@@ -47,9 +49,12 @@ given), one column per varied parameter named as given, the six measures, ``stat
 instances, loop, measures), ``loop_time_s`` (the stepping loop alone, as metrics.json's
 wall_time_s), ``worker`` (host:pid) and ``attempts``. Rows are appended and flushed as
 cases finish (completion order); when the sweep ends the file is rewritten in design
-order. ``sweep.json`` -- the study (systems, FMU digests, cases). Figures: measure
+order. ``sweep.json`` -- the study (systems, FMU digests, cases, and ``settings``: what a
+``--resume`` must match, named in its refusal when it differs). Figures: measure
 against the parameter (one varied parameter), heat maps (two-parameter grid),
-histograms (any random parameter). ``runs/<case_id>/`` with ``--keep-runs``.
+histograms (any random parameter). ``runs/<case_id>/`` with ``--keep-runs``. A folder that holds
+other output (a run, a comparison, a benchmark) or files that are not a sweep is refused
+(``cosim.output.check_study_folder``).
 
 Exit codes: 0 the sweep ran (failed cases are data, recorded with their message; the
 count is printed); 2 input refused before any case ran (one line); 130 interrupted
