@@ -230,8 +230,8 @@ class RunResult:
 
     @property
     def steps(self) -> int:
-        """Communication steps done."""
-        return int(self.metrics.get("steps", self.metrics.get("steps_done", 0)))
+        """Communication steps done (of a failed run: before the failing one)."""
+        return int(self.metrics.get("steps_done", self.metrics.get("steps", 0)))
 
     @property
     def wall_time_s(self) -> float:
@@ -699,7 +699,7 @@ def _run_prepared(setup: _Setup, fmu_dir, out, overwrite: bool, figures: bool, p
             work = Path(tmp) / "run"
             try:
                 run_system(system, work, fmu_dir=fmu_dir, progress=progress, figures=False, backend=backend)
-            except SimulationError as e:
+            except (SimulationError, KeyboardInterrupt) as e:     # the rows before it are kept in memory
                 if (work / "metrics.json").is_file():
                     e.result = RunResult.from_folder(work, keep_folder=False)
                 raise
@@ -723,7 +723,7 @@ def run(system=None, *, scenario=None, controller=None, plant=None, params=None,
     ``figures=False``; an existing run folder only with ``overwrite=True``, replaced
     whole). ``progress(k, N, t_k)`` is called about 100 times. A run that fails raises
     :class:`SimulationError` whose ``result`` holds the rows before the failure (and, with
-    ``out``, the folder keeps them)."""
+    ``out``, the folder keeps them); so does the ``KeyboardInterrupt`` of a Ctrl-C."""
     fmu_dir = _fmu_dir(fmu_dir)
     setup = _assemble(system, scenario=scenario, controller=controller, plant=plant, params=params,
                       stop_time=stop_time, step=step, algorithm=algorithm, fmu_dir=fmu_dir)
@@ -897,6 +897,8 @@ def parameter_sweep(grid: Mapping | None = None, *, random: Mapping | None = Non
     Dask cluster at ``dask`` (``"local"`` for one on this machine). In memory unless
     ``out`` (then summary.csv, sweep.json and figures there; ``resume`` continues it)."""
     from .sweep.runner import SweepOptions, run_sweep
+    if isinstance(out, NewFolder):
+        raise ConfigError("out: NewFolder is for run and compare_controllers; give the sweep's folder as a path")
     if isinstance(controllers, (list, tuple)):
         controllers = ",".join(str(c) for c in controllers)
     with tempfile.TemporaryDirectory(prefix="cosim-sweep-") as tmp, _system_file(system, Path(tmp)) as sysfile:
@@ -929,6 +931,8 @@ def benchmark(controllers, *, suite: str = "standard", seeds="train", stop_time:
     the ratios refer to (``()`` for none). In memory unless ``out``."""
     from .bench.plan import DEFAULT_STOP_TIME
     from .bench.runner import BenchOptions, run_bench
+    if isinstance(out, NewFolder):
+        raise ConfigError("out: NewFolder is for run and compare_controllers; give the benchmark's folder as a path")
     if isinstance(controllers, (str, os.PathLike)):
         controllers = [str(controllers)]
     if isinstance(seeds, (list, tuple)):

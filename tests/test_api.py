@@ -123,6 +123,24 @@ def test_a_run_refused_by_the_fmu_is_a_simulation_error_with_the_cli_message(tmp
     assert info.value.result is None            # refused at initialisation: no row ran
 
 
+def test_a_run_failing_mid_run_keeps_its_rows(tmp_path, fmu_dir, capsys, monkeypatch):
+    """The plant diverges in the second step: the rows before it come back with the error,
+    in memory and in the run folder, and the message is the command line's."""
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(["run", "--stop-time", "0.5", "--fmu-dir", str(fmu_dir), "--set", "source.2.amplitude=1e300",
+                     "--out", "cli", "--no-figures"]) == 1
+    line = capsys.readouterr().err
+    with pytest.raises(cosim.SimulationError) as info:
+        cosim.run(stop_time=0.5, fmu_dir=fmu_dir, params={"source.2.amplitude": 1e300})
+    assert line == f"cosim: run failed: {info.value} (output so far in cli)\n"
+    partial = info.value.result
+    assert partial.status == "failed" and partial.message == str(info.value) and partial.steps == 1
+    assert np.array_equal(partial.trajectories, cosim.load("cli").trajectories) and len(partial.trajectories) == 1
+    with pytest.raises(cosim.SimulationError) as info:
+        cosim.run(stop_time=0.5, fmu_dir=fmu_dir, params={"source.2.amplitude": 1e300}, out="api")
+    assert info.value.cosim_folder == tmp_path / "api" and cosim.load("api").status == "failed"
+
+
 def test_in_memory_by_default_and_a_folder_follows_the_cli_rules(tmp_path, fmu_dir, monkeypatch):
     monkeypatch.chdir(tmp_path)
     tmp = tmp_path / "tmp"

@@ -35,7 +35,6 @@ from __future__ import annotations
 import contextlib
 import datetime
 import json
-import os
 import re
 import sys
 import time
@@ -48,7 +47,7 @@ from ..output import (atomic_write_text, check_fmu_dir, check_study_folder, chec
                       remove_stale)
 from .plan import BASELINES, DEFAULT_STOP_TIME, BenchPlan
 from .scorecard import MEASURES, WINDOWS, build_rows, make_figures, measure_columns, write_csv, write_markdown
-from .suite import TEST_SEEDS, TRAIN_SEEDS, suite_names
+from .suite import suite_names
 
 RUN_COLUMNS = ["case_id", "case", "controller", "status", "message", "wall_time_s", "loop_time_s", "worker",
                *measure_columns()]

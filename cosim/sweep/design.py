@@ -37,7 +37,6 @@ the order of the design or the worker, which is what ``--resume`` relies on.
 """
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import math
@@ -49,8 +48,9 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import ConfigError, suggest
-from ..system import (SOURCE_PREFIX, System, apply_params, check_param_name, is_source_param,  # noqa: F401
-                      parse_set_value, split_ref)
+# parameter assignment belongs to the System (cosim.system); re-exported for the sweep's callers
+from ..system import (SOURCE_PREFIX, apply_params, check_param_name, is_source_param,  # noqa: F401
+                      parse_set_value)
 
 #: Most cases of one sweep (each a full co-simulation: 1e5 of them are days of work);
 #: beyond it listing the design alone would not end.

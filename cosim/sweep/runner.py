@@ -73,15 +73,15 @@ import os
 import sys
 import time
 import zlib
-from pathlib import Path
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
 from ..output import (atomic_target, atomic_write_bytes, atomic_write_text, check_fmu_dir, check_writable_folder,
-                      check_study_folder, claimed, new_folder, remove_stale, save_figure)
-from .design import (Axis, Design, Distribution, RandomParam, Study, apply_params, builtin_studies,
-                           check_param_name, load_study, parse_assignment, parse_set_value, parse_values)
+                      check_study_folder, claimed, new_folder, remove_stale)
+from .design import (Axis, Design, Distribution, RandomParam, Study, apply_params, check_param_name, load_study,
+                     parse_assignment, parse_set_value, parse_values)
 from .execute import MEASURES
 from .plots import make_figures
 
