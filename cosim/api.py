@@ -554,7 +554,7 @@ def _base_system(system, scen) -> System:
     name = str(system)
     if name in list_systems():
         return load_builtin_system(name)
-    hint = f"; {name!r} is a scenario: pass scenario={name!r}" if name in list_scenarios() else ""
+    hint = f"; {name!r} is a scenario (--scenario {name}, scenario={name!r})" if name in list_scenarios() else ""
     from .errors import suggest
     raise ConfigError(f"--system {name!r}: no such file and no built-in system{suggest(name, list_systems())}{hint}")
 

@@ -153,9 +153,15 @@ def test_the_system_layer_imports_nothing_of_the_sweep():
 
 
 def test_import_cosim_is_light():
-    """``import cosim`` and ``cosim.__version__`` load no plotting, FMI or numeric library."""
+    """``import cosim`` and ``cosim.__version__`` load no plotting, FMI or numeric library;
+    ``cosim --version`` (which builds every subcommand's parser) no plotting or FMI one."""
     code = ("import sys, cosim; v = cosim.__version__; "
             "print(','.join(m for m in ('matplotlib', 'fmpy', 'numpy', 'cosim.api', 'cosim.master') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     assert out.stdout.strip() == ""
+    code = ("import sys\nfrom cosim.cli import main\ntry:\n    main(['--version'])\nexcept SystemExit:\n    pass\n"
+            "print(','.join(m for m in ('matplotlib', 'fmpy', 'cosim.api', 'cosim.master') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    lines = out.stdout.splitlines()
+    assert lines[0].startswith("cosim ") and lines[1:] == [""]
