@@ -56,7 +56,7 @@ RUN_COLUMNS = ["case_id", "case", "controller", "status", "message", "wall_time_
 @dataclass
 class BenchOptions:
     """What a benchmark runs and where (the options of ``cosim bench``, parsed in cosim.cli;
-    the Python API's ``cosim.bench`` fills the same fields). ``controller`` is a list of
+    the Python API's ``cosim.benchmark`` fills the same fields). ``controller`` is a list of
     items, each a name, an .fmu path or a comma-separated list of them; ``baselines`` a
     comma-separated text (``none`` for none)."""
     controller: list = field(default_factory=list)

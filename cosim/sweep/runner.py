@@ -94,7 +94,7 @@ ENV_INTERRUPT = "COSIM_SWEEP_TEST_INTERRUPT_AFTER"   # "K" (tests only)
 @dataclass
 class SweepOptions:
     """What a sweep runs and where (the options of ``cosim sweep``, parsed in cosim.cli;
-    the Python API's ``cosim.sweep`` fills the same fields). ``sets``, ``grid`` and
+    the Python API's ``cosim.parameter_sweep`` fills the same fields). ``sets``, ``grid`` and
     ``random`` hold ``NAME=VALUE`` texts as on the command line; ``controller`` is a
     comma-separated list."""
     study: str | None = None
