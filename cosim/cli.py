@@ -450,7 +450,6 @@ def main(argv=None) -> int:
     except BrokenPipeError:
         # the reader of our output went away (`cosim ... | head`): stop quietly, as a shell tool
         # does, and keep the interpreter's final flush from failing on the closed pipe
-        import os
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
     except OSError as exc:
@@ -458,7 +457,6 @@ def main(argv=None) -> int:
         print(f"cosim: error: {where}{exc.strerror or exc}{_where(exc)}", file=sys.stderr)
         return 1
     except Exception as exc:      # a bug: still one line (COSIM_TRACEBACK=1 shows where)
-        import os
         if os.environ.get("COSIM_TRACEBACK"):
             raise
         text = " ".join(str(exc).split())
