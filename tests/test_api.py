@@ -207,8 +207,18 @@ def test_parameters_come_from_the_model_description(fmu_dir):
 
 def test_compare_sweep_and_bench_return_arrays(tmp_path, fmu_dir, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    cmp = cosim.compare_controllers(["afsmc", "pid"], stop_time=STOP, fmu_dir=fmu_dir)
+    # a parameter both controllers have (read from their FMUs), set at its default: every
+    # controller runs with it (the command line dropped a --set controller.* when it swapped
+    # the controller in)
+    pa, pp = cosim.parameters("afsmc", fmu_dir=fmu_dir), cosim.parameters("pid", fmu_dir=fmu_dir)
+    shared = sorted(n for n in set(pa) & set(pp) if isinstance(pa[n]["start"], float)
+                    and pa[n]["start"] == pp[n]["start"])
+    name = shared[0]
+    cmp = cosim.compare_controllers(["afsmc", "pid"], stop_time=STOP, fmu_dir=fmu_dir,
+                                    params={f"controller.{name}": pa[name]["start"]})
     assert list(cmp.table["controller"]) == ["afsmc", "pid"] and cmp.folder is None
+    for r in cmp.results.values():
+        assert r.system.instances["controller"].parameters[name] == pa[name]["start"]
     for label, row in zip(("afsmc", "pid"), cmp.rows):
         assert row["rms_tracking_error"] == cmp.results[label].measures["rms_tracking_error"] > 0
     sw = cosim.parameter_sweep({"plant.F_c": [1.5, 2.5]}, stop_time=0.3, window_start=0.1, workers=1,

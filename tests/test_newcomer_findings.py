@@ -3,7 +3,8 @@ with the check that failed before its fix: export-ssp replaced an archive silent
 sweep or a benchmark mixed its files into a run or another study; the bench help's
 windows did not say they follow --stop-time; a refused --resume did not say what
 differs; ``cosim build`` wrote ``error:`` instead of ``cosim: error:``; argparse took
-``--controller`` for ``--controllers``."""
+``--controller`` for ``--controllers``; and, found on the way, ``cosim compare`` dropped a
+``--set controller.X`` when it swapped each controller in."""
 from __future__ import annotations
 
 import json
@@ -163,3 +164,20 @@ def test_no_parser_accepts_abbreviations():
     parsers = [parser, *subparsers[0].choices.values()]
     assert {"run", "compare", "sweep", "bench", "build", "export-ssp"} <= set(subparsers[0].choices)
     assert all(p.allow_abbrev is False for p in parsers)
+
+
+# ---------------------------------------------------------------------- compare --set controller.*
+def test_compare_sets_controller_parameters_on_every_controller(tmp_path, fmu_dir, capsys, monkeypatch):
+    """``cosim compare --set controller.X=v`` checked X on every controller, then dropped it
+    when it swapped each controller in (system.json had no X). X: a parameter both FMUs
+    have, read from their modelDescriptions, set at its default."""
+    import cosim
+    pa, pp = cosim.parameters("afsmc", fmu_dir=fmu_dir), cosim.parameters("pid", fmu_dir=fmu_dir)
+    name = sorted(n for n in set(pa) & set(pp) if isinstance(pa[n]["start"], float)
+                  and pa[n]["start"] == pp[n]["start"])[0]
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(["compare", "--controllers", "afsmc,pid", "--stop-time", "0.1", "--fmu-dir", str(fmu_dir),
+                     "--set", f"controller.{name}={pa[name]['start']!r}", "--out", "c", "--no-figures"]) == 0
+    for label in ("afsmc", "pid"):
+        params = json.loads((tmp_path / "c" / label / "system.json").read_text())["instances"]["controller"]
+        assert params["parameters"] == {name: pa[name]["start"]}, label
