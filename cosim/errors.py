@@ -7,7 +7,14 @@ Contract:
   * ``SimulationError(message, ...)`` -- an FMU call failed or produced a non-finite
     value during a run. ``str(err)`` names the instance, the FMI function, the status,
     the communication time t_k and ends with the FMU's last log lines. The structured
-    fields are available as attributes for programmatic use.
+    fields are available as attributes for programmatic use. Raised by the Python API
+    (``cosim.run``), it also carries ``result``: a ``cosim.RunResult`` of the rows before
+    the failure (None when nothing ran), and ``cosim_folder``: the run folder that keeps
+    them (None for a run kept in memory).
+  * ``BuildError(message)`` -- an FMU could not be built or failed validation.
+  * All three are ``CosimError``; ``cosim`` prints ``cosim: error: <message>`` (exit 2)
+    for a ConfigError, ``cosim: run failed: <message>`` (exit 1) for a SimulationError and
+    ``cosim: build failed: <message>`` (exit 1) for a BuildError.
 """
 
 from __future__ import annotations
@@ -21,14 +28,20 @@ class CosimError(Exception):
 
 
 class ConfigError(CosimError, ValueError):
-    """Invalid system description; the message is a single line."""
+    """Input refused before anything ran (a system, an option, a parameter name or value,
+    a folder); ``str(err)`` is one line naming the thing and what is allowed, the line
+    ``cosim`` prints after ``cosim: error:``."""
 
     def __init__(self, message: str):
         super().__init__(" ".join(str(message).split("\n")))
 
 
 class SimulationError(CosimError, RuntimeError):
-    """A run failed. Attributes: instance, function, status, time, log_lines."""
+    """A run failed (an FMU call failed, a value diverged); ``str(err)`` is the line
+    ``cosim`` prints after ``cosim: run failed:``. Attributes: ``instance``, ``function``,
+    ``status``, ``time``, ``log_lines``; from the Python API also ``result`` (the rows
+    before the failure as a ``cosim.RunResult``, or None) and ``cosim_folder`` (the run
+    folder keeping them, or None)."""
 
     def __init__(self, message: str, *, instance: str | None = None,
                  function: str | None = None, status: str | None = None,
@@ -39,6 +52,12 @@ class SimulationError(CosimError, RuntimeError):
         self.status = status
         self.time = time
         self.log_lines = list(log_lines)
+        self.result = None          # cosim.RunResult of the rows before the failure (Python API)
+        self.cosim_folder = None    # the run folder holding them, if any
+
+
+class BuildError(CosimError, RuntimeError):
+    """An FMU could not be built or failed validation; the message is one line."""
 
 
 def suggest(name: str, valid: Iterable[str]) -> str:

@@ -38,6 +38,9 @@ QUICK = {
     "benchmarks/afsmc_design_study.py": (["--quick"], []),
     "benchmarks/split_study.py": (["--quick", "--out", "{out}/split.md", "--figure", "{out}/split.png"],
                                   ["split.md"]),
+    "docs/api_reference.py": (["--check"], []),
+    "examples/api_tour.py": (["{out}/tour", "--stop-time", "2.05"],
+                             ["tour/tour.txt", "tour/paper/fig2_friction.png", "tour/compare/compare_tracking_error.png"]),
 }
 
 
