@@ -18,12 +18,18 @@ Contract of ``CoSimulation(system, models, instances, recorder).run(progress)``:
   and set, feedthrough outputs are read, then every instance does doStep(t_k, h), then
   all outputs are read.
 * Recording: row k holds t_k, every input as set for the step [t_k, t_k+h) and every
-  output as it reads at t_k once those inputs are set (feedthrough outputs read before
-  doStep; non-feedthrough outputs = the values after step k-1). Row N is produced after
-  the last step by setting the inputs once more (no doStep). Columns: ``time``, then per
-  instance in system declaration order its inputs then its outputs, each in
-  modelDescription order, named ``<instance>.<variable>``. Inputs fed by nothing are
-  set to their modelDescription start value (0 if none).
+  output at t_k; an instance that feeds another through an output with direct
+  feedthrough (a value computed from the inputs of the step, such as a controller's
+  ``u``) is recorded as the instances it feeds got its outputs for that step
+  (``records_as_fed``), so that ``controller.u`` in row k is the ``plant.u`` the plant
+  got over step k, whether the controller computes ``u`` when its inputs are set or in
+  its doStep. Gauss-Seidel: such an instance feeding one later in the step order is
+  recorded as its outputs read after its doStep(t_k, h); any other instance as its
+  outputs read at t_k once its inputs are set (feedthrough outputs read before doStep,
+  the others the values after step k-1). Jacobi: such an instance is recorded as its
+  outputs were after step k-1 (everyone steps from those), any other as read once its
+  inputs are set. Row N is produced after the last step by setting the inputs once more
+  (no doStep).
 * Step order (``derive_order``): the explicit ``order`` if given; otherwise a
   topological sort of the connection graph restricted to edges whose source output has
   direct feedthrough; ties are broken by declaration order, and a cycle is broken by
@@ -176,6 +182,7 @@ class _Inst:
         self.default_in = [_start_value(info, n) for n in info.inputs]
         self.latest = [_start_value(info, n) for n in info.outputs]
         self.conn: list[tuple[int, "_Inst", int]] = []     # (input idx, producer, output idx)
+        self.records_as_fed = False        # outputs recorded as the instances it feeds got them
         self.src: list[tuple[int, int]] = []               # (input idx, source-row idx)
         self.known = False                                   # outputs read at least once
 
@@ -219,6 +226,12 @@ class CoSimulation:
         self._src_rows: list[list[float]] = []   # source values per step of the current block
         self._src_k0 = 0
         self._order_insts = [self.insts[n] for n in self.order]
+        position = {n: i for i, n in enumerate(self.order)}
+        for c in system.connections:
+            (pi, pv), ci = split_ref(c.source), split_ref(c.target)[0]
+            if models[pi].feedthrough.get(pv, True) and (system.algorithm != "gauss-seidel"
+                                                           or position[ci] > position[pi]):
+                self.insts[pi].records_as_fed = True
 
     # ------------------------------------------------------------------ helpers
     def t(self, k: int) -> float:
@@ -248,7 +261,10 @@ class CoSimulation:
 
     def _set_and_record(self, inst: _Inst, u: list, row: int) -> None:
         """Set inputs, read feedthrough outputs, fill the instance's part of row ``row``
-        (an offset in the recorder's buffer; negative: not recording)."""
+        (an offset in the recorder's buffer; negative: not recording) with the inputs and
+        the outputs at t_k, or, for an instance ``records_as_fed``, as they were after the
+        previous step (what the instances it feeds got)."""
+        before = inst.latest
         inst.fmu.set_inputs(u)
         if inst.all_ft:
             inst.latest = inst.fmu.get_outputs()
@@ -262,7 +278,7 @@ class CoSimulation:
             a = row + inst.in_off
             buf[a:a + inst.n_in] = u
             a = row + inst.out_off
-            buf[a:a + inst.n_out] = inst.latest
+            buf[a:a + inst.n_out] = before if inst.records_as_fed else inst.latest
 
     # ------------------------------------------------------------------ phases
     def initialise(self) -> None:
@@ -333,11 +349,15 @@ class CoSimulation:
             if rec is not None:
                 a = row + inst.in_off
                 buf[a:a + inst.n_in] = u
-                a = row + inst.out_off
-                buf[a:a + inst.n_out] = inst.latest
+                if not inst.records_as_fed:
+                    a = row + inst.out_off
+                    buf[a:a + inst.n_out] = inst.latest
             if do_step:
                 fmu.do_step(t, h)
                 inst.latest = fmu.get_outputs()
+            if rec is not None and inst.records_as_fed:
+                a = row + inst.out_off       # the values the instances after it get in this step
+                buf[a:a + inst.n_out] = inst.latest
         if rec is not None:
             rec.commit()
 

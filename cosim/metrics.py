@@ -16,6 +16,14 @@ block to block, so memory stays one block whatever the run length; equal to
                         (t_last: the last row inside the window)
   <key>_nrmse         = rms(estimate - truth) / rms(truth)              [-], per estimate
   lumped_nrmse        = nrmse(sum of all estimates, sum of all truths)  [-], if any estimates
+
+Where a measure is undefined it is NaN (null in metrics.json, the reason in
+``measures_note``): every measure needs at least one row in the window, the total
+variation at least ``MIN_TV_ROWS`` = 2 (a difference); an nrmse is undefined when the
+truth is zero over the window to round-off: rms(truth) <= ``ZERO_RMS_REL`` (1e-9) times
+the largest |truth| of every row given (the whole run), so that a one-row window at a
+zero crossing of a sine load (10 sin(4 pi) = -4.9e-15 N.m at t = 2 s) gives null, not
+3.7e+14.
 """
 
 from __future__ import annotations
@@ -30,6 +38,10 @@ from .recorder import iter_column_blocks
 from .system import MetricsSpec
 
 WINDOW_TOL = 1e-9
+#: rows the total variation per second needs in the window (one difference)
+MIN_TV_ROWS = 2
+#: an nrmse is undefined when rms(truth) over the window <= ZERO_RMS_REL * max |truth| of the run
+ZERO_RMS_REL = 1e-9
 
 
 def window_mask(t: np.ndarray, window_start: float, window_end: float | None = None) -> np.ndarray:
@@ -55,10 +67,14 @@ def max_abs(x: np.ndarray) -> float:
     return float(np.max(np.abs(x))) if x.size else math.nan
 
 
-def nrmse(estimate: np.ndarray, truth: np.ndarray) -> float:
-    """rms(estimate - truth) / rms(truth); NaN if rms(truth) == 0 or empty."""
+def nrmse(estimate: np.ndarray, truth: np.ndarray, scale: float | None = None) -> float:
+    """rms(estimate - truth) / rms(truth); NaN if empty or if rms(truth) <= ZERO_RMS_REL *
+    ``scale`` (the truth is zero to round-off; ``scale``: the largest |truth| of the run,
+    default that of ``truth``; rms(truth) == 0 is always undefined)."""
     den = rms(truth)
-    if not den or math.isnan(den):
+    if scale is None:
+        scale = max_abs(truth)
+    if not den or math.isnan(den) or den <= ZERO_RMS_REL * scale:
         return math.nan
     return rms(np.asarray(estimate, dtype=float) - np.asarray(truth, dtype=float)) / den
 
@@ -68,7 +84,7 @@ def total_variation_per_s(u: np.ndarray, t: np.ndarray, window_start: float,
     """sum(|diff(u)|) over the window rows / (t_last - window_start) [unit of u per s]."""
     t = np.asarray(t, dtype=float)
     m = window_mask(t, window_start, window_end)
-    if m.sum() < 1:
+    if m.sum() < MIN_TV_ROWS:
         return math.nan
     length = float(t[m][-1]) - window_start
     if length <= 0:
@@ -90,12 +106,14 @@ def measures(spec: MetricsSpec, cols: dict[str, np.ndarray]) -> dict[str, float]
     if spec.estimates:
         est_sum = np.zeros(int(m.sum()))
         tru_sum = np.zeros(int(m.sum()))
+        lump_scale = np.zeros(len(t))
         for key, e in spec.estimates.items():
             est, tru = cols[e.estimate][m], cols[e.truth][m]
-            out[f"{key}_nrmse"] = nrmse(est, tru)
+            out[f"{key}_nrmse"] = nrmse(est, tru, max_abs(cols[e.truth]))
             est_sum = est_sum + est
             tru_sum = tru_sum + tru
-        out["lumped_nrmse"] = nrmse(est_sum, tru_sum)
+            lump_scale = lump_scale + np.asarray(cols[e.truth], dtype=float)
+        out["lumped_nrmse"] = nrmse(est_sum, tru_sum, max_abs(lump_scale))
     return out
 
 
@@ -119,10 +137,19 @@ class StreamingMeasures:
         self.t2 = dict.fromkeys(keys, 0.0)
         self.lump_d2 = 0.0
         self.lump_t2 = 0.0
+        self.scale = dict.fromkeys(keys, 0.0)      # max |truth| over every row added
+        self.lump_scale = 0.0
 
     def add(self, cols: dict[str, np.ndarray]) -> None:
         spec = self.spec
         t = cols["time"]
+        if spec.estimates and len(t):
+            lump = 0.0
+            for key, es in spec.estimates.items():
+                truth = np.asarray(cols[es.truth], dtype=float)
+                self.scale[key] = max(self.scale[key], float(np.max(np.abs(truth))))
+                lump = lump + truth
+            self.lump_scale = max(self.lump_scale, float(np.max(np.abs(lump))))
         m = window_mask(t, spec.window_start, spec.window_end)
         k = int(m.sum())
         if not k:
@@ -158,19 +185,22 @@ class StreamingMeasures:
         spec = self.spec
         out: dict[str, float] = {}
 
-        def ratio(num, den):
-            return math.sqrt(num / den) if self.n and den > 0 else math.nan
+        def ratio(num, den, scale):
+            # den = n rms(truth)^2: undefined at or below round-off zero (ZERO_RMS_REL)
+            if not self.n or not den > 0 or math.sqrt(den / self.n) <= ZERO_RMS_REL * scale:
+                return math.nan
+            return math.sqrt(num / den)
 
         if spec.tracking:
             out["rms_tracking_error"] = math.sqrt(self.e2 / self.n) if self.n else math.nan
             out["max_tracking_error"] = self.e_max
         if spec.control:
             length = self.t_last - spec.window_start
-            out["control_tv_per_s"] = self.tv / length if self.n and length > 0 else math.nan
+            out["control_tv_per_s"] = self.tv / length if self.n >= MIN_TV_ROWS and length > 0 else math.nan
         if spec.estimates:
             for key in spec.estimates:
-                out[f"{key}_nrmse"] = ratio(self.d2[key], self.t2[key])
-            out["lumped_nrmse"] = ratio(self.lump_d2, self.lump_t2)
+                out[f"{key}_nrmse"] = ratio(self.d2[key], self.t2[key], self.scale[key])
+            out["lumped_nrmse"] = ratio(self.lump_d2, self.lump_t2, self.lump_scale)
         return out
 
 
@@ -199,8 +229,9 @@ def measures_note(spec: MetricsSpec | None, stop_time: float, measures: dict[str
     if undefined:
         window = (f"t >= {spec.window_start:g} s" if spec.window_end is None
                   else f"{spec.window_start:g} s <= t <= {spec.window_end:g} s")
-        return (f"undefined over the window {window}: {', '.join(undefined)} "
-                "(a true signal that is zero throughout, or a window of one row)")
+        return (f"undefined over the window {window}: {', '.join(undefined)} (an nrmse needs a true signal "
+                f"that is not zero over the window to round-off, rms(truth) > {ZERO_RMS_REL:g} max |truth|; "
+                f"the total variation needs {MIN_TV_ROWS} rows or more in the window)")
     return None
 
 

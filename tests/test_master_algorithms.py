@@ -64,7 +64,8 @@ def test_chain_jacobi_closed_form(fmus, tmp_path):
     i2y = k * H * H * c * np.maximum(n - 1, 0) * np.maximum(n - 2, 0) / 2 * (n >= 2)
     np.testing.assert_allclose(d["i1.y"], x1, atol=1e-12)
     np.testing.assert_allclose(d["g.u"], x1, atol=1e-12)       # one step behind GS
-    np.testing.assert_allclose(d["g.y"], k * x1, atol=1e-12)   # feedthrough read after set
+    # g feeds i2 through a feedthrough output: recorded as i2 got it, g's output after step k-1
+    np.testing.assert_allclose(d["g.y"], i2u, atol=1e-12)
     np.testing.assert_allclose(d["i2.u"], i2u, atol=1e-12)
     np.testing.assert_allclose(d["i2.y"], i2y, atol=1e-12)
 

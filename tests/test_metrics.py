@@ -146,11 +146,11 @@ def test_window_end_in_the_system_file():
 
 def test_window_edges_and_degenerate_windows():
     """The window tolerance is 1e-9 relative to the window start (absolute below 1 s); one row in
-    the window gives TV 0, a window of zero length or no rows gives NaN."""
+    the window, a window of zero length or no rows give NaN (the TV needs a difference)."""
     assert window_mask([0.5 - 0.9e-9, 0.5 - 1.5e-9], 0.5).tolist() == [True, False]
     assert window_mask([1.0 - 1e-9], 1.0).tolist() == [True]   # "within 1e-9" includes 1e-9
     assert window_mask([1000.0 - 0.9e-6, 1000.0 - 1.1e-6], 1000.0).tolist() == [True, False]
-    assert total_variation_per_s([5.0], [3.0], 2.0) == 0.0
+    assert math.isnan(total_variation_per_s([5.0], [3.0], 2.0))
     assert total_variation_per_s([1.0, 4.0], [1.0, 1.5], 1.0) == pytest.approx(6.0)   # 3 over 0.5 s
     assert math.isnan(total_variation_per_s([1.0, 2.0], [1.0, 2.0], 2.0))           # zero length
     assert math.isnan(total_variation_per_s([1.0, 2.0], [1.0, 2.0], 3.0))           # no rows
@@ -230,9 +230,51 @@ def test_measures_note_word_for_word():
     # undefined measures (NaN floats) are named; other values are not
     values = {"rms_e": 0.1, "nrmse_f": math.nan, "count": 3, "tv_u": math.nan, "max_e": 0.0}
     assert measures_note(MetricsSpec(window_start=1.0), 5.0, values) == (
-        "undefined over the window t >= 1 s: nrmse_f, tv_u (a true signal that is zero throughout, or a window "
-        "of one row)")
+        "undefined over the window t >= 1 s: nrmse_f, tv_u (an nrmse needs a true signal that is not zero over "
+        "the window to round-off, rms(truth) > 1e-09 max |truth|; the total variation needs 2 rows or more in the "
+        "window)")
     assert measures_note(MetricsSpec(window_start=1.0, window_end=3.5), 5.0, {"tv_u": math.nan}) == (
-        "undefined over the window 1 s <= t <= 3.5 s: tv_u (a true signal that is zero throughout, or a window "
-        "of one row)")
+        "undefined over the window 1 s <= t <= 3.5 s: tv_u (an nrmse needs a true signal that is not zero over "
+        "the window to round-off, rms(truth) > 1e-09 max |truth|; the total variation needs 2 rows or more in the "
+        "window)")
     assert measures_note(MetricsSpec(window_start=1.0), 5.0, {"rms_e": 0.1, "count": 3}) is None
+
+
+def test_a_window_of_one_row_at_a_zero_crossing_gives_no_absurd_number(tmp_path):
+    """``cosim run --stop-time 2`` on the paper scenario: the window t >= 2 s holds one row,
+    where the sine load 10 sin(2 pi t) is -4.9e-15 N.m (round-off zero). The load nrmse was
+    3.669e+14; it is undefined, and so is the total variation (one row, no difference). The
+    tracking measures of that one row stay defined. Whole columns and streaming agree."""
+    from cosim.metrics import StreamingMeasures, measures_note
+    t = np.arange(0, 2001) * 1e-3
+    load = 10 * np.sin(2 * np.pi * t)
+    assert 0 < abs(load[-1]) < 1e-13
+    cols = {"time": t, "p.theta": 0.05 * np.sin(2 * np.pi * t) + 1e-4, "c.ref": 0.05 * np.sin(2 * np.pi * t),
+            "c.u": np.cos(t), "c.Tl_hat": load + 0.5, "p.Tl": load,
+            "c.Tf_hat": np.full_like(t, 2.0), "p.Tf": np.full_like(t, 2.5)}
+    spec = MetricsSpec(window_start=2.0, tracking=("p.theta", "c.ref"), control="c.u",
+                       estimates={"load": EstimateSpec("c.Tl_hat", "p.Tl"),
+                                  "friction": EstimateSpec("c.Tf_hat", "p.Tf")})
+    acc = StreamingMeasures(spec)
+    for a in range(0, len(t), 300):
+        acc.add({k: v[a:a + 300] for k, v in cols.items()})
+    for m in (measures(spec, cols), acc.result()):
+        assert math.isnan(m["load_nrmse"]) and math.isnan(m["control_tv_per_s"])
+        assert m["rms_tracking_error"] == pytest.approx(1e-4) and m["max_tracking_error"] == pytest.approx(1e-4)
+        assert m["friction_nrmse"] == pytest.approx(0.2)          # |2 - 2.5| / 2.5 at the one row
+        assert m["lumped_nrmse"] == 0.0       # (load + 0.5 + 2) - (load + 2.5): the errors cancel
+        assert "t >= 2 s: control_tv_per_s, load_nrmse (" in measures_note(spec, 2.0, m)
+    # one row more: the load is 0.063 N.m there, far above round-off, and the TV has a difference
+    spec2 = MetricsSpec(window_start=1.999, control="c.u", estimates={"load": EstimateSpec("c.Tl_hat", "p.Tl")})
+    m2 = measures(spec2, cols)
+    assert math.isfinite(m2["load_nrmse"]) and m2["load_nrmse"] < 20
+    assert m2["control_tv_per_s"] == pytest.approx(abs(np.cos(2.0) - np.cos(1.999)) / 1e-3)
+
+
+def test_nrmse_round_off_zero_is_relative_to_the_run_scale():
+    assert math.isnan(nrmse([1.0], [1e-15], scale=10.0))           # 1e-16 of the scale
+    assert nrmse([1.0], [1e-6], scale=10.0) == pytest.approx((1.0 - 1e-6) / 1e-6)   # small, not zero
+    assert nrmse([2.0, 2.0], [1.0, -1.0]) == pytest.approx(math.sqrt(5))      # default scale: the truth's own
+    # a window of one row between two rows (window_start between samples): no total variation
+    t = np.array([0.0, 1.0, 2.0])
+    assert math.isnan(total_variation_per_s([1.0, 2.0, 4.0], t, 1.5))
