@@ -88,12 +88,17 @@ def _parser() -> argparse.ArgumentParser:
                         help="print the version of servo-cosim and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    b = sub.add_parser("build", help="build and validate the FMUs (same as python build_fmus.py)",
-                       description="Build every FMU in fmu_sources/ (or those named), post-process and validate them.")
-    b.add_argument("models", nargs="*", help="models to build (default: all)")
+    from .build import FILE_HELP, MODELS_HELP
+    b = sub.add_parser("build", help="build and validate the FMUs, or your own pythonfmu script (Model.py)",
+                       description="Build every FMU in fmu_sources/ (or those named), post-process and validate them; "
+                                   "or build your own pythonfmu slave script (path/to/Model.py) the same way "
+                                   "(docs/user_fmus.md).")
+    b.add_argument("models", nargs="*", help=MODELS_HELP)
     b.add_argument("--out", "-o", default=None,
                    help="output folder (default: where 'cosim run' takes its FMUs from: $COSIM_FMU_DIR or "
-                        "~/.cache/servo-cosim/fmus; a run with --fmu-dir DIR uses a folder built elsewhere)")
+                        "~/.cache/servo-cosim/fmus; a run with --fmu-dir DIR uses a folder built elsewhere; for "
+                        "a script of your own: the current folder)")
+    b.add_argument("--file", action="append", default=[], metavar="FILE", help=FILE_HELP)
 
     r = sub.add_parser("run", help="run a co-simulation (default: the paper scenario with AFSMC)",
                        description="Run a co-simulation and write results.csv, metrics.json, system.json and figures.")
@@ -257,7 +262,8 @@ def _summary(metrics: dict) -> str:
 
 def _cmd_build(args) -> int:
     from .build import main as build_main
-    return build_main([*args.models, *(["--out", str(args.out)] if args.out is not None else [])])
+    return build_main([*args.models, *(["--out", str(args.out)] if args.out is not None else []),
+                       *(a for f in args.file for a in ("--file", f))])
 
 
 def _cmd_list_scenarios() -> int:
