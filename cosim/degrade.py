@@ -16,6 +16,11 @@ The record of what went (``skipped``: missing columns, measures, figures and ser
 goes into metrics.json and one warning line (:func:`warning`). A column missing from an
 instance whose FMU is the one the system file names is not dropped: that is a wrong
 name, and ``check_system`` reports it as an error.
+
+Parameters a named scenario sets on the controller (``controller_parameters``, e.g.
+``u_max``) are marked optional (``System.optional_parameters``): an FMU without one runs
+without it, listed under ``skipped.parameters`` and in the same warning line. A ``--set``
+of a name the FMU lacks stays an error.
 """
 from __future__ import annotations
 
@@ -35,12 +40,30 @@ def missing_columns(system: System, models: Mapping[str, Any]) -> list[str]:
     return out
 
 
+def missing_parameters(system: System, models: Mapping[str, Any]) -> list[str]:
+    """``inst.name`` of the optional (scenario-set) parameters the instance's FMU lacks."""
+    out = []
+    for inst, names in system.optional_parameters.items():
+        if inst in models and inst in system.instances:
+            have = models[inst].parameter_names
+            out += [f"{inst}.{n}" for n in system.instances[inst].parameters if n in names and n not in have]
+    return out
+
+
 def usable(system: System, models: Mapping[str, Any]) -> tuple[System, dict]:
-    """(the system without the measures and figures that need a missing column, skipped);
-    the system itself and ``{}`` when nothing is missing."""
+    """(the system without the measures and figures that need a missing column and without
+    the optional parameters its FMUs lack, skipped); the system itself and ``{}`` when
+    nothing is missing."""
     missing = set(missing_columns(system, models))
+    params = missing_parameters(system, models)
+    if params:
+        system = copy.copy(system)
+        system.instances = {n: copy.deepcopy(s) for n, s in system.instances.items()}
+        for ref in params:
+            inst, name = split_ref(ref)
+            del system.instances[inst].parameters[name]
     if not missing:
-        return system, {}
+        return system, ({"parameters": params} if params else {})
     new = copy.copy(system)
     measures: list[str] = []
     m = system.metrics
@@ -71,11 +94,20 @@ def usable(system: System, models: Mapping[str, Any]) -> tuple[System, dict]:
     skipped = {"columns": sorted(missing, key=list(dict.fromkeys(system.referenced_columns())).index),
                "measures": measures, "figures": dropped,
                "series": [s for s in series if s.split(":")[0] not in dropped]}
+    if params:
+        skipped["parameters"] = params
     return new, skipped
 
 
 def warning(skipped: dict, where: str = "metrics.json") -> str:
-    """One line naming the missing columns and everything dropped because of them."""
+    """One line naming the missing columns and everything dropped because of them, and the
+    scenario parameters not applied."""
+    lines = []
+    if skipped.get("parameters"):
+        lines.append("scenario parameters not applied, the FMU has no such parameter: "
+                     + ", ".join(skipped["parameters"]))
+    if not skipped.get("columns"):
+        return "; ".join(lines) + f" (listed under 'skipped' in {where})"
     parts = []
     if skipped.get("measures"):
         parts.append("measures " + ", ".join(skipped["measures"]))
@@ -83,5 +115,6 @@ def warning(skipped: dict, where: str = "metrics.json") -> str:
         parts.append("figures " + ", ".join(skipped["figures"]))
     if skipped.get("series"):
         parts.append("series " + "; ".join(skipped["series"]))
-    return (f"the chosen FMUs have no {', '.join(skipped['columns'])}: skipped "
-            + ("; ".join(parts) or "nothing") + f" (listed under 'skipped' in {where})")
+    lines.append(f"the chosen FMUs have no {', '.join(skipped['columns'])}: skipped "
+                 + ("; ".join(parts) or "nothing"))
+    return "; ".join(lines) + f" (listed under 'skipped' in {where})"

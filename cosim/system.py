@@ -167,6 +167,10 @@ class System:
     #: instances whose FMU was swapped in after the system was written (--plant,
     #: --controller): their missing metric/figure columns are dropped (cosim.degrade)
     swapped: set[str] = field(default_factory=set)
+    #: instance -> parameter names a scenario set without knowing the instance's FMU
+    #: (``controller_parameters``): applied where the FMU has them, the others dropped
+    #: with one warning (cosim.degrade); a --set of a name makes it required again
+    optional_parameters: dict[str, set[str]] = field(default_factory=dict)
 
     # ------------------------------------------------------------------ limits
     @property
@@ -554,4 +558,5 @@ def override(system: System, sets: list[str], models: Mapping[str, Any] | None =
             if pname not in valid:
                 raise ConfigError(f"--set {s!r}: instance '{inst}' has no parameter '{pname}'{suggest(pname, valid)}")
         new.instances[inst].parameters[pname] = value
+        new.optional_parameters.get(inst, set()).discard(pname)     # given by the user: must exist
     return new

@@ -104,13 +104,19 @@ class Scenario:
     controller_parameters: dict = field(default_factory=dict)
 
     def apply_controller_parameters(self, system: System, instance: str = "controller") -> System:
-        """Copy of ``system`` with the scenario's controller parameters set on ``instance``."""
+        """Copy of ``system`` with the scenario's controller parameters set on ``instance``,
+        marked optional (``System.optional_parameters``): an FMU without one runs without it."""
         if not self.controller_parameters:
             return system
         if instance not in system.instances:
             raise ConfigError(f"scenario {self.name!r}: the system has no instance '{instance}'")
         new = copy.deepcopy(system)
         new.instances[instance].parameters.update(self.controller_parameters)
+        # the scenario does not know which controller runs: a controller without one of
+        # them runs without it (cosim.degrade drops it with a warning), not refused
+        new.optional_parameters = {**new.optional_parameters,
+                                   instance: set(new.optional_parameters.get(instance, set()))
+                                   | set(self.controller_parameters)}
         return new
 
 

@@ -11,6 +11,7 @@ Sections live between ``<!-- generated:NAME:start -->`` and ``<!-- generated:NAM
   Parameter and Port tables that register the FMI variables (tests/test_readme.py checks
   they match);
 * ``defaults`` (in docs/design.md): the default values of the plant and controller parameters;
+* ``scenario-parameters`` (in README.md): the controller parameters scenarios and studies set;
 * ``results`` (in README.md): the measured AFSMC / SMC / PID table and the paper's figures,
   written by ``cosim compare`` into docs/results/compare/ (the figures are copied to docs/figures/);
 * ``robustness``, ``performance``, ``sweep``, ``scaling``, ``bench`` (in docs/results.md): the
@@ -178,8 +179,21 @@ def main(argv=None) -> int:
     return 0
 
 
+def scenario_parameters_section() -> str:
+    """The controller parameters that named scenarios and shipped studies set (README.md)."""
+    from cosim.scenarios import controller_parameters_set
+    rows = [f"| `{name}` | {', '.join(where)} |" for name, where in controller_parameters_set().items()]
+    return ("Controller parameters that scenarios and studies set (from `cosim/scenarios/` and "
+            "`cosim/studies/`; regenerate with `python docs/update_readme.py`). A controller that has "
+            "them gets the scenario's value; one that lacks one runs without it, said in one warning "
+            "line and under `skipped.parameters` in metrics.json (`cosim bench`: in the run's "
+            "`message`). A `--set` of a name the controller lacks stays an error.\n\n"
+            "| parameter | set by |\n| --- | --- |\n" + "\n".join(rows) + "\n")
+
+
 def readme_text(text: str) -> str:
-    """README.md with its generated section regenerated."""
+    """README.md with its generated sections regenerated."""
+    text = splice(text, "scenario-parameters", scenario_parameters_section())
     if (COMPARE / "comparison.md").exists():
         text = splice(text, "results", results_section())
     return text

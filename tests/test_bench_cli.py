@@ -161,20 +161,26 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, fmu_dir, extra, expected):
     assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
 
 
-def test_foreign_controller_without_scenario_parameters_is_skipped_there(fmu_dir, tmp_path):
-    """The fakectrl PD has neither u_max nor a, b: the scenarios that set them are skipped for
-    it (with the reason), and run for SMC with the scenario's value."""
+def test_foreign_controller_without_scenario_parameters_runs_without_them(fmu_dir, tmp_path):
+    """The fakectrl PD has neither u_max nor a, b: the scenarios that set them run for it without
+    them (it was skipped, 3 of 12 cases), each said in a note that reaches scorecard.csv; SMC
+    gets the scenario's values."""
     from cosim.bench.plan import BenchPlan
     from cosim.bench.scorecard import build_rows
     plan = BenchPlan([str(build_fmus()["fakectrl"])], "robustness", "train", 1.0, baselines=["smc"],
                      fmu_dir=fmu_dir)
-    skipped = {r.case.name for r in plan.runs if r.skipped}
-    assert skipped == {"actuator_limit", "mismatch_minus30", "mismatch_plus30"}
-    assert all(r.controller != "smc" for r in plan.runs if r.skipped)
-    assert all("has no parameter" in r.skipped for r in plan.runs if r.skipped)
+    assert not any(r.skipped for r in plan.runs)
+    noted = {r.case.name: r for r in plan.runs if r.note}
+    assert set(noted) == {"actuator_limit", "mismatch_minus30", "mismatch_plus30"}
+    assert all(r.controller != "smc" for r in noted.values())
+    label = noted["actuator_limit"].controller
+    assert noted["actuator_limit"].note == f"scenario actuator_limit parameters not applied, controller {label} has no u_max"
+    assert noted["mismatch_plus30"].note.endswith("has no a, b")
+    assert noted["actuator_limit"].system.instances["controller"].parameters == {}
     smc = next(r for r in plan.runs if r.controller == "smc" and r.case.name == "actuator_limit")
     assert smc.system.instances["controller"].parameters == {"u_max": 5.0}
     assert set(smc.system.metrics.estimates) == {"friction", "load"}
-    rows = build_rows(plan, {})
-    assert {r["status"] for r in rows if r["case"] in skipped and r["controller"] != "smc"} == {"skipped"}
-    assert {r["status"] for r in rows if r["case"] not in skipped or r["controller"] == "smc"} == {"missing"}
+    rows = build_rows(plan, {r.run_id: {"status": "ok"} for r in plan.runs})
+    assert {r["message"] for r in rows if r["case"] in noted and r["controller"] != "smc"} == \
+        {r.note for r in noted.values()}
+    assert {r["message"] for r in rows if r["case"] not in noted or r["controller"] == "smc"} == {""}

@@ -121,12 +121,12 @@ def test_user_plant_runs_under_our_controller_and_with_the_user_controller(examp
 
 def test_user_controller_in_compare_and_bench(examples, tmp_path, fmu_dir):
     ctrl = str(examples["controller"])
-    p = run_cli("compare", "--controllers", f"pid,{ctrl}", "--stop-time", STOP, "--out", str(tmp_path / "c"),
+    p = run_cli("compare", "--controllers", f"pid,{ctrl}", "--stop-time", "2.05", "--out", str(tmp_path / "c"),
                 "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
     assert "PDFeedforward" in (tmp_path / "c" / "comparison.md").read_text()
-    p = run_cli("bench", "--controller", ctrl, "--suite", "tiny", "--stop-time", "3", "--out", str(tmp_path / "b"),
-                "--workers", "1", cwd=tmp_path, fmu_dir=fmu_dir)
+    p = run_cli("bench", "--controller", ctrl, "--suite", "tiny", "--stop-time", "2.5", "--baselines", "pid",
+                "--out", str(tmp_path / "b"), "--workers", "1", "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
     rows = (tmp_path / "b" / "scorecard.csv").read_text()
     assert rows.count("PDFeedforward,ok") == 2, rows

@@ -187,6 +187,9 @@ def cmd_bench(args) -> int:
     args.fmu_dir = check_fmu_dir(args.fmu_dir)
     plan = BenchPlan(args.controller, args.suite, args.seeds, args.stop_time, _baselines(args.baselines),
                      fmu_dir=args.fmu_dir)
+    for note in plan.notes:
+        print(f"cosim: warning: {note} (run without them; the runs' message in scorecard.csv says so)",
+              file=sys.stderr)
     stem = f"bench-{plan.suite}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
     # a default folder is new: nothing to check; it is created once the input is accepted
     runs_csv = out / "runs.csv" if out is not None else None

@@ -6,7 +6,9 @@ Real inputs ``theta_ref, omega_ref, alpha_ref, theta, omega`` and the Real outpu
 The outputs ``T_friction_hat`` and ``T_load_hat`` (and ``s``, ``f_hat``) are part of the
 interface too; a controller without both estimate outputs still runs, its estimate
 measures are left empty (n/a). A robustness scenario that sets controller parameters
-(``u_max``, ``a``, ``b``) is skipped, with the reason, for a controller without them.
+(``u_max``, ``a``, ``b``) applies those the controller has; the others are not applied
+(a controller without ``u_max`` runs without a voltage limit), said in one warning line
+per controller and case and in the run's ``message`` in scorecard.csv.
 
 Windows of the measures (times in s, T = stop time): ``paper`` = [2, 10] (the paper's
 window after its transient; [2, T] if T < 10; [T/5, T] if T <= 2) and ``converged`` =
@@ -84,6 +86,7 @@ class Run:
     system: Any = None             # cosim.system.System, None if skipped
     models: dict = field(default_factory=dict)
     skipped: str = ""              # why this controller cannot run this case
+    note: str = ""                 # what of the case was not applied to this controller
 
 
 class BenchPlan:
@@ -122,6 +125,7 @@ class BenchPlan:
         model_cache: dict[Path, Any] = {}
         path_cache: dict[tuple, dict] = {}
         self.runs: list[Run] = []
+        self.notes: list[str] = []     # scenario parameters not applied (one line each)
         for case in self.cases:
             base = base_system(case)
             for label, fmu in self.controllers.items():
@@ -129,11 +133,11 @@ class BenchPlan:
                 run = Run(run_id, case, label)
                 self.runs.append(run)
                 missing = [p for p in base[1] if p not in infos[label].parameter_names]
-                if missing:
-                    run.skipped = (f"controller {label} has no parameter {', '.join(missing)} "
-                                   f"(set by scenario {case.base})")
-                    continue
-                system = case_system(case, fmu, base)
+                if missing:      # run without them (a controller without u_max: no voltage limit)
+                    run.note = (f"scenario {case.base} parameters not applied, controller {label} has no "
+                                f"{', '.join(missing)}")
+                    self.notes.append(run.note)
+                system = case_system(case, fmu, (base[0], {k: v for k, v in base[1].items() if k not in missing}))
                 system.stop_time = self.stop_time
                 system.figures = []
                 if system.metrics is not None and not self.estimates[label]:

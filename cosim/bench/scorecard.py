@@ -71,7 +71,10 @@ def build_rows(plan, results: dict[str, dict]) -> list[dict]:
         elif raw is None:
             row.update(status="missing", message="not run")
         else:
-            row.update(status=raw.get("status", "failed"), message=raw.get("message", ""))
+            message = raw.get("message", "")
+            note = getattr(run, "note", "")
+            row.update(status=raw.get("status", "failed"),
+                       message=f"{note}; {message}" if note and message else (note or message))
         ok = row["status"] == "ok"
         for col in measure_columns():
             row[col] = _f(raw.get(col)) if ok and raw is not None else math.nan

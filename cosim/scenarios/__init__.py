@@ -23,7 +23,7 @@ from pathlib import Path
 from ..errors import ConfigError, suggest
 from ..system_files import SCENARIO_KEYS, Scenario, load_scenario_file, toml_loads
 
-__all__ = ["SCENARIO_KEYS", "Scenario", "list_scenarios", "load_scenario"]
+__all__ = ["SCENARIO_KEYS", "Scenario", "controller_parameters_set", "list_scenarios", "load_scenario"]
 
 
 def _folder() -> Path:
@@ -52,3 +52,21 @@ def load_scenario(name: str) -> Scenario:
     if not path.is_file():
         raise ConfigError(f"unknown scenario {name!r}{suggest(name, list_scenarios())}")
     return load_scenario_file(path)
+
+
+def controller_parameters_set() -> dict[str, list[str]]:
+    """Controller parameter name -> the named scenarios and shipped studies that set it
+    (scenario ``controller_parameters``; a study's ``controller.NAME`` in ``[grid]``,
+    ``[random]`` or ``[sets]``), sorted: what a controller FMU may offer to be run with
+    them (one without runs without, with a warning). README.md lists it (generated)."""
+    found: dict[str, set[str]] = {}
+    for p in sorted(_folder().glob("*.toml")):
+        for name in _read(p).get("scenario", {}).get("controller_parameters", {}):
+            found.setdefault(name, set()).add(f"scenario {p.stem}")
+    for p in sorted(Path(str(resources.files("cosim") / "studies")).glob("*.toml")):
+        data = _read(p)
+        for table in ("grid", "random", "sets"):
+            for ref in data.get(table, {}) or {}:
+                if str(ref).startswith("controller."):
+                    found.setdefault(str(ref).split(".", 1)[1], set()).add(f"study {p.stem}")
+    return {name: sorted(found[name]) for name in sorted(found)}

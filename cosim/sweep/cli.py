@@ -575,7 +575,8 @@ def _warn(plan: Plan) -> None:
               f"stop_time = {plan.stop_time:g} s: the cases will have no measures (give --window-start)",
               file=sys.stderr)
     # a sweep draws no run figures: only the measures matter
-    for text in dict.fromkeys(warning({"columns": sk["columns"], "measures": sk["measures"]}, "sweep.json")
+    for text in dict.fromkeys(warning({k: sk[k] for k in ("columns", "measures", "parameters") if k in sk},
+                                      "sweep.json")
                               for sk in plan.skipped.values() if sk):
         print(f"cosim: warning: {text}", file=sys.stderr)
 
