@@ -30,7 +30,7 @@ BOUNDS = {
     "sensor_delay": (7e-4, 3e-3),
     "sensor_noise": (6e-4, 2.5e-3),
     "sensor_quantization": (4e-4, 2.5e-3),
-    "stribeck": (4e-4, 2.5e-3),
+    "stribeck": (2e-5, 4e-5),            # slow reference, 2 N.m load: measured 8.3e-6, 1.8e-5
 }
 
 
@@ -65,6 +65,39 @@ def test_afsmc_keeps_tracking_in_scenario(name, resolver, tmp_path):
     if name == "actuator_limit":
         assert np.abs(cols["controller.u"]).max() <= 5.0 + 1e-12
         assert np.mean(np.abs(cols["controller.u"]) >= 5.0 - 1e-9) > 0.01     # the limit really binds
+
+
+def test_stribeck_scenario_changes_the_friction_and_the_measures(resolver, tmp_path):
+    """The stribeck scenario against the same run with the paper's friction (F_s = 2.3 N.m,
+    v_s = 0.01 rad/s), PID controller (whose integral action does not learn the curve): the
+    friction differs by more than 1 N.m, the measures by more than 10 % (before, the scenario
+    changed the friction by 0.01 N.m and the measures not at all, to 3-4 digits). Measured:
+    2.9 N.m, rms +18 %, max +11 %, control TV +14 %."""
+    import copy
+    from cosim.compare import with_controller
+    from cosim.master import run_system
+    from fmu_sources.servo.plant_model import PlantParams
+    sc = load_scenario("stribeck")
+    params = sc.system.instances["plant"].parameters
+    assert params["F_s"] >= 2 * PlantParams().F_c                       # well above the Coulomb level
+    ref = next(s for s in sc.system.sources if "controller.omega_ref" in s.targets).spec
+    peak = 2 * math.pi * ref["frequency"] * ref["amplitude"]
+    assert peak > params["v_s"]                                          # the reference crosses v_s
+    runs = {}
+    for label, friction in (("stribeck", {}), ("paper friction", {"F_s": PlantParams().F_s, "v_s": PlantParams().v_s})):
+        system = with_controller(sc.system, "PID")
+        system = copy.deepcopy(system)
+        system.stop_time = 6.0
+        system.instances["plant"].parameters.update(friction)
+        out = tmp_path / label.replace(" ", "_")
+        runs[label] = (run_system(system, out, resolver=resolver, figures=False).metrics,
+                       read_columns(out / "results.csv", ["time", "plant.T_friction", "plant.omega"]))
+    (m1, c1), (m0, c0) = runs["stribeck"], runs["paper friction"]
+    window = c1["time"] >= 2.0
+    assert np.mean(np.abs(c1["plant.omega"][window]) < params["v_s"]) > 0.4       # dwells at low speed
+    assert np.abs(c1["plant.T_friction"] - c0["plant.T_friction"]).max() > 1.0
+    for key, factor in (("rms_tracking_error", 1.1), ("max_tracking_error", 1.05), ("control_tv_per_s", 1.05)):
+        assert m1[key] > factor * m0[key], (key, m1[key], m0[key])
 
 
 # --------------------------------------------------------------------------- sensor
