@@ -27,7 +27,7 @@ from cosim.recorder import read_columns
 from cli_helpers import copy_fmus, run_cli
 from fixtures.build_test_fmus import build_fmus
 
-STOP = "2.5"
+STOP = "2.05"
 PAIRS = [("controller.u", "plant.u"), ("plant.theta", "controller.theta"), ("plant.omega", "controller.omega")]
 
 

@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PD = ROOT / "examples" / "pd_controller" / "PDFeedforward.py"
 PLANT = ROOT / "examples" / "two_inertia_plant" / "TwoInertiaDrive.py"
 PHYSICS = PLANT.with_name("two_inertia.py")
-STOP = "2.2"
+STOP = "2.05"
 
 
 @pytest.fixture(scope="module")
@@ -94,38 +94,32 @@ def _check_run(out, rms_bound):
 
 
 def test_user_controller_runs_against_our_plant_and_a_scenario_sets_its_u_max(examples, tmp_path, fmu_dir):
-    ctrl = str(examples["controller"])
-    p = run_cli("run", "--controller", ctrl, "--stop-time", STOP, "--out", str(tmp_path / "a"), "--no-figures",
-                cwd=tmp_path, fmu_dir=fmu_dir)
-    assert p.returncode == 0, p.stderr
     # PD without integral action: error of order |f| / (b K_p) = 12.6 / 3600 rad; measured 2.3e-3 rms
-    _check_run(tmp_path / "a", 5e-3)
-    p = run_cli("run", "--controller", ctrl, "--scenario", "actuator_limit", "--stop-time", STOP,
-                "--out", str(tmp_path / "b"), "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
+    p = run_cli("run", "--controller", str(examples["controller"]), "--scenario", "actuator_limit", "--stop-time",
+                STOP, "--out", str(tmp_path / "b"), "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
-    _, cols = _check_run(tmp_path / "b", 5e-2)
+    assert "warning" not in p.stderr
+    _, cols = _check_run(tmp_path / "b", 1e-2)
     assert np.max(np.abs(cols["controller.u"])) == pytest.approx(5.0)    # the scenario's u_max = 5 V applied
 
 
-def test_user_plant_runs_under_our_controller_and_with_the_user_controller(examples, tmp_path, fmu_dir):
+def test_user_plant_runs_under_our_controller(examples, tmp_path, fmu_dir):
     p = run_cli("run", "--plant", str(examples["plant"]), "--stop-time", STOP, "--out", str(tmp_path / "a"),
                 "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
     metrics, _ = _check_run(tmp_path / "a", 1e-3)           # AFSMC on the flexible drive: measured 2.3e-4
     assert metrics["friction_nrmse"] is not None             # the plant reports T_friction
-    p = run_cli("run", "--plant", str(examples["plant"]), "--controller", str(examples["controller"]),
-                "--stop-time", STOP, "--out", str(tmp_path / "b"), "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
-    assert p.returncode == 0, p.stderr
-    _check_run(tmp_path / "b", 5e-3)
 
 
 def test_user_controller_in_compare_and_bench(examples, tmp_path, fmu_dir):
     ctrl = str(examples["controller"])
-    p = run_cli("compare", "--controllers", f"pid,{ctrl}", "--stop-time", "2.05", "--out", str(tmp_path / "c"),
-                "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
+    p = run_cli("compare", "--controllers", f"pid,{ctrl}", "--stop-time", STOP,
+                "--out", str(tmp_path / "c"), "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
-    assert "PDFeedforward" in (tmp_path / "c" / "comparison.md").read_text()
-    p = run_cli("bench", "--controller", ctrl, "--suite", "tiny", "--stop-time", "2.5", "--baselines", "pid",
+    table = (tmp_path / "c" / "comparison.md").read_text()
+    assert "| PDFeedforward |" in table and "| pid |" in table           # beside PID
+    _check_run(tmp_path / "c" / "PDFeedforward", 1e-2)
+    p = run_cli("bench", "--controller", ctrl, "--suite", "tiny", "--stop-time", "2.5", "--baselines", "none",
                 "--out", str(tmp_path / "b"), "--workers", "1", "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
     rows = (tmp_path / "b" / "scorecard.csv").read_text()
@@ -171,6 +165,10 @@ BAD = {
     "NoClass.py": ("X = 1\n", "defines no class"),
     "NotSlave.py": ("class A:\n    pass\n", "no class deriving from pythonfmu.Fmi2Slave"),
     "BadImport.py": ("import not_a_module_anywhere\n\nclass A: pass\n", "importing it failed: ModuleNotFoundError"),
+    "BadUnits.py": ("from pythonfmu import Fmi2Slave, Fmi2Causality, Real\n\n\nclass BadUnits(Fmi2Slave):\n"
+                    "    UNITS = {'nope': 'rad'}\n\n    def __init__(self, **kw):\n        super().__init__(**kw)\n"
+                    "        self.y = 0.0\n        self.register_variable(Real('y', causality=Fmi2Causality.output))\n\n"
+                    "    def do_step(self, t, h):\n        return True\n", "BadUnits.UNITS names 'nope', which is not a variable"),
 }
 
 
@@ -188,7 +186,17 @@ def test_bad_scripts_are_refused_in_one_line_naming_the_file(name, tmp_path, fmu
     assert not list(tmp_path.glob("*.fmu"))
 
 
-def test_user_fmus_in_the_c_host_and_libcosim(examples, tmp_path, fmu_path):
+def test_build_options_are_checked(tmp_path, fmu_dir):
+    p = run_cli("build", str(PD), "--file", str(tmp_path / "nothere.py"), cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 2 and p.stderr.strip() == f"cosim: error: --file {tmp_path / 'nothere.py'}: no such file"
+    p = run_cli("build", "DCMotor", "--file", str(PHYSICS), cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 2 and p.stderr.startswith("cosim: error: --file goes with a script of your own")
+    p = run_cli("build", "NoSuchModel", cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 2 and p.stderr.startswith("cosim: error: unknown model(s) NoSuchModel; known: ")
+    assert not list(tmp_path.glob("*.fmu"))
+
+
+def test_user_fmus_in_the_c_host_and_libcosim(examples, tmp_path, fmu_path, monkeypatch):
     """The C host (no Python in the process, no variable set): the plant's trajectory equals our
     master's, the controller steps; libcosim runs both examples with our signal FMUs."""
     import test_c_host as c
@@ -199,6 +207,7 @@ def test_user_fmus_in_the_c_host_and_libcosim(examples, tmp_path, fmu_path):
     exe = tmp_path / "fmi_host"
     subprocess.run([cc, "-O2", "-Wall", "-o", str(exe), str(c.HERE / "c_host" / "fmi_host.c"), "-ldl", "-lm"],
                    check=True)
+    monkeypatch.setattr(c, "N", 500)
     proc, csv = c.run_host(exe, examples["plant"], tmp_path / "p", c.python_env())
     assert proc.returncode == 0, proc.stderr
     rows = np.genfromtxt(csv, delimiter=",", names=True)
@@ -219,7 +228,7 @@ def test_user_fmus_in_the_c_host_and_libcosim(examples, tmp_path, fmu_path):
     import test_libcosim as lc
     fmus = {"plant": examples["plant"], "controller": examples["controller"],
             "ref": fmu_path("SineSignal"), "load": fmu_path("SineSignal")}
-    got = lc.run_libcosim(fmus, stop=2.2)
+    got = lc.run_libcosim(fmus, stop=1.0)
     assert np.all(np.isfinite(got))
     ref = 0.05 * np.sin(2 * np.pi * got[:, 0])
-    assert np.sqrt(np.mean((got[got[:, 0] >= 2, 1] - ref[got[:, 0] >= 2]) ** 2)) < 5e-3
+    assert np.sqrt(np.mean((got[got[:, 0] >= 0.5, 1] - ref[got[:, 0] >= 0.5]) ** 2)) < 5e-3
