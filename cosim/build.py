@@ -276,52 +276,34 @@ def ensure_fmus(names: Iterable[str], fmu_dir: Optional[Path] = None) -> dict:
     return result
 
 
-MODELS_HELP = ("built-in models to build (default: all) and/or paths of your own pythonfmu slave scripts "
-               "(Model.py: built with the same post-processing, into the current folder unless --out)")
-FILE_HELP = ("a file your script needs beside it (a module it imports, a data file); repeat for several. "
-             "Bundled with every script given")
-
-
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="build_fmus.py", allow_abbrev=False, description=(
-        "Build every FMU in fmu_sources/ (or the ones named), post-process and validate them; "
-        "or build your own pythonfmu slave script (path/to/Model.py) the same way."))
-    parser.add_argument("models", nargs="*", help=MODELS_HELP)
+    parser = argparse.ArgumentParser(prog="build_fmus.py", description=(
+        "Build every FMU in fmu_sources/ (or the ones named), post-process and validate them."))
+    parser.add_argument("models", nargs="*", help="models to build (default: all)")
     parser.add_argument("--out", "-o", default=None,
                         help="output folder (default: the folder 'cosim run' takes its FMUs from, $COSIM_FMU_DIR "
-                             "or ~/.cache/servo-cosim/fmus; for a script of your own: the current folder)")
-    parser.add_argument("--file", action="append", default=[], metavar="FILE", help=FILE_HELP)
+                             "or ~/.cache/servo-cosim/fmus)")
     args = parser.parse_args(argv)
-    from .build_user import UserScriptError, build_user_fmu, looks_like_script
+    if args.out is None:
+        args.out = default_fmu_dir()
     from .errors import ConfigError
     from .output import check_writable_folder
-    models = discover_models()
-    scripts = [m for m in args.models if m not in models and looks_like_script(m)]
-    unknown = [m for m in args.models if m not in models and m not in scripts]
     try:
-        if unknown:
-            raise ConfigError(f"unknown model(s) {', '.join(unknown)}; known: {', '.join(models)} "
-                              "(or give the path of your own pythonfmu script, Model.py)")
-        if args.file and not scripts:
-            raise ConfigError("--file goes with a script of your own (cosim build path/to/Model.py --file extra.py)")
-        builtin = [m for m in args.models if m in models] if args.models else list(models)
-        out = check_writable_folder("--out", args.out if args.out is not None
-                                    else (default_fmu_dir() if builtin else Path.cwd()))
+        args.out = check_writable_folder("--out", args.out)
     except ConfigError as exc:
-        print(f"cosim: error: {exc}", file=sys.stderr)
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    models = discover_models()
+    unknown = [m for m in args.models if m not in models]
+    if unknown:
+        print(f"error: unknown model(s) {', '.join(unknown)}; known: {', '.join(models)}", file=sys.stderr)
         return 2
     try:
-        for model in builtin:
-            path = build_fmu(model, out, models[model])
+        for model in args.models or models:
+            path = build_fmu(model, args.out, models[model])
             print(f"built and validated {path}")
-        for script in scripts:
-            path = build_user_fmu(Path(script), out, [Path(f) for f in args.file])
-            print(f"built and validated {path}")
-    except UserScriptError as exc:
-        print(f"cosim: error: {exc}", file=sys.stderr)
-        return 2
     except BuildError as exc:
-        print(f"cosim: error: build failed: {exc}", file=sys.stderr)
+        print(f"error: {exc}", file=sys.stderr)
         return 1
     return 0
 

@@ -1,5 +1,8 @@
 """``cosim build path/to/Model.py``: a user's own pythonfmu slave script, built as ours are.
 
+:func:`main` is the ``cosim build`` command: built-in models by name (cosim/build.py) and
+user scripts by path, ``--file`` for the files a script needs beside it, ``--out``.
+
 The script defines one class deriving from ``pythonfmu.Fmi2Slave`` (directly or through a
 base class of its own, or our ``fmu_sources.servo.fmi_slave.ServoSlave``). Optional class
 attributes complete what pythonfmu 0.7 cannot say (docs/user_fmus.md):
@@ -35,10 +38,10 @@ slave class or several, a bad ``UNITS``/``DEPENDENCIES`` entry.
 """
 from __future__ import annotations
 
+import argparse
 import ast
 import hashlib
 import importlib.util
-import json
 import os
 import platform
 import re
@@ -51,6 +54,8 @@ from typing import Iterable, Optional, Sequence
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, fromstring, tostring
 
+from .build import (SHARED_PACKAGE, SHIM_SOURCE, SOURCES, BuildError, _folder_lock, _package_files, _purge_modules,
+                    _rewrite_archive, build_fmu, compile_shim, default_fmu_dir, discover_models, validate)
 from .errors import ConfigError
 
 #: bumped when the generated entry or the post-processing changes (part of the digest)
@@ -191,7 +196,6 @@ def _check_files(script: Path, files: Sequence[Path]) -> list[Path]:
 def user_digest(script: Path, files: Sequence[Path], servo: bool) -> str:
     """SHA-256 over everything that goes into a user's FMU."""
     import pythonfmu
-    from .build import SHARED_PACKAGE, SHIM_SOURCE, _package_files
     h = hashlib.sha256(USER_BUILD_FORMAT.encode())
     for path in [script, *files, SHIM_SOURCE, *(_package_files(SHARED_PACKAGE) if servo else [])]:
         h.update(path.name.encode() + b"\0")
@@ -202,9 +206,8 @@ def user_digest(script: Path, files: Sequence[Path], servo: bool) -> str:
 
 
 def _stage(script: Path, files: Sequence[Path], texts: dict, digest: str, stage: Path) -> tuple:
-    """Write the entry module, the user's files and (if used) the servo package into
-    ``stage``; returns (entry script, [project files and folders], entry name)."""
-    from .build import SHARED_PACKAGE
+    """Write the user's files and (if used) the servo package into ``stage``; returns (the
+    entry module's text with ``{model}`` for the class name, [project folders], entry name)."""
     entry = f"cosim_user_{_identifier(script.stem)}_{digest[:12]}"
     files_dir = stage / f"{entry}_files"
     files_dir.mkdir()
@@ -378,8 +381,6 @@ def complete_model_description(xml: bytes, cls, script: Path) -> bytes:
 def build_user_fmu(script: Path, out_dir: Path, files: Iterable[Path] = (), shim: Optional[Path] = None) -> Path:
     """Build, post-process and validate the FMU of a user's pythonfmu script; return its path."""
     from pythonfmu import FmuBuilder
-    from .build import (BuildError, SOURCES, _folder_lock, _purge_modules, _rewrite_archive, compile_shim,
-                        default_fmu_dir, discover_models, validate)
     script = Path(script)
     texts = {script: _check_script(script)}
     files = _check_files(script, list(files))
@@ -472,4 +473,55 @@ def looks_like_script(arg: str) -> bool:
     return arg.endswith(".py") or os.sep in arg or "/" in arg or Path(arg).exists()
 
 
-__all__ = ["UserScriptError", "build_user_fmu", "complete_model_description", "looks_like_script", "user_digest"]
+MODELS_HELP = ("built-in models to build (default: all) and/or paths of your own pythonfmu slave scripts "
+               "(Model.py: built with the same post-processing, into the current folder unless --out)")
+FILE_HELP = ("a file your script needs beside it (a module it imports, a data file); repeat for several. "
+             "Bundled with every script given")
+
+
+def main(argv=None) -> int:
+    """``cosim build``: the built-in models named (or all) and the user scripts given; exit status."""
+    parser = argparse.ArgumentParser(prog="cosim build", allow_abbrev=False, description=(
+        "Build every FMU in fmu_sources/ (or the ones named), post-process and validate them; "
+        "or build your own pythonfmu slave script (path/to/Model.py) the same way."))
+    parser.add_argument("models", nargs="*", help=MODELS_HELP)
+    parser.add_argument("--out", "-o", default=None,
+                        help="output folder (default: the folder 'cosim run' takes its FMUs from, $COSIM_FMU_DIR "
+                             "or ~/.cache/servo-cosim/fmus; for a script of your own: the current folder)")
+    parser.add_argument("--file", action="append", default=[], metavar="FILE", help=FILE_HELP)
+    args = parser.parse_args(argv)
+    from .output import check_writable_folder
+    models = discover_models()
+    scripts = [m for m in args.models if m not in models and looks_like_script(m)]
+    unknown = [m for m in args.models if m not in models and m not in scripts]
+    try:
+        if unknown:
+            raise ConfigError(f"unknown model(s) {', '.join(unknown)}; known: {', '.join(models)} "
+                              "(or give the path of your own pythonfmu script, Model.py)")
+        if args.file and not scripts:
+            raise ConfigError("--file goes with a script of your own (cosim build path/to/Model.py --file extra.py)")
+        builtin = [m for m in args.models if m in models] if args.models else list(models)
+        out = check_writable_folder("--out", args.out) if args.out is not None else None
+        out_builtin = out or (check_writable_folder("--out", default_fmu_dir()) if builtin else None)
+        out_user = out or (check_writable_folder("--out", Path.cwd()) if scripts else None)
+    except ConfigError as exc:
+        print(f"cosim: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        for model in builtin:
+            path = build_fmu(model, out_builtin, models[model])
+            print(f"built and validated {path}")
+        for script in scripts:
+            path = build_user_fmu(Path(script), out_user, [Path(f) for f in args.file])
+            print(f"built and validated {path}")
+    except UserScriptError as exc:
+        print(f"cosim: error: {exc}", file=sys.stderr)
+        return 2
+    except BuildError as exc:
+        print(f"cosim: error: build failed: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+__all__ = ["FILE_HELP", "MODELS_HELP", "UserScriptError", "build_user_fmu", "complete_model_description",
+           "looks_like_script", "main", "user_digest"]

@@ -88,7 +88,7 @@ def _parser() -> argparse.ArgumentParser:
                         help="print the version of servo-cosim and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    from .build import FILE_HELP, MODELS_HELP
+    from .build_user import FILE_HELP, MODELS_HELP
     b = sub.add_parser("build", help="build and validate the FMUs, or your own pythonfmu script (Model.py)",
                        description="Build every FMU in fmu_sources/ (or those named), post-process and validate them; "
                                    "or build your own pythonfmu slave script (path/to/Model.py) the same way "
@@ -261,7 +261,7 @@ def _summary(metrics: dict) -> str:
 
 
 def _cmd_build(args) -> int:
-    from .build import main as build_main
+    from .build_user import main as build_main
     return build_main([*args.models, *(["--out", str(args.out)] if args.out is not None else []),
                        *(a for f in args.file for a in ("--file", f))])
 
