@@ -120,10 +120,16 @@ def _load():
 def _slave_class(module):
     from pythonfmu import Fmi2Slave
     found = {{}}
+    abstract = []
     for value in vars(module).values():
-        if (isinstance(value, type) and issubclass(value, Fmi2Slave) and value.__module__ == module.__name__
-                and not getattr(value, "__abstractmethods__", None)):
-            found[value] = len(value.__mro__)
+        if isinstance(value, type) and issubclass(value, Fmi2Slave) and value.__module__ == module.__name__:
+            if getattr(value, "__abstractmethods__", None):
+                abstract.append(value.__name__ + " (it must define " + ", ".join(sorted(value.__abstractmethods__))
+                                + ")")
+            else:
+                found[value] = len(value.__mro__)
+    if not found and abstract:
+        raise TypeError("the pythonfmu slave class is abstract: " + "; ".join(abstract))
     if not found:
         raise TypeError("no class deriving from pythonfmu.Fmi2Slave is defined in " + _LOCAL[_MAIN])
     deepest = max(found.values())
@@ -245,7 +251,7 @@ def _import_entry(path: Path, name: str, script: Path):
     try:
         spec.loader.exec_module(module)
     except TypeError as e:
-        if "pythonfmu slave class" in str(e) or "pythonfmu.Fmi2Slave" in str(e):
+        if any(k in str(e) for k in ("pythonfmu slave class", "pythonfmu.Fmi2Slave", "slave class is abstract")):
             raise UserScriptError(f"{script}: not a pythonfmu slave script: {e}") from None
         raise UserScriptError(f"{script}: importing it failed: TypeError: {e}") from None
     except Exception as e:  # anything the user's code raises at import
@@ -404,6 +410,11 @@ def build_user_fmu(script: Path, out_dir: Path, files: Iterable[Path] = (), shim
             model = cls.__name__
         finally:
             _purge_modules([entry])
+        try:        # as pythonfmu's builder and every importer will (the class's own checks run)
+            cls(instance_name="cosim_build_probe", resources=str(stage))
+        except Exception as e:
+            raise UserScriptError(f"{script}: instantiating {model} failed: {type(e).__name__}: "
+                                  + " ".join(str(e).split())) from None
         if not model.isidentifier() or not model.isascii():
             raise UserScriptError(f"{script}: the class name {model!r} must be an ASCII identifier "
                                   "(it becomes the FMU's modelIdentifier)")
@@ -421,7 +432,8 @@ def build_user_fmu(script: Path, out_dir: Path, files: Iterable[Path] = (), shim
             raw = FmuBuilder.build_FMU(probe, dest=tmp / "raw", project_files=project, documentation_folder=docs,
                                        needsExecutionTool=False, **state)
         except Exception as e:
-            raise BuildError(f"{script}: pythonfmu could not build it: {type(e).__name__}: {e}") from None
+            raise BuildError(f"{script}: pythonfmu could not build it: {type(e).__name__}: "
+                             + " ".join(str(e).split())) from None
         finally:
             _purge_modules(names)
             while str(stage) in sys.path:

@@ -165,6 +165,12 @@ BAD = {
     "NoClass.py": ("X = 1\n", "defines no class"),
     "NotSlave.py": ("class A:\n    pass\n", "no class deriving from pythonfmu.Fmi2Slave"),
     "BadImport.py": ("import not_a_module_anywhere\n\nclass A: pass\n", "importing it failed: ModuleNotFoundError"),
+    "Abstract.py": ("from pythonfmu import Fmi2Slave\n\n\nclass Abstract(Fmi2Slave):\n    pass\n",
+                    "the pythonfmu slave class is abstract: Abstract (it must define do_step)"),
+    "Raises.py": ("from pythonfmu import Fmi2Slave\n\n\nclass Raises(Fmi2Slave):\n    def __init__(self, **kw):\n"
+                  "        super().__init__(**kw)\n        raise RuntimeError('no\\nway')\n\n"
+                  "    def do_step(self, t, h):\n        return True\n",
+                  "instantiating Raises failed: RuntimeError: no way"),
     "BadUnits.py": ("from pythonfmu import Fmi2Slave, Fmi2Causality, Real\n\n\nclass BadUnits(Fmi2Slave):\n"
                     "    UNITS = {'nope': 'rad'}\n\n    def __init__(self, **kw):\n        super().__init__(**kw)\n"
                     "        self.y = 0.0\n        self.register_variable(Real('y', causality=Fmi2Causality.output))\n\n"
