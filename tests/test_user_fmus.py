@@ -127,12 +127,12 @@ def test_user_controller_in_compare_and_bench(examples, tmp_path, fmu_dir):
 
 
 def _script(folder: Path, gain: float) -> Path:
-    """A script PD.py (the same name in every folder) with a helper module helper.py."""
+    """A script PD.py with class PD (the same names in every folder) and a helper module helper.py."""
     folder.mkdir(parents=True)
     (folder / "helper.py").write_text(f"GAIN = {gain!r}\n\n\ndef law(x):\n    return GAIN * x\n")
     (folder / "PD.py").write_text(
         "from pythonfmu import Fmi2Causality, Fmi2Slave, Real\n\nimport helper\n\n\n"
-        f"class PD{int(gain)}(Fmi2Slave):\n"
+        "class PD(Fmi2Slave):\n"
         "    def __init__(self, **kwargs):\n"
         "        super().__init__(**kwargs)\n"
         "        self.x = 0.0\n        self.y = 0.0\n"
@@ -146,10 +146,11 @@ def test_scripts_and_modules_of_the_same_name_keep_their_own_code_in_one_process
     built = {}
     for gain in (2.0, 3.0):
         script = _script(tmp_path / f"src{int(gain)}", gain)
-        p = run_cli("build", str(script), "--file", str(script.with_name("helper.py")), "--out", str(tmp_path),
+        out = tmp_path / f"out{int(gain)}"
+        p = run_cli("build", str(script), "--file", str(script.with_name("helper.py")), "--out", str(out),
                     cwd=tmp_path, fmu_dir=fmu_dir)
         assert p.returncode == 0, p.stderr
-        built[gain] = tmp_path / f"PD{int(gain)}.fmu"
+        built[gain] = out / "PD.fmu"           # the same class, script and module names in both
     drivers = {gain: driver(fmu) for gain, fmu in built.items()}        # both loaded in this process
     for gain, d in drivers.items():
         d.initialize(inputs={"x": 1.5})
