@@ -29,7 +29,10 @@ Contract of ``CoSimulation(system, models, instances, recorder).run(progress)``:
   the others the values after step k-1). Jacobi: such an instance is recorded as its
   outputs were after step k-1 (everyone steps from those), any other as read once its
   inputs are set. Row N is produced after the last step by setting the inputs once more
-  (no doStep).
+  (no doStep). Columns: ``time``, then per instance in system declaration order its
+  inputs then its outputs, each in modelDescription order, named
+  ``<instance>.<variable>``. Inputs fed by nothing are set to their modelDescription start
+  value (0 if none).
 * Step order (``derive_order``): the explicit ``order`` if given; otherwise a
   topological sort of the connection graph restricted to edges whose source output has
   direct feedthrough; ties are broken by declaration order, and a cycle is broken by
