@@ -835,20 +835,38 @@ def export_ssp(file, system=None, *, scenario=None, controller=None, plant=None,
     return Path(_export(system, paths, signals, target))
 
 
-def build_fmus(models: Iterable[str] | None = None, *, out=None) -> dict[str, Path]:
-    """Build and validate the built-in FMUs named in ``models`` (default: all of
-    ``fmu_sources/``) into ``out`` (default: where runs take their FMUs from,
-    ``$COSIM_FMU_DIR`` or ``~/.cache/servo-cosim/fmus``); model name -> FMU path.
-    ConfigError for an unknown model or an unusable folder, BuildError if a build fails."""
+def build_fmus(models: Iterable[str] | None = None, *, out=None, files: Iterable = ()) -> dict[str, Path]:
+    """Build and validate FMUs; name or script -> FMU path.
+
+    ``models`` holds built-in model names (default: all of ``fmu_sources/``) and/or paths of
+    your own pythonfmu slave scripts (``"path/to/Model.py"``), which get the same
+    post-processing as ours (cosim/build_user.py, docs/user_fmus.md); ``files`` are the
+    modules such a script needs beside it. ``out``: the folder (default: where runs take
+    their FMUs from, ``$COSIM_FMU_DIR`` or ``~/.cache/servo-cosim/fmus``, for a script the
+    current folder). ConfigError for an unknown model, a script that is not a pythonfmu
+    slave or an unusable folder, BuildError if a build fails."""
     from .build import build_fmu, default_fmu_dir, discover_models
+    from .build_user import build_user_fmu, looks_like_script
     from .output import check_writable_folder
-    folder = check_writable_folder("--out", out if out is not None else default_fmu_dir())
     known = discover_models()
-    names = list(models) if models is not None else list(known)
-    unknown = [m for m in names if m not in known]
+    names = [str(m) for m in models] if models is not None else list(known)
+    scripts = [m for m in names if m not in known and looks_like_script(m)]
+    unknown = [m for m in names if m not in known and m not in scripts]
     if unknown:
-        raise ConfigError(f"unknown model(s) {', '.join(unknown)}; known: {', '.join(known)}")
-    return {m: build_fmu(m, folder, known[m]) for m in (names or known)}
+        raise ConfigError(f"unknown model(s) {', '.join(unknown)}; known: {', '.join(known)} "
+                          "(or give the path of your own pythonfmu script, Model.py)")
+    files = [Path(f) for f in files]
+    if files and not scripts:
+        raise ConfigError("files go with a script of your own (build_fmus(['path/to/Model.py'], files=[...]))")
+    built = {}
+    builtin = [m for m in names if m in known]
+    if builtin:
+        folder = check_writable_folder("--out", out if out is not None else default_fmu_dir())
+        built.update({m: build_fmu(m, folder, known[m]) for m in builtin})
+    if scripts:
+        folder = check_writable_folder("--out", out if out is not None else Path.cwd())
+        built.update({m: build_user_fmu(Path(m), folder, files) for m in scripts})
+    return built
 
 
 # ---------------------------------------------------------------------- studies
