@@ -40,9 +40,11 @@ def test_the_friction_model_is_the_lugre_law_at_constant_stribeck_level():
         assert fid.friction_part(c, omega, zeta) == pytest.approx(d * friction(omega, z, p), rel=1e-12, abs=1e-12)
 
 
-def _synthetic(c_true, n, seed, load=lambda k: 0.0, s=lambda k: 0.0):
+def _synthetic(c_true, n, seed, load=lambda k: 0.0, s=lambda k: 0.0, omega_meas=None, c_after=None):
     """Run :func:`identify` on a residual that is exactly the friction model (plus ``load``),
-    pushed through the same two stages the observer applies; omega_ref = omega."""
+    pushed through the same two stages the observer applies; omega_ref = omega unless
+    ``omega_meas(k, omega)`` gives the measured velocity; ``c_after = (k0, c)`` changes the
+    true coefficients at sample k0."""
     cfg = fid.FrictionIdConfig()
     st = fid.initial_state(cfg)
     st["id_g"] = fid.step_gains(cfg, H)
@@ -57,10 +59,12 @@ def _synthetic(c_true, n, seed, load=lambda k: 0.0, s=lambda k: 0.0):
         omega = sum(0.04 * 2 * math.pi * f * math.cos(2 * math.pi * f * t + i) for i, f in enumerate(freqs))
         zeta = cl.bristle_update(zeta, theta - theta_prev, 2.5 / 260) if k else 0.0
         theta_prev = theta
-        r = fid.friction_part(c_true, omega, zeta) + load(k)
+        measured = omega_meas(k, omega) if omega_meas else omega
+        c = c_after[1] if c_after and k >= c_after[0] else c_true
+        r = fid.friction_part(c, measured, zeta) + load(k)
         y1 += a * (r - y1)
         y += a * (y1 - y)
-        st = fid.identify(cfg, st, a, y, omega, zeta, omega, s(k))
+        st = fid.identify(cfg, st, a, y, measured, zeta, omega, s(k))
     return st
 
 
@@ -82,6 +86,33 @@ def test_a_slow_load_does_not_enter_the_friction_coefficients():
     assert st["id_c"][2] == pytest.approx(c_true[2], abs=0.6)
 
 
+def test_a_load_in_phase_with_the_position_stays_out_of_the_high_band():
+    """Like the paper's load (a multiple of theta on the orbit, here up to 15 rad/s2): three
+    high-pass stages keep it out of the Coulomb coefficient (measured 0.11 off; with two stages
+    0.82 off)."""
+    c_true = [2.3, -1.7, 4.1]
+    freqs = np.random.default_rng(5).uniform(0.3, 2.5, 3)     # the orbit of _synthetic(seed=5)
+    theta = lambda k: sum(0.04 * math.sin(2 * math.pi * f * k * H + i) for i, f in enumerate(freqs))
+    st = _synthetic(c_true, 20000, 5, load=lambda k: 150.0 * theta(k))
+    assert st["id_c"][0] == pytest.approx(c_true[0], abs=0.2)
+
+
+def test_the_viscous_band_uses_the_reference_velocity():
+    """In closed loop the measured velocity answers the load (here: dented by 2 % of it); the
+    reference velocity does not, so the viscous coefficient stays unbiased."""
+    c_true = [2.3, -1.7, 4.1]
+    load = lambda k: 6.0 * math.sin(2 * math.pi * 0.9 * k * H + 0.2)
+    st = _synthetic(c_true, 30000, 6, load=load, omega_meas=lambda k, w: w - 0.02 * load(k))
+    assert st["id_c"][2] == pytest.approx(c_true[2], abs=0.5)
+
+
+def test_the_identification_follows_a_change_of_friction():
+    """Forgetting over T_id: the friction doubles at 10 s and the estimate follows within 10 s."""
+    c_true = [2.3, -1.7, 4.1]
+    st = _synthetic(c_true, 20000, 7, c_after=(10000, [4.6, -3.4, 8.2]))
+    assert st["id_c"][0] == pytest.approx(4.6, rel=0.05)
+
+
 def test_the_gate_freezes_the_coefficients():
     """While |s| >= s_gate nothing adapts (the transient of a load step or of the start)."""
     st = _synthetic([2.3, -1.7, 4.1], 3000, 4, s=lambda k: 0.01)
@@ -94,6 +125,8 @@ def test_projection_and_covariance_guard():
     cfg = fid.FrictionIdConfig()
     st = fid.initial_state(cfg)
     st["id_g"] = fid.step_gains(cfg, H)
+    low = dict(fid.initial_state(cfg), id_g=fid.step_gains(cfg, H), id_c=[1.0, 0.0, -5.0])
+    assert fid.identify(cfg, low, 0.2, 1.0, 0.1, 0.5, 0.1, 0.0)["id_c"][2] == 0.0     # c_v >= 0
     st["id_c"] = [-1.0, 0.0, 50.0]          # outside the bounds: projected at the next update
     st["id_P"] = [1.0, 2.0, 1.0]            # not positive definite: restarted
     out = fid.identify(cfg, st, 0.2, 1.0, 0.1, 0.5, 0.1, 0.0)
