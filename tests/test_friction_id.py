@@ -121,6 +121,15 @@ def test_the_gate_freezes_the_coefficients():
     assert st["id_c"][0] > 1.0
 
 
+def test_the_gate_opens_gate_hold_after_the_transient():
+    """|s| above the gate for 50 ms, then below: nothing adapts for gate_hold = 0.2 s more."""
+    c_true = [2.3, -1.7, 4.1]
+    early = _synthetic(c_true, 249, 8, s=lambda k: 0.02 if k < 50 else 0.0)
+    assert early["id_c"] == [0.0, 0.0, 0.0] and early["id_hold"][0] > 0.0
+    late = _synthetic(c_true, 400, 8, s=lambda k: 0.02 if k < 50 else 0.0)
+    assert late["id_c"][0] != 0.0 and late["id_hold"][0] <= 0.0
+
+
 def test_projection_and_covariance_guard():
     cfg = fid.FrictionIdConfig()
     st = fid.initial_state(cfg)
@@ -140,7 +149,8 @@ def test_projection_and_covariance_guard():
 
 def test_step_gains_are_exact_poles():
     cfg = fid.FrictionIdConfig(tau_id=0.02, T_id=3.0, tau_visc=0.4, T_visc=7.0)
-    a_hp, a_lf, l_h, l_v = fid.step_gains(cfg, 2e-3)
+    a_hp, a_lf, l_h, l_v, h = fid.step_gains(cfg, 2e-3)
+    assert h == 2e-3
     assert 1 - a_hp == pytest.approx(math.exp(-0.1)) and 1 - a_lf == pytest.approx(math.exp(-2e-3 / 0.4))
     assert l_h == pytest.approx(math.exp(-2e-3 / 3.0)) and l_v == pytest.approx(math.exp(-2e-3 / 7.0))
 

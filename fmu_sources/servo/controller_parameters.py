@@ -114,6 +114,8 @@ AFSMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
              "the transient of a load step or of the start)"),
     nonnegative("visc_max", "1/s", 20.0, "estimator = 1: projection 0 <= c_v <= visc_max of the viscous "
                 "coefficient"),
+    nonnegative("gate_hold", "s", 0.2, "estimator = 1: after |s| was above s_gate the coefficients wait this long "
+                "before they adapt again (the high band's response to a load step dies out; measured choice)"),
     Parameter("friction_rate", "1", 0.1, "estimator = 0: adaptation gain of the friction rules relative to 1/eta: "
               "eta_F = eta / friction_rate (1 = the paper's uniform eta; measured choice)", low=0.0, high=10.0,
               low_inclusive=False),
@@ -180,7 +182,7 @@ def relation_problems(values: dict) -> list:
 
 
 #: the AFSMC parameters that configure :class:`~.friction_id.FrictionIdConfig` (same names)
-FRICTION_ID_PARAMETERS = ("tau_id", "T_id", "tau_visc", "T_visc", "p_id", "s_gate", "visc_max")
+FRICTION_ID_PARAMETERS = ("tau_id", "T_id", "tau_visc", "T_visc", "p_id", "s_gate", "visc_max", "gate_hold")
 
 
 def afsmc_config(values: dict, adaptive: bool = True) -> AfsmcConfig:

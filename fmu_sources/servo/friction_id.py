@@ -35,8 +35,10 @@ regressors pass through the same ``G``. Two bands separate friction from load:
   uncorrelated with ``omega_ref`` over the memory, the paper's ``10 sin(2 pi t)`` against
   ``omega_ref ~ cos(2 pi t)`` included.
 
-Both updates run only while ``|s| < s_gate``: in the transient of a load step or at start-up
-the residual carries the load's fast edge, which the high band would take for friction.
+Both updates run only while ``|s| < s_gate``, and not before ``gate_hold`` has passed since
+``|s|`` was last above it: in the transient of a load step or at start-up the residual carries
+the load's fast edge, which the high band would take for friction, and the high band's own
+response to that edge lasts a few ``HP_ORDER tau_id`` after ``s`` is back.
 
 What cannot be split: a load that is itself a function of the state on the orbit, with content
 above the corner or in phase with ``omega_ref`` (a viscous-like load), is indistinguishable
@@ -67,7 +69,8 @@ class FrictionIdConfig:
     ``tau_id`` [s] high-pass stage time constant, ``T_id`` [s] memory of the high band,
     ``tau_visc`` [s] high-pass of the low band, ``T_visc`` [s] its memory, ``p_id`` [-]
     initial covariance (per coefficient), ``s_gate`` [rad/s] adaptation gate on ``|s|``,
-    ``visc_max`` [1/s] upper bound of ``c_v``.
+    ``visc_max`` [1/s] upper bound of ``c_v``, ``gate_hold`` [s] how long the gate stays
+    closed after ``|s|`` was last above ``s_gate``.
     """
 
     tau_id: float = 0.015
@@ -77,21 +80,24 @@ class FrictionIdConfig:
     p_id: float = 100.0
     s_gate: float = 0.01
     visc_max: float = 20.0
+    gate_hold: float = 0.2
 
 
 def initial_state(cfg: FrictionIdConfig) -> dict:
     """All filters at zero, coefficients zero, covariance ``p_id I`` (high band) and
-    ``PV_FRACTION p_id`` (low band); gains unset until the first step is known."""
+    ``PV_FRACTION p_id`` (low band); gains unset until the first step is known; the gate open
+    (``id_hold``: time left before it opens)."""
     return {"id_lp": [0.0] * 6, "id_hp": [0.0] * (4 * HP_ORDER), "id_lf": [0.0, 0.0],
             "id_c": [0.0, 0.0, 0.0], "id_P": [cfg.p_id, 0.0, cfg.p_id], "id_Pv": [PV_FRACTION * cfg.p_id],
-            "id_g": [0.0, 0.0, 0.0, 0.0]}
+            "id_g": [0.0, 0.0, 0.0, 0.0, 0.0], "id_hold": [0.0]}
 
 
 def step_gains(cfg: FrictionIdConfig, h: float) -> list:
-    """``[a_hp, a_lf, lambda_hp, lambda_lf]`` for a step ``h`` [s]: high-pass stage gains
-    ``1 - exp(-h/tau)`` (poles exact for any step) and forgetting factors ``exp(-h/T)``."""
+    """``[a_hp, a_lf, lambda_hp, lambda_lf, h]`` for a step ``h`` [s]: high-pass stage gains
+    ``1 - exp(-h/tau)`` (poles exact for any step), forgetting factors ``exp(-h/T)`` and the
+    step itself (the gate's clock)."""
     return [-math.expm1(-h / cfg.tau_id), -math.expm1(-h / cfg.tau_visc),
-            math.exp(-h / cfg.T_id), math.exp(-h / cfg.T_visc)]
+            math.exp(-h / cfg.T_id), math.exp(-h / cfg.T_visc), h]
 
 
 def friction_part(c: list, omega: float, zeta: float) -> float:
@@ -109,7 +115,7 @@ def identify(cfg: FrictionIdConfig, st: dict, a_obs: float, y: float, omega: flo
     reference velocity, ``s`` [rad/s] the sliding variable. Call it from the second sample on
     (after :func:`step_gains` has set the gains of the first step).
     """
-    a_hp, a_lf, lam_h, lam_v = st["id_g"]
+    a_hp, a_lf, lam_h, lam_v, h = st["id_g"]
     lp = list(st["id_lp"])
     hp = list(st["id_hp"])
     lf = list(st["id_lf"])
@@ -135,7 +141,12 @@ def identify(cfg: FrictionIdConfig, st: dict, a_obs: float, y: float, omega: flo
         x[j] = v
     p1, p2, p3, yh = x
     yh -= c_v * p3
-    gate = abs(s) < cfg.s_gate
+    hold = st["id_hold"][0]
+    if abs(s) < cfg.s_gate:
+        hold = hold - h
+    else:
+        hold = cfg.gate_hold
+    gate = hold <= 0.0 and abs(s) < cfg.s_gate
     if gate:
         e = yh - p1 * c_c - p2 * c_s
         P00, P01, P11 = P
@@ -167,7 +178,7 @@ def identify(cfg: FrictionIdConfig, st: dict, a_obs: float, y: float, omega: flo
         Pv = min((Pv - k * w_h * Pv) / lam_v, 10.0 * PV_FRACTION * cfg.p_id)
         c_v = max(0.0, min(cfg.visc_max, c_v))
     return {"id_lp": lp, "id_hp": hp, "id_lf": lf, "id_c": [c_c, c_s, c_v], "id_P": list(P), "id_Pv": [Pv],
-            "id_g": st["id_g"]}
+            "id_g": st["id_g"], "id_hold": [hold]}
 
 
 __all__ = ["HP_ORDER", "P_TRACE_FACTOR", "PV_FRACTION", "FrictionIdConfig", "initial_state", "step_gains",
