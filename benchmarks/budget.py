@@ -61,7 +61,10 @@ def _fresh(system, backend="direct"):
     models = load_models(system)
     if backend == "direct":
         names = check_direct(system)
-        insts = {n: DirectInstance(n, m, names[n]) for n, m in models.items()}
+        try:          # the classes bundled in the FMUs, compiled as the FMI backend runs them
+            insts = {n: DirectInstance(n, m, names[n], compiled=True) for n, m in models.items()}
+        except TypeError:     # sources before compiled modules (a "before" measurement)
+            insts = {n: DirectInstance(n, m, names[n]) for n, m in models.items()}
     else:
         insts = {n: FmuInstance(n, m) for n, m in models.items()}
     return CoSimulation(system, models, insts), models, insts

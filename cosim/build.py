@@ -10,14 +10,19 @@ uses those FMUs as they are. For each model script in
    script's imports rewritten to it: all pythonfmu FMUs in one process share one Python
    interpreter, so two FMUs bundling a module of the same name would silently share one
    copy (docs/design.md section 7);
-2. runs pythonfmu's builder, with ``documentation/index.html`` generated from metadata;
-3. replaces the Linux binary by ``cosim/shim/fmi2_shim.c`` compiled with the system C
+2. compiles the modules of :data:`COMPILED_MODULES` that the model imports with Cython, from
+   their very ``.py`` source (C types from the augmenting ``.pxd`` beside it), into the staged
+   package's ``_compiled/`` folder (``fmu_sources/servo/compiled.py``: loaded when usable,
+   else the pure modules run, one log line); without Cython or a C compiler the FMU is built
+   pure, with a warning;
+3. runs pythonfmu's builder, with ``documentation/index.html`` generated from metadata;
+4. replaces the Linux binary by ``cosim/shim/fmi2_shim.c`` compiled with the system C
    compiler, which forwards to pythonfmu's binary (shipped beside it) and returns
    fmi2Error when the slave logged an error (see the C file for why);
-4. rewrites the archive reproducibly: sorted entries, fixed timestamps and permissions,
+5. rewrites the archive reproducibly: sorted entries, fixed timestamps and permissions,
    no build time in the modelDescription (unless ``SOURCE_DATE_EPOCH`` is set) and a GUID
    derived from the interface, so two builds of the same sources are byte-identical;
-5. validates the result with ``fmpy.validation.validate_fmu`` and fails on any problem.
+6. validates the result with ``fmpy.validation.validate_fmu`` and fails on any problem.
 
 :func:`ensure_fmus` builds the FMUs a run needs when they are missing or were built from
 other sources (compared by digest, not by time stamps).
@@ -26,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import hashlib
 import importlib
 import json
@@ -68,11 +74,62 @@ def discover_models(sources: Path = SOURCES) -> dict:
 
 
 def _package_files(root: Path):
-    return sorted(p for p in root.rglob("*.py") if "__pycache__" not in p.parts)
+    return sorted(p for p in root.rglob("*") if p.suffix in (".py", ".pxd") and "__pycache__" not in p.parts)
+
+
+#: modules of fmu_sources/servo that hold per-step arithmetic, compiled into the FMUs that
+#: run them (each with an augmenting ``.pxd`` of C types beside it, or as it is). lugre.py is
+#: not among them: the plant's stepper inlines its equations (tests/test_plant_stepper.py).
+COMPILED_MODULES = ("plant_model", "fuzzy", "control_laws", "afsmc_fast", "sensor_model", "signal_shapes")
+#: the modules a model runs per step, where importing them is not enough to tell (the AFSMC
+#: imports plant_model for its parameter defaults only); other models: those of
+#: COMPILED_MODULES that they import
+MODEL_COMPILED_MODULES = {"AFSMC": ("afsmc_fast", "control_laws", "fuzzy"), "PID": ("control_laws",),
+                          "SMC": ("control_laws", "fuzzy")}
+#: C compiler flags of the compiled modules: IEEE arithmetic as Python's (no -ffast-math, no
+#: FMA contraction, which would round differently), so results are bit-identical; -O1: as
+#: fast as -O2 on Cython's output (measured on plant_model), in less than half the build time
+COMPILE_FLAGS = ("-O1", "-fPIC", "-shared", "-fwrapv", "-fno-strict-aliasing", "-fno-fast-math",
+                 "-ffp-contract=off", "-fexcess-precision=standard", "-DNDEBUG")
+#: Cython compiler directives of the compiled modules (Python semantics kept: division by
+#: zero raises, negative indices wrap)
+CYTHON_DIRECTIVES = ("language_level=3", "cdivision=False", "binding=True",
+                     "embedsignature=False")
+#: set to 0 to build pure-Python FMUs only
+COMPILE_ENV = "COSIM_COMPILE"
+
+
+def _c_compiler() -> Optional[str]:
+    return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+
+
+def compile_toolchain() -> Optional[str]:
+    """'cython <version> / <cc>' when compiled modules can be built here, else None."""
+    if os.environ.get(COMPILE_ENV, "1") == "0":
+        return None
+    return _toolchain(os.environ.get("CC"), os.environ.get("PATH"))
+
+
+@functools.lru_cache(maxsize=8)
+def _toolchain(cc_env, path_env) -> Optional[str]:
+    try:
+        from importlib.metadata import PackageNotFoundError, version
+        try:
+            cython = version("Cython")
+        except PackageNotFoundError:
+            return None
+    except ImportError:  # pragma: no cover
+        return None
+    cc = _c_compiler()
+    include = sysconfig.get_paths().get("include") or ""
+    if not cc or not os.path.isfile(os.path.join(include, "Python.h")):
+        return None
+    return f"cython {cython} / {os.path.basename(cc)}"
 
 
 def source_digest(script: Path) -> str:
-    """SHA-256 over everything that goes into one FMU (script, shared package, shim, pythonfmu)."""
+    """SHA-256 over everything that goes into one FMU (script, shared package, shim, pythonfmu,
+    and whether and for which interpreter its modules are compiled)."""
     import pythonfmu
 
     h = hashlib.sha256()
@@ -81,7 +138,126 @@ def source_digest(script: Path) -> str:
         h.update(path.read_bytes())
     h.update(pythonfmu.__version__.encode())
     h.update(platform.machine().encode())
+    h.update(repr((compile_toolchain(), sysconfig.get_config_var("EXT_SUFFIX"), COMPILED_MODULES,
+                   COMPILE_FLAGS, CYTHON_DIRECTIVES)).encode())
     return h.hexdigest()
+
+
+def imported_modules(script: Path, package: Path = SHARED_PACKAGE) -> list:
+    """Modules of ``package`` that ``script`` imports, directly or through one another
+    (read from the import statements, nothing imported)."""
+    import ast
+
+    def imports(path: Path, relative: bool) -> set:
+        found = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                mod = node.module or ""
+                if relative and node.level == 1:
+                    found.update([mod.split(".")[0]] if mod else [a.name for a in node.names])
+                elif not relative and mod.startswith("fmu_sources.servo."):
+                    found.add(mod.split(".")[2])
+                elif not relative and mod == "fmu_sources.servo":
+                    found.update(a.name for a in node.names)
+            elif isinstance(node, ast.Import) and not relative:
+                found.update(a.name.split(".")[2] for a in node.names if a.name.startswith("fmu_sources.servo."))
+        return {m for m in found if (package / f"{m}.py").is_file()}
+
+    todo, seen = sorted(imports(script, False) | imports(package / "__init__.py", True)), set()
+    while todo:
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo.extend(sorted(imports(package / f"{m}.py", True) - seen))
+    return sorted(seen)
+
+
+def compile_cache_dir() -> Path:
+    """Where compiled modules are kept between builds (keyed by their exact inputs, so any
+    FMU folder may share it): ``$COSIM_COMPILE_CACHE`` or a per-user cache folder."""
+    env = os.environ.get("COSIM_COMPILE_CACHE")
+    if env:
+        return Path(env)
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return cache / "servo-cosim" / "compiled"
+
+
+def _compile_one(package_dir: Path, module: str, work: Path, cache: Optional[Path]) -> Path:
+    """Compile ``package_dir/<module>.py`` (and its .pxd) into an extension module; return it."""
+    ext = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    py = package_dir / f"{module}.py"
+    key = hashlib.sha256()
+    for part in (package_dir.name, module, py.read_bytes(), compile_toolchain(), ext, COMPILE_FLAGS,
+                 CYTHON_DIRECTIVES, sys.version):
+        key.update(repr(part).encode())
+    for pxd in sorted(package_dir.glob("*.pxd")):
+        key.update(pxd.name.encode() + pxd.read_bytes())
+    key = key.hexdigest()[:32]
+    cached = cache / f"{package_dir.name}.{module}.{key}{ext}" if cache else None
+    if cached is not None and cached.is_file():
+        return cached
+    c_file = work / f"{module}.c"
+    directives = [arg for d in CYTHON_DIRECTIVES for arg in ("-X", d)]
+    # the path relative to the stage: the C file (and so the binary) does not name the temporary folder
+    rel = f"{package_dir.name}/{module}.py"
+    proc = subprocess.run([sys.executable, "-m", "cython", *directives, rel, "-o", str(c_file)],
+                          capture_output=True, text=True, cwd=str(package_dir.parent))
+    if proc.returncode != 0:
+        raise BuildError(f"cython {module}.py failed:\n{proc.stdout}{proc.stderr}")
+    out = work / f"{module}{ext}"
+    cmd = [_c_compiler(), *COMPILE_FLAGS, f"-I{sysconfig.get_paths()['include']}", "-o", str(out), str(c_file)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise BuildError(f"compiling {module} failed: {' '.join(cmd)}\n{proc.stderr[-3000:]}")
+    if cached is not None:
+        try:
+            cache.mkdir(parents=True, exist_ok=True)
+            tmp = cached.with_name(f".{cached.name}.{os.getpid()}.tmp")
+            shutil.copyfile(out, tmp)
+            os.replace(tmp, cached)
+        except OSError:
+            pass                                  # no cache: compiled again next time
+    return out
+
+
+def compile_modules(package_dir: Path, modules: Iterable[str], cache: Optional[Path] = None) -> list:
+    """Compile ``modules`` of the staged package ``package_dir`` into its ``_compiled/`` folder
+    with the manifest ``fmu_sources/servo/compiled.py`` reads; return the names compiled.
+
+    Without Cython, a C compiler or Python's headers nothing is compiled (the FMU runs its
+    pure modules) and a warning says so (unless ``COSIM_COMPILE=0`` asked for that); so does
+    a compilation that fails, with the compiler's first lines.
+    """
+    import warnings
+    modules = [m for m in modules if (package_dir / f"{m}.py").is_file()]
+    if not modules:
+        return []
+    if compile_toolchain() is None:
+        if os.environ.get(COMPILE_ENV, "1") != "0":
+            warnings.warn("cosim build: Cython, a C compiler or Python's headers (Python.h) are missing: building "
+                          "pure-Python FMUs, which give the same results several times slower (pip install cython; "
+                          "install gcc and the Python development headers)", RuntimeWarning, stacklevel=2)
+        return []
+    from concurrent.futures import ThreadPoolExecutor
+
+    from fmu_sources.servo.compiled import FOLDER, MANIFEST
+    folder = package_dir / FOLDER
+    ext = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    with tempfile.TemporaryDirectory(prefix="compile_") as work:
+        try:
+            with ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1))) as pool:
+                built = list(pool.map(lambda m: _compile_one(package_dir, m, Path(work), cache), modules))
+        except (BuildError, OSError) as exc:
+            lines = str(exc).splitlines()
+            warnings.warn(f"cosim build: compiling the modules of {package_dir.name} failed, building a pure-Python "
+                          f"FMU (same results, slower): {' | '.join(lines[:6])}", RuntimeWarning, stacklevel=2)
+            return []
+        folder.mkdir()
+        for module, so in zip(modules, built):
+            shutil.copyfile(so, folder / f"{module}{ext}")
+    (folder / MANIFEST).write_text(json.dumps({"ext_suffix": ext, "modules": modules,
+                                               "toolchain": compile_toolchain()}, indent=2, sort_keys=True) + "\n")
+    return modules
 
 
 def _unique_package(model: str, digest: str) -> str:
@@ -98,7 +274,8 @@ def _stage(model: str, script: Path, digest: str, stage: Path) -> tuple:
         raise BuildError(f"{script}: may import only fmu_sources.servo (it is bundled into the FMU)")
     staged_script = stage / script.name
     staged_script.write_text(staged_text)
-    shutil.copytree(SHARED_PACKAGE, stage / package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    shutil.copytree(SHARED_PACKAGE, stage / package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so",
+                                                                                  "*.c", "_compiled"))
     return staged_script, stage / package
 
 
@@ -117,7 +294,7 @@ def _c_string(text: str) -> str:
 
 def compile_shim(out: Path) -> Path:
     """Compile the FMI shim into ``out`` with the system C compiler."""
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    cc = _c_compiler()
     if not cc:
         raise BuildError("a C compiler (cc or gcc) is needed to build the FMI shim; install gcc")
     libdir = sysconfig.get_config_var("LIBDIR") or ""
@@ -142,9 +319,12 @@ def compile_shim(out: Path) -> Path:
 
 
 def _purge_modules(names: Iterable[str]) -> None:
+    names = list(names)
     for key in list(sys.modules):
         if any(key == n or key.startswith(n + ".") for n in names):
             del sys.modules[key]
+    # and the finder of a staged package's compiled modules (fmu_sources/servo/compiled.py)
+    sys.meta_path[:] = [f for f in sys.meta_path if getattr(f, "package", None) not in names]
 
 
 def _rewrite_archive(raw: Path, dest: Path, model: str, shim: Optional[Path], info: dict) -> None:
@@ -208,6 +388,9 @@ def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Op
         stage = tmp / "stage"
         stage.mkdir()
         staged_script, package_dir = _stage(model, script, digest, stage)
+        wanted = [m for m in imported_modules(script)
+                  if m in MODEL_COMPILED_MODULES.get(model, COMPILED_MODULES)]
+        compiled = compile_modules(package_dir, wanted, compile_cache_dir())
         docs = tmp / "documentation"
         docs.mkdir()
         (docs / "index.html").write_text(render(_model_class(model)))
@@ -226,7 +409,7 @@ def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Op
                 sys.path.remove(str(stage))
         import pythonfmu
         info = {"model": model, "source_digest": digest, "pythonfmu": pythonfmu.__version__,
-                "package": package_dir.name}
+                "package": package_dir.name, "compiled_modules": compiled}
         dest = out_dir / f"{model}.fmu"
         # written and validated under a private name, then renamed: a reader (another
         # process) sees the previous FMU or the new one, never a partial or unvalidated file

@@ -26,12 +26,23 @@ Contract of :class:`DirectInstance` (the same interface as
   traceback shows where);
 * only the project's built-in models run directly: an instance whose ``fmu`` is a file
   is refused (one line, :class:`~cosim.errors.ConfigError`) unless the file is an FMU
-  built here from exactly the current sources (``resources/build_info.json``).
+  built here from exactly the current sources (``resources/build_info.json``);
+* ``DirectInstance(..., compiled=True)`` runs the slave class bundled in the instance's FMU
+  (its package, with the compiled modules the FMU ships, see ``fmu_sources/servo/compiled.py``)
+  instead of ``fmu_sources/``: the same arithmetic as the FMI backend, for measuring what
+  the FMI layer alone costs (benchmarks/budget.py).
 """
 from __future__ import annotations
 
+import atexit
 import collections
 import importlib
+import importlib.util
+import json
+import shutil
+import sys
+import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -78,10 +89,66 @@ def model_class(model: str):
     return getattr(module, model)
 
 
+_BUNDLED: dict = {}      # FMU path -> (extraction folder, package name)
+
+
+def _remove_bundles() -> None:
+    for folder, _ in _BUNDLED.values():
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def bundled_package(fmu: Path) -> tuple:
+    """Import the package bundled in the FMU file ``fmu`` (its own copy of fmu_sources/servo,
+    with the compiled modules it ships) in-process; return (package name, resources folder).
+    ConfigError if the file holds no such package."""
+    fmu = Path(fmu).resolve()
+    if fmu not in _BUNDLED:
+        try:
+            with zipfile.ZipFile(fmu) as zf:
+                package = json.loads(zf.read("resources/build_info.json"))["package"]
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+            raise ConfigError(f"{fmu}: not an FMU built by this project ({type(exc).__name__}: {exc})") from None
+        if not _BUNDLED:
+            atexit.register(_remove_bundles)
+        folder = Path(tempfile.mkdtemp(prefix="cosim_direct_"))
+        from .fmu_loader import safe_extract
+        safe_extract(fmu, folder)
+        _BUNDLED[fmu] = (folder, package)
+    folder, package = _BUNDLED[fmu]
+    resources = folder / "resources"
+    if package not in sys.modules:
+        spec = importlib.util.spec_from_file_location(package, resources / package / "__init__.py",
+                                                      submodule_search_locations=[str(resources / package)])
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[package] = module
+        try:
+            spec.loader.exec_module(module)
+        except BaseException:
+            del sys.modules[package]
+            raise
+    return package, resources
+
+
+def bundled_class(model: str, fmu: Path):
+    """The slave class of ``model`` as bundled in the FMU file ``fmu`` (see :func:`bundled_package`)."""
+    package, resources = bundled_package(fmu)
+    name = f"_cosim_direct_{package}"
+    module = sys.modules.get(name)
+    if module is None:
+        spec = importlib.util.spec_from_file_location(name, resources / f"{model}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        sys.modules[name] = module
+    cls = getattr(module, model, None)
+    if cls is None:
+        raise ConfigError(f"{fmu}: holds no model {model}")
+    return cls
+
+
 class DirectInstance:
     """One in-process instance of a built-in model (see the module docstring)."""
 
-    def __init__(self, name: str, info: ModelInfo, model: str):
+    def __init__(self, name: str, info: ModelInfo, model: str, compiled: bool = False):
         self.name = name
         self.info = info
         self.model = model
@@ -91,7 +158,7 @@ class DirectInstance:
         self._initialised = False
         self._broken: str | None = None
         self.slave = None
-        self._cls = model_class(model)
+        self._cls = bundled_class(model, info.path) if compiled else model_class(model)
         self.in_vr = [info.variables[n].vr for n in info.inputs]
         self.out_vr = [info.variables[n].vr for n in info.outputs]
         self.set_limits({})
@@ -225,4 +292,4 @@ class DirectInstance:
         self.slave = None
 
 
-__all__ = ["BACKENDS", "DirectInstance", "check_direct", "direct_model_name", "model_class"]
+__all__ = ["BACKENDS", "DirectInstance", "bundled_class", "bundled_package", "check_direct", "direct_model_name", "model_class"]

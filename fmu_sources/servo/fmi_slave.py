@@ -62,6 +62,7 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
+from .compiled import fallback_message
 from .parameters import Parameter
 from .units import base_unit_attributes
 
@@ -134,6 +135,9 @@ class ServoSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        fallback = fallback_message(__package__)
+        if fallback is not None:     # compiled modules shipped but not usable: one line, the pure ones run
+            self.log(fallback, Fmi2Status.warning)
         self.in_values = [float(p.start) for p in self.INPUTS]
         self.out_values = [float(p.start) for p in self.OUTPUTS]
         self.description = self.DESCRIPTION

@@ -263,7 +263,13 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
     Cost bound: one call takes at most :data:`MAX_SUBSTEPS` internal steps; a step that
     needs more raises :class:`SubstepLimitError` (naming the parameter behind the
     fastest rate) before it starts, so no parameter set makes a step run unbounded.
+
+    The ``float`` annotations of locals change nothing in Python; they are the C doubles
+    of this module's compiled twin (cosim/build.py), which computes the same operations.
     """
+    R: float; L: float; K_m: float; K_b: float; J: float; beta: float; s0: float; s1: float
+    s2: float; F_c: float; dF: float; inv_vs: float; inv_J: float; dt_max: float; inv_gain: float
+    lam: float; inv_L: float; Kb_L: float; KmJ: float; inv_R: float
     R, L, K_m, K_b, J = p.R, p.L, p.K_m, p.K_b, p.J
     beta, s0, s1, s2 = p.beta, p.sigma0, p.sigma1, p.sigma2
     F_c, dF, inv_vs = p.F_c, p.F_s - p.F_c, 1.0 / p.v_s
@@ -301,8 +307,9 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
     step_in = (0.0, 0.0)  # its inputs (u, T_load), for the message
     limit = MAX_SUBSTEPS + 1
 
-    def n_substeps(om, remaining):
+    def n_substeps(om: float, remaining: float):
         nonlocal taken
+        rate_dt: float; d: float
         if om != 0.0:
             rate_dt = inv_gain / abs(om)
             d = dt_max if dt_max < rate_dt else rate_dt
@@ -327,7 +334,10 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
         return call
 
     if reduced:
-        def step(x, u, T_load, h):
+        def step(x, u: float, T_load: float, h: float):
+            th: float; om: float; z: float; dt: float; o: float; zz: float; r: float; g: float; half: float; sixth: float; remaining: float
+            a0: float; a1: float; a3: float; b0: float; b1: float; b3: float; c0: float; c1: float; c3: float
+            d0: float; d1: float; d3: float
             th, om, _, z = x
             remaining = h
             while True:
@@ -368,7 +378,10 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
         return bounded(step)
 
     if not exponential:
-        def step(x, u, T_load, h):
+        def step(x, u: float, T_load: float, h: float):
+            th: float; om: float; ia: float; z: float; dt: float; i: float; o: float; zz: float; r: float; g: float; half: float; sixth: float; remaining: float
+            a0: float; a1: float; a2: float; a3: float; b0: float; b1: float; b2: float; b3: float
+            c0: float; c1: float; c2: float; c3: float; d0: float; d1: float; d2: float; d3: float
             th, om, ia, z = x
             remaining = h
             while True:
@@ -409,9 +422,13 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
                 remaining -= dt
         return bounded(step)
 
-    def step(x, u, T_load, h):
+    def step(x, u: float, T_load: float, h: float):
         # ETDRK4 (Cox and Matthews 2002) with linear part -lam i_a on the current only:
         # N_i = (u - K_b omega) / L; the other components are classical RK4.
+        th: float; om: float; ia: float; z: float; dt: float
+        E: float; E2: float; Q: float; f1: float; f2: float; f3: float; o: float; zz: float; r: float; g: float; half: float; sixth: float; remaining: float; u_L: float
+        a1: float; a2: float; a3: float; b0: float; b1: float; b2: float; b3: float; c0: float
+        c1: float; c2: float; c3: float; d1: float; d2: float; d3: float; i_a: float; i_b: float; i_c: float
         th, om, ia, z = x
         remaining = h
         u_L = u * inv_L

@@ -1,0 +1,9 @@
+# C's libm functions that the compiled modules call for ``math.<name>`` (cimported "as math" by
+# their augmenting .pxd; any other math.<name> stays Python's). Python's math.exp and
+# math.expm1 call these same libm functions and return their result unchanged (they differ
+# only by raising OverflowError where C returns inf; every call in this package has an
+# argument <= 0 or NaN, where neither overflows). math.copysign is exact in both.
+cdef extern from "<math.h>" nogil:
+    double exp(double x)
+    double expm1(double x)
+    double copysign(double x, double y)
