@@ -80,7 +80,17 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
 
 
-def _parser() -> argparse.ArgumentParser:
+#: the subcommands defined here; the others (sweep, bench) come with their packages, which
+#: are imported only when one of them, the top-level help or an unknown command is asked for
+_OWN_COMMANDS = ("build", "run", "compare", "export-ssp")
+
+
+def _command_of(argv) -> str | None:
+    """The subcommand ``argv`` starts with, or None (options first: ``cosim -h``, ``--version``)."""
+    return argv[0] if argv and not argv[0].startswith("-") else None
+
+
+def _parser(all_commands: bool = True) -> argparse.ArgumentParser:
     parser = Parser(prog="cosim", description=(
         "Co-simulation of a DC servo motor (LuGre friction) with an adaptive fuzzy sliding-mode "
         "controller, as FMI 2.0 co-simulation FMUs."))
@@ -131,10 +141,11 @@ def _parser() -> argparse.ArgumentParser:
     _experiment_options(e)
     e.add_argument("--controller", metavar="afsmc|smc|pid|FILE.fmu", help="controller (default: afsmc)")
 
-    from .sweep import add_sweep_parser
-    add_sweep_parser(sub)
-    from .bench.cli import add_bench_parser
-    add_bench_parser(sub)
+    if all_commands:
+        from .sweep import add_sweep_parser
+        add_sweep_parser(sub)
+        from .bench.cli import add_bench_parser
+        add_bench_parser(sub)
     return parser
 
 
@@ -461,12 +472,15 @@ def _handle_termination() -> None:
 
 
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    own = _command_of(argv) in _OWN_COMMANDS
+    args = _parser(all_commands=not own).parse_args(argv)
     _handle_termination()
-    from .bench.cli import cmd_bench
-    from .sweep import cmd_sweep
-    handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,
-                "sweep": cmd_sweep, "bench": cmd_bench}
+    handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp}
+    if not own:
+        from .bench.cli import cmd_bench
+        from .sweep import cmd_sweep
+        handlers.update(sweep=cmd_sweep, bench=cmd_bench)
     _CURRENT_OUT.clear()
     try:
         _refuse_empty(args)

@@ -169,8 +169,15 @@ def exclusive_bounds(path: Path) -> dict[str, tuple[bool, bool]]:
 
 def _c_function(dll, name: str, *argtypes):
     """A fresh ctypes pointer to ``name`` in ``dll`` with the FMI 2.0 signature given
-    (fmi2Status result), independent of the one fmpy configured."""
-    f = dll[name]
+    (fmi2Status result), independent of the one fmpy configured.
+
+    Called with the GIL held (the library's handle opened again as a ``ctypes.PyDLL``, the
+    same library): the master is single-threaded, so releasing the GIL around each call
+    gains nothing, and a pythonfmu FMU takes it back at once (PyGILState_Ensure) in every
+    call; keeping it saves that hand-over on every step's calls (measured: about 5 % of the
+    instructions of an FMI-backend step, benchmarks/results/perf.md)."""
+    import ctypes
+    f = ctypes.PyDLL(dll._name, handle=dll._handle)[name]
     f.argtypes = list(argtypes)
     f.restype = c_int
     return f
