@@ -327,6 +327,39 @@ def _purge_modules(names: Iterable[str]) -> None:
     sys.meta_path[:] = [f for f in sys.meta_path if getattr(f, "package", None) not in names]
 
 
+_PYC_COMPILER = r"""
+import os, py_compile, sys
+root = sys.argv[1]
+for rel in sys.stdin.read().splitlines():
+    src = os.path.join(root, rel)
+    cfile = os.path.join(os.path.dirname(src), "__pycache__",
+                         os.path.basename(rel)[:-3] + "." + sys.implementation.cache_tag + ".pyc")
+    py_compile.compile(src, cfile=cfile, dfile=rel, doraise=True,
+                       invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+"""
+
+
+def bytecode_entries(entries: dict) -> dict:
+    """``__pycache__`` entries for the ``resources/**.py`` of an FMU: bytecode of this Python,
+    validated by the hash of its source (not by a time stamp, which extraction does not
+    keep), so that an importer that extracts the FMU afresh imports the modules without
+    compiling them. Compiled in a fresh interpreter, so that the bytes depend on the sources
+    only (a reproducible build); another Python version ignores them."""
+    sources = sorted(n for n in entries if n.startswith("resources/") and n.endswith(".py"))
+    if not sources:
+        return {}
+    with tempfile.TemporaryDirectory(prefix="pyc_") as tmp:
+        for name in sources:
+            path = Path(tmp) / name
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(entries[name])
+        proc = subprocess.run([sys.executable, "-I", "-c", _PYC_COMPILER, tmp], input="\n".join(sources),
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise BuildError(f"compiling the FMU's Python sources to bytecode failed:\n{proc.stderr[-2000:]}")
+        return {p.relative_to(tmp).as_posix(): p.read_bytes() for p in sorted(Path(tmp).rglob("*.pyc"))}
+
+
 def _rewrite_archive(raw: Path, dest: Path, model: str, shim: Optional[Path], info: dict) -> None:
     entries = {}
     with zipfile.ZipFile(raw) as zf:
@@ -334,6 +367,7 @@ def _rewrite_archive(raw: Path, dest: Path, model: str, shim: Optional[Path], in
             if item.is_dir():
                 continue
             entries[item.filename] = zf.read(item)
+    entries.update(bytecode_entries(entries))
     linux = f"binaries/linux64/{model}.so"
     if shim is not None and linux in entries:
         entries[f"binaries/linux64/{model}_pythonfmu.so"] = entries[linux]

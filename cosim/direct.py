@@ -50,6 +50,10 @@ from .errors import ConfigError, SimulationError
 from .fmu_loader import LOG_LINES_KEPT, STATUS_NAMES, FmuInstance, ModelInfo, within_limits
 
 BACKENDS = ("fmi", "direct")
+#: default of ``DirectInstance(compiled=...)``: False, the classes of fmu_sources/ (for a
+#: debugger); benchmarks set True to run, in-process, the classes and compiled modules the
+#: FMUs bundle, so that FMI / direct measures the FMI layer alone on the same arithmetic
+COMPILED = False
 _FMI_STATUS_ERROR = 3
 
 
@@ -148,7 +152,7 @@ def bundled_class(model: str, fmu: Path):
 class DirectInstance:
     """One in-process instance of a built-in model (see the module docstring)."""
 
-    def __init__(self, name: str, info: ModelInfo, model: str, compiled: bool = False):
+    def __init__(self, name: str, info: ModelInfo, model: str, compiled: bool | None = None):
         self.name = name
         self.info = info
         self.model = model
@@ -158,6 +162,7 @@ class DirectInstance:
         self._initialised = False
         self._broken: str | None = None
         self.slave = None
+        compiled = COMPILED if compiled is None else compiled
         self._cls = bundled_class(model, info.path) if compiled else model_class(model)
         self.in_vr = [info.variables[n].vr for n in info.inputs]
         self.out_vr = [info.variables[n].vr for n in info.outputs]

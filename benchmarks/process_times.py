@@ -1,0 +1,166 @@
+"""What a user waits for: whole-process times of ``cosim run`` and ``cosim bench``, before and after.
+
+    python benchmarks/process_times.py --before-python PY --before-src DIR --before-fmu-dir DIR
+                                       [--repeats 5] [--bench] [--out benchmarks/results]
+
+Each side ("before": the sources in ``--before-src`` run by ``--before-python`` with FMUs
+built by those sources into ``--before-fmu-dir``; "after": this tree, ``sys.executable``
+and ``$COSIM_FMU_DIR``) runs as a fresh ``python -m cosim`` process, the FMUs already
+built (a warm-up run of each side builds them if needed) and the sources' bytecode cached
+(``PYTHONDONTWRITEBYTECODE`` unset, as after an installation):
+
+1. ``cosim run`` (the paper scenario, AFSMC, figures on) and ``cosim run --no-figures``,
+   interleaved (before, after, before, after...), ``--repeats`` times each: median wall
+   time of the process and median CPU time (user + system, of the process and its
+   children: the figures may be drawn by a forked child);
+2. the paper run of every controller (``--controller afsmc|smc|pid --no-figures``) on both
+   sides: are the ``results.csv`` files identical, byte for byte?
+3. with ``--bench``: ``cosim bench --controller afsmc --suite standard --seeds test
+   --workers 2 --no-figures --no-progress`` once per side (long: 75 cases x 3
+   controllers x 30 s).
+
+Other jobs may load the machine: the numbers are relative (both sides in one run,
+interleaved), and the load average is recorded. Writes ``process_times.json`` and
+``process_times.md`` into ``--out``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+
+
+def _child_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def timed(cmd: list, env: dict, cwd: Path) -> tuple:
+    """(wall [s], CPU [s] of the process and its children) of one command; fails loudly."""
+    cpu0, t0 = _child_cpu(), time.perf_counter()
+    cp = subprocess.run(cmd, env=env, cwd=str(cwd), capture_output=True, text=True)
+    wall, cpu = time.perf_counter() - t0, _child_cpu() - cpu0
+    if cp.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({cp.returncode}): {cp.stderr[-2000:]}")
+    return wall, cpu
+
+
+class Side:
+    def __init__(self, name: str, python: str, src: Path, fmu_dir: Path):
+        self.name, self.python, self.src, self.fmu_dir = name, python, Path(src), Path(fmu_dir)
+        # bytecode of the sources cached as an installation has it (PYTHONDONTWRITEBYTECODE off)
+        self.env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        self.env.update(COSIM_FMU_DIR=str(fmu_dir), PYTHONPATH=str(src))
+
+    def cosim(self, *args) -> list:
+        return [self.python, "-m", "cosim", *args]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--before-python", required=True)
+    ap.add_argument("--before-src", type=Path, required=True)
+    ap.add_argument("--before-fmu-dir", type=Path, required=True)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--bench", action="store_true", help="also time cosim bench --suite standard --seeds test")
+    ap.add_argument("--out", type=Path, default=HERE / "results")
+    a = ap.parse_args(argv)
+    from cosim.build import default_fmu_dir
+    sides = [Side("before", a.before_python, a.before_src, a.before_fmu_dir),
+             Side("after", sys.executable, ROOT, default_fmu_dir())]
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=str(a.before_src), capture_output=True,
+                            text=True).stdout.strip()
+    d = {"machine": {"date": time.strftime("%Y-%m-%d %H:%M"), "cpus": os.cpu_count(),
+                     "python": platform.python_version(), "load_average_start": list(os.getloadavg())},
+         "before_commit": commit, "repeats": a.repeats}
+    work = Path(tempfile.mkdtemp(prefix="perf_process_"))
+    for s in sides:                                   # warm-up: builds the FMUs if needed
+        timed(s.cosim("run", "--no-figures", "--stop-time", "0.1", "--out", str(work / f"warm-{s.name}")),
+              s.env, work)
+    runs = {s.name: {"figures": [], "no_figures": []} for s in sides}
+    for k in range(a.repeats):
+        for variant, extra in (("figures", []), ("no_figures", ["--no-figures"])):
+            for s in sides:
+                out = work / f"{s.name}-{variant}-{k}"
+                runs[s.name][variant].append(timed(s.cosim("run", *extra, "--out", str(out)), s.env, work))
+    d["cosim_run"] = {
+        s.name: {v: {"wall_s": statistics.median(w for w, _ in r), "cpu_s": statistics.median(c for _, c in r),
+                     "runs": r} for v, r in runs[s.name].items()} for s in sides}
+    same = {}
+    for controller in ("afsmc", "smc", "pid"):
+        files = []
+        for s in sides:
+            out = work / f"{s.name}-{controller}"
+            timed(s.cosim("run", "--controller", controller, "--no-figures", "--out", str(out)), s.env, work)
+            files.append((out / "results.csv").read_bytes())
+        same[controller] = {"identical": files[0] == files[1], "bytes": [len(f) for f in files]}
+        if files[0] != files[1]:
+            a_lines, b_lines = files[0].splitlines(), files[1].splitlines()
+            same[controller]["rows_differing"] = sum(x != y for x, y in zip(a_lines, b_lines))
+    d["results_identical"] = same
+    if a.bench:
+        bench = {}
+        for s in sides:
+            out = work / f"bench-{s.name}"
+            wall, cpu = timed(s.cosim("bench", "--controller", "afsmc", "--suite", "standard", "--seeds", "test",
+                                      "--workers", "2", "--no-figures", "--no-progress", "--out", str(out)),
+                              s.env, work)
+            bench[s.name] = {"wall_s": wall, "cpu_s": cpu,
+                             "scorecard_identical_to_before": None}
+            bench[s.name]["scorecard"] = (out / "scorecard.csv").read_text() if (out / "scorecard.csv").exists() else ""
+        bench["after"]["scorecard_identical_to_before"] = bench["after"]["scorecard"] == bench["before"]["scorecard"]
+        for s in bench.values():
+            s.pop("scorecard")
+        d["cosim_bench"] = bench
+    d["machine"]["load_average_end"] = list(os.getloadavg())
+    a.out.mkdir(parents=True, exist_ok=True)
+    (a.out / "process_times.json").write_text(json.dumps(d, indent=2) + "\n")
+    (a.out / "process_times.md").write_text(markdown(d))
+    print((a.out / "process_times.md").read_text())
+    return 0
+
+
+def markdown(d: dict) -> str:
+    r = d["cosim_run"]
+    b, a = r["before"], r["after"]
+    L = ["# Whole-process times of `cosim`, before and after", "",
+         f"Generated by `benchmarks/process_times.py` on {d['machine']['date']} ({d['machine']['cpus']} CPUs, "
+         f"Python {d['machine']['python']}, load average {d['machine']['load_average_start'][0]:.1f} at the start, "
+         f"{d['machine']['load_average_end'][0]:.1f} at the end: other jobs were running). Before: commit "
+         f"`{d['before_commit'][:7]}`, its FMUs built by its own sources; both sides in one run, interleaved, "
+         f"median of {d['repeats']}; FMUs already built.", "",
+         "| command | before wall [s] | after wall [s] | after / before | before CPU [s] | after CPU [s] |",
+         "| --- | --- | --- | --- | --- | --- |"]
+    for v, label in (("figures", "`cosim run` (paper, AFSMC, figures on)"),
+                     ("no_figures", "`cosim run --no-figures`")):
+        L.append(f"| {label} | {b[v]['wall_s']:.2f} | {a[v]['wall_s']:.2f} | {a[v]['wall_s'] / b[v]['wall_s']:.2f} | "
+                 f"{b[v]['cpu_s']:.2f} | {a[v]['cpu_s']:.2f} |")
+    if "cosim_bench" in d:
+        cb = d["cosim_bench"]
+        L.append(f"| `cosim bench --controller afsmc --suite standard --seeds test --workers 2` | "
+                 f"{cb['before']['wall_s']:.1f} | {cb['after']['wall_s']:.1f} | "
+                 f"{cb['after']['wall_s'] / cb['before']['wall_s']:.2f} | {cb['before']['cpu_s']:.1f} | "
+                 f"{cb['after']['cpu_s']:.1f} |")
+    L += ["", "Paper run of every controller (`--no-figures`): `results.csv` of after against before:", ""]
+    for c, s in d["results_identical"].items():
+        L.append(f"- {c}: " + ("identical bytes" if s["identical"] else
+                               f"DIFFERENT ({s.get('rows_differing', '?')} rows differ)"))
+    if "cosim_bench" in d:
+        L.append(f"- `cosim bench` scorecard.csv: "
+                 f"{'identical' if d['cosim_bench']['after']['scorecard_identical_to_before'] else 'DIFFERENT'}")
+    return "\n".join(L) + "\n"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
