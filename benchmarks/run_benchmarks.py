@@ -397,8 +397,16 @@ def issue21_section(d):
     if "ours_over_libcosim" in lc:
         L.append(f"| our master / libcosim (the same compiled FMUs) | <= 0.4 | | {lc['ours_over_libcosim']:.2f} | "
                  f"{_ok(lc['ours_over_libcosim'] <= 0.4)} |")
-    L += ["", "Whole-process times of `cosim run` and `cosim bench`, and the byte comparison of results.csv "
-          "with the before commit: benchmarks/results/process_times.md.", ""]
+    pt_file = d.get("_out", RESULTS) / "process_times.json"
+    if pt_file.exists():
+        import process_times
+        pt = json.loads(pt_file.read_text())
+        body = process_times.markdown(pt).splitlines()[2:]      # without its title
+        L += ["Whole-process times (benchmarks/process_times.py; FMUs built, figures drawn as `cosim run` "
+              "draws them):", ""] + body
+    else:
+        L += ["Whole-process times of `cosim run` and `cosim bench`, and the byte comparison of results.csv "
+              "with the before commit: benchmarks/process_times.py (not run).", ""]
     return L
 
 
@@ -601,14 +609,18 @@ def limits_text(d):
             f"* Real-time factor 50 needs <= 20 us per macro step for everything. Measured: {per_step:.1f} us "
             f"wall with the FMI backend ({direct:.1f} us direct), on a machine shared with other jobs (wall "
             f"times then include waiting for a core). The budget (CPU time, {bud['loop_us_per_step']:.1f} us per "
-            f"step in that run) shows what stops it: the models' arithmetic alone is {phys:.1f} us "
-            f"({', '.join(f'{k} {v:.1f} us' for k, v in per.items())}), plain Python written with locals and "
-            f"floats; everything around it adds {bud['loop_us_per_step'] - phys:.1f} us (slave layer "
+            f"step in that run) shows what stops it: the models' arithmetic, compiled (the FMUs' Cython twins "
+            f"of their per-step modules), is {phys:.1f} us "
+            f"({', '.join(f'{k} {v:.1f} us' for k, v in per.items())}); everything around it adds "
+            f"{bud['loop_us_per_step'] - phys:.1f} us (slave layer "
             f"{bb['slave']:.1f}, FMI layer {bb['fmi']:.1f}, master {bb['master']:.1f}, recording "
-            f"{bb['recording']:.1f} us).{ins_text} So even with no bookkeeping at all, the arithmetic alone "
-            "takes about the whole 20 us: reaching 50 needs compiled models (C, or Cython inside the FMU) "
-            "behind an FMI layer that does not turn every value into a Python object (not pythonfmu), and a "
-            "compiled CSV formatter for recording; the FMI calls through ctypes alone take several us per step.")
+            f"{bb['recording']:.1f} us).{ins_text} What is left is Python around compiled arithmetic: the "
+            "controller's state is dicts and lists of Python floats (the kernel keeps the reference's data "
+            "shapes so that every value is bit-equal), eight FMI calls per step through ctypes and pythonfmu's "
+            "C++ wrapper (which turns every value into a Python object), the master's loop in Python, and "
+            "'%.17g' of 17 values per row (about 0.5 us per value, the exact decimal conversion itself: "
+            "glibc's printf is no faster). Reaching 50 needs an FMI layer without Python objects per value "
+            "(not pythonfmu) and a compiled master loop.")
     else:
         L.append(f"* Real-time factor {b['rtf_fmi']:.1f}: not met ({per_step:.1f} us per step; "
                  f"direct {direct:.1f} us; models' arithmetic {models:.1f} us).")
@@ -665,6 +677,7 @@ def main(argv=None):
         a.repeats, a.long_stop, a.skip_before, a.skip_callgrind = 1, 2.0, True, True
     if a.render_only:
         d = json.loads((a.out / "perf.json").read_text())
+        d["_out"] = a.out
         (a.out / "perf.md").write_text(markdown(d))
         print(f"written: {a.out / 'perf.md'}")
         return 0
@@ -693,6 +706,7 @@ def main(argv=None):
     d["machine"]["load_average_end"] = list(os.getloadavg())
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "perf.json").write_text(json.dumps(d, indent=2) + "\n")
+    d["_out"] = a.out
     (a.out / "perf.md").write_text(markdown(d))
     print(f"written: {a.out / 'perf.json'}, {a.out / 'perf.md'}")
     return 0

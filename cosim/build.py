@@ -77,15 +77,18 @@ def _package_files(root: Path):
     return sorted(p for p in root.rglob("*") if p.suffix in (".py", ".pxd") and "__pycache__" not in p.parts)
 
 
-#: modules of fmu_sources/servo that hold per-step arithmetic, compiled into the FMUs that
-#: run them (each with an augmenting ``.pxd`` of C types beside it, or as it is). lugre.py is
-#: not among them: the plant's stepper inlines its equations (tests/test_plant_stepper.py).
-COMPILED_MODULES = ("plant_model", "fuzzy", "control_laws", "afsmc_fast", "sensor_model", "signal_shapes")
+#: modules of fmu_sources/servo that run in every step, compiled into the FMUs that run them
+#: (each with an augmenting ``.pxd`` of C types beside it, or as it is): the models' arithmetic
+#: and the FMI wrapper's per-step calls (fmi_slave: doStep, get/set of the inputs and outputs).
+#: lugre.py is not among them: the plant's stepper inlines its equations
+#: (tests/test_plant_stepper.py).
+COMPILED_MODULES = ("plant_model", "fuzzy", "control_laws", "afsmc_fast", "sensor_model", "signal_shapes",
+                    "fmi_slave")
 #: the modules a model runs per step, where importing them is not enough to tell (the AFSMC
 #: imports plant_model for its parameter defaults only); other models: those of
 #: COMPILED_MODULES that they import
-MODEL_COMPILED_MODULES = {"AFSMC": ("afsmc_fast", "control_laws", "fuzzy"), "PID": ("control_laws",),
-                          "SMC": ("control_laws", "fuzzy")}
+MODEL_COMPILED_MODULES = {"AFSMC": ("afsmc_fast", "control_laws", "fuzzy", "fmi_slave"),
+                          "PID": ("control_laws", "fmi_slave"), "SMC": ("control_laws", "fuzzy", "fmi_slave")}
 #: C compiler flags of the compiled modules: IEEE arithmetic as Python's (no -ffast-math, no
 #: FMA contraction, which would round differently), so results are bit-identical; -O1: as
 #: fast as -O2 on Cython's output (measured on plant_model), in less than half the build time

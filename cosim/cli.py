@@ -30,6 +30,16 @@ def version() -> str:
         return "unknown (not installed)"
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: the version looked up when asked for, not at every start."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser.exit(message=f"{parser.prog} {version()}\n")
+
+
 def _controller_fmu(value: str) -> str:
     key = value.lower()
     if key in CONTROLLERS:
@@ -94,8 +104,7 @@ def _parser(all_commands: bool = True) -> argparse.ArgumentParser:
     parser = Parser(prog="cosim", description=(
         "Co-simulation of a DC servo motor (LuGre friction) with an adaptive fuzzy sliding-mode "
         "controller, as FMI 2.0 co-simulation FMUs."))
-    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}",
-                        help="print the version of servo-cosim and exit")
+    parser.add_argument("--version", action=_VersionAction, help="print the version of servo-cosim and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     b = sub.add_parser("build", help="build and validate the FMUs (same as python build_fmus.py)",

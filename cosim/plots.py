@@ -199,8 +199,6 @@ def _draw_figure(f: FigureSpec, parts: list, path: Path, dpi: int, subtitle: str
     ax.set_ylabel(f.ylabel)
     _title(fig, ax, f.title, subtitle)
     ax.grid(True, alpha=0.3)
-    if len(f.series) > 1 or f.series[0].label or dax is not None:
-        ax.legend(loc="best", fontsize=8)
     if dax is not None:
         for i, (s, (tw, yw)) in enumerate(zip(f.series, windows)):
             dax.plot(tw, yw, color=f"C{i}", linewidth=0.8, marker=".", markersize=2)
@@ -213,66 +211,18 @@ def _draw_figure(f: FigureSpec, parts: list, path: Path, dpi: int, subtitle: str
         dax.tick_params(labelsize=8)
         dax.xaxis.set_major_locator(MaxNLocator(3))
     fig.tight_layout()
+    # the legend inside the axes, placed after the layout: the layout pass does not need its
+    # extent, and its "best" place is searched once (at the draw), not twice
+    if len(f.series) > 1 or f.series[0].label or dax is not None:
+        ax.legend(loc="best", fontsize=8)
     save_figure(fig, path, dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     return path
-
-
-def _in_parallel(jobs: list) -> bool:
-    """Whether to draw ``jobs`` in two processes: more than one figure, more than one CPU,
-    a POSIX fork and no other thread in this process (a forked child gets only this one)."""
-    import os
-    import threading
-    return (len(jobs) > 1 and hasattr(os, "fork") and (os.cpu_count() or 1) > 1
-            and threading.active_count() == 1 and os.environ.get("COSIM_FIGURE_PROCESSES", "2") != "1")
-
-
-def _draw_all(jobs: list) -> None:
-    """Draw every job (figure spec, parts, path, dpi, subtitle). With two CPUs, a forked child
-    draws every second figure while this process draws the others; whatever the child did
-    not finish (it failed or was killed) is drawn here afterwards, so a failure surfaces
-    here with its own exception."""
-    import os
-    if not _in_parallel(jobs):
-        for job in jobs:
-            _draw_figure(*job)
-        return
-    mine, theirs = jobs[0::2], jobs[1::2]
-    pid = os.fork()
-    if pid == 0:                                    # the child: its share, then exit at once
-        code = 1
-        try:
-            for job in theirs:
-                _draw_figure(*job)
-            code = 0
-        except BaseException:
-            pass
-        finally:
-            os._exit(code)
-    try:
-        for job in mine:
-            _draw_figure(*job)
-    finally:
-        while True:
-            try:
-                _, status = os.waitpid(pid, 0)
-                break
-            except InterruptedError:            # pragma: no cover - retried by Python itself
-                continue
-            except ChildProcessError:           # pragma: no cover
-                status = 1
-                break
-    if status != 0:
-        for job in theirs:
-            _draw_figure(*job)
 
 
 def make_figures(figures: list[FigureSpec], csv_path: str | Path, out_dir: str | Path,
                  dpi: int = 120, subtitle: str = "") -> list[Path]:
     if not figures:
         return []
-    import matplotlib   # noqa: F401  (imported before a fork: the child inherits it)
-    from matplotlib.figure import Figure  # noqa: F401
-
     series = [s for f in figures for s in f.series]
     functions = [lambda c, s=s: series_values(s, c) for s in series]
     curves = read_decimated(csv_path, _series_columns(figures), functions)
@@ -280,9 +230,8 @@ def make_figures(figures: list[FigureSpec], csv_path: str | Path, out_dir: str |
     details = read_window(csv_path, _series_columns(figures), functions) if any(dense) else [None] * len(series)
     parts_iter = iter(zip(curves, dense, details))
     out_dir = Path(out_dir)
-    jobs = []
+    written = []
     for f in figures:
         parts = [next(parts_iter) for _ in f.series]
-        jobs.append((f, parts, out_dir / f.file, dpi, subtitle))
-    _draw_all(jobs)
-    return [job[2] for job in jobs]
+        written.append(_draw_figure(f, parts, out_dir / f.file, dpi, subtitle))
+    return written

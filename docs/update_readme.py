@@ -112,7 +112,8 @@ def section(text: str, name: str) -> str:
 
 
 #: for long reports, the subsections docs/results.md shows (the rest stays in the report file)
-README_SUBSECTIONS = {"performance": ("Targets", "Budget", "Paper scenario: FMI and direct backends", "Memory",
+README_SUBSECTIONS = {"performance": ("Targets of issue 21 (compiled models' arithmetic)", "Targets of issue 6",
+                                      "Budget", "Paper scenario: FMI and direct backends", "Memory",
                                       "What limits each target"),
                       "bench": ("Summary",)}
 #: what the rest of such a report holds (docs/results.md names the file after the kept part)

@@ -67,7 +67,8 @@ def test_each_fmu_ships_and_loads_the_compiled_modules_it_runs(fmu_path, twin, m
         info = json.loads(zf.read("resources/build_info.json"))
         manifest = json.loads(zf.read(f"resources/{info['package']}/{FOLDER}/{MANIFEST}"))
         names = set(zf.namelist())
-    expected = {"DCMotor": ["plant_model"], "Sensor": ["sensor_model"], "SineSignal": ["signal_shapes"]}
+    expected = {"DCMotor": ["fmi_slave", "plant_model"], "Sensor": ["fmi_slave", "sensor_model"],
+                "SineSignal": ["fmi_slave", "signal_shapes"]}
     expected.update({m: sorted(v) for m, v in MODEL_COMPILED_MODULES.items()})
     assert sorted(info["compiled_modules"]) == sorted(manifest["modules"]) == expected[model]
     assert manifest["ext_suffix"] == EXT
