@@ -207,6 +207,11 @@ def bench_budget(repeats: int = 5, stop: float = 10.0) -> dict:
                                        - replay("skeleton", inputs, only=name, stop=stop))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    return summarize(runs, per_model, n, repeats, order)
+
+
+def summarize(runs: dict, per_model: dict, n: int, repeats: int, order) -> dict:
+    """The budget (see the module docstring) from the CPU times [s] of every run of each part."""
     med = {k: statistics.median(v) / n * 1e6 for k, v in runs.items()}
     budget = {"physics": med["physics_replay"] - med["skeleton"],
               "slave": med["slave_replay"] - med["physics_replay"],
@@ -217,7 +222,7 @@ def bench_budget(repeats: int = 5, stop: float = 10.0) -> dict:
             "budget_us_per_step": budget, "loop_us_per_step": med["fmi"],
             "outside_physics_over_physics": (med["fmi"] - budget["physics"]) / budget["physics"],
             "physics_per_model_us": {k: statistics.median(v) / n * 1e6 for k, v in per_model.items()},
-            "order": order}
+            "physics_per_model_runs_s": per_model, "order": order}
 
 
 BUDGET_ROWS = (("physics", "physics: the models' arithmetic (update_outputs + advance)"),

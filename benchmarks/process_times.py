@@ -89,14 +89,17 @@ def main(argv=None) -> int:
         timed(s.cosim("run", "--no-figures", "--stop-time", "0.1", "--out", str(work / f"warm-{s.name}")),
               s.env, work)
     runs = {s.name: {"figures": [], "no_figures": []} for s in sides}
+    loops = {s.name: [] for s in sides}
     for k in range(a.repeats):
         for variant, extra in (("figures", []), ("no_figures", ["--no-figures"])):
             for s in sides:
                 out = work / f"{s.name}-{variant}-{k}"
                 runs[s.name][variant].append(timed(s.cosim("run", *extra, "--out", str(out)), s.env, work))
+                loops[s.name].append(json.loads((out / "metrics.json").read_text())["wall_time_s"])
     d["cosim_run"] = {
         s.name: {v: {"wall_s": statistics.median(w for w, _ in r), "cpu_s": statistics.median(c for _, c in r),
                      "runs": r} for v, r in runs[s.name].items()} for s in sides}
+    d["loop_wall_s"] = {s.name: {"median": statistics.median(loops[s.name]), "runs": loops[s.name]} for s in sides}
     same = {}
     for controller in ("afsmc", "smc", "pid"):
         files = []
@@ -152,6 +155,11 @@ def markdown(d: dict) -> str:
                  f"{cb['before']['wall_s']:.1f} | {cb['after']['wall_s']:.1f} | "
                  f"{cb['after']['wall_s'] / cb['before']['wall_s']:.2f} | {cb['before']['cpu_s']:.1f} | "
                  f"{cb['after']['cpu_s']:.1f} |")
+    if "loop_wall_s" in d:
+        lb, la = d["loop_wall_s"]["before"]["median"], d["loop_wall_s"]["after"]["median"]
+        L += ["", f"The co-simulation loop of these runs (metrics.json `wall_time_s`, FMI backend, results.csv "
+              f"recorded; median of all {len(d['loop_wall_s']['after']['runs'])} runs of each side): before "
+              f"{lb:.3f} s, after {la:.3f} s, after / before = {la / lb:.2f}."]
     L += ["", "Paper run of every controller (`--no-figures`): `results.csv` of after against before:", ""]
     for c, s in d["results_identical"].items():
         L.append(f"- {c}: " + ("identical bytes" if s["identical"] else

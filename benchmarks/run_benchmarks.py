@@ -338,6 +338,63 @@ print("JSON" + json.dumps(out))
 """
 
 
+INTERLEAVED_CHILD = r"""
+import json, sys
+sys.path.insert(0, {src!r}); sys.path.insert(1, {bench!r})
+import run_benchmarks as rb
+print("JSON" + json.dumps({{"backends": rb.bench_backends(1), "budget": rb.budget.bench_budget(1)}}))
+"""
+
+
+def _merge_rounds(rounds: list) -> dict:
+    """One side's backends and budget from its interleaved rounds (medians over all runs)."""
+    walls = {k: [w for r in rounds for w in r["backends"]["runs_s"][k]] for k in ("fmi", "direct")}
+    stop, steps = rounds[0]["backends"]["simulated_s"], rounds[0]["backends"]["steps"]
+    med = {k: statistics.median(v) for k, v in walls.items()}
+    backends = {"runs_s": walls, "median_s": med, "simulated_s": stop, "steps": steps,
+                "rtf_fmi": stop / med["fmi"], "us_per_step_fmi": med["fmi"] / steps * 1e6,
+                "rtf_direct": stop / med["direct"], "us_per_step_direct": med["direct"] / steps * 1e6,
+                "fmi_over_direct": med["fmi"] / med["direct"]}
+    b0 = rounds[0]["budget"]
+    runs = {k: [v for r in rounds for v in r["budget"]["runs_s"][k]] for k in b0["runs_s"]}
+    per = {k: [v for r in rounds for v in r["budget"].get("physics_per_model_runs_s", {}).get(k, [])]
+           for k in b0["order"]}
+    if not all(per.values()):       # a "before" budget.py that does not report them: per-round medians
+        per = {k: [r["budget"]["physics_per_model_us"][k] * b0["steps"] / 1e6 for r in rounds] for k in b0["order"]}
+    return {"backends": backends, "budget": budget.summarize(runs, per, b0["steps"], len(rounds), b0["order"])}
+
+
+def bench_interleaved(repeats, rev):
+    """Backends and budget of this tree and of commit ``rev``, in alternating subprocesses
+    (after, before, after, before...: ``repeats`` rounds of one run of every part each), so
+    that both sides see the same load; each side with its own FMU cache (the before side's
+    FMUs built by its own sources)."""
+    src = Path(tempfile.mkdtemp(prefix="perf_before_src_"))
+    fmu_dir = Path(tempfile.mkdtemp(prefix="perf_before_fmus_"))
+    try:
+        archive = subprocess.run(["git", "archive", rev], cwd=str(ROOT), capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(src)], input=archive, check=True)
+        commit = subprocess.run(["git", "rev-parse", rev], cwd=str(ROOT), capture_output=True,
+                                text=True).stdout.strip()
+        from cosim.build import default_fmu_dir
+        sides = {"after": (ROOT, default_fmu_dir()), "before": (src, fmu_dir)}
+        rounds = {"after": [], "before": []}
+        for _ in range(repeats):
+            for name, (tree, fmus) in sides.items():
+                env = {**os.environ, "COSIM_FMU_DIR": str(fmus), "PYTHONPATH": str(tree)}
+                cp = subprocess.run([sys.executable, "-c", INTERLEAVED_CHILD.format(src=str(tree), bench=str(HERE))],
+                                    capture_output=True, text=True, cwd=str(tree), env=env)
+                if cp.returncode != 0:
+                    return {"error": f"{name}: {cp.stderr[-3000:]}"}
+                line = [ln for ln in cp.stdout.splitlines() if ln.startswith("JSON")][-1]
+                rounds[name].append(json.loads(line[4:]))
+        return {"commit": commit, "rounds": repeats,
+                **{name: _merge_rounds(r) for name, r in rounds.items()}}
+    finally:
+        shutil.rmtree(src, ignore_errors=True)
+        shutil.rmtree(fmu_dir, ignore_errors=True)
+
+
 def bench_before(repeats, rev="HEAD", callgrind=True):
     src = Path(tempfile.mkdtemp(prefix="perf_before_src_"))
     fmu_dir = Path(tempfile.mkdtemp(prefix="perf_before_fmus_"))
@@ -402,7 +459,7 @@ def issue21_section(d):
         import process_times
         pt = json.loads(pt_file.read_text())
         body = process_times.markdown(pt).splitlines()[2:]      # without its title
-        L += ["Whole-process times (benchmarks/process_times.py; FMUs built, figures drawn as `cosim run` "
+        L += ["", "Whole-process times (benchmarks/process_times.py; FMUs built, figures drawn as `cosim run` "
               "draws them):", ""] + body
     else:
         L += ["Whole-process times of `cosim run` and `cosim bench`, and the byte comparison of results.csv "
@@ -456,26 +513,32 @@ def markdown(d):
     L.append("")
     bef = d.get("before")
     if bef and "backends" in bef:
-        bb, bm, m = bef["backends"], bef["micro"], d["micro"]
+        bb, bm, m = bef["backends"], bef.get("micro"), d["micro"]
+        how = ("in alternating subprocesses with this tree (after, before, after, ...: "
+               f"{d['interleaved']['rounds']} rounds), each side with its own FMU cache, so both see the same load"
+               if bef.get("interleaved") else
+               "in a subprocess with its own FMU cache, after the runs of the working tree (After); wall times of "
+               "separate moments, so on a shared machine the budget's CPU times and instruction counts are the "
+               "fairer comparison")
         L += ["## Before and after", "", f"Before: the sources of commit {bef['commit'][:10]} (git archive), "
-              "measured by this script in a subprocess with its own FMU cache, after the runs of the working "
-              "tree (After); wall times of separate moments, so on a shared machine the budget's CPU times and "
-              "instruction counts are the fairer comparison. The models may differ between the two commits too "
+              f"measured by this script {how}. The models may differ between the two commits too "
               "(a redesigned control law), so the controller rows and the budget's physics row may compare "
               "different arithmetic; the other parts compare the same calls.", "",
               "| measure | before | after |", "| --- | --- | --- |",
               f"| paper scenario loop, FMI backend [s] (median) | {bb['median_s']['fmi']:.3f} | {b['median_s']['fmi']:.3f} |",
               f"| real-time factor | {bb['rtf_fmi']:.2f} | {b['rtf_fmi']:.2f} |",
               f"| us per macro step | {bb['us_per_step_fmi']:.1f} | {b['us_per_step_fmi']:.1f} |",
-              f"| FMI / direct | {bb.get('fmi_over_direct', float('nan')):.2f} | {b['fmi_over_direct']:.2f} |",
-              f"| plant step of 1 ms, Python [us] | {bm['plant_advance_1ms_rk4_25us_substep_us']:.1f} "
-              f"(RK4, 25 us substeps) | {m.get('plant_step_1ms_default_us', float('nan')):.1f} (defaults) |",
-              f"| afsmc_evaluate [us] | {bm['afsmc_evaluate_us']:.1f} | {m['afsmc_evaluate_us']:.1f} |",
-              f"| afsmc_advance [us] | {bm['afsmc_advance_us']:.1f} | {m['afsmc_advance_us']:.1f} |",
-              f"| master get_outputs (4 values) [us] | {bm['master_get_outputs_4_values_us']:.2f} | "
-              f"{m['master_get_outputs_4_values_us']:.2f} |",
-              f"| master set_inputs (2 values) [us] | {bm['master_set_inputs_2_values_us']:.2f} | "
-              f"{m['master_set_inputs_2_values_us']:.2f} |", ""]
+              f"| FMI / direct | {bb.get('fmi_over_direct', float('nan')):.2f} | {b['fmi_over_direct']:.2f} |"]
+        if bm:
+            L += [f"| plant step of 1 ms, Python [us] | {bm['plant_advance_1ms_rk4_25us_substep_us']:.1f} "
+                  f"(RK4, 25 us substeps) | {m.get('plant_step_1ms_default_us', float('nan')):.1f} (defaults) |",
+                  f"| afsmc_evaluate [us] | {bm['afsmc_evaluate_us']:.1f} | {m['afsmc_evaluate_us']:.1f} |",
+                  f"| afsmc_advance [us] | {bm['afsmc_advance_us']:.1f} | {m['afsmc_advance_us']:.1f} |",
+                  f"| master get_outputs (4 values) [us] | {bm['master_get_outputs_4_values_us']:.2f} | "
+                  f"{m['master_get_outputs_4_values_us']:.2f} |",
+                  f"| master set_inputs (2 values) [us] | {bm['master_set_inputs_2_values_us']:.2f} | "
+                  f"{m['master_set_inputs_2_values_us']:.2f} |"]
+        L.append("")
     elif bef:
         L += ["## Before", "", "could not be measured: " + bef.get("error", "?")[:500], ""]
     L += budget_section(d)
@@ -664,6 +727,9 @@ def main(argv=None):
     ap.add_argument("--skip-memory", action="store_true")
     ap.add_argument("--skip-callgrind", action="store_true", help="no instruction counts (valgrind)")
     ap.add_argument("--before-rev", default="HEAD", help="commit measured as 'before' (default HEAD)")
+    ap.add_argument("--interleaved", action="store_true",
+                    help="measure the backends and the budget of this tree and of --before-rev in alternating "
+                         "subprocesses (the fair comparison on a loaded machine); they replace the in-process ones")
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--render-only", action="store_true",
                     help="rewrite perf.md from the measurements in perf.json, measuring nothing")
@@ -695,6 +761,8 @@ def main(argv=None):
         steps.append(("budget_instructions", budget.bench_budget_instructions))
     if not a.skip_before:
         steps.append(("before", lambda: bench_before(a.repeats, a.before_rev, not a.skip_callgrind)))
+    if a.interleaved:
+        steps.append(("interleaved", lambda: bench_interleaved(a.repeats, a.before_rev)))
     if not a.skip_memory:
         steps.append(("memory", lambda: bench_memory(a.long_stop)))
     d["machine"]["load_average_start"] = list(os.getloadavg())
@@ -704,6 +772,12 @@ def main(argv=None):
         d[key] = fn()
         print(f"[perf] {key} done in {time.perf_counter() - t0:.1f} s", flush=True)
     d["machine"]["load_average_end"] = list(os.getloadavg())
+    il = d.get("interleaved") or {}
+    if "after" in il:                    # the interleaved measurements are the ones reported
+        d["backends_in_process"], d["budget_in_process"] = d["backends"], d.get("budget")
+        d["backends"], d["budget"] = il["after"]["backends"], il["after"]["budget"]
+        d.setdefault("before", {}).update({"commit": il["commit"], "backends": il["before"]["backends"],
+                                           "budget": il["before"]["budget"], "interleaved": True})
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "perf.json").write_text(json.dumps(d, indent=2) + "\n")
     d["_out"] = a.out
