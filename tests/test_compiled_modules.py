@@ -166,6 +166,8 @@ def test_compiled_controllers_are_bit_identical(twin, model, seed):
         values.update(u_max=rnd.choice([0.0, 5.0]))
     else:
         values = random_values(rnd) if seed else pure_params.defaults_of(pure_params.AFSMC_PARAMETERS)
+        if seed and "estimator" in values:      # both friction parts: identified (default) and the paper's rules
+            values["estimator"] = float(seed % 2)
     a = closed_loop(model, pure_laws, pure_params, pure_afsmc, values, random.Random(seed), 300)
     b = closed_loop(model, laws, params, kernel, values, random.Random(seed), 300)
     for k, (x, y) in enumerate(zip(a, b)):
