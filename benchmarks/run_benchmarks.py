@@ -460,7 +460,7 @@ def issue21_section(d):
         pt = json.loads(pt_file.read_text())
         body = process_times.markdown(pt).splitlines()[2:]      # without its title
         L += ["", "Whole-process times (benchmarks/process_times.py; FMUs built, figures drawn as `cosim run` "
-              "draws them):", ""] + body
+              "draws them):", ""] + body + [""]
     else:
         L += ["Whole-process times of `cosim run` and `cosim bench`, and the byte comparison of results.csv "
               "with the before commit: benchmarks/process_times.py (not run).", ""]
