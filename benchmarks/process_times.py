@@ -74,6 +74,8 @@ def main(argv=None) -> int:
     ap.add_argument("--before-fmu-dir", type=Path, required=True)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--bench", action="store_true", help="also time cosim bench --suite standard --seeds test")
+    ap.add_argument("--bench-only", action="store_true",
+                    help="only time cosim bench (item 3), added to the process_times.json already in --out")
     ap.add_argument("--out", type=Path, default=HERE / "results")
     a = ap.parse_args(argv)
     from cosim.build import default_fmu_dir
@@ -81,10 +83,15 @@ def main(argv=None) -> int:
              Side("after", sys.executable, ROOT, default_fmu_dir())]
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=str(a.before_src), capture_output=True,
                             text=True).stdout.strip()
+    work = Path(tempfile.mkdtemp(prefix="perf_process_"))
+    if a.bench_only:
+        d = json.loads((a.out / "process_times.json").read_text())
+        d["cosim_bench"] = _bench(sides, work)
+        d["cosim_bench"]["load_average"] = list(os.getloadavg())
+        return _write(d, a.out)
     d = {"machine": {"date": time.strftime("%Y-%m-%d %H:%M"), "cpus": os.cpu_count(),
                      "python": platform.python_version(), "load_average_start": list(os.getloadavg())},
          "before_commit": commit, "repeats": a.repeats}
-    work = Path(tempfile.mkdtemp(prefix="perf_process_"))
     for s in sides:                                   # warm-up: builds the FMUs if needed
         timed(s.cosim("run", "--no-figures", "--stop-time", "0.1", "--out", str(work / f"warm-{s.name}")),
               s.env, work)
@@ -101,11 +108,17 @@ def main(argv=None) -> int:
                      "runs": r} for v, r in runs[s.name].items()} for s in sides}
     d["loop_wall_s"] = {s.name: {"median": statistics.median(loops[s.name]), "runs": loops[s.name]} for s in sides}
     same = {}
-    for controller in ("afsmc", "smc", "pid"):
+    # the after side's AFSMC with estimator = 0 too: the paper's friction rules, the law of commits
+    # before issue 19 (the default since then identifies the friction part instead)
+    cases = {"afsmc": ([], []), "smc": ([], []), "pid": ([], []),
+             "afsmc (after: --set controller.estimator=0)": ([], ["--set", "controller.estimator=0"])}
+    for controller, (before_extra, after_extra) in cases.items():
         files = []
         for s in sides:
-            out = work / f"{s.name}-{controller}"
-            timed(s.cosim("run", "--controller", controller, "--no-figures", "--out", str(out)), s.env, work)
+            out = work / f"{s.name}-{controller.split()[0]}-{len(same)}"
+            extra = after_extra if s.name == "after" else before_extra
+            timed(s.cosim("run", "--controller", controller.split()[0], *extra, "--no-figures", "--out", str(out)),
+                  s.env, work)
             files.append((out / "results.csv").read_bytes())
         same[controller] = {"identical": files[0] == files[1], "bytes": [len(f) for f in files]}
         if files[0] != files[1]:
@@ -113,24 +126,28 @@ def main(argv=None) -> int:
             same[controller]["rows_differing"] = sum(x != y for x, y in zip(a_lines, b_lines))
     d["results_identical"] = same
     if a.bench:
-        bench = {}
-        for s in sides:
-            out = work / f"bench-{s.name}"
-            wall, cpu = timed(s.cosim("bench", "--controller", "afsmc", "--suite", "standard", "--seeds", "test",
-                                      "--workers", "2", "--no-figures", "--no-progress", "--out", str(out)),
-                              s.env, work)
-            bench[s.name] = {"wall_s": wall, "cpu_s": cpu,
-                             "scorecard_identical_to_before": None}
-            bench[s.name]["scorecard"] = (out / "scorecard.csv").read_text() if (out / "scorecard.csv").exists() else ""
-        bench["after"]["scorecard_identical_to_before"] = bench["after"]["scorecard"] == bench["before"]["scorecard"]
-        for s in bench.values():
-            s.pop("scorecard")
-        d["cosim_bench"] = bench
+        d["cosim_bench"] = _bench(sides, work)
     d["machine"]["load_average_end"] = list(os.getloadavg())
-    a.out.mkdir(parents=True, exist_ok=True)
-    (a.out / "process_times.json").write_text(json.dumps(d, indent=2) + "\n")
-    (a.out / "process_times.md").write_text(markdown(d))
-    print((a.out / "process_times.md").read_text())
+    return _write(d, a.out)
+
+
+def _bench(sides, work: Path) -> dict:
+    """Item 3: one ``cosim bench`` per side (before first), wall and CPU time."""
+    bench = {}
+    for s in sides:
+        out = work / f"bench-{s.name}"
+        wall, cpu = timed(s.cosim("bench", "--controller", "afsmc", "--suite", "standard", "--seeds", "test",
+                                  "--workers", "2", "--no-figures", "--no-progress", "--out", str(out)),
+                          s.env, work)
+        bench[s.name] = {"wall_s": wall, "cpu_s": cpu}
+    return bench
+
+
+def _write(d: dict, out: Path) -> int:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "process_times.json").write_text(json.dumps(d, indent=2) + "\n")
+    (out / "process_times.md").write_text(markdown(d))
+    print((out / "process_times.md").read_text())
     return 0
 
 
@@ -165,8 +182,8 @@ def markdown(d: dict) -> str:
         L.append(f"- {c}: " + ("identical bytes" if s["identical"] else
                                f"DIFFERENT ({s.get('rows_differing', '?')} rows differ)"))
     if "cosim_bench" in d:
-        L.append(f"- `cosim bench` scorecard.csv: "
-                 f"{'identical' if d['cosim_bench']['after']['scorecard_identical_to_before'] else 'DIFFERENT'}")
+        L += ["", "`cosim bench` ran once per side, one after the other (before first; a run of several minutes "
+              "on two workers, so the load may differ between the two)."]
     return "\n".join(L) + "\n"
 
 
