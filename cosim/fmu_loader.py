@@ -174,8 +174,9 @@ def _c_function(dll, name: str, *argtypes):
     Called with the GIL held (the library's handle opened again as a ``ctypes.PyDLL``, the
     same library): the master is single-threaded, so releasing the GIL around each call
     gains nothing, and a pythonfmu FMU takes it back at once (PyGILState_Ensure) in every
-    call; keeping it saves that hand-over on every step's calls (measured: about 5 % of the
-    instructions of an FMI-backend step, benchmarks/results/perf.md)."""
+    call; keeping it saves that hand-over on every step's calls (measured with callgrind on
+    the paper scenario, FMI backend, during issue 21: 374 k instead of 394 k instructions per
+    step, 5 % less)."""
     import ctypes
     f = ctypes.PyDLL(dll._name, handle=dll._handle)[name]
     f.argtypes = list(argtypes)
