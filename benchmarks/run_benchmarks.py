@@ -615,6 +615,15 @@ def budget_section(d):
          "sum to the FMI loop by construction). CPU time, not wall time, so that waiting for a core on a "
          "shared machine does not count.", ""]
     L += budget.budget_markdown(bud, bef.get("budget"), label)
+    parts = list(bud["budget_us_per_step"].values()) + list((bef.get("budget") or {}).get("budget_us_per_step", {}).values())
+    if any(v < 0 for v in parts):
+        load = [d["machine"][k][0] for k in ("load_average_start", "load_average_end") if k in d["machine"]]
+        L += ["", f"A negative part means the split is not stable at this machine's load (load average "
+              f"{', '.join(f'{v:.1f}' for v in load)} on {d['machine']['cpus']} CPUs: other jobs share the cores, and "
+              "CPU time itself grows when they do): each part is a difference of two medians of a few runs. The "
+              "physics row (replays of the arithmetic alone) and the sums are the robust numbers; the "
+              "in-process budget of the same run (perf.json, budget_in_process) and callgrind's instruction "
+              "counts (without --skip-callgrind) split the rest more reliably."]
     per = bud.get("physics_per_model_us", {})
     if per:
         L += ["", "The arithmetic per model (each replayed alone): "
