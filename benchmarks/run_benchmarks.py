@@ -69,8 +69,12 @@ def _paper(stop=None):
 
 
 def run_paper(backend="fmi", stop=None, out=None):
-    """One paper run; returns (loop wall time [s], steps)."""
+    """One paper run; returns (loop wall time [s], steps). The direct backend runs the
+    classes and compiled modules the FMUs bundle (``cosim.direct.COMPILED``; sources
+    without compiled modules ignore it), so that FMI / direct compares the same arithmetic."""
+    import cosim.direct
     from cosim.master import run_system
+    cosim.direct.COMPILED = True
     tmp = Path(out or tempfile.mkdtemp(prefix="perf_run_"))
     try:
         kw = {"backend": backend} if backend != "fmi" else {}
@@ -334,6 +338,63 @@ print("JSON" + json.dumps(out))
 """
 
 
+INTERLEAVED_CHILD = r"""
+import json, sys
+sys.path.insert(0, {src!r}); sys.path.insert(1, {bench!r})
+import run_benchmarks as rb
+print("JSON" + json.dumps({{"backends": rb.bench_backends(1), "budget": rb.budget.bench_budget(1)}}))
+"""
+
+
+def _merge_rounds(rounds: list) -> dict:
+    """One side's backends and budget from its interleaved rounds (medians over all runs)."""
+    walls = {k: [w for r in rounds for w in r["backends"]["runs_s"][k]] for k in ("fmi", "direct")}
+    stop, steps = rounds[0]["backends"]["simulated_s"], rounds[0]["backends"]["steps"]
+    med = {k: statistics.median(v) for k, v in walls.items()}
+    backends = {"runs_s": walls, "median_s": med, "simulated_s": stop, "steps": steps,
+                "rtf_fmi": stop / med["fmi"], "us_per_step_fmi": med["fmi"] / steps * 1e6,
+                "rtf_direct": stop / med["direct"], "us_per_step_direct": med["direct"] / steps * 1e6,
+                "fmi_over_direct": med["fmi"] / med["direct"]}
+    b0 = rounds[0]["budget"]
+    runs = {k: [v for r in rounds for v in r["budget"]["runs_s"][k]] for k in b0["runs_s"]}
+    per = {k: [v for r in rounds for v in r["budget"].get("physics_per_model_runs_s", {}).get(k, [])]
+           for k in b0["order"]}
+    if not all(per.values()):       # a "before" budget.py that does not report them: per-round medians
+        per = {k: [r["budget"]["physics_per_model_us"][k] * b0["steps"] / 1e6 for r in rounds] for k in b0["order"]}
+    return {"backends": backends, "budget": budget.summarize(runs, per, b0["steps"], len(rounds), b0["order"])}
+
+
+def bench_interleaved(repeats, rev):
+    """Backends and budget of this tree and of commit ``rev``, in alternating subprocesses
+    (after, before, after, before...: ``repeats`` rounds of one run of every part each), so
+    that both sides see the same load; each side with its own FMU cache (the before side's
+    FMUs built by its own sources)."""
+    src = Path(tempfile.mkdtemp(prefix="perf_before_src_"))
+    fmu_dir = Path(tempfile.mkdtemp(prefix="perf_before_fmus_"))
+    try:
+        archive = subprocess.run(["git", "archive", rev], cwd=str(ROOT), capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(src)], input=archive, check=True)
+        commit = subprocess.run(["git", "rev-parse", rev], cwd=str(ROOT), capture_output=True,
+                                text=True).stdout.strip()
+        from cosim.build import default_fmu_dir
+        sides = {"after": (ROOT, default_fmu_dir()), "before": (src, fmu_dir)}
+        rounds = {"after": [], "before": []}
+        for _ in range(repeats):
+            for name, (tree, fmus) in sides.items():
+                env = {**os.environ, "COSIM_FMU_DIR": str(fmus), "PYTHONPATH": str(tree)}
+                cp = subprocess.run([sys.executable, "-c", INTERLEAVED_CHILD.format(src=str(tree), bench=str(HERE))],
+                                    capture_output=True, text=True, cwd=str(tree), env=env)
+                if cp.returncode != 0:
+                    return {"error": f"{name}: {cp.stderr[-3000:]}"}
+                line = [ln for ln in cp.stdout.splitlines() if ln.startswith("JSON")][-1]
+                rounds[name].append(json.loads(line[4:]))
+        return {"commit": commit, "rounds": repeats,
+                **{name: _merge_rounds(r) for name, r in rounds.items()}}
+    finally:
+        shutil.rmtree(src, ignore_errors=True)
+        shutil.rmtree(fmu_dir, ignore_errors=True)
+
+
 def bench_before(repeats, rev="HEAD", callgrind=True):
     src = Path(tempfile.mkdtemp(prefix="perf_before_src_"))
     fmu_dir = Path(tempfile.mkdtemp(prefix="perf_before_fmus_"))
@@ -364,8 +425,50 @@ def _ok(flag):
     return "met" if flag else "**not met**"
 
 
+def issue21_section(d):
+    """The targets of issue 21 (compiled arithmetic), after against the "before" commit."""
+    bef = d.get("before") or {}
+    b, bud = d["backends"], d.get("budget") or {}
+    lc = d.get("libcosim", {})
+    L = ["## Targets of issue 21 (compiled models' arithmetic)", "",
+         "After: the FMUs ship compiled twins of their per-step modules (docs/results.md, Performance); "
+         "the direct backend runs the same bundled classes and compiled modules in-process, so FMI / direct "
+         "and ours / libcosim compare the same arithmetic on both sides.", "",
+         "| measure | target | before | after | |", "| --- | --- | --- | --- | --- |"]
+    if "backends" in bef:
+        bb = bef["backends"]
+        ratio = b["median_s"]["fmi"] / bb["median_s"]["fmi"]
+        L.append(f"| loop wall time, paper, FMI backend, recording on [s] | after <= before / 2.5 (ratio <= 0.4) | "
+                 f"{bb['median_s']['fmi']:.3f} | {b['median_s']['fmi']:.3f} (ratio {ratio:.2f}) | {_ok(ratio <= 0.4)} |")
+    if bud:
+        phys = bud["budget_us_per_step"]["physics"]
+        bp = (bef.get("budget") or {}).get("budget_us_per_step", {}).get("physics")
+        L.append(f"| physics (models' arithmetic) in the budget [us/step, CPU] | <= 5 | "
+                 f"{bp:.1f} | {phys:.1f} | {_ok(phys <= 5.0)} |" if bp is not None else
+                 f"| physics (models' arithmetic) in the budget [us/step, CPU] | <= 5 | | {phys:.1f} | {_ok(phys <= 5.0)} |")
+    L.append(f"| real-time factor, FMI backend (goal) | >= 50 | "
+             f"{bef['backends']['rtf_fmi']:.1f} | {b['rtf_fmi']:.1f} | {_ok(b['rtf_fmi'] >= 50)} |"
+             if "backends" in bef else f"| real-time factor (goal) | >= 50 | | {b['rtf_fmi']:.1f} | {_ok(b['rtf_fmi'] >= 50)} |")
+    L.append(f"| FMI / direct (both compiled) | <= 1.5 | {bef.get('backends', {}).get('fmi_over_direct', float('nan')):.2f} | "
+             f"{b['fmi_over_direct']:.2f} | {_ok(b['fmi_over_direct'] <= 1.5)} |")
+    if "ours_over_libcosim" in lc:
+        L.append(f"| our master / libcosim (the same compiled FMUs) | <= 0.4 | | {lc['ours_over_libcosim']:.2f} | "
+                 f"{_ok(lc['ours_over_libcosim'] <= 0.4)} |")
+    pt_file = d.get("_out", RESULTS) / "process_times.json"
+    if pt_file.exists():
+        import process_times
+        pt = json.loads(pt_file.read_text())
+        body = process_times.markdown(pt).splitlines()[2:]      # without its title
+        L += ["", "Whole-process times (benchmarks/process_times.py; FMUs built, figures drawn as `cosim run` "
+              "draws them):", ""] + body + [""]
+    else:
+        L += ["Whole-process times of `cosim run` and `cosim bench`, and the byte comparison of results.csv "
+              "with the before commit: benchmarks/process_times.py (not run).", ""]
+    return L
+
+
 def markdown(d):
-    L = ["# Performance (issue 6)", "",
+    L = ["# Performance (issues 6 and 21)", "",
          f"Generated by `python benchmarks/run_benchmarks.py` (10 to 30 minutes with the callgrind counts) on {d['machine']['date']} "
          f"({d['machine']['cpus']} CPUs, Python {d['machine']['python']}, {d['machine']['platform']}); "
          "do not edit.", ""]
@@ -375,13 +478,14 @@ def markdown(d):
               f"{', '.join(f'{v:.1f}' for v in load)} on {d['machine']['cpus']} CPUs. Wall times, real-time "
               "factors and wall-time ratios measured under such a load include waiting for a core; the budget "
               "below (CPU time, and instructions counted by callgrind) does not.", ""]
+    L += issue21_section(d)
     b = d["backends"]
     lc = d.get("libcosim", {})
     acc = d["plant_accuracy"]
     default = [r for r in acc["rows"] if r["integrator"] == 1 and r["max_substep"] == 2.5e-4]
     th_default = max(r["theta_err"] for r in default)
     mem = d.get("memory")
-    L += ["## Targets", "", "| measure | target | measured | |", "| --- | --- | --- | --- |",
+    L += ["## Targets of issue 6", "", "| measure | target | measured | |", "| --- | --- | --- | --- |",
           f"| real-time factor, paper scenario, FMI backend, recording on | >= 50 | {b['rtf_fmi']:.1f} "
           f"({b['us_per_step_fmi']:.0f} us/step) | {_ok(b['rtf_fmi'] >= 50)} |",
           f"| FMI / direct wall time | <= 1.3 | {b['fmi_over_direct']:.2f} | {_ok(b['fmi_over_direct'] <= 1.3)} |"]
@@ -409,26 +513,32 @@ def markdown(d):
     L.append("")
     bef = d.get("before")
     if bef and "backends" in bef:
-        bb, bm, m = bef["backends"], bef["micro"], d["micro"]
+        bb, bm, m = bef["backends"], bef.get("micro"), d["micro"]
+        how = ("in alternating subprocesses with this tree (after, before, after, ...: "
+               f"{d['interleaved']['rounds']} rounds), each side with its own FMU cache, so both see the same load"
+               if bef.get("interleaved") else
+               "in a subprocess with its own FMU cache, after the runs of the working tree (After); wall times of "
+               "separate moments, so on a shared machine the budget's CPU times and instruction counts are the "
+               "fairer comparison")
         L += ["## Before and after", "", f"Before: the sources of commit {bef['commit'][:10]} (git archive), "
-              "measured by this script in a subprocess with its own FMU cache, after the runs of the working "
-              "tree (After); wall times of separate moments, so on a shared machine the budget's CPU times and "
-              "instruction counts are the fairer comparison. The models may differ between the two commits too "
+              f"measured by this script {how}. The models may differ between the two commits too "
               "(a redesigned control law), so the controller rows and the budget's physics row may compare "
               "different arithmetic; the other parts compare the same calls.", "",
               "| measure | before | after |", "| --- | --- | --- |",
               f"| paper scenario loop, FMI backend [s] (median) | {bb['median_s']['fmi']:.3f} | {b['median_s']['fmi']:.3f} |",
               f"| real-time factor | {bb['rtf_fmi']:.2f} | {b['rtf_fmi']:.2f} |",
               f"| us per macro step | {bb['us_per_step_fmi']:.1f} | {b['us_per_step_fmi']:.1f} |",
-              f"| FMI / direct | {bb.get('fmi_over_direct', float('nan')):.2f} | {b['fmi_over_direct']:.2f} |",
-              f"| plant step of 1 ms, Python [us] | {bm['plant_advance_1ms_rk4_25us_substep_us']:.1f} "
-              f"(RK4, 25 us substeps) | {m.get('plant_step_1ms_default_us', float('nan')):.1f} (defaults) |",
-              f"| afsmc_evaluate [us] | {bm['afsmc_evaluate_us']:.1f} | {m['afsmc_evaluate_us']:.1f} |",
-              f"| afsmc_advance [us] | {bm['afsmc_advance_us']:.1f} | {m['afsmc_advance_us']:.1f} |",
-              f"| master get_outputs (4 values) [us] | {bm['master_get_outputs_4_values_us']:.2f} | "
-              f"{m['master_get_outputs_4_values_us']:.2f} |",
-              f"| master set_inputs (2 values) [us] | {bm['master_set_inputs_2_values_us']:.2f} | "
-              f"{m['master_set_inputs_2_values_us']:.2f} |", ""]
+              f"| FMI / direct | {bb.get('fmi_over_direct', float('nan')):.2f} | {b['fmi_over_direct']:.2f} |"]
+        if bm:
+            L += [f"| plant step of 1 ms, Python [us] | {bm['plant_advance_1ms_rk4_25us_substep_us']:.1f} "
+                  f"(RK4, 25 us substeps) | {m.get('plant_step_1ms_default_us', float('nan')):.1f} (defaults) |",
+                  f"| afsmc_evaluate [us] | {bm['afsmc_evaluate_us']:.1f} | {m['afsmc_evaluate_us']:.1f} |",
+                  f"| afsmc_advance [us] | {bm['afsmc_advance_us']:.1f} | {m['afsmc_advance_us']:.1f} |",
+                  f"| master get_outputs (4 values) [us] | {bm['master_get_outputs_4_values_us']:.2f} | "
+                  f"{m['master_get_outputs_4_values_us']:.2f} |",
+                  f"| master set_inputs (2 values) [us] | {bm['master_set_inputs_2_values_us']:.2f} | "
+                  f"{m['master_set_inputs_2_values_us']:.2f} |"]
+        L.append("")
     elif bef:
         L += ["## Before", "", "could not be measured: " + bef.get("error", "?")[:500], ""]
     L += budget_section(d)
@@ -505,6 +615,15 @@ def budget_section(d):
          "sum to the FMI loop by construction). CPU time, not wall time, so that waiting for a core on a "
          "shared machine does not count.", ""]
     L += budget.budget_markdown(bud, bef.get("budget"), label)
+    parts = list(bud["budget_us_per_step"].values()) + list((bef.get("budget") or {}).get("budget_us_per_step", {}).values())
+    if any(v < 0 for v in parts):
+        load = [d["machine"][k][0] for k in ("load_average_start", "load_average_end") if k in d["machine"]]
+        L += ["", f"A negative part means the split is not stable at this machine's load (load average "
+              f"{', '.join(f'{v:.1f}' for v in load)} on {d['machine']['cpus']} CPUs: other jobs share the cores, and "
+              "CPU time itself grows when they do): each part is a difference of two medians of a few runs. The "
+              "physics row (replays of the arithmetic alone) and the sums are the robust numbers; the "
+              "in-process budget of the same run (perf.json, budget_in_process) and callgrind's instruction "
+              "counts (without --skip-callgrind) split the rest more reliably."]
     per = bud.get("physics_per_model_us", {})
     if per:
         L += ["", "The arithmetic per model (each replayed alone): "
@@ -562,14 +681,18 @@ def limits_text(d):
             f"* Real-time factor 50 needs <= 20 us per macro step for everything. Measured: {per_step:.1f} us "
             f"wall with the FMI backend ({direct:.1f} us direct), on a machine shared with other jobs (wall "
             f"times then include waiting for a core). The budget (CPU time, {bud['loop_us_per_step']:.1f} us per "
-            f"step in that run) shows what stops it: the models' arithmetic alone is {phys:.1f} us "
-            f"({', '.join(f'{k} {v:.1f} us' for k, v in per.items())}), plain Python written with locals and "
-            f"floats; everything around it adds {bud['loop_us_per_step'] - phys:.1f} us (slave layer "
+            f"step in that run) shows what stops it: the models' arithmetic, compiled (the FMUs' Cython twins "
+            f"of their per-step modules), is {phys:.1f} us "
+            f"({', '.join(f'{k} {v:.1f} us' for k, v in per.items())}); everything around it adds "
+            f"{bud['loop_us_per_step'] - phys:.1f} us (slave layer "
             f"{bb['slave']:.1f}, FMI layer {bb['fmi']:.1f}, master {bb['master']:.1f}, recording "
-            f"{bb['recording']:.1f} us).{ins_text} So even with no bookkeeping at all, the arithmetic alone "
-            "takes about the whole 20 us: reaching 50 needs compiled models (C, or Cython inside the FMU) "
-            "behind an FMI layer that does not turn every value into a Python object (not pythonfmu), and a "
-            "compiled CSV formatter for recording; the FMI calls through ctypes alone take several us per step.")
+            f"{bb['recording']:.1f} us).{ins_text} What is left is Python around compiled arithmetic: the "
+            "controller's state is dicts and lists of Python floats (the kernel keeps the reference's data "
+            "shapes so that every value is bit-equal), eight FMI calls per step through ctypes and pythonfmu's "
+            "C++ wrapper (which turns every value into a Python object), the master's loop in Python, and "
+            "'%.17g' of 17 values per row (about 0.5 us per value, the exact decimal conversion itself: "
+            "glibc's printf is no faster). Reaching 50 needs an FMI layer without Python objects per value "
+            "(not pythonfmu) and a compiled master loop.")
     else:
         L.append(f"* Real-time factor {b['rtf_fmi']:.1f}: not met ({per_step:.1f} us per step; "
                  f"direct {direct:.1f} us; models' arithmetic {models:.1f} us).")
@@ -613,6 +736,9 @@ def main(argv=None):
     ap.add_argument("--skip-memory", action="store_true")
     ap.add_argument("--skip-callgrind", action="store_true", help="no instruction counts (valgrind)")
     ap.add_argument("--before-rev", default="HEAD", help="commit measured as 'before' (default HEAD)")
+    ap.add_argument("--interleaved", action="store_true",
+                    help="measure the backends and the budget of this tree and of --before-rev in alternating "
+                         "subprocesses (the fair comparison on a loaded machine); they replace the in-process ones")
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--render-only", action="store_true",
                     help="rewrite perf.md from the measurements in perf.json, measuring nothing")
@@ -626,6 +752,7 @@ def main(argv=None):
         a.repeats, a.long_stop, a.skip_before, a.skip_callgrind = 1, 2.0, True, True
     if a.render_only:
         d = json.loads((a.out / "perf.json").read_text())
+        d["_out"] = a.out
         (a.out / "perf.md").write_text(markdown(d))
         print(f"written: {a.out / 'perf.md'}")
         return 0
@@ -643,6 +770,8 @@ def main(argv=None):
         steps.append(("budget_instructions", budget.bench_budget_instructions))
     if not a.skip_before:
         steps.append(("before", lambda: bench_before(a.repeats, a.before_rev, not a.skip_callgrind)))
+    if a.interleaved:
+        steps.append(("interleaved", lambda: bench_interleaved(a.repeats, a.before_rev)))
     if not a.skip_memory:
         steps.append(("memory", lambda: bench_memory(a.long_stop)))
     d["machine"]["load_average_start"] = list(os.getloadavg())
@@ -652,8 +781,15 @@ def main(argv=None):
         d[key] = fn()
         print(f"[perf] {key} done in {time.perf_counter() - t0:.1f} s", flush=True)
     d["machine"]["load_average_end"] = list(os.getloadavg())
+    il = d.get("interleaved") or {}
+    if "after" in il:                    # the interleaved measurements are the ones reported
+        d["backends_in_process"], d["budget_in_process"] = d["backends"], d.get("budget")
+        d["backends"], d["budget"] = il["after"]["backends"], il["after"]["budget"]
+        d.setdefault("before", {}).update({"commit": il["commit"], "backends": il["before"]["backends"],
+                                           "budget": il["before"]["budget"], "interleaved": True})
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "perf.json").write_text(json.dumps(d, indent=2) + "\n")
+    d["_out"] = a.out
     (a.out / "perf.md").write_text(markdown(d))
     print(f"written: {a.out / 'perf.json'}, {a.out / 'perf.md'}")
     return 0

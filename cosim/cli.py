@@ -174,12 +174,33 @@ _SWEEP_DESCRIPTION = ("Run a parameter study: every case is a full co-simulation
                       "summary.csv (one row per case), sweep.json and figures.")
 
 
-def _parser() -> argparse.ArgumentParser:
+class _VersionAction(argparse.Action):
+    """``--version``: the version looked up when asked for, not at every start."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        sys.stdout.write(f"{parser.prog} {version()}\n")     # on stdout, as argparse's own action
+        parser.exit()
+
+
+#: the subcommands that need neither the sweep nor the bench package; the parsers of those two
+#: (which import their designs and suites) are built only for them, the top-level help or an
+#: unknown command
+_OWN_COMMANDS = ("build", "run", "compare", "export-ssp")
+
+
+def _command_of(argv) -> str | None:
+    """The subcommand ``argv`` starts with, or None (options first: ``cosim -h``, ``--version``)."""
+    return argv[0] if argv and not argv[0].startswith("-") else None
+
+
+def _parser(all_commands: bool = True) -> argparse.ArgumentParser:
     parser = Parser(prog="cosim", description=(
         "Co-simulation of a DC servo motor (LuGre friction) with an adaptive fuzzy sliding-mode "
         "controller, as FMI 2.0 co-simulation FMUs."))
-    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}",
-                        help="print the version of servo-cosim and exit")
+    parser.add_argument("--version", action=_VersionAction, help="print the version of servo-cosim and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     from .build_user import FILE_HELP, MODELS_HELP
@@ -233,13 +254,14 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--controller", metavar="afsmc|smc|pid|FILE.fmu", help="controller (default: afsmc)")
     e.add_argument("--overwrite", action="store_true", help="replace FILE.ssp if it exists")
 
-    s = sub.add_parser("sweep", help="parameter study (grid, ranges, Monte Carlo) over many co-simulations",
-                       description=_SWEEP_DESCRIPTION)
-    _sweep_options(s)
-    description, epilog = _bench_texts()
-    bp = sub.add_parser("bench", help="score controllers on a scenario suite (scorecard.csv/.md, figures)",
-                        description=description, epilog=epilog)
-    _bench_options(bp)
+    if all_commands:
+        s = sub.add_parser("sweep", help="parameter study (grid, ranges, Monte Carlo) over many co-simulations",
+                           description=_SWEEP_DESCRIPTION)
+        _sweep_options(s)
+        description, epilog = _bench_texts()
+        bp = sub.add_parser("bench", help="score controllers on a scenario suite (scorecard.csv/.md, figures)",
+                            description=description, epilog=epilog)
+        _bench_options(bp)
     return parser
 
 
@@ -433,7 +455,8 @@ def _handle_termination() -> None:
 
 
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = _parser(all_commands=_command_of(argv) not in _OWN_COMMANDS).parse_args(argv)
     _handle_termination()
     handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,
                 "sweep": _cmd_sweep, "bench": _cmd_bench}
