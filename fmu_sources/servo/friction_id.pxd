@@ -13,5 +13,6 @@ cpdef double friction_part(list c, double omega, double zeta)
                v1=cython.double, den=cython.double, trace=cython.double, limit=cython.double,
                p1=cython.double, p2=cython.double, p3=cython.double, yh=cython.double, rem=cython.double,
                rem_h=cython.double, w_h=cython.double, gate=cython.bint, i=cython.Py_ssize_t,
-               j=cython.Py_ssize_t, lp=list, hp=list, lf=list, g=list, x=list)
+               j=cython.Py_ssize_t, h=cython.double, hold=cython.double, lp=list, hp=list, lf=list, g=list,
+               x=list)
 cpdef dict identify(cfg, dict st, double a_obs, double y, double omega, double zeta, double omega_ref, double s)
