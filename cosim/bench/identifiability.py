@@ -20,10 +20,12 @@ import math
 
 import numpy as np
 
+from .suite import LOAD_TARGETS, REF_TARGETS
+
 #: from this share of the load's energy explained by (theta_ref, omega_ref) on, the split is marked
 R2_LIMIT = 0.9
-LOAD_TARGET = "plant.T_load"
-REFERENCE_TARGET = "controller.theta_ref"
+LOAD_TARGET = next(iter(LOAD_TARGETS))                                  # the suite's load input
+REFERENCE_TARGET = next(t for t, order in REF_TARGETS.items() if order == 0)  # its reference position
 
 
 def _source(system, target: str):

@@ -347,10 +347,13 @@ def afsmc_advance(cfg: AfsmcConfig, state: Mapping, sample: Mapping, h: float) -
                                                      cfg.a, cfg.b, h, cfg.tau_obs)
         new["obs_m"], new["obs_a"] = sample["q"], -math.expm1(-h / cfg.tau_obs)
     if identified:
-        # the residual's stages: observer_update without f_F; then the identification's new state
-        new["id_p"], new["obs_k"] = observer_update(sample["y1"], sample["omega"], sample["u"], 0.0,
-                                                    cfg.a, cfg.b, h, cfg.tau_obs)
-        new["id_m"], new["obs_a"] = sample["y"], -math.expm1(-h / cfg.tau_obs)
+        # the residual's stages: observer_update without f_F (its gains are the observer's, set
+        # above unless the load rules take theta); then the identification's new state
+        new["id_p"], k = observer_update(sample["y1"], sample["omega"], sample["u"], 0.0,
+                                         cfg.a, cfg.b, h, cfg.tau_obs)
+        new["id_m"] = sample["y"]
+        if cfg.load_input != LOAD_OBSERVER:
+            new["obs_k"], new["obs_a"] = k, -math.expm1(-h / cfg.tau_obs)
         if sample["ident"] is not None:
             new.update(sample["ident"])
         new["id_g"] = step_gains(cfg.friction_id, h)
