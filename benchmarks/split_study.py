@@ -62,7 +62,7 @@ def simulate(cfg, t, ref, L, every=0):
             st = kern.advance(st, smp, H)
             x = step(x, smp["u"], L[k], H)
         if every and k % every == 0:
-            w = st.get("id_c") or st["theta_F"]
+            w = st["id_c"][:3] if "id_c" in st else st["theta_F"]
             norms.append((t[k], math.sqrt(sum(c * c for c in w))))
     return rows, norms
 

@@ -27,9 +27,9 @@ class AFSMC(ServoSlave):
         "f_hat = f_F + f_L, f_L = theta_L^T xi_L(q)  (normalised Gaussian memberships, eq. 1-4; xi_L(theta) with "
         "load_input = 0)",
         "estimator = 1: f_F = c_c zeta + c_s |omega| zeta + c_v omega (LuGre with zeta = sigma0 z / g), coefficients "
-        "by least squares on the residual y = G(b u - a omega - domega/dt): c_c, c_s on its part above 10 Hz "
-        "(3 high-pass stages of tau_id, memory T_id), c_v on the rest against omega_ref (tau_visc, T_visc), only "
-        "while |s| < s_gate",
+        "with k_theta theta (a load in phase with the position) by one least squares on the residual "
+        "y = G(b u - a omega - domega/dt) in two bands (3 high-pass stages of tau_id; one of tau_low), each weighted "
+        "by its residual variance over T_noise, memory T_id, LuGre's signs projected, only while |s| < s_gate",
         "estimator = 0: f_F = theta_F^T xi_F(omega, zeta), theta_F(t+h) = theta_F - (h friction_rate/eta) s xi_F,odd "
         "(the paper's law)",
         "zeta: bristle state, dzeta/dtheta = (1 - sgn(dtheta) zeta)/z_c, driven by the measured displacement",

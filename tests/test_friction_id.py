@@ -40,11 +40,10 @@ def test_the_friction_model_is_the_lugre_law_at_constant_stribeck_level():
         assert fid.friction_part(c, omega, zeta) == pytest.approx(d * friction(omega, z, p), rel=1e-12, abs=1e-12)
 
 
-def _synthetic(c_true, n, seed, load=lambda k: 0.0, s=lambda k: 0.0, omega_meas=None, c_after=None):
+def _synthetic(c_true, n, seed, load=lambda k: 0.0, s=lambda k: 0.0, c_after=None):
     """Run :func:`identify` on a residual that is exactly the friction model (plus ``load``),
-    pushed through the same two stages the observer applies; omega_ref = omega unless
-    ``omega_meas(k, omega)`` gives the measured velocity; ``c_after = (k0, c)`` changes the
-    true coefficients at sample k0."""
+    pushed through the same two stages the observer applies, on a three-sine orbit;
+    ``c_after = (k0, c)`` changes the true coefficients at sample k0."""
     cfg = fid.FrictionIdConfig()
     st = fid.initial_state(cfg)
     st["id_g"] = fid.step_gains(cfg, H)
@@ -59,26 +58,26 @@ def _synthetic(c_true, n, seed, load=lambda k: 0.0, s=lambda k: 0.0, omega_meas=
         omega = sum(0.04 * 2 * math.pi * f * math.cos(2 * math.pi * f * t + i) for i, f in enumerate(freqs))
         zeta = cl.bristle_update(zeta, theta - theta_prev, 2.5 / 260) if k else 0.0
         theta_prev = theta
-        measured = omega_meas(k, omega) if omega_meas else omega
         c = c_after[1] if c_after and k >= c_after[0] else c_true
-        r = fid.friction_part(c, measured, zeta) + load(k)
+        r = fid.friction_part(c, omega, zeta) + load(k)
         y1 += a * (r - y1)
         y += a * (y1 - y)
-        st = fid.identify(cfg, st, a, y, measured, zeta, omega, s(k))
+        st = fid.identify(cfg, st, a, y, omega, zeta, theta, s(k))
     return st
 
 
 def test_identify_recovers_the_coefficients_from_exact_data():
     c_true = [2.3, -1.7, 4.1]
     st = _synthetic(c_true, 20000, 1)
-    assert st["id_c"] == pytest.approx(c_true, rel=0.02)
-    P00, P01, P11 = st["id_P"]
-    assert P00 > 0 and P11 > 0 and P00 * P11 > P01 * P01        # covariance positive definite
+    assert st["id_c"][:3] == pytest.approx(c_true, rel=0.02)
+    assert abs(st["id_c"][3]) < 0.5                 # no load: no position load
+    m = np.array(st["id_P"]).reshape(fid.N_COEF, fid.N_COEF)
+    assert np.allclose(m, m.T) and np.all(np.linalg.eigvalsh(m) > 0)       # covariance positive definite
 
 
 def test_a_slow_load_does_not_enter_the_friction_coefficients():
-    """A 0.7 Hz load of 8 rad/s2 (twice the friction) on top: the high band does not see it and
-    the low band's regressor (the reference velocity) is uncorrelated with it."""
+    """A 0.7 Hz load of 8 rad/s2 (twice the friction), no function of the state: the high band
+    barely sees it and in the low band it is uncorrelated with the regressors."""
     c_true = [2.3, -1.7, 4.1]
     st = _synthetic(c_true, 30000, 2, load=lambda k: 8.0 * math.sin(2 * math.pi * 0.7 * k * H + 0.3))
     assert st["id_c"][0] == pytest.approx(c_true[0], rel=0.05)
@@ -86,37 +85,42 @@ def test_a_slow_load_does_not_enter_the_friction_coefficients():
     assert st["id_c"][2] == pytest.approx(c_true[2], abs=0.6)
 
 
-def test_a_load_in_phase_with_the_position_stays_out_of_the_high_band():
-    """Like the paper's load (a multiple of theta on the orbit, here up to 15 rad/s2): three
-    high-pass stages keep it out of the Coulomb coefficient (measured 0.11 off; with two stages
-    0.82 off)."""
+def test_a_load_in_phase_with_the_position_goes_to_the_load():
+    """Like the paper's load (a multiple of theta on the orbit, here 150 theta, up to 15 rad/s2):
+    its coefficient k_theta takes it, the friction coefficients stay right."""
     c_true = [2.3, -1.7, 4.1]
     freqs = np.random.default_rng(5).uniform(0.3, 2.5, 3)     # the orbit of _synthetic(seed=5)
     theta = lambda k: sum(0.04 * math.sin(2 * math.pi * f * k * H + i) for i, f in enumerate(freqs))
     st = _synthetic(c_true, 20000, 5, load=lambda k: 150.0 * theta(k))
-    assert st["id_c"][0] == pytest.approx(c_true[0], abs=0.2)
+    assert st["id_c"][0] == pytest.approx(c_true[0], abs=0.1)
+    assert st["id_c"][2] == pytest.approx(c_true[2], abs=0.3)
+    assert st["id_c"][3] == pytest.approx(150.0, rel=0.02)
 
 
-def test_the_viscous_band_uses_the_reference_velocity():
-    """In closed loop the measured velocity answers the load (here: dented by 2 % of it); the
-    reference velocity does not, so the viscous coefficient stays unbiased."""
+def test_each_band_is_weighted_by_its_own_residual_variance():
+    """A 0.8 Hz load of 20 rad/s2 (5 x the friction) makes the low band's residual large: its
+    variance grows and its weight falls, the high band's stays small."""
+    st = _synthetic([2.3, -1.7, 4.1], 20000, 9, load=lambda k: 20.0 * math.sin(2 * math.pi * 0.8 * k * H))
+    sig_high, sig_low = st["id_sig"]
+    assert 0.0 < sig_high < 1e-2 * sig_low
+    assert st["id_c"][0] == pytest.approx(2.3, rel=0.05)
+
+
+def test_a_burst_weighs_less_than_quiet_data():
+    """A load step of 20 rad/s2 (5 x the friction) at 10 s with the gate held open: its edge
+    raises the bands' residual variances, so its samples weigh little and the coefficients
+    stay to 1e-3 (with unit weights, as in plain least squares, c_c ends 0.5 % off and c_v 0.3 %)."""
     c_true = [2.3, -1.7, 4.1]
-    load = lambda k: 6.0 * math.sin(2 * math.pi * 0.9 * k * H + 0.2)
-    st = _synthetic(c_true, 30000, 6, load=load, omega_meas=lambda k, w: w - 0.02 * load(k))
-    assert st["id_c"][2] == pytest.approx(c_true[2], abs=0.5)
-
-
-def test_the_identification_follows_a_change_of_friction():
-    """Forgetting over T_id: the friction doubles at 10 s and the estimate follows within 10 s."""
-    c_true = [2.3, -1.7, 4.1]
-    st = _synthetic(c_true, 20000, 7, c_after=(10000, [4.6, -3.4, 8.2]))
-    assert st["id_c"][0] == pytest.approx(4.6, rel=0.05)
+    step = lambda k: 20.0 if k >= 10000 else 0.0
+    st = _synthetic(c_true, 20000, 3, load=step)
+    assert st["id_c"][0] == pytest.approx(c_true[0], rel=1e-3)
+    assert st["id_c"][2] == pytest.approx(c_true[2], rel=1e-3)
 
 
 def test_the_gate_freezes_the_coefficients():
     """While |s| >= s_gate nothing adapts (the transient of a load step or of the start)."""
     st = _synthetic([2.3, -1.7, 4.1], 3000, 4, s=lambda k: 0.01)
-    assert st["id_c"] == [0.0, 0.0, 0.0]
+    assert st["id_c"] == [0.0] * fid.N_COEF
     st = _synthetic([2.3, -1.7, 4.1], 3000, 4, s=lambda k: 0.0099)
     assert st["id_c"][0] > 1.0
 
@@ -125,34 +129,60 @@ def test_the_gate_opens_gate_hold_after_the_transient():
     """|s| above the gate for 50 ms, then below: nothing adapts for gate_hold = 0.2 s more."""
     c_true = [2.3, -1.7, 4.1]
     early = _synthetic(c_true, 249, 8, s=lambda k: 0.02 if k < 50 else 0.0)
-    assert early["id_c"] == [0.0, 0.0, 0.0] and early["id_hold"][0] > 0.0
+    assert early["id_c"] == [0.0] * fid.N_COEF and early["id_hold"][0] > 0.0
     late = _synthetic(c_true, 400, 8, s=lambda k: 0.02 if k < 50 else 0.0)
     assert late["id_c"][0] != 0.0 and late["id_hold"][0] <= 0.0
 
 
-def test_projection_and_covariance_guard():
+def test_projection_on_lugre_signs():
+    assert fid.project([-1.0, 0.5, 3.0, -7.0], 20.0, 20.0) == [0.0, 0.0, 3.0, -7.0]
+    assert fid.project([30.0, -9.0, 3.0, 1.0], 20.0, 20.0) == [20.0, -3.0, 3.0, 1.0]    # c_s >= -c_v
+    assert fid.project([1.0, -1.0, 50.0, 0.0], 20.0, 20.0) == [1.0, -1.0, 20.0, 0.0]
+    assert fid.project([1.0, -1.0, -2.0, 0.0], 20.0, 20.0) == [1.0, 0.0, 0.0, 0.0]
+
+
+def test_rls_update_is_the_weighted_least_squares_step():
+    """Against the textbook formulas in matrix form (numpy)."""
+    rng = np.random.default_rng(3)
+    m = rng.normal(size=(4, 4))
+    P = m @ m.T + np.eye(4)
+    c, phi, e, s2 = rng.normal(size=4), rng.normal(size=4), 0.7, 0.3
+    c2, P2 = fid.rls_update(list(c), list(P.ravel()), list(phi), e, s2)
+    k = P @ phi / (s2 + phi @ P @ phi)
+    assert c2 == pytest.approx(list(c + k * e), rel=1e-12)
+    assert P2 == pytest.approx(list((P - np.outer(k, phi @ P)).ravel()), rel=1e-10, abs=1e-12)
+
+
+def test_covariance_guard_and_trace_bound():
     cfg = fid.FrictionIdConfig()
     st = fid.initial_state(cfg)
     st["id_g"] = fid.step_gains(cfg, H)
-    low = dict(fid.initial_state(cfg), id_g=fid.step_gains(cfg, H), id_c=[1.0, 0.0, -5.0])
-    assert fid.identify(cfg, low, 0.2, 1.0, 0.1, 0.5, 0.1, 0.0)["id_c"][2] == 0.0     # c_v >= 0
-    st["id_c"] = [-1.0, 0.0, 50.0]          # outside the bounds: projected at the next update
-    st["id_P"] = [1.0, 2.0, 1.0]            # not positive definite: restarted
-    out = fid.identify(cfg, st, 0.2, 1.0, 0.1, 0.5, 0.1, 0.0)
+    st["id_c"] = [-1.0, 0.0, 50.0, 0.0]        # outside the bounds: projected at the next update
+    st["id_P"] = [-1.0] + [0.0] * 15            # not positive definite: restarted
+    out = fid.identify(cfg, st, 0.2, 1.0, 0.1, 0.5, 0.01, 0.0)
     assert out["id_c"][0] == 0.0 and out["id_c"][2] == cfg.visc_max
-    assert out["id_P"] == [cfg.p_id, 0.0, cfg.p_id]
-    assert st["id_c"] == [-1.0, 0.0, 50.0]   # pure: the input state is unchanged
-    big = dict(fid.initial_state(cfg), id_g=fid.step_gains(cfg, H), id_P=[900.0, 0.0, 900.0])
+    assert out["id_P"] == fid._identity(cfg.p_id)
+    assert st["id_c"] == [-1.0, 0.0, 50.0, 0.0]     # pure: the input state is unchanged
+    big = dict(fid.initial_state(cfg), id_g=fid.step_gains(cfg, H), id_P=fid._identity(300.0))
     out = fid.identify(cfg, big, 0.2, 1.0, 0.0, 0.0, 0.0, 0.0)   # no excitation: P / lambda
-    assert out["id_P"][0] + out["id_P"][2] == pytest.approx(fid.P_TRACE_FACTOR * cfg.p_id)
+    assert sum(out["id_P"][i * 5] for i in range(4)) == pytest.approx(fid.P_TRACE_FACTOR * cfg.p_id)
+
+
+def test_a_first_tiny_sample_does_not_throw_the_coefficients():
+    """At rest the bands carry round-off: the variance floor keeps the first update small."""
+    cfg = fid.FrictionIdConfig()
+    st = dict(fid.initial_state(cfg), id_g=fid.step_gains(cfg, H))
+    for k in range(200):
+        st = fid.identify(cfg, st, 0.2, 1e-7 * math.sin(k), 1e-6, 1e-6 * math.cos(k), 1e-9, 0.0)
+    assert max(abs(c) for c in st["id_c"]) < 1.0
 
 
 def test_step_gains_are_exact_poles():
-    cfg = fid.FrictionIdConfig(tau_id=0.02, T_id=3.0, tau_visc=0.4, T_visc=7.0)
-    a_hp, a_lf, l_h, l_v, h = fid.step_gains(cfg, 2e-3)
+    cfg = fid.FrictionIdConfig(tau_id=0.02, T_id=3.0, tau_low=0.4, T_noise=7.0)
+    a_hp, a_lo, lam, a_sig, h = fid.step_gains(cfg, 2e-3)
     assert h == 2e-3
-    assert 1 - a_hp == pytest.approx(math.exp(-0.1)) and 1 - a_lf == pytest.approx(math.exp(-2e-3 / 0.4))
-    assert l_h == pytest.approx(math.exp(-2e-3 / 3.0)) and l_v == pytest.approx(math.exp(-2e-3 / 7.0))
+    assert 1 - a_hp == pytest.approx(math.exp(-0.1)) and 1 - a_lo == pytest.approx(math.exp(-2e-3 / 0.4))
+    assert lam == pytest.approx(math.exp(-2e-3 / 3.0)) and 1 - a_sig == pytest.approx(math.exp(-2e-3 / 7.0))
 
 
 # ------------------------------------------------------------------ closed loops
@@ -177,7 +207,7 @@ def closed_loop(t_end, ref, load, overrides=None, plant=None):
             st = kern.advance(st, smp, H)
             x = step(x, smp["u"], load(t), H)
         if k % 1000 == 0:
-            norms.append(math.sqrt(sum(c * c for c in st.get("id_c", ()))))
+            norms.append(math.sqrt(sum(c * c for c in st.get("id_c", ())[:3])))
     return rows, norms
 
 

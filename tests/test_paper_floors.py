@@ -127,12 +127,12 @@ def paper_law_results(paper_fmus):
     return measures(run_pair(paper_fmus["DCMotor"], paper_fmus["AFSMC"], controller_parameters={"estimator": 0.0}))
 
 
-# Floors about 20 % above what the default AFSMC measures through the FMUs (rms 2.48e-5 rad,
-# TV 21 V/s, nrmse friction 0.038, load 0.057, lumped 0.046; benchmarks/split_study.py), so that a
+# Floors about 20 % above what the default AFSMC measures through the FMUs (rms 2.50e-5 rad,
+# TV 21 V/s, nrmse friction 0.014, load 0.050, lumped 0.046; benchmarks/split_study.py), so that a
 # broken estimator (wrong sign, band, memory or default) fails them; SMC, which has no estimator,
 # measures rms 3.20e-4 rad and TV 11900 V/s and meets none of them.
 def test_afsmc_tracks_within_floor(paper_results):
-    # measured 2.48e-5 rad (identified friction, load observer, boundary layer phi = 4/3 w h);
+    # measured 2.50e-5 rad (identified friction, load observer, boundary layer phi = 4/3 w h);
     # SMC 3.2e-4, PID 1.05e-4
     assert paper_results["AFSMC"]["rms_tracking_error"] <= 3.0e-5
     assert paper_results["PID"]["rms_tracking_error"] > 3.0e-5  # the floor needs the estimator
@@ -141,9 +141,9 @@ def test_afsmc_tracks_within_floor(paper_results):
 def test_afsmc_estimates_within_floors(paper_results):
     """The paper's figures 2 and 3: friction and load each on top of its true torque."""
     m = paper_results["AFSMC"]
-    # measured: friction 0.038, load 0.057 (the observer's 9 ms lag on a 1 Hz load), lumped 0.046
-    assert m["friction_nrmse"] <= 0.05
-    assert m["load_nrmse"] <= 0.065
+    # measured: friction 0.014, load 0.050 (the observer's 9 ms lag on a 1 Hz load), lumped 0.046
+    assert m["friction_nrmse"] <= 0.017
+    assert m["load_nrmse"] <= 0.06
     assert m["lumped_nrmse"] <= 0.055
 
 

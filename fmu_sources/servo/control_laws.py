@@ -293,7 +293,7 @@ def afsmc_evaluate(cfg: AfsmcConfig, state: Mapping, theta_ref: float, omega_ref
         if identified:
             xi_F = []
             if state["has_prev"]:
-                ident = identify(cfg.friction_id, state, state["obs_a"], y, omega, zeta, omega_ref, s)
+                ident = identify(cfg.friction_id, state, state["obs_a"], y, omega, zeta, theta, s)
             f_F = friction_part(ident["id_c"] if ident else state["id_c"], omega, zeta)
         else:
             xi_F = cfg.friction_grid.basis((omega, zeta))

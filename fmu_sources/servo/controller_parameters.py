@@ -105,15 +105,20 @@ AFSMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
               "dtheta/dt = -(1/eta_F) s xi alone (the earlier default)", low=0.0, high=1.0, integer=True),
     positive("tau_id", "s", 0.015, "estimator = 1: time constant of each of the 3 high-pass stages that "
              "separate the friction's reversals from the load (corner about 10 Hz; measured choice)"),
-    positive("T_id", "s", 2.0, "estimator = 1: memory (forgetting time) of the least squares of c_c, c_s"),
-    positive("tau_visc", "s", 0.5, "estimator = 1: high-pass time constant of the viscous coefficient's band"),
-    positive("T_visc", "s", 10.0, "estimator = 1: memory of the least squares of the viscous coefficient c_v"),
-    positive("p_id", "1", 100.0, "estimator = 1: initial covariance of each coefficient (trace bound 10 p_id; "
-             "c_v starts at 0.1 p_id)"),
+    positive("T_id", "s", 20.0, "estimator = 1: memory (forgetting time) of the least squares of the "
+             "coefficients (c_c, c_s, c_v and the position-load coefficient k_theta)"),
+    positive("tau_low", "s", 0.2, "estimator = 1: time constant of the one high-pass stage of the low band "
+             "(drops constant loads; measured choice)"),
+    positive("T_noise", "s", 0.5, "estimator = 1: memory of each band's residual variance, whose inverse "
+             "weights the band's update (measured choice)"),
+    positive("p_id", "1", 100.0, "estimator = 1: initial covariance of each coefficient (trace bound "
+             "10 p_id)"),
     positive("s_gate", "rad/s", 0.01, "estimator = 1: the coefficients adapt only while |s| < s_gate (not in "
              "the transient of a load step or of the start)"),
     nonnegative("visc_max", "1/s", 20.0, "estimator = 1: projection 0 <= c_v <= visc_max of the viscous "
-                "coefficient"),
+                "coefficient (and -c_v <= c_s <= 0: LuGre's signs)"),
+    nonnegative("coulomb_max", "rad/s2", 20.0, "estimator = 1: projection 0 <= c_c <= coulomb_max of the Coulomb "
+                "coefficient (8 x the nominal d F_c)"),
     nonnegative("gate_hold", "s", 0.2, "estimator = 1: after |s| was above s_gate the coefficients wait this long "
                 "before they adapt again (the high band's response to a load step dies out; measured choice)"),
     Parameter("friction_rate", "1", 0.1, "estimator = 0: adaptation gain of the friction rules relative to 1/eta: "
@@ -182,7 +187,8 @@ def relation_problems(values: dict) -> list:
 
 
 #: the AFSMC parameters that configure :class:`~.friction_id.FrictionIdConfig` (same names)
-FRICTION_ID_PARAMETERS = ("tau_id", "T_id", "tau_visc", "T_visc", "p_id", "s_gate", "visc_max", "gate_hold")
+FRICTION_ID_PARAMETERS = ("tau_id", "T_id", "tau_low", "T_noise", "p_id", "s_gate", "visc_max", "gate_hold",
+                          "coulomb_max")
 
 
 def afsmc_config(values: dict, adaptive: bool = True) -> AfsmcConfig:

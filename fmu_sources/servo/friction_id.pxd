@@ -7,12 +7,16 @@ from . cimport libm as math
 cpdef list step_gains(cfg, double h)
 cpdef double friction_part(list c, double omega, double zeta)
 
-@cython.locals(a_hp=cython.double, a_lf=cython.double, lam_h=cython.double, lam_v=cython.double,
-               c_c=cython.double, c_s=cython.double, c_v=cython.double, Pv=cython.double, v=cython.double,
-               e=cython.double, P00=cython.double, P01=cython.double, P11=cython.double, v0=cython.double,
-               v1=cython.double, den=cython.double, trace=cython.double, limit=cython.double,
-               p1=cython.double, p2=cython.double, p3=cython.double, yh=cython.double, rem=cython.double,
-               rem_h=cython.double, w_h=cython.double, gate=cython.bint, i=cython.Py_ssize_t,
-               j=cython.Py_ssize_t, h=cython.double, hold=cython.double, lp=list, hp=list, lf=list, g=list,
-               x=list)
-cpdef dict identify(cfg, dict st, double a_obs, double y, double omega, double zeta, double omega_ref, double s)
+@cython.locals(c_v=cython.double)
+cpdef list project(list c, double visc_max, double coulomb_max)
+
+@cython.locals(n=cython.Py_ssize_t, i=cython.Py_ssize_t, j=cython.Py_ssize_t, acc=cython.double,
+               den=cython.double, g=cython.double, v=list)
+cpdef tuple rls_update(list c, list P, list phi, double e, double sigma2)
+
+@cython.locals(a_hp=cython.double, a_lo=cython.double, lam=cython.double, a_sig=cython.double, h=cython.double,
+               n=cython.Py_ssize_t, i=cython.Py_ssize_t, j=cython.Py_ssize_t, k=cython.Py_ssize_t,
+               m=cython.Py_ssize_t, b=cython.Py_ssize_t, v=cython.double, e=cython.double, s2=cython.double,
+               hold=cython.double, trace=cython.double, limit=cython.double, lp=list, hp=list, lf=list, sig=list,
+               c=list, P=list, x=list, xh=list, xl=list, band=list)
+cpdef dict identify(cfg, dict st, double a_obs, double y, double omega, double zeta, double theta, double s)

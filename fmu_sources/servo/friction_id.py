@@ -16,38 +16,44 @@ of the paper's load lies in the span of the 7 x 5 rules), so no data can split i
 The measurement is the residual of the reduced model ``r = b u - a omega - domega/dt = f_F +
 f_L`` (``f_L = c T_load``), low-passed by the two stages of the load observer (``y = G r``,
 computed without differentiating omega, as :func:`~.control_laws.observer_update`); the
-regressors pass through the same ``G``. Two bands separate friction from load:
+regressors pass through the same ``G``. A fourth regressor, the position ``theta``, stands for
+a load in phase with the position (a spring, the paper's ``10 sin(2 pi t) = 200 theta_ref``):
+its coefficient ``k_theta`` belongs to the load, so such a load is not taken for friction.
 
-* **High band** (``c_c``, ``c_s``): ``y`` (less the viscous estimate's share) and the
-  regressors are high-passed by
-  ``HP_ORDER = 3`` first-order stages of time constant ``tau_id`` (corner about 10 Hz at
-  15 ms). Friction changes at every velocity reversal within a few presliding
-  displacements ``z_c``, so it has content there; a load whose spectrum lies below the corner
-  (sines of a few Hz, ramps, offsets; the paper's 1 Hz sine passes with gain 1e-3) does not.
-  Recursive least squares with exponential forgetting (memory ``T_id``), the covariance
-  ``[P00, P01, P11]`` updated in its symmetric form, its trace bounded by ``10 p_id``,
-  ``c_c >= 0`` (projection).
-* **Low band** (``c_v``): ``omega`` is too smooth to be seen above the corner, so the viscous
-  coefficient is fitted to what the high-band terms leave of ``y``, with the *reference*
-  velocity as regressor (the measured one responds to the load in closed loop and would be
-  correlated with it): both high-passed once at ``tau_visc`` (drops constant loads), scalar
-  RLS with memory ``T_visc``, ``0 <= c_v <= visc_max``. It is unbiased for every load that is
-  uncorrelated with ``omega_ref`` over the memory, the paper's ``10 sin(2 pi t)`` against
-  ``omega_ref ~ cos(2 pi t)`` included.
+One recursive least squares estimates ``c = (c_c, c_s, c_v, k_theta)`` from two bands of the
+same equation, each a scalar measurement per sample:
+
+* **High band**: ``y`` and the regressors high-passed by ``HP_ORDER = 3`` first-order stages
+  of ``tau_id`` (corner about 10 Hz at 15 ms). Friction changes at every velocity reversal
+  within a few presliding displacements ``z_c``; a load of a few Hz barely passes.
+* **Low band**: ``y`` and the regressors high-passed once at ``tau_low`` (drops constant
+  loads and the slow part of ramps). Here a load is large, but where it is no function of
+  the state it is uncorrelated with the regressors and averages out over the memory.
+
+Each band's update is weighted by the inverse of its own residual variance ``sigma_b^2``
+(running mean of the squared prediction error over ``T_noise``): the band the load corrupts
+least carries the most weight, case by case (the paper's reversals in the high band; a
+smooth orbit under a load in the same band as the motion in the low band), and within a band
+the samples of a burst (the edge of a load step) weigh less than the quiet ones. This is the
+maximum-likelihood weighting of measurements of unknown, changing noise levels. Exponential
+forgetting over ``T_id``; the covariance ``P`` (N_COEF x N_COEF, symmetric) updated in its
+symmetric form, its trace bounded by ``P_TRACE_FACTOR p_id`` and restarted if round-off takes
+it out of the positive cone. Projection on LuGre's signs (``sigma_i >= 0``) in a box:
+``0 <= c_c <= coulomb_max``, ``0 <= c_v <= visc_max``, ``-c_v <= c_s <= 0``.
 
 Both updates run only while ``|s| < s_gate``, and not before ``gate_hold`` has passed since
 ``|s|`` was last above it: in the transient of a load step or at start-up the residual carries
 the load's fast edge, which the high band would take for friction, and the high band's own
 response to that edge lasts a few ``HP_ORDER tau_id`` after ``s`` is back.
 
-What cannot be split: a load that is itself a function of the state on the orbit, with content
-above the corner or in phase with ``omega_ref`` (a viscous-like load), is indistinguishable
-from friction by any estimator; the estimate is then the model-consistent split.
+What cannot be split: a load that is itself a function of the velocity and bristle state on
+the orbit (a viscous-like load) is indistinguishable from friction by any estimator; the
+estimate is then the model-consistent split.
 
 Sampled-data contract (as the rest of :mod:`.control_laws`): :func:`identify` is a pure
 function of the identification state at ``t`` and the values sampled at ``t``; it returns
-the new state and ``(c_c, c_s, c_v)``. The state is a dict of flat float lists (FMU state
-saves it as it is); :func:`advance_gains` stores the per-step filter gains once ``h`` is known.
+the new state. The state is a dict of flat float lists (FMU state saves it as it is);
+``id_g`` holds the per-step filter gains, set by :func:`step_gains` once ``h`` is known.
 """
 from __future__ import annotations
 
@@ -56,48 +62,60 @@ from dataclasses import dataclass
 
 #: number of first-order high-pass stages of the high band
 HP_ORDER = 3
-#: the covariance trace of the high band is kept below this multiple of ``p_id``
+#: number of coefficients: c_c, c_s, c_v (the friction part) and k_theta (a load in phase with theta)
+N_COEF = 4
+#: the covariance trace is kept below this multiple of ``p_id``
 P_TRACE_FACTOR = 10.0
-#: initial variance of the viscous coefficient, as a fraction of ``p_id`` (its cap is 10 x that)
-PV_FRACTION = 0.1
+#: floor of a band's residual variance [(rad/s2)^2]: on exact or vanishing data (at rest) the
+#: weight stays finite and a first tiny sample cannot throw the coefficients far
+SIGMA2_FLOOR = 1e-8
 
 
 @dataclass(frozen=True)
 class FrictionIdConfig:
     """Parameters of the identification (see the module docstring; units there).
 
-    ``tau_id`` [s] high-pass stage time constant, ``T_id`` [s] memory of the high band,
-    ``tau_visc`` [s] high-pass of the low band, ``T_visc`` [s] its memory, ``p_id`` [-]
-    initial covariance (per coefficient), ``s_gate`` [rad/s] adaptation gate on ``|s|``,
-    ``visc_max`` [1/s] upper bound of ``c_v``, ``gate_hold`` [s] how long the gate stays
-    closed after ``|s|`` was last above ``s_gate``.
+    ``tau_id`` [s] high-pass stage time constant of the high band, ``T_id`` [s] memory of the
+    least squares, ``tau_low`` [s] high-pass of the low band, ``T_noise`` [s] memory of each
+    band's residual variance, ``p_id`` [-] initial covariance (per coefficient), ``s_gate``
+    [rad/s] adaptation gate on ``|s|``, ``visc_max`` [1/s] upper bound of ``c_v``,
+    ``gate_hold`` [s] how long the gate stays closed after ``|s|`` was last above ``s_gate``,
+    ``coulomb_max`` [rad/s2] upper bound of ``c_c``.
     """
 
     tau_id: float = 0.015
-    T_id: float = 2.0
-    tau_visc: float = 0.5
-    T_visc: float = 10.0
+    T_id: float = 20.0
+    tau_low: float = 0.2
+    T_noise: float = 0.5
     p_id: float = 100.0
     s_gate: float = 0.01
     visc_max: float = 20.0
     gate_hold: float = 0.2
+    coulomb_max: float = 20.0
+
+
+def _identity(v: float) -> list:
+    """Row-major N_COEF x N_COEF matrix ``v I``."""
+    return [v if i == j else 0.0 for i in range(N_COEF) for j in range(N_COEF)]
 
 
 def initial_state(cfg: FrictionIdConfig) -> dict:
-    """All filters at zero, coefficients zero, covariance ``p_id I`` (high band) and
-    ``PV_FRACTION p_id`` (low band); gains unset until the first step is known; the gate open
-    (``id_hold``: time left before it opens)."""
-    return {"id_lp": [0.0] * 6, "id_hp": [0.0] * (4 * HP_ORDER), "id_lf": [0.0, 0.0],
-            "id_c": [0.0, 0.0, 0.0], "id_P": [cfg.p_id, 0.0, cfg.p_id], "id_Pv": [PV_FRACTION * cfg.p_id],
+    """All filters at zero, coefficients zero, covariance ``p_id I`` (row-major), both
+    residual variances unset (``-1``: the first prediction error sets them), gains unset until
+    the first step is known, the gate open (``id_hold``: time left before it opens)."""
+    n = N_COEF
+    return {"id_lp": [0.0] * (2 * n), "id_hp": [0.0] * ((n + 1) * HP_ORDER), "id_lf": [0.0] * (n + 1),
+            "id_c": [0.0] * n, "id_P": _identity(cfg.p_id), "id_sig": [-1.0, -1.0],
             "id_g": [0.0, 0.0, 0.0, 0.0, 0.0], "id_hold": [0.0]}
 
 
 def step_gains(cfg: FrictionIdConfig, h: float) -> list:
-    """``[a_hp, a_lf, lambda_hp, lambda_lf, h]`` for a step ``h`` [s]: high-pass stage gains
-    ``1 - exp(-h/tau)`` (poles exact for any step), forgetting factors ``exp(-h/T)`` and the
-    step itself (the gate's clock)."""
-    return [-math.expm1(-h / cfg.tau_id), -math.expm1(-h / cfg.tau_visc),
-            math.exp(-h / cfg.T_id), math.exp(-h / cfg.T_visc), h]
+    """``[a_hp, a_lo, lambda, a_sig, h]`` for a step ``h`` [s]: the bands' high-pass stage
+    gains ``1 - exp(-h/tau)`` (poles exact for any step), the forgetting factor
+    ``exp(-h/T_id)``, the variances' averaging gain ``1 - exp(-h/T_noise)`` and the step
+    itself (the gate's clock)."""
+    return [-math.expm1(-h / cfg.tau_id), -math.expm1(-h / cfg.tau_low),
+            math.exp(-h / cfg.T_id), -math.expm1(-h / cfg.T_noise), h]
 
 
 def friction_part(c: list, omega: float, zeta: float) -> float:
@@ -105,81 +123,102 @@ def friction_part(c: list, omega: float, zeta: float) -> float:
     return c[0] * zeta + c[1] * abs(omega) * zeta + c[2] * omega
 
 
+def project(c: list, visc_max: float, coulomb_max: float) -> list:
+    """LuGre's signs in a box: ``0 <= c_c <= coulomb_max``, ``0 <= c_v <= visc_max``,
+    ``-c_v <= c_s <= 0`` (``sigma_0, sigma_1, sigma_2 >= 0``); ``k_theta`` free (load)."""
+    c_v = max(0.0, min(visc_max, c[2]))
+    return [max(0.0, min(coulomb_max, c[0])), max(-c_v, min(0.0, c[1])), c_v, c[3]]
+
+
+def rls_update(c: list, P: list, phi: list, e: float, sigma2: float) -> tuple:
+    """One weighted least-squares measurement ``phi' c + e`` of variance ``sigma2``:
+    ``v = P phi``, ``den = sigma2 + phi' v``, returns ``c + v e / den`` and ``P - v v' / den``
+    (the symmetric form; ``P`` row-major and symmetric, ``phi`` may be longer than N_COEF)."""
+    n = N_COEF
+    v = [0.0] * n
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += P[i * n + j] * phi[j]
+        v[i] = acc
+    den = sigma2
+    for i in range(n):
+        den += phi[i] * v[i]
+    g = e / den
+    c = [c[i] + v[i] * g for i in range(n)]
+    P = [P[i * n + j] - v[i] * v[j] / den for i in range(n) for j in range(n)]
+    return c, P
+
+
 def identify(cfg: FrictionIdConfig, st: dict, a_obs: float, y: float, omega: float, zeta: float,
-             omega_ref: float, s: float) -> dict:
+             theta: float, s: float) -> dict:
     """Identification state after the sample at ``t`` (pure; ``st`` is not changed).
 
     ``a_obs`` is the observer's stage gain of the step that ended at ``t`` (the regressors get
     the same two low-pass stages as the residual), ``y`` [rad/s2] the low-passed residual at
-    ``t``, ``omega`` [rad/s] and ``zeta`` [-] the measured state, ``omega_ref`` [rad/s] the
-    reference velocity, ``s`` [rad/s] the sliding variable. Call it from the second sample on
-    (after :func:`step_gains` has set the gains of the first step).
+    ``t``, ``omega`` [rad/s], ``zeta`` [-] and ``theta`` [rad] the measured state, ``s``
+    [rad/s] the sliding variable. Call it from the second sample on (after
+    :func:`step_gains` has set the gains of the first step).
     """
-    a_hp, a_lf, lam_h, lam_v, h = st["id_g"]
+    a_hp, a_lo, lam, a_sig, h = st["id_g"]
+    n = N_COEF
     lp = list(st["id_lp"])
     hp = list(st["id_hp"])
     lf = list(st["id_lf"])
-    c_c, c_s, c_v = st["id_c"]
-    P = st["id_P"]
-    Pv = st["id_Pv"][0]
-    # the regressors zeta, |omega| zeta and the instrument omega_ref through G (two stages)
-    r = (zeta, abs(omega) * zeta, omega_ref)
-    g = [0.0, 0.0, 0.0]
-    for i in range(3):
+    sig = list(st["id_sig"])
+    c = st["id_c"]
+    # the regressors zeta, |omega| zeta, omega, theta through G (two stages), then y
+    r = (zeta, abs(omega) * zeta, omega, theta)
+    x = [0.0] * (n + 1)
+    for i in range(n):
         lp[2 * i] += a_obs * (r[i] - lp[2 * i])
         lp[2 * i + 1] += a_obs * (lp[2 * i] - lp[2 * i + 1])
-        g[i] = lp[2 * i + 1]
-    # high band: HP_ORDER stages x - LP(x) on both regressors, the instrument and y; the viscous
-    # term's own high-band part (c_v times the instrument's) is taken out of y
-    x = [g[0], g[1], g[2], y]
-    for j in range(4):
+        x[i] = lp[2 * i + 1]
+    x[n] = y
+    # the two bands: HP_ORDER stages x - LP(x) at tau_id, one stage at tau_low
+    xh = [0.0] * (n + 1)
+    xl = [0.0] * (n + 1)
+    for j in range(n + 1):
         v = x[j]
         for k in range(HP_ORDER):
-            n = j * HP_ORDER + k
-            hp[n] += a_hp * (v - hp[n])
-            v = v - hp[n]
-        x[j] = v
-    p1, p2, p3, yh = x
-    yh -= c_v * p3
+            m = j * HP_ORDER + k
+            hp[m] += a_hp * (v - hp[m])
+            v = v - hp[m]
+        xh[j] = v
+        lf[j] += a_lo * (x[j] - lf[j])
+        xl[j] = x[j] - lf[j]
     hold = st["id_hold"][0]
     if abs(s) < cfg.s_gate:
         hold = hold - h
     else:
         hold = cfg.gate_hold
-    gate = hold <= 0.0 and abs(s) < cfg.s_gate
-    if gate:
-        e = yh - p1 * c_c - p2 * c_s
-        P00, P01, P11 = P
-        v0 = P00 * p1 + P01 * p2          # P phi (P symmetric)
-        v1 = P01 * p1 + P11 * p2
-        den = lam_h + p1 * v0 + p2 * v1
-        c_c += v0 * e / den
-        c_s += v1 * e / den
-        # P <- (P - P phi phi^T P / den) / lambda, in the symmetric form (stays positive definite)
-        P = [(P00 - v0 * v0 / den) / lam_h, (P01 - v0 * v1 / den) / lam_h, (P11 - v1 * v1 / den) / lam_h]
-        trace = P[0] + P[2]
+    P = st["id_P"]
+    if hold <= 0.0 and abs(s) < cfg.s_gate:
+        for b in range(2):
+            band = xh if b == 0 else xl
+            e = band[n]
+            for i in range(n):
+                e -= band[i] * c[i]
+            s2 = e * e if sig[b] < 0.0 else sig[b] + a_sig * (e * e - sig[b])
+            if s2 < SIGMA2_FLOOR:
+                s2 = SIGMA2_FLOOR
+            sig[b] = s2
+            c, P = rls_update(c, P, band, e, s2)
+        P = [v / lam for v in P]
+        trace = 0.0
+        for i in range(n):
+            trace += P[i * n + i]
         limit = P_TRACE_FACTOR * cfg.p_id
         if trace > limit:
             P = [v * (limit / trace) for v in P]
-        if not (P[0] > 0.0 and P[2] > 0.0 and P[0] * P[2] - P[1] * P[1] > 0.0):
-            P = [cfg.p_id, 0.0, cfg.p_id]      # round-off took it out of the positive cone: restart
-        if c_c < 0.0:
-            c_c = 0.0
-    # low band: the viscous coefficient from the remainder, omega_ref as regressor
-    rem = y - (g[0] * c_c + g[1] * c_s)
-    lf[0] += a_lf * (rem - lf[0])
-    rem_h = rem - lf[0]
-    lf[1] += a_lf * (g[2] - lf[1])
-    w_h = g[2] - lf[1]
-    if gate:
-        e = rem_h - w_h * c_v
-        k = Pv * w_h / (lam_v + w_h * Pv * w_h)
-        c_v += k * e
-        Pv = min((Pv - k * w_h * Pv) / lam_v, 10.0 * PV_FRACTION * cfg.p_id)
-        c_v = max(0.0, min(cfg.visc_max, c_v))
-    return {"id_lp": lp, "id_hp": hp, "id_lf": lf, "id_c": [c_c, c_s, c_v], "id_P": list(P), "id_Pv": [Pv],
+        for i in range(n):
+            if not P[i * n + i] > 0.0:      # round-off took it out of the positive cone: restart
+                P = _identity(cfg.p_id)
+                break
+        c = project(c, cfg.visc_max, cfg.coulomb_max)
+    return {"id_lp": lp, "id_hp": hp, "id_lf": lf, "id_c": list(c), "id_P": list(P), "id_sig": sig,
             "id_g": st["id_g"], "id_hold": [hold]}
 
 
-__all__ = ["HP_ORDER", "P_TRACE_FACTOR", "PV_FRACTION", "FrictionIdConfig", "initial_state", "step_gains",
-           "friction_part", "identify"]
+__all__ = ["HP_ORDER", "N_COEF", "P_TRACE_FACTOR", "SIGMA2_FLOOR", "FrictionIdConfig", "initial_state",
+           "step_gains", "friction_part", "project", "rls_update", "identify"]
