@@ -82,12 +82,13 @@ def _package_files(root: Path):
 #: and the FMI wrapper's per-step calls (fmi_slave: doStep, get/set of the inputs and outputs).
 #: lugre.py is not among them: the plant's stepper inlines its equations
 #: (tests/test_plant_stepper.py).
-COMPILED_MODULES = ("plant_model", "fuzzy", "control_laws", "friction_id", "afsmc_fast", "sensor_model",
-                    "signal_shapes", "fmi_slave")
+COMPILED_MODULES = ("plant_model", "fuzzy", "control_laws", "friction_id", "afsmc_fast", "afsmc_identified",
+                    "sensor_model", "signal_shapes", "fmi_slave")
 #: the modules a model runs per step, where importing them is not enough to tell (the AFSMC
 #: imports plant_model for its parameter defaults only); other models: those of
 #: COMPILED_MODULES that they import
-MODEL_COMPILED_MODULES = {"AFSMC": ("afsmc_fast", "control_laws", "friction_id", "fuzzy", "fmi_slave"),
+MODEL_COMPILED_MODULES = {"AFSMC": ("afsmc_fast", "afsmc_identified", "control_laws", "friction_id", "fuzzy",
+                                    "fmi_slave"),
                           "PID": ("control_laws", "fmi_slave"), "SMC": ("control_laws", "fuzzy", "fmi_slave")}
 #: C compiler flags of the compiled modules: IEEE arithmetic as Python's (no -ffast-math, no
 #: FMA contraction, which would round differently), so results are bit-identical; -O1: as

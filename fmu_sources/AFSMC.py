@@ -1,10 +1,14 @@
 """AFSMC FMU: the paper's adaptive fuzzy sliding-mode position controller (docs/design.md section 3).
 
 Thin FMI wrapper around :mod:`fmu_sources.servo.control_laws` (``afsmc_evaluate`` /
-``afsmc_advance``, run through their exact specialisation :class:`~fmu_sources.servo.afsmc_fast.AfsmcKernel`);
-parameters and ports from :mod:`fmu_sources.servo.controller_parameters`.
+``afsmc_advance``, run through their exact specialisations: the stateful
+:class:`~fmu_sources.servo.afsmc_identified.IdentifiedKernel` for the default law, else
+:class:`~fmu_sources.servo.afsmc_fast.AfsmcKernel`); parameters and ports from
+:mod:`fmu_sources.servo.controller_parameters`. Either way the FMU state (``state``) is the
+reference's state and held sample.
 """
 from fmu_sources.servo.afsmc_fast import AfsmcKernel
+from fmu_sources.servo.afsmc_identified import IdentifiedKernel, applies
 from fmu_sources.servo.control_laws import afsmc_initial_state
 from fmu_sources.servo.controller_parameters import (AFSMC_PARAMETERS, CONTROLLER_INPUTS,
                                                      afsmc_config, controller_outputs,
@@ -69,18 +73,43 @@ class AFSMC(ServoSlave):
             problems.append(f"n_omega * n_zeta = {rules} friction rules exceeds 225")
         return problems
 
+    fast = None      # the IdentifiedKernel, which then holds the state itself
+
+    @property
+    def state(self):
+        if self.fast is None:
+            return self._state
+        return {"law": self.fast.dump(), "held": self.fast.dump_sample() if self._held else {}}
+
+    @state.setter
+    def state(self, value):
+        self._state = value
+        if self.fast is not None:
+            self.fast.load(value["law"])
+            self.fast.load_sample(value["held"])
+            self._held = bool(value["held"])
+
     def initialize_state(self):
         self.config = afsmc_config(self.parameter_values())
         self.kernel = AfsmcKernel(self.config)   # afsmc_evaluate/afsmc_advance, exactly, faster
+        self.fast = IdentifiedKernel(self.config) if applies(self.config) else None
+        self._held = False
         self.state = {"law": afsmc_initial_state(self.config), "held": {}}
 
     def update_outputs(self):
         try:
-            sample = self.kernel.evaluate(self.state["law"], *self.in_values)
+            if self.fast is not None:
+                self.out_values = list(self.fast.evaluate(*self.in_values))
+                self._held = True
+                return
+            sample = self.kernel.evaluate(self._state["law"], *self.in_values)
         except FloatingPointError as exc:
             raise InvalidValue(f"AFSMC: {exc} at t = {self.time:.9g} s") from exc
-        self.state["held"] = sample
+        self._state["held"] = sample
         self.out_values = [sample[name] for name in OUTPUT_NAMES]
 
     def advance(self, t, h):
-        self.state["law"] = self.kernel.advance(self.state["law"], self.state["held"], h)
+        if self.fast is not None:
+            self.fast.advance(h)
+            return
+        self._state["law"] = self.kernel.advance(self._state["law"], self._state["held"], h)

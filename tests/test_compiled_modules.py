@@ -174,6 +174,37 @@ def test_compiled_controllers_are_bit_identical(twin, model, seed):
         assert x == y, (model, seed, k)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_identified_kernel_is_bit_identical(twin, seed):
+    """The default law's stateful kernel (afsmc_identified, an extension type when compiled)
+    against its pure source: every output, state and held sample, over random configurations."""
+    from fmu_sources.servo import afsmc_identified as pure_identified
+    from test_afsmc_identified import random_values
+    compiled = twin("AFSMC", "afsmc_identified")
+    params = twin("AFSMC", "controller_parameters")
+    laws = twin("AFSMC", "control_laws")
+    values = random_values(random.Random(seed))
+    cfg = pure_params.afsmc_config(values)
+    cfg_c = params.afsmc_config(values)
+    kernels = [pure_identified.IdentifiedKernel(cfg), compiled.IdentifiedKernel(cfg_c)]
+    kernels[0].load(pure_laws.afsmc_initial_state(cfg))
+    kernels[1].load(laws.afsmc_initial_state(cfg_c))
+    rnd = random.Random(seed)
+    theta = omega = 0.0
+    for k in range(600):
+        t = k * 1e-3
+        args = (0.05 * math.sin(2 * math.pi * t), 0.1 * math.pi * math.cos(2 * math.pi * t),
+                -0.2 * math.pi ** 2 * math.sin(2 * math.pi * t), theta, omega)
+        outs = [bits(kern.evaluate(*args)) for kern in kernels]
+        assert outs[0] == outs[1], k
+        for kern in kernels:
+            kern.advance(1e-3 if k < 400 else 2e-3)
+        assert bits(kernels[0].dump()) == bits(kernels[1].dump()), k
+        assert bits(kernels[0].dump_sample()) == bits(kernels[1].dump_sample()), k
+        omega = 0.9 * omega + 0.1 * (args[1] + rnd.gauss(0.0, 0.02))
+        theta = theta + 1e-3 * omega
+
+
 # ------------------------------------------------------------------ sensor and signals
 def test_compiled_sensor_and_signal_shapes_are_bit_identical(twin):
     sensor = twin("Sensor", "sensor_model")

@@ -214,7 +214,7 @@ def test_cli_list_and_run_scenario(tmp_path, fmu_path):
 def test_100s_run_no_weight_drift(fmu_path, tmp_path):
     """The paper scenario for 100 s at 1 ms (about 20 s of wall time) through the master's
     loop, reading the AFSMC's coefficients through the FMU state every second: the friction
-    coefficients settle (their norm moves by less than 1 % from 20 s on) and the load rules
+    coefficients (c_c, c_s, c_v) settle (their norm moves by less than 1 % from 20 s on) and the load rules
     (fixed identity map of the observer) do not move; the friction estimate of the last 10 s
     is within 0.05 of the true friction's rms and not worse than that of seconds 10-20, and
     neither are the lumped estimate and the tracking error."""
@@ -236,8 +236,9 @@ def test_100s_run_no_weight_drift(fmu_path, tmp_path):
         st = slave.getFMUstate()
         law = json.loads(bytes(slave.serializeFMUstate(st)).decode())["state"]["law"]
         slave.freeFMUstate(st)
-        norms.append((t, np.linalg.norm(law["id_c"]), np.linalg.norm(law["theta_L"]),
-                      max(np.abs(law["id_c"]).max(), np.abs(law["theta_L"]).max())))
+        friction = law["id_c"][:3]          # c_c, c_s, c_v (id_c[3], k_theta, belongs to the load)
+        norms.append((t, np.linalg.norm(friction), np.linalg.norm(law["theta_L"]),
+                      max(np.abs(friction).max(), np.abs(law["theta_L"]).max())))
 
     try:
         sim.run(progress)
