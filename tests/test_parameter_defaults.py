@@ -44,7 +44,7 @@ AFSMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=1.5, phi=2e-3, eta=1e-4, d=D_DOC, 
                         theta_max=0.0, z_c=2.5 / 260.0, n_omega=7.0, omega_span=1.0, n_zeta=5.0,
                         n_theta=9.0, theta_span=0.06, n_q=17.0, q_span=40.0, mf_overlap=0.8,
                         # the identified friction part (docs/controller_design.md, "The split")
-                        estimator=1.0, tau_id=0.015, T_id=20.0, tau_low=0.2, T_noise=0.5, p_id=100.0,
+                        estimator=1.0, tau_id=0.015, T_id=20.0, tau_low=0.2, T_noise=0.5, p_id=30.0,
                         s_gate=0.01, visc_max=20.0, gate_hold=0.2, coulomb_max=20.0)
 
 #: SMC: switching gain 20 >= 1.5 x the measured bound 12.6 of |f| (docs/controller_design.md), sgn(s).

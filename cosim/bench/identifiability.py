@@ -3,8 +3,9 @@
 On a tracked orbit (theta ~ theta_ref, omega ~ omega_ref) a load that is a combination of the
 reference's position and velocity is itself a function of the state, and so is friction: no
 estimator can split the two from the data alone; whatever split it reports rests on its own
-structure (the AFSMC's: the load has no content above its high band, docs/controller_design.md).
-The paper scenario is such a case: ``10 sin(2 pi t) = 200 theta_ref``.
+structure (the AFSMC's: a load in phase with the position is load, and friction is what
+changes at reversals; docs/controller_design.md). The paper scenario is such a case:
+``10 sin(2 pi t) = 200 theta_ref``.
 
 ``load_state_r2(system, start, end)`` evaluates the case's own signals (no run needed): the
 source feeding ``plant.T_load`` and the one feeding ``controller.theta_ref`` (order 0) and its

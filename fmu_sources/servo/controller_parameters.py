@@ -111,8 +111,9 @@ AFSMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
              "(drops constant loads; measured choice)"),
     positive("T_noise", "s", 0.5, "estimator = 1: memory of each band's residual variance, whose inverse "
              "weights the band's update (measured choice)"),
-    positive("p_id", "1", 100.0, "estimator = 1: initial covariance of each coefficient (trace bound "
-             "10 p_id)"),
+    positive("p_id", "1", 30.0, "estimator = 1: initial covariance of each coefficient (trace bound "
+             "10 p_id; a prior spread of about 5.5 rad/s2 around zero, the scale of d F_c and d (sigma1 + "
+             "sigma2); measured choice)"),
     positive("s_gate", "rad/s", 0.01, "estimator = 1: the coefficients adapt only while |s| < s_gate (not in "
              "the transient of a load step or of the start)"),
     nonnegative("visc_max", "1/s", 20.0, "estimator = 1: projection 0 <= c_v <= visc_max of the viscous "

@@ -35,7 +35,8 @@ Each band's update is weighted by the inverse of its own residual variance ``sig
 least carries the most weight, case by case (the paper's reversals in the high band; a
 smooth orbit under a load in the same band as the motion in the low band), and within a band
 the samples of a burst (the edge of a load step) weigh less than the quiet ones. This is the
-maximum-likelihood weighting of measurements of unknown, changing noise levels. Exponential
+maximum-likelihood weighting of measurements of unknown, changing noise levels (its cost: a
+sudden change of the friction itself looks like noise too, and is followed slowly). Exponential
 forgetting over ``T_id``; the covariance ``P`` (N_COEF x N_COEF, symmetric) updated in its
 symmetric form, its trace bounded by ``P_TRACE_FACTOR p_id`` and restarted if round-off takes
 it out of the positive cone. Projection on LuGre's signs (``sigma_i >= 0``) in a box:
@@ -87,7 +88,7 @@ class FrictionIdConfig:
     T_id: float = 20.0
     tau_low: float = 0.2
     T_noise: float = 0.5
-    p_id: float = 100.0
+    p_id: float = 30.0
     s_gate: float = 0.01
     visc_max: float = 20.0
     gate_hold: float = 0.2
