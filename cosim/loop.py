@@ -17,6 +17,11 @@ Contract of ``CoSimulation(system, models, instances, recorder).run(progress)``:
 * Jacobi step k: all inputs are built from the values after step k-1 (+ sources at t_k)
   and set, feedthrough outputs are read, then every instance does doStep(t_k, h), then
   all outputs are read.
+* FMI calls per step and instance: one fmi2SetReal of all its Real inputs (if it has
+  any), one fmi2GetReal of all its Real outputs before doStep only if it has an output
+  with direct feedthrough and is not recorded as fed (below; the values read there are
+  used by the row alone), one fmi2DoStep, one fmi2GetReal of all its outputs after it.
+  Row N reads the feedthrough outputs of every instance that has them.
 * Recording: row k holds t_k, every input as set for the step [t_k, t_k+h) and every
   output at t_k; an instance that feeds another through an output with direct
   feedthrough (a value computed from the inputs of the step, such as a controller's
@@ -186,6 +191,8 @@ class _Inst:
         self.latest = [_start_value(info, n) for n in info.outputs]
         self.conn: list[tuple[int, "_Inst", int]] = []     # (input idx, producer, output idx)
         self.records_as_fed = False        # outputs recorded as the instances it feeds got them
+        # outputs read between the set of the inputs and doStep (see CoSimulation.__init__)
+        self.read_before_step = bool(self.ft_idx)
         self.src: list[tuple[int, int]] = []               # (input idx, source-row idx)
         self.known = False                                   # outputs read at least once
 
@@ -235,6 +242,13 @@ class CoSimulation:
             if models[pi].feedthrough.get(pv, True) and (system.algorithm != "gauss-seidel"
                                                            or position[ci] > position[pi]):
                 self.insts[pi].records_as_fed = True
+        for inst in self.insts.values():
+            # the fewest FMI calls per step: the feedthrough outputs read once the inputs are
+            # set are recorded (and seen by no one else: every output is read again after
+            # doStep before anyone uses it), so an instance recorded as fed, whose row shows
+            # its outputs after doStep (Gauss-Seidel) or after the previous step (Jacobi),
+            # is not read before its doStep; in the last row (no doStep) it is
+            inst.read_before_step = bool(inst.ft_idx) and not inst.records_as_fed
 
     # ------------------------------------------------------------------ helpers
     def t(self, k: int) -> float:
@@ -262,14 +276,17 @@ class CoSimulation:
             u[i] = src[r]
         return u
 
-    def _set_and_record(self, inst: _Inst, u: list, row: int) -> None:
-        """Set inputs, read feedthrough outputs, fill the instance's part of row ``row``
-        (an offset in the recorder's buffer; negative: not recording) with the inputs and
-        the outputs at t_k, or, for an instance ``records_as_fed``, as they were after the
-        previous step (what the instances it feeds got)."""
+    def _set_and_record(self, inst: _Inst, u: list, row: int, do_step: bool = True) -> None:
+        """Set inputs, read feedthrough outputs (unless the instance is recorded as fed and
+        steps next: no one sees them, see ``read_before_step``), fill the instance's part of
+        row ``row`` (an offset in the recorder's buffer; negative: not recording) with the
+        inputs and the outputs at t_k, or, for an instance ``records_as_fed``, as they were
+        after the previous step (what the instances it feeds got)."""
         before = inst.latest
         inst.fmu.set_inputs(u)
-        if inst.all_ft:
+        if do_step and not inst.read_before_step:
+            pass
+        elif inst.all_ft:
             inst.latest = inst.fmu.get_outputs()
         elif inst.ft_idx:
             y = inst.fmu.get_outputs()
@@ -342,7 +359,9 @@ class CoSimulation:
             for i, r in inst.src:
                 u[i] = src[r]
             fmu.set_inputs(u)
-            if inst.all_ft:
+            if do_step and not inst.read_before_step:
+                pass                         # recorded as fed: read after its doStep only
+            elif inst.all_ft:
                 inst.latest = fmu.get_outputs()
             elif inst.ft_idx:
                 y = fmu.get_outputs()
@@ -372,7 +391,7 @@ class CoSimulation:
         us = [self._inputs(inst, src) for inst in insts]
         for inst, u in zip(insts, us):
             inst.fmu.time = t
-            self._set_and_record(inst, u, row)
+            self._set_and_record(inst, u, row, do_step)
         if do_step:
             for inst in self.insts.values():
                 inst.fmu.do_step(t, self.h)
