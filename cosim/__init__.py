@@ -18,18 +18,11 @@ Functions: ``run``, ``compare_controllers``, ``parameter_sweep``, ``benchmark``,
 its subclasses ``ConfigError``, ``SimulationError``, ``BuildError``. ``__version__``.
 
 ``import cosim`` is light: the API's modules (numpy, fmpy, matplotlib) load when a name
-above is first used.
+above is first used, importlib.metadata when ``__version__`` is.
 """
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError as _NotInstalled, version as _version
-
 from .errors import BuildError, ConfigError, CosimError, SimulationError
-
-try:
-    __version__ = _version("servo-cosim")
-except _NotInstalled:       # a source tree that was never installed
-    __version__ = "unknown (not installed)"
 
 #: the names of the Python API, loaded from cosim.api when first used
 _API = ("BenchResult", "Comparison", "NewFolder", "RunResult", "SweepResult", "benchmark", "build_fmus",
@@ -38,7 +31,20 @@ _API = ("BenchResult", "Comparison", "NewFolder", "RunResult", "SweepResult", "b
 __all__ = ["BuildError", "ConfigError", "CosimError", "SimulationError", "__version__", *_API]
 
 
+def _installed_version() -> str:
+    """The installed distribution's version, or a note for a source tree never installed
+    (read when ``cosim.__version__`` is first used: importlib.metadata is slow to import)."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("servo-cosim")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def __getattr__(name: str):
+    if name == "__version__":
+        value = globals()["__version__"] = _installed_version()
+        return value
     if name in _API:
         from . import api
         value = getattr(api, name)

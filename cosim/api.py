@@ -691,7 +691,10 @@ def parameters(model, *, fmu_dir=None) -> dict[str, dict]:
 
 # ---------------------------------------------------------------------- running
 def _run_prepared(setup: _Setup, fmu_dir, out, overwrite: bool, figures: bool, progress, backend: str,
-                  folder_ready: Callable[[Path], None] | None = None) -> RunResult:
+                  folder_ready: Callable[[Path], None] | None = None, read_back: bool = True) -> RunResult:
+    """The run of :func:`run`; with ``out`` and ``read_back=False`` the result's
+    ``trajectories`` are None (results.csv not read back: the command line prints the
+    measures only)."""
     from .master import run_system
     if out is None:
         system = _check(setup.system, setup.sets, fmu_dir)
@@ -704,13 +707,32 @@ def _run_prepared(setup: _Setup, fmu_dir, out, overwrite: bool, figures: bool, p
                     e.result = RunResult.from_folder(work, keep_folder=False)
                 raise
             return RunResult.from_folder(work, keep_folder=False)
-    with _output_folder(out, overwrite, setup.inputs) as folder:
+    with _output_folder(out, overwrite, setup.inputs) as folder, _figure_workers(figures and setup.system.figures) \
+            as workers:
         system = _check(setup.system, setup.sets, fmu_dir)
         if folder_ready is not None:
             folder_ready(folder.path)
         with _noting_folder(folder.path):
-            run_system(system, folder.work, fmu_dir=fmu_dir, progress=progress, figures=figures, backend=backend)
+            run_system(system, folder.work, fmu_dir=fmu_dir, progress=progress, figures=figures, backend=backend,
+                       figure_workers=workers)
+    if not read_back:
+        return RunResult(None, json.loads((folder.path / "metrics.json").read_text()), system, folder.path)
     return RunResult.from_folder(folder.path)
+
+
+@contextlib.contextmanager
+def _figure_workers(wanted) -> Iterator[Any]:
+    """Figure workers started now, so that they are ready when the run ends (None if
+    ``wanted`` is false or none is started; see cosim.figure_worker); always ended."""
+    if not wanted:
+        yield None
+        return
+    from .figure_worker import FigureWorkers
+    workers = FigureWorkers()
+    try:
+        yield workers if workers.procs else None
+    finally:
+        workers.close()
 
 
 def run(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None, step=None,
@@ -724,10 +746,20 @@ def run(system=None, *, scenario=None, controller=None, plant=None, params=None,
     whole). ``progress(k, N, t_k)`` is called about 100 times. A run that fails raises
     :class:`SimulationError` whose ``result`` holds the rows before the failure (and, with
     ``out``, the folder keeps them); so does the ``KeyboardInterrupt`` of a Ctrl-C."""
+    return _run(system, scenario=scenario, controller=controller, plant=plant, params=params,
+                stop_time=stop_time, step=step, algorithm=algorithm, backend=backend, fmu_dir=fmu_dir, out=out,
+                overwrite=overwrite, figures=figures, progress=progress)
+
+
+def _run(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None, step=None,
+         algorithm=None, backend: str = "fmi", fmu_dir=None, out=None, overwrite: bool = False,
+         figures: bool = True, progress: ProgressFn | None = None, read_back: bool = True) -> RunResult:
+    """:func:`run`; ``read_back=False`` (``cosim run``, which prints the measures only): with
+    ``out``, results.csv is not read back and the result's ``trajectories`` are None."""
     fmu_dir = _fmu_dir(fmu_dir)
     setup = _assemble(system, scenario=scenario, controller=controller, plant=plant, params=params,
                       stop_time=stop_time, step=step, algorithm=algorithm, fmu_dir=fmu_dir)
-    return _run_prepared(setup, fmu_dir, out, overwrite, figures, progress, backend)
+    return _run_prepared(setup, fmu_dir, out, overwrite, figures, progress, backend, read_back=read_back)
 
 
 def _controller_map(controllers) -> dict[str, str]:

@@ -100,6 +100,12 @@ CYTHON_DIRECTIVES = ("language_level=3", "cdivision=False", "binding=True",
                      "embedsignature=False")
 #: set to 0 to build pure-Python FMUs only
 COMPILE_ENV = "COSIM_COMPILE"
+#: help texts of ``cosim build`` (cosim/build_user.py), here so that the command line's parser
+#: does not import the user-script builder for the other commands
+MODELS_HELP = ("built-in models to build (default: all) and/or paths of your own pythonfmu slave scripts "
+               "(Model.py: built with the same post-processing, into the current folder unless --out)")
+FILE_HELP = ("a file your script needs beside it (a module it imports, a data file); repeat for several. "
+             "Bundled with every script given")
 
 
 def _c_compiler() -> Optional[str]:
@@ -113,15 +119,40 @@ def compile_toolchain() -> Optional[str]:
     return _toolchain(os.environ.get("CC"), os.environ.get("PATH"))
 
 
-@functools.lru_cache(maxsize=8)
-def _toolchain(cc_env, path_env) -> Optional[str]:
+def _cython_version() -> Optional[str]:
+    """The installed Cython's version, or None: read from its ``Shadow.py`` (where Cython
+    keeps ``__version__``) without importing anything, else from its distribution's
+    metadata (importlib.metadata, whose import costs more than the rest of this check;
+    every run checks its FMUs against their sources)."""
+    import importlib.util
+    try:
+        spec = importlib.util.find_spec("Cython")
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None:
+        return None
+    for folder in spec.submodule_search_locations or ():
+        try:
+            text = Path(folder, "Shadow.py").read_text(encoding="utf-8", errors="replace")
+        except OSError:
+            continue
+        m = re.search(r"""^__version__\s*=\s*["']([^"']+)["']""", text, re.M)
+        if m:
+            return m.group(1)
     try:
         from importlib.metadata import PackageNotFoundError, version
         try:
-            cython = version("Cython")
+            return version("Cython")
         except PackageNotFoundError:
             return None
     except ImportError:  # pragma: no cover
+        return None
+
+
+@functools.lru_cache(maxsize=8)
+def _toolchain(cc_env, path_env) -> Optional[str]:
+    cython = _cython_version()
+    if cython is None:
         return None
     cc = _c_compiler()
     include = sysconfig.get_paths().get("include") or ""

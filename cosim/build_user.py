@@ -54,6 +54,7 @@ from typing import Iterable, Optional, Sequence
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, fromstring, tostring
 
+from .build import FILE_HELP, MODELS_HELP  # noqa: F401  (re-exported; kept in cosim.build for the parser)
 from .build import (SHARED_PACKAGE, SHIM_SOURCE, SOURCES, BuildError, _folder_lock, _package_files, _purge_modules,
                     _rewrite_archive, build_fmu, compile_shim, default_fmu_dir, discover_models, validate)
 from .errors import ConfigError
@@ -485,10 +486,6 @@ def looks_like_script(arg: str) -> bool:
     return arg.endswith(".py") or os.sep in arg or "/" in arg or Path(arg).exists()
 
 
-MODELS_HELP = ("built-in models to build (default: all) and/or paths of your own pythonfmu slave scripts "
-               "(Model.py: built with the same post-processing, into the current folder unless --out)")
-FILE_HELP = ("a file your script needs beside it (a module it imports, a data file); repeat for several. "
-             "Bundled with every script given")
 
 
 def main(argv=None) -> int:

@@ -203,7 +203,7 @@ def _parser(all_commands: bool = True) -> argparse.ArgumentParser:
     parser.add_argument("--version", action=_VersionAction, help="print the version of servo-cosim and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    from .build_user import FILE_HELP, MODELS_HELP
+    from .build import FILE_HELP, MODELS_HELP
     b = sub.add_parser("build", help="build and validate the FMUs, or your own pythonfmu script (Model.py)",
                        description="Build every FMU in fmu_sources/ (or those named), post-process and validate them; "
                                    "or build your own pythonfmu slave script (path/to/Model.py) the same way "
@@ -336,7 +336,7 @@ def _stamp() -> str:
 
 
 def _cmd_run(args) -> int:
-    from .api import NewFolder, run
+    from .api import NewFolder, _run
 
     if args.list_scenarios:
         return _cmd_list_scenarios()
@@ -344,9 +344,10 @@ def _cmd_run(args) -> int:
         else Path(args.controller).stem
     progress = Progress()
     try:
-        result = run(**_api_args(args), controller=args.controller, backend=args.backend,
-                     out=args.out if args.out is not None else NewFolder("runs", f"{label}-{_stamp()}"),
-                     overwrite=args.overwrite, figures=not args.no_figures, progress=progress)
+        # the measures are printed, the rows are not: results.csv is not read back
+        result = _run(**_api_args(args), controller=args.controller, backend=args.backend,
+                      out=args.out if args.out is not None else NewFolder("runs", f"{label}-{_stamp()}"),
+                      overwrite=args.overwrite, figures=not args.no_figures, progress=progress, read_back=False)
     finally:
         progress.done()
     print(f"run folder: {_shown(result.folder)}")

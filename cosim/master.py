@@ -17,6 +17,9 @@ Public API (the CLI calls these):
   Writes into ``out_dir`` (created): ``system.json`` (the system, FMU paths resolved),
   ``results.csv`` (streamed, see cosim.loop), ``metrics.json`` and, if ``figures``, the
   figures PNG. ``progress(k, N, t_k)`` is called about 100 times per run.
+  ``figure_workers`` (a started :class:`cosim.figure_worker.FigureWorkers`, or None: drawn
+  in this process) draws the figures in other processes, handed over as soon as
+  results.csv is complete, while the measures are computed here; the same files.
 
 Files: every file but results.csv is written under a temporary name and renamed into
 place (cosim.output), so none is ever seen truncated. results.csv streams (a long run
@@ -173,7 +176,7 @@ _WARNED: set = set()     # warnings already printed by this process
 
 def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None = None,
                fmu_dir: Any = None, progress: ProgressFn | None = None, figures: bool = True,
-               block_rows: int = 500, backend: str = "fmi") -> RunResult:
+               block_rows: int = 500, backend: str = "fmi", figure_workers: Any = None) -> RunResult:
     from .direct import BACKENDS, check_direct
     if backend not in BACKENDS:
         raise ConfigError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
@@ -236,6 +239,14 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         data = {"status": "failed", "message": message, "wall_time_s": wall, "steps_done": steps, **info}
         _write_json(metrics_path, data)
         raise failure
+    drawing = None
+    if figures and system.figures:
+        from .plots import run_subtitle
+        subtitle = run_subtitle(system.name, {n: m.model_name for n, m in models.items()})
+        if figure_workers is not None:
+            # handed over now: the workers draw while the measures are computed here
+            figure_workers.submit(system.figures, out / "results.csv", out, subtitle=subtitle)
+            drawing = figure_workers
     measures = compute_metrics(system.metrics, out / "results.csv")
     for key in skipped.get("measures", ()):     # lumped_nrmse of the estimates that remain is not it
         measures.pop(key, None)
@@ -244,8 +255,9 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
     if note:
         data["measures_note"] = note
     _write_json(metrics_path, data)
-    if figures and system.figures:
-        from .plots import make_figures, run_subtitle
-        make_figures(system.figures, out / "results.csv", out,
-                     subtitle=run_subtitle(system.name, {n: m.model_name for n, m in models.items()}))
+    if drawing is not None:
+        drawing.wait()
+    elif figures and system.figures:
+        from .plots import make_figures
+        make_figures(system.figures, out / "results.csv", out, subtitle=subtitle)
     return RunResult(run_dir=out, status="ok", steps=steps, wall_time_s=wall, metrics=json_safe(data))

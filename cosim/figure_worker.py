@@ -1,0 +1,258 @@
+"""The figures of a run drawn by worker processes started before the run, so that
+matplotlib's import (most of a figure's cost in a fresh process) and the drawing run on
+the other core while this process co-simulates and computes the measures.
+
+Contract:
+
+* ``FigureWorkers(n)`` starts ``n`` processes ``python -m cosim.figure_worker`` (the
+  interpreter of this process, this ``cosim`` package first on its path; ``n=None``:
+  :func:`default_workers`). Each imports matplotlib and :mod:`cosim.plots`, draws one
+  throw-away figure in memory (the font and text caches loaded), and waits for one job on
+  its stdin. Nothing is started when ``n`` is 0 or the interpreter is not known.
+* ``submit(figures, csv_path, out_dir, dpi, subtitle)`` sends each worker its share of the
+  figures (round robin, in order) and returns at once; ``wait()`` returns the written paths
+  in the order of ``figures``. The worker runs :func:`cosim.plots.make_figures` on its
+  share: the files are those an in-process ``make_figures`` writes (the same function on
+  the same rows). A share whose worker could not start, died, or reported an error is
+  drawn in this process by ``make_figures``, so a figure is never lost and an error is
+  raised here exactly as without workers.
+* ``close()`` (also on leaving ``with``) kills every worker that is still running (one
+  that got no job, or whose answer was not collected: a run that failed, was interrupted
+  or has no figures) and reaps them all. Always call it: no process is left behind.
+
+Protocol (one line each way, JSON): the job ``{"figures": [...], "csv": path, "out": dir,
+"dpi": n, "subtitle": text}`` (figures as in system.json); the answer ``{"ok": true,
+"written": [paths]}`` or ``{"ok": false, "error": text}`` on the worker's stdout, prefixed
+by ``RESULT_PREFIX`` (anything else a library prints there is ignored).
+
+``COSIM_FIGURE_WORKERS`` (an integer >= 0) overrides the number of workers
+(:func:`default_workers`: 1 when a CPU is idle when the run starts and matplotlib is not
+imported yet, else 0).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+#: the line of the worker's stdout that carries its answer starts with this
+RESULT_PREFIX = "cosim-figure-worker:"
+#: seconds to wait for a killed worker to be reaped
+CLOSE_TIMEOUT_S = 5.0
+ENV_WORKERS = "COSIM_FIGURE_WORKERS"
+
+
+def default_workers() -> int:
+    """Workers for one run's figures: ``$COSIM_FIGURE_WORKERS`` if set to an integer >= 0;
+    else 0 when matplotlib is imported in this process already (drawing here costs less
+    than importing it again elsewhere); else 1 when a CPU of this process's is idle now
+    (:func:`idle_cpus` >= 1: one co-simulates, one draws), else 0: on a machine whose cores
+    are all busy a worker would only add its own start-up to the CPU time."""
+    text = os.environ.get(ENV_WORKERS, "").strip()
+    if text:
+        try:
+            n = int(text)
+        except ValueError:
+            n = -1
+        if n >= 0:
+            return n
+    if "matplotlib" in sys.modules:       # imported here already: drawing here is cheaper
+        return 0
+    return 1 if idle_cpus() >= 1.0 else 0
+
+
+def usable_cpus() -> int:
+    """CPUs this process may run on (its affinity mask where the platform has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def idle_cpus() -> float:
+    """Usable CPUs minus the tasks that want one now besides this process: the
+    instantaneous count of runnable tasks (Linux, /proc/loadavg), else the 1-minute load
+    average; all usable CPUs where neither exists."""
+    cpus = usable_cpus()
+    try:
+        with open("/proc/loadavg") as f:
+            others = int(f.read().split()[3].split("/")[0]) - 1      # this process is running
+    except (OSError, ValueError, IndexError):
+        try:
+            others = os.getloadavg()[0]
+        except (AttributeError, OSError):
+            others = 0
+    return cpus - max(0.0, float(others))
+
+
+def _figure_dicts(figures) -> list[dict]:
+    out = []
+    for f in figures:
+        series = []
+        for s in f.series:
+            sd = {"label": s.label}
+            sd.update({"column": s.column} if s.column is not None else {"expr": s.expr})
+            series.append(sd)
+        out.append({"file": f.file, "title": f.title, "ylabel": f.ylabel, "series": series})
+    return out
+
+
+def _figure_specs(dicts: list[dict]):
+    from .system import FigureSpec, SeriesSpec
+    return [FigureSpec(file=d["file"], title=d["title"], ylabel=d["ylabel"],
+                       series=[SeriesSpec(label=s["label"], column=s.get("column"), expr=s.get("expr"))
+                               for s in d["series"]]) for d in dicts]
+
+
+class FigureWorkers:
+    """Worker processes for one run's figures (see the module docstring)."""
+
+    def __init__(self, n: int | None = None):
+        n = default_workers() if n is None else max(0, int(n))
+        self.procs: list = []
+        self._jobs: list = []           # (proc or None, [figure indices])
+        self._figures: list = []
+        self._args: tuple = ()
+        if n == 0 or not sys.executable:
+            return
+        env = dict(os.environ)
+        here = str(Path(__file__).resolve().parent.parent)     # the folder holding this cosim package
+        env["PYTHONPATH"] = os.pathsep.join([here] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        env.pop("MPLBACKEND", None)     # the worker draws with Agg whatever the user's default is
+        for _ in range(n):
+            try:
+                self.procs.append(subprocess.Popen(
+                    [sys.executable, "-m", "cosim.figure_worker"], stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE, env=env, text=True, close_fds=True))
+            except OSError:
+                break
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def submit(self, figures, csv_path, out_dir, dpi: int = 120, subtitle: str = "") -> None:
+        """Hand the figures to the workers (returns at once; :meth:`wait` collects them)."""
+        self._figures = list(figures)
+        self._args = (str(Path(csv_path).absolute()), str(Path(out_dir).absolute()), int(dpi), str(subtitle))
+        procs = [p for p in self.procs if p.poll() is None]
+        shares = [list(range(i, len(self._figures), len(procs))) for i in range(len(procs))] if procs else []
+        self._jobs = []
+        for proc, share in zip(procs, shares):
+            if not share:
+                continue
+            job = {"figures": _figure_dicts([self._figures[i] for i in share]), "csv": self._args[0],
+                   "out": self._args[1], "dpi": self._args[2], "subtitle": self._args[3]}
+            try:
+                proc.stdin.write(json.dumps(job) + "\n")
+                proc.stdin.close()
+            except OSError:                 # the worker died: its share is drawn here
+                proc = None
+            self._jobs.append((proc, share))
+        done = {i for _, share in self._jobs for i in share}
+        rest = [i for i in range(len(self._figures)) if i not in done]
+        if rest:
+            self._jobs.append((None, rest))
+
+    def wait(self) -> list[Path]:
+        """The figures' paths, in the order given to :meth:`submit`, once all are written."""
+        from .plots import make_figures
+        csv, out, dpi, subtitle = self._args
+        written: dict[int, Path] = {}
+        redo: list[int] = []
+        for proc, share in self._jobs:
+            answer = self._answer(proc) if proc is not None else None
+            if answer is not None and answer.get("ok") and len(answer.get("written", ())) == len(share):
+                written.update({i: Path(p) for i, p in zip(share, answer["written"])})
+            else:
+                redo += share
+        if redo:                          # drawn here, as without workers (errors raised here)
+            redo.sort()
+            paths = make_figures([self._figures[i] for i in redo], csv, out, dpi=dpi, subtitle=subtitle)
+            written.update(zip(redo, paths))
+        self._jobs = []
+        return [written[i] for i in range(len(self._figures))]
+
+    @staticmethod
+    def _answer(proc) -> dict | None:
+        try:
+            text = proc.stdout.read()
+            proc.wait()
+        except (OSError, ValueError):
+            return None
+        for line in reversed(text.splitlines()):
+            if line.startswith(RESULT_PREFIX):
+                try:
+                    return json.loads(line[len(RESULT_PREFIX):])
+                except ValueError:
+                    return None
+        return None
+
+    def close(self) -> None:
+        """End every worker still running (see the module docstring); never raises. A worker
+        that got no job, or whose answer was not collected, is killed at once; one that
+        answered is reaped."""
+        for proc in self.procs:
+            try:
+                if proc.poll() is None:
+                    proc.kill()
+                proc.wait(timeout=CLOSE_TIMEOUT_S)
+            except (OSError, subprocess.TimeoutExpired):
+                pass
+            for stream in (proc.stdin, proc.stdout):
+                try:
+                    if stream is not None:
+                        stream.close()
+                except OSError:
+                    pass
+        self.procs = []
+
+
+def _warm_up() -> None:
+    """Draw a small figure into memory: matplotlib's modules, the font and its text layout
+    loaded before the job arrives."""
+    import io
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(2, 1.5))
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    ax.plot([0.0, 1.0], [0.0, 1.0], label="x")
+    ax.set_xlabel("time [s]")
+    ax.set_title("warm-up", fontsize=8)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(io.BytesIO(), format="png", dpi=50, pil_kwargs={"compress_level": 1})
+
+
+def main() -> int:
+    """The worker: warm up, read one job from stdin, draw it, answer on stdout."""
+    try:
+        import cosim.plots  # noqa: F401  (numpy, the readers)
+        _warm_up()
+    except Exception:
+        pass                                 # the job's own drawing reports what is wrong
+    line = sys.stdin.readline()
+    if not line.strip():                     # closed without a job: the run needs no figures
+        return 0
+    try:
+        from cosim.plots import make_figures
+        job = json.loads(line)
+        paths = make_figures(_figure_specs(job["figures"]), job["csv"], job["out"], dpi=int(job["dpi"]),
+                             subtitle=job["subtitle"])
+        answer = {"ok": True, "written": [str(p) for p in paths]}
+    except BaseException as exc:             # noqa: BLE001  (reported; the parent draws it again)
+        answer = {"ok": False, "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
+    sys.stdout.write(RESULT_PREFIX + json.dumps(answer) + "\n")
+    sys.stdout.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,106 @@
+"""Figures drawn by worker processes (cosim/figure_worker.py): the same PNG files as drawn
+in-process, a worker that dies or fails leaves its figures to this process (never lost,
+the same error), and no worker outlives its run."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from cli_helpers import copy_fmus, run_cli
+from cosim.errors import ConfigError
+from cosim.figure_worker import FigureWorkers, default_workers
+from cosim.plots import make_figures
+from cosim.system import system_from_dict
+
+FIGURES = ["fig2_friction.png", "fig3_load.png", "fig4_position.png", "fig5_tracking_error.png",
+           "fig6_control.png"]
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory, fmu_path):
+    return copy_fmus(tmp_path_factory.mktemp("figw_fmus"), fmu_path, ("DCMotor", "AFSMC"))
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory, fmu_dir):
+    """The paper run (3 s) drawn by the command with one worker and with none."""
+    out = tmp_path_factory.mktemp("figw_runs")
+    for n in (1, 0):
+        p = run_cli("run", "--stop-time", "3", "--out", str(out / f"w{n}"), cwd=out, fmu_dir=fmu_dir,
+                    COSIM_FIGURE_WORKERS=n)
+        assert p.returncode == 0, p.stderr
+    return out
+
+
+def system_of(run: Path):
+    return system_from_dict(json.loads((run / "system.json").read_text()))
+
+
+def test_the_command_draws_the_same_files_with_a_worker(runs):
+    for name in FIGURES:
+        a, b = (runs / "w1" / name).read_bytes(), (runs / "w0" / name).read_bytes()
+        assert a[:8] == b"\x89PNG\r\n\x1a\n" and a == b, name
+    assert sorted(p.name for p in (runs / "w1").iterdir()) == sorted(
+        FIGURES + ["metrics.json", "results.csv", "system.json"])
+
+
+def test_workers_draw_what_make_figures_draws(runs, tmp_path):
+    run = runs / "w0"
+    figures = system_of(run).figures
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    ref.mkdir()
+    out.mkdir()
+    make_figures(figures, run / "results.csv", ref, subtitle="what ran")
+    with FigureWorkers(2) as workers:
+        procs = list(workers.procs)
+        assert len(procs) == 2
+        workers.submit(figures, run / "results.csv", out, subtitle="what ran")
+        paths = workers.wait()
+    assert [p.name for p in paths] == FIGURES
+    assert all(p.returncode == 0 for p in procs)
+    for name in FIGURES:
+        assert (out / name).read_bytes() == (ref / name).read_bytes(), name
+
+
+def test_a_dead_worker_leaves_its_figures_to_this_process(runs, tmp_path):
+    run = runs / "w0"
+    figures = system_of(run).figures
+    with FigureWorkers(1) as workers:
+        workers.procs[0].kill()
+        workers.procs[0].wait()
+        workers.submit(figures, run / "results.csv", tmp_path, subtitle="x")
+        paths = workers.wait()
+    assert [p.name for p in paths] == FIGURES and all(p.is_file() for p in paths)
+
+
+def test_a_failing_figure_raises_here_as_without_workers(runs, tmp_path):
+    run = runs / "w0"
+    figures = system_of(run).figures
+    figures[1].series[0].column = "plant.no_such_column"
+    with pytest.raises(ConfigError) as without:
+        make_figures(figures, run / "results.csv", tmp_path / "a")
+    with FigureWorkers(1) as workers:
+        workers.submit(figures, run / "results.csv", tmp_path, subtitle="")
+        with pytest.raises(ConfigError) as with_workers:
+            workers.wait()
+    assert str(with_workers.value) == str(without.value) and "no_such_column" in str(without.value)
+
+
+def test_close_ends_workers_that_got_no_job():
+    workers = FigureWorkers(2)
+    procs = list(workers.procs)
+    workers.close()
+    assert procs and all(p.returncode is not None for p in procs) and workers.procs == []
+
+
+def test_number_of_workers(monkeypatch):
+    monkeypatch.setenv("COSIM_FIGURE_WORKERS", "3")
+    assert default_workers() == 3
+    monkeypatch.setenv("COSIM_FIGURE_WORKERS", "0")
+    assert default_workers() == 0
+    monkeypatch.setenv("COSIM_FIGURE_WORKERS", "many")        # not a count: the default rule
+    import matplotlib  # noqa: F401                               # imported here: drawn here
+    assert default_workers() == 0
+    assert FigureWorkers(0).procs == []
