@@ -7,9 +7,10 @@ Measured in one process, all runs interleaved, median over ``repeats`` (10 s at 
 * ``direct``: the same with the direct backend (the same slave classes in-process);
 * ``direct_norec``: the direct backend without a recorder;
 * ``slave_replay``: exactly the calls the master makes into the slaves (``set_real`` of the
-  inputs, ``get_real`` of the outputs before the step if some have direct feedthrough,
-  ``do_step``, ``get_real`` after it), in the master's order, with the inputs the direct run
-  recorded, from a bare Python loop: no master, no FMI;
+  inputs, ``get_real`` of the outputs before the step where the master reads there: an
+  instance with a feedthrough output that is not recorded as fed, ``do_step``, ``get_real``
+  after it), in the master's order, with the inputs the direct run recorded, from a bare
+  Python loop: no master, no FMI;
 * ``physics_replay``: the models' arithmetic alone on the same inputs: per step and
   instance, inputs assigned, ``update_outputs()`` (the recomputation a set of the inputs
   triggers) and ``advance(t, h)``: what the slaves compute, without their checks and
@@ -151,7 +152,10 @@ def replay(kind: str, inputs: dict, only: str | None = None, stop=None) -> float
             if only is not None and name != only:
                 continue
             fmu = insts[name]
-            ft = any(models[name].feedthrough[o] for o in models[name].outputs)
+            # read before doStep exactly where the master reads (cosim.loop: not for an
+            # instance recorded as fed; sources before that rule read every feedthrough one)
+            ft = getattr(sim.insts[name], "read_before_step",
+                         any(models[name].feedthrough[o] for o in models[name].outputs))
             plan.append((fmu.slave, list(fmu.in_vr), list(fmu.out_vr), ft, inputs[name]))
         if kind == "slave":
             start = time.process_time()

@@ -232,7 +232,14 @@ def _warm_up() -> None:
 
 
 def main() -> int:
-    """The worker: warm up, read one job from stdin, draw it, answer on stdout."""
+    """The worker: warm up, read one job from stdin, draw it, answer on stdout. Ctrl-C is
+    the parent's to handle (it ends the worker); a parent that dies closes the worker's
+    stdin, and the worker exits."""
+    import signal
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except (ValueError, OSError, AttributeError):  # pragma: no cover
+        pass
     try:
         import cosim.plots  # noqa: F401  (numpy, the readers)
         _warm_up()
