@@ -66,7 +66,7 @@ from .degrade import usable, warning
 from .errors import ConfigError, SimulationError
 from .fmu_loader import FmuInstance, ModelInfo, check_system
 from .loop import CoSimulation, ProgressFn, derive_order
-from .metrics import compute_metrics, json_safe, measures_note
+from .metrics import RecordedMeasures, compute_metrics, json_safe, measures_note
 from .output import atomic_write_text
 from .recorder import CsvRecorder
 from .system import System
@@ -195,6 +195,7 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
     metrics_path = out / "metrics.json"
     instances = open_instances(system, models, backend, direct_models)
     recorder = None
+    tap = None
     sim = None
     failure: BaseException | None = None
     message = ""
@@ -206,6 +207,11 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         metrics_path.unlink(missing_ok=True)
         sim = CoSimulation(system, models, instances, block_rows=block_rows)
         recorder = CsvRecorder(out / "results.csv", sim.columns, block_rows)
+        if system.metrics is not None:
+            try:             # the measures accumulated as the rows are written: not read back
+                recorder.tap = tap = RecordedMeasures(system.metrics, sim.columns)
+            except KeyError:
+                pass         # a column the measures need is not recorded: compute_metrics says so
         sim.recorder = recorder
         sim.run(progress)
     except SimulationError as e:
@@ -247,7 +253,7 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
             # handed over now: the workers draw while the measures are computed here
             figure_workers.submit(system.figures, out / "results.csv", out, subtitle=subtitle)
             drawing = figure_workers
-    measures = compute_metrics(system.metrics, out / "results.csv")
+    measures = tap.result() if tap is not None else compute_metrics(system.metrics, out / "results.csv")
     for key in skipped.get("measures", ()):     # lumped_nrmse of the estimates that remain is not it
         measures.pop(key, None)
     data = {**measures, "status": "ok", "wall_time_s": wall, **info}

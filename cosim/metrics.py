@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .recorder import iter_column_blocks
+from .recorder import READ_BLOCK_ROWS, iter_column_blocks
 from .system import MetricsSpec
 
 WINDOW_TOL = 1e-9
@@ -202,6 +202,53 @@ class StreamingMeasures:
                 out[f"{key}_nrmse"] = ratio(self.d2[key], self.t2[key], self.scale[key])
             out["lumped_nrmse"] = ratio(self.lump_d2, self.lump_t2, self.lump_scale)
         return out
+
+
+class RecordedMeasures:
+    """The measures of ``spec`` from the rows as a :class:`~cosim.recorder.CsvRecorder`
+    writes them (its ``tap``), so that a run needs not read results.csv back.
+
+    ``RecordedMeasures(spec, columns)`` (``columns``: the recorder's header; KeyError if one
+    the spec needs is missing) is called with each written block (``(buf, n)``: the flat
+    buffer and its count of complete rows); ``result()`` returns what
+    :func:`compute_metrics` returns for the finished file, to the last bit: the same blocks
+    (``READ_BLOCK_ROWS`` rows each from the first row), laid out as the file's reader lays
+    them out (one C-ordered float64 array of the needed columns, a view per column), with
+    the values the file reads back as (``'%.17g'`` round-trips every float exactly)."""
+
+    def __init__(self, spec: MetricsSpec, columns: list[str]):
+        self.acc = StreamingMeasures(spec)
+        self.names = list(dict.fromkeys(["time"] + spec.columns()))
+        pos = {c: i for i, c in enumerate(columns)}
+        missing = [n for n in self.names if n not in pos]
+        if missing:
+            raise KeyError(missing[0])
+        self.idx = [pos[n] for n in self.names]
+        self.width = len(columns)
+        self.block = READ_BLOCK_ROWS
+        self.parts: list = []
+        self.rows = 0
+
+    def __call__(self, buf: list, n: int) -> None:
+        if n <= 0:
+            return
+        self.parts.append(np.array(buf[: n * self.width], dtype=float).reshape(n, self.width)[:, self.idx])
+        self.rows += n
+        if self.rows >= self.block:
+            data = np.concatenate(self.parts)
+            while len(data) >= self.block:
+                self._add(np.ascontiguousarray(data[: self.block]))
+                data = data[self.block:]
+            self.parts, self.rows = ([data] if len(data) else []), len(data)
+
+    def _add(self, data: np.ndarray) -> None:
+        self.acc.add({name: data[:, i] for i, name in enumerate(self.names)})
+
+    def result(self) -> dict[str, float]:
+        if self.parts:
+            self._add(np.ascontiguousarray(np.concatenate(self.parts)))
+            self.parts, self.rows = [], 0
+        return self.acc.result()
 
 
 def compute_metrics(spec: MetricsSpec | None, csv_path: str | Path) -> dict[str, float]:

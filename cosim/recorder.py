@@ -8,7 +8,9 @@ Contract:
     ``buf[offset + j]``), ``commit()`` marks it complete. A block of complete rows is
     written with ``'%.17g'`` (round-trips every float exactly) and flushed when it is
     full, on ``flush()`` and on ``close()``. An uncommitted (partly filled) row is never
-    written, so the file never holds a truncated row. Memory: one block.
+    written, so the file never holds a truncated row. Memory: one block. ``tap``, if set,
+    is called with ``(buf, n)`` for each block of ``n`` rows written (the measures of a run
+    are accumulated so, cosim.metrics.RecordedMeasures).
   * ``read_columns(path, names)`` reads only the named columns back as float arrays.
   * ``iter_column_blocks(path, names, rows)`` yields the same columns block by block
     (at most ``rows`` rows each), so a reader of a long run needs one block of memory;
@@ -40,6 +42,9 @@ class CsvRecorder:
         self._n = 0
         self._row_fmt = ",".join(["%.17g"] * self.width) + "\n"
         self.rows_written = 0
+        #: called with (buf, n) for every block of n complete rows as it is written (see
+        #: cosim.metrics.RecordedMeasures), or None
+        self.tap = None
         self._f = open(self.path, "w", newline="")
         self._f.write(",".join(self.columns) + "\n")
         self._f.flush()
@@ -60,6 +65,8 @@ class CsvRecorder:
             # the bytes np.savetxt(fmt="%.17g", delimiter=",") writes, formatted by one
             # %-operation per block instead of one per row (about 10x less time per row)
             self._f.write((self._row_fmt * self._n) % tuple(self.buf[: self._n * self.width]))
+            if self.tap is not None:
+                self.tap(self.buf, self._n)
             self.rows_written += self._n
             self._n = 0
         self._f.flush()
