@@ -23,10 +23,6 @@ Contract:
     (default ``DEFAULT_OUTPUT_LIMIT``; system ``[limits]``); an output that is not finite
     or beyond its bound stops the run (SimulationError, status 'non-finite' or
     'out-of-bounds', naming instance, variable, value, bound and time).
-  * Extraction (``extract_fmu``): every instance gets its own folder holding the whole
-    archive; its files are copied from an extraction kept per content hash in a private
-    cache folder (``extract_cache_dir``; made on first use, checked against its manifest
-    of sizes and modification times at every use), else extracted from the archive.
   * ``FmuInstance`` owns one instance: the FMU extracted into a private temp dir,
     an ``FMU2Slave``, log lines captured in a bounded deque. Every FMI call goes through
     methods that turn a failure into ``SimulationError`` naming the instance, the FMI
@@ -38,7 +34,6 @@ Contract:
 from __future__ import annotations
 
 import collections
-import contextlib
 import dataclasses
 import hashlib
 import math
@@ -139,150 +134,6 @@ def safe_extract(path: str | Path, dest: str | Path, what: str = "FMU") -> Path:
     except (OSError, RuntimeError) as e:
         raise ConfigError(f"{path.name}: cannot extract: {e}") from None
     return dest
-
-
-#: extracted FMUs kept for reuse (see extract_fmu); oldest dropped beyond this many
-EXTRACT_CACHE_ENTRIES = 16
-#: environment variable: a folder for the extraction cache, or "0" for none
-EXTRACT_CACHE_ENV = "COSIM_EXTRACT_CACHE"
-_MANIFEST = ".cosim-extracted.json"
-
-
-def extract_cache_dir() -> Path | None:
-    """The folder of the extraction cache (created, private to this user), or None when
-    ``$COSIM_EXTRACT_CACHE`` is ``0`` or the folder cannot be made or is not safe to use
-    (not a directory of ours, a link, writable by others). Default: ``servo-cosim/extracted``
-    in the user's cache folder (``$XDG_CACHE_HOME`` or ``~/.cache``, beside the built FMUs'
-    default folder; not the temporary folder, which a run leaves as it found it)."""
-    env = os.environ.get(EXTRACT_CACHE_ENV, "").strip()
-    if env == "0":
-        return None
-    uid = os.getuid() if hasattr(os, "getuid") else None
-    try:
-        root = Path(env) if env else \
-            Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "servo-cosim" / "extracted"
-        root.parent.mkdir(parents=True, exist_ok=True)
-        root.mkdir(mode=0o700, exist_ok=True)
-        st = os.lstat(root)
-    except (RuntimeError, OSError):          # no home folder, a read-only one...
-        return None
-    if not stat.S_ISDIR(st.st_mode) or (uid is not None and st.st_uid != uid) or st.st_mode & 0o022:
-        return None
-    return root
-
-
-def _manifest_ok(entry: Path, manifest: list) -> bool:
-    """Every file of the manifest is there with its recorded size and modification time."""
-    try:
-        for rel, size, mtime in manifest:
-            st = os.stat(entry.joinpath(*PurePosixPath(rel).parts))
-            if st.st_size != size or st.st_mtime_ns != mtime:
-                return False
-    except (OSError, TypeError, ValueError):
-        return False
-    return True
-
-
-def _read_manifest(entry: Path) -> list | None:
-    try:
-        import json
-        manifest = json.loads((entry / _MANIFEST).read_text())
-    except (OSError, ValueError):
-        return None
-    return manifest if isinstance(manifest, list) and _manifest_ok(entry, manifest) else None
-
-
-def _cache_entry(path: Path, sha256: str, root: Path) -> tuple[Path, list] | None:
-    """The cached extraction of the FMU whose content has hash ``sha256`` (extracted into
-    the cache first if it is not there), with its manifest; None if it cannot be had."""
-    import json
-    entry = root / sha256
-    manifest = _read_manifest(entry)
-    if manifest is not None:
-        with contextlib.suppress(OSError):
-            os.utime(entry)                  # recently used: kept by the pruning
-        return entry, manifest
-    if entry.exists():                       # incomplete or changed since: made again
-        shutil.rmtree(entry, ignore_errors=True)
-    part = Path(tempfile.mkdtemp(prefix=".part-", dir=root))
-    try:
-        safe_extract(path, part)
-        if sha256_of(path) != sha256:        # the file changed meanwhile: not cached
-            return None
-        manifest = []
-        for dirpath, _, files in os.walk(part):
-            for f in files:
-                full = Path(dirpath, f)
-                st = full.stat()
-                manifest.append([full.relative_to(part).as_posix(), st.st_size, st.st_mtime_ns])
-        (part / _MANIFEST).write_text(json.dumps(manifest))
-        try:
-            os.rename(part, entry)
-        except OSError:                      # another process cached it meanwhile
-            manifest = _read_manifest(entry)
-            return (entry, manifest) if manifest is not None else None
-        part = None
-    except (ConfigError, OSError):
-        return None
-    finally:
-        if part is not None:
-            shutil.rmtree(part, ignore_errors=True)
-    _prune(root)
-    return entry, manifest
-
-
-def _prune(root: Path, keep: int = EXTRACT_CACHE_ENTRIES) -> None:
-    """Drop all but the ``keep`` most recently used entries, and leftovers of extractions
-    that were interrupted more than an hour ago."""
-    import time
-    try:
-        entries = [(e.stat().st_mtime, e) for e in root.iterdir() if e.is_dir()]
-    except OSError:
-        return
-    parts = [(m, e) for m, e in entries if e.name.startswith(".part-")]
-    done = sorted(((m, e) for m, e in entries if not e.name.startswith(".")), reverse=True)
-    for m, e in parts:
-        if m < time.time() - 3600:
-            shutil.rmtree(e, ignore_errors=True)
-    for _, e in done[keep:]:
-        shutil.rmtree(e, ignore_errors=True)
-
-
-def extract_fmu(path: str | Path, dest: str | Path, sha256: str | None = None) -> Path:
-    """The FMU ``path`` extracted into the existing, empty folder ``dest``: a private copy
-    for one instance, as :func:`safe_extract` writes it.
-
-    With ``sha256`` (the hash of the file's content, as ModelInfo has it), the files are
-    copied from an extraction kept in :func:`extract_cache_dir` under that hash (made
-    there first if missing): a copy is cheaper than decompressing, and keyed on the
-    content, an entry never serves another file (a rebuilt FMU or another user FMU has
-    another hash). An entry whose files no longer have the size and modification time
-    recorded when it was made is made again; if the cache cannot be used, the FMU is
-    extracted directly. The instance's folder is its own in every case (an FMU may write
-    into its folder; nothing it writes reaches the cache or another instance)."""
-    path, dest = Path(path), Path(dest)
-    root = extract_cache_dir() if sha256 else None
-    cached = _cache_entry(path, sha256, root) if root is not None else None
-    if cached is not None:
-        entry, manifest = cached
-        try:
-            for rel, size, _ in manifest:
-                target = dest.joinpath(*PurePosixPath(rel).parts)
-                target.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(entry.joinpath(*PurePosixPath(rel).parts), target)
-                if target.stat().st_size != size:
-                    raise OSError(f"{rel}: copied {target.stat().st_size} bytes of {size}")
-            for dirpath, dirs, _ in os.walk(entry):       # empty folders of the archive too
-                for d in dirs:
-                    (dest / Path(dirpath, d).relative_to(entry)).mkdir(parents=True, exist_ok=True)
-            return dest
-        except OSError:                      # pruned by another process meanwhile, disk...: extracted directly
-            for child in list(dest.iterdir()):
-                if child.is_dir() and not child.is_symlink():
-                    shutil.rmtree(child)
-                else:
-                    child.unlink()
-    return safe_extract(path, dest)
 
 
 def _bound(text) -> float | None:
@@ -604,7 +455,7 @@ class FmuInstance:
         self.unzip_dir = tempfile.mkdtemp(prefix=f"cosim_{name}_", dir=self.temp_root)
         cwd = os.getcwd()
         try:
-            extract_fmu(info.path, self.unzip_dir, info.sha256)
+            safe_extract(info.path, self.unzip_dir)
             try:
                 self.slave = FMU2Slave(guid=info.guid, unzipDirectory=self.unzip_dir,
                                        modelIdentifier=info.model_identifier, instanceName=name)
