@@ -34,6 +34,7 @@ Contract:
 from __future__ import annotations
 
 import collections
+import dataclasses
 import hashlib
 import math
 import os
@@ -217,6 +218,11 @@ class VarInfo:
     whole: bool = False          # a Real of declaredType INTEGER_VALUED_TYPES: whole numbers only
 
 
+#: ModelInfo.read's memory of files read in this process (oldest dropped beyond this many)
+READ_CACHE_ENTRIES = 64
+_READ_CACHE: dict = {}
+
+
 @dataclass
 class ModelInfo:
     """What the master needs from one modelDescription.xml."""
@@ -235,11 +241,30 @@ class ModelInfo:
 
     @classmethod
     def read(cls, path: str | Path) -> "ModelInfo":
-        import fmpy
+        """The ModelInfo of the FMU file ``path`` (ConfigError with one line if it cannot
+        run here). A file read before in this process with the same content (its SHA-256,
+        which ModelInfo records anyway) is not parsed again: a run reads its FMUs once to
+        check the system and again to run it."""
         path = Path(path)
         if not path.is_file():
             raise ConfigError(f"FMU file not found: {path}")
-        members = check_archive(path, "FMU")
+        members = check_archive(path, "FMU")      # first: refuses a file that is no zip at once
+        try:
+            key = (str(path.resolve()), sha256_of(path))
+        except OSError as e:
+            raise ConfigError(f"cannot read FMU file {path}: {e.strerror or e}") from None
+        cached = _READ_CACHE.get(key)
+        if cached is not None:
+            return dataclasses.replace(cached, path=path)
+        info = cls._read(path, key[1], members)
+        if len(_READ_CACHE) >= READ_CACHE_ENTRIES:
+            _READ_CACHE.pop(next(iter(_READ_CACHE)))
+        _READ_CACHE[key] = info
+        return info
+
+    @classmethod
+    def _read(cls, path: Path, sha256: str, members: list) -> "ModelInfo":
+        import fmpy
         names = {info.filename for info, _ in members}
         if "modelDescription.xml" not in names:
             raise ConfigError(f"{path}: not an FMU (no modelDescription.xml in the archive)")
@@ -281,7 +306,7 @@ class ModelInfo:
                 ft[u.variable.name] = any(dv.name in input_set for dv in u.dependencies)
         return cls(path=path, model_name=md.modelName, model_identifier=md.coSimulation.modelIdentifier,
                    guid=md.guid, fmi_version=md.fmiVersion, variables=variables, inputs=inputs,
-                   outputs=outputs, parameter_names=params, feedthrough=ft, sha256=sha256_of(path),
+                   outputs=outputs, parameter_names=params, feedthrough=ft, sha256=sha256,
                    description=md)
 
     @property

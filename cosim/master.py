@@ -17,6 +17,9 @@ Public API (the CLI calls these):
   Writes into ``out_dir`` (created): ``system.json`` (the system, FMU paths resolved),
   ``results.csv`` (streamed, see cosim.loop), ``metrics.json`` and, if ``figures``, the
   figures PNG. ``progress(k, N, t_k)`` is called about 100 times per run.
+  ``figure_workers`` (a started :class:`cosim.figure_worker.FigureWorkers`, or None: drawn
+  in this process) draws the figures in other processes, handed over as soon as
+  results.csv is complete, while the measures are computed here; the same files.
 
 Files: every file but results.csv is written under a temporary name and renamed into
 place (cosim.output), so none is ever seen truncated. results.csv streams (a long run
@@ -63,7 +66,7 @@ from .degrade import usable, warning
 from .errors import ConfigError, SimulationError
 from .fmu_loader import FmuInstance, ModelInfo, check_system
 from .loop import CoSimulation, ProgressFn, derive_order
-from .metrics import compute_metrics, json_safe, measures_note
+from .metrics import RecordedMeasures, compute_metrics, json_safe, measures_note
 from .output import atomic_write_text
 from .recorder import CsvRecorder
 from .system import System
@@ -173,7 +176,7 @@ _WARNED: set = set()     # warnings already printed by this process
 
 def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None = None,
                fmu_dir: Any = None, progress: ProgressFn | None = None, figures: bool = True,
-               block_rows: int = 500, backend: str = "fmi") -> RunResult:
+               block_rows: int = 500, backend: str = "fmi", figure_workers: Any = None) -> RunResult:
     from .direct import BACKENDS, check_direct
     if backend not in BACKENDS:
         raise ConfigError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
@@ -192,6 +195,7 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
     metrics_path = out / "metrics.json"
     instances = open_instances(system, models, backend, direct_models)
     recorder = None
+    tap = None
     sim = None
     failure: BaseException | None = None
     message = ""
@@ -203,6 +207,11 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         metrics_path.unlink(missing_ok=True)
         sim = CoSimulation(system, models, instances, block_rows=block_rows)
         recorder = CsvRecorder(out / "results.csv", sim.columns, block_rows)
+        if system.metrics is not None:
+            try:             # the measures accumulated as the rows are written: not read back
+                recorder.tap = tap = RecordedMeasures(system.metrics, sim.columns)
+            except KeyError:
+                pass         # a column the measures need is not recorded: compute_metrics says so
         sim.recorder = recorder
         sim.run(progress)
     except SimulationError as e:
@@ -236,7 +245,15 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         data = {"status": "failed", "message": message, "wall_time_s": wall, "steps_done": steps, **info}
         _write_json(metrics_path, data)
         raise failure
-    measures = compute_metrics(system.metrics, out / "results.csv")
+    drawing = None
+    if figures and system.figures:
+        from .plots import run_subtitle
+        subtitle = run_subtitle(system.name, {n: m.model_name for n, m in models.items()})
+        if figure_workers is not None:
+            # handed over now: the workers draw while the measures are computed here
+            figure_workers.submit(system.figures, out / "results.csv", out, subtitle=subtitle)
+            drawing = figure_workers
+    measures = tap.result() if tap is not None else compute_metrics(system.metrics, out / "results.csv")
     for key in skipped.get("measures", ()):     # lumped_nrmse of the estimates that remain is not it
         measures.pop(key, None)
     data = {**measures, "status": "ok", "wall_time_s": wall, **info}
@@ -244,8 +261,9 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
     if note:
         data["measures_note"] = note
     _write_json(metrics_path, data)
-    if figures and system.figures:
-        from .plots import make_figures, run_subtitle
-        make_figures(system.figures, out / "results.csv", out,
-                     subtitle=run_subtitle(system.name, {n: m.model_name for n, m in models.items()}))
+    if drawing is not None:
+        drawing.wait()
+    elif figures and system.figures:
+        from .plots import make_figures
+        make_figures(system.figures, out / "results.csv", out, subtitle=subtitle)
     return RunResult(run_dir=out, status="ok", steps=steps, wall_time_s=wall, metrics=json_safe(data))
