@@ -91,8 +91,9 @@ class AFSMC(ServoSlave):
 
     def initialize_state(self):
         self.config = afsmc_config(self.parameter_values())
-        self.kernel = AfsmcKernel(self.config)   # afsmc_evaluate/afsmc_advance, exactly, faster
         self.fast = IdentifiedKernel(self.config) if applies(self.config) else None
+        # afsmc_evaluate/afsmc_advance, exactly, faster, where the stateful kernel does not apply
+        self.kernel = AfsmcKernel(self.config) if self.fast is None else None
         self._held = False
         self.state = {"law": afsmc_initial_state(self.config), "held": {}}
 

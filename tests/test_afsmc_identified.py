@@ -6,25 +6,15 @@ from __future__ import annotations
 
 import math
 import random
-import struct
 
 import pytest
 
 from fmu_sources.servo import control_laws as cl
 from fmu_sources.servo.afsmc_identified import IdentifiedKernel, applies
 from fmu_sources.servo.controller_parameters import AFSMC_PARAMETERS, afsmc_config, defaults_of
+from test_compiled_modules import bits
 
 OUTPUTS = ("u", "s", "f_hat", "T_friction_hat", "T_load_hat")
-
-
-def bits(value):
-    if isinstance(value, float):
-        return struct.pack("<d", value)
-    if isinstance(value, dict):
-        return {k: bits(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [bits(v) for v in value]
-    return value
 
 
 def random_values(rnd):

@@ -4,11 +4,12 @@
 cimport cython
 from . cimport libm as math
 
+@cython.locals(i=cython.Py_ssize_t)
+cdef _fill(double[::1] target, values, str key)
 cpdef bint applies(cfg)
 
 
 cdef class IdentifiedKernel:
-    cdef object cfg
     cdef double lam, a, b, d, K_d, w, phi, u_max, z_c, tau_obs, tau_id, tau_low, T_id, T_noise, p_id
     cdef double s_gate, gate_hold, visc_max, coulomb_max, width, gain_h, alpha, k_obs, hold, p_hold
     cdef double zeta, theta_prev, has_prev, obs_p, obs_k, obs_m, obs_a, id_p, id_m

@@ -31,6 +31,14 @@ def _zeros(n: int) -> array:
     return array("d", [0.0] * n)
 
 
+def _fill(target, values, key: str) -> None:
+    """Copy the list ``values`` (state key ``key``) into the buffer ``target``, same length."""
+    if len(values) != len(target):
+        raise ValueError(f"IdentifiedKernel: {key} has {len(values)} values, expected {len(target)}")
+    for i in range(len(target)):
+        target[i] = float(values[i])
+
+
 def applies(cfg: AfsmcConfig) -> bool:
     """True where :class:`IdentifiedKernel` computes the whole law: identified friction part,
     load rules on the observer output q with fixed consequents (``load_rate = 0``), one input."""
@@ -45,7 +53,6 @@ class IdentifiedKernel:
         if not applies(cfg):
             raise ValueError("IdentifiedKernel: the configuration is not the identified law on the observer")
         fid = cfg.friction_id
-        self.cfg = cfg
         self.lam = cfg.lam
         self.a = cfg.a
         self.b = cfg.b
@@ -127,11 +134,7 @@ class IdentifiedKernel:
         self.id_m = float(state["id_m"])
         for key, target in (("id_lp", self.lp), ("id_hp", self.hp), ("id_lf", self.lf), ("id_c", self.c),
                             ("id_P", self.P), ("id_sig", self.sig), ("id_g", self.g)):
-            values = state[key]
-            if len(values) != len(target):
-                raise ValueError(f"IdentifiedKernel: {key} has {len(values)} values, expected {len(target)}")
-            for i in range(len(target)):
-                target[i] = float(values[i])
+            _fill(target, state[key], key)
         self.hold = float(state["id_hold"][0])
         self.gain_h = -1.0              # the loaded id_g stands until the next step recomputes it
 
@@ -182,12 +185,8 @@ class IdentifiedKernel:
         self.has_ident = ident is not None
         if ident is not None:
             for key, target in (("id_lp", self.p_lp), ("id_hp", self.p_hp), ("id_lf", self.p_lf),
-                                ("id_c", self.p_c), ("id_P", self.p_P), ("id_sig", self.p_sig)):
-                values = ident[key]
-                for i in range(len(target)):
-                    target[i] = float(values[i])
-            for i in range(5):
-                self.p_g[i] = float(ident["id_g"][i])
+                                ("id_c", self.p_c), ("id_P", self.p_P), ("id_sig", self.p_sig), ("id_g", self.p_g)):
+                _fill(target, ident[key], key)
             self.p_hold = float(ident["id_hold"][0])
 
     # ------------------------------------------------------------------ evaluate
