@@ -691,10 +691,12 @@ def parameters(model, *, fmu_dir=None) -> dict[str, dict]:
 
 # ---------------------------------------------------------------------- running
 def _run_prepared(setup: _Setup, fmu_dir, out, overwrite: bool, figures: bool, progress, backend: str,
-                  folder_ready: Callable[[Path], None] | None = None, read_back: bool = True) -> RunResult:
+                  folder_ready: Callable[[Path], None] | None = None, read_back: bool = True,
+                  figure_workers=None) -> RunResult:
     """The run of :func:`run`; with ``out`` and ``read_back=False`` the result's
     ``trajectories`` are None (results.csv not read back: the command line prints the
-    measures only)."""
+    measures only). ``figure_workers``: a :class:`cosim.figure_worker.FigureWorkers` the
+    caller started earlier (and ends), else they are started here."""
     from .master import run_system
     if out is None:
         system = _check(setup.system, setup.sets, fmu_dir)
@@ -707,8 +709,8 @@ def _run_prepared(setup: _Setup, fmu_dir, out, overwrite: bool, figures: bool, p
                     e.result = RunResult.from_folder(work, keep_folder=False)
                 raise
             return RunResult.from_folder(work, keep_folder=False)
-    with _output_folder(out, overwrite, setup.inputs) as folder, _figure_workers(figures and setup.system.figures) \
-            as workers:
+    with _output_folder(out, overwrite, setup.inputs) as folder, _figure_workers(figures and setup.system.figures,
+                                                                                 figure_workers) as workers:
         system = _check(setup.system, setup.sets, fmu_dir)
         if folder_ready is not None:
             folder_ready(folder.path)
@@ -721,11 +723,12 @@ def _run_prepared(setup: _Setup, fmu_dir, out, overwrite: bool, figures: bool, p
 
 
 @contextlib.contextmanager
-def _figure_workers(wanted) -> Iterator[Any]:
+def _figure_workers(wanted, started=None) -> Iterator[Any]:
     """Figure workers started now, so that they are ready when the run ends (None if
-    ``wanted`` is false or none is started; see cosim.figure_worker); always ended."""
-    if not wanted:
-        yield None
+    ``wanted`` is false or none is started; see cosim.figure_worker); always ended.
+    ``started``: workers the caller started (and ends), used instead."""
+    if not wanted or started is not None:
+        yield started if wanted and started is not None and started.procs else None
         return
     from .figure_worker import FigureWorkers
     workers = FigureWorkers()
@@ -753,13 +756,16 @@ def run(system=None, *, scenario=None, controller=None, plant=None, params=None,
 
 def _run(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None, step=None,
          algorithm=None, backend: str = "fmi", fmu_dir=None, out=None, overwrite: bool = False,
-         figures: bool = True, progress: ProgressFn | None = None, read_back: bool = True) -> RunResult:
+         figures: bool = True, progress: ProgressFn | None = None, read_back: bool = True,
+         figure_workers=None) -> RunResult:
     """:func:`run`; ``read_back=False`` (``cosim run``, which prints the measures only): with
-    ``out``, results.csv is not read back and the result's ``trajectories`` are None."""
+    ``out``, results.csv is not read back and the result's ``trajectories`` are None.
+    ``figure_workers``: see :func:`_run_prepared`."""
     fmu_dir = _fmu_dir(fmu_dir)
     setup = _assemble(system, scenario=scenario, controller=controller, plant=plant, params=params,
                       stop_time=stop_time, step=step, algorithm=algorithm, fmu_dir=fmu_dir)
-    return _run_prepared(setup, fmu_dir, out, overwrite, figures, progress, backend, read_back=read_back)
+    return _run_prepared(setup, fmu_dir, out, overwrite, figures, progress, backend, read_back=read_back,
+                         figure_workers=figure_workers)
 
 
 def _controller_map(controllers) -> dict[str, str]:

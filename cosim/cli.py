@@ -12,6 +12,7 @@ refused before anything ran (one line on stderr); 130 interrupted by Ctrl-C.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import os
 import sys
@@ -336,24 +337,33 @@ def _stamp() -> str:
 
 
 def _cmd_run(args) -> int:
-    from .api import NewFolder, _run
-
     if args.list_scenarios:
         return _cmd_list_scenarios()
-    label = (args.controller or "afsmc").lower() if not (args.controller or "").endswith(".fmu") \
-        else Path(args.controller).stem
-    progress = Progress()
-    try:
-        # the measures are printed, the rows are not: results.csv is not read back
-        result = _run(**_api_args(args), controller=args.controller, backend=args.backend,
-                      out=args.out if args.out is not None else NewFolder("runs", f"{label}-{_stamp()}"),
-                      overwrite=args.overwrite, figures=not args.no_figures, progress=progress, read_back=False)
-    finally:
-        progress.done()
+    # the figure worker is started first: its import of matplotlib (about a second) is what
+    # the figures wait for at the end of a short run, and it overlaps with everything from here
+    with contextlib.nullcontext() if args.no_figures else _figure_workers() as workers:
+        from .api import NewFolder, _run
+
+        label = (args.controller or "afsmc").lower() if not (args.controller or "").endswith(".fmu") \
+            else Path(args.controller).stem
+        progress = Progress()
+        try:
+            # the measures are printed, the rows are not: results.csv is not read back
+            result = _run(**_api_args(args), controller=args.controller, backend=args.backend,
+                          out=args.out if args.out is not None else NewFolder("runs", f"{label}-{_stamp()}"),
+                          overwrite=args.overwrite, figures=not args.no_figures, progress=progress,
+                          read_back=False, figure_workers=workers)
+        finally:
+            progress.done()
     print(f"run folder: {_shown(result.folder)}")
     print(f"steps: {result.steps}, co-simulation loop {result.wall_time_s:.2f} s")
     print(_summary(result.metrics))
     return 0
+
+
+def _figure_workers():
+    from .figure_worker import FigureWorkers
+    return FigureWorkers()
 
 
 def _shown(path: Path) -> Path:

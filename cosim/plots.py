@@ -211,6 +211,7 @@ def _draw_figure(f: FigureSpec, parts: list, path: Path, dpi: int, subtitle: str
         dax.tick_params(labelsize=8)
         dax.xaxis.set_major_locator(MaxNLocator(3))
     fig.tight_layout()
+    fig.set_layout_engine(None)
     # the legend inside the axes, placed after the layout: the layout pass does not need its
     # extent, and its "best" place is searched once (at the draw), not twice
     if len(f.series) > 1 or f.series[0].label or dax is not None:
