@@ -42,7 +42,7 @@ import shutil
 import stat
 import tempfile
 import zipfile
-from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
+from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p
 from operator import le as _le
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
@@ -168,9 +168,13 @@ def exclusive_bounds(path: Path) -> dict[str, tuple[bool, bool]]:
     return out
 
 
-def _c_function(dll, name: str, *argtypes):
-    """A fresh ctypes pointer to ``name`` in ``dll`` with the FMI 2.0 signature given
-    (fmi2Status result), independent of the one fmpy configured.
+def _c_function(dll, name: str):
+    """A fresh ctypes pointer to ``name`` in ``dll`` returning ``int`` (fmi2Status), without
+    ``argtypes``, independent of the one fmpy configured: the caller passes ctypes objects of
+    the exact C types of the FMI 2.0 signature (``c_void_p`` for the component, arrays for
+    the pointers, ``c_size_t``, ``c_double``, ``int`` for an fmi2Boolean), which libffi then
+    passes as they are; with ``argtypes`` ctypes converts every argument again on every call
+    (POINTER checks), which cost 2.2 instead of 0.8 us per call of fmi2GetReal here.
 
     Called with the GIL held (the library's handle opened again as a ``ctypes.PyDLL``, the
     same library): the master is single-threaded, so releasing the GIL around each call
@@ -180,7 +184,6 @@ def _c_function(dll, name: str, *argtypes):
     step, 5 % less)."""
     import ctypes
     f = ctypes.PyDLL(dll._name, handle=dll._handle)[name]
-    f.argtypes = list(argtypes)
     f.restype = c_int
     return f
 
@@ -520,11 +523,14 @@ class FmuInstance:
         fmi2DoStep) to the library's functions with their arguments prebuilt: the same C
         calls fmpy makes, without its per-call wrapper and pointer casts. A status above
         warning goes through :meth:`_status_failure`, as fmpy's FMICallException does."""
-        dll, self._component = self.slave.dll, self.slave.component
-        self._raw_set = _c_function(dll, "fmi2SetReal", c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double))
-        self._raw_get = _c_function(dll, "fmi2GetReal", c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double))
-        self._raw_step = _c_function(dll, "fmi2DoStep", c_void_p, c_double, c_double, c_int)
+        dll = self.slave.dll
+        # the handle as a c_void_p: a bare int would be passed as a 32-bit C int
+        self._component = c_void_p(self.slave.component)
+        self._raw_set = _c_function(dll, "fmi2SetReal")
+        self._raw_get = _c_function(dll, "fmi2GetReal")
+        self._raw_step = _c_function(dll, "fmi2DoStep")
         self._n_in, self._n_out = c_size_t(len(self.in_buf)), c_size_t(len(self.out_buf))
+        self._h, self._c_h = None, c_double(0.0)
 
     def _status_failure(self, function: str, status: int) -> SimulationError:
         """The SimulationError for an FMI status above warning; error and fatal mark the
@@ -613,7 +619,9 @@ class FmuInstance:
 
     def do_step(self, t: float, h: float) -> None:
         self.time = t
-        status = self._raw_step(self._component, t, h, 1)
+        if h != self._h:                    # the step's c_double, made once per step size
+            self._h, self._c_h = h, c_double(h)
+        status = self._raw_step(self._component, c_double(t), self._c_h, 1)   # noSetFMUStatePriorToCurrentPoint
         if status > 1:
             raise self._status_failure("fmi2DoStep", status)
 

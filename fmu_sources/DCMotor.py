@@ -8,7 +8,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 
 from fmu_sources.servo.fmi_slave import InvalidValue, Port, ServoSlave
 from fmu_sources.servo.plant_model import (INITIAL_STATE_PARAMETERS, INTEGRATOR_PARAMETERS,
-                                           PLANT_PARAMETERS, PlantParams, make_stepper, outputs,
+                                           PLANT_PARAMETERS, PlantParams, make_stepper,
                                            parameter_relations)
 
 
@@ -53,7 +53,7 @@ class DCMotor(ServoSlave):
         self.state = {"x": (values["theta0"], values["omega0"], ia0, values["z0"])}
 
     def update_outputs(self):
-        self.out_values = list(outputs(self.state["x"], self.in_values[0], self.params))
+        self.out_values = list(self._step.outputs(self.state["x"], self.in_values[0]))
 
     def advance(self, t, h):
         u, T_load = self.in_values

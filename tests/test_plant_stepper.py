@@ -169,6 +169,9 @@ def test_plain_rhs_equals_independent_transcription(p, omega, z_frac, i_a, u, T)
     th, om, ia, T_f = outputs(x, u, p)
     assert (th, om) == (x[0], x[1]) and ia == pytest.approx(i_eff, rel=1e-14, abs=1e-300)
     assert T_f == pytest.approx(friction(x[1], x[3], p), rel=1e-13, abs=1e-13)
+    # what the plant FMU reports: the stepper's outputs, the same operations to the bit
+    for integrator in (RK4, EXPONENTIAL):
+        assert make_stepper(p, 2.5e-4, integrator).outputs(x, u) == (th, om, ia, T_f)
 
 
 # Piecewise-constant voltage and load: sliding both ways, reversals, sticking, breakaway.

@@ -240,12 +240,22 @@ def _phi123(z: float) -> tuple:
     return (ez - 1.0) / z, (ez - 1.0 - z) / (z * z), (ez - 1.0 - z - 0.5 * z * z) / (z * z * z)
 
 
-def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_INTEGRATOR):
+def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_INTEGRATOR) -> "Stepper":
+    """``step(x, u, T_load, h) -> x`` integrating the plant over ``h`` with inputs held: a
+    :class:`Stepper` (see there)."""
+    return Stepper(p, max_substep, integrator)
+
+
+#: how a Stepper integrates (Stepper.kind)
+_REDUCED, _RK4, _EXPONENTIAL = 0, 1, 2
+
+
+class Stepper:
     """``step(x, u, T_load, h) -> x`` integrating the plant over ``h`` with inputs held.
 
     The right-hand side (:func:`derivatives`) is inlined with the parameters bound as
-    locals (one Python call per communication step); every inlined stage is checked
-    against :func:`derivatives` at random states and parameters, to round-off, by
+    attributes, copied to locals once per call; every inlined stage is checked against
+    :func:`derivatives` at random states and parameters, to round-off, by
     tests/test_plant_stepper.py. Internal steps are no longer than ``max_substep``
     nor than ``STEP_RATE_PRODUCT / rate`` for the fastest local rate the method treats
     explicitly (:func:`rate_limits`, re-evaluated at every internal step from the
@@ -264,179 +274,213 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
     needs more raises :class:`SubstepLimitError` (naming the parameter behind the
     fastest rate) before it starts, so no parameter set makes a step run unbounded.
 
-    The ``float`` annotations of locals change nothing in Python; they are the C doubles
-    of this module's compiled twin (cosim/build.py), which computes the same operations.
-    """
-    R: float; L: float; K_m: float; K_b: float; J: float; beta: float; s0: float; s1: float
-    s2: float; F_c: float; dF: float; inv_vs: float; inv_J: float; dt_max: float; inv_gain: float
-    lam: float; inv_L: float; Kb_L: float; KmJ: float; inv_R: float
-    R, L, K_m, K_b, J = p.R, p.L, p.K_m, p.K_b, p.J
-    beta, s0, s1, s2 = p.beta, p.sigma0, p.sigma1, p.sigma2
-    F_c, dF, inv_vs = p.F_c, p.F_s - p.F_c, 1.0 / p.v_s
-    inv_J = 1.0 / J
-    exp = math.exp
-    ceil = math.ceil
-    reduced = L == 0.0
-    exponential = integrator == EXPONENTIAL and not reduced
-    base_rate, bristle_gain = rate_limits(p, electrical_exact=exponential)
-    dt_max = min(max_substep, STEP_RATE_PRODUCT / base_rate)
-    inv_gain = STEP_RATE_PRODUCT / bristle_gain
-    lam = R / L if not reduced else 0.0
-    inv_L = 1.0 / L if not reduced else 0.0
-    Kb_L = K_b * inv_L
-    KmJ = K_m * inv_J
-    inv_R = 1.0 / R
-    cache = {}
+    :meth:`outputs` is :func:`outputs` for this stepper's parameters.
 
-    def coefficients(dt):
-        c = cache.get(dt)
+    The ``float`` annotations of locals change nothing in Python; with the declarations of
+    ``plant_model.pxd`` they are the C doubles of this module's compiled twin
+    (cosim/build.py), which computes the same operations: the class is a C extension type
+    there and its internal methods are C calls.
+    """
+
+    def __init__(self, p: PlantParams, max_substep: float, integrator: int = DEFAULT_INTEGRATOR):
+        self.p = p
+        self.max_substep = max_substep
+        self.R, self.L, self.K_m, self.K_b, self.J = p.R, p.L, p.K_m, p.K_b, p.J
+        self.beta, self.s0, self.s1, self.s2 = p.beta, p.sigma0, p.sigma1, p.sigma2
+        self.F_c, self.dF, self.v_s, self.inv_vs = p.F_c, p.F_s - p.F_c, p.v_s, 1.0 / p.v_s
+        self.inv_J = 1.0 / p.J
+        reduced = p.L == 0.0
+        self.exponential = integrator == EXPONENTIAL and not reduced
+        self.kind = _REDUCED if reduced else (_EXPONENTIAL if self.exponential else _RK4)
+        base_rate, bristle_gain = rate_limits(p, electrical_exact=self.exponential)
+        self.dt_max = min(max_substep, STEP_RATE_PRODUCT / base_rate)
+        self.inv_gain = STEP_RATE_PRODUCT / bristle_gain
+        self.lam = p.R / p.L if not reduced else 0.0
+        self.inv_L = 1.0 / p.L if not reduced else 0.0
+        self.Kb_L = p.K_b * self.inv_L
+        self.KmJ = p.K_m * self.inv_J
+        self.inv_R = 1.0 / p.R
+        self.taken = 0                # internal steps taken in this call
+        self.limit = MAX_SUBSTEPS + 1
+        self.step_h = 0.0             # this call's communication step, for the message
+        self.step_u = self.step_T = 0.0   # its inputs u and T_load, for the message
+        self._cache = {}              # dt -> ETDRK4 coefficients
+        self.c_dt = -1.0              # the dt of the coefficients below (none yet)
+        self.cE = self.cE2 = self.cQ = self.cf1 = self.cf2 = self.cf3 = 0.0
+
+    def __call__(self, x, u: float, T_load: float, h: float):
+        self.taken = 0
+        self.step_h = h
+        self.step_u = u
+        self.step_T = T_load
+        if self.kind == _EXPONENTIAL:
+            return self._step_exponential(x, u, T_load, h)
+        if self.kind == _RK4:
+            return self._step_rk4(x, u, T_load, h)
+        return self._step_reduced(x, u, T_load, h)
+
+    def outputs(self, x, u: float):
+        """:func:`outputs` ``(x, u, p)``: the same operations on this stepper's parameters."""
+        th: float; om: float; ia: float; z: float; r: float; g: float; zdot: float
+        th, om, ia, z = x
+        if self.kind == _REDUCED:
+            ia = (u - self.K_b * om) / self.R
+        r = om / self.v_s
+        g = self.F_c + self.dF * math.exp(-r * r)
+        zdot = om - self.s0 * abs(om) * z / g
+        return th, om, ia, self.s0 * z + self.s1 * zdot + self.s2 * om
+
+    def _n_substeps(self, om: float, remaining: float):
+        """Equal internal steps left for ``remaining`` seconds at velocity ``om`` (counted;
+        SubstepLimitError beyond MAX_SUBSTEPS in this call)."""
+        rate_dt: float; d: float; n: float
+        if om != 0.0:
+            rate_dt = self.inv_gain / abs(om)
+            d = self.dt_max if self.dt_max < rate_dt else rate_dt
+        else:
+            d = self.dt_max
+        n = remaining / d - 1e-9 if d > 0.0 else math.inf
+        self.taken += 1
+        if not n + self.taken <= self.limit:      # taken + still needed > MAX_SUBSTEPS; also for inf/nan
+            raise substep_limit_error(self.p, om, self.step_h, self.max_substep, self.exponential,
+                                      (self.step_u, self.step_T))
+        n = math.ceil(n)
+        return n if n > 1.0 else 1.0
+
+    def _coefficients(self, dt: float) -> None:
+        """cE, cE2, cQ, cf1, cf2, cf3: ETDRK4's coefficients for the internal step ``dt``."""
+        z: float; p1h: float; p1: float; p2: float; p3: float
+        c = self._cache.get(dt)
         if c is None:
-            z = -lam * dt
-            E, E2 = exp(z), exp(0.5 * z)
+            z = -self.lam * dt
             p1h = _phi123(0.5 * z)[0]
             p1, p2, p3 = _phi123(z)
-            c = (E, E2, 0.5 * dt * p1h, dt * (p1 - 3.0 * p2 + 4.0 * p3), dt * 2.0 * (p2 - 2.0 * p3),
-                 dt * (4.0 * p3 - p2))
-            if len(cache) > 64:
-                cache.clear()
-            cache[dt] = c
-        return c
+            c = (math.exp(z), math.exp(0.5 * z), 0.5 * dt * p1h, dt * (p1 - 3.0 * p2 + 4.0 * p3),
+                 dt * 2.0 * (p2 - 2.0 * p3), dt * (4.0 * p3 - p2))
+            if len(self._cache) > 64:
+                self._cache.clear()
+            self._cache[dt] = c
+        self.cE, self.cE2, self.cQ, self.cf1, self.cf2, self.cf3 = c
+        self.c_dt = dt
 
-    taken = 0             # internal steps taken in this call of step()
-    step_h = 0.0          # its communication step, for the message
-    step_in = (0.0, 0.0)  # its inputs (u, T_load), for the message
-    limit = MAX_SUBSTEPS + 1
+    def _step_reduced(self, x, u: float, T_load: float, h: float):
+        th: float; om: float; z: float; dt: float; o: float; zz: float; r: float; g: float; half: float; sixth: float; remaining: float
+        a0: float; a1: float; a3: float; b0: float; b1: float; b3: float; c0: float; c1: float; c3: float
+        d0: float; d1: float; d3: float; n_left: float
+        K_b: float; beta: float; s0: float; s1: float; s2: float; F_c: float; dF: float; inv_vs: float
+        inv_J: float; KmJ: float; inv_R: float
+        K_b, beta, s0, s1, s2 = self.K_b, self.beta, self.s0, self.s1, self.s2
+        F_c, dF, inv_vs, inv_J, KmJ, inv_R = self.F_c, self.dF, self.inv_vs, self.inv_J, self.KmJ, self.inv_R
+        exp = math.exp
+        th, om, _, z = x
+        remaining = h
+        while True:
+            n_left = self._n_substeps(om, remaining)
+            dt = remaining / n_left
+            half = 0.5 * dt
+            # stage 1
+            o = om; zz = z
+            r = o * inv_vs; g = F_c + dF * exp(-r * r)
+            a3 = o - s0 * abs(o) * zz / g
+            a1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * a3 + s2 * o) * inv_J)
+            a0 = o
+            # stage 2
+            o = om + half * a1; zz = z + half * a3
+            r = o * inv_vs; g = F_c + dF * exp(-r * r)
+            b3 = o - s0 * abs(o) * zz / g
+            b1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * b3 + s2 * o) * inv_J)
+            b0 = o
+            # stage 3
+            o = om + half * b1; zz = z + half * b3
+            r = o * inv_vs; g = F_c + dF * exp(-r * r)
+            c3 = o - s0 * abs(o) * zz / g
+            c1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * c3 + s2 * o) * inv_J)
+            c0 = o
+            # stage 4
+            o = om + dt * c1; zz = z + dt * c3
+            r = o * inv_vs; g = F_c + dF * exp(-r * r)
+            d3 = o - s0 * abs(o) * zz / g
+            d1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * d3 + s2 * o) * inv_J)
+            d0 = o
+            sixth = dt / 6.0
+            th += sixth * (a0 + 2.0 * (b0 + c0) + d0)
+            om += sixth * (a1 + 2.0 * (b1 + c1) + d1)
+            z += sixth * (a3 + 2.0 * (b3 + c3) + d3)
+            if n_left == 1.0:
+                return th, om, 0.0, z
+            remaining -= dt
 
-    def n_substeps(om: float, remaining: float):
-        nonlocal taken
-        rate_dt: float; d: float
-        if om != 0.0:
-            rate_dt = inv_gain / abs(om)
-            d = dt_max if dt_max < rate_dt else rate_dt
-        else:
-            d = dt_max
-        n = remaining / d - 1e-9 if d > 0.0 else math.inf
-        taken += 1
-        if not n + taken <= limit:      # taken + still needed > MAX_SUBSTEPS; also for inf/nan
-            raise substep_limit_error(p, om, step_h, max_substep, exponential, step_in)
-        n = ceil(n)
-        return n if n > 1 else 1
+    def _step_rk4(self, x, u: float, T_load: float, h: float):
+        th: float; om: float; ia: float; z: float; dt: float; i: float; o: float; zz: float; r: float; g: float; half: float; sixth: float; remaining: float
+        a0: float; a1: float; a2: float; a3: float; b0: float; b1: float; b2: float; b3: float
+        c0: float; c1: float; c2: float; c3: float; d0: float; d1: float; d2: float; d3: float; n_left: float
+        R: float; K_m: float; K_b: float; beta: float; s0: float; s1: float; s2: float; F_c: float; dF: float
+        inv_vs: float; inv_J: float; inv_L: float
+        R, K_m, K_b, beta, s0, s1, s2 = self.R, self.K_m, self.K_b, self.beta, self.s0, self.s1, self.s2
+        F_c, dF, inv_vs, inv_J, inv_L = self.F_c, self.dF, self.inv_vs, self.inv_J, self.inv_L
+        exp = math.exp
+        th, om, ia, z = x
+        remaining = h
+        while True:
+            n_left = self._n_substeps(om, remaining)
+            dt = remaining / n_left
+            half = 0.5 * dt
+            o = om; i = ia; zz = z
+            r = o * inv_vs; g = F_c + dF * exp(-r * r)
+            a3 = o - s0 * abs(o) * zz / g
+            a1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * a3 - s2 * o) * inv_J
+            a2 = (u - R * i - K_b * o) * inv_L
+            a0 = o
+            o = om + half * a1; i = ia + half * a2; zz = z + half * a3
+            r = o * inv_vs; g = F_c + dF * exp(-r * r)
+            b3 = o - s0 * abs(o) * zz / g
+            b1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * b3 - s2 * o) * inv_J
+            b2 = (u - R * i - K_b * o) * inv_L
+            b0 = o
+            o = om + half * b1; i = ia + half * b2; zz = z + half * b3
+            r = o * inv_vs; g = F_c + dF * exp(-r * r)
+            c3 = o - s0 * abs(o) * zz / g
+            c1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * c3 - s2 * o) * inv_J
+            c2 = (u - R * i - K_b * o) * inv_L
+            c0 = o
+            o = om + dt * c1; i = ia + dt * c2; zz = z + dt * c3
+            r = o * inv_vs; g = F_c + dF * exp(-r * r)
+            d3 = o - s0 * abs(o) * zz / g
+            d1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * d3 - s2 * o) * inv_J
+            d2 = (u - R * i - K_b * o) * inv_L
+            d0 = o
+            sixth = dt / 6.0
+            th += sixth * (a0 + 2.0 * (b0 + c0) + d0)
+            om += sixth * (a1 + 2.0 * (b1 + c1) + d1)
+            ia += sixth * (a2 + 2.0 * (b2 + c2) + d2)
+            z += sixth * (a3 + 2.0 * (b3 + c3) + d3)
+            if n_left == 1.0:
+                return th, om, ia, z
+            remaining -= dt
 
-    def bounded(step):
-        """``step`` with the count of internal steps reset for each call."""
-        def call(x, u, T_load, h):
-            nonlocal taken, step_h, step_in
-            taken = 0
-            step_h = h
-            step_in = (u, T_load)
-            return step(x, u, T_load, h)
-        call.__doc__ = step.__doc__
-        return call
-
-    if reduced:
-        def step(x, u: float, T_load: float, h: float):
-            th: float; om: float; z: float; dt: float; o: float; zz: float; r: float; g: float; half: float; sixth: float; remaining: float
-            a0: float; a1: float; a3: float; b0: float; b1: float; b3: float; c0: float; c1: float; c3: float
-            d0: float; d1: float; d3: float
-            th, om, _, z = x
-            remaining = h
-            while True:
-                n_left = n_substeps(om, remaining)
-                dt = remaining / n_left
-                half = 0.5 * dt
-                # stage 1
-                o = om; zz = z
-                r = o * inv_vs; g = F_c + dF * exp(-r * r)
-                a3 = o - s0 * abs(o) * zz / g
-                a1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * a3 + s2 * o) * inv_J)
-                a0 = o
-                # stage 2
-                o = om + half * a1; zz = z + half * a3
-                r = o * inv_vs; g = F_c + dF * exp(-r * r)
-                b3 = o - s0 * abs(o) * zz / g
-                b1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * b3 + s2 * o) * inv_J)
-                b0 = o
-                # stage 3
-                o = om + half * b1; zz = z + half * b3
-                r = o * inv_vs; g = F_c + dF * exp(-r * r)
-                c3 = o - s0 * abs(o) * zz / g
-                c1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * c3 + s2 * o) * inv_J)
-                c0 = o
-                # stage 4
-                o = om + dt * c1; zz = z + dt * c3
-                r = o * inv_vs; g = F_c + dF * exp(-r * r)
-                d3 = o - s0 * abs(o) * zz / g
-                d1 = (KmJ * (u - K_b * o) * inv_R - (beta * o + T_load + s0 * zz + s1 * d3 + s2 * o) * inv_J)
-                d0 = o
-                sixth = dt / 6.0
-                th += sixth * (a0 + 2.0 * (b0 + c0) + d0)
-                om += sixth * (a1 + 2.0 * (b1 + c1) + d1)
-                z += sixth * (a3 + 2.0 * (b3 + c3) + d3)
-                if n_left == 1:
-                    return th, om, 0.0, z
-                remaining -= dt
-        return bounded(step)
-
-    if not exponential:
-        def step(x, u: float, T_load: float, h: float):
-            th: float; om: float; ia: float; z: float; dt: float; i: float; o: float; zz: float; r: float; g: float; half: float; sixth: float; remaining: float
-            a0: float; a1: float; a2: float; a3: float; b0: float; b1: float; b2: float; b3: float
-            c0: float; c1: float; c2: float; c3: float; d0: float; d1: float; d2: float; d3: float
-            th, om, ia, z = x
-            remaining = h
-            while True:
-                n_left = n_substeps(om, remaining)
-                dt = remaining / n_left
-                half = 0.5 * dt
-                o = om; i = ia; zz = z
-                r = o * inv_vs; g = F_c + dF * exp(-r * r)
-                a3 = o - s0 * abs(o) * zz / g
-                a1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * a3 - s2 * o) * inv_J
-                a2 = (u - R * i - K_b * o) * inv_L
-                a0 = o
-                o = om + half * a1; i = ia + half * a2; zz = z + half * a3
-                r = o * inv_vs; g = F_c + dF * exp(-r * r)
-                b3 = o - s0 * abs(o) * zz / g
-                b1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * b3 - s2 * o) * inv_J
-                b2 = (u - R * i - K_b * o) * inv_L
-                b0 = o
-                o = om + half * b1; i = ia + half * b2; zz = z + half * b3
-                r = o * inv_vs; g = F_c + dF * exp(-r * r)
-                c3 = o - s0 * abs(o) * zz / g
-                c1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * c3 - s2 * o) * inv_J
-                c2 = (u - R * i - K_b * o) * inv_L
-                c0 = o
-                o = om + dt * c1; i = ia + dt * c2; zz = z + dt * c3
-                r = o * inv_vs; g = F_c + dF * exp(-r * r)
-                d3 = o - s0 * abs(o) * zz / g
-                d1 = (K_m * i - beta * o - T_load - s0 * zz - s1 * d3 - s2 * o) * inv_J
-                d2 = (u - R * i - K_b * o) * inv_L
-                d0 = o
-                sixth = dt / 6.0
-                th += sixth * (a0 + 2.0 * (b0 + c0) + d0)
-                om += sixth * (a1 + 2.0 * (b1 + c1) + d1)
-                ia += sixth * (a2 + 2.0 * (b2 + c2) + d2)
-                z += sixth * (a3 + 2.0 * (b3 + c3) + d3)
-                if n_left == 1:
-                    return th, om, ia, z
-                remaining -= dt
-        return bounded(step)
-
-    def step(x, u: float, T_load: float, h: float):
+    def _step_exponential(self, x, u: float, T_load: float, h: float):
         # ETDRK4 (Cox and Matthews 2002) with linear part -lam i_a on the current only:
         # N_i = (u - K_b omega) / L; the other components are classical RK4.
         th: float; om: float; ia: float; z: float; dt: float
         E: float; E2: float; Q: float; f1: float; f2: float; f3: float; o: float; zz: float; r: float; g: float; half: float; sixth: float; remaining: float; u_L: float
         a1: float; a2: float; a3: float; b0: float; b1: float; b2: float; b3: float; c0: float
         c1: float; c2: float; c3: float; d1: float; d2: float; d3: float; i_a: float; i_b: float; i_c: float
+        n_left: float
+        K_m: float; beta: float; s0: float; s1: float; s2: float; F_c: float; dF: float; inv_vs: float
+        inv_J: float; Kb_L: float
+        K_m, beta, s0, s1, s2 = self.K_m, self.beta, self.s0, self.s1, self.s2
+        F_c, dF, inv_vs, inv_J, Kb_L = self.F_c, self.dF, self.inv_vs, self.inv_J, self.Kb_L
+        exp = math.exp
         th, om, ia, z = x
         remaining = h
-        u_L = u * inv_L
+        u_L = u * self.inv_L
         while True:
-            n_left = n_substeps(om, remaining)
+            n_left = self._n_substeps(om, remaining)
             dt = remaining / n_left
             half = 0.5 * dt
-            E, E2, Q, f1, f2, f3 = coefficients(dt)
+            if dt != self.c_dt:
+                self._coefficients(dt)
+            E, E2, Q, f1, f2, f3 = self.cE, self.cE2, self.cQ, self.cf1, self.cf2, self.cf3
             o = om; zz = z
             r = o * inv_vs; g = F_c + dF * exp(-r * r)
             a3 = o - s0 * abs(o) * zz / g
@@ -467,10 +511,9 @@ def make_stepper(p: PlantParams, max_substep: float, integrator: int = DEFAULT_I
             om += sixth * (a1 + 2.0 * (b1 + c1) + d1)
             ia = E * ia + f1 * a2 + f2 * (b2 + c2) + f3 * d2
             z += sixth * (a3 + 2.0 * (b3 + c3) + d3)
-            if n_left == 1:
+            if n_left == 1.0:
                 return th, om, ia, z
             remaining -= dt
-    return bounded(step)
 
 
 _STEPPERS: dict = {}
