@@ -85,15 +85,27 @@ def run_paper(backend="fmi", stop=None, out=None):
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _writer(on: bool):
+    """results.csv written by a writer process on the other core (cosim.results_writer, what a
+    run does when a CPU is idle) or by the loop itself; ignored by a tree without it."""
+    os.environ["COSIM_RESULTS_WRITER"] = "1" if on else "0"
+
+
 def bench_backends(repeats, include_direct=True, stop=10.0):
-    walls = {"fmi": [], "direct": []}
+    walls = {"fmi": [], "direct": [], "fmi_no_writer": []}
     run_paper("fmi", stop=0.5)  # warm-up: FMU build cache, imports
     steps = 0
-    for _ in range(repeats):
-        w, steps = run_paper("fmi", stop=stop)
-        walls["fmi"].append(w)
-        if include_direct:
-            walls["direct"].append(run_paper("direct", stop=stop)[0])
+    try:
+        for _ in range(repeats):
+            _writer(True)
+            w, steps = run_paper("fmi", stop=stop)
+            walls["fmi"].append(w)
+            if include_direct:
+                walls["direct"].append(run_paper("direct", stop=stop)[0])
+            _writer(False)
+            walls["fmi_no_writer"].append(run_paper("fmi", stop=stop)[0])
+    finally:
+        os.environ.pop("COSIM_RESULTS_WRITER", None)
     med = {k: statistics.median(v) for k, v in walls.items() if v}
     res = {"runs_s": walls, "median_s": med, "simulated_s": float(stop), "steps": steps,
            "rtf_fmi": stop / med["fmi"], "us_per_step_fmi": med["fmi"] / steps * 1e6}
@@ -175,7 +187,8 @@ def bench_libcosim(repeats, stop=10.0):
     return {"ours_runs_s": ours, "libcosim_runs_s": lc, "ours_median_s": mo, "libcosim_median_s": ml,
             "steps": steps, "ours_over_libcosim": mo / ml,
             "us_per_step_ours": mo / steps["ours"] * 1e6, "us_per_step_libcosim": ml / steps["libcosim"] * 1e6,
-            "fmus": 4, "note": "plant + AFSMC + 2 SineSignal FMUs; ours: Jacobi, results.csv recorded; "
+            "fmus": 4, "note": "plant + AFSMC + 2 SineSignal FMUs; ours: Jacobi, results.csv recorded (by the writer "
+                              "process when a CPU is idle, as a run does); "
                               "libcosim: simulate_until, no observer"}
 
 
@@ -348,7 +361,9 @@ print("JSON" + json.dumps({{"backends": rb.bench_backends(1), "budget": rb.budge
 
 def _merge_rounds(rounds: list) -> dict:
     """One side's backends and budget from its interleaved rounds (medians over all runs)."""
-    walls = {k: [w for r in rounds for w in r["backends"]["runs_s"][k]] for k in ("fmi", "direct")}
+    walls = {k: [w for r in rounds for w in r["backends"]["runs_s"].get(k, [])]
+             for k in ("fmi", "direct", "fmi_no_writer")}
+    walls = {k: v for k, v in walls.items() if v}
     stop, steps = rounds[0]["backends"]["simulated_s"], rounds[0]["backends"]["steps"]
     med = {k: statistics.median(v) for k, v in walls.items()}
     backends = {"runs_s": walls, "median_s": med, "simulated_s": stop, "steps": steps,
@@ -440,6 +455,11 @@ def issue21_section(d):
         ratio = b["median_s"]["fmi"] / bb["median_s"]["fmi"]
         L.append(f"| loop wall time, paper, FMI backend, recording on [s] | after <= before / 2.5 (ratio <= 0.4) | "
                  f"{bb['median_s']['fmi']:.3f} | {b['median_s']['fmi']:.3f} (ratio {ratio:.2f}) | {_ok(ratio <= 0.4)} |")
+        if "fmi_no_writer" in b["median_s"] and "fmi_no_writer" in bb["median_s"]:
+            r2 = b["median_s"]["fmi_no_writer"] / bb["median_s"]["fmi_no_writer"]
+            L.append(f"| the same, results.csv formatted by the loop itself (`COSIM_RESULTS_WRITER=0`: a machine "
+                     f"without an idle core) | | {bb['median_s']['fmi_no_writer']:.3f} | "
+                     f"{b['median_s']['fmi_no_writer']:.3f} (ratio {r2:.2f}) | {_ok(r2 <= 0.4)} |")
     if bud:
         phys = bud["budget_us_per_step"]["physics"]
         bp = (bef.get("budget") or {}).get("budget_us_per_step", {}).get("physics")
@@ -544,9 +564,11 @@ def markdown(d):
     L += budget_section(d)
     L += ["## Paper scenario: FMI and direct backends", "",
           f"{b['simulated_s']:g} s at 1 ms ({b['steps']} steps), results.csv recorded, figures off; {len(b['runs_s']['fmi'])} interleaved runs "
-          "each in one process; loop wall time (metrics.json wall_time_s).", "",
+          "each in one process; loop wall time (metrics.json wall_time_s); results.csv written by a writer process "
+          "(cosim.results_writer, what a run does when a CPU is idle), except in `fmi_no_writer`, where the loop "
+          "formats its rows itself.", "",
           "| backend | median [s] | runs [s] | real-time factor | us/step |", "| --- | --- | --- | --- | --- |"]
-    for k in ("fmi", "direct"):
+    for k in [k for k in ("fmi", "direct", "fmi_no_writer") if k in b["median_s"]]:
         L.append(f"| {k} | {b['median_s'][k]:.3f} | {', '.join(f'{v:.3f}' for v in b['runs_s'][k])} | "
                  f"{b['simulated_s'] / b['median_s'][k]:.1f} | {b['median_s'][k] / b['steps'] * 1e6:.1f} |")
     L += ["", f"FMI / direct = {b['fmi_over_direct']:.3f}: the FMI layer (ctypes calls, pythonfmu's C++ "

@@ -37,6 +37,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from .cpus import idle_cpus
+
 #: the line of the worker's stdout that carries its answer starts with this
 RESULT_PREFIX = "cosim-figure-worker:"
 #: seconds to wait for a killed worker to be reaped
@@ -61,30 +63,6 @@ def default_workers() -> int:
     if "matplotlib" in sys.modules:       # imported here already: drawing here is cheaper
         return 0
     return 1 if idle_cpus() >= 1.0 else 0
-
-
-def usable_cpus() -> int:
-    """CPUs this process may run on (its affinity mask where the platform has one)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
-
-
-def idle_cpus() -> float:
-    """Usable CPUs minus the tasks that want one now besides this process: the
-    instantaneous count of runnable tasks (Linux, /proc/loadavg), else the 1-minute load
-    average; all usable CPUs where neither exists."""
-    cpus = usable_cpus()
-    try:
-        with open("/proc/loadavg") as f:
-            others = int(f.read().split()[3].split("/")[0]) - 1      # this process is running
-    except (OSError, ValueError, IndexError):
-        try:
-            others = os.getloadavg()[0]
-        except (AttributeError, OSError):
-            others = 0
-    return cpus - max(0.0, float(others))
 
 
 def _figure_dicts(figures) -> list[dict]:

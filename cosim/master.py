@@ -199,6 +199,7 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
     sim = None
     failure: BaseException | None = None
     message = ""
+    ran = False            # the loop ended normally (a results.csv that cannot be completed fails it)
     try:
         out.mkdir(parents=True, exist_ok=True)
         run_sys = System(**{**system.__dict__})
@@ -206,7 +207,7 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         atomic_write_text(out / "system.json", run_sys.to_json())
         metrics_path.unlink(missing_ok=True)
         sim = CoSimulation(system, models, instances, block_rows=block_rows)
-        recorder = CsvRecorder(out / "results.csv", sim.columns, block_rows)
+        recorder = CsvRecorder(out / "results.csv", sim.columns, block_rows, expected_rows=sim.N + 1)
         if system.metrics is not None:
             try:             # the measures accumulated as the rows are written: not read back
                 recorder.tap = tap = RecordedMeasures(system.metrics, sim.columns)
@@ -214,6 +215,7 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
                 pass         # a column the measures need is not recorded: compute_metrics says so
         sim.recorder = recorder
         sim.run(progress)
+        ran = True
     except SimulationError as e:
         if sim is not None and sim.interrupted:
             # the interrupt (a second Ctrl-C, or the alarm of a step still running after
@@ -226,12 +228,17 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
     except KeyboardInterrupt as e:
         t = system.time(sim.k) if sim is not None else system.start_time
         failure, message = e, f"interrupted at t={t!r} s"
+    except OSError as e:
+        if recorder is None:
+            raise                        # the run folder itself cannot be written
+        failure, message = e, str(e)     # results.csv could not be written: the rows before stay
     finally:
         if recorder is not None:
             try:
                 recorder.close()
-            except Exception:
-                pass
+            except Exception as e:            # the rows could not all be written: the run failed
+                if failure is None and ran:
+                    failure, message = e, str(e)
         for inst in instances.values():
             inst.close()
 

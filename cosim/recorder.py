@@ -11,6 +11,10 @@ Contract:
     written, so the file never holds a truncated row. Memory: one block. ``tap``, if set,
     is called with ``(buf, n)`` for each block of ``n`` rows written (the measures of a run
     are accumulated so, cosim.metrics.RecordedMeasures).
+    ``expected_rows`` (about how many rows the run writes; None: unknown) lets a long run
+    hand its blocks to a writer process on an idle core instead (cosim.results_writer:
+    the same bytes; ``writer_cpu_s`` is its CPU time once closed); a failure of that
+    writer raises ``OSError`` from ``flush`` or ``close``, as a failed write here does.
   * ``read_columns(path, names)`` reads only the named columns back as float arrays.
   * ``iter_column_blocks(path, names, rows)`` yields the same columns block by block
     (at most ``rows`` rows each), so a reader of a long run needs one block of memory;
@@ -33,7 +37,8 @@ READ_BLOCK_ROWS = 10_000
 
 
 class CsvRecorder:
-    def __init__(self, path: str | Path, columns: list[str], block_rows: int = DEFAULT_BLOCK_ROWS):
+    def __init__(self, path: str | Path, columns: list[str], block_rows: int = DEFAULT_BLOCK_ROWS,
+                 expected_rows: int | None = None):
         self.path = Path(path)
         self.columns = list(columns)
         self.width = len(self.columns)
@@ -48,6 +53,13 @@ class CsvRecorder:
         self._f = open(self.path, "w", newline="")
         self._f.write(",".join(self.columns) + "\n")
         self._f.flush()
+        self._writer = None
+        self._broken: OSError | None = None    # the writer's failure, raised once
+        self.writer_cpu_s = 0.0
+        if expected_rows is not None:
+            from .results_writer import ResultsWriter, use_writer
+            if use_writer(int(expected_rows), self.width):
+                self._writer = ResultsWriter.start(self.path, self.width)
 
     def next_row(self) -> int:
         """Offset in ``buf`` of the row being filled (overwritten until committed)."""
@@ -59,12 +71,20 @@ class CsvRecorder:
             self.flush()
 
     def flush(self) -> None:
-        if self._f is None:
+        if self._f is None or self._broken is not None:
             return
         if self._n:
-            # the bytes np.savetxt(fmt="%.17g", delimiter=",") writes, formatted by one
-            # %-operation per block instead of one per row (about 10x less time per row)
-            self._f.write((self._row_fmt * self._n) % tuple(self.buf[: self._n * self.width]))
+            if self._writer is not None:
+                try:
+                    self._writer.send(self.buf, self._n)
+                except OSError as exc:       # reported once; what the writer had is written
+                    self._writer.kill()
+                    self._writer, self._broken, self._n = None, exc, 0
+                    raise
+            else:
+                # the bytes np.savetxt(fmt="%.17g", delimiter=",") writes, formatted by one
+                # %-operation per block instead of one per row (about 10x less time per row)
+                self._f.write((self._row_fmt * self._n) % tuple(self.buf[: self._n * self.width]))
             if self.tap is not None:
                 self.tap(self.buf, self._n)
             self.rows_written += self._n
@@ -75,7 +95,13 @@ class CsvRecorder:
         if self._f is not None:
             try:
                 self.flush()
+                if self._writer is not None:
+                    self._writer.close()           # everything handed over is written
+                    self.writer_cpu_s = self._writer.cpu_s
             finally:
+                if self._writer is not None:
+                    self._writer.kill()            # a no-op once it has finished
+                    self._writer = None
                 self._f.close()
                 self._f = None
 
