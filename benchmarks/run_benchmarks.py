@@ -696,7 +696,7 @@ def limits_text(d):
             total = d["budget_instructions"]["loop_instructions_per_step"]
             ins_text = (f" In instructions (callgrind, independent of the load): {total / 1e3:.0f} k per step, of "
                         f"which the arithmetic {ins['physics'] / 1e3:.0f} k, the FMI layer {ins['fmi'] / 1e3:.0f} k "
-                        f"(about 8.6 k instructions of ctypes per FMI call, eight calls per step), recording "
+                        f"(seven calls per step), recording "
                         f"{ins['recording'] / 1e3:.0f} k (17 values per row formatted with '%.17g'), master "
                         f"{ins['master'] / 1e3:.0f} k, slave layer {ins['slave'] / 1e3:.0f} k.")
         L.append(
@@ -708,13 +708,14 @@ def limits_text(d):
             f"({', '.join(f'{k} {v:.1f} us' for k, v in per.items())}); everything around it adds "
             f"{bud['loop_us_per_step'] - phys:.1f} us (slave layer "
             f"{bb['slave']:.1f}, FMI layer {bb['fmi']:.1f}, master {bb['master']:.1f}, recording "
-            f"{bb['recording']:.1f} us).{ins_text} What is left is Python around compiled arithmetic: the "
-            "controller's state is dicts and lists of Python floats (the kernel keeps the reference's data "
-            "shapes so that every value is bit-equal), eight FMI calls per step through ctypes and pythonfmu's "
-            "C++ wrapper (which turns every value into a Python object), the master's loop in Python, and "
-            "'%.17g' of 17 values per row (about 0.5 us per value, the exact decimal conversion itself: "
-            "glibc's printf is no faster). Reaching 50 needs an FMI layer without Python objects per value "
-            "(not pythonfmu) and a compiled master loop.")
+            f"{bb['recording']:.1f} us, formatted in this process: the budget's runs do not use the results "
+            f"writer).{ins_text} What is left is Python around compiled arithmetic: seven FMI calls per step "
+            "through ctypes and pythonfmu's C++ wrapper (which builds a Python list of the value references and "
+            "of the values, calls the slave's Python method and then its log queue), the slaves' Python layer, "
+            "the master's loop in Python, and '%.17g' of 17 values per row (about 0.5 us per value, the exact "
+            "17-digit conversion; a run on a machine with an idle core hands it to the results writer). "
+            "Reaching 50 needs an FMI layer without Python objects per value (not pythonfmu) and a compiled "
+            "master loop.")
     else:
         L.append(f"* Real-time factor {b['rtf_fmi']:.1f}: not met ({per_step:.1f} us per step; "
                  f"direct {direct:.1f} us; models' arithmetic {models:.1f} us).")
@@ -728,9 +729,11 @@ def limits_text(d):
         L.append(f"* FMI / direct = {b['fmi_over_direct']:.2f} (not met): the FMI layer costs {per_step - direct:.1f} "
                  f"us per macro step (one fmpy getReal of one value {m['fmpy_getReal_1_value_us']:.1f} us, the bare "
                  f"ctypes call {m.get('raw_ctypes_fmi2GetReal_1_value_us', float('nan')):.1f} us). The ratio grows as "
-                 "the Python shared by both backends shrinks: what is left of the FMI layer is eight calls per "
-                 "step through ctypes (about 8.6 k instructions each) and pythonfmu's C++ wrapper, which no "
-                 "change on the Python side removes (a C extension instead of ctypes would).")
+                 "the Python shared by both backends shrinks: what is left of the FMI layer is seven calls per "
+                 "step through ctypes (passed without argtypes, as exact ctypes objects) and pythonfmu's C++ "
+                 "wrapper, which no change on the master's side removes (a C extension instead of ctypes would "
+                 "take the ctypes part; the wrapper's part needs an FMU binary that does not go through Python "
+                 "objects per value).")
     lc = d.get("libcosim", {})
     if "ours_over_libcosim" in lc:
         L.append(f"* ours / libcosim = {lc['ours_over_libcosim']:.2f} "

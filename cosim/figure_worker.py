@@ -7,8 +7,8 @@ Contract:
 * ``FigureWorkers(n)`` starts ``n`` processes ``python -m cosim.figure_worker`` (the
   interpreter of this process, this ``cosim`` package first on its path; ``n=None``:
   :func:`default_workers`). Each imports matplotlib and :mod:`cosim.plots`, draws one
-  throw-away figure in memory (the font and text caches loaded), and waits for one job on
-  its stdin. Nothing is started when ``n`` is 0 or the interpreter is not known.
+  throw-away figure in memory (the font and text caches loaded) unless the job is waiting
+  already, and waits for one job on its stdin. Nothing is started when ``n`` is 0 or the interpreter is not known.
 * ``submit(figures, csv_path, out_dir, dpi, subtitle)`` sends each worker its share of the
   figures (round robin, in order) and returns at once; ``wait()`` returns the written paths
   in the order of ``figures``. The worker runs :func:`cosim.plots.make_figures` on its
@@ -209,6 +209,15 @@ def _warm_up() -> None:
     fig.savefig(io.BytesIO(), format="png", dpi=50, pil_kwargs={"compress_level": 1})
 
 
+def _job_waiting() -> bool:
+    """True when the job is on stdin already (the run ended before this worker was ready)."""
+    try:
+        import select
+        return bool(select.select([sys.stdin], [], [], 0)[0])
+    except (OSError, ValueError, TypeError):   # no select on this stream (Windows pipes)
+        return False
+
+
 def main() -> int:
     """The worker: warm up, read one job from stdin, draw it, answer on stdout. Ctrl-C is
     the parent's to handle (it ends the worker); a parent that dies closes the worker's
@@ -220,7 +229,8 @@ def main() -> int:
         pass
     try:
         import cosim.plots  # noqa: F401  (numpy, the readers)
-        _warm_up()
+        if not _job_waiting():               # else the warm-up would only delay the job
+            _warm_up()
     except Exception:
         pass                                 # the job's own drawing reports what is wrong
     line = sys.stdin.readline()

@@ -77,17 +77,38 @@ def envelope(t: np.ndarray, y: np.ndarray, bucket: int) -> tuple[np.ndarray, np.
 def read_decimated(csv_path, columns: list[str], functions: list) -> list[tuple[np.ndarray, np.ndarray]]:
     """(time, values) of each ``function(cols)`` over a results.csv, read block by block and
     reduced to its :func:`envelope` when the file has more than MAX_PLOT_BUCKETS rows."""
+    return read_curves(csv_path, columns, functions)[0]
+
+
+def read_curves(csv_path, columns: list[str], functions: list, window_rows: int = 0):
+    """(:func:`read_decimated`, :func:`read_window` with ``window_rows`` rows) of a results.csv
+    in one pass over the file (the window: None for every function when ``window_rows`` is 0)."""
     rows = count_rows(csv_path)
     bucket = max(1, -(-rows // MAX_PLOT_BUCKETS))
     block = max(bucket, (READ_BLOCK_ROWS // bucket) * bucket)   # buckets never straddle blocks
     parts: list = [([], []) for _ in functions]
+    last = None
     for cols in iter_column_blocks(csv_path, ["time"] + list(columns), block):
         for (ts, ys), fn in zip(parts, functions):
             t, y = envelope(cols["time"], fn(cols), bucket)
             ts.append(t)
             ys.append(y)
+        if window_rows:
+            last = _tail(last, cols, window_rows)
     join = (lambda a: np.concatenate(a) if a else np.zeros(0))
-    return [(join(ts), join(ys)) for ts, ys in parts]
+    curves = [(join(ts), join(ys)) for ts, ys in parts]
+    if not window_rows:
+        return curves, [None] * len(functions)
+    if last is None:
+        return curves, [(np.zeros(0), np.zeros(0)) for _ in functions]
+    return curves, [(last["time"], fn(last)) for fn in functions]
+
+
+def _tail(last: dict | None, cols: dict, rows: int) -> dict:
+    """The last ``rows`` rows of the blocks read so far (``last``: those of the blocks before)."""
+    if last is not None and len(cols["time"]) < rows:   # a short block: keep the tail of the one before
+        cols = {k: np.concatenate([last[k], v]) for k, v in cols.items()}
+    return {k: v[-rows:] for k, v in cols.items()}
 
 
 def chatters(y: np.ndarray, min_rows: int = 1000) -> bool:
@@ -115,11 +136,7 @@ def read_window(csv_path, columns: list[str], functions: list, rows: int = DETAI
     (read block by block; memory is one block)."""
     last = None
     for cols in iter_column_blocks(csv_path, ["time"] + list(columns)):
-        if last is None or len(cols["time"]) >= rows:
-            last = cols
-        else:                        # a short last block: keep the tail of the previous one too
-            last = {k: np.concatenate([last[k], v]) for k, v in cols.items()}
-        last = {k: v[-rows:] for k, v in last.items()}
+        last = _tail(last, cols, rows)
     if last is None:
         return [(np.zeros(0), np.zeros(0)) for _ in functions]
     return [(last["time"], fn(last)) for fn in functions]
@@ -226,9 +243,11 @@ def make_figures(figures: list[FigureSpec], csv_path: str | Path, out_dir: str |
         return []
     series = [s for f in figures for s in f.series]
     functions = [lambda c, s=s: series_values(s, c) for s in series]
-    curves = read_decimated(csv_path, _series_columns(figures), functions)
+    # the curves and the detail window of a chattering series in one pass over the file (the
+    # window is read for every series, cheap next to the pass; used where a series chatters)
+    curves, windows = read_curves(csv_path, _series_columns(figures), functions, DETAIL_ROWS)
     dense = [chatters(y) for _, y in curves]
-    details = read_window(csv_path, _series_columns(figures), functions) if any(dense) else [None] * len(series)
+    details = windows if any(dense) else [None] * len(series)
     parts_iter = iter(zip(curves, dense, details))
     out_dir = Path(out_dir)
     written = []

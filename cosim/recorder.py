@@ -13,8 +13,9 @@ Contract:
     are accumulated so, cosim.metrics.RecordedMeasures).
     ``expected_rows`` (about how many rows the run writes; None: unknown) lets a long run
     hand its blocks to a writer process on an idle core instead (cosim.results_writer:
-    the same bytes; ``writer_cpu_s`` is its CPU time once closed); a failure of that
-    writer raises ``OSError`` from ``flush`` or ``close``, as a failed write here does.
+    the same bytes, in the file once ``close`` has returned; ``writer_cpu_s`` is its CPU
+    time then); a failure of that writer raises ``OSError`` once, from ``flush`` or
+    ``close``, as a failed write here does.
   * ``read_columns(path, names)`` reads only the named columns back as float arrays.
   * ``iter_column_blocks(path, names, rows)`` yields the same columns block by block
     (at most ``rows`` rows each), so a reader of a long run needs one block of memory;

@@ -55,6 +55,29 @@ def test_read_window_is_the_last_rows_across_blocks(tmp_path, monkeypatch):
     assert np.array_equal(yw, np.arange(900.0, 1000.0)) and np.allclose(tw, t[900:])
 
 
+@pytest.mark.parametrize("rows, block, buckets", [(1000, 64, 5000), (1000, 64, 30), (37, 10, 5000)])
+def test_one_pass_reads_what_the_two_readers_read(tmp_path, monkeypatch, rows, block, buckets):
+    """make_figures' single pass (read_curves): the envelope of read_decimated and the tail
+    of read_window, across blocks (the last one short) and with decimation."""
+    import cosim.plots as plots
+    import cosim.recorder as recorder
+    rng = np.random.default_rng(rows + block)
+    t = np.arange(rows) * 1e-3
+    _write_csv(tmp_path / "r.csv", t, {"a.u": rng.standard_normal(rows), "b.y": rng.standard_normal(rows)})
+    for mod in (plots, recorder):
+        monkeypatch.setattr(mod, "READ_BLOCK_ROWS", block)
+    monkeypatch.setattr(plots, "MAX_PLOT_BUCKETS", buckets)
+    fns = [lambda c: c["a.u"], lambda c: c["a.u"] - c["b.y"]]
+    curves, windows = plots.read_curves(tmp_path / "r.csv", ["a.u", "b.y"], fns, 100)
+    for (t1, y1), (t2, y2) in zip(curves, plots.read_decimated(tmp_path / "r.csv", ["a.u", "b.y"], fns)):
+        assert np.array_equal(t1, t2) and np.array_equal(y1, y2)
+    for (t1, y1), (t2, y2) in zip(windows, read_window(tmp_path / "r.csv", ["a.u", "b.y"], fns, rows=100)):
+        assert np.array_equal(t1, t2) and np.array_equal(y1, y2) and len(y1) == min(rows, 100)
+    assert np.array_equal(windows[1][1], (lambda c: c["a.u"] - c["b.y"])(
+        {"a.u": np.loadtxt(tmp_path / "r.csv", delimiter=",", skiprows=1, usecols=1)[-100:],
+         "b.y": np.loadtxt(tmp_path / "r.csv", delimiter=",", skiprows=1, usecols=2)[-100:]}))
+
+
 def test_a_chattering_series_gets_a_detail_panel_and_a_smooth_one_does_not(tmp_path):
     t = np.arange(6001) * 1e-3
     u = 5 * np.sin(2 * np.pi * t) + 10 * (-1.0) ** np.arange(t.size)
