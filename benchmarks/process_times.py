@@ -127,6 +127,12 @@ def main(argv=None) -> int:
     d["results_identical"] = same
     if a.bench:
         d["cosim_bench"] = _bench(sides, work)
+    else:                         # the last measured bench (minutes long) is kept, with its date
+        old = a.out / "process_times.json"
+        if old.exists():
+            prev = json.loads(old.read_text()).get("cosim_bench")
+            if prev is not None:
+                d["cosim_bench"] = prev
     d["machine"]["load_average_end"] = list(os.getloadavg())
     return _write(d, a.out)
 
@@ -140,6 +146,7 @@ def _bench(sides, work: Path) -> dict:
                                   "--workers", "2", "--no-figures", "--no-progress", "--out", str(out)),
                           s.env, work)
         bench[s.name] = {"wall_s": wall, "cpu_s": cpu}
+    bench["date"] = time.strftime("%Y-%m-%d %H:%M")
     return bench
 
 
@@ -182,8 +189,11 @@ def markdown(d: dict) -> str:
         L.append(f"- {c}: " + ("identical bytes" if s["identical"] else
                                f"DIFFERENT ({s.get('rows_differing', '?')} rows differ)"))
     if "cosim_bench" in d:
-        L += ["", "`cosim bench` ran once per side, one after the other (before first; a run of several minutes "
-              "on two workers, so the load may differ between the two)."]
+        cb = d["cosim_bench"]
+        when = f" on {cb['date']}" if cb.get("date") else ""
+        L += ["", f"`cosim bench` ran once per side{when}, one after the other (before first; a run of several "
+              "minutes on two workers, so the load may differ between the two); its CPU column is the parent "
+              "process's alone (the cases run in worker processes)."]
     return "\n".join(L) + "\n"
 
 

@@ -8,7 +8,9 @@ Contract:
   interpreter of this process, this ``cosim`` package first on its path; ``n=None``:
   :func:`default_workers`). Each imports matplotlib and :mod:`cosim.plots`, draws one
   throw-away figure in memory (the font and text caches loaded) unless the job is waiting
-  already, and waits for one job on its stdin. Nothing is started when ``n`` is 0 or the interpreter is not known.
+  already, and waits for one job on its stdin. Nothing is started when ``n`` is 0 or this
+  process's interpreter is not a Python executable (:func:`cosim.processes.python_executable`:
+  Python embedded in another program).
 * ``submit(figures, csv_path, out_dir, dpi, subtitle)`` sends each worker its share of the
   figures (round robin, in order) and returns at once; ``wait()`` returns the written paths
   in the order of ``figures``. The worker runs :func:`cosim.plots.make_figures` on its
@@ -37,7 +39,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from .cpus import idle_cpus
+from .processes import idle_cpus, python_executable
 
 #: the line of the worker's stdout that carries its answer starts with this
 RESULT_PREFIX = "cosim-figure-worker:"
@@ -93,7 +95,8 @@ class FigureWorkers:
         self._jobs: list = []           # (proc or None, [figure indices])
         self._figures: list = []
         self._args: tuple = ()
-        if n == 0 or not sys.executable:
+        exe = python_executable()          # None where Python is embedded in another program
+        if n == 0 or exe is None:
             return
         env = dict(os.environ)
         here = str(Path(__file__).resolve().parent.parent)     # the folder holding this cosim package
@@ -102,7 +105,7 @@ class FigureWorkers:
         for _ in range(n):
             try:
                 self.procs.append(subprocess.Popen(
-                    [sys.executable, "-m", "cosim.figure_worker"], stdin=subprocess.PIPE,
+                    [exe, "-m", "cosim.figure_worker"], stdin=subprocess.PIPE,
                     stdout=subprocess.PIPE, env=env, text=True, close_fds=True))
             except OSError:
                 break

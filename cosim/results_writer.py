@@ -12,9 +12,10 @@ Contract:
 * ``use_writer(rows, width)``: whether a run of about ``rows`` rows of ``width`` values
   should use a writer: ``$COSIM_RESULTS_WRITER`` = 0 or 1 decides if set; else only when
   ``rows * width >= MIN_VALUES`` (below, the start of a process costs more than it saves)
-  and a CPU is idle now (:func:`cosim.cpus.idle_cpus` >= 1; on a busy machine the writer
-  would only compete with the run for a core).
-* ``ResultsWriter.start(path, width)`` starts one (``sys.executable -S -E``, no import of
+  and a CPU is idle now (:func:`cosim.processes.idle_cpus` >= 1; on a busy machine the
+  writer would only compete with the run for a core), never where this interpreter is
+  embedded in another program (:func:`cosim.processes.python_executable`).
+* ``ResultsWriter.start(path, width)`` starts one (this interpreter with ``-S -E``, no import of
   this package) that appends to ``path``, whose header the recorder has written and
   flushed; None if no process can be started (the recorder then writes the rows itself).
 * ``send(values, n)`` hands over the first ``n`` rows of the flat list ``values`` (one
@@ -83,9 +84,9 @@ def use_writer(rows: int, width: int) -> bool:
     text = os.environ.get(ENV_WRITER, "").strip()
     if text in ("0", "1"):
         return text == "1"
-    if rows * width < MIN_VALUES or not sys.executable:
+    from .processes import idle_cpus, python_executable
+    if rows * width < MIN_VALUES or python_executable() is None:
         return False
-    from .cpus import idle_cpus
     return idle_cpus() >= 1.0
 
 
@@ -100,8 +101,12 @@ class ResultsWriter:
 
     @classmethod
     def start(cls, path, width: int) -> "ResultsWriter | None":
+        from .processes import python_executable
+        exe = python_executable()
+        if exe is None:
+            return None
         try:
-            proc = subprocess.Popen([sys.executable, "-S", "-E", "-c", _CHILD, str(path), str(int(width))],
+            proc = subprocess.Popen([exe, "-S", "-E", "-c", _CHILD, str(path), str(int(width))],
                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                     close_fds=True)
         except (OSError, ValueError):

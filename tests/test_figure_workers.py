@@ -104,3 +104,14 @@ def test_number_of_workers(monkeypatch):
     import matplotlib  # noqa: F401                               # imported here: drawn here
     assert default_workers() == 0
     assert FigureWorkers(0).procs == []
+
+
+def test_no_worker_where_python_is_embedded_in_another_program(monkeypatch):
+    """sys.executable is then the host program (an FMI tool, say): it must not be started."""
+    from cosim.processes import python_executable
+    assert python_executable() is not None                      # this test's own interpreter
+    monkeypatch.setattr("sys.executable", "/opt/tool/bin/fmi-host")
+    assert python_executable() is None
+    workers = FigureWorkers(1)
+    assert workers.procs == []
+    workers.close()

@@ -73,10 +73,13 @@ def test_when_a_writer_is_used(monkeypatch):
     assert use_writer(1, 1)
     monkeypatch.delenv(ENV_WRITER)
     assert not use_writer(MIN_VALUES // 20 - 1, 20)      # too short to pay for a process
-    monkeypatch.setattr("cosim.cpus.idle_cpus", lambda: 0.4)
+    monkeypatch.setattr("cosim.processes.idle_cpus", lambda: 0.4)
     assert not use_writer(10 ** 6, 20)                  # no idle core: the run formats its rows
-    monkeypatch.setattr("cosim.cpus.idle_cpus", lambda: 1.0)
+    monkeypatch.setattr("cosim.processes.idle_cpus", lambda: 1.0)
     assert use_writer(10 ** 6, 20)
+    monkeypatch.setattr("sys.executable", "/opt/somehost/bin/fmi_host")     # Python embedded in a host
+    assert not use_writer(10 ** 6, 20)
+    assert ResultsWriter.start("unused.csv", 3) is None
 
 
 def test_no_writer_without_the_size_of_the_run(tmp_path, monkeypatch):

@@ -1,11 +1,21 @@
-"""How many CPUs this process may use, and how many of them are idle right now.
-
-Used to decide whether a helper process (a figure worker, a results writer) would run on a
-core of its own or only compete with the co-simulation for one.
+"""Helper processes (a figure worker, a results writer): whether one would run on a core of its
+own or only compete with the co-simulation for one, and the interpreter to start it with.
 """
 from __future__ import annotations
 
 import os
+import sys
+
+
+def python_executable() -> str | None:
+    """This interpreter's executable when it is a Python interpreter (``python3.11``,
+    ``python.exe``, ``pypy3``); None otherwise, as where Python is embedded in another program
+    (an FMI host, say), whose ``sys.executable`` is that program: no helper is started then."""
+    exe = sys.executable
+    if not exe:
+        return None
+    name = os.path.basename(exe).lower()
+    return exe if name.startswith(("python", "pypy")) else None
 
 
 def usable_cpus() -> int:
