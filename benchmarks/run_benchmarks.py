@@ -665,12 +665,15 @@ def budget_section(d):
         L.append(f"| **loop (sum)** | {b}**{ins['loop_instructions_per_step'] / 1e3:.0f}** |")
         b = f"{ins_b['outside_physics_over_physics']:.2f} | " if have_b else ""
         L.append(f"| outside the arithmetic / arithmetic | {b}{ins['outside_physics_over_physics']:.2f} |")
+        fmi_k = ins["budget_instructions_per_step"]["fmi"] / 1e3
         L += ["", "The FMI layer is the FMI run minus the direct run, so it is what the FMI backend costs beyond "
-              "the in-process one: about 8.6 k instructions of ctypes per call and eight calls per step (set, "
-              "get before and get after the step, doStep, for each of the two instances; the Gauss-Seidel "
-              "contract needs the get before the step for the outputs with direct feedthrough). It grew only "
-              "in appearance: before, the direct backend's own per-call wrapper cost more than the FMI path's "
-              "Python, which hid part of the ctypes cost in the difference."]
+              f"the in-process one: {fmi_k:.0f} k instructions per step for seven calls (per instance one "
+              "fmi2SetReal, fmi2DoStep and fmi2GetReal, and the plant's fmi2GetReal before its step for its "
+              "output with direct feedthrough), about "
+              f"{fmi_k / 7:.1f} k per call: ctypes (the calls are made without argtypes, with ctypes objects "
+              "of the exact C types), the C shim and pythonfmu's C++ wrapper, which builds Python lists of "
+              "the value references and values and calls the slave's Python methods. The recording row is the "
+              "formatting in the loop's own process (the budget's runs do not use the results writer)."]
     elif ins:
         L += ["", f"Instruction counts: {ins.get('skipped') or ins.get('error', '')[:300]}"]
     return L + [""]
