@@ -727,8 +727,11 @@ def _figure_workers(wanted, started=None) -> Iterator[Any]:
     """Figure workers started now, so that they are ready when the run ends (None if
     ``wanted`` is false or none is started; see cosim.figure_worker); always ended.
     ``started``: workers the caller started (and ends), used instead."""
-    if not wanted or started is not None:
-        yield started if wanted and started is not None and started.procs else None
+    if started is not None:
+        yield started if wanted and started.procs else None
+        return
+    if not wanted:
+        yield None
         return
     from .figure_worker import FigureWorkers
     workers = FigureWorkers()

@@ -129,8 +129,7 @@ class ResultsWriter:
         except (OSError, ValueError, subprocess.TimeoutExpired):
             self.kill()
             return "it did not answer"
-        text = " ".join((err or b"").decode("utf-8", "replace").split())
-        return text or f"exit status {self._proc.returncode}"
+        return self._message(err)
 
     def close(self) -> None:
         """End of the rows: wait until they are written (see the module)."""
@@ -142,12 +141,16 @@ class ResultsWriter:
             self.kill()
             raise OSError(f"{self.path}: the results writer did not finish within {CLOSE_TIMEOUT_S:g} s") from None
         if self._proc.returncode != 0:
-            text = " ".join((err or b"").decode("utf-8", "replace").split())
-            raise OSError(f"{self.path}: the results writer failed: {text or f'exit status {self._proc.returncode}'}")
+            raise OSError(f"{self.path}: the results writer failed: {self._message(err)}")
         try:
             self.cpu_s = float((out or b"0").decode().strip() or 0.0)
         except ValueError:
             self.cpu_s = 0.0
+
+    def _message(self, err) -> str:
+        """The writer's stderr on one line, or its exit status when it said nothing."""
+        text = " ".join((err or b"").decode("utf-8", "replace").split())
+        return text or f"exit status {self._proc.returncode}"
 
     def _communicate(self):
         """(stdout, stderr) of the writer once its input is closed and it has exited."""
