@@ -27,8 +27,10 @@ Contract:
     an ``FMU2Slave``, log lines captured in a bounded deque. Every FMI call goes through
     methods that turn a failure into ``SimulationError`` naming the instance, the FMI
     function, the status, the time and the last log lines. ``close()`` terminates (if
-    initialised), frees the instance and removes the temp dir; each part is guarded,
-    so it is safe to call in a ``finally`` whatever state the instance is in.
+    initialised), frees the instance, empties the interpreter holder of a pythonfmu 0.7
+    binary (its exit-time write into freed memory, ``_empty_pythonfmu_holder``) and removes
+    the temp dir; each part is guarded, so it is safe to call in a ``finally`` whatever
+    state the instance is in.
 """
 
 from __future__ import annotations
@@ -438,6 +440,33 @@ def _callbacks_for(sink):
     return cb, key
 
 
+def _empty_pythonfmu_holder(slave) -> None:
+    """Call the FMU library's ``finalizePythonInterpreter`` where it exports one (a binary
+    built by pythonfmu 0.7 without our shim); never raises.
+
+    Such a library keeps its interpreter holder in a static ``shared_ptr`` that is destroyed
+    twice at process exit: once by the C++ static destructors, then again by its own
+    ``__attribute__((destructor))`` finaliser, which assigns to the destroyed pointer and
+    decrements a count inside freed memory (valgrind: invalid read in
+    finalizePythonInterpreter). Depending on the heap, that aborts the process after the
+    run ("corrupted double-linked list", rc -6), once its results are written. The library
+    stays loaded (see ``close``), so the master empties the holder itself once the instance
+    is gone: both later rounds then find it empty. In a Python process the interpreter is
+    not the library's, so nothing is finalised. Our own FMUs do the same in their shim,
+    whose exported symbols do not include this one.
+    """
+    try:
+        finalize = getattr(slave.dll, "finalizePythonInterpreter")
+    except Exception:
+        return
+    try:
+        finalize.restype = None
+        finalize.argtypes = []
+        finalize()
+    except Exception:  # pragma: no cover - a foreign symbol of that name that fails
+        pass
+
+
 class FmuInstance:
     """One running FMU instance (see module docstring)."""
 
@@ -643,6 +672,8 @@ class FmuInstance:
             except Exception:
                 pass
             self._instantiated = False
+        if self.slave is not None:
+            _empty_pythonfmu_holder(self.slave)
         if self._broken is not None and self.slave is not None:
             _KEEP_ALIVE.append(self.slave)
         self.slave = None
