@@ -13,9 +13,9 @@ Contract:
   Python embedded in another program).
 * ``submit(figures, csv_path, out_dir, dpi, subtitle)`` sends each worker its share of the
   figures (round robin, in order) and returns at once; ``wait()`` returns the written paths
-  in the order of ``figures``. The worker runs :func:`cosim.plots.make_figures` on its
-  share: the files are those an in-process ``make_figures`` writes (the same function on
-  the same rows). A share whose worker could not start, died, or reported an error is
+  in the order of ``figures``. The worker draws its share with :func:`draw_shared` (with
+  two CPUs, it and a forked copy of it each draw half): the files are those an in-process
+  :func:`cosim.plots.make_figures` writes (the same function on the same rows). A share whose worker could not start, died, or reported an error is
   drawn in this process by ``make_figures``, so a figure is never lost and an error is
   raised here exactly as without workers.
 * ``close()`` (also on leaving ``with``) kills every worker that is still running (one
@@ -212,6 +212,71 @@ def _warm_up() -> None:
     fig.savefig(io.BytesIO(), format="png", dpi=50, pil_kwargs={"compress_level": 1})
 
 
+def _die_with_parent() -> None:
+    """Linux: ask for SIGKILL when the process that forked this one ends (a worker killed by
+    ``close`` takes its helper with it); elsewhere nothing."""
+    try:
+        import ctypes
+        import signal
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError, TypeError, ValueError):
+        pass
+
+
+def _draw_share(figures, prepared, indices, out, dpi, subtitle) -> dict:
+    from .plots import draw_figure
+    return {i: draw_figure(figures[i], prepared[i], out, dpi, subtitle) for i in indices}
+
+
+def draw_shared(figures, csv_path, out_dir, dpi: int = 120, subtitle: str = "") -> list[Path]:
+    """The files :func:`cosim.plots.make_figures` writes, drawn by this process and a forked
+    helper at once where that can be faster.
+
+    The results are read once (:func:`cosim.plots.prepare_figures`); with two figures or more,
+    ``os.fork`` available and two usable CPUs (the parent run waits meanwhile), a forked copy of
+    this process (matplotlib imported and warm) draws every second figure while this one draws
+    the others; the same function on the same data, so the same bytes. A helper that fails or
+    dies is reported by its exit status, and its figures are then drawn here: a figure is never
+    lost, and an error is raised here as ``make_figures`` raises it."""
+    from .plots import prepare_figures
+    from .processes import usable_cpus
+    figures = list(figures)
+    if not figures:
+        return []
+    prepared = prepare_figures(figures, csv_path)
+    everything = list(range(len(figures)))
+    if len(figures) < 2 or not hasattr(os, "fork") or usable_cpus() < 2:
+        done = _draw_share(figures, prepared, everything, out_dir, dpi, subtitle)
+        return [done[i] for i in everything]
+    mine, theirs = everything[0::2], everything[1::2]
+    sys.stdout.flush()
+    sys.stderr.flush()
+    parent = os.getpid()
+    pid = os.fork()
+    if pid == 0:                                    # the helper: its share, then its exit status
+        code = 1
+        try:
+            _die_with_parent()
+            if os.getppid() != parent:              # the parent ended before the request took
+                os._exit(1)
+            _draw_share(figures, prepared, theirs, out_dir, dpi, subtitle)
+            code = 0
+        except BaseException:                       # noqa: BLE001  (drawn again by the parent)
+            pass
+        finally:
+            os._exit(code)
+    try:
+        done = _draw_share(figures, prepared, mine, out_dir, dpi, subtitle)
+    finally:
+        _, status = os.waitpid(pid, 0)
+    helper_ok = os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+    if helper_ok:
+        done.update({i: Path(out_dir) / figures[i].file for i in theirs})
+    else:
+        done.update(_draw_share(figures, prepared, theirs, out_dir, dpi, subtitle))
+    return [done[i] for i in everything]
+
+
 def _job_waiting() -> bool:
     """True when the job is on stdin already (the run ended before this worker was ready)."""
     try:
@@ -240,10 +305,9 @@ def main() -> int:
     if not line.strip():                     # closed without a job: the run needs no figures
         return 0
     try:
-        from cosim.plots import make_figures
         job = json.loads(line)
-        paths = make_figures(_figure_specs(job["figures"]), job["csv"], job["out"], dpi=int(job["dpi"]),
-                             subtitle=job["subtitle"])
+        paths = draw_shared(_figure_specs(job["figures"]), job["csv"], job["out"], dpi=int(job["dpi"]),
+                            subtitle=job["subtitle"])
         answer = {"ok": True, "written": [str(p) for p in paths]}
     except BaseException as exc:             # noqa: BLE001  (reported; the parent draws it again)
         answer = {"ok": False, "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}

@@ -1,7 +1,9 @@
 """Figures from a figures spec (matplotlib, Agg backend, PNG).
 
 Contract: ``make_figures(figures, csv_path, out_dir, subtitle="")`` draws one PNG per
-``FigureSpec`` into ``out_dir`` and returns the written paths; ``subtitle`` (what ran:
+``FigureSpec`` into ``out_dir`` and returns the written paths; it is
+``prepare_figures(figures, csv_path)`` (the file read once) then ``draw_figure`` per figure,
+which a caller may also share out between processes; ``subtitle`` (what ran:
 the system's name and the model of each instance, :func:`run_subtitle`) is printed under
 every title. Each series is a recorded column or the
 difference of two columns ("a.x - b.y"; no other expressions, nothing is eval'd).
@@ -237,10 +239,9 @@ def _draw_figure(f: FigureSpec, parts: list, path: Path, dpi: int, subtitle: str
     return path
 
 
-def make_figures(figures: list[FigureSpec], csv_path: str | Path, out_dir: str | Path,
-                 dpi: int = 120, subtitle: str = "") -> list[Path]:
-    if not figures:
-        return []
+def prepare_figures(figures: list[FigureSpec], csv_path: str | Path) -> list[list]:
+    """What each figure draws, read from a results.csv in one pass: per figure, per series,
+    ``((t, y), dense, detail window)`` (the argument ``parts`` of :func:`draw_figure`)."""
     series = [s for f in figures for s in f.series]
     functions = [lambda c, s=s: series_values(s, c) for s in series]
     # the curves and the detail window of a chattering series in one pass over the file (the
@@ -249,9 +250,17 @@ def make_figures(figures: list[FigureSpec], csv_path: str | Path, out_dir: str |
     dense = [chatters(y) for _, y in curves]
     details = windows if any(dense) else [None] * len(series)
     parts_iter = iter(zip(curves, dense, details))
-    out_dir = Path(out_dir)
-    written = []
-    for f in figures:
-        parts = [next(parts_iter) for _ in f.series]
-        written.append(_draw_figure(f, parts, out_dir / f.file, dpi, subtitle))
-    return written
+    return [[next(parts_iter) for _ in f.series] for f in figures]
+
+
+def draw_figure(f: FigureSpec, parts: list, out_dir: str | Path, dpi: int = 120, subtitle: str = "") -> Path:
+    """Draw one figure from its :func:`prepare_figures` parts into ``out_dir / f.file``."""
+    return _draw_figure(f, parts, Path(out_dir) / f.file, dpi, subtitle)
+
+
+def make_figures(figures: list[FigureSpec], csv_path: str | Path, out_dir: str | Path,
+                 dpi: int = 120, subtitle: str = "") -> list[Path]:
+    if not figures:
+        return []
+    prepared = prepare_figures(figures, csv_path)
+    return [draw_figure(f, parts, out_dir, dpi, subtitle) for f, parts in zip(figures, prepared)]

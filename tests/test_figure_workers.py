@@ -115,3 +115,47 @@ def test_no_worker_where_python_is_embedded_in_another_program(monkeypatch):
     workers = FigureWorkers(1)
     assert workers.procs == []
     workers.close()
+
+
+def _split_possible() -> bool:
+    import os
+    from cosim.processes import usable_cpus
+    return hasattr(os, "fork") and usable_cpus() >= 2
+
+
+@pytest.mark.skipif(not _split_possible(), reason="needs os.fork and two usable CPUs")
+@pytest.mark.parametrize("helper", ["works", "fails", "dies"])
+def test_draw_shared_writes_what_make_figures_writes(runs, tmp_path, monkeypatch, helper):
+    """A worker's share drawn by it and a forked helper: the same bytes as make_figures; a
+    helper that raises or is killed leaves its figures to the worker, which draws them."""
+    import os
+    import signal
+    from cosim import figure_worker, plots
+    run = runs / "w0"
+    figures = system_of(run).figures
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    ref.mkdir()
+    out.mkdir()
+    make_figures(figures, run / "results.csv", ref, subtitle="what ran")
+    parent, drawn_by = os.getpid(), tmp_path / "drawn_by"
+    drawn_by.mkdir()
+    real = plots.draw_figure
+
+    def draw(f, parts, out_dir, dpi=120, subtitle=""):
+        (drawn_by / f"{f.file}.{os.getpid()}").touch()
+        if os.getpid() != parent and helper == "fails":
+            raise RuntimeError("helper fails on purpose")
+        if os.getpid() != parent and helper == "dies":
+            os.kill(os.getpid(), signal.SIGKILL)
+        return real(f, parts, out_dir, dpi, subtitle)
+
+    monkeypatch.setattr(plots, "draw_figure", draw)
+    paths = figure_worker.draw_shared(figures, run / "results.csv", out, subtitle="what ran")
+    assert [p.name for p in paths] == [f.file for f in figures]
+    for f in figures:
+        assert (out / f.file).read_bytes() == (ref / f.file).read_bytes(), f.file
+    drawers = {p.name.rsplit(".", 1)[1] for p in drawn_by.iterdir()}
+    assert len(drawers) == 2, drawers                     # the work was shared
+    by_parent = {p.name.rsplit(".", 1)[0] for p in drawn_by.iterdir() if p.name.endswith(f".{parent}")}
+    expected = {f.file for f in figures} if helper != "works" else {f.file for f in figures[0::2]}
+    assert by_parent == expected
