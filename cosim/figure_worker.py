@@ -313,7 +313,9 @@ def main() -> int:
         answer = {"ok": False, "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
     sys.stdout.write(RESULT_PREFIX + json.dumps(answer) + "\n")
     sys.stdout.flush()
-    return 0
+    # the parent reads until this process's stdout closes: leave now, without the teardown
+    # of an interpreter that imported matplotlib (a tenth of a second; the files are closed)
+    os._exit(0)
 
 
 if __name__ == "__main__":
