@@ -37,6 +37,7 @@ import json
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 from .processes import idle_cpus, python_executable
@@ -252,7 +253,11 @@ def draw_shared(figures, csv_path, out_dir, dpi: int = 120, subtitle: str = "") 
     sys.stdout.flush()
     sys.stderr.flush()
     parent = os.getpid()
-    pid = os.fork()
+    with warnings.catch_warnings():
+        # Python 3.12+ warns when a process with other threads forks: here numpy's BLAS pool,
+        # whose fork handlers make that safe, and a child that only draws and exits
+        warnings.simplefilter("ignore", DeprecationWarning)
+        pid = os.fork()
     if pid == 0:                                    # the helper: its share, then its exit status
         code = 1
         try:
