@@ -15,9 +15,10 @@ Contract:
   figures (round robin, in order) and returns at once; ``wait()`` returns the written paths
   in the order of ``figures``. The worker draws its share with :func:`draw_shared` (with
   two CPUs, it and a forked copy of it each draw half): the files are those an in-process
-  :func:`cosim.plots.make_figures` writes (the same function on the same rows). A share whose worker could not start, died, or reported an error is
-  drawn in this process by ``make_figures``, so a figure is never lost and an error is
-  raised here exactly as without workers.
+  :func:`cosim.plots.make_figures` writes (the same function on the same rows). A share
+  whose worker could not start, died, or reported an error is drawn in this process by
+  ``make_figures``, so a figure is never lost and an error is raised here exactly as
+  without workers.
 * ``close()`` (also on leaving ``with``) kills every worker that is still running (one
   that got no job, or whose answer was not collected: a run that failed, was interrupted
   or has no figures) and reaps them all. Always call it: no process is left behind.
