@@ -36,6 +36,8 @@ QUICK = {
     "benchmarks/bench_floors.py": (["--quick", "--workers", "1", "--out", "{out}/bench"],
                                    ["bench/floors.md", "bench/floors.csv", "bench/tiny-test/scorecard.md"]),
     "benchmarks/afsmc_design_study.py": (["--quick"], []),
+    "benchmarks/estimator_variants.py": (["--quick", "--out", "{out}/variants.md"],
+                                         ["variants.md", "variants.json"]),
     "benchmarks/split_study.py": (["--quick", "--out", "{out}/split.md", "--figure", "{out}/split.png"],
                                   ["split.md"]),
     "docs/api_reference.py": (["--check"], []),

@@ -1,0 +1,396 @@
+#!/usr/bin/env python3
+"""Variants of the AFSMC's friction identification that were tried and not adopted (issue 19).
+
+The numbers of docs/controller_design.md's "Tried for these and not adopted". Each variant is
+a replacement of :func:`fmu_sources.servo.friction_id.identify` installed in this study's own
+processes only (``control_laws.identify``); the product is not changed. The runs are the split
+study's in-process closed loops (the product's plant stepper and AFSMC kernel, 1 ms, 30 s),
+judged on the converged window [28, 30] s:
+
+* ``dev``: the development set of ``afsmc_design_study.py`` (19 cases, the paper case first);
+* ``train`` / ``test``: the standard suite's 15 load x reference families on seeds 0-4 /
+  100-104 (``cosim bench --seeds train|test``), their sources evaluated on the 1 ms grid.
+
+Variants (``VARIANTS``; all other settings are the defaults):
+
+* ``default``: the product's law, unchanged (no replacement installed);
+* ``directional``: forgetting only along each band's sample (the covariance inflated by
+  ``(1/lambda - 1) w w' / (phi' w)``, ``w = P phi`` after the update), no exponential forgetting;
+  ``directional-weighted``: the same, scaled by the sample's share of information
+  ``phi'P phi / (sigma2 + phi'P phi)`` (``P`` before the update);
+* ``low-band-2``: the low band high-passed by two stages at ``tau_low`` instead of one;
+* ``whitened``: the low band replaced by a whitened band (generalised least squares): an AR(2)
+  model of the raw residual ``y - phi'c`` fitted by recursive least squares over ``T_AR = 2 s``
+  while the adaptation gate is open, its covariance's trace kept <= ``AR_TRACE = 10``, and the
+  residual and regressors filtered by the FIR polynomial ``1 - a1 q^-1 - a2 q^-2``; weighted by
+  its own residual variance like the other bands. ``whitened-unbounded``: without the trace
+  bound. ``whitened-weight-0.1`` / ``-0.01``: the whitened band's variance kept at least that
+  share of the high band's.
+
+``--check`` first verifies that this file's re-implementation of the product's law (the
+``default`` settings run through the replacement) gives the product's trajectory bit for bit on
+the paper case (3 s).
+
+Usage: ``python benchmarks/estimator_variants.py [--check] [--quick] [--variants a,b] [--sets dev,train,test]
+[--out benchmarks/results/estimator_variants.md]``, or ``--trace VARIANT:CASE`` (a development
+case ``moves-offset-15`` or a suite case ``noise-sine-s101``: its coefficients, AR polynomial and
+band variances every 1.5 s) (about 1 minute per variant on ``dev`` and 4 per
+suite set on 2 cores). The report keeps the results of earlier invocations for other
+(variant, set) pairs in ``estimator_variants.json`` beside it.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(HERE))
+
+import split_study as S  # noqa: E402
+from afsmc_design_study import CASES  # noqa: E402
+from fmu_sources.servo import control_laws as cl  # noqa: E402
+from fmu_sources.servo import friction_id as F  # noqa: E402
+
+LOADS = ("noise", "steps", "ramps", "offset", "sine")
+REFS = ("sine", "multisine", "moves")
+SEEDS = {"train": range(0, 5), "test": range(100, 105)}
+T_END = 30.0
+LIMIT = 0.3
+
+
+@dataclass(frozen=True)
+class Variant:
+    """How the replacement differs from the product's law (the defaults are the product's)."""
+
+    forgetting: str = "exponential"      # exponential | directional | directional-weighted
+    low_stages: int = 1
+    whitened: bool = False
+    T_AR: float = 2.0
+    ar_trace: float = 10.0               # 0: no bound
+    whitened_floor_ratio: float = 0.0    # whitened band's variance >= this x the high band's
+
+
+VARIANTS = {
+    "default": None,
+    "directional": Variant(forgetting="directional"),
+    "directional-weighted": Variant(forgetting="directional-weighted"),
+    "low-band-2": Variant(low_stages=2),
+    "whitened": Variant(whitened=True),
+    "whitened-unbounded": Variant(whitened=True, ar_trace=0.0),
+    "whitened-weight-0.1": Variant(whitened=True, whitened_floor_ratio=0.1),
+    "whitened-weight-0.01": Variant(whitened=True, whitened_floor_ratio=0.01),
+}
+AR = 2
+#: cases the docs name, tabled for every variant that ran them
+NAMED = ("paper-paper-0", "moves-steps-13", "sine-const-5", "moves-offset-15", "ramps-sine-s104",
+         "noise-moves-s101", "noise-moves-s102", "noise-sine-s101", "sine-moves-s0", "noise-moves-s0",
+         "noise-multisine-s4", "noise-sine-s3")
+
+
+def _rls(c, P, phi, e, sigma2, lam, forgetting):
+    """friction_id.rls_update, plus directional forgetting where asked: with ``v = P phi``,
+    ``q = phi' v`` and ``den = sigma2 + q`` (before the update), the updated covariance gains
+    ``(1/lambda - 1) sigma2 / (den q) v v'`` (= ``(1/lambda - 1) w w' / (phi' w)`` for ``w`` =
+    the updated ``P phi``), times ``q / den`` for ``directional-weighted``."""
+    if forgetting == "exponential":
+        return F.rls_update(c, P, phi, e, sigma2)
+    n = F.N_COEF
+    v = [sum(P[i * n + j] * phi[j] for j in range(n)) for i in range(n)]
+    q = sum(phi[i] * v[i] for i in range(n))
+    den = sigma2 + q
+    g = e / den
+    c = [c[i] + v[i] * g for i in range(n)]
+    P = [P[i * n + j] - v[i] * v[j] / den for i in range(n) for j in range(n)]
+    if q > 0.0:
+        k = (1.0 / lam - 1.0) * sigma2 / (den * q)
+        if forgetting == "directional-weighted":
+            k *= q / den
+        P = [P[i * n + j] + k * v[i] * v[j] for i in range(n) for j in range(n)]
+    return c, P
+
+
+def make_identify(v: Variant):
+    """An ``identify(cfg, st, a_obs, y, omega, zeta, theta, s)`` for variant ``v``: the
+    operations of friction_id.identify, with the variant's changes."""
+    n = F.N_COEF
+    D = AR
+
+    def identify(cfg, st, a_obs, y, omega, zeta, theta, s):
+        a_hp, a_lo, lam, a_sig, h = st["id_g"]
+        lp = list(st["id_lp"])
+        hp = list(st["id_hp"])
+        lf = list(st["id_lf"])
+        if len(lf) < (n + 1) * v.low_stages:
+            lf = [0.0] * ((n + 1) * v.low_stages)
+        sig = list(st["id_sig"])
+        while len(sig) < 3:
+            sig.append(-1.0)
+        c = st["id_c"]
+        r = (zeta, abs(omega) * zeta, omega, theta)
+        x = [0.0] * (n + 1)
+        for i in range(n):
+            lp[2 * i] += a_obs * (r[i] - lp[2 * i])
+            lp[2 * i + 1] += a_obs * (lp[2 * i] - lp[2 * i + 1])
+            x[i] = lp[2 * i + 1]
+        x[n] = y
+        xh = [0.0] * (n + 1)
+        xl = [0.0] * (n + 1)
+        for j in range(n + 1):
+            u = x[j]
+            for k in range(F.HP_ORDER):
+                m = j * F.HP_ORDER + k
+                hp[m] += a_hp * (u - hp[m])
+                u = u - hp[m]
+            xh[j] = u
+            if v.low_stages == 1:
+                lf[j] += a_lo * (x[j] - lf[j])
+                xl[j] = x[j] - lf[j]
+            else:
+                u = x[j]
+                for k in range(v.low_stages):
+                    m = j * v.low_stages + k
+                    lf[m] += a_lo * (u - lf[m])
+                    u = u - lf[m]
+                xl[j] = u
+        extra = {}
+        if v.whitened:
+            hist = list(st.get("id_hist", [0.0] * ((n + 1) * D)))
+            rh = list(st.get("id_rh", [0.0] * D))
+            arc = list(st.get("id_arc", [0.0] * AR))
+            arP = list(st.get("id_arP", [100.0 if i == j else 0.0 for i in range(AR) for j in range(AR)]))
+            res = x[n] - sum(x[i] * c[i] for i in range(n))
+            if abs(s) < cfg.s_gate:
+                lam_ar = math.exp(-h / v.T_AR)
+                w = [sum(arP[i * AR + j] * rh[j] for j in range(AR)) for i in range(AR)]
+                den = lam_ar + sum(rh[i] * w[i] for i in range(AR))
+                e_ar = res - sum(arc[i] * rh[i] for i in range(AR))
+                arc = [arc[i] + w[i] * e_ar / den for i in range(AR)]
+                arP = [(arP[i * AR + j] - w[i] * w[j] / den) / lam_ar for i in range(AR) for j in range(AR)]
+                if v.ar_trace > 0:
+                    tr = sum(arP[i * AR + i] for i in range(AR))
+                    if tr > v.ar_trace:
+                        arP = [p * (v.ar_trace / tr) for p in arP]
+            xw = [x[j] - sum(arc[k] * hist[j * D + k] for k in range(AR)) for j in range(n + 1)]
+            for j in range(n + 1):
+                hist[j * D + 1] = hist[j * D]
+                hist[j * D] = x[j]
+            rh = [res, rh[0]]
+            extra = {"id_hist": hist, "id_rh": rh, "id_arc": arc, "id_arP": arP}
+        hold = st["id_hold"][0]
+        hold = hold - h if abs(s) < cfg.s_gate else cfg.gate_hold
+        P = st["id_P"]
+        if hold <= 0.0 and abs(s) < cfg.s_gate:
+            bands = [(0, xh), (2, xw)] if v.whitened else [(0, xh), (1, xl)]
+            for b, band in bands:
+                e = band[n]
+                for i in range(n):
+                    e -= band[i] * c[i]
+                s2 = e * e if sig[b] < 0.0 else sig[b] + a_sig * (e * e - sig[b])
+                if s2 < F.SIGMA2_FLOOR:
+                    s2 = F.SIGMA2_FLOOR
+                sig[b] = s2
+                if b == 2 and v.whitened_floor_ratio > 0 and sig[0] > 0:
+                    s2 = max(s2, v.whitened_floor_ratio * sig[0])
+                c, P = _rls(c, P, band, e, s2, lam, v.forgetting)
+            if v.forgetting == "exponential":
+                P = [p / lam for p in P]
+            trace = sum(P[i * n + i] for i in range(n))
+            limit = F.P_TRACE_FACTOR * cfg.p_id
+            if trace > limit:
+                P = [p * (limit / trace) for p in P]
+            for i in range(n):
+                if not P[i * n + i] > 0.0:
+                    P = F._identity(cfg.p_id)
+                    break
+            c = F.project(c, cfg.visc_max, cfg.coulomb_max)
+        out = {"id_lp": lp, "id_hp": hp, "id_lf": lf, "id_c": list(c), "id_P": list(P),
+               "id_sig": sig if (v.whitened or len(st["id_sig"]) > 2) else sig[:2],
+               "id_g": st["id_g"], "id_hold": [hold]}
+        out.update(extra)
+        return out
+
+    return identify
+
+
+def _install(name: str) -> None:
+    """Pool initialiser: the variant's identify in place of the product's (this process only)."""
+    v = VARIANTS[name]
+    if v is not None:
+        cl.identify = make_identify(v)
+
+
+def suite_signals(name: str, T: float = T_END, h: float = S.H):
+    """(t, (theta_ref, omega_ref, alpha_ref), T_load) of the suite case ``load-ref-sSEED``."""
+    from cosim.bench.suite import generated_case
+    from cosim.signals import make_signal
+    load, ref, seed = name.split("-")
+    case = generated_case(load, ref, int(seed[1:]))
+    t = np.arange(0.0, T + h / 2, h)
+    strip = (lambda d: {k: val for k, val in d.items() if k != "targets"})
+    rs, ls = make_signal(strip(case.sources[0])), make_signal(strip(case.sources[1]))
+    reference = tuple(np.asarray(rs.value(t, o), float) for o in (0, 1, 2))
+    return t, reference, np.asarray(ls.value(t, 0), float)
+
+
+def _job(arg):
+    kind, case, T = arg
+    cfg = S.config("default (estimator = 1)")
+    if kind == "dev":
+        t, ref, L = S.make_case(*case, T=T)
+        label = "-".join(map(str, case))
+    else:
+        t, ref, L = suite_signals(case, T)
+        label = case
+    rows, _ = S.simulate(cfg, t, ref, L)
+    w = S.window(rows, T - 2.0, T)
+    p = S.window(rows, 2.0, 10.0)
+    return {"case": label, "friction": w["fric"], "load": w["load_scaled"], "lumped": w["lump"],
+            "rms": w["rms"], "paper_friction": p["fric"]}
+
+
+def run_set(variant: str, which: str, quick: bool = False) -> list[dict]:
+    """Every case of ``which`` under ``variant`` (``quick``: the first two cases, 6 s)."""
+    T = 6.0 if quick else T_END
+    jobs = [("dev", c, T) for c in CASES] if which == "dev" else [
+        ("suite", f"{l}-{r}-s{s}", T) for s in SEEDS[which] for l in LOADS for r in REFS]
+    if quick:
+        jobs = jobs[:2]
+    with ProcessPoolExecutor(2, initializer=_install, initargs=(variant,)) as ex:
+        return list(ex.map(_job, jobs))
+
+
+def check_reimplementation() -> None:
+    """The replacement with the product's settings gives the product's run bit for bit."""
+    t, ref, L = S.make_case("paper", "paper", 0, T=3.0)
+    cfg = S.config("default (estimator = 1)")
+    product, _ = S.simulate(cfg, t, ref, L)
+    saved = cl.identify
+    cl.identify = make_identify(Variant())
+    try:
+        mine, _ = S.simulate(cfg, t, ref, L)
+    finally:
+        cl.identify = saved
+    if not np.array_equal(product, mine):
+        raise SystemExit("estimator_variants: the re-implementation differs from friction_id.identify")
+    print("check: the re-implementation of the product's law is bit-identical on the paper case (3 s)")
+
+
+def trace(spec: str, every: float = 1.5) -> None:
+    """Print, every ``every`` s of the case, the coefficients, the AR polynomial (whitened
+    variants) and each band's residual variance: ``spec`` = ``VARIANT:CASE``."""
+    from afsmc_design_study import make_case
+    from fmu_sources.servo.afsmc_fast import AfsmcKernel
+    from fmu_sources.servo.plant_model import make_stepper, outputs
+    variant, case = spec.split(":", 1)
+    _install(variant)
+    if case.count("-") == 2 and case.rsplit("-", 1)[1].isdigit():
+        r, l, sd = case.split("-")
+        t, ref, L = make_case(r, l, int(sd), T=T_END)
+    else:
+        t, ref, L = suite_signals(case)
+    cfg = S.config("default (estimator = 1)")
+    kern, step, x, st = AfsmcKernel(cfg), make_stepper(S.P, 2.5e-4), (0.0,) * 4, cl.afsmc_initial_state(cfg)
+    k_every = int(round(every / S.H))
+    for k in range(len(t)):
+        th, om, _, _ = outputs(x, 0.0, S.P)
+        smp = kern.evaluate(st, ref[0][k], ref[1][k], ref[2][k], th, om)
+        if k % k_every == 0:
+            c, a = st["id_c"], st.get("id_arc", [])
+            print(f"t {t[k]:5.1f}  c " + " ".join(f"{v:8.3f}" for v in c) + "  ar " + " ".join(f"{v:7.4f}" for v in a)
+                  + "  band variances " + " ".join(f"{v:.2e}" for v in st["id_sig"]))
+        if k < len(t) - 1:
+            st = kern.advance(st, smp, S.H)
+            x = step(x, smp["u"], L[k], S.H)
+
+
+def summary(rows: list[dict]) -> dict:
+    f = [r["friction"] for r in rows]
+    return {"n": len(rows), "misses": sum(x > LIMIT for x in f), "worst": max(f), "mean": float(np.mean(f)),
+            "worst_load": max(r["load"] for r in rows),
+            "missed": [(r["case"], round(r["friction"], 3)) for r in rows if r["friction"] > LIMIT]}
+
+
+def render(results: dict) -> str:
+    lines = ["# Friction-identification variants tried and not adopted (issue 19)", "",
+             "Generated by `python benchmarks/estimator_variants.py`; do not edit. In-process closed "
+             "loops of 30 s; friction nrmse over the converged window [28, 30] s; a miss is above "
+             f"{LIMIT}. `dev`: the development set (19 cases); `train` / `test`: the standard suite's "
+             "15 families on seeds 0-4 / 100-104.", "",
+             "| variant | set | cases | misses | worst | mean | worst load (scaled) | worst rms tracking error [rad] | paper case: friction, paper window / converged | the misses |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for key in sorted(results, key=lambda k: (list(VARIANTS).index(k.split("|")[0]), k.split("|")[1])):
+        variant, which = key.split("|")
+        rows = results[key]
+        s = summary(rows)
+        paper = next((r for r in rows if r["case"] == "paper-paper-0"), None)
+        pc = f"{paper['paper_friction']:.3f} / {paper['friction']:.3f}" if paper else ""
+        missed = ", ".join(f"`{c}` {f}" for c, f in s["missed"])
+        lines.append(f"| {variant} | {which} | {s['n']} | {s['misses']} | {s['worst']:.3f} | {s['mean']:.4f} | "
+                     f"{s['worst_load']:.3f} | {max(r['rms'] for r in rows):.2e} | {pc} | {missed} |")
+    lines += ["", "Named cases (friction nrmse, converged window; blank: not run in that variant's sets):", "",
+              "| variant | " + " | ".join(f"`{c}`" for c in NAMED) + " |",
+              "| --- | " + " | ".join("---" for _ in NAMED) + " |"]
+    for variant in VARIANTS:
+        found = {r["case"]: r["friction"] for k, rows in results.items() if k.split("|")[0] == variant for r in rows}
+        if found:
+            lines.append(f"| {variant} | " + " | ".join(f"{found[c]:.3f}" if c in found else "" for c in NAMED) + " |")
+    lines.append("")
+    lines.append("Settings of the variants: " + "; ".join(
+        f"`{k}`: " + (", ".join(f"{a}={b}" for a, b in asdict(v).items()) if v else "the product's law")
+        for k, v in VARIANTS.items()) + ".")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--sets", default="dev,train,test")
+    ap.add_argument("--check", action="store_true")
+    ap.add_argument("--quick", action="store_true",
+                    help="a smoke test: --check, then the default and whitened variants on two development cases of 6 s")
+    ap.add_argument("--trace", metavar="VARIANT:CASE", help="print one case's coefficients over time, then stop")
+    ap.add_argument("--out", default=str(HERE / "results" / "estimator_variants.md"))
+    a = ap.parse_args(argv)
+    variants = [v for v in a.variants.split(",") if v]
+    sets = [s for s in a.sets.split(",") if s]
+    for v in variants:
+        if v not in VARIANTS:
+            ap.error(f"--variants: unknown variant {v!r}; allowed: {', '.join(VARIANTS)}")
+    for s in sets:
+        if s not in ("dev", "train", "test"):
+            ap.error(f"--sets: unknown set {s!r}; allowed: dev, train, test")
+    if a.trace:
+        trace(a.trace)
+        return 0
+    if a.quick:
+        variants, sets = ["default", "whitened"], ["dev"]
+    if a.check or a.quick:
+        check_reimplementation()
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    store = out.with_suffix(".json")
+    results = json.loads(store.read_text()) if store.exists() else {}
+    for v in variants:
+        for s in sets:
+            rows = run_set(v, s, a.quick)
+            results[f"{v}|{s}"] = rows
+            sm = summary(rows)
+            print(f"{v:22s} {s:5s} misses {sm['misses']:2d}/{sm['n']} worst {sm['worst']:.3f} mean {sm['mean']:.4f}",
+                  flush=True)
+            store.write_text(json.dumps(results, indent=1))
+    out.write_text(render(results))
+    print(f"written: {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
