@@ -28,7 +28,8 @@ Protocol (one line each way, JSON): the job ``{"figures": [...], "csv": path, "o
 "written": [paths]}`` or ``{"ok": false, "error": text}`` on the worker's stdout, prefixed
 by ``RESULT_PREFIX`` (anything else a library prints there is ignored).
 
-``COSIM_FIGURE_WORKERS`` (an integer >= 0) overrides the number of workers
+``COSIM_FIGURE_WORKERS`` (an integer >= 0; any other value is ignored with one warning line
+on stderr) overrides the number of workers
 (:func:`default_workers`: 1 when a CPU is idle when the run starts and matplotlib is not
 imported yet, else 0).
 """
@@ -41,7 +42,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from .processes import idle_cpus, python_executable
+from .processes import idle_cpus, ignored_setting, python_executable
 
 #: the line of the worker's stdout that carries its answer starts with this
 RESULT_PREFIX = "cosim-figure-worker:"
@@ -64,6 +65,7 @@ def default_workers() -> int:
             n = -1
         if n >= 0:
             return n
+        ignored_setting(ENV_WORKERS, text, "a whole number >= 0")
     if "matplotlib" in sys.modules:       # imported here already: drawing here is cheaper
         return 0
     return 1 if idle_cpus() >= 1.0 else 0

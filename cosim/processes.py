@@ -40,3 +40,20 @@ def idle_cpus() -> float:
         except (AttributeError, OSError):
             others = 0
     return cpus - max(0.0, float(others))
+
+
+_WARNED: set = set()
+
+
+def ignored_setting(name: str, text: str, allowed: str) -> None:
+    """One line on stderr, once per process and variable, for an environment variable whose
+    value is not allowed: ``cosim: warning: $NAME = 'text' is not ALLOWED; ignored (the
+    default applies)``. Such a variable only tunes how a run uses the machine, so a bad value
+    never stops a run."""
+    if name in _WARNED:
+        return
+    _WARNED.add(name)
+    try:
+        sys.stderr.write(f"cosim: warning: ${name} = {text!r} is not {allowed}; ignored (the default applies)\n")
+    except (OSError, ValueError, AttributeError):   # no usable stderr (an embedding host)
+        pass

@@ -10,7 +10,8 @@ results.csv (the same '%' operation on the same floats), on another core.
 Contract:
 
 * ``use_writer(rows, width)``: whether a run of about ``rows`` rows of ``width`` values
-  should use a writer: ``$COSIM_RESULTS_WRITER`` = 0 or 1 decides if set; else only when
+  should use a writer: ``$COSIM_RESULTS_WRITER`` = 0 or 1 decides if set (any other value
+  is ignored with one warning line on stderr); else only when
   ``rows * width >= MIN_VALUES`` (below, the start of a process costs more than it saves)
   and a CPU is idle now (:func:`cosim.processes.idle_cpus` >= 1; on a busy machine the
   writer would only compete with the run for a core), never where this interpreter is
@@ -81,10 +82,12 @@ sys.stdout.write(repr(t.user + t.system) + "\n")
 
 def use_writer(rows: int, width: int) -> bool:
     """Whether a run of about ``rows`` rows of ``width`` values uses a writer (see the module)."""
+    from .processes import idle_cpus, ignored_setting, python_executable
     text = os.environ.get(ENV_WRITER, "").strip()
     if text in ("0", "1"):
         return text == "1"
-    from .processes import idle_cpus, python_executable
+    if text:
+        ignored_setting(ENV_WRITER, text, "0 or 1")
     if rows * width < MIN_VALUES or python_executable() is None:
         return False
     return idle_cpus() >= 1.0

@@ -95,14 +95,20 @@ def test_close_ends_workers_that_got_no_job():
     assert procs and all(p.returncode is not None for p in procs) and workers.procs == []
 
 
-def test_number_of_workers(monkeypatch):
+def test_number_of_workers(monkeypatch, capsys):
+    from cosim import processes
+    monkeypatch.setattr(processes, "_WARNED", set())
     monkeypatch.setenv("COSIM_FIGURE_WORKERS", "3")
     assert default_workers() == 3
     monkeypatch.setenv("COSIM_FIGURE_WORKERS", "0")
     assert default_workers() == 0
+    assert capsys.readouterr().err == ""
     monkeypatch.setenv("COSIM_FIGURE_WORKERS", "many")        # not a count: the default rule
     import matplotlib  # noqa: F401                               # imported here: drawn here
     assert default_workers() == 0
+    assert default_workers() == 0
+    assert capsys.readouterr().err == ("cosim: warning: $COSIM_FIGURE_WORKERS = 'many' is not a whole number "
+                                       ">= 0; ignored (the default applies)\n")          # one line, once
     assert FigureWorkers(0).procs == []
 
 

@@ -82,6 +82,17 @@ def test_when_a_writer_is_used(monkeypatch):
     assert ResultsWriter.start("unused.csv", 3) is None
 
 
+def test_a_value_of_the_variable_other_than_0_or_1_is_ignored_in_one_line(monkeypatch, capsys):
+    from cosim import processes
+    monkeypatch.setattr(processes, "_WARNED", set())
+    monkeypatch.setattr("cosim.processes.idle_cpus", lambda: 1.0)
+    monkeypatch.setenv(ENV_WRITER, "yes")
+    assert use_writer(10 ** 6, 20)                      # the default rule: an idle core, a long run
+    assert not use_writer(1, 1)
+    assert capsys.readouterr().err == ("cosim: warning: $COSIM_RESULTS_WRITER = 'yes' is not 0 or 1; "
+                                       "ignored (the default applies)\n")
+
+
 def test_no_writer_without_the_size_of_the_run(tmp_path, monkeypatch):
     """Other callers of CsvRecorder (a sweep's cases, which run in parallel) write themselves."""
     monkeypatch.setenv(ENV_WRITER, "1")
