@@ -118,6 +118,16 @@ def _rls(c, P, phi, e, sigma2, lam, forgetting):
     return c, P
 
 
+def _high_pass(store: list, j: int, order: int, a: float, u: float) -> float:
+    """Channel ``j`` through ``order`` first-order high-pass stages of gain ``a`` (their low-pass
+    states ``store[j * order + k]``, updated): friction_id.identify's operations for both bands."""
+    for k in range(order):
+        m = j * order + k
+        store[m] += a * (u - store[m])
+        u = u - store[m]
+    return u
+
+
 def make_identify(v: Variant):
     """An ``identify(cfg, st, a_obs, y, omega, zeta, theta, s)`` for variant ``v``: the
     operations of friction_id.identify, with the variant's changes."""
@@ -132,7 +142,7 @@ def make_identify(v: Variant):
         if len(lf) < (n + 1) * v.low_stages:
             lf = [0.0] * ((n + 1) * v.low_stages)
         sig = list(st["id_sig"])
-        while len(sig) < 3:
+        if v.whitened and len(sig) < 3:          # the whitened band's variance, unset
             sig.append(-1.0)
         c = st["id_c"]
         r = (zeta, abs(omega) * zeta, omega, theta)
@@ -145,22 +155,8 @@ def make_identify(v: Variant):
         xh = [0.0] * (n + 1)
         xl = [0.0] * (n + 1)
         for j in range(n + 1):
-            u = x[j]
-            for k in range(F.HP_ORDER):
-                m = j * F.HP_ORDER + k
-                hp[m] += a_hp * (u - hp[m])
-                u = u - hp[m]
-            xh[j] = u
-            if v.low_stages == 1:
-                lf[j] += a_lo * (x[j] - lf[j])
-                xl[j] = x[j] - lf[j]
-            else:
-                u = x[j]
-                for k in range(v.low_stages):
-                    m = j * v.low_stages + k
-                    lf[m] += a_lo * (u - lf[m])
-                    u = u - lf[m]
-                xl[j] = u
+            xh[j] = _high_pass(hp, j, F.HP_ORDER, a_hp, x[j])
+            xl[j] = _high_pass(lf, j, v.low_stages, a_lo, x[j])
         extra = {}
         if v.whitened:
             hist = list(st.get("id_hist", [0.0] * ((n + 1) * D)))
@@ -213,7 +209,7 @@ def make_identify(v: Variant):
                     break
             c = F.project(c, cfg.visc_max, cfg.coulomb_max)
         out = {"id_lp": lp, "id_hp": hp, "id_lf": lf, "id_c": list(c), "id_P": list(P),
-               "id_sig": sig if (v.whitened or len(st["id_sig"]) > 2) else sig[:2],
+               "id_sig": sig,
                "id_g": st["id_g"], "id_hold": [hold]}
         out.update(extra)
         return out
