@@ -46,13 +46,19 @@ def test_the_command_draws_the_same_files_with_a_worker(runs):
         FIGURES + ["metrics.json", "results.csv", "system.json"])
 
 
-def test_workers_draw_what_make_figures_draws(runs, tmp_path):
+def drawn_in_process(runs, tmp_path):
+    """(run, its figures, the folder make_figures drew them into, an empty folder for the others)."""
     run = runs / "w0"
     figures = system_of(run).figures
     ref, out = tmp_path / "ref", tmp_path / "out"
     ref.mkdir()
     out.mkdir()
     make_figures(figures, run / "results.csv", ref, subtitle="what ran")
+    return run, figures, ref, out
+
+
+def test_workers_draw_what_make_figures_draws(runs, tmp_path):
+    run, figures, ref, out = drawn_in_process(runs, tmp_path)
     with FigureWorkers(2) as workers:
         procs = list(workers.procs)
         assert len(procs) == 2
@@ -137,12 +143,7 @@ def test_draw_shared_writes_what_make_figures_writes(runs, tmp_path, monkeypatch
     import os
     import signal
     from cosim import figure_worker, plots
-    run = runs / "w0"
-    figures = system_of(run).figures
-    ref, out = tmp_path / "ref", tmp_path / "out"
-    ref.mkdir()
-    out.mkdir()
-    make_figures(figures, run / "results.csv", ref, subtitle="what ran")
+    run, figures, ref, out = drawn_in_process(runs, tmp_path)
     parent, drawn_by = os.getpid(), tmp_path / "drawn_by"
     drawn_by.mkdir()
     real = plots.draw_figure
