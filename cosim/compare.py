@@ -16,7 +16,7 @@ from typing import Callable, Mapping, Optional
 
 from .master import run_system
 from .output import atomic_write_text, save_figure
-from .plots import chatters, draw_series, read_decimated, read_window, run_subtitle, variable_units
+from .plots import DETAIL_ROWS, chatters, draw_series, read_curves, run_subtitle, variable_units
 from .system import System
 
 MEASURES = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
@@ -91,12 +91,14 @@ def overlay_figures(runs: Mapping[str, Path], system: System, out_dir: Path) -> 
                       [spec.control]))
     subtitle = run_subtitle(system.name, {})
     for file, title, what, ylabel, value, columns in plots:
-        curves = {label: read_decimated(csv_path, columns, [value])[0] for label, csv_path in runs.items()}
+        # the curve and the detail window of each run in one pass over its file
+        read = {label: read_curves(csv_path, columns, [value], DETAIL_ROWS) for label, csv_path in runs.items()}
+        curves = {label: c[0] for label, (c, _) in read.items()}
         detail = any(chatters(y) for _, y in curves.values())
         ncols = 2 if detail else 1
         fig, axes = plt.subplots(len(runs), ncols, figsize=(9.6 if detail else 7.0, 2.0 * len(runs) + 0.9),
                                  squeeze=False, gridspec_kw={"width_ratios": [3, 1]} if detail else None)
-        for row, (label, csv_path) in enumerate(runs.items()):
+        for row, label in enumerate(runs):
             ax = axes[row, 0]
             t, y = curves[label]
             banded = draw_series(ax, t, y, "", linewidth=0.7)
@@ -106,7 +108,7 @@ def overlay_figures(runs: Mapping[str, Path], system: System, out_dir: Path) -> 
             if row < len(runs) - 1:
                 ax.tick_params(labelbottom=False)
             if detail:
-                (tw, yw), = read_window(csv_path, columns, [value])
+                tw, yw = read[label][1][0]
                 dax = axes[row, 1]
                 dax.plot(tw, yw, linewidth=0.7, marker=".", markersize=2)
                 dax.grid(True, alpha=0.3)
