@@ -42,7 +42,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from .processes import idle_cpus, ignored_setting, python_executable
+from .processes import idle_cpus, ignored_setting, python_executable, usable_cpus
 
 #: the line of the worker's stdout that carries its answer starts with this
 RESULT_PREFIX = "cosim-figure-worker:"
@@ -243,7 +243,6 @@ def draw_shared(figures, csv_path, out_dir, dpi: int = 120, subtitle: str = "") 
     dies is reported by its exit status, and its figures are then drawn here: a figure is never
     lost, and an error is raised here as ``make_figures`` raises it."""
     from .plots import prepare_figures
-    from .processes import usable_cpus
     figures = list(figures)
     if not figures:
         return []
