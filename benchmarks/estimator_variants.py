@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""Variants of the AFSMC's friction identification that were tried and not adopted (issue 19).
+"""The AFSMC's friction identification against its variants: the law before, and what was tried (issue 19).
 
-The numbers of docs/controller_design.md's "Tried for these and not adopted". Each variant is
+The numbers of docs/controller_design.md's "The split" and "Tried and not adopted". Each variant is
 a replacement of :func:`fmu_sources.servo.friction_id.identify` installed in this study's own
 processes only (``control_laws.identify``); the product is not changed. The runs are the split
 study's in-process closed loops (the product's plant stepper and AFSMC kernel, 1 ms, 30 s),
@@ -11,21 +11,24 @@ judged on the converged window [28, 30] s:
 * ``train`` / ``test``: the standard suite's 15 load x reference families on seeds 0-4 /
   100-104 (``cosim bench --seeds train|test``), their sources evaluated on the 1 ms grid.
 
-Variants (``VARIANTS``; all other settings are the defaults):
+Variants (``VARIANTS``; all other settings are the product's):
 
-* ``default``: the product's law, unchanged (no replacement installed);
-* ``directional``: forgetting only along each band's sample (the covariance inflated by
-  ``(1/lambda - 1) w w' / (phi' w)``, ``w = P phi`` after the update), no exponential forgetting;
-  ``directional-weighted``: the same, scaled by the sample's share of information
-  ``phi'P phi / (sigma2 + phi'P phi)`` (``P`` before the update);
-* ``low-band-2``: the low band high-passed by two stages at ``tau_low`` instead of one;
-* ``whitened``: the low band replaced by a whitened band (generalised least squares): an AR(2)
-  model of the raw residual ``y - phi'c`` fitted by recursive least squares over ``T_AR = 2 s``
-  while the adaptation gate is open, its covariance's trace kept <= ``AR_TRACE = 10``, and the
-  residual and regressors filtered by the FIR polynomial ``1 - a1 q^-1 - a2 q^-2``; weighted by
-  its own residual variance like the other bands. ``whitened-unbounded``: without the trace
-  bound. ``whitened-weight-0.1`` / ``-0.01``: the whitened band's variance kept at least that
-  share of the high band's.
+* ``default``: the product's law, unchanged (no replacement installed): the high band and the
+  whitened band (an AR(2) model of the equation error, its prediction-error filter on ``y``
+  and the regressors: generalised least squares), under a gate that widens while it blocks;
+* ``two-band``: the law before: the second band is ``y`` and the regressors high-passed once at
+  ``tau_low = 0.2 s`` (the low band), the gate fixed at ``s_gate``;
+  ``two-band-widening-gate``: the low band under the product's gate;
+* ``whitened-fixed-gate``: the whitened band under a fixed gate (a wrong first estimate that
+  makes ``|s|`` jump at every reversal then shuts the adaptation out for good);
+  ``whitened-fixed-gate-unbounded``: also without the AR model's trace bound;
+  ``whitened-fixed-gate-weight-0.1`` / ``-0.01``: the whitened band's variance kept at least
+  that share of the high band's;
+* on the two-band law: ``directional``: forgetting only along each band's sample (the covariance
+  inflated by ``(1/lambda - 1) w w' / (phi' w)``, ``w = P phi`` after the update), no
+  exponential forgetting; ``directional-weighted``: the same, scaled by the sample's share of
+  information ``phi'P phi / (sigma2 + phi'P phi)`` (``P`` before the update); ``low-band-2``:
+  the low band high-passed by two stages at ``tau_low`` instead of one.
 
 ``--check`` first verifies that this file's re-implementation of the product's law (the
 ``default`` settings run through the replacement) gives the product's trajectory bit for bit on
@@ -33,8 +36,8 @@ the paper case (3 s).
 
 Usage: ``python benchmarks/estimator_variants.py [--check] [--quick] [--variants a,b] [--sets dev,train,test]
 [--out benchmarks/results/estimator_variants.md]``, or ``--trace VARIANT:CASE`` (a development
-case ``moves-offset-15`` or a suite case ``noise-sine-s101``: its coefficients, AR polynomial and
-band variances every 1.5 s) (about 1 minute per variant on ``dev`` and 4 per
+case ``moves-offset-15`` or a suite case ``noise-sine-s101``: its coefficients, AR polynomial,
+band variances and gate every 1.5 s) (about 1 minute per variant on ``dev`` and 4 per
 suite set on 2 cores). The report keeps the results of earlier invocations for other
 (variant, set) pairs in ``estimator_variants.json`` beside it.
 """
@@ -71,25 +74,29 @@ LIMIT = 0.3
 class Variant:
     """How the replacement differs from the product's law (the defaults are the product's)."""
 
-    forgetting: str = "exponential"      # exponential | directional | directional-weighted
+    whitened: bool = True                # the second band whitened by the AR(2) model; False: the low band
+    gate_widens: bool = True             # the gate widens while it blocks (T_gate); False: fixed at s_gate
+    tau_low: float = 0.2                 # [s] the low band's high-pass (whitened = False)
     low_stages: int = 1
-    whitened: bool = False
-    T_AR: float = 2.0
-    ar_trace: float = 10.0               # 0: no bound
+    forgetting: str = "exponential"      # exponential | directional | directional-weighted
+    ar_trace: float = F.AR_TRACE         # 0: no bound
     whitened_floor_ratio: float = 0.0    # whitened band's variance >= this x the high band's
 
 
+#: the law before this study's last change (issue 19): the low band, a fixed gate
+TWO_BAND = dict(whitened=False, gate_widens=False)
 VARIANTS = {
     "default": None,
-    "directional": Variant(forgetting="directional"),
-    "directional-weighted": Variant(forgetting="directional-weighted"),
-    "low-band-2": Variant(low_stages=2),
-    "whitened": Variant(whitened=True),
-    "whitened-unbounded": Variant(whitened=True, ar_trace=0.0),
-    "whitened-weight-0.1": Variant(whitened=True, whitened_floor_ratio=0.1),
-    "whitened-weight-0.01": Variant(whitened=True, whitened_floor_ratio=0.01),
+    "two-band": Variant(**TWO_BAND),
+    "two-band-widening-gate": Variant(whitened=False),
+    "whitened-fixed-gate": Variant(gate_widens=False),
+    "whitened-fixed-gate-unbounded": Variant(gate_widens=False, ar_trace=0.0),
+    "whitened-fixed-gate-weight-0.1": Variant(gate_widens=False, whitened_floor_ratio=0.1),
+    "whitened-fixed-gate-weight-0.01": Variant(gate_widens=False, whitened_floor_ratio=0.01),
+    "directional": Variant(forgetting="directional", **TWO_BAND),
+    "directional-weighted": Variant(forgetting="directional-weighted", **TWO_BAND),
+    "low-band-2": Variant(low_stages=2, **TWO_BAND),
 }
-AR = 2
 #: cases the docs name, tabled for every variant that ran them
 NAMED = ("paper-paper-0", "moves-steps-13", "sine-const-5", "moves-offset-15", "ramps-sine-s104",
          "noise-moves-s101", "noise-moves-s102", "noise-sine-s101", "sine-moves-s0", "noise-moves-s0",
@@ -128,22 +135,45 @@ def _high_pass(store: list, j: int, order: int, a: float, u: float) -> float:
     return u
 
 
+def _ar_update(a, Pa, hist, r, lam, bound):
+    """friction_id.ar_update with the trace bound ``bound`` (0: none)."""
+    m = F.AR_ORDER
+    w = [0.0] * m
+    for i in range(m):
+        acc = 0.0
+        for j in range(m):
+            acc += Pa[i * m + j] * hist[j]
+        w[i] = acc
+    den = lam
+    for i in range(m):
+        den += hist[i] * w[i]
+    e = r
+    for i in range(m):
+        e -= a[i] * hist[i]
+    a = [a[i] + w[i] * e / den for i in range(m)]
+    Pa = [(Pa[i * m + j] - w[i] * w[j] / den) / lam for i in range(m) for j in range(m)]
+    if bound > 0:
+        trace = 0.0
+        for i in range(m):
+            trace += Pa[i * m + i]
+        if trace > bound:
+            Pa = [p * (bound / trace) for p in Pa]
+    return a, Pa
+
+
 def make_identify(v: Variant):
     """An ``identify(cfg, st, a_obs, y, omega, zeta, theta, s)`` for variant ``v``: the
-    operations of friction_id.identify, with the variant's changes."""
+    operations of friction_id.identify, with the variant's changes (the state keys are the
+    product's; the low band's filter states are kept under ``id_lf``)."""
     n = F.N_COEF
-    D = AR
+    m = F.AR_ORDER
 
     def identify(cfg, st, a_obs, y, omega, zeta, theta, s):
-        a_hp, a_lo, lam, a_sig, h = st["id_g"]
+        a_hp, lam_ar, lam, a_sig, h, widen, narrow = st["id_g"]
         lp = list(st["id_lp"])
         hp = list(st["id_hp"])
-        lf = list(st["id_lf"])
-        if len(lf) < (n + 1) * v.low_stages:
-            lf = [0.0] * ((n + 1) * v.low_stages)
+        wh = list(st["id_wh"])
         sig = list(st["id_sig"])
-        if v.whitened and len(sig) < 3:          # the whitened band's variance, unset
-            sig.append(-1.0)
         c = st["id_c"]
         r = (zeta, abs(omega) * zeta, omega, theta)
         x = [0.0] * (n + 1)
@@ -153,40 +183,42 @@ def make_identify(v: Variant):
             x[i] = lp[2 * i + 1]
         x[n] = y
         xh = [0.0] * (n + 1)
-        xl = [0.0] * (n + 1)
         for j in range(n + 1):
             xh[j] = _high_pass(hp, j, F.HP_ORDER, a_hp, x[j])
-            xl[j] = _high_pass(lf, j, v.low_stages, a_lo, x[j])
+        gate = st["id_gate"][0]
         extra = {}
+        a, Pa, r_hist = st["id_a"], st["id_aP"], st["id_rh"]
         if v.whitened:
-            hist = list(st.get("id_hist", [0.0] * ((n + 1) * D)))
-            rh = list(st.get("id_rh", [0.0] * D))
-            arc = list(st.get("id_arc", [0.0] * AR))
-            arP = list(st.get("id_arP", [100.0 if i == j else 0.0 for i in range(AR) for j in range(AR)]))
-            res = x[n] - sum(x[i] * c[i] for i in range(n))
-            if abs(s) < cfg.s_gate:
-                lam_ar = math.exp(-h / v.T_AR)
-                w = [sum(arP[i * AR + j] * rh[j] for j in range(AR)) for i in range(AR)]
-                den = lam_ar + sum(rh[i] * w[i] for i in range(AR))
-                e_ar = res - sum(arc[i] * rh[i] for i in range(AR))
-                arc = [arc[i] + w[i] * e_ar / den for i in range(AR)]
-                arP = [(arP[i * AR + j] - w[i] * w[j] / den) / lam_ar for i in range(AR) for j in range(AR)]
-                if v.ar_trace > 0:
-                    tr = sum(arP[i * AR + i] for i in range(AR))
-                    if tr > v.ar_trace:
-                        arP = [p * (v.ar_trace / tr) for p in arP]
-            xw = [x[j] - sum(arc[k] * hist[j * D + k] for k in range(AR)) for j in range(n + 1)]
+            err = x[n]
+            for i in range(n):
+                err -= x[i] * c[i]
+            if abs(s) < gate:
+                a, Pa = _ar_update(a, Pa, r_hist, err, lam_ar, v.ar_trace)
+            second = [0.0] * (n + 1)
             for j in range(n + 1):
-                hist[j * D + 1] = hist[j * D]
-                hist[j * D] = x[j]
-            rh = [res, rh[0]]
-            extra = {"id_hist": hist, "id_rh": rh, "id_arc": arc, "id_arP": arP}
+                u = x[j]
+                for k in range(m):
+                    u -= a[k] * wh[j * m + k]
+                second[j] = u
+                for k in range(m - 1, 0, -1):
+                    wh[j * m + k] = wh[j * m + k - 1]
+                wh[j * m] = x[j]
+            r_hist = [err] + list(r_hist[:m - 1])
+        else:
+            lf = list(st.get("id_lf", [0.0] * ((n + 1) * v.low_stages)))
+            a_lo = -math.expm1(-h / v.tau_low)
+            second = [_high_pass(lf, j, v.low_stages, a_lo, x[j]) for j in range(n + 1)]
+            extra["id_lf"] = lf
         hold = st["id_hold"][0]
-        hold = hold - h if abs(s) < cfg.s_gate else cfg.gate_hold
+        hold = hold - h if abs(s) < gate else cfg.gate_hold
+        is_open = hold <= 0.0 and abs(s) < gate
+        if v.gate_widens:
+            gate = gate * (narrow if is_open else widen)
+            if gate < cfg.s_gate:
+                gate = cfg.s_gate
         P = st["id_P"]
-        if hold <= 0.0 and abs(s) < cfg.s_gate:
-            bands = [(0, xh), (2, xw)] if v.whitened else [(0, xh), (1, xl)]
-            for b, band in bands:
+        if is_open:
+            for b, band in ((0, xh), (1, second)):
                 e = band[n]
                 for i in range(n):
                     e -= band[i] * c[i]
@@ -194,12 +226,14 @@ def make_identify(v: Variant):
                 if s2 < F.SIGMA2_FLOOR:
                     s2 = F.SIGMA2_FLOOR
                 sig[b] = s2
-                if b == 2 and v.whitened_floor_ratio > 0 and sig[0] > 0:
+                if b == 1 and v.whitened_floor_ratio > 0 and sig[0] > 0:
                     s2 = max(s2, v.whitened_floor_ratio * sig[0])
                 c, P = _rls(c, P, band, e, s2, lam, v.forgetting)
             if v.forgetting == "exponential":
                 P = [p / lam for p in P]
-            trace = sum(P[i * n + i] for i in range(n))
+            trace = 0.0
+            for i in range(n):
+                trace += P[i * n + i]
             limit = F.P_TRACE_FACTOR * cfg.p_id
             if trace > limit:
                 P = [p * (limit / trace) for p in P]
@@ -208,9 +242,9 @@ def make_identify(v: Variant):
                     P = F._identity(cfg.p_id)
                     break
             c = F.project(c, cfg.visc_max, cfg.coulomb_max)
-        out = {"id_lp": lp, "id_hp": hp, "id_lf": lf, "id_c": list(c), "id_P": list(P),
-               "id_sig": sig,
-               "id_g": st["id_g"], "id_hold": [hold]}
+        out = {"id_lp": lp, "id_hp": hp, "id_wh": wh, "id_rh": r_hist, "id_a": list(a), "id_aP": list(Pa),
+               "id_c": list(c), "id_P": list(P), "id_sig": sig, "id_g": st["id_g"], "id_hold": [hold],
+               "id_gate": [gate]}
         out.update(extra)
         return out
 
@@ -300,9 +334,9 @@ def trace(spec: str, every: float = 1.5) -> None:
         th, om, _, _ = outputs(x, 0.0, S.P)
         smp = kern.evaluate(st, ref[0][k], ref[1][k], ref[2][k], th, om)
         if k % k_every == 0:
-            c, a = st["id_c"], st.get("id_arc", [])
+            c, a = st["id_c"], st["id_a"]
             print(f"t {t[k]:5.1f}  c " + " ".join(f"{v:8.3f}" for v in c) + "  ar " + " ".join(f"{v:7.4f}" for v in a)
-                  + "  band variances " + " ".join(f"{v:.2e}" for v in st["id_sig"]))
+                  + "  band variances " + " ".join(f"{v:.2e}" for v in st["id_sig"]) + f"  gate {st['id_gate'][0]:.4f}")
         if k < len(t) - 1:
             st = kern.advance(st, smp, S.H)
             x = step(x, smp["u"], L[k], S.H)
@@ -316,7 +350,7 @@ def summary(rows: list[dict]) -> dict:
 
 
 def render(results: dict) -> str:
-    lines = ["# Friction-identification variants tried and not adopted (issue 19)", "",
+    lines = ["# The friction identification and its variants (issue 19)", "",
              "Generated by `python benchmarks/estimator_variants.py`; do not edit. In-process closed "
              "loops of 30 s; friction nrmse over the converged window [28, 30] s; a miss is above "
              f"{LIMIT}. `dev`: the development set (19 cases); `train` / `test`: the standard suite's "
@@ -352,7 +386,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sets", default="dev,train,test")
     ap.add_argument("--check", action="store_true")
     ap.add_argument("--quick", action="store_true",
-                    help="a smoke test: --check, then the default and whitened variants on two development cases of 6 s")
+                    help="a smoke test: --check, then the default and two-band variants on two development cases of 6 s")
     ap.add_argument("--trace", metavar="VARIANT:CASE", help="print one case's coefficients over time, then stop")
     ap.add_argument("--out", default=str(HERE / "results" / "estimator_variants.md"))
     a = ap.parse_args(argv)
@@ -368,7 +402,7 @@ def main(argv=None) -> int:
         trace(a.trace)
         return 0
     if a.quick:
-        variants, sets = ["default", "whitened"], ["dev"]
+        variants, sets = ["default", "two-band"], ["dev"]
     if a.check or a.quick:
         check_reimplementation()
     out = Path(a.out)
