@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""The AFSMC's friction identification against its variants: the law before, and what was tried (issue 19).
+"""Variants of the AFSMC's friction identification that were tried and not adopted (issue 19).
 
-The numbers of docs/controller_design.md's "The split" and "Tried and not adopted". Each variant is
+The numbers of docs/controller_design.md's "Tried for these and not adopted". Each variant is
 a replacement of :func:`fmu_sources.servo.friction_id.identify` installed in this study's own
 processes only (``control_laws.identify``); the product is not changed. The runs are the split
 study's in-process closed loops (the product's plant stepper and AFSMC kernel, 1 ms, 30 s),
@@ -14,21 +14,22 @@ judged on the converged window [28, 30] s:
 Variants (``VARIANTS``; all other settings are the product's):
 
 * ``default``: the product's law, unchanged (no replacement installed): the high band and the
-  whitened band (an AR(2) model of the equation error, its prediction-error filter on ``y``
-  and the regressors: generalised least squares), under a gate that widens while it blocks;
-* ``two-band``: the law before: the second band is ``y`` and the regressors high-passed once at
-  ``tau_low = 0.2 s`` (the low band), the gate fixed at ``s_gate``;
-  ``two-band-widening-gate``: the low band under the product's gate;
-* ``whitened-fixed-gate``: the whitened band under a fixed gate (a wrong first estimate that
-  makes ``|s|`` jump at every reversal then shuts the adaptation out for good);
-  ``whitened-fixed-gate-unbounded``: also without the AR model's trace bound;
-  ``whitened-fixed-gate-weight-0.1`` / ``-0.01``: the whitened band's variance kept at least
-  that share of the high band's;
-* on the two-band law: ``directional``: forgetting only along each band's sample (the covariance
-  inflated by ``(1/lambda - 1) w w' / (phi' w)``, ``w = P phi`` after the update), no
-  exponential forgetting; ``directional-weighted``: the same, scaled by the sample's share of
-  information ``phi'P phi / (sigma2 + phi'P phi)`` (``P`` before the update); ``low-band-2``:
-  the low band high-passed by two stages at ``tau_low`` instead of one.
+  low band (``y`` and the regressors high-passed once at ``tau_low``), a fixed gate ``s_gate``;
+* ``widening-gate``: the gate widens e-fold per ``T_gate = 2 s`` while it blocks the updates
+  and narrows back to ``s_gate`` at that rate while they run (a wrong estimate that makes
+  ``|s|`` jump at every reversal can then no longer shut out its own correction);
+* ``whitened``: the low band replaced by a whitened band (generalised least squares): an AR(2)
+  model of the equation error ``y - x'c`` fitted by recursive least squares over ``T_AR = 2 s``
+  (covariance ``100 I`` at the start, trace kept <= ``AR_TRACE = 10``) while ``|s|`` is below
+  the gate, ``y`` and the regressors filtered by its prediction-error polynomial
+  ``1 - a1 q^-1 - a2 q^-2``, weighted by its own residual variance (which starts at the high
+  band's), under the widening gate; ``whitened-own-start``: its variance starting at its own
+  first squared error, as the other band's; ``whitened-fixed-gate``: that, under the fixed gate;
+* ``directional``: forgetting only along each band's sample (the covariance inflated by
+  ``(1/lambda - 1) w w' / (phi' w)``, ``w = P phi`` after the update), no exponential forgetting;
+  ``directional-weighted``: the same, scaled by the sample's share of information
+  ``phi'P phi / (sigma2 + phi'P phi)`` (``P`` before the update);
+* ``low-band-2``: the low band high-passed by two stages at ``tau_low`` instead of one.
 
 ``--check`` first verifies that this file's re-implementation of the product's law (the
 ``default`` settings run through the replacement) gives the product's trajectory bit for bit on
@@ -68,34 +69,35 @@ REFS = ("sine", "multisine", "moves")
 SEEDS = {"train": range(0, 5), "test": range(100, 105)}
 T_END = 30.0
 LIMIT = 0.3
+#: the whitened band: order of the AR model, its initial covariance (per coefficient), its trace bound
+AR_ORDER = 2
+AR_P0 = 100.0
+AR_TRACE = 10.0
 
 
 @dataclass(frozen=True)
 class Variant:
     """How the replacement differs from the product's law (the defaults are the product's)."""
 
-    whitened: bool = True                # the second band whitened by the AR(2) model; False: the low band
-    gate_widens: bool = True             # the gate widens while it blocks (T_gate); False: fixed at s_gate
-    tau_low: float = 0.2                 # [s] the low band's high-pass (whitened = False)
+    whitened: bool = False               # the second band whitened by an AR(2) model instead of the low band
+    gate_widens: bool = False            # the gate widens e-fold per T_gate while it blocks
+    whitened_start: str = "high"         # the whitened band's variance starts at: "high" band's | "own" first error
+    T_AR: float = 2.0                    # [s] memory of the AR model
+    T_gate: float = 2.0                  # [s]
     low_stages: int = 1
     forgetting: str = "exponential"      # exponential | directional | directional-weighted
-    ar_trace: float = F.AR_TRACE         # 0: no bound
-    whitened_floor_ratio: float = 0.0    # whitened band's variance >= this x the high band's
+    ar_trace: float = AR_TRACE           # 0: no bound
 
 
-#: the law before this study's last change (issue 19): the low band, a fixed gate
-TWO_BAND = dict(whitened=False, gate_widens=False)
 VARIANTS = {
     "default": None,
-    "two-band": Variant(**TWO_BAND),
-    "two-band-widening-gate": Variant(whitened=False),
-    "whitened-fixed-gate": Variant(gate_widens=False),
-    "whitened-fixed-gate-unbounded": Variant(gate_widens=False, ar_trace=0.0),
-    "whitened-fixed-gate-weight-0.1": Variant(gate_widens=False, whitened_floor_ratio=0.1),
-    "whitened-fixed-gate-weight-0.01": Variant(gate_widens=False, whitened_floor_ratio=0.01),
-    "directional": Variant(forgetting="directional", **TWO_BAND),
-    "directional-weighted": Variant(forgetting="directional-weighted", **TWO_BAND),
-    "low-band-2": Variant(low_stages=2, **TWO_BAND),
+    "widening-gate": Variant(gate_widens=True),
+    "whitened": Variant(whitened=True, gate_widens=True),
+    "whitened-own-start": Variant(whitened=True, gate_widens=True, whitened_start="own"),
+    "whitened-fixed-gate": Variant(whitened=True, whitened_start="own"),
+    "directional": Variant(forgetting="directional"),
+    "directional-weighted": Variant(forgetting="directional-weighted"),
+    "low-band-2": Variant(low_stages=2),
 }
 #: cases the docs name, tabled for every variant that ran them
 NAMED = ("paper-paper-0", "moves-steps-13", "sine-const-5", "moves-offset-15", "ramps-sine-s104",
@@ -136,8 +138,11 @@ def _high_pass(store: list, j: int, order: int, a: float, u: float) -> float:
 
 
 def _ar_update(a, Pa, hist, r, lam, bound):
-    """friction_id.ar_update with the trace bound ``bound`` (0: none)."""
-    m = F.AR_ORDER
+    """One step of the AR model's recursive least squares, forgetting ``lam``: the equation
+    error ``r`` predicted from the last ``AR_ORDER`` ones ``hist`` (newest first). With
+    ``w = Pa hist`` and ``den = lam + hist' w``: ``a + w (r - hist' a) / den`` and
+    ``(Pa - w w' / den) / lam``, its trace then kept <= ``bound`` (0: no bound)."""
+    m = AR_ORDER
     w = [0.0] * m
     for i in range(m):
         acc = 0.0
@@ -163,16 +168,15 @@ def _ar_update(a, Pa, hist, r, lam, bound):
 
 def make_identify(v: Variant):
     """An ``identify(cfg, st, a_obs, y, omega, zeta, theta, s)`` for variant ``v``: the
-    operations of friction_id.identify, with the variant's changes (the state keys are the
-    product's; the low band's filter states are kept under ``id_lf``)."""
+    operations of friction_id.identify, with the variant's changes (its own state under keys
+    of its own, absent from the product's initial state until the first call)."""
     n = F.N_COEF
-    m = F.AR_ORDER
+    m = AR_ORDER
 
     def identify(cfg, st, a_obs, y, omega, zeta, theta, s):
-        a_hp, lam_ar, lam, a_sig, h, widen, narrow = st["id_g"]
+        a_hp, a_lo, lam, a_sig, h = st["id_g"]
         lp = list(st["id_lp"])
         hp = list(st["id_hp"])
-        wh = list(st["id_wh"])
         sig = list(st["id_sig"])
         c = st["id_c"]
         r = (zeta, abs(omega) * zeta, omega, theta)
@@ -185,15 +189,18 @@ def make_identify(v: Variant):
         xh = [0.0] * (n + 1)
         for j in range(n + 1):
             xh[j] = _high_pass(hp, j, F.HP_ORDER, a_hp, x[j])
-        gate = st["id_gate"][0]
+        gate = st.get("id_gate", [cfg.s_gate])[0]
         extra = {}
-        a, Pa, r_hist = st["id_a"], st["id_aP"], st["id_rh"]
         if v.whitened:
+            wh = list(st.get("id_wh", [0.0] * ((n + 1) * m)))
+            a = st.get("id_a", [0.0] * m)
+            Pa = st.get("id_aP", [AR_P0 if i == j else 0.0 for i in range(m) for j in range(m)])
+            r_hist = st.get("id_rh", [0.0] * m)
             err = x[n]
             for i in range(n):
                 err -= x[i] * c[i]
             if abs(s) < gate:
-                a, Pa = _ar_update(a, Pa, r_hist, err, lam_ar, v.ar_trace)
+                a, Pa = _ar_update(a, Pa, r_hist, err, math.exp(-h / v.T_AR), v.ar_trace)
             second = [0.0] * (n + 1)
             for j in range(n + 1):
                 u = x[j]
@@ -203,31 +210,37 @@ def make_identify(v: Variant):
                 for k in range(m - 1, 0, -1):
                     wh[j * m + k] = wh[j * m + k - 1]
                 wh[j * m] = x[j]
-            r_hist = [err] + list(r_hist[:m - 1])
+            extra.update(id_wh=wh, id_a=list(a), id_aP=list(Pa), id_rh=[err] + list(r_hist[:m - 1]))
+            lf = st["id_lf"]
         else:
-            lf = list(st.get("id_lf", [0.0] * ((n + 1) * v.low_stages)))
-            a_lo = -math.expm1(-h / v.tau_low)
+            lf = list(st["id_lf"])
+            if len(lf) < (n + 1) * v.low_stages:
+                lf = [0.0] * ((n + 1) * v.low_stages)
             second = [_high_pass(lf, j, v.low_stages, a_lo, x[j]) for j in range(n + 1)]
-            extra["id_lf"] = lf
         hold = st["id_hold"][0]
-        hold = hold - h if abs(s) < gate else cfg.gate_hold
+        if abs(s) < gate:
+            hold = hold - h
+        else:
+            hold = cfg.gate_hold
         is_open = hold <= 0.0 and abs(s) < gate
         if v.gate_widens:
-            gate = gate * (narrow if is_open else widen)
+            gate = gate * math.exp(-h / v.T_gate if is_open else h / v.T_gate)
             if gate < cfg.s_gate:
                 gate = cfg.s_gate
+            extra["id_gate"] = [gate]
         P = st["id_P"]
         if is_open:
-            for b, band in ((0, xh), (1, second)):
+            for b in range(2):
+                band = xh if b == 0 else second
                 e = band[n]
                 for i in range(n):
                     e -= band[i] * c[i]
+                if b == 1 and v.whitened and v.whitened_start == "high" and sig[1] < 0.0:
+                    sig[1] = sig[0]
                 s2 = e * e if sig[b] < 0.0 else sig[b] + a_sig * (e * e - sig[b])
                 if s2 < F.SIGMA2_FLOOR:
                     s2 = F.SIGMA2_FLOOR
                 sig[b] = s2
-                if b == 1 and v.whitened_floor_ratio > 0 and sig[0] > 0:
-                    s2 = max(s2, v.whitened_floor_ratio * sig[0])
                 c, P = _rls(c, P, band, e, s2, lam, v.forgetting)
             if v.forgetting == "exponential":
                 P = [p / lam for p in P]
@@ -242,9 +255,8 @@ def make_identify(v: Variant):
                     P = F._identity(cfg.p_id)
                     break
             c = F.project(c, cfg.visc_max, cfg.coulomb_max)
-        out = {"id_lp": lp, "id_hp": hp, "id_wh": wh, "id_rh": r_hist, "id_a": list(a), "id_aP": list(Pa),
-               "id_c": list(c), "id_P": list(P), "id_sig": sig, "id_g": st["id_g"], "id_hold": [hold],
-               "id_gate": [gate]}
+        out = {"id_lp": lp, "id_hp": hp, "id_lf": lf, "id_c": list(c), "id_P": list(P), "id_sig": sig,
+               "id_g": st["id_g"], "id_hold": [hold]}
         out.update(extra)
         return out
 
@@ -334,9 +346,9 @@ def trace(spec: str, every: float = 1.5) -> None:
         th, om, _, _ = outputs(x, 0.0, S.P)
         smp = kern.evaluate(st, ref[0][k], ref[1][k], ref[2][k], th, om)
         if k % k_every == 0:
-            c, a = st["id_c"], st["id_a"]
+            c, a = st["id_c"], st.get("id_a", [])
             print(f"t {t[k]:5.1f}  c " + " ".join(f"{v:8.3f}" for v in c) + "  ar " + " ".join(f"{v:7.4f}" for v in a)
-                  + "  band variances " + " ".join(f"{v:.2e}" for v in st["id_sig"]) + f"  gate {st['id_gate'][0]:.4f}")
+                  + "  band variances " + " ".join(f"{v:.2e}" for v in st["id_sig"]) + f"  gate {st.get('id_gate', [cfg.s_gate])[0]:.4f}")
         if k < len(t) - 1:
             st = kern.advance(st, smp, S.H)
             x = step(x, smp["u"], L[k], S.H)
@@ -350,7 +362,7 @@ def summary(rows: list[dict]) -> dict:
 
 
 def render(results: dict) -> str:
-    lines = ["# The friction identification and its variants (issue 19)", "",
+    lines = ["# Friction-identification variants tried and not adopted (issue 19)", "",
              "Generated by `python benchmarks/estimator_variants.py`; do not edit. In-process closed "
              "loops of 30 s; friction nrmse over the converged window [28, 30] s; a miss is above "
              f"{LIMIT}. `dev`: the development set (19 cases); `train` / `test`: the standard suite's "
@@ -386,7 +398,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sets", default="dev,train,test")
     ap.add_argument("--check", action="store_true")
     ap.add_argument("--quick", action="store_true",
-                    help="a smoke test: --check, then the default and two-band variants on two development cases of 6 s")
+                    help="a smoke test: --check, then the default and whitened variants on two development cases of 6 s")
     ap.add_argument("--trace", metavar="VARIANT:CASE", help="print one case's coefficients over time, then stop")
     ap.add_argument("--out", default=str(HERE / "results" / "estimator_variants.md"))
     a = ap.parse_args(argv)
@@ -402,7 +414,7 @@ def main(argv=None) -> int:
         trace(a.trace)
         return 0
     if a.quick:
-        variants, sets = ["default", "two-band"], ["dev"]
+        variants, sets = ["default", "whitened"], ["dev"]
     if a.check or a.quick:
         check_reimplementation()
     out = Path(a.out)

@@ -32,9 +32,8 @@ class AFSMC(ServoSlave):
         "load_input = 0)",
         "estimator = 1: f_F = c_c zeta + c_s |omega| zeta + c_v omega (LuGre with zeta = sigma0 z / g), coefficients "
         "with k_theta theta (a load in phase with the position) by one least squares on the residual "
-        "y = G(b u - a omega - domega/dt) in two bands (3 high-pass stages of tau_id; whitened by an AR(2) model of "
-        "the equation error over T_AR), each weighted by its residual variance over T_noise, memory T_id, LuGre's "
-        "signs projected, only while |s| is below a gate of s_gate that widens per T_gate while it blocks",
+        "y = G(b u - a omega - domega/dt) in two bands (3 high-pass stages of tau_id; one of tau_low), each weighted "
+        "by its residual variance over T_noise, memory T_id, LuGre's signs projected, only while |s| < s_gate",
         "estimator = 0: f_F = theta_F^T xi_F(omega, zeta), theta_F(t+h) = theta_F - (h friction_rate/eta) s xi_F,odd "
         "(the paper's law)",
         "zeta: bristle state, dzeta/dtheta = (1 - sgn(dtheta) zeta)/z_c, driven by the measured displacement",
@@ -50,10 +49,10 @@ class AFSMC(ServoSlave):
         "compensation is split into a friction part and a load part, each reported in N.m. Friction part "
         "(estimator = 1, default): the LuGre law written with an internal bristle state zeta in [-1, 1] driven by "
         "the measured shaft displacement, f_F = c_c zeta + c_s |omega| zeta + c_v omega, its coefficients "
-        "identified online from the residual of the reduced model by weighted least squares in two bands (the "
-        "friction's reversals above about 10 Hz, where a load of a few Hz has no content; and the residual "
-        "whitened by an AR(2) model of the load, generalised least squares), with projection and an adaptation "
-        "gate on |s|, so that the split converges and stays converged; estimator = 0 gives the fuzzy friction rules of (omega, zeta) adapted by the paper's "
+        "identified online from the residual of the reduced model by least squares in two bands (the friction's "
+        "reversals above about 10 Hz, where a load of a few Hz has no content; the viscous term against the "
+        "reference velocity), with projection and an adaptation gate on |s|, so that the split converges and "
+        "stays converged; estimator = 0 gives the fuzzy friction rules of (omega, zeta) adapted by the paper's "
         "law dtheta/dt = -(1/eta_F) s xi alone. Load part: a fuzzy system of q, the output of an observer (two "
         "first-order stages) of the reduced model's residual after the friction part, whose consequents start "
         "at the identity map, so that it follows a load of any shape in time (load_input = 0 selects load rules "

@@ -23,7 +23,7 @@ def random_values(rnd):
     v.update(lam=rnd.uniform(5, 40), K_d=rnd.uniform(2, 20), w=rnd.uniform(0.5, 3), phi=rnd.choice([0.0, 2e-3, 5e-3]),
              u_max=rnd.choice([0.0, 0.0, 4.0]), a=rnd.uniform(1, 3), b=rnd.uniform(1, 3), d=rnd.uniform(0.5, 2),
              obs_order=rnd.choice([1.0, 2.0]), tau_obs=rnd.uniform(2e-3, 8e-3), tau_id=rnd.uniform(0.01, 0.03),
-             T_id=rnd.uniform(2, 30), T_AR=rnd.uniform(0.5, 5), T_gate=rnd.uniform(0.5, 5), T_noise=rnd.uniform(0.2, 2),
+             T_id=rnd.uniform(2, 30), tau_low=rnd.uniform(0.1, 0.5), T_noise=rnd.uniform(0.2, 2),
              s_gate=rnd.uniform(0.005, 0.05), gate_hold=rnd.uniform(0.0, 0.3), visc_max=rnd.uniform(2, 20),
              coulomb_max=rnd.uniform(1, 20), p_id=rnd.uniform(10, 200))
     return v

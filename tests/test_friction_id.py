@@ -77,7 +77,7 @@ def test_identify_recovers_the_coefficients_from_exact_data():
 
 def test_a_slow_load_does_not_enter_the_friction_coefficients():
     """A 0.7 Hz load of 8 rad/s2 (twice the friction), no function of the state: the high band
-    barely sees it and the whitened band's prefilter annihilates it."""
+    barely sees it and in the low band it is uncorrelated with the regressors."""
     c_true = [2.3, -1.7, 4.1]
     st = _synthetic(c_true, 30000, 2, load=lambda k: 8.0 * math.sin(2 * math.pi * 0.7 * k * H + 0.3))
     assert st["id_c"][0] == pytest.approx(c_true[0], rel=0.05)
@@ -97,32 +97,13 @@ def test_a_load_in_phase_with_the_position_goes_to_the_load():
     assert st["id_c"][3] == pytest.approx(150.0, rel=0.02)
 
 
-def test_the_whitening_model_finds_the_polynomial_that_annihilates_a_sinusoidal_load():
-    """A 0.8 Hz load of 20 rad/s2 (5 x the friction): the equation error is that sinusoid, which
-    r_k = 2 cos(w h) r_{k-1} - r_{k-2} predicts exactly; the AR model converges to it, the
-    whitened band's residual variance falls far below the high band's (which the load still
-    passes), so it carries the weight, and the friction comes out right."""
-    w = 2 * math.pi * 0.8
-    st = _synthetic([2.3, -1.7, 4.1], 20000, 9, load=lambda k: 20.0 * math.sin(w * k * H))
-    assert st["id_a"] == pytest.approx([2 * math.cos(w * H), -1.0], abs=2e-3)
-    sig_high, sig_white = st["id_sig"]
-    assert 0.0 < sig_white < 1e-2 * sig_high
+def test_each_band_is_weighted_by_its_own_residual_variance():
+    """A 0.8 Hz load of 20 rad/s2 (5 x the friction) makes the low band's residual large: its
+    variance grows and its weight falls, the high band's stays small."""
+    st = _synthetic([2.3, -1.7, 4.1], 20000, 9, load=lambda k: 20.0 * math.sin(2 * math.pi * 0.8 * k * H))
+    sig_high, sig_low = st["id_sig"]
+    assert 0.0 < sig_high < 1e-2 * sig_low
     assert st["id_c"][0] == pytest.approx(2.3, rel=0.05)
-    assert st["id_c"][2] == pytest.approx(4.1, abs=0.6)
-
-
-def test_ar_update_is_the_recursive_least_squares_step_with_forgetting():
-    """Against the textbook formulas in matrix form (numpy), and the trace bound."""
-    rng = np.random.default_rng(4)
-    m = rng.normal(size=(2, 2))
-    Pa = 0.1 * (m @ m.T) + 0.05 * np.eye(2)
-    a, hist, r, lam = rng.normal(size=2), rng.normal(size=2), 0.4, 0.999
-    a2, P2 = fid.ar_update(list(a), list(Pa.ravel()), list(hist), r, lam)
-    k = Pa @ hist / (lam + hist @ Pa @ hist)
-    assert a2 == pytest.approx(list(a + k * (r - hist @ a)), rel=1e-12)
-    assert P2 == pytest.approx(list(((Pa - np.outer(k, hist @ Pa)) / lam).ravel()), rel=1e-10, abs=1e-12)
-    _, P3 = fid.ar_update([0.0, 0.0], fid._identity(50.0, 2), [0.0, 0.0], 1.0, 0.5)
-    assert P3[0] + P3[3] == pytest.approx(fid.AR_TRACE)
 
 
 def test_a_burst_weighs_less_than_quiet_data():
@@ -136,19 +117,12 @@ def test_a_burst_weighs_less_than_quiet_data():
     assert st["id_c"][2] == pytest.approx(c_true[2], rel=1e-3)
 
 
-def test_the_gate_freezes_the_coefficients_and_widens_while_it_blocks():
-    """While |s| is above the gate nothing adapts (the transient of a load step or of the
-    start); the gate widens e-fold per T_gate meanwhile, from s_gate: |s| = 0.05 stays blocked
-    for T_gate ln(0.05 / s_gate) = 3.2 s, then the coefficients adapt (gate_hold later)."""
-    cfg = fid.FrictionIdConfig()
-    st = _synthetic([2.3, -1.7, 4.1], 3000, 4, s=lambda k: 0.05)
+def test_the_gate_freezes_the_coefficients():
+    """While |s| >= s_gate nothing adapts (the transient of a load step or of the start)."""
+    st = _synthetic([2.3, -1.7, 4.1], 3000, 4, s=lambda k: 0.01)
     assert st["id_c"] == [0.0] * fid.N_COEF
-    assert st["id_gate"][0] == pytest.approx(cfg.s_gate * math.exp(3000 * H / cfg.T_gate), rel=1e-9)
-    st = _synthetic([2.3, -1.7, 4.1], 5000, 4, s=lambda k: 0.05)
-    assert st["id_c"][0] > 1.0
     st = _synthetic([2.3, -1.7, 4.1], 3000, 4, s=lambda k: 0.0099)
     assert st["id_c"][0] > 1.0
-    assert st["id_gate"][0] == cfg.s_gate              # never blocked: at its narrowest
 
 
 def test_the_gate_opens_gate_hold_after_the_transient():
@@ -204,12 +178,11 @@ def test_a_first_tiny_sample_does_not_throw_the_coefficients():
 
 
 def test_step_gains_are_exact_poles():
-    cfg = fid.FrictionIdConfig(tau_id=0.02, T_id=3.0, T_AR=0.4, T_noise=7.0, T_gate=5.0)
-    a_hp, lam_ar, lam, a_sig, h, widen, narrow = fid.step_gains(cfg, 2e-3)
+    cfg = fid.FrictionIdConfig(tau_id=0.02, T_id=3.0, tau_low=0.4, T_noise=7.0)
+    a_hp, a_lo, lam, a_sig, h = fid.step_gains(cfg, 2e-3)
     assert h == 2e-3
-    assert 1 - a_hp == pytest.approx(math.exp(-0.1)) and lam_ar == pytest.approx(math.exp(-2e-3 / 0.4))
+    assert 1 - a_hp == pytest.approx(math.exp(-0.1)) and 1 - a_lo == pytest.approx(math.exp(-2e-3 / 0.4))
     assert lam == pytest.approx(math.exp(-2e-3 / 3.0)) and 1 - a_sig == pytest.approx(math.exp(-2e-3 / 7.0))
-    assert widen == pytest.approx(math.exp(2e-3 / 5.0)) and widen * narrow == pytest.approx(1.0)
 
 
 # ------------------------------------------------------------------ closed loops

@@ -128,7 +128,7 @@ def paper_law_results(paper_fmus):
 
 
 # Floors about 20 % above what the default AFSMC measures through the FMUs (rms 2.50e-5 rad,
-# TV 21 V/s, nrmse friction 0.045, load 0.059, lumped 0.046; benchmarks/split_study.py), so that a
+# TV 21 V/s, nrmse friction 0.019, load 0.053, lumped 0.046; benchmarks/split_study.py), so that a
 # broken estimator (wrong sign, band, memory or default) fails them; SMC, which has no estimator,
 # measures rms 3.20e-4 rad and TV 11900 V/s and meets none of them.
 def test_afsmc_tracks_within_floor(paper_results):
@@ -141,10 +141,9 @@ def test_afsmc_tracks_within_floor(paper_results):
 def test_afsmc_estimates_within_floors(paper_results):
     """The paper's figures 2 and 3: friction and load each on top of its true torque."""
     m = paper_results["AFSMC"]
-    # measured: friction 0.045 (0.013 once converged: the first 3 s hold the start-up), load 0.059
-    # (the observer's 9 ms lag on a 1 Hz load is 0.050 of it), lumped 0.046
-    assert m["friction_nrmse"] <= 0.055
-    assert m["load_nrmse"] <= 0.071
+    # measured: friction 0.019, load 0.053 (the observer's 9 ms lag on a 1 Hz load), lumped 0.046
+    assert m["friction_nrmse"] <= 0.023
+    assert m["load_nrmse"] <= 0.065
     assert m["lumped_nrmse"] <= 0.055
 
 

@@ -44,8 +44,8 @@ AFSMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=1.5, phi=2e-3, eta=1e-4, d=D_DOC, 
                         theta_max=0.0, z_c=2.5 / 260.0, n_omega=7.0, omega_span=1.0, n_zeta=5.0,
                         n_theta=9.0, theta_span=0.06, n_q=17.0, q_span=40.0, mf_overlap=0.8,
                         # the identified friction part (docs/controller_design.md, "The split")
-                        estimator=1.0, tau_id=0.015, T_id=20.0, T_AR=2.0, T_noise=0.5, p_id=30.0,
-                        s_gate=0.01, visc_max=20.0, gate_hold=0.2, coulomb_max=20.0, T_gate=2.0)
+                        estimator=1.0, tau_id=0.015, T_id=20.0, tau_low=0.2, T_noise=0.5, p_id=30.0,
+                        s_gate=0.01, visc_max=20.0, gate_hold=0.2, coulomb_max=20.0)
 
 #: SMC: switching gain 20 >= 1.5 x the measured bound 12.6 of |f| (docs/controller_design.md), sgn(s).
 SMC_DOCUMENTED = dict(SLIDING_DOCUMENTED, w=20.0, phi=0.0)
@@ -89,10 +89,10 @@ def test_configs_carry_the_table_values():
     assert (cfg.load_input, cfg.tau_obs, cfg.obs_order, cfg.load_rate) == pytest.approx((1, 4.5e-3, 2, 0.0))
     assert cfg.adaptive and cfg.friction_odd and cfg.estimator == 1
     fid = cfg.friction_id
-    assert (fid.tau_id, fid.T_id, fid.T_AR, fid.T_noise, fid.p_id, fid.s_gate, fid.visc_max,
-            fid.gate_hold, fid.coulomb_max, fid.T_gate) == pytest.approx(
-        tuple(v[k] for k in ("tau_id", "T_id", "T_AR", "T_noise", "p_id", "s_gate", "visc_max", "gate_hold",
-                                 "coulomb_max", "T_gate")))
+    assert (fid.tau_id, fid.T_id, fid.tau_low, fid.T_noise, fid.p_id, fid.s_gate, fid.visc_max,
+            fid.gate_hold, fid.coulomb_max) == pytest.approx(
+        tuple(v[k] for k in ("tau_id", "T_id", "tau_low", "T_noise", "p_id", "s_gate", "visc_max", "gate_hold",
+                                 "coulomb_max")))
     assert FrictionIdConfig() == fid       # the dataclass defaults are the table's
     assert afsmc_config({**defaults_of(AFSMC_PARAMETERS), "estimator": 0.0}).estimator == 0
     assert cfg.friction_grid.shape == (7, 5) and cfg.load_grid.shape == (17,)
@@ -197,10 +197,10 @@ def test_afsmc_config_carries_every_value():
     assert q_cfg.load_grid.centres[0].tolist() == pytest.approx([-20.0, -10.0, 0.0, 10.0, 20.0])
     assert cfg.adaptive and cfg.friction_odd and cfg.estimator == 1
     fid = cfg.friction_id
-    assert (fid.tau_id, fid.T_id, fid.T_AR, fid.T_noise, fid.p_id, fid.s_gate, fid.visc_max,
-            fid.gate_hold, fid.coulomb_max, fid.T_gate) == pytest.approx(
-        tuple(v[k] for k in ("tau_id", "T_id", "T_AR", "T_noise", "p_id", "s_gate", "visc_max", "gate_hold",
-                                 "coulomb_max", "T_gate")))
+    assert (fid.tau_id, fid.T_id, fid.tau_low, fid.T_noise, fid.p_id, fid.s_gate, fid.visc_max,
+            fid.gate_hold, fid.coulomb_max) == pytest.approx(
+        tuple(v[k] for k in ("tau_id", "T_id", "tau_low", "T_noise", "p_id", "s_gate", "visc_max", "gate_hold",
+                                 "coulomb_max")))
     assert FrictionIdConfig() == fid       # the dataclass defaults are the table's
     assert afsmc_config({**defaults_of(AFSMC_PARAMETERS), "estimator": 0.0}).estimator == 0
     assert cfg.friction_grid.shape == (5, 3) and cfg.load_grid.shape == (7,)

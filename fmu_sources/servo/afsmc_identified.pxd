@@ -10,15 +10,15 @@ cpdef bint applies(cfg)
 
 
 cdef class IdentifiedKernel:
-    cdef double lam, a, b, d, K_d, w, phi, u_max, z_c, tau_obs, tau_id, T_AR, T_gate, T_id, T_noise, p_id
-    cdef double s_gate, gate_hold, visc_max, coulomb_max, width, gain_h, alpha, k_obs, hold, p_hold, gate, p_gate
+    cdef double lam, a, b, d, K_d, w, phi, u_max, z_c, tau_obs, tau_id, tau_low, T_id, T_noise, p_id
+    cdef double s_gate, gate_hold, visc_max, coulomb_max, width, gain_h, alpha, k_obs, hold, p_hold
     cdef double zeta, theta_prev, has_prev, obs_p, obs_k, obs_m, obs_a, id_p, id_m
     cdef double s_u, s_s, s_f_hat, s_u_unsat, s_zeta, s_theta, s_e, s_omega, s_q, s_q1, s_f_F, s_T_L, s_y, s_y1
     cdef bint two_stage, has_ident
     cdef Py_ssize_t n_L
     cdef list theta_F
-    cdef double[::1] centres, theta_L, xi_L, logs, lp, hp, wh, rh, ar, aP, c, P, sig, g
-    cdef double[::1] p_lp, p_hp, p_wh, p_rh, p_ar, p_aP, p_c, p_P, p_sig, p_g, x, xh, xw, v, w_ar
+    cdef double[::1] centres, theta_L, xi_L, logs, lp, hp, lf, c, P, sig, g
+    cdef double[::1] p_lp, p_hp, p_lf, p_c, p_P, p_sig, p_g, x, xh, xl, v
 
     @cython.locals(i=cython.Py_ssize_t, target=cython.double[::1])
     cpdef load(self, dict state)
@@ -28,16 +28,13 @@ cdef class IdentifiedKernel:
     cpdef load_sample(self, dict sample)
 
     @cython.locals(n=cython.Py_ssize_t, i=cython.Py_ssize_t, j=cython.Py_ssize_t, k=cython.Py_ssize_t,
-                   m=cython.Py_ssize_t, q=cython.Py_ssize_t, b=cython.Py_ssize_t, a_obs=cython.double,
-                   a_hp=cython.double, lam_ar=cython.double, lam=cython.double, a_sig=cython.double,
-                   h=cython.double, widen=cython.double, narrow=cython.double, r=cython.double,
+                   m=cython.Py_ssize_t, b=cython.Py_ssize_t, a_obs=cython.double, a_hp=cython.double,
+                   a_lo=cython.double, lam=cython.double, a_sig=cython.double, h=cython.double, r=cython.double,
                    v=cython.double, e=cython.double, s2=cython.double, hold=cython.double, trace=cython.double,
                    limit=cython.double, t=cython.double, c_v=cython.double, floor=cython.double,
-                   trace_factor=cython.double, err=cython.double, gate=cython.double, acc=cython.double,
-                   den=cython.double, is_open=cython.bint, order=cython.Py_ssize_t, lp=cython.double[::1],
-                   hp=cython.double[::1], wh=cython.double[::1], rh=cython.double[::1], ar=cython.double[::1],
-                   aP=cython.double[::1], w=cython.double[::1], c=cython.double[::1], P=cython.double[::1],
-                   sig=cython.double[::1], x=cython.double[::1], xh=cython.double[::1], xw=cython.double[::1],
+                   trace_factor=cython.double, order=cython.Py_ssize_t, lp=cython.double[::1],
+                   hp=cython.double[::1], lf=cython.double[::1], c=cython.double[::1], P=cython.double[::1],
+                   sig=cython.double[::1], x=cython.double[::1], xh=cython.double[::1], xl=cython.double[::1],
                    band=cython.double[::1])
     cdef _identify(self, double y, double omega, double zeta, double theta, double s)
 
@@ -57,5 +54,5 @@ cdef class IdentifiedKernel:
 
     @cython.locals(alpha=cython.double, k=cython.double, b=cython.double, a=cython.double, u=cython.double,
                    omega=cython.double, q1=cython.double, y1=cython.double, n=cython.Py_ssize_t,
-                   i=cython.Py_ssize_t, order=cython.Py_ssize_t, m=cython.Py_ssize_t)
+                   i=cython.Py_ssize_t, order=cython.Py_ssize_t)
     cpdef advance(self, double h)

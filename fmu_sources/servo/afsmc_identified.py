@@ -24,7 +24,7 @@ import math
 from array import array
 
 from .control_laws import ESTIMATOR_IDENTIFIED, LOAD_OBSERVER, AfsmcConfig, _check_finite
-from .friction_id import AR_ORDER, AR_TRACE, HP_ORDER, N_COEF, P_TRACE_FACTOR, SIGMA2_FLOOR
+from .friction_id import HP_ORDER, N_COEF, P_TRACE_FACTOR, SIGMA2_FLOOR
 
 def _zeros(n: int) -> array:
     """A buffer of ``n`` doubles, all 0.0."""
@@ -65,8 +65,7 @@ class IdentifiedKernel:
         self.tau_obs = cfg.tau_obs
         self.two_stage = cfg.obs_order == 2
         self.tau_id = fid.tau_id
-        self.T_AR = fid.T_AR
-        self.T_gate = fid.T_gate
+        self.tau_low = fid.tau_low
         self.T_id = fid.T_id
         self.T_noise = fid.T_noise
         self.p_id = fid.p_id
@@ -87,33 +86,24 @@ class IdentifiedKernel:
         # the state (reference keys), and the identification's result pending for advance
         self.lp = _zeros(2 * N_COEF)
         self.hp = _zeros((N_COEF + 1) * HP_ORDER)
-        self.wh = _zeros((N_COEF + 1) * AR_ORDER)
-        self.rh = _zeros(AR_ORDER)
-        self.ar = _zeros(AR_ORDER)
-        self.aP = _zeros(AR_ORDER * AR_ORDER)
+        self.lf = _zeros(N_COEF + 1)
         self.c = _zeros(N_COEF)
         self.P = _zeros(N_COEF * N_COEF)
         self.sig = _zeros(2)
-        self.g = _zeros(7)
+        self.g = _zeros(5)
         self.p_lp = _zeros(2 * N_COEF)
         self.p_hp = _zeros((N_COEF + 1) * HP_ORDER)
-        self.p_wh = _zeros((N_COEF + 1) * AR_ORDER)
-        self.p_rh = _zeros(AR_ORDER)
-        self.p_ar = _zeros(AR_ORDER)
-        self.p_aP = _zeros(AR_ORDER * AR_ORDER)
+        self.p_lf = _zeros(N_COEF + 1)
         self.p_c = _zeros(N_COEF)
         self.p_P = _zeros(N_COEF * N_COEF)
         self.p_sig = _zeros(2)
-        self.p_g = _zeros(7)
+        self.p_g = _zeros(5)
         self.x = _zeros(N_COEF + 1)
         self.xh = _zeros(N_COEF + 1)
-        self.xw = _zeros(N_COEF + 1)
+        self.xl = _zeros(N_COEF + 1)
         self.v = _zeros(N_COEF)
-        self.w_ar = _zeros(AR_ORDER)
         self.hold = 0.0
         self.p_hold = 0.0
-        self.gate = 0.0
-        self.p_gate = 0.0
         self.zeta = 0.0
         self.theta_prev = 0.0
         self.has_prev = 0.0
@@ -142,12 +132,10 @@ class IdentifiedKernel:
         self.obs_a = float(state["obs_a"])
         self.id_p = float(state["id_p"])
         self.id_m = float(state["id_m"])
-        for key, target in (("id_lp", self.lp), ("id_hp", self.hp), ("id_wh", self.wh), ("id_rh", self.rh),
-                            ("id_a", self.ar), ("id_aP", self.aP), ("id_c", self.c), ("id_P", self.P),
-                            ("id_sig", self.sig), ("id_g", self.g)):
+        for key, target in (("id_lp", self.lp), ("id_hp", self.hp), ("id_lf", self.lf), ("id_c", self.c),
+                            ("id_P", self.P), ("id_sig", self.sig), ("id_g", self.g)):
             _fill(target, state[key], key)
         self.hold = float(state["id_hold"][0])
-        self.gate = float(state["id_gate"][0])
         self.gain_h = -1.0              # the loaded id_g stands until the next step recomputes it
 
     def dump(self) -> dict:
@@ -155,19 +143,17 @@ class IdentifiedKernel:
         return {"theta_F": list(self.theta_F), "theta_L": list(self.theta_L), "zeta": self.zeta,
                 "theta_prev": self.theta_prev, "has_prev": self.has_prev, "obs_p": self.obs_p,
                 "obs_k": self.obs_k, "obs_m": self.obs_m, "obs_a": self.obs_a, "id_lp": list(self.lp),
-                "id_hp": list(self.hp), "id_wh": list(self.wh), "id_rh": list(self.rh), "id_a": list(self.ar),
-                "id_aP": list(self.aP), "id_c": list(self.c), "id_P": list(self.P), "id_sig": list(self.sig),
-                "id_g": list(self.g), "id_hold": [self.hold], "id_gate": [self.gate], "id_p": self.id_p,
+                "id_hp": list(self.hp), "id_lf": list(self.lf), "id_c": list(self.c), "id_P": list(self.P),
+                "id_sig": list(self.sig), "id_g": list(self.g), "id_hold": [self.hold], "id_p": self.id_p,
                 "id_m": self.id_m}
 
     def dump_sample(self) -> dict:
         """The last sample as :func:`~.control_laws.afsmc_evaluate` returns it."""
         ident = None
         if self.has_ident:
-            ident = {"id_lp": list(self.p_lp), "id_hp": list(self.p_hp), "id_wh": list(self.p_wh),
-                     "id_rh": list(self.p_rh), "id_a": list(self.p_ar), "id_aP": list(self.p_aP),
+            ident = {"id_lp": list(self.p_lp), "id_hp": list(self.p_hp), "id_lf": list(self.p_lf),
                      "id_c": list(self.p_c), "id_P": list(self.p_P), "id_sig": list(self.p_sig),
-                     "id_g": list(self.p_g), "id_hold": [self.p_hold], "id_gate": [self.p_gate]}
+                     "id_g": list(self.p_g), "id_hold": [self.p_hold]}
         return {"u": self.s_u, "s": self.s_s, "f_hat": self.s_f_hat, "T_friction_hat": self.s_f_F / self.d,
                 "T_load_hat": self.s_T_L, "u_unsat": self.s_u_unsat, "zeta": self.s_zeta,
                 "theta": self.s_theta, "e": self.s_e, "omega": self.s_omega, "q": self.s_q, "q1": self.s_q1,
@@ -198,57 +184,44 @@ class IdentifiedKernel:
         ident = sample["ident"]
         self.has_ident = ident is not None
         if ident is not None:
-            for key, target in (("id_lp", self.p_lp), ("id_hp", self.p_hp), ("id_wh", self.p_wh),
-                                ("id_rh", self.p_rh), ("id_a", self.p_ar), ("id_aP", self.p_aP), ("id_c", self.p_c),
-                                ("id_P", self.p_P), ("id_sig", self.p_sig), ("id_g", self.p_g)):
+            for key, target in (("id_lp", self.p_lp), ("id_hp", self.p_hp), ("id_lf", self.p_lf),
+                                ("id_c", self.p_c), ("id_P", self.p_P), ("id_sig", self.p_sig), ("id_g", self.p_g)):
                 _fill(target, ident[key], key)
             self.p_hold = float(ident["id_hold"][0])
-            self.p_gate = float(ident["id_gate"][0])
 
     # ------------------------------------------------------------------ evaluate
     def _identify(self, y: float, omega: float, zeta: float, theta: float, s: float) -> None:
         """:func:`~.friction_id.identify` of the current state into the pending lists."""
         n = N_COEF
         order = HP_ORDER
-        m = AR_ORDER
         a_obs = self.obs_a
         a_hp = self.g[0]
-        lam_ar = self.g[1]
+        a_lo = self.g[1]
         lam = self.g[2]
         a_sig = self.g[3]
         h = self.g[4]
-        widen = self.g[5]
-        narrow = self.g[6]
         lp = self.p_lp
         hp = self.p_hp
-        wh = self.p_wh
-        rh = self.p_rh
-        ar = self.p_ar
-        aP = self.p_aP
+        lf = self.p_lf
         c = self.p_c
         P = self.p_P
         sig = self.p_sig
         x = self.x
         xh = self.xh
-        xw = self.xw
+        xl = self.xl
         for i in range(2 * n):
             lp[i] = self.lp[i]
         for i in range((n + 1) * order):
             hp[i] = self.hp[i]
-        for i in range((n + 1) * m):
-            wh[i] = self.wh[i]
-        for i in range(m):
-            rh[i] = self.rh[i]
-            ar[i] = self.ar[i]
-        for i in range(m * m):
-            aP[i] = self.aP[i]
+        for i in range(n + 1):
+            lf[i] = self.lf[i]
         for i in range(n):
             c[i] = self.c[i]
         for i in range(n * n):
             P[i] = self.P[i]
         sig[0] = self.sig[0]
         sig[1] = self.sig[1]
-        for i in range(7):
+        for i in range(5):
             self.p_g[i] = self.g[i]
         for i in range(n):
             if i == 0:
@@ -266,63 +239,21 @@ class IdentifiedKernel:
         for j in range(n + 1):
             v = x[j]
             for k in range(order):
-                q = j * order + k
-                hp[q] = hp[q] + a_hp * (v - hp[q])
-                v = v - hp[q]
+                m = j * order + k
+                hp[m] = hp[m] + a_hp * (v - hp[m])
+                v = v - hp[m]
             xh[j] = v
-        # the whitened band (friction_id.ar_update, then the prediction-error filter)
-        err = x[n]
-        for i in range(n):
-            err -= x[i] * c[i]
-        gate = self.gate
-        if abs(s) < gate:
-            w = self.w_ar
-            for i in range(m):
-                acc = 0.0
-                for j in range(m):
-                    acc += aP[i * m + j] * rh[j]
-                w[i] = acc
-            den = lam_ar
-            for i in range(m):
-                den += rh[i] * w[i]
-            e = err
-            for i in range(m):
-                e -= ar[i] * rh[i]
-            for i in range(m):
-                ar[i] = ar[i] + w[i] * e / den
-            for i in range(m):
-                for j in range(m):
-                    aP[i * m + j] = (aP[i * m + j] - w[i] * w[j] / den) / lam_ar
-            trace = 0.0
-            for i in range(m):
-                trace += aP[i * m + i]
-            if trace > AR_TRACE:
-                for i in range(m * m):
-                    aP[i] = aP[i] * (AR_TRACE / trace)
-        for j in range(n + 1):
-            v = x[j]
-            for k in range(m):
-                v -= ar[k] * wh[j * m + k]
-            xw[j] = v
-            for k in range(m - 1, 0, -1):
-                wh[j * m + k] = wh[j * m + k - 1]
-            wh[j * m] = x[j]
-        for i in range(m - 1, 0, -1):
-            rh[i] = rh[i - 1]
-        rh[0] = err
+            lf[j] = lf[j] + a_lo * (x[j] - lf[j])
+            xl[j] = x[j] - lf[j]
         hold = self.hold
-        if abs(s) < gate:
+        if abs(s) < self.s_gate:
             hold = hold - h
         else:
             hold = self.gate_hold
-        is_open = hold <= 0.0 and abs(s) < gate
-        gate = gate * (narrow if is_open else widen)
-        if gate < self.s_gate:
-            gate = self.s_gate
-        if is_open:
+        if hold <= 0.0 and abs(s) < self.s_gate:
             floor = SIGMA2_FLOOR
             for b in range(2):
-                band = xh if b == 0 else xw
+                band = xh if b == 0 else xl
                 e = band[n]
                 for i in range(n):
                     e -= band[i] * c[i]
@@ -355,7 +286,6 @@ class IdentifiedKernel:
             c[1] = t if t > -c_v else -c_v
             c[2] = c_v
         self.p_hold = hold
-        self.p_gate = gate
 
     def _rls(self, phi, e: float, sigma2: float) -> None:
         """:func:`~.friction_id.rls_update` on the pending coefficients and covariance, in place."""
@@ -465,12 +395,10 @@ class IdentifiedKernel:
             self.alpha = -math.expm1(-h / self.tau_obs)
             self.k_obs = self.alpha / h
             self.g[0] = -math.expm1(-h / self.tau_id)
-            self.g[1] = math.exp(-h / self.T_AR)
+            self.g[1] = -math.expm1(-h / self.tau_low)
             self.g[2] = math.exp(-h / self.T_id)
             self.g[3] = -math.expm1(-h / self.T_noise)
             self.g[4] = h
-            self.g[5] = math.exp(h / self.T_gate)
-            self.g[6] = math.exp(-h / self.T_gate)
             self.gain_h = h
         alpha = self.alpha
         k = self.k_obs
@@ -496,14 +424,8 @@ class IdentifiedKernel:
                 self.lp[i] = self.p_lp[i]
             for i in range((n + 1) * order):
                 self.hp[i] = self.p_hp[i]
-            m = AR_ORDER
-            for i in range((n + 1) * m):
-                self.wh[i] = self.p_wh[i]
-            for i in range(m):
-                self.rh[i] = self.p_rh[i]
-                self.ar[i] = self.p_ar[i]
-            for i in range(m * m):
-                self.aP[i] = self.p_aP[i]
+            for i in range(n + 1):
+                self.lf[i] = self.p_lf[i]
             for i in range(n):
                 self.c[i] = self.p_c[i]
             for i in range(n * n):
@@ -511,7 +433,6 @@ class IdentifiedKernel:
             self.sig[0] = self.p_sig[0]
             self.sig[1] = self.p_sig[1]
             self.hold = self.p_hold
-            self.gate = self.p_gate
 
 
 __all__ = ["applies", "IdentifiedKernel"]

@@ -107,18 +107,15 @@ AFSMC_PARAMETERS = SLIDING_PARAMETERS[:1] + (
              "separate the friction's reversals from the load (corner about 10 Hz; measured choice)"),
     positive("T_id", "s", 20.0, "estimator = 1: memory (forgetting time) of the least squares of the "
              "coefficients (c_c, c_s, c_v and the position-load coefficient k_theta)"),
-    positive("T_AR", "s", 2.0, "estimator = 1: memory of the AR(2) model of the equation error whose "
-             "prediction-error filter whitens the second band (generalised least squares; measured choice)"),
+    positive("tau_low", "s", 0.2, "estimator = 1: time constant of the one high-pass stage of the low band "
+             "(drops constant loads; measured choice)"),
     positive("T_noise", "s", 0.5, "estimator = 1: memory of each band's residual variance, whose inverse "
              "weights the band's update (measured choice)"),
     positive("p_id", "1", 30.0, "estimator = 1: initial covariance of each coefficient (trace bound "
              "10 p_id; a prior spread of about 5.5 rad/s2 around zero, the scale of d F_c and d (sigma1 + "
              "sigma2); measured choice)"),
-    positive("s_gate", "rad/s", 0.01, "estimator = 1: the coefficients adapt only while |s| is below the gate, "
-             "s_gate at its narrowest (not in the transient of a load step or of the start)"),
-    positive("T_gate", "s", 2.0, "estimator = 1: while the gate blocks the adaptation it widens e-fold per T_gate "
-             "(and narrows back to s_gate at that rate), so that no estimate can shut out its own correction "
-             "(measured choice)"),
+    positive("s_gate", "rad/s", 0.01, "estimator = 1: the coefficients adapt only while |s| < s_gate (not in "
+             "the transient of a load step or of the start)"),
     nonnegative("visc_max", "1/s", 20.0, "estimator = 1: projection 0 <= c_v <= visc_max of the viscous "
                 "coefficient (and -c_v <= c_s <= 0: LuGre's signs)"),
     nonnegative("coulomb_max", "rad/s2", 20.0, "estimator = 1: projection 0 <= c_c <= coulomb_max of the Coulomb "
@@ -191,8 +188,8 @@ def relation_problems(values: dict) -> list:
 
 
 #: the AFSMC parameters that configure :class:`~.friction_id.FrictionIdConfig` (same names)
-FRICTION_ID_PARAMETERS = ("tau_id", "T_id", "T_AR", "T_noise", "p_id", "s_gate", "visc_max", "gate_hold",
-                          "coulomb_max", "T_gate")
+FRICTION_ID_PARAMETERS = ("tau_id", "T_id", "tau_low", "T_noise", "p_id", "s_gate", "visc_max", "gate_hold",
+                          "coulomb_max")
 
 
 def afsmc_config(values: dict, adaptive: bool = True) -> AfsmcConfig:
