@@ -348,7 +348,7 @@ def trace(spec: str, every: float = 1.5) -> None:
         if k % k_every == 0:
             c, a = st["id_c"], st.get("id_a", [])
             print(f"t {t[k]:5.1f}  c " + " ".join(f"{v:8.3f}" for v in c) + "  ar " + " ".join(f"{v:7.4f}" for v in a)
-                  + "  band variances " + " ".join(f"{v:.2e}" for v in st["id_sig"]) + f"  gate {st.get('id_gate', [cfg.s_gate])[0]:.4f}")
+                  + "  band variances " + " ".join(f"{v:.2e}" for v in st["id_sig"]) + f"  gate {st.get('id_gate', [cfg.friction_id.s_gate])[0]:.4f}")
         if k < len(t) - 1:
             st = kern.advance(st, smp, S.H)
             x = step(x, smp["u"], L[k], S.H)
