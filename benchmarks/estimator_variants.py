@@ -326,19 +326,28 @@ def check_reimplementation() -> None:
     print("check: the re-implementation of the product's law is bit-identical on the paper case (3 s)")
 
 
-def trace(spec: str, every: float = 1.5) -> None:
-    """Print, every ``every`` s of the case, the coefficients, the AR polynomial (whitened
-    variants) and each band's residual variance: ``spec`` = ``VARIANT:CASE``."""
+def trace(spec: str, every: float = 1.5, T: float = T_END) -> None:
+    """Print, every ``every`` s of a run of ``T`` s of the case, the coefficients, the AR
+    polynomial (whitened variants), each band's residual variance and the gate: ``spec`` =
+    ``VARIANT:CASE``. The product's law is back in place afterwards."""
     from afsmc_design_study import make_case
     from fmu_sources.servo.afsmc_fast import AfsmcKernel
     from fmu_sources.servo.plant_model import make_stepper, outputs
     variant, case = spec.split(":", 1)
+    saved = cl.identify
     _install(variant)
+    try:
+        _trace(case, every, T, make_case, AfsmcKernel, make_stepper, outputs)
+    finally:
+        cl.identify = saved
+
+
+def _trace(case, every, T, make_case, AfsmcKernel, make_stepper, outputs):
     if case.count("-") == 2 and case.rsplit("-", 1)[1].isdigit():
         r, l, sd = case.split("-")
-        t, ref, L = make_case(r, l, int(sd), T=T_END)
+        t, ref, L = make_case(r, l, int(sd), T=T)
     else:
-        t, ref, L = suite_signals(case)
+        t, ref, L = suite_signals(case, T)
     cfg = S.config("default (estimator = 1)")
     kern, step, x, st = AfsmcKernel(cfg), make_stepper(S.P, 2.5e-4), (0.0,) * 4, cl.afsmc_initial_state(cfg)
     k_every = int(round(every / S.H))
@@ -411,6 +420,8 @@ def main(argv=None) -> int:
         if s not in ("dev", "train", "test"):
             ap.error(f"--sets: unknown set {s!r}; allowed: dev, train, test")
     if a.trace:
+        if a.trace.split(":", 1)[0] not in VARIANTS or ":" not in a.trace:
+            ap.error(f"--trace: expected VARIANT:CASE with VARIANT one of {', '.join(VARIANTS)}; got {a.trace!r}")
         trace(a.trace)
         return 0
     if a.quick:
@@ -431,6 +442,8 @@ def main(argv=None) -> int:
             store.write_text(json.dumps(results, indent=1))
     out.write_text(render(results))
     print(f"written: {out}")
+    if a.quick:                  # the trace's own path, on 2 s of the paper case
+        trace("whitened:paper-paper-0", every=1.0, T=2.0)
     return 0
 
 
