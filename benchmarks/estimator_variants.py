@@ -244,17 +244,7 @@ def make_identify(v: Variant):
                 c, P = _rls(c, P, band, e, s2, lam, v.forgetting)
             if v.forgetting == "exponential":
                 P = [p / lam for p in P]
-            trace = 0.0
-            for i in range(n):
-                trace += P[i * n + i]
-            limit = F.P_TRACE_FACTOR * cfg.p_id
-            if trace > limit:
-                P = [p * (limit / trace) for p in P]
-            for i in range(n):
-                if not P[i * n + i] > 0.0:
-                    P = F._identity(cfg.p_id)
-                    break
-            c = F.project(c, cfg.visc_max, cfg.coulomb_max)
+            c, P = F.bound_and_project(cfg, c, P)
         out = {"id_lp": lp, "id_hp": hp, "id_lf": lf, "id_c": list(c), "id_P": list(P), "id_sig": sig,
                "id_g": st["id_g"], "id_hold": [hold]}
         out.update(extra)

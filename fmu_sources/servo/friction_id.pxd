@@ -14,9 +14,12 @@ cpdef list project(list c, double visc_max, double coulomb_max)
                den=cython.double, g=cython.double, v=list)
 cpdef tuple rls_update(list c, list P, list phi, double e, double sigma2)
 
+@cython.locals(n=cython.Py_ssize_t, i=cython.Py_ssize_t, trace=cython.double, limit=cython.double, v=cython.double)
+cpdef tuple bound_and_project(cfg, list c, list P)
+
 @cython.locals(a_hp=cython.double, a_lo=cython.double, lam=cython.double, a_sig=cython.double, h=cython.double,
                n=cython.Py_ssize_t, i=cython.Py_ssize_t, j=cython.Py_ssize_t, k=cython.Py_ssize_t,
                m=cython.Py_ssize_t, b=cython.Py_ssize_t, v=cython.double, e=cython.double, s2=cython.double,
-               hold=cython.double, trace=cython.double, limit=cython.double, lp=list, hp=list, lf=list, sig=list,
+               hold=cython.double, lp=list, hp=list, lf=list, sig=list,
                c=list, P=list, x=list, xh=list, xl=list, band=list)
 cpdef dict identify(cfg, dict st, double a_obs, double y, double omega, double zeta, double theta, double s)

@@ -151,6 +151,24 @@ def rls_update(c: list, P: list, phi: list, e: float, sigma2: float) -> tuple:
     return c, P
 
 
+def bound_and_project(cfg: FrictionIdConfig, c: list, P: list) -> tuple:
+    """The end of an update: the covariance's trace kept <= ``P_TRACE_FACTOR p_id`` (scaled
+    down as a whole), ``P`` restarted at ``p_id I`` where round-off took a diagonal entry out
+    of the positive cone, and the coefficients projected (:func:`project`)."""
+    n = N_COEF
+    trace = 0.0
+    for i in range(n):
+        trace += P[i * n + i]
+    limit = P_TRACE_FACTOR * cfg.p_id
+    if trace > limit:
+        P = [v * (limit / trace) for v in P]
+    for i in range(n):
+        if not P[i * n + i] > 0.0:      # round-off took it out of the positive cone: restart
+            P = _identity(cfg.p_id)
+            break
+    return project(c, cfg.visc_max, cfg.coulomb_max), P
+
+
 def identify(cfg: FrictionIdConfig, st: dict, a_obs: float, y: float, omega: float, zeta: float,
              theta: float, s: float) -> dict:
     """Identification state after the sample at ``t`` (pure; ``st`` is not changed).
@@ -205,21 +223,10 @@ def identify(cfg: FrictionIdConfig, st: dict, a_obs: float, y: float, omega: flo
                 s2 = SIGMA2_FLOOR
             sig[b] = s2
             c, P = rls_update(c, P, band, e, s2)
-        P = [v / lam for v in P]
-        trace = 0.0
-        for i in range(n):
-            trace += P[i * n + i]
-        limit = P_TRACE_FACTOR * cfg.p_id
-        if trace > limit:
-            P = [v * (limit / trace) for v in P]
-        for i in range(n):
-            if not P[i * n + i] > 0.0:      # round-off took it out of the positive cone: restart
-                P = _identity(cfg.p_id)
-                break
-        c = project(c, cfg.visc_max, cfg.coulomb_max)
+        c, P = bound_and_project(cfg, c, [v / lam for v in P])
     return {"id_lp": lp, "id_hp": hp, "id_lf": lf, "id_c": list(c), "id_P": list(P), "id_sig": sig,
             "id_g": st["id_g"], "id_hold": [hold]}
 
 
 __all__ = ["HP_ORDER", "N_COEF", "P_TRACE_FACTOR", "SIGMA2_FLOOR", "FrictionIdConfig", "initial_state",
-           "step_gains", "friction_part", "project", "rls_update", "identify"]
+           "step_gains", "friction_part", "project", "rls_update", "bound_and_project", "identify"]
