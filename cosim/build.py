@@ -347,7 +347,11 @@ def compile_shim(out: Path) -> Path:
     cmd = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", *flags,
            *(f"-D{k}={_c_string(v)}" for k, v in defines.items()),
            "-o", str(out), str(SHIM_SOURCE), "-ldl"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as e:              # $CC names no program (or one that cannot run)
+        raise BuildError(f"the C compiler {cc!r} cannot be run ({e.strerror or e}); it is needed to build the "
+                         "FMI shim: install gcc, or set $CC to a C compiler") from None
     if proc.returncode != 0:
         raise BuildError(f"compiling the FMI shim failed: {' '.join(cmd)}\n{proc.stderr}")
     return out

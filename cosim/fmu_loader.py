@@ -44,7 +44,7 @@ import shutil
 import stat
 import tempfile
 import zipfile
-from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p
+from ctypes import byref
 from operator import le as _le
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
@@ -168,26 +168,6 @@ def exclusive_bounds(path: Path) -> dict[str, tuple[bool, bool]]:
         if r is not None and sv.get("name"):
             out[sv.get("name")] = (r.get("minExclusive") == "true", r.get("maxExclusive") == "true")
     return out
-
-
-def _c_function(dll, name: str):
-    """A fresh ctypes pointer to ``name`` in ``dll`` returning ``int`` (fmi2Status), without
-    ``argtypes``, independent of the one fmpy configured: the caller passes ctypes objects of
-    the exact C types of the FMI 2.0 signature (``c_void_p`` for the component, arrays for
-    the pointers, ``c_size_t``, ``c_double``, ``int`` for an fmi2Boolean), which libffi then
-    passes as they are; with ``argtypes`` ctypes converts every argument again on every call
-    (POINTER checks), which cost 2.2 instead of 0.8 us per call of fmi2GetReal here.
-
-    Called with the GIL held (the library's handle opened again as a ``ctypes.PyDLL``, the
-    same library): the master is single-threaded, so releasing the GIL around each call
-    gains nothing, and a pythonfmu FMU takes it back at once (PyGILState_Ensure) in every
-    call; keeping it saves that hand-over on every step's calls (measured with callgrind on
-    the paper scenario, FMI backend, during issue 21: 374 k instead of 394 k instructions per
-    step, 5 % less)."""
-    import ctypes
-    f = ctypes.PyDLL(dll._name, handle=dll._handle)[name]
-    f.restype = c_int
-    return f
 
 
 def within_limits(values: list, limits: list, min_limit: float) -> bool:
@@ -503,11 +483,10 @@ class FmuInstance:
                                   instance=name, function="load") from None
         cb, self._log_key = _callbacks_for(self._on_log)
         self._callbacks = cb  # keep alive as long as the instance
-        # value-reference arrays and C buffers for fast get/set of the recorded variables
-        self.in_vr = self._vr_array(info.inputs)
-        self.out_vr = self._vr_array(info.outputs)
-        self.in_buf = (c_double * len(info.inputs))()
-        self.out_buf = (c_double * len(info.outputs))()
+        # value references of the inputs and outputs, set and read together every step
+        self.in_vr = [info.variables[n].vr for n in info.inputs]
+        self.out_vr = [info.variables[n].vr for n in info.outputs]
+        self.n_in, self.n_out = len(self.in_vr), len(self.out_vr)
         self.set_limits({})
 
     # ------------------------------------------------------------------ internals
@@ -516,9 +495,6 @@ class FmuInstance:
         cat = category.decode("utf-8", "replace") if category else ""
         msg = message.decode("utf-8", "replace") if message else ""
         self.log.append(f"[{label}{'/' + cat if cat else ''}] {' '.join(msg.split())}")
-
-    def _vr_array(self, names: list[str]):
-        return (c_uint * len(names))(*[self.info.variables[n].vr for n in names])
 
     def _remove_dir(self) -> None:
         shutil.rmtree(self.unzip_dir, ignore_errors=True)
@@ -549,17 +525,13 @@ class FmuInstance:
 
     def _bind_hot_calls(self) -> None:
         """Bind the per-step calls (fmi2SetReal of the inputs, fmi2GetReal of the outputs,
-        fmi2DoStep) to the library's functions with their arguments prebuilt: the same C
-        calls fmpy makes, without its per-call wrapper and pointer casts. A status above
-        warning goes through :meth:`_status_failure`, as fmpy's FMICallException does."""
-        dll = self.slave.dll
-        # the handle as a c_void_p: a bare int would be passed as a 32-bit C int
-        self._component = c_void_p(self.slave.component)
-        self._raw_set = _c_function(dll, "fmi2SetReal")
-        self._raw_get = _c_function(dll, "fmi2GetReal")
-        self._raw_step = _c_function(dll, "fmi2DoStep")
-        self._n_in, self._n_out = c_size_t(len(self.in_buf)), c_size_t(len(self.out_buf))
-        self._h, self._c_h = None, c_double(0.0)
+        fmi2DoStep) to the library's functions with their arguments prebuilt
+        (:func:`cosim.fmi_calls.calls_for`: from C where it can, else through ctypes): the
+        same C calls fmpy makes, without its per-call wrapper. A status above warning goes
+        through :meth:`_status_failure`, as fmpy's FMICallException does."""
+        from .fmi_calls import calls_for
+        self._calls = calls_for(self.slave.dll, self.slave.component, self.in_vr, self.out_vr)
+        self._set, self._get, self._step = self._calls.set, self._calls.get, self._calls.step
 
     def _status_failure(self, function: str, status: int) -> SimulationError:
         """The SimulationError for an FMI status above warning; error and fatal mark the
@@ -609,9 +581,8 @@ class FmuInstance:
     def set_inputs(self, values) -> None:
         """Set all inputs (modelDescription order) to ``values`` (a sequence of floats):
         one fmi2SetReal."""
-        if self.in_vr:
-            self.in_buf[:] = values
-            status = self._raw_set(self._component, self.in_vr, self._n_in, self.in_buf)
+        if self.n_in:
+            status = self._set(values)
             if status > 1:
                 raise self._status_failure("fmi2SetReal", status)
 
@@ -623,12 +594,11 @@ class FmuInstance:
     def get_outputs(self) -> list:
         """All outputs (modelDescription order) as a new list of floats, read by one
         fmi2GetReal; SimulationError if one is not finite or beyond its bound (``set_limits``)."""
-        if not self.out_vr:
+        if not self.n_out:
             return []
-        status = self._raw_get(self._component, self.out_vr, self._n_out, self.out_buf)
-        if status > 1:
-            raise self._status_failure("fmi2GetReal", status)
-        values = self.out_buf[:]
+        values = self._get()
+        if values is None:
+            raise self._status_failure("fmi2GetReal", self._calls.status)
         if not within_limits(values, self.out_limit, self._min_limit):
             raise self.output_failure(values)
         return values
@@ -648,9 +618,7 @@ class FmuInstance:
 
     def do_step(self, t: float, h: float) -> None:
         self.time = t
-        if h != self._h:                    # the step's c_double, made once per step size
-            self._h, self._c_h = h, c_double(h)
-        status = self._raw_step(self._component, c_double(t), self._c_h, 1)   # noSetFMUStatePriorToCurrentPoint
+        status = self._step(t, h)       # noSetFMUStatePriorToCurrentPoint = fmi2True
         if status > 1:
             raise self._status_failure("fmi2DoStep", status)
 

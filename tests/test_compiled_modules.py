@@ -351,3 +351,15 @@ def test_a_failing_compiler_gives_a_pure_build_with_a_warning(tmp_path, monkeypa
                                             "pure-Python FMU"):
         assert build.compile_modules(pkg, ["signal_shapes"]) == []
     assert not (pkg / FOLDER).exists()
+
+
+def test_a_compiler_that_is_not_there_stops_the_shim_with_one_line(tmp_path, monkeypatch):
+    """The shim needs a compiler: $CC naming no program is a BuildError saying so (it was an
+    OSError, reported by the CLI as 'cannot write <the compiler's path>')."""
+    from cosim import build
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    with pytest.raises(build.BuildError) as e:
+        build.compile_shim(tmp_path / "shim.so")
+    assert str(e.value).startswith(f"the C compiler '{tmp_path / 'no-such-cc'}' cannot be run (No such file or "
+                                   "directory); it is needed to build the FMI shim")
+    assert "\n" not in str(e.value)

@@ -1,0 +1,163 @@
+"""The per-step FMI calls of :class:`cosim.fmu_loader.FmuInstance`: from C where possible.
+
+Contract:
+
+* :func:`calls_for(dll, component, in_vrs, out_vrs)` returns an object with ``set(values)
+  -> status`` (one fmi2SetReal of all inputs), ``get() -> list | None`` (one fmi2GetReal of
+  all outputs; None when the status is above fmi2Warning, which ``status`` then holds) and
+  ``step(t, h) -> status`` (fmi2DoStep with noSetFMUStatePriorToCurrentPoint = fmi2True).
+* Two implementations make the same C calls with the same arguments in the same order, so
+  a run gives the same bytes with either: :class:`CtypesCalls` (ctypes, always available)
+  and ``_fmi_calls.Calls`` (``cosim/fmi_calls.c``, a CPython extension that calls the
+  functions' addresses directly: about 1 us less per call than ctypes' argument
+  marshalling, seven calls per step of the paper system).
+* The extension is compiled on first use with the C compiler the FMU builds use (``$CC``,
+  else ``cc`` or ``gcc``) and Python's headers, into the compile cache
+  (:func:`cosim.build.compile_cache_dir`, keyed by its source, the interpreter and the
+  compiler), and loaded from there afterwards. Where it cannot be built or loaded (no
+  compiler, no headers, a read-only cache), :func:`calls_for` uses ctypes without a word:
+  only the speed differs. :func:`backend` says which one runs.
+* ``COSIM_FMI_CALLS=ctypes`` forces the ctypes implementation (``c``, the default, uses the
+  extension where it can be had; any other value is ignored with one warning line).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import sysconfig
+from ctypes import PyDLL, c_double, c_int, c_size_t, c_uint, c_void_p, cast
+from pathlib import Path
+
+SOURCE = Path(__file__).resolve().with_name("fmi_calls.c")
+MODULE = "_fmi_calls"
+ENV = "COSIM_FMI_CALLS"
+COMPILE_FLAGS = ("-O2", "-shared", "-fPIC")
+#: the loaded extension module, False once it could not be had in this process, None before
+_EXT: list = [None]
+
+
+def _c_function(dll, name: str):
+    """A fresh ctypes pointer to ``name`` in ``dll`` returning ``int`` (fmi2Status), without
+    ``argtypes``: the caller passes ctypes objects of the exact C types of the FMI 2.0
+    signature (``c_void_p`` for the component, arrays for the pointers, ``c_size_t``,
+    ``c_double``, ``int`` for an fmi2Boolean), which libffi passes as they are (with
+    ``argtypes`` ctypes converts every argument again on every call). Called with the GIL
+    held (the library opened again as a ``ctypes.PyDLL``): the master is single-threaded,
+    and a pythonfmu FMU takes the GIL back at once in every call."""
+    f = PyDLL(dll._name, handle=dll._handle)[name]
+    f.restype = c_int
+    return f
+
+
+class CtypesCalls:
+    """The per-step calls through ctypes (the module docstring's contract)."""
+
+    def __init__(self, dll, component: int, in_vrs, out_vrs):
+        self._component = c_void_p(component)   # a bare int would be passed as a 32-bit C int
+        self._set = _c_function(dll, "fmi2SetReal")
+        self._get = _c_function(dll, "fmi2GetReal")
+        self._step = _c_function(dll, "fmi2DoStep")
+        self._in_vr = (c_uint * len(in_vrs))(*in_vrs)
+        self._out_vr = (c_uint * len(out_vrs))(*out_vrs)
+        self._in_buf = (c_double * len(in_vrs))()
+        self._out_buf = (c_double * len(out_vrs))()
+        self._n_in, self._n_out = c_size_t(len(in_vrs)), c_size_t(len(out_vrs))
+        self._h, self._c_h = None, c_double(0.0)
+        self.status = 0
+
+    def set(self, values) -> int:
+        self._in_buf[:] = values
+        self.status = self._set(self._component, self._in_vr, self._n_in, self._in_buf)
+        return self.status
+
+    def get(self):
+        self.status = self._get(self._component, self._out_vr, self._n_out, self._out_buf)
+        return None if self.status > 1 else self._out_buf[:]
+
+    def step(self, t: float, h: float) -> int:
+        if h != self._h:                    # the step's c_double, made once per step size
+            self._h, self._c_h = h, c_double(h)
+        self.status = self._step(self._component, c_double(t), self._c_h, 1)
+        return self.status
+
+
+def _requested() -> str:
+    value = os.environ.get(ENV, "").strip().lower()
+    if value in ("", "c"):
+        return "c"
+    if value == "ctypes":
+        return "ctypes"
+    from .processes import ignored_setting
+    ignored_setting(ENV, value, "c or ctypes")
+    return "c"
+
+
+def extension_path() -> Path:
+    """Where the compiled extension is kept (in the compile cache, keyed by what it is built from)."""
+    from .build import _c_compiler, compile_cache_dir
+    ext = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    key = hashlib.sha256(repr((SOURCE.read_bytes(), sys.version, ext, _c_compiler(), COMPILE_FLAGS)).encode())
+    return compile_cache_dir() / f"{MODULE}.{key.hexdigest()[:32]}{ext}"
+
+
+def _compile(target: Path) -> None:
+    """Compile :data:`SOURCE` into ``target`` (written under a temporary name, then renamed:
+    processes compiling at once never see half a file). OSError or CalledProcessError."""
+    from .build import _c_compiler
+    cc = _c_compiler()
+    include = sysconfig.get_paths().get("include") or ""
+    if not cc or not os.path.isfile(os.path.join(include, "Python.h")):
+        raise OSError("no C compiler or no Python.h")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    try:
+        subprocess.run([cc, *COMPILE_FLAGS, f"-I{include}", "-o", str(tmp), str(SOURCE)],
+                       check=True, capture_output=True)
+        os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def extension():
+    """The ``_fmi_calls`` module (compiled and cached on first use), or None where it
+    cannot be had; tried once per process."""
+    if _EXT[0] is None:
+        _EXT[0] = False
+        try:
+            import importlib.machinery
+            import importlib.util
+            path = extension_path()
+            if not path.is_file():
+                _compile(path)
+            loader = importlib.machinery.ExtensionFileLoader(MODULE, str(path))
+            spec = importlib.util.spec_from_file_location(MODULE, str(path), loader=loader)
+            module = importlib.util.module_from_spec(spec)
+            loader.exec_module(module)
+            _EXT[0] = module
+        except (OSError, ImportError, subprocess.CalledProcessError):
+            pass
+    return _EXT[0] or None
+
+
+def backend() -> str:
+    """'c' when :func:`calls_for` gives the extension's calls, else 'ctypes'."""
+    return "c" if _requested() == "c" and extension() is not None else "ctypes"
+
+
+def calls_for(dll, component: int, in_vrs, out_vrs):
+    """The per-step calls of one instance (``dll``: fmpy's library object; ``component``:
+    the fmi2Component as an int; value references of the inputs and the outputs)."""
+    if _requested() == "c":
+        ext = extension()
+        if ext is not None:
+            def address(name):
+                return cast(getattr(dll, name), c_void_p).value
+            return ext.Calls(component, address("fmi2SetReal"), address("fmi2GetReal"), address("fmi2DoStep"),
+                             list(in_vrs), list(out_vrs))
+    return CtypesCalls(dll, component, in_vrs, out_vrs)
+
+
+__all__ = ["CtypesCalls", "backend", "calls_for", "extension", "extension_path"]
