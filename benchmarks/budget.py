@@ -28,7 +28,7 @@ The budget (us per macro step) then attributes, summing to the FMI loop by const
     slave     = slave_replay - physics_replay        (pythonfmu Fmi2Slave + ServoSlave layer)
     master    = direct_norec - slave_replay + skeleton
     recording = direct - direct_norec
-    fmi       = fmi - direct                         (ctypes, C shim, pythonfmu's C++ wrapper)
+    fmi       = fmi - direct                         (the calls, C shim, pythonfmu's C++ wrapper)
 
 The replays produce the same trajectory as the run (the same arithmetic on the same
 inputs); ``physics_per_model`` times each instance's arithmetic alone.
@@ -231,7 +231,7 @@ def summarize(runs: dict, per_model: dict, n: int, repeats: int, order) -> dict:
 
 BUDGET_ROWS = (("physics", "physics: the models' arithmetic (update_outputs + advance)"),
                ("slave", "slave layer: pythonfmu Fmi2Slave + ServoSlave (get/set, checks, dirty flag)"),
-               ("fmi", "FMI layer: ctypes, C shim, pythonfmu's C++ wrapper"),
+               ("fmi", "FMI layer: the calls (from C), C shim, pythonfmu's C++ wrapper"),
                ("master", "master: cosim.loop (inputs, wiring, bound checks) and the backend calls"),
                ("recording", "recording: results.csv rows and their formatting"))
 

@@ -92,7 +92,7 @@ def _writer(on: bool):
 
 
 def bench_backends(repeats, include_direct=True, stop=10.0):
-    walls = {"fmi": [], "direct": [], "fmi_no_writer": []}
+    walls = {"fmi": [], "direct": [], "fmi_no_writer": [], "fmi_ctypes": []}
     run_paper("fmi", stop=0.5)  # warm-up: FMU build cache, imports
     steps = 0
     try:
@@ -102,6 +102,13 @@ def bench_backends(repeats, include_direct=True, stop=10.0):
             walls["fmi"].append(w)
             if include_direct:
                 walls["direct"].append(run_paper("direct", stop=stop)[0])
+                # the per-step FMI calls through ctypes (the fallback of cosim/fmi_calls.py; a
+                # tree without it ignores the variable)
+                os.environ["COSIM_FMI_CALLS"] = "ctypes"
+                try:
+                    walls["fmi_ctypes"].append(run_paper("fmi", stop=stop)[0])
+                finally:
+                    os.environ.pop("COSIM_FMI_CALLS", None)
             _writer(False)
             walls["fmi_no_writer"].append(run_paper("fmi", stop=stop)[0])
     finally:
@@ -113,6 +120,12 @@ def bench_backends(repeats, include_direct=True, stop=10.0):
         res["rtf_direct"] = stop / med["direct"]
         res["us_per_step_direct"] = med["direct"] / steps * 1e6
         res["fmi_over_direct"] = med["fmi"] / med["direct"]
+        res["fmi_ctypes_over_direct"] = med["fmi_ctypes"] / med["direct"]
+    try:
+        from cosim.fmi_calls import backend
+        res["fmi_calls"] = backend()        # 'c' or 'ctypes': how the fmi runs made their calls
+    except ImportError:                     # a tree without cosim/fmi_calls.py
+        res["fmi_calls"] = "ctypes"
     return res
 
 
@@ -327,6 +340,16 @@ def bench_micro(n=20000):
             res["raw_ctypes_fmi2GetReal_1_value_us"] = timeit.timeit(lambda: raw(comp, arr, 1, buf),
                                                                     number=n) / n * 1e6
         res["master_get_outputs_4_values_us"] = timeit.timeit(inst.get_outputs, number=n) / n * 1e6
+        try:                                # the same through ctypes (a tree without cosim/fmi_calls.py: skipped)
+            from cosim import fmi_calls
+            fast = inst._calls
+            inst._calls = fmi_calls.CtypesCalls(sl.dll, sl.component, inst.in_vr, inst.out_vr)
+            inst._set, inst._get, inst._step = inst._calls.set, inst._calls.get, inst._calls.step
+            res["master_get_outputs_4_values_ctypes_us"] = timeit.timeit(inst.get_outputs, number=n) / n * 1e6
+            inst._calls = fast
+            inst._set, inst._get, inst._step = fast.set, fast.get, fast.step
+        except (ImportError, AttributeError):
+            pass
         u = [1.0, 0.5]
         res["master_set_inputs_2_values_us"] = timeit.timeit(lambda: inst.set_inputs(u), number=n) / n * 1e6
         steps = iter(range(10 ** 9))   # a step starts where the previous one ended (the FMU refuses others)
@@ -362,7 +385,7 @@ print("JSON" + json.dumps({{"backends": rb.bench_backends(1), "budget": rb.budge
 def _merge_rounds(rounds: list) -> dict:
     """One side's backends and budget from its interleaved rounds (medians over all runs)."""
     walls = {k: [w for r in rounds for w in r["backends"]["runs_s"].get(k, [])]
-             for k in ("fmi", "direct", "fmi_no_writer")}
+             for k in ("fmi", "direct", "fmi_no_writer", "fmi_ctypes")}
     walls = {k: v for k, v in walls.items() if v}
     stop, steps = rounds[0]["backends"]["simulated_s"], rounds[0]["backends"]["steps"]
     med = {k: statistics.median(v) for k, v in walls.items()}
@@ -370,6 +393,8 @@ def _merge_rounds(rounds: list) -> dict:
                 "rtf_fmi": stop / med["fmi"], "us_per_step_fmi": med["fmi"] / steps * 1e6,
                 "rtf_direct": stop / med["direct"], "us_per_step_direct": med["direct"] / steps * 1e6,
                 "fmi_over_direct": med["fmi"] / med["direct"]}
+    if "fmi_ctypes" in med:
+        backends["fmi_ctypes_over_direct"] = med["fmi_ctypes"] / med["direct"]
     b0 = rounds[0]["budget"]
     runs = {k: [v for r in rounds for v in r["budget"]["runs_s"][k]] for k in b0["runs_s"]}
     per = {k: [v for r in rounds for v in r["budget"].get("physics_per_model_runs_s", {}).get(k, [])]
@@ -566,12 +591,13 @@ def markdown(d):
           f"{b['simulated_s']:g} s at 1 ms ({b['steps']} steps), results.csv recorded, figures off; {len(b['runs_s']['fmi'])} interleaved runs "
           "each in one process; loop wall time (metrics.json wall_time_s); results.csv written by a writer process "
           "(cosim.results_writer, what a run does when a CPU is idle), except in `fmi_no_writer`, where the loop "
-          "formats its rows itself.", "",
+          "formats its rows itself; `fmi_ctypes`: the FMI backend with its per-step calls through ctypes "
+          "(`COSIM_FMI_CALLS=ctypes`, the fallback where cosim/fmi_calls.c cannot be built).", "",
           "| backend | median [s] | runs [s] | real-time factor | us/step |", "| --- | --- | --- | --- | --- |"]
-    for k in [k for k in ("fmi", "direct", "fmi_no_writer") if k in b["median_s"]]:
+    for k in [k for k in ("fmi", "direct", "fmi_no_writer", "fmi_ctypes") if k in b["median_s"]]:
         L.append(f"| {k} | {b['median_s'][k]:.3f} | {', '.join(f'{v:.3f}' for v in b['runs_s'][k])} | "
                  f"{b['simulated_s'] / b['median_s'][k]:.1f} | {b['median_s'][k] / b['steps'] * 1e6:.1f} |")
-    L += ["", f"FMI / direct = {b['fmi_over_direct']:.3f}: the FMI layer (ctypes calls, pythonfmu's C++ "
+    L += ["", f"FMI / direct = {b['fmi_over_direct']:.3f}: the FMI layer (the calls, made from C by cosim/fmi_calls.c, pythonfmu's C++ "
           f"and the C shim) costs {(b['median_s']['fmi'] - b['median_s']['direct']) / b['steps'] * 1e6:.1f} us per macro "
           "step here.", ""]
     if "ours_over_libcosim" in lc:
@@ -670,8 +696,8 @@ def budget_section(d):
               f"the in-process one: {fmi_k:.0f} k instructions per step for seven calls (per instance one "
               "fmi2SetReal, fmi2DoStep and fmi2GetReal, and the plant's fmi2GetReal before its step for its "
               "output with direct feedthrough), about "
-              f"{fmi_k / 7:.1f} k per call: ctypes (the calls are made without argtypes, with ctypes objects "
-              "of the exact C types), the C shim and pythonfmu's C++ wrapper, which builds Python lists of "
+              f"{fmi_k / 7:.1f} k per call: the call itself (made from C, cosim/fmi_calls.c, where the "
+              "extension could be built; else through ctypes), the C shim and pythonfmu's C++ wrapper, which builds Python lists of "
               "the value references and values and calls the slave's Python methods. The recording row is the "
               "formatting in the loop's own process (the budget's runs do not use the results writer)."]
     elif ins:
@@ -713,7 +739,7 @@ def limits_text(d):
             f"{bb['slave']:.1f}, FMI layer {bb['fmi']:.1f}, master {bb['master']:.1f}, recording "
             f"{bb['recording']:.1f} us, formatted in this process: the budget's runs do not use the results "
             f"writer).{ins_text} What is left is Python around compiled arithmetic: seven FMI calls per step "
-            "through ctypes and pythonfmu's C++ wrapper (which builds a Python list of the value references and "
+            "(made from C, cosim/fmi_calls.c) through pythonfmu's C++ wrapper (which builds a Python list of the value references and "
             "of the values, calls the slave's Python method and then its log queue), the slaves' Python layer, "
             "the master's loop in Python, and '%.17g' of 17 values per row (about 0.5 us per value, the exact "
             "17-digit conversion; a run on a machine with an idle core hands it to the results writer). "
@@ -722,21 +748,24 @@ def limits_text(d):
     else:
         L.append(f"* Real-time factor {b['rtf_fmi']:.1f}: not met ({per_step:.1f} us per step; "
                  f"direct {direct:.1f} us; models' arithmetic {models:.1f} us).")
+    ctypes_text = ""
+    if "fmi_ctypes_over_direct" in b:
+        ctypes_text = (f" With the same calls through ctypes (COSIM_FMI_CALLS=ctypes, the fallback where the "
+                       f"extension cannot be built), interleaved in the same run: {b['fmi_ctypes_over_direct']:.2f}.")
+    calls_text = ("the per-step calls (fmi2SetReal, fmi2GetReal, fmi2DoStep) are made from C (cosim/fmi_calls.c: "
+                  "the library's function pointers called with prebuilt value-reference arrays; the master's get of "
+                  f"the plant's 4 outputs {m['master_get_outputs_4_values_us']:.1f} us, through ctypes "
+                  f"{m.get('master_get_outputs_4_values_ctypes_us', float('nan')):.1f} us; one fmpy getReal of one value "
+                  f"{m['fmpy_getReal_1_value_us']:.1f} us)")
     if b["fmi_over_direct"] <= 1.3:
-        L.append(f"* FMI / direct = {b['fmi_over_direct']:.2f}: met. The FMI layer costs {per_step - direct:.1f} us "
-                 "per macro step: the per-step calls (fmi2SetReal, fmi2GetReal, fmi2DoStep) go straight to the "
-                 "library's functions with prebuilt argument buffers (cosim/fmu_loader.py), not through fmpy's "
-                 f"per-call wrapper (one fmpy getReal of one value: {m['fmpy_getReal_1_value_us']:.1f} us, the "
-                 f"bare ctypes call: {m.get('raw_ctypes_fmi2GetReal_1_value_us', float('nan')):.1f} us).")
+        L.append(f"* FMI / direct = {b['fmi_over_direct']:.2f}: met (target 1.5 of issue 21, 1.3 of issue 6). "
+                 f"The FMI layer costs {per_step - direct:.1f} us per macro step: {calls_text}.{ctypes_text}")
     else:
-        L.append(f"* FMI / direct = {b['fmi_over_direct']:.2f} (not met): the FMI layer costs {per_step - direct:.1f} "
-                 f"us per macro step (one fmpy getReal of one value {m['fmpy_getReal_1_value_us']:.1f} us, the bare "
-                 f"ctypes call {m.get('raw_ctypes_fmi2GetReal_1_value_us', float('nan')):.1f} us). The ratio grows as "
-                 "the Python shared by both backends shrinks: what is left of the FMI layer is seven calls per "
-                 "step through ctypes (passed without argtypes, as exact ctypes objects) and pythonfmu's C++ "
-                 "wrapper, which no change on the master's side removes (a C extension instead of ctypes would "
-                 "take the ctypes part; the wrapper's part needs an FMU binary that does not go through Python "
-                 "objects per value).")
+        L.append(f"* FMI / direct = {b['fmi_over_direct']:.2f} ({'met' if b['fmi_over_direct'] <= 1.5 else 'not met'} "
+                 f"against 1.5, not met against 1.3): the FMI layer costs {per_step - direct:.1f} us per macro step; "
+                 f"{calls_text}.{ctypes_text} What is left of it is seven calls per step through the FMUs' shim and "
+                 "pythonfmu's C++ wrapper, which builds Python objects per value and calls the slave's Python "
+                 "methods: the master's side cannot remove that part.")
     lc = d.get("libcosim", {})
     if "ours_over_libcosim" in lc:
         L.append(f"* ours / libcosim = {lc['ours_over_libcosim']:.2f} "
