@@ -339,9 +339,11 @@ def _stamp() -> str:
 def _cmd_run(args) -> int:
     if args.list_scenarios:
         return _cmd_list_scenarios()
-    # the figure worker is started first: its import of matplotlib (about a second) is what
-    # the figures wait for at the end of a short run, and it overlaps with everything from here
-    with contextlib.nullcontext() if args.no_figures else _figure_workers() as workers:
+    # the figure worker is started first (by main, before the command line is parsed): its
+    # import of matplotlib is what the figures wait for at the end of a short run, and it
+    # overlaps with everything from there on, on a core this process leaves idle
+    early = _EARLY_WORKERS.pop() if _EARLY_WORKERS else None
+    with contextlib.nullcontext() if args.no_figures else (early or _figure_workers()) as workers:
         from .api import NewFolder, _run
 
         label = (args.controller or "afsmc").lower() if not (args.controller or "").endswith(".fmu") \
@@ -364,6 +366,19 @@ def _cmd_run(args) -> int:
 def _figure_workers():
     from .figure_worker import FigureWorkers
     return FigureWorkers()
+
+
+#: figure workers started by :func:`main` for a ``cosim run`` that will draw figures
+_EARLY_WORKERS: list = []
+
+
+def _draws_figures(argv) -> bool:
+    """Whether ``argv`` is a ``cosim run`` that will draw figures, read before the parser is
+    built (a third of this process's start-up): ``run`` without ``--no-figures``, help or
+    ``--list-scenarios``. A command line that the parser then refuses only costs the worker
+    it started (closed by :func:`main`)."""
+    return _command_of(argv) == "run" and not any(
+        a in ("--no-figures", "-h", "--help", "--list-scenarios") for a in argv[1:])
 
 
 def _shown(path: Path) -> Path:
@@ -467,6 +482,28 @@ def _handle_termination() -> None:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    if _draws_figures(argv):
+        _EARLY_WORKERS.append(_figure_workers())
+    try:
+        return _main(argv)
+    finally:
+        while _EARLY_WORKERS:                 # not taken by the command: ended here
+            _EARLY_WORKERS.pop().close()
+
+
+def entry() -> None:
+    """The ``cosim`` command (console script and ``python -m cosim``): :func:`main`, then the
+    process exits without the interpreter's last garbage collections over everything the
+    command allocated (a collection now finalises what is garbage; the live objects are
+    left to the end of the process: 20 of 40 ms of a ``cosim run``'s exit)."""
+    code = main()
+    import gc
+    gc.collect()
+    gc.freeze()
+    sys.exit(code)
+
+
+def _main(argv: list) -> int:
     args = _parser(all_commands=_command_of(argv) not in _OWN_COMMANDS).parse_args(argv)
     _handle_termination()
     handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,

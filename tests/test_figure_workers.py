@@ -166,3 +166,53 @@ def test_draw_shared_writes_what_make_figures_writes(runs, tmp_path, monkeypatch
     by_parent = {p.name.rsplit(".", 1)[0] for p in drawn_by.iterdir() if p.name.endswith(f".{parent}")}
     expected = {f.file for f in figures} if helper != "works" else {f.file for f in figures[0::2]}
     assert by_parent == expected
+
+
+@pytest.mark.parametrize("argv, draws", [
+    (["run"], True), (["run", "--stop-time", "2", "--out", "x"], True), (["run", "--no-figures"], False),
+    (["run", "-h"], False), (["run", "--help"], False), (["run", "--list-scenarios"], False),
+    (["sweep", "--param", "plant.R=1,2"], False), (["compare"], False), ([], False), (["--version"], False),
+])
+def test_which_command_lines_start_a_worker_before_parsing(argv, draws):
+    from cosim.cli import _draws_figures
+    assert _draws_figures(argv) is draws
+
+
+def _spy_workers(monkeypatch):
+    from cosim import cli
+    started = []
+    real = cli._figure_workers
+
+    def spy():
+        w = real()
+        started.append(list(w.procs))
+        return w
+    monkeypatch.setattr(cli, "_figure_workers", spy)
+    monkeypatch.setenv("COSIM_FIGURE_WORKERS", "1")
+    return cli, started
+
+
+@pytest.mark.parametrize("argv", [["run", "--bogus"], ["run", "--stop-time", "-1"], ["run", "--set", "plant.nope=1"]])
+def test_a_refused_run_ends_the_worker_started_for_it(monkeypatch, capsys, argv):
+    """``cosim run`` starts its figure worker before the command line is parsed; a command
+    line refused then (by the parser, or by the checks of the run) leaves no process behind."""
+    cli, started = _spy_workers(monkeypatch)
+    try:
+        code = cli.main(argv)
+    except SystemExit as e:
+        code = e.code
+    assert code == 2
+    assert len(started) == 1 and len(started[0]) == 1
+    assert all(p.returncode is not None for p in started[0])
+    assert cli._EARLY_WORKERS == []
+    assert len([ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("cosim")]) == 1
+
+
+def test_a_run_uses_the_worker_started_before_parsing(monkeypatch, tmp_path, fmu_path, capsys):
+    fmus = copy_fmus(tmp_path / "fmus", fmu_path, ("DCMotor", "AFSMC"))
+    monkeypatch.setenv("COSIM_FMU_DIR", str(fmus))
+    cli, started = _spy_workers(monkeypatch)
+    assert cli.main(["run", "--stop-time", "0.3", "--out", str(tmp_path / "run")]) == 0
+    assert len(started) == 1 and all(p.returncode is not None for p in started[0])
+    assert sorted(p.name for p in (tmp_path / "run").glob("*.png")) == [
+        "fig2_friction.png", "fig3_load.png", "fig4_position.png", "fig5_tracking_error.png", "fig6_control.png"]
