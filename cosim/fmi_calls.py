@@ -27,6 +27,7 @@ import os
 import subprocess
 import sys
 import sysconfig
+import threading
 from ctypes import PyDLL, c_double, c_int, c_size_t, c_uint, c_void_p, cast
 from pathlib import Path
 
@@ -36,6 +37,7 @@ ENV = "COSIM_FMI_CALLS"
 COMPILE_FLAGS = ("-O2", "-shared", "-fPIC")
 #: the loaded extension module, False once it could not be had in this process, None before
 _EXT: list = [None]
+_LOCK = threading.Lock()
 
 
 def _c_function(dll, name: str):
@@ -104,14 +106,14 @@ def extension_path() -> Path:
 
 def _compile(target: Path) -> None:
     """Compile :data:`SOURCE` into ``target`` (written under a temporary name, then renamed:
-    processes compiling at once never see half a file). OSError or CalledProcessError."""
+    processes or threads compiling at once never see half a file). OSError or CalledProcessError."""
     from .build import _c_compiler
     cc = _c_compiler()
     include = sysconfig.get_paths().get("include") or ""
     if not cc or not os.path.isfile(os.path.join(include, "Python.h")):
         raise OSError("no C compiler or no Python.h")
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
         subprocess.run([cc, *COMPILE_FLAGS, f"-I{include}", "-o", str(tmp), str(SOURCE)],
                        check=True, capture_output=True)
@@ -121,24 +123,33 @@ def _compile(target: Path) -> None:
             tmp.unlink()
 
 
+def _load(path: Path):
+    import importlib.machinery
+    import importlib.util
+    loader = importlib.machinery.ExtensionFileLoader(MODULE, str(path))
+    spec = importlib.util.spec_from_file_location(MODULE, str(path), loader=loader)
+    module = importlib.util.module_from_spec(spec)
+    loader.exec_module(module)
+    return module
+
+
 def extension():
-    """The ``_fmi_calls`` module (compiled and cached on first use), or None where it
-    cannot be had; tried once per process."""
-    if _EXT[0] is None:
-        _EXT[0] = False
-        try:
-            import importlib.machinery
-            import importlib.util
-            path = extension_path()
-            if not path.is_file():
-                _compile(path)
-            loader = importlib.machinery.ExtensionFileLoader(MODULE, str(path))
-            spec = importlib.util.spec_from_file_location(MODULE, str(path), loader=loader)
-            module = importlib.util.module_from_spec(spec)
-            loader.exec_module(module)
-            _EXT[0] = module
-        except (OSError, ImportError, subprocess.CalledProcessError):
-            pass
+    """The ``_fmi_calls`` module (compiled and cached on first use; a cached file that does
+    not load is compiled again once), or None where it cannot be had; tried once per process."""
+    with _LOCK:
+        if _EXT[0] is None:
+            _EXT[0] = False
+            try:
+                path = extension_path()
+                if not path.is_file():
+                    _compile(path)
+                try:
+                    _EXT[0] = _load(path)
+                except ImportError:           # a damaged cache entry
+                    _compile(path)
+                    _EXT[0] = _load(path)
+            except (OSError, ImportError, subprocess.CalledProcessError):
+                pass
     return _EXT[0] or None
 
 

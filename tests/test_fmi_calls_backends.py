@@ -201,3 +201,17 @@ def test_a_bad_setting_gets_one_warning_line_and_the_default(tmp_path):
     env[fmi_calls.ENV] = "ctypes"
     p = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, env=env)
     assert (p.stdout.strip(), p.stderr) == ("ctypes", "")
+
+
+@needs_compiler
+def test_a_damaged_cached_extension_is_compiled_again(tmp_path):
+    env = {**os.environ, "COSIM_COMPILE_CACHE": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT)}
+    env.pop(fmi_calls.ENV, None)
+    probe = "from cosim import fmi_calls; print(fmi_calls.backend(), fmi_calls.extension_path())"
+    p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env)
+    backend, path = p.stdout.split()
+    assert backend == "c" and Path(path).is_file() and Path(path).parent == tmp_path / "cache"
+    Path(path).write_bytes(b"not a shared library")
+    p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env)
+    assert p.stdout.split()[0] == "c" and p.stderr == ""
+    assert Path(path).read_bytes() != b"not a shared library"
