@@ -175,7 +175,10 @@ def test_names_version_and_type_marker():
     assert cosim.__version__ == importlib.metadata.version("servo-cosim")
     pyproject = (ROOT / "pyproject.toml").read_text()
     assert f'version = "{cosim.__version__}"' in pyproject
-    assert (ROOT / "cosim" / "py.typed").is_file() and '"cosim" = ["py.typed"]' in pyproject
+    import re
+    data = re.search(r'^"cosim" = \[(.*)\]$', pyproject, re.M)       # the package's data files
+    assert (ROOT / "cosim" / "py.typed").is_file() and data and '"py.typed"' in data.group(1)
+    assert '"*.c"' in data.group(1)                 # cosim/fmi_calls.c, compiled on first use
     import pkgutil
     from importlib import import_module
     api = import_module("cosim.api")
