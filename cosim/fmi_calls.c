@@ -22,7 +22,8 @@
  *   step(t, h) -> status       fmi2DoStep(component, t, h, fmi2True)
  *   status                     the status of the last call
  * The GIL stays held during the calls, as with a ctypes.PyDLL function: the master is
- * single-threaded, and a pythonfmu FMU takes the GIL itself in every call.
+ * single-threaded, and a pythonfmu FMU takes the GIL itself in every call. As with PyDLL, a
+ * Python exception that the FMU's code left set is raised after the call.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -144,11 +145,15 @@ static PyObject *Calls_set(Calls *self, PyObject *values) {
     }
     Py_DECREF(fast);
     self->status = self->set_real(self->component, self->in_vr, (size_t)self->n_in, self->in_buf);
+    if (PyErr_Occurred()) /* left by code the FMU ran in this interpreter: raised, as ctypes.PyDLL does */
+        return NULL;
     return PyLong_FromLong(self->status);
 }
 
 static PyObject *Calls_get(Calls *self, PyObject *Py_UNUSED(ignored)) {
     self->status = self->get_real(self->component, self->out_vr, (size_t)self->n_out, self->out_buf);
+    if (PyErr_Occurred())
+        return NULL;
     if (self->status > 1)
         Py_RETURN_NONE;
     PyObject *list = PyList_New(self->n_out);
@@ -177,6 +182,8 @@ static PyObject *Calls_step(Calls *self, PyObject *const *args, Py_ssize_t nargs
     if (h == -1.0 && PyErr_Occurred())
         return NULL;
     self->status = self->do_step(self->component, t, h, 1); /* noSetFMUStatePriorToCurrentPoint */
+    if (PyErr_Occurred())
+        return NULL;
     return PyLong_FromLong(self->status);
 }
 

@@ -9,7 +9,7 @@ Contract:
 * Two implementations make the same C calls with the same arguments in the same order, so
   a run gives the same bytes with either: :class:`CtypesCalls` (ctypes, always available)
   and ``_fmi_calls.Calls`` (``cosim/fmi_calls.c``, a CPython extension that calls the
-  functions' addresses directly: about 1 us less per call than ctypes' argument
+  functions' addresses directly: about 0.75 us less per call than ctypes' argument
   marshalling, seven calls per step of the paper system).
 * The extension is compiled on first use with the C compiler the FMU builds use (``$CC``,
   else ``cc`` or ``gcc``) and Python's headers, into the compile cache
