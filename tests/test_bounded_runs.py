@@ -16,7 +16,7 @@ import zipfile
 import pytest
 
 from cli_helpers import COSIM, cli_env, copy_fmus, interactive_sigint, run_cli
-from fixtures.build_test_fmus import build_fmus
+from fixtures.build_test_fmus import build_fmus, faulty_system
 from fmu_sources.servo.plant_model import (MAX_SUBSTEPS, PlantParams, SubstepLimitError, make_stepper)
 
 
@@ -224,20 +224,7 @@ def test_one_sigint_inside_a_60_s_python_step_ends_the_run_within_seconds(fmu_di
     reports an error for that step, the master reports the interrupt: exit 130, one line,
     every row before the step kept."""
     fmus = build_fmus()
-    path = tmp_path / "slow.toml"
-    path.write_text(f"""stop_time = 10.0
-step = 0.01
-connections = [["src.y", "flt.u"]]
-[instances.src]
-fmu = "{fmus['gain']}"
-parameters = {{ k = 1.0 }}
-[instances.flt]
-fmu = "{fmus['faulty']}"
-parameters = {{ fail_at = 0.5, mode = 3 }}
-[[sources]]
-kind = "ramp"
-targets = ["src.u"]
-""")
+    path = faulty_system(tmp_path / "slow.toml", fmus, mode=3, stop_time=10.0, step=0.01)
     out = tmp_path / "run"
     # inside the 60 s step that starts at t = 0.5 s, even when loaded
     p, waited = interrupt_running(["run", "--system", str(path), "--out", str(out)], out, tmp_path, fmu_dir,

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from cli_helpers import COSIM, cli_env, copy_fmus, interactive_sigint, run_cli
-from fixtures.build_test_fmus import build_fmus
+from fixtures.build_test_fmus import build_fmus, faulty_system
 
 PAPER = Path(__file__).parents[1] / "cosim" / "systems" / "paper.toml"
 
@@ -60,21 +60,7 @@ def check_failed(tmp_path, p, *, code, words, rows=None):
 
 
 def faulty_file(tmp_path, fmus, mode, fail_at=0.5):
-    path = tmp_path / "faulty.toml"
-    path.write_text(f"""stop_time = 1.0
-step = 0.1
-connections = [["src.y", "flt.u"]]
-[instances.src]
-fmu = "{fmus['gain']}"
-parameters = {{ k = 1.0 }}
-[instances.flt]
-fmu = "{fmus['faulty']}"
-parameters = {{ fail_at = {fail_at}, mode = {mode} }}
-[[sources]]
-kind = "ramp"
-targets = ["src.u"]
-""")
-    return path
+    return faulty_system(tmp_path / "faulty.toml", fmus, mode, fail_at)
 
 
 def test_discard_mid_run(fmus, fmu_dir, tmp_path):

@@ -22,7 +22,7 @@ import pytest
 
 from cli_helpers import copy_fmus, run_cli
 from cosim import fmi_calls
-from fixtures.build_test_fmus import build_fmus
+from fixtures.build_test_fmus import build_fmus, faulty_system
 
 ROOT = Path(__file__).resolve().parents[1]
 HAVE_COMPILER = bool(os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")) and \
@@ -147,20 +147,7 @@ def test_the_paper_run_gives_the_same_bytes_either_way(tmp_path, fmu_dir):
 @needs_compiler
 def test_a_failing_fmu_fails_the_same_way_either_way(tmp_path, fmu_dir):
     fmus = build_fmus()
-    system = tmp_path / "faulty.toml"
-    system.write_text(f"""stop_time = 1.0
-step = 0.1
-connections = [["src.y", "flt.u"]]
-[instances.src]
-fmu = "{fmus['gain']}"
-parameters = {{ k = 1.0 }}
-[instances.flt]
-fmu = "{fmus['faulty']}"
-parameters = {{ fail_at = 0.5, mode = 1 }}
-[[sources]]
-kind = "ramp"
-targets = ["src.u"]
-""")
+    system = faulty_system(tmp_path / "faulty.toml", fmus, mode=1)
     seen = {}
     for calls in ("c", "ctypes"):
         p, out = _run(tmp_path, fmu_dir, calls, "--system", str(system))
