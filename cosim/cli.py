@@ -276,7 +276,9 @@ class Progress:
     """Progress on stderr for runs longer than QUIET_SECONDS; silent otherwise.
 
     On a terminal the line is rewritten in place; otherwise a line is printed at every
-    quarter of the run, so logs stay readable.
+    quarter of the run, so logs stay readable. Time counts from the loop's first step (the
+    call with ``k = 0``): building the FMUs before it is neither part of the estimate of the
+    time left nor a reason to report a short loop.
     """
 
     def __init__(self, label=""):
@@ -287,8 +289,11 @@ class Progress:
         self.next_quarter = 1
 
     def __call__(self, k, n, t):
+        if k == 0:
+            self.start = time.perf_counter()
+            return
         elapsed = time.perf_counter() - self.start
-        if elapsed < QUIET_SECONDS or k == 0:
+        if elapsed < QUIET_SECONDS:
             return
         left = elapsed * (n - k) / k
         text = f"{self.label}t = {t:8.3f} s  {100.0 * k / n:5.1f} %  about {left:4.0f} s left"

@@ -119,3 +119,25 @@ def test_help_on_every_subcommand(tmp_path, fmu_dir):
     for sub in ("build", "run", "compare"):
         p = cosim(sub, "--help", cwd=tmp_path, fmu_dir=fmu_dir)
         assert p.returncode == 0 and "usage: cosim " + sub in p.stdout
+
+
+def test_progress_counts_from_the_loop_not_from_the_build(monkeypatch, capsys):
+    """A first run builds its FMUs (tens of seconds) before the loop: the time left is
+    estimated from the loop alone, and a short loop after a long build prints nothing (it
+    said 'about 57 s left' at 25 % of a 0.2 s loop)."""
+    from cosim import cli
+    clock = [0.0]
+    monkeypatch.setattr(cli.time, "perf_counter", lambda: clock[0])
+    monkeypatch.setattr(cli.sys.stderr, "isatty", lambda: False, raising=False)
+    p = cli.Progress()
+    clock[0] = 40.0                     # the build
+    p(0, 1000, 0.0)
+    clock[0] = 40.05
+    p(250, 1000, 2.5)
+    assert capsys.readouterr().err == ""
+    p = cli.Progress()
+    clock[0] = 80.0
+    p(0, 1000, 0.0)
+    clock[0] = 84.0                     # a loop of 16 s: 4 s for the first quarter
+    p(250, 1000, 2.5)
+    assert capsys.readouterr().err == "t =    2.500 s   25.0 %  about   12 s left\n"
