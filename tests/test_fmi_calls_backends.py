@@ -202,3 +202,102 @@ def test_a_damaged_cached_extension_is_compiled_again(tmp_path):
     p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env)
     assert p.stdout.split()[0] == "c" and p.stderr == ""
     assert Path(path).read_bytes() != b"not a shared library"
+
+
+C_FMU_SOURCE = ROOT / "tests" / "c_fmu" / "cgain.c"
+C_FMU_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="CGain" guid="{5f0c1f4e-3b7d-4c55-9a8e-0c9a7c1d2e11}"
+  numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="cgain" canHandleVariableCommunicationStepSize="true"/>
+  <ModelVariables>
+    <ScalarVariable name="k" valueReference="0" causality="parameter" variability="tunable"><Real start="2"/></ScalarVariable>
+    <ScalarVariable name="fail_at" valueReference="1" causality="parameter" variability="tunable"><Real start="-1"/></ScalarVariable>
+    <ScalarVariable name="fail_status" valueReference="2" causality="parameter" variability="tunable"><Real start="2"/></ScalarVariable>
+    <ScalarVariable name="u" valueReference="3" causality="input" variability="continuous"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="y" valueReference="4" causality="output" variability="continuous" initial="calculated"><Real/></ScalarVariable>
+    <ScalarVariable name="n" valueReference="5" causality="output" variability="discrete" initial="calculated"><Real/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure>
+    <Outputs>
+      <Unknown index="5" dependencies="4"/>
+      <Unknown index="6" dependencies=""/>
+    </Outputs>
+    <InitialUnknowns>
+      <Unknown index="5" dependencies="1 4"/>
+      <Unknown index="6" dependencies=""/>
+    </InitialUnknowns>
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+@pytest.fixture(scope="module")
+def c_fmu(tmp_path_factory):
+    """tests/c_fmu/cgain.c built into an FMU: an FMU with no Python inside."""
+    if not HAVE_COMPILER:
+        pytest.skip("no C compiler here")
+    import zipfile
+
+    import fmpy
+    d = tmp_path_factory.mktemp("cgain")
+    lib = d / "cgain.so"
+    headers = Path(fmpy.__file__).parent / "c-code"
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    subprocess.run([cc, "-shared", "-fPIC", "-O1", f"-I{headers}", "-o", str(lib), str(C_FMU_SOURCE)], check=True)
+    fmu = d / "CGain.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.writestr("modelDescription.xml", C_FMU_DESCRIPTION)
+        z.write(lib, f"binaries/{fmpy.platform}/cgain.so")
+    return fmu
+
+
+def _c_system(tmp_path, fmu, **params):
+    values = ", ".join(f"{k} = {v}" for k, v in params.items())
+    path = tmp_path / "cgain.toml"
+    path.write_text(f"""stop_time = 1.0
+step = 0.1
+[instances.g]
+fmu = "{fmu}"
+parameters = {{ {values} }}
+[[sources]]
+kind = "sine"
+amplitude = 1.5
+frequency = 1.0
+targets = ["g.u"]
+""")
+    return path
+
+
+@needs_compiler
+def test_a_c_fmu_runs_the_same_either_way(tmp_path, fmu_dir, c_fmu):
+    """An FMU without Python inside: the same rows, y = k u read in the row of u, n counting steps."""
+    import numpy as np
+    system = _c_system(tmp_path, c_fmu, k=3.0)
+    out = {}
+    for calls in ("c", "ctypes"):
+        p, run = _run(tmp_path, fmu_dir, calls, "--system", str(system))
+        assert p.returncode == 0, p.stderr
+        out[calls] = (run / "results.csv").read_bytes()
+    assert out["c"] == out["ctypes"]
+    data = np.loadtxt(tmp_path / "run-c" / "results.csv", delimiter=",", skiprows=1)
+    assert data.shape == (11, 4)
+    np.testing.assert_allclose(data[:, 1], 1.5 * np.sin(2 * np.pi * data[:, 0]), atol=1e-12)
+    np.testing.assert_array_equal(data[:, 2], 3.0 * data[:, 1])
+    np.testing.assert_array_equal(data[:, 3], np.arange(11.0))
+
+
+@needs_compiler
+@pytest.mark.parametrize("status, name", [(2, "discard"), (3, "error")])
+def test_a_c_fmu_that_fails_fails_the_same_way_either_way(tmp_path, fmu_dir, c_fmu, status, name):
+    system = _c_system(tmp_path, c_fmu, fail_at=0.5, fail_status=status)
+    seen = {}
+    for calls in ("c", "ctypes"):
+        p, out = _run(tmp_path, fmu_dir, calls, "--system", str(system))
+        assert p.returncode == 1, p.stderr
+        seen[calls] = ([ln.replace(out.name, "RUN") for ln in p.stderr.splitlines() if ln.startswith("cosim:")],
+                       (out / "results.csv").read_bytes())
+    assert seen["c"] == seen["ctypes"]
+    (line,), rows = seen["c"]
+    assert f"instance 'g' (CGain): fmi2DoStep returned status '{name}' at t=0.5 s" in line
+    assert "cgain: failing on purpose at t=0.5" in line
+    assert len(rows.splitlines()) == 1 + 5          # the header and the rows of t = 0 ... 0.4
