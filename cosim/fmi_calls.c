@@ -94,6 +94,10 @@ static int Calls_init(Calls *self, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_RuntimeError, "Calls: already initialised");
         return -1;
     }
+    if (kwds != NULL && PyDict_GET_SIZE(kwds) > 0) {
+        PyErr_SetString(PyExc_TypeError, "Calls() takes no keyword arguments");
+        return -1;
+    }
     if (!PyArg_ParseTuple(args, "OOOOOO:Calls", &component, &set_real, &get_real, &do_step, &in_vrs, &out_vrs))
         return -1;
     self->component = address(component, "component");
@@ -218,7 +222,8 @@ static PyTypeObject CallsType = {
 };
 
 static struct PyModuleDef module = {
-    PyModuleDef_HEAD_INIT, "_fmi_calls", "The master's per-step FMI 2.0 calls made from C.", -1, NULL,
+    PyModuleDef_HEAD_INIT, "_fmi_calls", "The master's per-step FMI 2.0 calls made from C.", -1,
+    NULL, NULL, NULL, NULL, NULL,
 };
 
 PyMODINIT_FUNC PyInit__fmi_calls(void) {

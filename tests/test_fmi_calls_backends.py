@@ -119,6 +119,8 @@ def test_bad_arguments_are_exceptions_before_any_call(recorder):
         ext.Calls(0, 1, 1, 1, [], [])
     with pytest.raises(OverflowError):
         ext.Calls(1, 1, 1, 1, [2 ** 40], [])
+    with pytest.raises(TypeError, match="no keyword arguments"):
+        ext.Calls(1, 1, 1, 1, [], [], extra=1)
 
 
 @pytest.fixture(scope="module")
