@@ -343,11 +343,9 @@ def bench_micro(n=20000):
         try:                                # the same through ctypes (a tree without cosim/fmi_calls.py: skipped)
             from cosim import fmi_calls
             fast = inst._calls
-            inst._calls = fmi_calls.CtypesCalls(sl.dll, sl.component, inst.in_vr, inst.out_vr)
-            inst._set, inst._get, inst._step = inst._calls.set, inst._calls.get, inst._calls.step
+            inst._use_calls(fmi_calls.CtypesCalls(sl.dll, sl.component, inst.in_vr, inst.out_vr))
             res["master_get_outputs_4_values_ctypes_us"] = timeit.timeit(inst.get_outputs, number=n) / n * 1e6
-            inst._calls = fast
-            inst._set, inst._get, inst._step = fast.set, fast.get, fast.step
+            inst._use_calls(fast)
         except (ImportError, AttributeError):
             pass
         u = [1.0, 0.5]

@@ -530,8 +530,13 @@ class FmuInstance:
         same C calls fmpy makes, without its per-call wrapper. A status above warning goes
         through :meth:`_status_failure`, as fmpy's FMICallException does."""
         from .fmi_calls import calls_for
-        self._calls = calls_for(self.slave.dll, self.slave.component, self.in_vr, self.out_vr)
-        self._set, self._get, self._step = self._calls.set, self._calls.get, self._calls.step
+        self._use_calls(calls_for(self.slave.dll, self.slave.component, self.in_vr, self.out_vr))
+
+    def _use_calls(self, calls) -> None:
+        """Make ``calls`` (:mod:`cosim.fmi_calls`) this instance's per-step calls; their bound
+        methods are kept too, one attribute lookup less on every call."""
+        self._calls = calls
+        self._set, self._get, self._step = calls.set, calls.get, calls.step
 
     def _status_failure(self, function: str, status: int) -> SimulationError:
         """The SimulationError for an FMI status above warning; error and fatal mark the

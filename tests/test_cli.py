@@ -128,7 +128,6 @@ def test_progress_counts_from_the_loop_not_from_the_build(monkeypatch, capsys):
     from cosim import cli
     clock = [0.0]
     monkeypatch.setattr(cli.time, "perf_counter", lambda: clock[0])
-    monkeypatch.setattr(cli.sys.stderr, "isatty", lambda: False, raising=False)
     p = cli.Progress()
     clock[0] = 40.0                     # the build
     p(0, 1000, 0.0)

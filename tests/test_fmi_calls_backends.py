@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import ctypes
 import os
-import shutil
 import subprocess
 import sys
 import sysconfig
@@ -22,11 +21,12 @@ import pytest
 
 from cli_helpers import copy_fmus, run_cli
 from cosim import fmi_calls
+from cosim.build import _c_compiler
 from fixtures.build_test_fmus import build_fmus, faulty_system
 
 ROOT = Path(__file__).resolve().parents[1]
-HAVE_COMPILER = bool(os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")) and \
-    os.path.isfile(os.path.join(sysconfig.get_paths()["include"], "Python.h"))
+CC = _c_compiler()                  # the compiler the FMU builds and cosim/fmi_calls.py use
+HAVE_COMPILER = bool(CC) and os.path.isfile(os.path.join(sysconfig.get_paths()["include"], "Python.h"))
 needs_compiler = pytest.mark.skipif(not HAVE_COMPILER, reason="no C compiler or Python.h here")
 
 RECORDER = r"""
@@ -57,8 +57,7 @@ def recorder(tmp_path_factory):
         pytest.skip("no C compiler here")
     d = tmp_path_factory.mktemp("recorder")
     (d / "rec.c").write_text(RECORDER)
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    subprocess.run([cc, "-shared", "-fPIC", "-O1", "-o", str(d / "librec.so"), str(d / "rec.c")], check=True)
+    subprocess.run([CC, "-shared", "-fPIC", "-O1", "-o", str(d / "librec.so"), str(d / "rec.c")], check=True)
     return ctypes.CDLL(str(d / "librec.so"))
 
 
@@ -244,8 +243,7 @@ def c_fmu(tmp_path_factory):
     d = tmp_path_factory.mktemp("cgain")
     lib = d / "cgain.so"
     headers = Path(fmpy.__file__).parent / "c-code"
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    subprocess.run([cc, "-shared", "-fPIC", "-O1", f"-I{headers}", "-o", str(lib), str(C_FMU_SOURCE)], check=True)
+    subprocess.run([CC, "-shared", "-fPIC", "-O1", f"-I{headers}", "-o", str(lib), str(C_FMU_SOURCE)], check=True)
     fmu = d / "CGain.fmu"
     with zipfile.ZipFile(fmu, "w") as z:
         z.writestr("modelDescription.xml", C_FMU_DESCRIPTION)
