@@ -29,7 +29,13 @@ Variants (``VARIANTS``; all other settings are the product's):
   ``(1/lambda - 1) w w' / (phi' w)``, ``w = P phi`` after the update), no exponential forgetting;
   ``directional-weighted``: the same, scaled by the sample's share of information
   ``phi'P phi / (sigma2 + phi'P phi)`` (``P`` before the update);
-* ``low-band-2``: the low band high-passed by two stages at ``tau_low`` instead of one.
+* ``low-band-2``: the low band high-passed by two stages at ``tau_low`` instead of one;
+* ``long-run-variance``: each band's weight for coloured noise, its variance multiplied by
+  ``(1 + rho) / (1 - rho)`` (the long-run variance of an AR(1) error), ``rho`` the lag-1
+  autocorrelation of its prediction error (running means over ``T_rho = 2 s``, kept in
+  [0, 0.999]);
+* ``huber``: a robust weight, a sample's variance raised to ``|e| sigma_b / 2`` where its
+  prediction error is more than twice the band's running deviation ``sigma_b``.
 
 ``--check`` first verifies that this file's re-implementation of the product's law (the
 ``default`` settings run through the replacement) gives the product's trajectory bit for bit on
@@ -87,6 +93,9 @@ class Variant:
     low_stages: int = 1
     forgetting: str = "exponential"      # exponential | directional | directional-weighted
     ar_trace: float = AR_TRACE           # 0: no bound
+    T_rho: float = 0.0                   # [s] > 0: each band's variance times (1 + rho) / (1 - rho), rho over T_rho
+    rho_max: float = 0.999               # the bound of that rho
+    huber: float = 0.0                   # > 0: a sample's variance raised to |e| sigma_b / huber where |e| > huber sigma_b
 
 
 VARIANTS = {
@@ -98,6 +107,8 @@ VARIANTS = {
     "directional": Variant(forgetting="directional"),
     "directional-weighted": Variant(forgetting="directional-weighted"),
     "low-band-2": Variant(low_stages=2),
+    "long-run-variance": Variant(T_rho=2.0),
+    "huber": Variant(huber=2.0),
 }
 #: cases the docs name, tabled for every variant that ran them
 NAMED = ("paper-paper-0", "moves-steps-13", "sine-const-5", "moves-offset-15", "ramps-sine-s104",
@@ -229,6 +240,7 @@ def make_identify(v: Variant):
                 gate = cfg.s_gate
             extra["id_gate"] = [gate]
         P = st["id_P"]
+        rho = list(st.get("id_rho", [0.0] * 6))     # per band: mean e_k e_k-1, mean e_k^2, e_k-1
         if is_open:
             for b in range(2):
                 band = xh if b == 0 else second
@@ -241,6 +253,16 @@ def make_identify(v: Variant):
                 if s2 < F.SIGMA2_FLOOR:
                     s2 = F.SIGMA2_FLOOR
                 sig[b] = s2
+                if v.huber > 0.0 and abs(e) > v.huber * math.sqrt(s2):
+                    s2 = abs(e) * math.sqrt(s2) / v.huber
+                if v.T_rho > 0.0:
+                    a_r = -math.expm1(-h / v.T_rho)
+                    rho[3 * b] += a_r * (e * rho[3 * b + 2] - rho[3 * b])
+                    rho[3 * b + 1] += a_r * (e * e - rho[3 * b + 1])
+                    rho[3 * b + 2] = e
+                    r1 = rho[3 * b] / rho[3 * b + 1] if rho[3 * b + 1] > 0.0 else 0.0
+                    r1 = min(v.rho_max, max(0.0, r1))
+                    s2 = s2 * (1.0 + r1) / (1.0 - r1)
                 c, P = _rls(c, P, band, e, s2, lam, v.forgetting)
             if v.forgetting == "exponential":
                 P = [p / lam for p in P]
@@ -248,6 +270,8 @@ def make_identify(v: Variant):
         out = {"id_lp": lp, "id_hp": hp, "id_lf": lf, "id_c": list(c), "id_P": list(P), "id_sig": sig,
                "id_g": st["id_g"], "id_hold": [hold]}
         out.update(extra)
+        if v.T_rho > 0.0:
+            out["id_rho"] = rho
         return out
 
     return identify

@@ -40,6 +40,7 @@ QUICK = {
                                          ["variants.md", "variants.json"]),
     "benchmarks/split_study.py": (["--quick", "--out", "{out}/split.md", "--figure", "{out}/split.png"],
                                   ["split.md"]),
+    "benchmarks/window_spread.py": (["--quick", "--out", "{out}/spread.md"], ["spread.md", "spread.json"]),
     "docs/api_reference.py": (["--check"], []),
     "examples/api_tour.py": (["{out}/tour", "--stop-time", "2.05"],
                              ["tour/tour.txt", "tour/paper/fig2_friction.png", "tour/compare/compare_tracking_error.png"]),
