@@ -375,6 +375,15 @@ class Comparison:
                 return overlay_figures(runs, self.system, target)
 
 
+def _description(path: Path) -> dict:
+    """A study folder's description file (sweep.json, bench.json) as a dict; ``{}`` where it is
+    missing or not JSON (the tables are the results; the description only labels them)."""
+    try:
+        return json.loads(path.read_text()) if path.is_file() else {}
+    except ValueError:
+        return {}
+
+
 @dataclass
 class SweepResult:
     """A parameter study (``cosim sweep``): ``summary`` is summary.csv as a structured
@@ -393,10 +402,7 @@ class SweepResult:
         if not (folder / "summary.csv").is_file():
             raise ConfigError(f"{folder}: not a sweep folder (no summary.csv)")
         header, rows = _read_table(folder / "summary.csv")
-        try:
-            desc = json.loads((folder / "sweep.json").read_text()) if (folder / "sweep.json").is_file() else {}
-        except ValueError:
-            desc = {}
+        desc = _description(folder / "sweep.json")
         figures = sorted(folder.glob("*.png")) if keep_folder else []
         return cls(records_array(header, rows), desc, folder if keep_folder else None, figures)
 
@@ -429,10 +435,7 @@ class BenchResult:
         for name in ("scorecard.csv", "runs.csv"):
             if not (folder / name).is_file():
                 raise ConfigError(f"{folder}: not a benchmark folder (no {name})")
-        try:
-            desc = json.loads((folder / "bench.json").read_text()) if (folder / "bench.json").is_file() else {}
-        except ValueError:
-            desc = {}
+        desc = _description(folder / "bench.json")
         figures = sorted(folder.glob("*.png")) if keep_folder else []
         return cls(records_array(*_read_table(folder / "scorecard.csv")), records_array(*_read_table(folder / "runs.csv")),
                    desc, folder if keep_folder else None, figures)

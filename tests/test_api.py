@@ -256,3 +256,26 @@ def test_docs_api_md_is_generated_from_the_docstrings():
         if name != "__version__":
             assert f"cosim.{name}" in page, name
     assert "](docs/api.md)" in (ROOT / "README.md").read_text()
+
+
+def test_result_folders_load_with_a_damaged_or_missing_description(tmp_path):
+    """The tables are the results: a sweep or bench folder whose sweep.json / bench.json is
+    missing or not JSON still loads (description {}); one without its tables is refused."""
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    (sweep / "summary.csv").write_text("case_id,plant.F_c,rms_tracking_error,status,message\n0,1.5,2.5e-05,ok,\n")
+    (sweep / "sweep.json").write_text("{not json")
+    sw = cosim.SweepResult.from_folder(sweep)
+    assert sw.description == {} and list(sw.summary["plant.F_c"]) == [1.5] and sw.failed == 0
+    (sweep / "sweep.json").write_text('{"cases": 1}')
+    assert cosim.SweepResult.from_folder(sweep).description == {"cases": 1}
+    bench = tmp_path / "bench"
+    bench.mkdir()
+    (bench / "scorecard.csv").write_text("case,controller,status\npaper,afsmc,ok\n")
+    with pytest.raises(cosim.ConfigError, match="not a benchmark folder .no runs.csv."):
+        cosim.BenchResult.from_folder(bench)
+    (bench / "runs.csv").write_text("case_id,case,controller,status\n0,paper,afsmc,ok\n")
+    b = cosim.BenchResult.from_folder(bench)
+    assert b.description == {} and list(b.scorecard["case"]) == ["paper"]
+    with pytest.raises(cosim.ConfigError, match="not a sweep folder"):
+        cosim.SweepResult.from_folder(bench)
