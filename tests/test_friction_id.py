@@ -161,11 +161,98 @@ def test_covariance_guard_and_trace_bound():
     st["id_P"] = [-1.0] + [0.0] * 15            # not positive definite: restarted
     out = fid.identify(cfg, st, 0.2, 1.0, 0.1, 0.5, 0.01, 0.0)
     assert out["id_c"][0] == 0.0 and out["id_c"][2] == cfg.visc_max
-    assert out["id_P"] == fid._identity(cfg.p_id)
+    assert out["id_P"] == list((cfg.p_id * np.eye(fid.N_COEF)).ravel())
     assert st["id_c"] == [-1.0, 0.0, 50.0, 0.0]     # pure: the input state is unchanged
+    assert fid.initial_state(cfg)["id_P"] == list((cfg.p_id * np.eye(fid.N_COEF)).ravel())
+    # a diagonal entry at exactly zero is out of the positive cone too
+    _, P = fid.bound_and_project(cfg, [1.0, -1.0, 2.0, 0.0], [0.0] + [0.0] * 4 + [1.0] + [0.0] * 4 + [1.0]
+                                 + [0.0] * 4 + [1.0])
+    assert P == list((cfg.p_id * np.eye(fid.N_COEF)).ravel())
     big = dict(fid.initial_state(cfg), id_g=fid.step_gains(cfg, H), id_P=fid._identity(300.0))
     out = fid.identify(cfg, big, 0.2, 1.0, 0.0, 0.0, 0.0, 0.0)   # no excitation: P / lambda
     assert sum(out["id_P"][i * 5] for i in range(4)) == pytest.approx(fid.P_TRACE_FACTOR * cfg.p_id)
+
+
+def _bands_by_hand(cfg, a_obs, samples):
+    """Independent transcription of the filters of :func:`fid.identify`: the regressors
+    (zeta, |omega| zeta, omega, theta) and y through the observer's two low-pass stages, then
+    the high band (HP_ORDER high-pass stages at tau_id) and the low band (one at tau_low), as
+    numpy arrays over the samples; returns (x, the high band, the low band, the high band's
+    low-pass states per stage, the low band's low-pass state)."""
+    a_hp, a_lo = fid.step_gains(cfg, H)[:2]
+    raw = np.array([[zeta, abs(omega) * zeta, omega, theta, y] for y, omega, zeta, theta in samples])
+    x = raw.copy()
+    for col in range(4):                       # y arrives low-passed already (the observer's output)
+        for _ in range(2):
+            acc, out = 0.0, np.empty(len(raw))
+            for k, v in enumerate(x[:, col]):
+                acc += a_obs * (v - acc)
+                out[k] = acc
+            x[:, col] = out
+    high, stages = x.copy(), []
+    for _ in range(fid.HP_ORDER):
+        lp, acc = np.empty_like(high), np.zeros(5)
+        for k in range(len(high)):
+            acc = acc + a_hp * (high[k] - acc)
+            lp[k] = acc
+        stages.append(lp[-1].copy())
+        high = high - lp
+    lf, acc = np.empty_like(x), np.zeros(5)
+    for k in range(len(x)):
+        acc = acc + a_lo * (x[k] - acc)
+        lf[k] = acc
+    return x, high, x - lf, np.array(stages).T, lf[-1]
+
+
+def test_the_bands_are_the_documented_filters():
+    """The state after a run of samples with the gate shut (no update) holds exactly the
+    filters' states of an independent transcription; the first open sample sets each band's
+    variance to its own squared prediction error (the coefficients start at zero, so the error
+    is the band's y)."""
+    cfg = fid.FrictionIdConfig()
+    rng = np.random.default_rng(11)
+    samples = [(rng.normal(), rng.normal(0, 0.2), rng.uniform(-1, 1), rng.normal(0, 0.05)) for _ in range(60)]
+    a_obs = 0.2
+    st = dict(fid.initial_state(cfg), id_g=fid.step_gains(cfg, H))
+    for y, omega, zeta, theta in samples:
+        st = fid.identify(cfg, st, a_obs, y, omega, zeta, theta, 1.0)       # |s| above the gate
+    x, high, low, stages, lf = _bands_by_hand(cfg, a_obs, samples)
+    assert st["id_c"] == [0.0] * fid.N_COEF and st["id_sig"] == [-1.0, -1.0]
+    assert st["id_lp"][1::2] == pytest.approx(list(x[-1, :4]), rel=1e-12, abs=1e-15)
+    assert st["id_hp"] == pytest.approx(list(stages.ravel()), rel=1e-12, abs=1e-15)   # channel-major
+    assert st["id_lf"] == pytest.approx(list(lf), rel=1e-12, abs=1e-15)
+    # gate_hold = 0: the next sample below the gate updates, its variances its own squared errors
+    cfg0 = dataclasses.replace(cfg, gate_hold=0.0)
+    st = dict(fid.initial_state(cfg0), id_g=fid.step_gains(cfg0, H))
+    for i, (y, omega, zeta, theta) in enumerate(samples):
+        st = fid.identify(cfg0, st, a_obs, y, omega, zeta, theta, 1.0 if i < len(samples) - 1 else 0.0)
+    # the high band first, from c = 0 and P = p_id I; then the low band, with the updated c
+    phi, e_high = high[-1, :4], high[-1, 4]
+    s2_high = max(e_high ** 2, fid.SIGMA2_FLOOR)
+    c1 = cfg.p_id * phi * e_high / (s2_high + cfg.p_id * phi @ phi)
+    e_low = low[-1, 4] - low[-1, :4] @ c1
+    assert st["id_sig"] == pytest.approx([s2_high, max(e_low ** 2, fid.SIGMA2_FLOOR)], rel=1e-9)
+    assert st["id_c"] != [0.0] * fid.N_COEF
+
+
+def test_the_gate_is_open_strictly_below_s_gate_and_from_gate_hold_on():
+    """|s| == s_gate counts as above (nothing adapts, and the hold restarts), and the gate
+    opens as soon as gate_hold has passed, at equality too."""
+    c_true = [2.3, -1.7, 4.1]
+    at = _synthetic(c_true, 249, 8, s=lambda k: 0.01 if k < 50 else 0.0)       # s_gate = 0.01
+    assert at["id_c"] == [0.0] * fid.N_COEF and at["id_hold"][0] > 0.0
+    cfg = dataclasses.replace(fid.FrictionIdConfig(), gate_hold=0.0)
+    st = dict(fid.initial_state(cfg), id_g=fid.step_gains(cfg, H))
+    for k in range(5):
+        st = fid.identify(cfg, st, 0.2, 1.0, 0.1, 0.5, 0.01, cfg.s_gate)
+    assert st["id_c"] == [0.0] * fid.N_COEF
+    cfg = dataclasses.replace(fid.FrictionIdConfig(), gate_hold=2 * H)          # 2 steps, exact in binary
+    st = dict(fid.initial_state(cfg), id_g=fid.step_gains(cfg, H))
+    st = fid.identify(cfg, st, 0.2, 1.0, 0.1, 0.5, 0.01, 1.0)                   # above: hold = 2 h
+    st = fid.identify(cfg, st, 0.2, 1.0, 0.1, 0.5, 0.01, 0.0)                   # h left
+    assert st["id_c"] == [0.0] * fid.N_COEF and st["id_hold"][0] == H
+    st = fid.identify(cfg, st, 0.2, 1.0, 0.1, 0.5, 0.01, 0.0)                   # gate_hold passed: open
+    assert st["id_hold"][0] == 0.0 and st["id_c"] != [0.0] * fid.N_COEF
 
 
 def test_a_first_tiny_sample_does_not_throw_the_coefficients():
