@@ -37,7 +37,7 @@ WINDOWS = (28.0, 38.0, 48.0, 58.0)          # each window is [t0, t0 + 2] s
 
 
 def run_case(case: str) -> dict:
-    """One case for ``T`` s: friction and scaled load nrmse per window of ``WINDOWS``."""
+    """One case for ``T`` s: friction, scaled load and lumped nrmse per window of ``WINDOWS``."""
     t, ref, L = suite_signals(case, T)
     rows, _ = S.simulate(S.config("default (estimator = 1)"), t, ref, L)
     wins = [S.window(rows, t0, t0 + 2.0) for t0 in WINDOWS]
