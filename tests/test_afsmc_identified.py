@@ -39,11 +39,33 @@ def random_config(rnd):
 def test_the_kernel_is_the_reference_to_the_bit(seed):
     rnd = random.Random(seed)
     cfg = random_config(rnd)
+    ref_state = _run_both(cfg, cl.afsmc_initial_state(cfg), rnd, 1500)
+    assert any(c != 0.0 for c in ref_state["id_c"])
+
+
+@pytest.mark.parametrize("diagonal", [(0.0, 1.0, 1.0, 1.0), (1.0, 1.0, -1.0, 1.0)])
+def test_a_covariance_out_of_the_positive_cone_is_restarted_as_the_reference_does(diagonal):
+    """A loaded state whose covariance has a zero or a negative diagonal entry, and whose
+    coefficients lie outside the box: the first update restarts and projects them as
+    friction_id.identify does, and the run goes on equal to the bit."""
+    rnd = random.Random(7)
+    cfg = random_config(rnd)
+    state = cl.afsmc_initial_state(cfg)
+    n = len(state["id_c"])
+    state["id_P"] = [diagonal[i] if i == j else 0.0 for i in range(n) for j in range(n)]
+    state["id_c"] = [-1.0, 0.5, 1e3, 0.0]
+    ref_state = _run_both(cfg, state, rnd, 60)
+    assert ref_state["id_c"][0] >= 0.0 and ref_state["id_c"][2] <= cfg.friction_id.visc_max
+
+
+def _run_both(cfg, ref_state, rnd, steps):
+    """The kernel and the reference from ``ref_state`` over ``steps`` samples near a sine
+    reference (the gate open, with a burst that closes it at 400-450), compared to the bit
+    after every evaluation and every step; returns the reference's last state."""
     kern = IdentifiedKernel(cfg)
-    ref_state = cl.afsmc_initial_state(cfg)
     kern.load(ref_state)
     f1, f2 = rnd.uniform(0.3, 2), rnd.uniform(2, 5)
-    for k in range(1500):
+    for k in range(steps):
         h = 1e-3 if k < 1000 else 2e-3
         t = k * 1e-3
         theta_ref = 0.05 * math.sin(2 * math.pi * f1 * t)
@@ -62,7 +84,7 @@ def test_the_kernel_is_the_reference_to_the_bit(seed):
         kern.advance(h)
         assert bits(kern.dump()) == bits(ref_state), k
         assert bits(kern.dump_sample()) == bits(want), k        # the held sample, as the FMU state keeps it
-    assert any(c != 0.0 for c in ref_state["id_c"])
+    return ref_state
 
 
 def test_a_snapshot_restores_the_kernel_exactly():
