@@ -173,34 +173,32 @@ def test_covariance_guard_and_trace_bound():
     assert sum(out["id_P"][i * 5] for i in range(4)) == pytest.approx(fid.P_TRACE_FACTOR * cfg.p_id)
 
 
+def _low_pass(x, a):
+    """One first-order low-pass stage along the samples (axis 0): ``y_k = y_k-1 + a (x_k - y_k-1)``,
+    ``y_-1 = 0``."""
+    out, acc = np.empty_like(x), np.zeros(x.shape[1:])
+    for k in range(len(x)):
+        acc = acc + a * (x[k] - acc)
+        out[k] = acc
+    return out
+
+
 def _bands_by_hand(cfg, a_obs, samples):
     """Independent transcription of the filters of :func:`fid.identify`: the regressors
-    (zeta, |omega| zeta, omega, theta) and y through the observer's two low-pass stages, then
-    the high band (HP_ORDER high-pass stages at tau_id) and the low band (one at tau_low), as
-    numpy arrays over the samples; returns (x, the high band, the low band, the high band's
-    low-pass states per stage, the low band's low-pass state)."""
+    (zeta, |omega| zeta, omega, theta) through the observer's two low-pass stages (y arrives
+    low-passed already, as the observer's output), then the high band (HP_ORDER high-pass
+    stages at tau_id) and the low band (one at tau_low), as numpy arrays over the samples;
+    returns (x, the high band, the low band, the high band's low-pass states per stage, the
+    low band's low-pass state)."""
     a_hp, a_lo = fid.step_gains(cfg, H)[:2]
-    raw = np.array([[zeta, abs(omega) * zeta, omega, theta, y] for y, omega, zeta, theta in samples])
-    x = raw.copy()
-    for col in range(4):                       # y arrives low-passed already (the observer's output)
-        for _ in range(2):
-            acc, out = 0.0, np.empty(len(raw))
-            for k, v in enumerate(x[:, col]):
-                acc += a_obs * (v - acc)
-                out[k] = acc
-            x[:, col] = out
-    high, stages = x.copy(), []
+    x = np.array([[zeta, abs(omega) * zeta, omega, theta, y] for y, omega, zeta, theta in samples])
+    x[:, :4] = _low_pass(_low_pass(x[:, :4], a_obs), a_obs)
+    high, stages = x, []
     for _ in range(fid.HP_ORDER):
-        lp, acc = np.empty_like(high), np.zeros(5)
-        for k in range(len(high)):
-            acc = acc + a_hp * (high[k] - acc)
-            lp[k] = acc
-        stages.append(lp[-1].copy())
+        lp = _low_pass(high, a_hp)
+        stages.append(lp[-1])
         high = high - lp
-    lf, acc = np.empty_like(x), np.zeros(5)
-    for k in range(len(x)):
-        acc = acc + a_lo * (x[k] - acc)
-        lf[k] = acc
+    lf = _low_pass(x, a_lo)
     return x, high, x - lf, np.array(stages).T, lf[-1]
 
 
