@@ -47,7 +47,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from .errors import BuildError, ConfigError, CosimError, SimulationError
+from .errors import BuildError, ConfigError, CosimError, CosimWarning, SimulationError
 from .system import System, system_from_dict
 
 __all__ = ["BenchResult", "BuildError", "Comparison", "ConfigError", "CosimError", "NewFolder", "RunResult",

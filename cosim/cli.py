@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import BuildError, ConfigError, SimulationError
+from .errors import BuildError, ConfigError, CosimWarning, SimulationError
 
 CONTROLLERS = {"afsmc": "AFSMC", "smc": "SMC", "pid": "PID"}
 SUMMARY_KEYS = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
@@ -508,7 +508,24 @@ def entry() -> None:
     sys.exit(code)
 
 
+_PYTHON_SHOWWARNING = None
+
+
+def _print_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """``warnings.showwarning`` of the command: a CosimWarning as one line ``cosim: warning: ...``."""
+    if issubclass(category, CosimWarning):
+        print(f"cosim: warning: {' '.join(str(message).split())}", file=sys.stderr)
+    else:
+        _PYTHON_SHOWWARNING(message, category, filename, lineno, file, line)
+
+
 def _main(argv: list) -> int:
+    import warnings
+    global _PYTHON_SHOWWARNING
+    if warnings.showwarning is not _print_warning:
+        _PYTHON_SHOWWARNING = warnings.showwarning
+        warnings.showwarning = _print_warning
+    warnings.simplefilter("always", CosimWarning)
     args = _parser(all_commands=_command_of(argv) not in _OWN_COMMANDS).parse_args(argv)
     _handle_termination()
     handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,

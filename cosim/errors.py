@@ -12,7 +12,9 @@ Contract:
     the failure (None when nothing ran), and ``cosim_folder``: the run folder that keeps
     them (None for a run kept in memory).
   * ``BuildError(message)`` -- an FMU could not be built or failed validation.
-  * All three are ``CosimError``; ``cosim`` prints ``cosim: error: <message>`` (exit 2)
+  * ``CosimWarning`` -- a warning (``warnings.warn``) about input that runs but may not
+    mean what its author meant; ``cosim`` prints ``cosim: warning: <message>``.
+  * All three errors are ``CosimError``; ``cosim`` prints ``cosim: error: <message>`` (exit 2)
     for a ConfigError, ``cosim: run failed: <message>`` (exit 1) for a SimulationError and
     ``cosim: build failed: <message>`` (exit 1) for a BuildError.
 """
@@ -58,6 +60,19 @@ class SimulationError(CosimError, RuntimeError):
 
 class BuildError(CosimError, RuntimeError):
     """An FMU could not be built or failed validation; the message is one line."""
+
+
+class CosimWarning(UserWarning):
+    """A run goes ahead but something in its input deserves a look (an input no connection
+    feeds, an archive imported without this project's annotation). Issued with
+    ``warnings.warn(message, CosimWarning)`` so that Python code can filter or record it;
+    the ``cosim`` command prints each one as ``cosim: warning: <message>``."""
+
+
+def warn(message: str, stacklevel: int = 2) -> None:
+    """Issue ``message`` (one line) as a :class:`CosimWarning`."""
+    import warnings
+    warnings.warn(" ".join(str(message).split()), CosimWarning, stacklevel=stacklevel + 1)
 
 
 def suggest(name: str, valid: Iterable[str]) -> str:
