@@ -525,7 +525,7 @@ def _main(argv: list) -> int:
     if warnings.showwarning is not _print_warning:
         _PYTHON_SHOWWARNING = warnings.showwarning
         warnings.showwarning = _print_warning
-    warnings.simplefilter("always", CosimWarning)
+    warnings.simplefilter("default", CosimWarning)     # each message once (compare runs several)
     args = _parser(all_commands=_command_of(argv) not in _OWN_COMMANDS).parse_args(argv)
     _handle_termination()
     handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,

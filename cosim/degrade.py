@@ -17,6 +17,14 @@ goes into metrics.json and one warning line (:func:`warning`). A column missing 
 instance whose FMU is the one the system file names is not dropped: that is a wrong
 name, and ``check_system`` reports it as an error.
 
+The same holds for the system's links: a connection or a source target that names an input or
+output a swapped-in FMU does not have is skipped (``skipped.links``, in the same warning line;
+an input it leaves unfed is then warned about as any input that nothing feeds). What the
+instance must keep is what makes it part of the loop: at least one of the inputs the system
+feeds from another instance and at least one of the outputs the system takes from it (a
+controller needs ``u`` and one measured input, ``theta`` or ``omega``; a plant ``u`` and one of
+``theta``, ``omega``); an FMU with none left is refused (:func:`missing_links` says which).
+
 Parameters a named scenario sets on the controller (``controller_parameters``, e.g.
 ``u_max``) are marked optional (``System.optional_parameters``): an FMU without one runs
 without it, listed under ``skipped.parameters`` and in the same warning line. A ``--set``
@@ -50,12 +58,58 @@ def missing_parameters(system: System, models: Mapping[str, Any]) -> list[str]:
     return out
 
 
+def _has(models: Mapping[str, Any], system: System, ref: str, causality: str) -> bool:
+    inst, name = split_ref(ref)
+    if inst not in system.swapped or inst not in models:
+        return True
+    v = models[inst].variables.get(name)
+    return v is not None and v.causality == causality
+
+
+def missing_links(system: System, models: Mapping[str, Any]) -> list[str]:
+    """``"a.y -> b.u"`` of every connection and ``"source #i -> b.u"`` of every source target
+    that names a variable a swapped instance's FMU lacks; ConfigError when a swapped instance
+    keeps none of the connected inputs or none of the connected outputs the system gives it."""
+    from .errors import ConfigError
+    gone = []
+    for c in system.connections:
+        if not (_has(models, system, c.source, "output") and _has(models, system, c.target, "input")):
+            gone.append(f"{c.source} -> {c.target}")
+    for i, s in enumerate(system.sources, start=1):
+        gone += [f"source #{i} -> {t}" for t in s.targets if not _has(models, system, t, "input")]
+    for inst in sorted(system.swapped & set(models)):
+        for end, causality, side in (("target", "input", "inputs"), ("source", "output", "outputs")):
+            refs = [getattr(c, end) for c in system.connections if split_ref(getattr(c, end))[0] == inst]
+            if refs and not any(_has(models, system, r, causality) for r in refs):
+                names = ", ".join(dict.fromkeys(split_ref(r)[1] for r in refs))
+                have = getattr(models[inst], side)
+                raise ConfigError(f"instance '{inst}' ({models[inst].path.name}) has none of the {side} the system "
+                                  f"connects ({names}): it would not be part of the loop (its {side}: "
+                                  f"{', '.join(have) or 'none'})")
+    return gone
+
+
+def _without_links(system: System, gone: list[str]) -> System:
+    new = copy.copy(system)
+    new.connections = [c for c in system.connections if f"{c.source} -> {c.target}" not in gone]
+    new.sources = []
+    for i, s in enumerate(system.sources, start=1):
+        targets = {t: o for t, o in s.targets.items() if f"source #{i} -> {t}" not in gone}
+        if targets:
+            new.sources.append(type(s)(s.spec, targets))
+    return new
+
+
 def usable(system: System, models: Mapping[str, Any]) -> tuple[System, dict]:
     """(the system without the measures and figures that need a missing column and without
     the optional parameters its FMUs lack, skipped); the system itself and ``{}`` when
     nothing is missing."""
     missing = set(missing_columns(system, models))
     params = missing_parameters(system, models)
+    links = missing_links(system, models)
+    if links:
+        system = _without_links(system, links)
+        links = link_notes(links, models)
     if params:
         system = copy.copy(system)
         system.instances = {n: copy.deepcopy(s) for n, s in system.instances.items()}
@@ -63,7 +117,10 @@ def usable(system: System, models: Mapping[str, Any]) -> tuple[System, dict]:
             inst, name = split_ref(ref)
             del system.instances[inst].parameters[name]
     if not missing:
-        return system, ({"parameters": params} if params else {})
+        early = {"parameters": params} if params else {}
+        if links:
+            early["links"] = links
+        return system, early
     new = copy.copy(system)
     measures: list[str] = []
     m = system.metrics
@@ -96,7 +153,25 @@ def usable(system: System, models: Mapping[str, Any]) -> tuple[System, dict]:
                "series": [s for s in series if s.split(":")[0] not in dropped]}
     if params:
         skipped["parameters"] = params
+    if links:
+        skipped["links"] = links
     return new, skipped
+
+
+def _hint(link: str, models: Mapping[str, Any]) -> str:
+    """`` (did you mean 'x'?)`` for the variable of ``link`` that its instance's FMU lacks."""
+    import difflib
+    for ref in reversed(link.split(" -> ")):
+        inst, name = split_ref(ref) if "." in ref and not ref.startswith("source #") else (None, None)
+        if inst in models and name not in models[inst].variables:
+            close = difflib.get_close_matches(name, list(models[inst].variables), n=1, cutoff=0.6)
+            return f" (did you mean '{close[0]}'?)" if close else ""
+    return ""
+
+
+def link_notes(links: list[str], models: Mapping[str, Any]) -> list[str]:
+    """The skipped links with a hint at the nearest variable the FMU has."""
+    return [link + _hint(link, models) for link in links]
 
 
 def warning(skipped: dict, where: str = "metrics.json") -> str:
@@ -106,6 +181,8 @@ def warning(skipped: dict, where: str = "metrics.json") -> str:
     if skipped.get("parameters"):
         lines.append("scenario parameters not applied, the FMU has no such parameter: "
                      + ", ".join(skipped["parameters"]))
+    if skipped.get("links"):
+        lines.append("links skipped, the chosen FMU has no such variable: " + ", ".join(skipped["links"]))
     if not skipped.get("columns"):
         return "; ".join(lines) + f" (listed under 'skipped' in {where})"
     parts = []

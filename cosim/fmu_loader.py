@@ -105,14 +105,23 @@ def check_archive(path: str | Path, what: str = "FMU") -> list[tuple[zipfile.Zip
 
 def safe_extract(path: str | Path, dest: str | Path, what: str = "FMU") -> Path:
     """Extract ``path`` into the existing folder ``dest``: checked names, regular files
-    only, at most MAX_UNCOMPRESSED_BYTES really written. ConfigError on any problem."""
+    only, at most MAX_UNCOMPRESSED_BYTES really written. ConfigError on any problem (one
+    line naming the archive and, for a broken compressed stream, the entry)."""
+    import zlib
+    try:
+        import lzma
+        stream_errors: tuple = (zlib.error, lzma.LZMAError)
+    except ImportError:  # pragma: no cover - a Python built without lzma
+        stream_errors = (zlib.error,)
     path, dest = Path(path), Path(dest)
-    members = check_archive(path, what)
     root = dest.resolve()
     written = 0
+    entry = None
     try:
+        members = check_archive(path, what)
         with zipfile.ZipFile(path) as zf:
             for info, p in members:
+                entry = info.filename
                 target = root.joinpath(*p.parts)
                 if os.path.commonpath([root, target.resolve()]) != str(root):
                     raise ConfigError(f"{path.name}: refusing archive entry outside the folder: {info.filename!r}")
@@ -129,8 +138,11 @@ def safe_extract(path: str | Path, dest: str | Path, what: str = "FMU") -> Path:
                         if written > MAX_UNCOMPRESSED_BYTES:
                             raise ConfigError(f"{path.name}: more than {MAX_UNCOMPRESSED_BYTES} bytes uncompressed")
                         dst.write(chunk)
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, NotImplementedError) as e:
-        raise ConfigError(f"{path.name}: broken {what} archive: {e}") from None
+    except ConfigError:
+        raise
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, NotImplementedError, *stream_errors) as e:
+        where = f" (entry {entry!r})" if entry is not None else ""
+        raise ConfigError(f"{path.name}: broken {what} archive{where}: {e}") from None
     except FileExistsError as e:
         raise ConfigError(f"{path.name}: archive entry appears twice: {e.filename}") from None
     except (OSError, RuntimeError) as e:
@@ -303,25 +315,35 @@ class ModelInfo:
 
 
 def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
-    """Check every variable and parameter name of ``system`` against the FMUs."""
+    """Check every variable and parameter name of ``system`` against the FMUs.
 
-    def var(ref: str, what: str, causality: str | tuple[str, ...]) -> VarInfo:
+    Every problem is collected and all are reported in one ConfigError (one line, the
+    problems joined by ``; ``), so that an FMU that does not fit shows its whole mismatch at
+    once. A suggested name for an input is one that nothing else feeds yet."""
+    problems: list[str] = []
+    fed = {c.target for c in system.connections} | {t for s in system.sources for t in s.targets}
+
+    def var(ref: str, what: str, causality: str | tuple[str, ...]) -> VarInfo | None:
         inst, name = split_ref(ref, what)
         info = models[inst]
         causalities = (causality,) if isinstance(causality, str) else causality
-        pool = [n for n, v in info.variables.items() if v.causality in causalities]
+        pool = [n for n, v in info.variables.items() if v.causality in causalities
+                and not (causalities == ("input",) and f"{inst}.{n}" in fed)]
         if name not in info.variables:
-            raise ConfigError(f"{what} {ref!r}: instance '{inst}' ({info.model_name}) has no variable '{name}'"
-                              f"{suggest(name, pool)}")
+            problems.append(f"{what} {ref!r}: instance '{inst}' ({info.model_name}) has no variable '{name}'"
+                            f"{suggest(name, pool)}")
+            return None
         v = info.variables[name]
         if v.causality not in causalities:
-            raise ConfigError(f"{what} {ref!r}: '{name}' of instance '{inst}' is {v.causality}, not "
-                              f"{' or '.join(causalities)}{suggest(name, pool)}")
+            problems.append(f"{what} {ref!r}: '{name}' of instance '{inst}' is {v.causality}, not "
+                            f"{' or '.join(causalities)}{suggest(name, pool)}")
+            return None
         return v
 
-    def real(v: VarInfo, ref: str, what: str) -> None:
-        if v.type != "Real":
-            raise ConfigError(f"{what} {ref!r} has type {v.type}: only Real variables can be connected, fed or recorded")
+    def real(v: VarInfo | None, ref: str, what: str) -> None:
+        if v is not None and v.type != "Real":
+            problems.append(f"{what} {ref!r} has type {v.type}: only Real variables can be connected, fed or "
+                            "recorded")
 
     for c in system.connections:
         real(var(c.source, "connection source", "output"), c.source, "connection source")
@@ -329,11 +351,15 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
     for s in system.sources:
         for tgt in s.targets:
             real(var(tgt, "source target", "input"), tgt, "source target")
-    for col in system.referenced_columns():
+    for ref in system.unconnected:
+        var(ref, "unconnected", "input")
+    for col in dict.fromkeys(system.referenced_columns()):
         real(var(col, "column", ("input", "output")), col, "column")
     for ref in system.limits:
         if ref != "default":
             real(var(ref, "limit", "output"), ref, "limit")
+    if problems:
+        raise ConfigError("; ".join(problems))
     for inst, spec in system.instances.items():
         info = models[inst]
         for p, value in spec.parameters.items():
@@ -362,6 +388,29 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
             if t != "Boolean" and (below or above):
                 raise ConfigError(f"parameter {inst}.{p} = {value!r} is out of range; allowed range: "
                                   f"{_allowed(v)} (from {info.path.name})")
+
+
+def unfed_inputs(system: System, models: Mapping[str, ModelInfo]) -> list[tuple[str, Any]]:
+    """``(instance.input, start value)`` of every input of every instance that no connection
+    or source feeds and that ``system.unconnected`` does not declare: the FMU holds it at its
+    start value (None when it declares none) for the whole run."""
+    fed = {c.target for c in system.connections} | {t for s in system.sources for t in s.targets}
+    fed |= set(system.unconnected)
+    out = []
+    for inst, info in models.items():
+        starts = {v.name: v.start for v in getattr(info.description, "modelVariables", ())}
+        for name, v in info.variables.items():
+            if v.causality == "input" and f"{inst}.{name}" not in fed:
+                out.append((f"{inst}.{name}", starts.get(name)))
+    return out
+
+
+def unfed_warning(unfed: list[tuple[str, Any]]) -> str:
+    """One line naming every unfed input and the value it is held at."""
+    items = [f"{ref} (held at {start if start is not None else 'its start value'})" for ref, start in unfed]
+    return (f"{'input' if len(unfed) == 1 else 'inputs'} fed by no connection or source: {', '.join(items)}; "
+            "the FMU keeps each at that value for the whole run (declare an input fed by nothing on purpose "
+            "in the system's 'unconnected' list to silence this)")
 
 
 def _allowed(v: VarInfo) -> str:

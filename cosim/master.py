@@ -57,14 +57,13 @@ from __future__ import annotations
 
 import json
 import shutil
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from .degrade import usable, warning
-from .errors import ConfigError, SimulationError
-from .fmu_loader import FmuInstance, ModelInfo, check_system
+from .errors import ConfigError, SimulationError, warn
+from .fmu_loader import FmuInstance, ModelInfo, check_system, unfed_inputs, unfed_warning
 from .loop import CoSimulation, ProgressFn, derive_order
 from .metrics import RecordedMeasures, compute_metrics, json_safe, measures_note
 from .output import atomic_write_text
@@ -171,9 +170,6 @@ def _remove_run_files(out: Path, created: bool) -> None:
         (out / name).unlink(missing_ok=True)
 
 
-_WARNED: set = set()     # warnings already printed by this process
-
-
 def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None = None,
                fmu_dir: Any = None, progress: ProgressFn | None = None, figures: bool = True,
                block_rows: int = 500, backend: str = "fmi", figure_workers: Any = None) -> RunResult:
@@ -182,9 +178,11 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         raise ConfigError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
     models = load_models(system, resolver, fmu_dir)
     system, skipped = usable(system, models)
-    if skipped and warning(skipped) not in _WARNED:    # once per process (compare runs several)
-        _WARNED.add(warning(skipped))
-        print(f"cosim: warning: {warning(skipped)}", file=sys.stderr)
+    if skipped:
+        warn(warning(skipped))
+    unfed = unfed_inputs(system, models)
+    if unfed:
+        warn(unfed_warning(unfed))
     direct_models = check_direct(system) if backend == "direct" else {}
     out = Path(out_dir).absolute()     # never depend on the working folder (fmpy changes it)
     created = not out.exists()

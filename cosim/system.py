@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from .boundary import check_name, check_name_with_ext, quote
 from .errors import ConfigError, suggest
 from .signals import make_signal
 
@@ -58,6 +59,9 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 #: results.csv; beyond it a run (stop_time = 1e300) would never end.
 MAX_STEPS = 10_000_000
 STEP_REL_TOL = 1e-9
+#: longest free text of a system (its name, a figure's title, y label or series label): a
+#: name of 10^6 characters would take minutes to lay out in every figure title
+MAX_TEXT = 200
 
 
 def is_fmu_path(fmu: str) -> bool:
@@ -169,6 +173,9 @@ class System:
     #: instances whose FMU was swapped in after the system was written (--plant,
     #: --controller): their missing metric/figure columns are dropped (cosim.degrade)
     swapped: set[str] = field(default_factory=set)
+    #: inputs ("inst.var") deliberately fed by nothing: held at their start value without
+    #: the warning that an input no connection or source feeds gets
+    unconnected: list[str] = field(default_factory=list)
     #: instance -> parameter names a scenario set without knowing the instance's FMU
     #: (``controller_parameters``): applied where the FMU has them, the others dropped
     #: with one warning (cosim.degrade); a --set of a name makes it required again
@@ -249,9 +256,9 @@ class System:
         if not self.instances:
             raise ConfigError("system has no instances")
         names = list(self.instances)
+        _text(self.name, "system name")
         for name, spec in self.instances.items():
-            if not isinstance(name, str) or not name or "." in name:
-                raise ConfigError(f"instance name {name!r} must be a non-empty string without '.'")
+            check_name(name, "instance name")
             if not isinstance(spec.fmu, str) or not spec.fmu:
                 raise ConfigError(f"instance '{name}': 'fmu' must be a model name or an .fmu path")
             for p, v in spec.parameters.items():
@@ -283,6 +290,13 @@ class System:
                 fed[tgt] = f"source #{i + 1} ({s.spec.get('kind')})"
         for col in self.referenced_columns():
             self._check_ref(col, "column")
+        fed_or_declared = set(fed)
+        for ref in self.unconnected:
+            self._check_ref(ref, "unconnected")
+            if ref in fed_or_declared:
+                raise ConfigError(f"unconnected: input {ref} is declared unconnected but is fed by {fed[ref]}"
+                                  if ref in fed else f"unconnected: input {ref} is listed twice")
+            fed_or_declared.add(ref)
         for ref, v in self.limits.items():
             if ref != "default":
                 self._check_ref(ref, "limit")
@@ -297,12 +311,15 @@ class System:
                                   f"({self.metrics.window_start:g} s), got {we!r}")
         files = [f.file for f in self.figures]
         for f in self.figures:
+            check_name_with_ext(f.file, "figure file", (".png",))
             if files.count(f.file) > 1:
                 raise ConfigError(f"figure file {f.file!r} is declared twice")
-            if not f.file.lower().endswith(".png") or "/" in f.file or "\\" in f.file:
-                raise ConfigError(f"figure file {f.file!r} must be a plain name ending in .png")
             if not f.series:
                 raise ConfigError(f"figure {f.file!r} has no series")
+            _text(f.title, f"figure {f.file!r} title")
+            _text(f.ylabel, f"figure {f.file!r} ylabel")
+            for sr in f.series:
+                _text(sr.label, f"figure {f.file!r} series label")
         return self
 
     def referenced_columns(self) -> list[str]:
@@ -368,6 +385,8 @@ class System:
             d["figures"].append({"file": f.file, "title": f.title, "ylabel": f.ylabel, "series": series})
         if self.limits:
             d["limits"] = dict(self.limits)
+        if self.unconnected:
+            d["unconnected"] = list(self.unconnected)
         return d
 
     def to_json(self, path: str | Path | None = None) -> str:
@@ -376,6 +395,26 @@ class System:
         if path is not None:
             Path(path).write_text(text)
         return text
+
+
+def _text(text: Any, what: str) -> None:
+    """ConfigError unless ``text`` is a string of at most MAX_TEXT characters, without control
+    characters, whose mathtext (an even number of unescaped '$', as matplotlib reads it) parses."""
+    if not isinstance(text, str):
+        raise ConfigError(f"{what} must be a string, got {quote(text)}")
+    if len(text) > MAX_TEXT:
+        raise ConfigError(f"{what} {quote(text)}: at most {MAX_TEXT} characters")
+    if any(ord(c) < 32 or 0x7f <= ord(c) < 0xa0 or c in "\u2028\u2029" for c in text):
+        raise ConfigError(f"{what} {quote(text)}: control characters are not allowed")
+    dollars = text.count("$") - text.count("\\$")
+    if dollars and dollars % 2 == 0:
+        from matplotlib.mathtext import MathTextParser     # only for a text with mathtext in it
+        try:
+            MathTextParser("path").parse(text)
+        except Exception as e:
+            detail = " ".join(str(e).split())
+            raise ConfigError(f"{what} {quote(text)}: broken mathtext ({quote(detail, 120)[1:-1]}); write "
+                              "matplotlib mathtext between '$' or escape a literal '$' as '\\$'") from None
 
 
 def _check_param_value(inst: str, name: str, v: Any) -> None:
@@ -387,7 +426,7 @@ def _check_param_value(inst: str, name: str, v: Any) -> None:
 
 # ---------------------------------------------------------------------- loading
 _TOP_KEYS = {"name", "start_time", "stop_time", "step", "algorithm", "order", "instances",
-             "connections", "sources", "metrics", "figures", "limits"}
+             "connections", "sources", "metrics", "figures", "limits", "unconnected"}
 
 
 def _expect(cond: bool, msg: str) -> None:
@@ -445,11 +484,11 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
         _expect(isinstance(s, Mapping), f"source #{i + 1} must be a table")
         spec = {k: v for k, v in s.items() if k != "targets"}
         tg = s.get("targets")
-        if isinstance(tg, (list, tuple)):
-            tg = {t: 0 for t in tg}
-        elif isinstance(tg, str):
-            tg = {tg: 0}
-        _expect(isinstance(tg, Mapping) and len(tg) > 0, f"source #{i + 1}: 'targets' must list inputs ('inst.var' = order)")
+        # a list of inputs would have to guess each one's derivative order (omega_ref fed the
+        # position): the order is always written
+        _expect(isinstance(tg, Mapping) and len(tg) > 0,
+                f"source #{i + 1}: 'targets' must be a table of input -> derivative order "
+                f"({{ \"inst.var\" = 0 }}, 0 = the signal, 1 and 2 its derivatives), got {quote(tg)}")
         sources.append(Source(spec, {str(k): v for k, v in tg.items()}))
     metrics = None
     if "metrics" in d:
@@ -469,7 +508,10 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
             _expect("estimate" in e and "truth" in e, f"metrics.estimates.{k} needs 'estimate' and 'truth'")
             est[str(k)] = EstimateSpec(_str(e["estimate"], f"metrics.estimates.{k}.estimate"),
                                        _str(e["truth"], f"metrics.estimates.{k}.truth"))
-        metrics = MetricsSpec(window_start=_number(m.get("window_start", 0.0), "metrics.window_start"),
+        # where the measures start changes every measure: written, never assumed
+        _expect("window_start" in m, "metrics: 'window_start' is required (the time [s] the measures start at, "
+                "e.g. window_start = 2.0 after the start-up transient)")
+        metrics = MetricsSpec(window_start=_number(m["window_start"], "metrics.window_start"),
                               window_end=(_number(m["window_end"], "metrics.window_end")
                                           if m.get("window_end") is not None else None),
                               tracking=tracking,
@@ -486,22 +528,27 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
         for s in f["series"]:
             _keys(s, {"column", "expr", "label"}, f"figure {f['file']!r} series")
             _expect(("column" in s) != ("expr" in s), f"figure {f['file']!r}: each series needs exactly one of 'column' or 'expr'")
-            col = s.get("column", s.get("expr"))
+            key = "column" if "column" in s else "expr"
+            col = _str(s[key], f"figure {f['file']!r} series {key}")
             label = s.get("label", col)
-            series.append(SeriesSpec(label=str(label), column=s.get("column"), expr=s.get("expr")))
+            series.append(SeriesSpec(label=label, column=s.get("column"), expr=s.get("expr")))
         figures.append(FigureSpec(file=_str(f["file"], "figure file"), series=series,
-                                  title=str(f.get("title", "")), ylabel=str(f.get("ylabel", ""))))
+                                  title=f.get("title", ""), ylabel=f.get("ylabel", "")))
     order = d.get("order")
     if order is not None:
         _expect(isinstance(order, list) and all(isinstance(o, str) for o in order), "order must be a list of instance names")
     algorithm = d.get("algorithm", "gauss-seidel")
     limits = d.get("limits", {})
     _expect(isinstance(limits, Mapping), "system: 'limits' must be a table of 'instance.output' = bound")
+    unconnected = d.get("unconnected", [])
+    _expect(isinstance(unconnected, list) and all(isinstance(u, str) for u in unconnected),
+            "system: 'unconnected' must be a list of inputs 'instance.variable' fed by nothing on purpose")
     system = System(limits={str(k): v for k, v in limits.items()}, instances=instances, connections=connections, sources=sources,
+                    unconnected=list(unconnected),
                     start_time=_number(d.get("start_time", 0.0), "start_time"),
                     stop_time=_number(d["stop_time"], "stop_time"), step=_number(d["step"], "step"),
                     algorithm=algorithm, order=list(order) if order is not None else None,
-                    metrics=metrics, figures=figures, name=str(d.get("name", "")),
+                    metrics=metrics, figures=figures, name=d.get("name", ""),
                     base_dir=Path(base_dir) if base_dir is not None else None)
     return system.validate()
 

@@ -33,6 +33,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
+from .boundary import MAX_SYSTEM_FILE_BYTES, read_text
 from .errors import ConfigError, suggest
 from .ssp import import_ssp
 from .system import System, system_from_dict
@@ -49,18 +50,38 @@ def toml_loads(text: str) -> dict:
 
 
 def _read_data(path: Path) -> dict:
-    """The JSON or TOML data of a system or scenario file; ConfigError on any problem."""
+    """The JSON or TOML data of a system or scenario file; ConfigError on any problem.
+
+    The file is read through :mod:`cosim.boundary` (a regular file of at most
+    MAX_SYSTEM_FILE_BYTES, UTF-8); a JSON object with a key twice is refused (TOML's parser
+    refuses it already), and so is nesting deeper than the parsers can take."""
+    if path.suffix.lower() == ".fmu":
+        raise ConfigError(f"{path}: an .fmu is a model, not a system file: give it as --controller or --plant "
+                          "(or as an instance's 'fmu' in a system file)")
+    text = read_text(path, "system file", MAX_SYSTEM_FILE_BYTES)
+    kind = "JSON" if path.suffix.lower() == ".json" else "TOML"
     try:
-        text = path.read_text()
-    except OSError as e:
-        raise ConfigError(f"cannot read system file {path}: {e.strerror or e}")
-    try:
-        data = json.loads(text) if path.suffix.lower() == ".json" else toml_loads(text)
+        data = json.loads(text, object_pairs_hook=_unique_keys) if kind == "JSON" else toml_loads(text)
+    except RecursionError:
+        raise ConfigError(f"{path}: invalid {kind}: nested too deeply") from None
+    except ConfigError as e:
+        raise ConfigError(f"{path}: invalid JSON: {e}") from None
     except Exception as e:  # json.JSONDecodeError, tomllib.TOMLDecodeError
-        raise ConfigError(f"{path}: invalid {'JSON' if path.suffix.lower() == '.json' else 'TOML'}: {e}")
+        raise ConfigError(f"{path}: invalid {kind}: {' '.join(str(e).split())}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a table of system keys at the top level")
     return data
+
+
+def _unique_keys(pairs: list) -> dict:
+    """``object_pairs_hook`` of json.loads: an object with a key twice is refused (the last
+    one would silently win)."""
+    out: dict = {}
+    for k, v in pairs:
+        if k in out:
+            raise ConfigError(f"key {k!r} appears twice in one object")
+        out[k] = v
+    return out
 
 
 def load_system(path: str | Path) -> System:
@@ -126,7 +147,7 @@ def is_scenario_file(path: str | Path) -> bool:
     if path.suffix.lower() in (".json", ".ssp"):
         return False
     try:
-        return "scenario" in toml_loads(path.read_text())
+        return "scenario" in toml_loads(read_text(path, "system file", MAX_SYSTEM_FILE_BYTES))
     except Exception:
         return False
 

@@ -104,6 +104,7 @@ fmu = "DCMotor"
 [instances.controller]
 fmu = "AFSMC"
 [metrics]
+window_start = 0.0
 tracking = { actual = "plant.thetta", reference = "controller.theta_ref" }
 """)
     out = tmp_path / "run"

@@ -110,9 +110,16 @@ def test_system_file_with_unknown_connection(tmp_path, fmu_dir, pd_fmu):
     text = (Path(__file__).parents[1] / "cosim" / "systems" / "paper.toml").read_text()
     bad = tmp_path / "bad.toml"
     bad.write_text(text.replace('to = "controller.omega"', 'to = "controller.omegaa"'))
-    p = cosim("run", "--system", str(bad), "--controller", str(pd_fmu), cwd=tmp_path, fmu_dir=fmu_dir)
+    p = cosim("run", "--system", str(bad), cwd=tmp_path, fmu_dir=fmu_dir)     # the FMU the file names
     assert p.returncode == 2 and p.stderr.count("\n") == 1
     assert "omegaa" in p.stderr and "did you mean 'omega'" in p.stderr
+    # a controller swapped in: a link to a variable it lacks is skipped, said with the hint, and
+    # the input it leaves unfed is warned about
+    p = cosim("run", "--system", str(bad), "--controller", str(pd_fmu), "--stop-time", "0.01", "--no-figures",
+              cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    assert "links skipped" in p.stderr and "plant.omega -> controller.omegaa (did you mean 'omega'?)" in p.stderr
+    assert "fed by no connection or source: controller.omega (held at" in p.stderr
 
 
 def test_help_on_every_subcommand(tmp_path, fmu_dir):

@@ -147,7 +147,7 @@ def test_default_output_bound(fmus, tmp_path):
     from cosim.master import load_models, run_system
     from cosim.system import system_from_dict
     base = {"stop_time": 1.0, "step": 0.1, "instances": {"g": {"fmu": str(fmus["gain"]), "parameters": {"k": 1.0}}},
-            "sources": [{"kind": "ramp", "slope": 4e6, "targets": ["g.u"]}]}
+            "sources": [{"kind": "ramp", "slope": 4e6, "targets": {"g.u": 0}}]}
     with pytest.raises(SimulationError, match=r"at t=0.3.*output .y. = 1200000.0+2 is beyond its bound \|y\| <= 1000000.0"):
         run_system(system_from_dict(base), tmp_path / "a", figures=False)
     assert json.loads((tmp_path / "a" / "metrics.json").read_text())["status"] == "failed"

@@ -175,7 +175,7 @@ def test_feedthrough_output_recorded_as_read_is_read_before_the_step(tmp_path, a
     from fixtures.build_test_fmus import build_fmus
     s = system_from_dict({"stop_time": 1.0, "step": 0.1, "algorithm": algorithm,
                           "instances": {"g": {"fmu": str(build_fmus()["gain"]), "parameters": {"k": 3.0}}},
-                          "sources": [{"kind": "ramp", "slope": 2.0, "targets": ["g.u"]}]})
+                          "sources": [{"kind": "ramp", "slope": 2.0, "targets": {"g.u": 0}}]})
     step, last = simulate(s, tmp_path / "calls", calls=True)
     assert step == [("set", "g"), ("get", "g"), ("step", "g"), ("get", "g")]
     simulate(s, tmp_path / "run")

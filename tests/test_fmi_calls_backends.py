@@ -263,7 +263,7 @@ parameters = {{ {values} }}
 kind = "sine"
 amplitude = 1.5
 frequency = 1.0
-targets = ["g.u"]
+targets = {{ "g.u" = 0 }}
 """)
     return path
 

@@ -201,7 +201,8 @@ fmu = "{fmus['gain']}"
 {extra_instances}
 [[sources]]
 kind = "ramp"
-targets = ["src.u"]
+slope = 1.0
+targets = {{ "src.u" = 0 }}
 {sources}
 """
     path = tmp_path / "system.toml"
@@ -211,7 +212,7 @@ targets = ["src.u"]
 
 @pytest.mark.parametrize("what,connections,sources,expected", [
     ("input fed twice by two connections", '[["src.y", "g.u"], ["g.y", "g.u"]]', "", "g.u is fed twice"),
-    ("input fed by a connection and a source", None, '[[sources]]\nkind = "constant"\ntargets = ["g.u"]',
+    ("input fed by a connection and a source", None, '[[sources]]\nkind = "constant"\nvalue = 1.0\ntargets = { "g.u" = 0 }',
      "g.u is fed twice"),
     ("Integer output into a Real input", '[["src.count", "g.u"]]', "", "has type Integer"),
 ])
@@ -231,6 +232,7 @@ frequency = 1.0           # [Hz]
 targets = { "plant.T_load" = 0 }''', f'''[[sources]]
 kind = "table"
 file = "{table.name}"
+interpolation = "linear"
 targets = {{ "plant.T_load" = 0 }}''')
     assert 'kind = "table"' in text
     path = tmp_path / "table_system.toml"

@@ -33,7 +33,7 @@ def chain_system(fmus, algorithm, c=1.0, k=3.0, stop=1.0):
                       "g": {"fmu": str(fmus["gain"]), "parameters": {"k": k}},
                       "i2": {"fmu": str(fmus["integrator"])}},
         "connections": [{"from": "i1.y", "to": "g.u"}, {"from": "g.y", "to": "i2.u"}],
-        "sources": [{"kind": "constant", "value": c, "targets": ["i1.u"]}],
+        "sources": [{"kind": "constant", "value": c, "targets": {"i1.u": 0}}],
     })
 
 

@@ -20,7 +20,7 @@ def base(fmus, **kw):
     d = {"stop_time": 1.0, "step": 0.1,
          "instances": {"i": {"fmu": str(fmus["integrator"])}, "g": {"fmu": str(fmus["gain"])}},
          "connections": [["i.y", "g.u"]],
-         "sources": [{"kind": "constant", "value": 1.0, "targets": ["i.u"]}]}
+         "sources": [{"kind": "constant", "value": 1.0, "targets": {"i.u": 0}}]}
     d.update(kw)
     return d
 
@@ -121,6 +121,7 @@ parameters = {{ k = 2.0 }}
 [[sources]]
 kind = "sine"
 amplitude = 2.0
+frequency = 1.0
 targets = {{ "i.u" = 1 }}
 '''
     (tmp_path / "s.toml").write_text(toml)

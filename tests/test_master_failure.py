@@ -25,7 +25,7 @@ def faulty_system(fmus, mode, fail_at=0.5, name="flt", algorithm="gauss-seidel")
         "instances": {"src": {"fmu": str(fmus["gain"]), "parameters": {"k": 1.0}},
                       name: {"fmu": str(fmus["faulty"]), "parameters": {"fail_at": fail_at, "mode": mode}}},
         "connections": [["src.y", f"{name}.u"]],
-        "sources": [{"kind": "ramp", "slope": 1.0, "targets": ["src.u"]}],
+        "sources": [{"kind": "ramp", "slope": 1.0, "targets": {"src.u": 0}}],
     })
 
 

@@ -1,0 +1,226 @@
+"""System files and interfaces at the input boundary: a file that cannot be a system is refused
+in one line before it is read (a FIFO, a device, another encoding, an FMU), a field whose
+default would change the experiment is required, a name never becomes a path, an input that
+nothing feeds is warned about (or declared), and a swapped-in FMU needs only what makes it
+part of the loop."""
+import json
+import os
+import textwrap
+import warnings
+from pathlib import Path
+
+import pytest
+
+import cosim
+from cosim.errors import ConfigError, CosimWarning
+from cosim.system_files import load_system
+from cli_helpers import copy_fmus, run_cli
+
+ROOT = Path(__file__).parents[1]
+PAPER = (ROOT / "cosim" / "systems" / "paper.toml").read_text()
+THETA_LINK = '  { from = "plant.theta", to = "controller.theta" },\n'
+
+
+def write(tmp_path, text, name="sys.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def refused(path) -> str:
+    with pytest.raises(ConfigError) as e:
+        load_system(path)
+    text = str(e.value)
+    assert "\n" not in text
+    return text
+
+
+# ------------------------------------------------------------------ files that are no system
+@pytest.mark.parametrize("suffix", [".toml", ".json"])
+def test_a_fifo_is_refused_before_it_is_read(tmp_path, suffix):
+    fifo = tmp_path / f"pipe{suffix}"
+    os.mkfifo(fifo)                 # reading it would block forever
+    assert "named pipe (FIFO)" in refused(fifo)
+
+
+def test_a_device_is_refused(tmp_path):
+    assert "/dev/zero is a device" in refused(Path("/dev/zero"))
+
+
+@pytest.mark.parametrize("encoding,words", [("utf-16", "looks like UTF-16"), ("latin-1", ":1: not UTF-8 text: byte 0xe9")])
+def test_another_encoding_names_the_line(tmp_path, encoding, words):
+    path = tmp_path / "sys.toml"
+    path.write_bytes(PAPER.replace("paper scenario", "paper scénario").encode(encoding))
+    assert words in refused(path)
+
+
+def test_an_fmu_given_as_the_system_names_the_right_option(tmp_path):
+    path = tmp_path / "Model.fmu"
+    path.write_bytes(b"PK\x05\x06" + b"\0" * 18)
+    text = refused(path)
+    assert "not a system file" in text and "--controller" in text and "--plant" in text
+
+
+def test_a_json_key_given_twice_is_refused(tmp_path):
+    path = write(tmp_path, '{"stop_time": 1.0, "step": 0.1, "stop_time": 2.0, "instances": {}}', "sys.json")
+    assert "'stop_time' appears twice" in refused(path)
+
+
+def test_deep_nesting_is_one_line(tmp_path):
+    path = write(tmp_path, "[" * 100_000 + "]" * 100_000, "sys.json")
+    assert "invalid JSON" in refused(path)
+
+
+# ------------------------------------------------------------------ meaning never changed silently
+def test_targets_written_as_a_list_are_refused_not_given_order_zero(tmp_path):
+    text = PAPER.replace('targets = { "controller.theta_ref" = 0, "controller.omega_ref" = 1, "controller.alpha_ref" = 2 }',
+                         'targets = ["controller.theta_ref", "controller.omega_ref", "controller.alpha_ref"]')
+    assert text != PAPER
+    msg = refused(write(tmp_path, text))
+    assert "source #1: 'targets' must be a table of input -> derivative order" in msg
+
+
+def test_the_measure_window_is_written_not_assumed(tmp_path):
+    msg = refused(write(tmp_path, PAPER.replace("window_start = 2.0", "")))
+    assert "metrics: 'window_start' is required" in msg
+
+
+@pytest.mark.parametrize("field,value,words", [
+    ("name", '"x"', None),
+    ("name", '"' + "n" * 1000 + '"', "at most 200 characters"),
+    ("name", "5", "system name must be a string"),
+])
+def test_the_system_name_is_bounded_text(tmp_path, field, value, words):
+    text = PAPER.replace('name = "paper scenario: DC motor position control, LuGre friction, sine load"',
+                         f"{field} = {value}")
+    if words is None:
+        assert load_system(write(tmp_path, text)).name == "x"
+    else:
+        assert words in refused(write(tmp_path, text))
+
+
+def test_broken_mathtext_in_a_label_is_refused_before_the_run(tmp_path):
+    msg = refused(write(tmp_path, PAPER.replace('ylabel = "torque [N.m]"', 'ylabel = "$x^$"', 1)))
+    assert "figure 'fig2_friction.png' ylabel '$x^$': broken mathtext" in msg
+    ok = load_system(write(tmp_path, PAPER.replace('ylabel = "angle [rad]"', r'ylabel = "$\\theta$ [rad], cost in $"')))
+    assert ok.figures[2].ylabel.startswith("$")
+
+
+@pytest.mark.parametrize("name", ["../X", "x/../../etc/NAME", "a.b", "", "1st"])
+def test_an_instance_name_is_never_a_path(tmp_path, name):
+    text = PAPER.replace("[instances.plant]", f'[instances."{name}"]')
+    assert "a name is 1-64 characters" in refused(write(tmp_path, text))
+
+
+@pytest.mark.parametrize("file", ["../fig.png", "/tmp/fig.png", "sub/fig.png", "fig.svg"])
+def test_a_figure_file_is_a_plain_name(tmp_path, file):
+    assert "figure file" in refused(write(tmp_path, PAPER.replace('file = "fig2_friction.png"', f'file = "{file}"')))
+
+
+# ------------------------------------------------------------------ inputs nothing feeds
+def _run_warnings(system, **kw):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = cosim.run(system, stop_time=0.01, figures=False, **kw)
+    return res, [str(w.message) for w in caught if issubclass(w.category, CosimWarning)]
+
+
+def test_a_deleted_connection_is_warned_about_naming_the_input_and_its_value(tmp_path):
+    assert THETA_LINK in PAPER
+    path = write(tmp_path, PAPER.replace(THETA_LINK, ""))
+    res, caught = _run_warnings(str(path))
+    assert len(caught) == 1, caught
+    assert "fed by no connection or source: controller.theta (held at 0" in caught[0]
+    assert (res["controller.theta"] == 0).all()
+    _, none = _run_warnings(str(ROOT / "cosim" / "systems" / "paper.toml"))
+    assert none == []
+
+
+def test_an_input_declared_unconnected_is_not_warned_about(tmp_path):
+    text = PAPER.replace(THETA_LINK, "").replace("connections = [", 'unconnected = ["controller.theta"]\nconnections = [')
+    system = load_system(write(tmp_path, text))
+    assert system.unconnected == ["controller.theta"]
+    assert json.loads(system.to_json())["unconnected"] == ["controller.theta"]
+    _, caught = _run_warnings(system)
+    assert caught == []
+
+
+def test_an_input_declared_unconnected_but_fed_is_refused(tmp_path):
+    text = PAPER.replace("connections = [", 'unconnected = ["controller.theta"]\nconnections = [')
+    assert "declared unconnected but is fed by connection from plant.theta" in refused(write(tmp_path, text))
+
+
+def test_every_interface_problem_is_listed_at_once(tmp_path):
+    text = PAPER.replace('to = "controller.omega"', 'to = "controller.omegaa"').replace(
+        'from = "plant.theta"', 'from = "plant.thetaa"')
+    with pytest.raises(ConfigError) as e:
+        cosim.run(str(write(tmp_path, text)), stop_time=0.01, figures=False)
+    msg = str(e.value)
+    assert "\n" not in msg and "'thetaa'" in msg and "'omegaa'" in msg
+    assert "did you mean 'omega'?" in msg        # omega is fed by nothing: the hint is right
+
+
+# ------------------------------------------------------------------ a swapped-in controller
+CONTROLLER = '''
+from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real
+
+
+class {name}(Fmi2Slave):
+    """P controller on the inputs {inputs}: u = -k (theta - theta_ref)."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.k = 50.0
+        self.u = 0.0
+        for n in {inputs!r}:
+            setattr(self, n, 0.0)
+            self.register_variable(Real(n, causality=Fmi2Causality.input))
+        self.register_variable(Real("k", causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable))
+        self.register_variable(Real("u", causality=Fmi2Causality.output))
+
+    def do_step(self, t, h):
+        self.u = -self.k * (getattr(self, "theta", 0.0) - getattr(self, "theta_ref", 0.0))
+        return True
+'''
+
+
+@pytest.fixture(scope="module")
+def small_controllers(tmp_path_factory):
+    from pythonfmu import FmuBuilder
+    out = tmp_path_factory.mktemp("small_ctrl")
+    fmus = {}
+    for name, inputs in (("ThetaOnly", ("theta_ref", "theta")), ("RefOnly", ("theta_ref",))):
+        script = out / f"{name}.py"
+        script.write_text(CONTROLLER.format(name=name, inputs=inputs))
+        fmus[name] = Path(FmuBuilder.build_FMU(script, dest=out))
+    return fmus
+
+
+def test_a_controller_with_theta_ref_and_theta_only_runs(small_controllers):
+    res, caught = _run_warnings(None, controller=str(small_controllers["ThetaOnly"]))
+    assert "controller.theta" in res.columns and "controller.omega" not in res.columns
+    notes = " ".join(caught)
+    assert "links skipped" in notes and "plant.omega -> controller.omega" in notes
+    assert "fed by no connection" not in notes
+    assert res["plant.theta"][-1] != 0 and (res["controller.u"] != 0).any()
+
+
+def test_a_controller_without_a_measured_input_is_refused_naming_them(small_controllers):
+    with pytest.raises(ConfigError) as e:
+        cosim.run(controller=str(small_controllers["RefOnly"]), stop_time=0.01, figures=False)
+    msg = str(e.value)
+    assert "instance 'controller' (RefOnly.fmu) has none of the inputs the system connects (theta, omega)" in msg
+
+
+# ------------------------------------------------------------------ through the command
+def test_fifo_and_device_through_the_command_never_hang(tmp_path, fmu_path):
+    fmu_dir = copy_fmus(tmp_path / "fmus", fmu_path, ("DCMotor", "AFSMC"))
+    fifo = tmp_path / "s.toml"
+    os.mkfifo(fifo)
+    for target in (fifo, "/dev/zero"):
+        p = run_cli("run", "--system", str(target), cwd=tmp_path, fmu_dir=fmu_dir, timeout=60)
+        assert p.returncode == 2 and p.stderr.count("\n") == 1 and p.stderr.startswith("cosim: error: "), p.stderr
+    p = run_cli("run", "--system", str(write(tmp_path, PAPER.replace(THETA_LINK, ""))), "--stop-time", "0.01",
+                "--no-figures", "--out", str(tmp_path / "run"), cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    assert p.stderr.splitlines()[0].startswith("cosim: warning: input fed by no connection or source: controller.theta")
