@@ -7,15 +7,50 @@ Units are those of the fed input (order 0), per second (order 1), per second squ
 (order 2). Discontinuities (step edges, ramp corners, table breakpoints) contribute no
 Dirac terms: derivatives are the one-sided (right) derivative of the piecewise formula.
 
-``make_signal(spec, base_dir)`` builds a signal from the data of a system file (a dict
-with ``kind`` = sine | step | ramp | constant | table | multisine | moves and the kind's
-fields) and raises ``ConfigError`` with one clear line for malformed data. A table is
-read from a CSV ``file`` or given inline as ``times`` and ``values`` lists.
+``make_signal(spec, base_dir, where)`` builds a signal from the data of a system file (a
+dict with ``kind`` = sine | step | ramp | constant | table | multisine | moves and the kind's
+fields) and raises ``ConfigError`` with one clear line for malformed data: a missing
+required field (the line lists the kind's fields), an unknown field, a value that is not a
+number or not finite (naming the field). A table is read from a CSV ``file`` (the format:
+:func:`load_table_csv`) or given inline as ``times`` and ``values`` lists.
+
+Fields of each kind. A field is **required** when any default would change what the
+experiment means -- the size, the time scale or the shape of the signal (a default
+amplitude of 1 would make a 0.05 rad reference 1 rad; a default interpolation would make
+a table of load steps ramps). A default is kept only where the plain reading of the kind
+gives it::
+
+    kind       field          required / default   why
+    sine       amplitude      required             the size of the signal, in the input's unit
+               frequency      required [Hz]        its time scale
+               phase          0 [rad]              "a sine" starts at 0 rising at t = 0
+               offset         0                    "a sine" is centred on zero
+    step       time           required [s]         when it steps (at 0 it would be a constant)
+               after          required             the level it steps to
+               before         0                    a step starts from rest
+    ramp       slope          required [unit/s]    the rate
+               start          0 [s]                a ramp starts with the run (t = 0)
+               offset         0                    from zero
+               stop           never [s]            a ramp goes on (JSON null = never)
+    constant   value          required             the only field (0 would be no source)
+    table      file, or       required             the points: a CSV time,value, or two lists
+               times, values                       of one length, times strictly increasing
+               interpolation  required             'linear' or 'hold' (zero-order hold): a
+                                                   table of steps read linearly is ramps
+    multisine  amplitudes     required             the size of each component
+               frequencies    required [Hz]        >= 0, one per amplitude
+               phases         zeros [rad]          as for sine
+               offset         0                    as for sine
+    moves      times          required [s]         when each point is reached (increasing)
+               positions      required             the points (minimum-jerk between them)
+
+All numbers are finite (``inf``/``nan`` refused); booleans are not numbers.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -211,51 +246,115 @@ class Moves:
         return _out(t, y)
 
 
+#: the number syntax of a table cell: optional sign, ASCII digits, optional fraction, optional
+#: exponent (``0``, ``-1.5``, ``.5``, ``2.``, ``1e-3``, ``+4E+02``); nothing else (no ``1_0``,
+#: no Arabic-Indic or full-width digits, no hexadecimal, no blanks inside)
+NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+#: words Python's float reads that are not finite numbers: refused as non-finite
+_NON_FINITE = re.compile(r"[+-]?(?:inf|infinity|nan)", re.IGNORECASE)
+#: the characters a table line may not hold: every control character but TAB (C0, DEL, C1:
+#: U+000B, U+000C, U+001C-U+001E, U+0085 ...), the Unicode line and paragraph separators and
+#: every space separator but the plain space (no-break space, em space ...)
+_FORBIDDEN = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\u2028\u2029"
+                        "\u00a0\u1680\u2000-\u200a\u202f\u205f\u3000]")
+_LINE_BREAK = re.compile(r"\r\n|\r|\n")
+#: the common row, two unquoted numbers (and a comment): read without splitting it into cells
+_PLAIN_ROW = re.compile(r"[ \t]*(%s)[ \t]*,[ \t]*(%s)[ \t]*(?:#.*)?" % (NUMBER.pattern, NUMBER.pattern), re.DOTALL)
+#: one cell of a row: blanks (space, tab), then a double-quoted text (``""`` is a quote in it)
+#: or an unquoted text without quote or comma, blanks, then a comma or the end of the row
+_CELL = re.compile(r'[ \t]*(?:"((?:[^"]|"")*)"|([^",]*?))[ \t]*(,|\Z)')
+TABLE_FORMAT = ("a row is 'time,value', two plain decimal numbers (optional sign, digits, optional "
+                "fraction and exponent: 0, -1.5, 2.5e-3), each optionally in double quotes")
+
+
+def _split_cells(row: str) -> list[str] | None:
+    """The cells of ``row`` (quotes removed, ``""`` read as ``"``), None if its quoting is
+    malformed. A quoted row is split no further than a third cell (it is refused anyway)."""
+    if '"' not in row:
+        return [c.strip(" \t") for c in row.split(",")]
+    cells, pos = [], 0
+    while len(cells) < 3:
+        m = _CELL.match(row, pos)
+        if m is None:
+            return None
+        cells.append(m.group(1).replace('""', '"') if m.group(1) is not None else m.group(2))
+        if m.group(3) != ",":
+            break
+        pos = m.end()
+    return cells
+
+
+def _is_header(cells: list[str]) -> bool:
+    """The header rule: every cell begins with a letter and is no word float() reads (inf, nan)."""
+    return all(c[:1].isalpha() and not _NON_FINITE.fullmatch(c) for c in cells)
+
+
+def _char_name(ch: str) -> str:
+    import unicodedata
+    names = {"\t": "tab", "\x0b": "vertical tab", "\x0c": "form feed", "\x1c": "file separator",
+             "\x1d": "group separator", "\x1e": "record separator", "\x1f": "unit separator",
+             "\x85": "next line", "\x7f": "delete"}
+    return f"U+{ord(ch):04X} ({names.get(ch) or unicodedata.name(ch, 'control character').lower()})"
+
+
 def load_table_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a CSV of two columns ``time,value`` (one optional header line, '#' comments).
 
-    Refuses, with one line naming the file and line: a missing file, a file that is not
-    a regular file, larger than MAX_TABLE_BYTES or not UTF-8 text, more than MAX_TABLE_ROWS
-    rows, an empty table, malformed or truncated rows, NaN/inf, time not strictly increasing.
+    The format (:data:`TABLE_FORMAT`):
+
+      * The file is UTF-8 text (a leading byte-order mark is dropped), read with
+        :func:`cosim.boundary.read_bytes`: a regular file of at most MAX_TABLE_BYTES.
+      * Lines end at ``\\n``, ``\\r\\n`` or ``\\r`` and at nothing else; a line holding
+        another control character (TAB excepted) or a Unicode line, paragraph or space
+        separator other than the plain space is refused with its line and column.
+      * ``#`` starts a comment to the end of the line; blank lines are skipped.
+      * A row is two cells separated by a comma; blanks (spaces, tabs) around a cell are
+        dropped; a cell may be in double quotes (``"0.5"``; ``""`` is a quote inside).
+      * A data cell is a plain decimal number, :data:`NUMBER`: optional sign, ASCII digits,
+        optional fraction and exponent. ``inf``/``nan`` are refused as not finite; ``1_0``,
+        ``0x10``, Arabic-Indic or full-width digits as malformed.
+      * Header: the first non-comment row is a header, and skipped, if and only if each of its
+        cells (quotes removed) begins with a letter and is not ``inf``/``nan``
+        (``time,T_load``, ``"t [s]","load [N.m]"``). Any other row is data: a first row with
+        a typo (``0,1O``) or with quoted numbers (``"0.0","1.0"``) is never dropped.
+      * At most MAX_TABLE_ROWS data rows, at least one; time strictly increasing.
+
+    Every refusal is a ConfigError of one line naming the file and, for a row, the line
+    number, quoting the row shortened by :func:`cosim.boundary.quote`.
     """
+    from .boundary import decode_utf8, quote, read_bytes
     path = Path(path)
-    try:
-        st = path.stat()
-        if not path.is_file():
-            raise ConfigError(f"table file {path}: not a regular file")
-        if st.st_size > MAX_TABLE_BYTES:
-            raise ConfigError(f"table file {path}: {st.st_size} bytes exceed the limit of {MAX_TABLE_BYTES} bytes")
-        with open(path, "rb") as f:
-            data = f.read(MAX_TABLE_BYTES + 1)
-    except OSError as e:
-        raise ConfigError(f"table file {path}: cannot read ({e.strerror or e})")
-    if len(data) > MAX_TABLE_BYTES:
-        raise ConfigError(f"table file {path}: more than {MAX_TABLE_BYTES} bytes")
+    data = read_bytes(path, "table file", MAX_TABLE_BYTES)
     if b"\0" in data:
         raise ConfigError(f"table file {path}: binary data (NUL bytes), not a CSV text file")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise ConfigError(f"table file {path}: not UTF-8 text (byte {e.start})") from None
-    if text.startswith("\ufeff"):     # a byte order mark (spreadsheet export): the first row was lost
-        text = text[1:]
+    text = decode_utf8(data, f"table file {path}")
+    bad = _FORBIDDEN.search(text)
+    if bad is not None:
+        breaks = list(_LINE_BREAK.finditer(text, 0, bad.start()))
+        lineno, col = len(breaks) + 1, bad.start() - (breaks[-1].end() if breaks else 0) + 1
+        raise ConfigError(f"{path}:{lineno}: character {_char_name(bad.group())} at column {col}: a table line "
+                          f"may hold no control or separator character but tab and space (lines end at \\n, "
+                          f"\\r\\n or \\r)")
     times: list[float] = []
     values: list[float] = []
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        line = raw.split("#", 1)[0].strip()
-        if not line:
-            continue
-        cells = [c.strip() for c in line.split(",")]
-        if len(cells) != 2:
-            raise ConfigError(f"{path}:{lineno}: expected 2 columns 'time,value', got {len(cells)}: {raw.strip()!r}")
-        try:
-            t, v = float(cells[0]), float(cells[1])
-        except ValueError:
-            if not times and lineno == _first_content_line(text) and not any(map(_is_number, cells)):
-                continue  # header line (no cell a number: '0,abc' is a malformed row, not a header)
-            raise ConfigError(f"{path}:{lineno}: malformed row {raw.strip()!r} (numbers expected)")
+    first = True
+    for lineno, raw in enumerate(_LINE_BREAK.split(text), start=1):
+        plain = _PLAIN_ROW.fullmatch(raw)
+        if plain is not None:      # two plain numbers: the same cells the general path finds
+            first = False
+            cells = [plain.group(1), plain.group(2)]
+        else:
+            cells = _cells_of(path, lineno, raw, first)
+            if cells is None:
+                continue
+            first = False
+            if not cells:
+                continue           # the header
+        t, v = float(cells[0]), float(cells[1])
         if not (math.isfinite(t) and math.isfinite(v)):
-            raise ConfigError(f"{path}:{lineno}: non-finite value in row {raw.strip()!r}")
+            row = raw.strip(" \t")
+            raise ConfigError(f"{path}:{lineno}: non-finite value in row {quote(row)} (beyond the largest float); "
+                              f"times and values must be finite numbers")
         if times and t <= times[-1]:
             raise ConfigError(f"{path}:{lineno}: time {t!r} is not greater than the previous time {times[-1]!r} (time must be strictly increasing)")
         times.append(t)
@@ -267,124 +366,180 @@ def load_table_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(times), np.asarray(values)
 
 
-def _is_number(cell: str) -> bool:
-    try:
-        float(cell)
-    except ValueError:
-        return False
-    return True
+def _cells_of(path: Path, lineno: int, raw: str, first: bool) -> list[str] | None:
+    """The two number cells of line ``raw``; None for a blank or comment line, [] for the
+    header (``first``: no row before it); ConfigError for anything else."""
+    from .boundary import quote
+    line = raw.split("#", 1)[0].strip(" \t")
+    if not line:
+        return None
+    row = raw.strip(" \t")
+    cells = _split_cells(line)
+    if cells is None:
+        raise ConfigError(f"{path}:{lineno}: malformed row {quote(row)}: a quoted cell must be a whole cell "
+                          f"(\"0.5\", a quote inside doubled); {TABLE_FORMAT}")
+    if len(cells) != 2:
+        got = len(cells) if len(cells) < 3 or '"' not in line else "more than 2"
+        raise ConfigError(f"{path}:{lineno}: expected 2 columns 'time,value', got {got}: {quote(row)}")
+    if first and _is_header(cells):
+        return []
+    for name, cell in zip(("time", "value"), cells):
+        if NUMBER.fullmatch(cell):
+            continue
+        if _NON_FINITE.fullmatch(cell):
+            raise ConfigError(f"{path}:{lineno}: non-finite value in row {quote(row)}: the {name} "
+                              f"{quote(cell)}; times and values must be finite numbers")
+        raise ConfigError(f"{path}:{lineno}: malformed row {quote(row)} (numbers expected): the {name} "
+                          f"{quote(cell, 40)} is not a number; {TABLE_FORMAT}")
+    return cells
 
 
-def _first_content_line(text: str) -> int:
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        if raw.split("#", 1)[0].strip():
-            return lineno
-    return 0
-
-
-_FIELDS = {
-    "sine": {"amplitude", "frequency", "phase", "offset"},
-    "step": {"time", "before", "after"},
-    "ramp": {"start", "slope", "offset", "stop"},
-    "constant": {"value"},
-    "table": {"file", "interpolation", "times", "values"},
-    "multisine": {"offset", "amplitudes", "frequencies", "phases"},
-    "moves": {"times", "positions"},
+#: Every kind's fields: name -> the default, or REQUIRED. A field is required when any
+#: default would change what the experiment means (the size, the time scale or the shape of
+#: the signal); a default is kept only where the plain reading of the kind's name gives it
+#: (a sine without phase or offset, a step from zero, a ramp from zero at t = 0 that never
+#: stops, a multisine of zero phases). See the module docstring for the reasons.
+REQUIRED = object()
+_SPEC = {
+    "sine": {"amplitude": REQUIRED, "frequency": REQUIRED, "phase": 0.0, "offset": 0.0},
+    "step": {"time": REQUIRED, "after": REQUIRED, "before": 0.0},
+    "ramp": {"slope": REQUIRED, "start": 0.0, "offset": 0.0, "stop": None},
+    "constant": {"value": REQUIRED},
+    # 'file' or ('times' and 'values'): one of the two is required (checked in make_signal)
+    "table": {"file": None, "times": None, "values": None, "interpolation": REQUIRED},
+    "multisine": {"amplitudes": REQUIRED, "frequencies": REQUIRED, "phases": None, "offset": 0.0},
+    "moves": {"times": REQUIRED, "positions": REQUIRED},
 }
+_FIELDS = {kind: set(fields) for kind, fields in _SPEC.items()}
+INTERPOLATIONS = ("linear", "hold")
 
 
 def signal_kinds() -> list[str]:
     return list(_FIELDS)
 
 
-def _num(kind: str, key: str, v: Any) -> float:
+def kind_fields(kind: str) -> str:
+    """The fields of ``kind`` in words, for messages: required ones first, then the defaults."""
+    if kind == "table":
+        return ("table fields: 'file' (a CSV time,value) or 'times' and 'values' (lists), and "
+                "'interpolation' ('linear' or 'hold'), all required")
+    spec = _SPEC[kind]
+    req = [f"'{k}'" for k, d in spec.items() if d is REQUIRED]
+    opt = [f"'{k}' (default {'zeros' if k == 'phases' else 'never' if k == 'stop' else repr(d)})"
+           for k, d in spec.items() if d is not REQUIRED]
+    text = f"{kind} fields: {', '.join(req)} required"
+    return text + (f"; {', '.join(opt)} optional" if opt else "")
+
+
+def _missing(where: str, kind: str, key: str, what: str = "") -> ConfigError:
+    return ConfigError(f"{where}: '{key}'{what} is required ({kind_fields(kind)})")
+
+
+def _num(where: str, key: str, v: Any) -> float:
+    from .boundary import quote
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ConfigError(f"{kind} source: '{key}' must be a number, got {v!r}")
+        raise ConfigError(f"{where}: '{key}' must be a number, got {quote(v)}")
     v = float(v)
     if not math.isfinite(v):
-        raise ConfigError(f"{kind} source: '{key}' must be finite, got {v!r}")
+        raise ConfigError(f"{where}: '{key}' must be finite, got {v!r}")
     return v
 
 
-def _num_list(kind: str, key: str, v: Any) -> np.ndarray:
+def _num_list(where: str, key: str, v: Any) -> np.ndarray:
     """A non-empty list of finite numbers (at most MAX_TABLE_ROWS) as a float array."""
+    from .boundary import quote
     if not isinstance(v, (list, tuple)) or not v:
-        raise ConfigError(f"{kind} source: '{key}' must be a non-empty list of numbers, got {v!r}")
+        raise ConfigError(f"{where}: '{key}' must be a non-empty list of numbers, got {quote(v)}")
     if len(v) > MAX_TABLE_ROWS:
-        raise ConfigError(f"{kind} source: '{key}' has {len(v)} entries, more than {MAX_TABLE_ROWS}")
-    return np.array([_num(kind, f"{key}[{i}]", x) for i, x in enumerate(v)], dtype=float)
+        raise ConfigError(f"{where}: '{key}' has {len(v)} entries, more than {MAX_TABLE_ROWS}")
+    return np.array([_num(where, f"{key}[{i}]", x) for i, x in enumerate(v)], dtype=float)
 
 
-def _same_length(kind: str, arrays: Mapping[str, np.ndarray]) -> None:
+def _same_length(where: str, arrays: Mapping[str, np.ndarray]) -> None:
     (k0, a0), *rest = arrays.items()
     for k, a in rest:
         if len(a) != len(a0):
-            raise ConfigError(f"{kind} source: '{k}' has {len(a)} entries but '{k0}' has {len(a0)}")
+            raise ConfigError(f"{where}: '{k}' has {len(a)} entries but '{k0}' has {len(a0)}")
 
 
-def _increasing(kind: str, times: np.ndarray) -> None:
+def _increasing(where: str, times: np.ndarray) -> None:
     bad = np.flatnonzero(np.diff(times) <= 0)
     if bad.size:
         j = int(bad[0]) + 1
-        raise ConfigError(f"{kind} source: times[{j}] = {float(times[j])!r} is not greater than times[{j - 1}] = "
+        raise ConfigError(f"{where}: times[{j}] = {float(times[j])!r} is not greater than times[{j - 1}] = "
                           f"{float(times[j - 1])!r} (times must be strictly increasing)")
 
 
-def make_signal(spec: Mapping[str, Any], base_dir: Path | None = None):
+def _interpolation(where: str, fields: Mapping[str, Any]) -> str:
+    from .boundary import quote
+    if "interpolation" not in fields:
+        raise _missing(where, "table", "interpolation", " ('linear' or 'hold')")
+    interp = fields["interpolation"]
+    if interp not in INTERPOLATIONS:
+        raise ConfigError(f"{where}: interpolation must be 'linear' or 'hold', got {quote(interp)}")
+    return interp
+
+
+def make_signal(spec: Mapping[str, Any], base_dir: Path | None = None, where: str | None = None):
     """Build a signal from ``spec`` (``kind`` plus the kind's fields, extra keys refused).
 
-    Relative table ``file`` paths are resolved against ``base_dir``.
+    Relative table ``file`` paths are resolved against ``base_dir``. A refusal is one line
+    that starts with ``where`` (default ``"<kind> source"``; a system passes
+    ``"source #2 (sine)"``), names the field and, for a missing one, lists the kind's fields.
     """
+    from .boundary import quote
     from .errors import suggest
     kind = spec.get("kind")
     if kind not in _FIELDS:
-        raise ConfigError(f"unknown source kind {kind!r}{suggest(str(kind), _FIELDS)}")
+        raise ConfigError(f"{where + ': ' if where else ''}unknown source kind {quote(kind)}"
+                          f"{suggest(str(kind), _FIELDS)}")
+    where = where or f"{kind} source"
     fields = {k: v for k, v in spec.items() if k != "kind"}
     extra = set(fields) - _FIELDS[kind]
     if extra:
-        bad = sorted(extra)[0]
-        raise ConfigError(f"{kind} source: unknown field '{bad}'{suggest(bad, sorted(_FIELDS[kind]))}")
+        bad = sorted(map(str, extra))[0]
+        raise ConfigError(f"{where}: unknown field {quote(bad)}{suggest(bad, sorted(_FIELDS[kind]))}")
     if kind == "table":
-        interp = fields.get("interpolation", "linear")
-        if interp not in ("linear", "hold"):
-            raise ConfigError(f"table source: interpolation must be 'linear' or 'hold', got {interp!r}")
+        if "interpolation" in fields:
+            _interpolation(where, fields)
         inline = "times" in fields or "values" in fields
         if inline:
             if "file" in fields:
-                raise ConfigError("table source: give either 'file' or 'times' and 'values', not both")
+                raise ConfigError(f"{where}: give either 'file' or 'times' and 'values', not both")
             if "times" not in fields or "values" not in fields:
-                raise ConfigError("table source: inline tables need both 'times' and 'values' lists")
-            times, values = _num_list(kind, "times", fields["times"]), _num_list(kind, "values", fields["values"])
-            _same_length(kind, {"times": times, "values": values})
-            _increasing(kind, times)
-            return Table(times, values, interp, "<inline table>")
-        if "file" not in fields or not isinstance(fields["file"], str):
-            raise ConfigError("table source: 'file' (path of a CSV time,value) or inline 'times' and 'values' is required")
+                raise ConfigError(f"{where}: inline tables need both 'times' and 'values' lists")
+            times, values = _num_list(where, "times", fields["times"]), _num_list(where, "values", fields["values"])
+            _same_length(where, {"times": times, "values": values})
+            _increasing(where, times)
+            return Table(times, values, _interpolation(where, fields), "<inline table>")
+        if "file" not in fields:
+            raise _missing(where, kind, "file", " (path of a CSV time,value) or inline 'times' and 'values'")
+        if not isinstance(fields["file"], str) or not fields["file"]:
+            raise ConfigError(f"{where}: 'file' must be the path of a CSV time,value, got {quote(fields['file'])}")
+        interp = _interpolation(where, fields)
         p = Path(fields["file"])
         if not p.is_absolute() and base_dir is not None:
             p = Path(base_dir) / p
         times, values = load_table_csv(p)
         return Table(times, values, interp, str(p))
+    for key, default in _SPEC[kind].items():
+        if default is REQUIRED and key not in fields:
+            raise _missing(where, kind, key, " (a list of numbers)" if kind in ("multisine", "moves") else "")
     if kind == "multisine":
-        for key in ("amplitudes", "frequencies"):
-            if key not in fields:
-                raise ConfigError(f"multisine source: '{key}' (a list of numbers) is required")
-        arrays = {k: _num_list(kind, k, fields[k]) for k in ("amplitudes", "frequencies", "phases") if k in fields}
-        _same_length(kind, arrays)
+        arrays = {k: _num_list(where, k, fields[k]) for k in ("amplitudes", "frequencies", "phases") if k in fields}
+        _same_length(where, arrays)
         if np.any(arrays["frequencies"] < 0):
-            raise ConfigError(f"multisine source: frequencies must be >= 0 Hz, got {fields['frequencies']!r}")
+            raise ConfigError(f"{where}: frequencies must be >= 0 Hz, got {quote(fields['frequencies'])}")
         phases = arrays.get("phases", np.zeros_like(arrays["frequencies"]))
         return Multisine(arrays["amplitudes"], arrays["frequencies"], phases,
-                         _num(kind, "offset", fields.get("offset", 0.0)))
+                         _num(where, "offset", fields.get("offset", 0.0)))
     if kind == "moves":
-        for key in ("times", "positions"):
-            if key not in fields:
-                raise ConfigError(f"moves source: '{key}' (a list of numbers) is required")
-        times, pos = _num_list(kind, "times", fields["times"]), _num_list(kind, "positions", fields["positions"])
-        _same_length(kind, {"times": times, "positions": pos})
-        _increasing(kind, times)
+        times, pos = _num_list(where, "times", fields["times"]), _num_list(where, "positions", fields["positions"])
+        _same_length(where, {"times": times, "positions": pos})
+        _increasing(where, times)
         return Moves(times, pos)
-    nums = {k: (None if (k == "stop" and v is None) else _num(kind, k, v)) for k, v in fields.items()}
+    nums = {k: (None if (k == "stop" and fields.get(k, d) is None) else _num(where, k, fields.get(k, d)))
+            for k, d in _SPEC[kind].items()}
     if kind == "sine":
         return Sine(**nums)
     if kind == "step":
@@ -392,6 +547,6 @@ def make_signal(spec: Mapping[str, Any], base_dir: Path | None = None):
     if kind == "ramp":
         r = Ramp(**nums)
         if r.stop is not None and r.stop < r.start:
-            raise ConfigError(f"ramp source: stop {r.stop} is before start {r.start}")
+            raise ConfigError(f"{where}: stop {r.stop} is before start {r.start}")
         return r
-    return Constant(nums.get("value", 0.0))
+    return Constant(nums["value"])

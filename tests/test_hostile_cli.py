@@ -187,7 +187,7 @@ def test_a_load_so_large_the_plant_diverges_names_the_inputs(tmp_path, fmu_dir):
     (tmp_path / "big.toml").write_text('[scenario]\nbase = "paper"\n[[sources]]\nkind = "sine"\namplitude = 0.05\n'
                                        'frequency = 1.0\ntargets = { "controller.theta_ref" = 0, '
                                        '"controller.omega_ref" = 1, "controller.alpha_ref" = 2 }\n[[sources]]\n'
-                                       'kind = "table"\nfile = "big.csv"\ntargets = { "plant.T_load" = 0 }\n')
+                                       'kind = "table"\nfile = "big.csv"\ninterpolation = "linear"\ntargets = { "plant.T_load" = 0 }\n')
     p = cosim("run", "--system", str(tmp_path / "big.toml"), "--stop-time", "0.1", "--no-figures", "--out", "r",
               cwd=tmp_path, fmu_dir=fmu_dir)
     msg = one_line(p, 1)

@@ -42,7 +42,7 @@ def test_ramp_with_and_without_stop():
     np.testing.assert_allclose(r.value(np.array([0.0, 1.0, 1.5, 2.0, 3.0]), 1), [0, 2, 2, 0, 0])
     assert make_signal({"kind": "ramp", "slope": 3.0}).value(2.0) == 6.0
     with pytest.raises(ConfigError):
-        make_signal({"kind": "ramp", "start": 2.0, "stop": 1.0})
+        make_signal({"kind": "ramp", "start": 2.0, "slope": 1.0, "stop": 1.0})
 
 
 def test_constant():
@@ -59,7 +59,7 @@ def write(tmp_path, text, name="tab.csv"):
 
 def test_table_linear_and_hold(tmp_path):
     write(tmp_path, "time,value\n0,0\n1,2\n3,0\n")
-    lin = make_signal({"kind": "table", "file": "tab.csv"}, base_dir=tmp_path)
+    lin = make_signal({"kind": "table", "file": "tab.csv", "interpolation": "linear"}, base_dir=tmp_path)
     np.testing.assert_allclose(lin.value(np.array([-1, 0, 0.5, 1, 2, 3, 4.0])), [0, 0, 1, 2, 1, 0, 0])
     np.testing.assert_allclose(lin.value(np.array([-1, 0.5, 2, 4.0]), 1), [0, 2, -1, 0])
     hold = make_signal({"kind": "table", "file": str(tmp_path / "tab.csv"), "interpolation": "hold"})
@@ -78,7 +78,7 @@ def test_table_linear_and_hold(tmp_path):
 def test_table_errors_one_line_with_file_and_line(tmp_path, text, needle):
     p = write(tmp_path, text)
     with pytest.raises(ConfigError) as ei:
-        make_signal({"kind": "table", "file": str(p)})
+        make_signal({"kind": "table", "file": str(p), "interpolation": "linear"})
     msg = str(ei.value)
     assert "\n" not in msg and str(p) in msg and needle in msg
 
@@ -86,7 +86,7 @@ def test_table_errors_one_line_with_file_and_line(tmp_path, text, needle):
 def test_spec_errors():
     for spec, needle in [({"kind": "sinus"}, "did you mean 'sine'"),
                          ({"kind": "sine", "amplitud": 1}, "did you mean 'amplitude'"),
-                         ({"kind": "sine", "amplitude": "big"}, "must be a number"),
+                         ({"kind": "sine", "amplitude": "big", "frequency": 1.0}, "must be a number"),
                          ({"kind": "table"}, "'file'")]:
         with pytest.raises(ConfigError, match=needle):
             make_signal(spec)
