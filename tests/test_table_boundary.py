@@ -229,3 +229,22 @@ def test_natural_defaults_stay_and_mean_what_they_say():
     assert (r.start, r.offset, r.stop) == (0.0, 0.0, None)
     with pytest.raises(ConfigError, match=r"^source #3 \(sine\): unknown field 'amplitud'.*did you mean 'amplitude'"):
         make_signal({"kind": "sine", "amplitud": 1.0, "frequency": 1.0}, where="source #3 (sine)")
+
+
+# ------------------------------------------------------------------ the TableSignal FMU's text format
+@pytest.mark.parametrize("text, message", [
+    ("0 1; 1_0 5", "table point #2 '1_0 5': numbers expected"),            # float() read 10.0
+    ("0 1; \u0661 2", "table point #2 '\u0661 2': numbers expected"),       # Arabic-Indic one
+    ("0\u20281", "table point #1 '0\\u20281': expected 'time value'"),    # str.split() took U+2028 for a blank
+    ("0\x0b1", "table point #1 '0\\x0b1': expected 'time value'"),
+    ("0 " + "7" * 100 + "x", f"table point #1 {repr('0 ' + '7' * 100 + 'x')[:80]}... (103 characters): "
+                              "numbers expected"),
+])
+def test_the_fmu_table_text_reads_the_same_number_syntax(text, message):
+    """fmu_sources/servo/signal_shapes.parse_table (an SSP archive's TableSignal parameter)."""
+    from fmu_sources.servo.signal_shapes import format_table, parse_table
+    with pytest.raises(ValueError) as exc:
+        parse_table(text)
+    assert str(exc.value) == message
+    times, values = [0.1, 1 / 3, 2.0], [-1e-300, 2 / 3, 5e20]
+    assert parse_table(format_table(times, values).replace("; ", ";\r\n")) == (times, values)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import bisect
 import math
+import re
 from typing import Sequence
 
 NO_STOP = 1e300  #: ramp ``stop`` meaning "never stops"
@@ -92,25 +93,40 @@ def table(t: float, times: Sequence[float], values: Sequence[float], hold: bool 
     return slope * (t - times[i]) + values[i]
 
 
+#: a number of a table text: optional sign, ASCII digits, optional fraction and exponent
+#: (the master's table CSV reads the same syntax, cosim/signals.py); not ``1_0``, not
+#: Arabic-Indic or full-width digits, which Python's float() would read
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?\Z")
+#: the words float() reads that are not finite
+_NON_FINITE = re.compile(r"[+-]?(?:inf|infinity|nan)\Z", re.IGNORECASE)
+#: what separates the two numbers of a point: spaces, tabs, commas (a CR of a CRLF line too)
+_BLANKS = re.compile(r"[ \t\r,]+")
+
+
+def _quote(text: str, limit: int = 80) -> str:
+    r = repr(text)
+    return r if len(r) <= limit else f"{r[:limit]}... ({len(text)} characters)"
+
+
 def parse_table(text: str) -> tuple[list, list]:
-    """Parse ``"t0 y0; t1 y1; ..."`` (pairs separated by ';' or newlines, numbers by ',' or
-    blanks). Raises ValueError naming the problem (empty, malformed, non-finite, time not
-    strictly increasing)."""
+    """Parse ``"t0 y0; t1 y1; ..."`` (pairs separated by ';' or newlines, numbers by ',',
+    spaces or tabs; a number is an optional sign, ASCII digits, an optional fraction and
+    exponent). Raises ValueError naming the problem (empty, malformed, non-finite, time not
+    strictly increasing), quoting the point shortened to 80 characters."""
     times: list = []
     values: list = []
     for k, chunk in enumerate(text.replace("\n", ";").split(";"), start=1):
-        chunk = chunk.strip()
+        chunk = chunk.strip(" \t\r")
         if not chunk:
             continue
-        cells = chunk.replace(",", " ").split()
+        cells = [c for c in _BLANKS.split(chunk) if c]
         if len(cells) != 2:
-            raise ValueError(f"table point #{k} {chunk!r}: expected 'time value'")
-        try:
-            t, v = float(cells[0]), float(cells[1])
-        except ValueError:
-            raise ValueError(f"table point #{k} {chunk!r}: numbers expected") from None
+            raise ValueError(f"table point #{k} {_quote(chunk)}: expected 'time value'")
+        if not all(_NUMBER.match(c) or _NON_FINITE.match(c) for c in cells):
+            raise ValueError(f"table point #{k} {_quote(chunk)}: numbers expected") from None
+        t, v = float(cells[0]), float(cells[1])
         if not (math.isfinite(t) and math.isfinite(v)):
-            raise ValueError(f"table point #{k} {chunk!r}: non-finite value")
+            raise ValueError(f"table point #{k} {_quote(chunk)}: non-finite value")
         if times and t <= times[-1]:
             raise ValueError(f"table point #{k}: time {t!r} is not greater than the previous time {times[-1]!r}")
         times.append(t)
