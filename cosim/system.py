@@ -12,7 +12,8 @@ Contract:
     ``check_param_name``, ``apply_params`` and ``parse_set_value`` are its parts (also
     used by ``cosim sweep`` and the Python API): names ``inst.param`` or ``source.N.field``.
 
-Schema (keys; everything is SI, times in s)::
+Schema (keys; everything is SI, times in s; declared in ``cosim.system_schema``, published as
+cosim/system.schema.json and docs/system_file.md)::
 
     name = "..."                    # optional, free text
     start_time = 0.0                # [s], default 0
@@ -47,6 +48,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from . import system_schema as schema
 from .boundary import check_name, check_name_with_ext, quote
 from .errors import ConfigError, suggest
 from .signals import make_signal
@@ -425,8 +427,12 @@ def _check_param_value(inst: str, name: str, v: Any) -> None:
 
 
 # ---------------------------------------------------------------------- loading
-_TOP_KEYS = {"name", "start_time", "stop_time", "step", "algorithm", "order", "instances",
-             "connections", "sources", "metrics", "figures", "limits", "unconnected"}
+# the allowed keys of each table, from the one declaration of the file's schema
+_TOP_KEYS = schema.keys()
+_INSTANCE_KEYS = schema.keys("instances", "*")
+_METRICS_KEYS = schema.keys("metrics")
+_FIGURE_KEYS = schema.keys("figures")
+_SERIES_KEYS = schema.keys("figures", "series")
 
 
 def _expect(cond: bool, msg: str) -> None:
@@ -460,7 +466,7 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
     instances: dict[str, InstanceSpec] = {}
     _expect(isinstance(d["instances"], Mapping), "system: 'instances' must be a table of name -> {fmu, parameters}")
     for name, spec in d["instances"].items():
-        _keys(spec, {"fmu", "parameters"}, f"instance '{name}'")
+        _keys(spec, _INSTANCE_KEYS, f"instance '{name}'")
         _expect("fmu" in spec, f"instance '{name}': 'fmu' (model name or .fmu path) is required")
         params = spec.get("parameters", {})
         _expect(isinstance(params, Mapping), f"instance '{name}': 'parameters' must be a table")
@@ -493,7 +499,7 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
     metrics = None
     if "metrics" in d:
         m = d["metrics"]
-        _keys(m, {"window_start", "window_end", "tracking", "control", "estimates"}, "metrics")
+        _keys(m, _METRICS_KEYS, "metrics")
         tracking = None
         if "tracking" in m:
             _keys(m["tracking"], {"actual", "reference"}, "metrics.tracking")
@@ -521,12 +527,12 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
     raw_figs = d.get("figures", [])
     _expect(isinstance(raw_figs, list), "system: 'figures' must be a list of tables")
     for f in raw_figs:
-        _keys(f, {"file", "title", "ylabel", "series"}, "figure")
+        _keys(f, _FIGURE_KEYS, "figure")
         _expect("file" in f, "figure: 'file' is required")
         series = []
         _expect(isinstance(f.get("series"), list), f"figure {f['file']!r}: 'series' must be a list")
         for s in f["series"]:
-            _keys(s, {"column", "expr", "label"}, f"figure {f['file']!r} series")
+            _keys(s, _SERIES_KEYS, f"figure {f['file']!r} series")
             _expect(("column" in s) != ("expr" in s), f"figure {f['file']!r}: each series needs exactly one of 'column' or 'expr'")
             key = "column" if "column" in s else "expr"
             col = _str(s[key], f"figure {f['file']!r} series {key}")
