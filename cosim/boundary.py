@@ -18,6 +18,8 @@ live in one place:
     pipe can neither hang a command nor fill its memory), at most ``max_bytes``; text is
     UTF-8 (a byte-order mark is dropped), and a file in another encoding is refused naming
     the line of the first byte that is not UTF-8.
+  * :func:`decimal` -- a number written as text, by one syntax (no ``1_0``, no non-ASCII
+    digits, finite).
   * :func:`check_regular_file` -- the same check for a file that a library opens itself
     (a zip archive).
 
@@ -26,6 +28,7 @@ the name and what is allowed; a quoted name is shortened to :data:`QUOTE_MAX` ch
 """
 from __future__ import annotations
 
+import math
 import os
 import re
 import stat
@@ -44,6 +47,10 @@ QUOTE_MAX = 80
 EXTENSIONS = ("", ".png", ".csv", ".json", ".md", ".fmu", ".ssp", ".toml", ".txt")
 #: largest system or scenario file (TOML or JSON)
 MAX_SYSTEM_FILE_BYTES = 16 * 1024 * 1024
+#: a number written as text (a table cell, a --set value, a sweep's grid): optional sign, ASCII
+#: digits, optional fraction, optional exponent. Python's float() also reads ``1_0`` (as 10),
+#: non-ASCII digits and surrounding blanks of any kind; this does not.
+DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?\Z")
 
 
 def quote(text, limit: int = QUOTE_MAX) -> str:
@@ -91,6 +98,21 @@ def check_name_with_ext(filename, what: str, exts: tuple[str, ...]) -> tuple[str
         raise ConfigError(f"{what} {quote(filename)}: must be a plain file name <name>{'|'.join(exts)}, "
                           f"the name {NAME_RULE}")
     return stem, f".{ext}"
+
+
+def decimal(text, what: str) -> float:
+    """The finite number written as ``text`` (:data:`DECIMAL`, blanks around it allowed);
+    ConfigError ``<what>: 'text' is not a number (...)`` otherwise."""
+    t = str(text).strip(" \t")
+    if re.fullmatch(r"[+-]?(?:inf|infinity|nan)", t, re.IGNORECASE):
+        raise ConfigError(f"{what}: {quote(t)} is not finite")
+    if not DECIMAL.match(t):
+        raise ConfigError(f"{what}: {quote(t)} is not a number (digits with an optional sign, fraction and "
+                          "exponent, such as 2, -0.5 or 1e-3)")
+    v = float(t)
+    if not math.isfinite(v):
+        raise ConfigError(f"{what}: {quote(t)} is not finite")
+    return v
 
 
 def _kind(mode: int) -> str:

@@ -49,7 +49,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from . import system_schema as schema
-from .boundary import check_name, check_name_with_ext, quote
+from .boundary import check_name, check_name_with_ext, decimal, quote
 from .errors import ConfigError, suggest
 from .signals import make_signal
 
@@ -634,13 +634,7 @@ def parse_set_value(text: str, where: str) -> Any:
     t = str(text).strip()
     if t.lower() in ("true", "false"):
         return t.lower() == "true"
-    try:
-        v = float(t)
-    except ValueError:
-        raise ConfigError(f"{where}: {t!r} is not a number") from None
-    if not math.isfinite(v):
-        raise ConfigError(f"{where}: {t!r} is not finite")
-    return v
+    return decimal(t, where)
 
 
 def override(system: System, sets: list[str], models: Mapping[str, Any] | None = None) -> System:
@@ -685,12 +679,7 @@ def override(system: System, sets: list[str], models: Mapping[str, Any] | None =
         if text.lower() in ("true", "false"):
             value: Any = text.lower() == "true"
         else:
-            try:
-                value = float(text)
-            except ValueError:
-                raise ConfigError(f"--set {s!r}: value {text!r} is not a number") from None
-            if not math.isfinite(value):
-                raise ConfigError(f"--set {s!r}: value {text!r} is not finite")
+            value = decimal(text, f"--set {quote(s)}: value")
         if models is not None and inst in models:
             valid = models[inst].parameter_names
             if pname not in valid:

@@ -77,3 +77,28 @@ def test_text_is_utf8_with_or_without_a_bom_and_other_encodings_name_the_line(tm
     f.write_bytes("a = 1\n".encode("utf-16"))
     with pytest.raises(ConfigError, match=r":1: not UTF-8 text \(it looks like UTF-16\)"):
         boundary.read_text(f, "system file", 100)
+
+
+@pytest.mark.parametrize("text,value", [("2", 2.0), (" -0.5 ", -0.5), ("1e-3", 1e-3), (".5", 0.5), ("+5.", 5.0)])
+def test_decimal_reads_plain_numbers(text, value):
+    assert boundary.decimal(text, "x") == value
+
+
+@pytest.mark.parametrize("text,words", [("1_0", "is not a number"), ("\u0661", "is not a number"),
+                                        ("\uff11", "is not a number"), ("0x10", "is not a number"),
+                                        ("inf", "is not finite"), ("1e400", "is not finite"), ("", "is not a number")])
+def test_decimal_refuses_what_float_would_misread(text, words):
+    with pytest.raises(ConfigError, match=words):
+        boundary.decimal(text, "x")
+
+
+def test_a_set_value_and_a_grid_use_the_one_number_syntax():
+    from cosim.system_files import load_builtin_system
+    from cosim.system import override
+    from cosim.sweep.design import parse_values
+    system = load_builtin_system()
+    assert override(system, ["plant.R=1.5"]).instances["plant"].parameters["R"] == 1.5
+    with pytest.raises(ConfigError, match=r"--set 'plant.R=1_0': value: '1_0' is not a number"):
+        override(system, ["plant.R=1_0"])
+    with pytest.raises(ConfigError, match="is not a number"):
+        parse_values("1_0,2", "--grid plant.R")

@@ -47,6 +47,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ..boundary import decimal
 from ..errors import ConfigError, suggest
 # parameter assignment belongs to the System (cosim.system); re-exported for the sweep's callers
 from ..system import (SOURCE_PREFIX, apply_params, check_param_name, is_source_param,  # noqa: F401
@@ -60,13 +61,8 @@ DISTRIBUTIONS = ("uniform", "normal", "loguniform")
 
 # ---------------------------------------------------------------------- numbers
 def _float(text: str, where: str) -> float:
-    try:
-        v = float(str(text).strip())
-    except ValueError:
-        raise ConfigError(f"{where}: {str(text).strip()!r} is not a number") from None
-    if not math.isfinite(v):
-        raise ConfigError(f"{where}: {str(text).strip()!r} is not finite")
-    return v
+    """The number written as ``text`` (cosim.boundary.decimal: no ``1_0``, no non-ASCII digits)."""
+    return decimal(text, where)
 
 
 def parse_values(text: Any, where: str) -> tuple[list[float], bool]:
