@@ -258,29 +258,42 @@ _NON_FINITE = re.compile(r"[+-]?(?:inf|infinity|nan)", re.IGNORECASE)
 _FORBIDDEN = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\u2028\u2029"
                         "\u00a0\u1680\u2000-\u200a\u202f\u205f\u3000]")
 _LINE_BREAK = re.compile(r"\r\n|\r|\n")
+_BLANKS = re.compile(r"[ \t]*")
 #: the common row, two unquoted numbers (and a comment): read without splitting it into cells
 _PLAIN_ROW = re.compile(r"[ \t]*(%s)[ \t]*,[ \t]*(%s)[ \t]*(?:#.*)?" % (NUMBER.pattern, NUMBER.pattern), re.DOTALL)
-#: one cell of a row: blanks (space, tab), then a double-quoted text (``""`` is a quote in it)
-#: or an unquoted text without quote or comma, blanks, then a comma or the end of the row
-_CELL = re.compile(r'[ \t]*(?:"((?:[^"]|"")*)"|([^",]*?))[ \t]*(,|\Z)')
 TABLE_FORMAT = ("a row is 'time,value', two plain decimal numbers (optional sign, digits, optional "
                 "fraction and exponent: 0, -1.5, 2.5e-3), each optionally in double quotes")
 
 
 def _split_cells(row: str) -> list[str] | None:
-    """The cells of ``row`` (quotes removed, ``""`` read as ``"``), None if its quoting is
-    malformed. A quoted row is split no further than a third cell (it is refused anyway)."""
+    """The cells of ``row`` (quotes removed), None if its quoting is malformed (a quote
+    inside a cell, text after a closing quote, no closing quote). A quoted row is split no
+    further than a third cell (it is refused anyway). One pass, linear in the row's length."""
     if '"' not in row:
         return [c.strip(" \t") for c in row.split(",")]
-    cells, pos = [], 0
+    cells: list[str] = []
+    pos, n = 0, len(row)
     while len(cells) < 3:
-        m = _CELL.match(row, pos)
-        if m is None:
-            return None
-        cells.append(m.group(1).replace('""', '"') if m.group(1) is not None else m.group(2))
-        if m.group(3) != ",":
+        pos = _BLANKS.match(row, pos).end()
+        if pos < n and row[pos] == '"':
+            j = row.find('"', pos + 1)
+            if j < 0:
+                return None                            # no closing quote
+            cells.append(row[pos + 1:j])
+            pos = _BLANKS.match(row, j + 1).end()
+            if pos < n and row[pos] != ",":
+                return None                            # text after the closing quote
+        else:
+            j = row.find(",", pos)
+            end = n if j < 0 else j
+            cell = row[pos:end]
+            if '"' in cell:
+                return None                            # a quote inside an unquoted cell
+            cells.append(cell.strip(" \t"))
+            pos = end
+        if pos >= n:
             break
-        pos = m.end()
+        pos += 1                                       # the comma
     return cells
 
 
@@ -309,7 +322,8 @@ def load_table_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
         separator other than the plain space is refused with its line and column.
       * ``#`` starts a comment to the end of the line; blank lines are skipped.
       * A row is two cells separated by a comma; blanks (spaces, tabs) around a cell are
-        dropped; a cell may be in double quotes (``"0.5"``; ``""`` is a quote inside).
+        dropped; a whole cell may be in double quotes (``"0.5"``, ``"t, s"``), and no
+        other quote may be in a row (no ``""`` escape).
       * A data cell is a plain decimal number, :data:`NUMBER`: optional sign, ASCII digits,
         optional fraction and exponent. ``inf``/``nan`` are refused as not finite; ``1_0``,
         ``0x10``, Arabic-Indic or full-width digits as malformed.
@@ -377,7 +391,7 @@ def _cells_of(path: Path, lineno: int, raw: str, first: bool) -> list[str] | Non
     cells = _split_cells(line)
     if cells is None:
         raise ConfigError(f"{path}:{lineno}: malformed row {quote(row)}: a quoted cell must be a whole cell "
-                          f"(\"0.5\", a quote inside doubled); {TABLE_FORMAT}")
+                          f"(\"0.5\"), no quote inside it; {TABLE_FORMAT}")
     if len(cells) != 2:
         got = len(cells) if len(cells) < 3 or '"' not in line else "more than 2"
         raise ConfigError(f"{path}:{lineno}: expected 2 columns 'time,value', got {got}: {quote(row)}")

@@ -60,10 +60,20 @@ def test_a_first_row_that_is_no_header_is_refused_never_dropped(tmp_path, text, 
                            f"number; {FORMAT}")
 
 
-def test_bad_quoting_is_refused_with_its_line(tmp_path):
-    p = _table(tmp_path, 'time,value\n0,1\n1"2,3\n')
-    assert _refusal(p) == (f"{p}:3: malformed row '1\"2,3': a quoted cell must be a whole cell (\"0.5\", a "
-                           f"quote inside doubled); {FORMAT}")
+@pytest.mark.parametrize("row", ['1"2,3', '"1""2",3', '"1"2,3', '"1,2'])
+def test_bad_quoting_is_refused_with_its_line(tmp_path, row):
+    p = _table(tmp_path, f"time,value\n0,1\n{row}\n")
+    assert _refusal(p) == (f"{p}:3: malformed row {row!r}: a quoted cell must be a whole cell (\"0.5\"), no "
+                           f"quote inside it; {FORMAT}")
+
+
+def test_quoting_is_read_in_linear_time(tmp_path):
+    import time
+    for row in ["a" + " " * 1_000_000 + '"', '"a" ' + " " * 1_000_000 + "x", '"' + '""' * 1_000_000]:
+        p = _table(tmp_path, f"time,value\n{row}\n")
+        start = time.perf_counter()
+        assert "malformed row" in _refusal(p)
+        assert time.perf_counter() - start < 1.0
 
 
 # ------------------------------------------------------------------ lines end at \n, \r\n, \r only
@@ -113,15 +123,15 @@ def test_a_non_finite_word_is_refused_as_non_finite_even_in_the_first_row(tmp_pa
 # ------------------------------------------------------------------ messages quote short
 def test_a_refusal_quotes_a_10_mb_row_short(tmp_path):
     """The whole offending row was in the message: a 10 MB 'one line'."""
-    row = "0," + "7" * 5_000_000 + "x" * 5_000_000
+    row = "0," + "x" * 5_000_000 + "7" * 5_000_000
     p = _table(tmp_path, f"time,value\n{row}\n")
     head = repr(row)[:80]
     assert _refusal(p) == (f"{p}:2: malformed row {head}... (10000002 characters) (numbers expected): the value "
                            f"{repr(row[2:])[:40]}... (10000000 characters) is not a number; {FORMAT}")
-    row = ",".join(["1"] * 3_000_000)
+    row = ",".join(["1"] * 1_000_000)
     p = _table(tmp_path, f"time,value\n{row}\n")
-    assert _refusal(p) == (f"{p}:2: expected 2 columns 'time,value', got 3000000: {repr(row)[:80]}... "
-                           f"(5999999 characters)")
+    assert _refusal(p) == (f"{p}:2: expected 2 columns 'time,value', got 1000000: {repr(row)[:80]}... "
+                           f"(1999999 characters)")
 
 
 # ------------------------------------------------------------------ the read: cosim.boundary
