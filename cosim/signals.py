@@ -57,6 +57,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .boundary import DECIMAL
 from .errors import ConfigError
 
 MAX_ORDER = 2
@@ -249,7 +250,8 @@ class Moves:
 #: the number syntax of a table cell: optional sign, ASCII digits, optional fraction, optional
 #: exponent (``0``, ``-1.5``, ``.5``, ``2.``, ``1e-3``, ``+4E+02``); nothing else (no ``1_0``,
 #: no Arabic-Indic or full-width digits, no hexadecimal, no blanks inside)
-NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+#: (the syntax of every number written as text: cosim.boundary.DECIMAL)
+NUMBER = re.compile(DECIMAL.pattern.removesuffix(r"\Z"))
 #: words Python's float reads that are not finite numbers: refused as non-finite
 _NON_FINITE = re.compile(r"[+-]?(?:inf|infinity|nan)", re.IGNORECASE)
 #: the characters a table line may not hold: every control character but TAB (C0, DEL, C1:
