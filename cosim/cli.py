@@ -363,7 +363,11 @@ def _cmd_run(args) -> int:
         finally:
             progress.done()
     print(f"run folder: {_shown(result.folder)}")
-    print(f"steps: {result.steps}, co-simulation loop {result.wall_time_s:.2f} s")
+    m = result.metrics
+    # the experiment as run, whatever the files left to defaults or took from a base system
+    experiment = (f" (t = {m['start_time']:g} to {m['stop_time']:g} s, step {m['step']:g} s, {m['algorithm']})"
+                  if all(k in m for k in ("start_time", "stop_time", "step", "algorithm")) else "")
+    print(f"steps: {result.steps}{experiment}, co-simulation loop {result.wall_time_s:.2f} s")
     print(_summary(result.metrics))
     return 0
 

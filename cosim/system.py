@@ -27,7 +27,8 @@ cosim/system.schema.json and docs/system_file.md)::
     connections = [ { from = "plant.theta", to = "controller.theta" } ]  # or [["a.y","b.u"]]
     [[sources]]
     kind = "sine"                   # sine | step | ramp | constant | table | multisine | moves (cosim.signals)
-    amplitude = 0.05                # ... fields of the kind
+    amplitude = 0.05                # ... fields of the kind (docs/system_file.md)
+    frequency = 1.0
     targets = { "controller.theta_ref" = 0, "controller.omega_ref" = 1 }  # input -> derivative order
     [metrics]  (see cosim.metrics)  and  [[figures]]  (see cosim.plots)
     [limits]                        # divergence guard: bound on |output|, checked at every read
@@ -100,8 +101,8 @@ class Source:
     spec: dict[str, Any]
     targets: dict[str, int]
 
-    def make(self, base_dir: Path | None = None):
-        return make_signal(self.spec, base_dir)
+    def make(self, base_dir: Path | None = None, where: str | None = None):
+        return make_signal(self.spec, base_dir, where)
 
 
 @dataclass
@@ -280,7 +281,7 @@ class System:
                 raise ConfigError(f"input {c.target} is fed twice: by {fed[c.target]} and by connection from {c.source}")
             fed[c.target] = f"connection from {c.source}"
         for i, s in enumerate(self.sources):
-            s.make(self.base_dir)
+            s.make(self.base_dir, f"source #{i + 1} ({s.spec.get('kind')})")
             if not s.targets:
                 raise ConfigError(f"source #{i + 1} ({s.spec.get('kind')}) has no targets")
             for tgt, order in s.targets.items():

@@ -27,16 +27,17 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import sys
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-from .boundary import MAX_SYSTEM_FILE_BYTES, read_text
+from .boundary import MAX_SYSTEM_FILE_BYTES, quote, read_text
 from .errors import ConfigError, suggest
 from .ssp import import_ssp
-from .system import System, system_from_dict
+from .system import MAX_TEXT, System, system_from_dict
 
 SCENARIO_KEYS = {"description", "base", "controller_parameters"}
 
@@ -191,12 +192,20 @@ def scenario_from_data(data: Mapping, name: str, folder: Path) -> Scenario:
     params = meta.get("controller_parameters", {})
     if not isinstance(params, Mapping):
         raise ConfigError(f"scenario {name!r}: scenario.controller_parameters must be a table of name = value")
+    for k, v in params.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"scenario {name!r}: scenario.controller_parameters.{k} must be a finite number, "
+                              f"got {quote(v)}")
+    description = meta.get("description", "")
+    if not isinstance(description, str) or len(description) > MAX_TEXT:
+        raise ConfigError(f"scenario {name!r}: scenario.description must be one line of text of at most "
+                          f"{MAX_TEXT} characters, got {quote(description)}")
     merged = _merge(_base_data(meta.get("base", "paper"), name, folder), data)
     try:
         system = system_from_dict(merged, base_dir=folder)
     except ConfigError as e:
         raise ConfigError(f"scenario {name!r}: {e}") from None
-    return Scenario(name, " ".join(str(meta.get("description", "")).split()), system, dict(params))
+    return Scenario(name, " ".join(description.split()), system, dict(params))
 
 
 def load_scenario_file(path: str | Path) -> Scenario:
