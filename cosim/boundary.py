@@ -175,7 +175,7 @@ def decode_utf8(data: bytes, where: str) -> str:
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as e:
-        line = data.count(b"\n", 0, e.start) + 1
+        line = len(re.split(rb"\r\n|\r|\n", data[:e.start]))      # any of the three line ends
         hint = " (it looks like UTF-16)" if data[:2] in (b"\xff\xfe", b"\xfe\xff") or b"\0" in data[:64] else ""
         raise ConfigError(f"{where}:{line}: not UTF-8 text{hint}: byte 0x{data[e.start]:02x} at offset "
                           f"{e.start}; save the file as UTF-8") from None

@@ -74,6 +74,9 @@ def test_text_is_utf8_with_or_without_a_bom_and_other_encodings_name_the_line(tm
     f.write_bytes("a = 1\nb = 'é'\n".encode("latin-1"))
     with pytest.raises(ConfigError, match=r"s.toml:2: not UTF-8 text: byte 0xe9"):
         boundary.read_text(f, "system file", 100)
+    f.write_bytes("a = 1\rb = 2\r\nc = 'é'\n".encode("latin-1"))
+    with pytest.raises(ConfigError, match=r"s.toml:3: not UTF-8 text"):
+        boundary.read_text(f, "system file", 100)
     f.write_bytes("a = 1\n".encode("utf-16"))
     with pytest.raises(ConfigError, match=r":1: not UTF-8 text \(it looks like UTF-16\)"):
         boundary.read_text(f, "system file", 100)
