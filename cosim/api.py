@@ -2,13 +2,35 @@
 
 Everything here is also reachable as ``cosim.<name>`` (``import cosim`` itself loads none of
 it until a name is used). The command line (:mod:`cosim.cli`) parses its options and calls
-these functions; the refusals are the same :class:`ConfigError` lines.
+these functions; a refusal is the same :class:`ConfigError` line, in each one's words: the
+command line names its options (``--set 'plant.R=0'``, ``pass --overwrite``), the API its
+keyword arguments (``params={'plant.R': 0.0}``, ``pass overwrite=True``).
 
 Runs are in memory by default: nothing is written where you work (the co-simulation passes
 through a private temporary folder, removed when the call returns). Give ``out`` to keep a
 run folder as ``cosim run --out`` writes it; the same rules apply: an existing run folder is
 refused unless ``overwrite=True``, which replaces it whole (no file of the earlier run stays),
 and a folder holding anything that is not cosim output is never replaced.
+
+Every function checks its arguments first, before anything is read, built, written or run
+(:mod:`cosim.arguments`): a wrong type or value is a ConfigError whose one line starts with
+the keyword's name (``stop_time: must be a finite number > 0, got 1e+400``), never a raw
+TypeError from deep inside. The contract:
+
+* a number (``stop_time``, ``step``, ``window_start``, a value of ``params`` or ``grid``)
+  is any real number type -- ``int``, ``float``, ``numbers.Real``, a numpy integer or
+  floating scalar (``np.float64(0.05)``) -- but not a bool; it must be finite and is used
+  as a float; ``stop_time`` and ``step`` must be > 0;
+* a flag (``overwrite``, ``figures``, ``resume``...) is ``True`` or ``False``;
+* a name (``controller``, ``algorithm``, ``suite``...) is a non-empty str; a path
+  (``out``, ``fmu_dir``, ``plant``, a folder or file) a non-empty str or ``os.PathLike``;
+* a count (``workers``, ``samples``) an integer >= 1 (``seed`` >= 0), not a float;
+* a callback (``progress`` of :func:`run` and :func:`compare_controllers`) a callable or
+  None;
+* a controller label (a key of the ``controllers`` dict, or a controller's name or FMU
+  stem), which names its run folder, follows the one name rule
+  (:func:`cosim.boundary.check_name`: an ASCII letter first, then letters, digits, ``_``,
+  ``-`` or spaces), so that no label can write outside the output folder.
 
 Arguments shared by :func:`run`, :func:`compare_controllers`, :func:`prepare` and :func:`export_ssp`:
 
@@ -19,23 +41,26 @@ Arguments shared by :func:`run`, :func:`compare_controllers`, :func:`prepare` an
   ``system``; its controller parameters are set on whichever controller runs;
 * ``controller``: ``"afsmc"``, ``"smc"``, ``"pid"`` or the path of an FMU with the
   controller interface; ``plant``: the path of a plant FMU (instead of DCMotor);
-* ``params``: parameters as ``{"instance.name": value}`` (``--set``; also
-  ``"source.N.field"``, a numeric field of the N-th signal source); the names are checked
-  against the FMUs' modelDescriptions (:func:`parameters` lists them);
+* ``params``: parameters as ``{"instance.name": value}``, a value a number or a bool
+  (``cosim run --set``; also ``"source.N.field"``, a numeric field of the N-th signal
+  source); the names are checked against the FMUs' modelDescriptions (:func:`parameters`
+  lists them);
 * ``stop_time``, ``step`` [s], ``algorithm`` (``"gauss-seidel"`` or ``"jacobi"``),
   ``backend`` (``"fmi"`` or ``"direct"``), ``fmu_dir`` (where built-in FMUs are built
   and cached; default ``$COSIM_FMU_DIR`` or ``~/.cache/servo-cosim/fmus``).
 
 Errors: :class:`ConfigError` (input refused before anything ran; one line, the message
-``cosim`` prints after ``cosim: error:``), :class:`SimulationError` (a run failed; its
-``result`` holds the rows up to the failure), :class:`BuildError` (an FMU could not be
-built); all are :class:`CosimError`.
+``cosim`` prints after ``cosim: error:``, naming keyword arguments where it names
+options), :class:`SimulationError` (a run failed; its ``result`` holds the rows up to the
+failure), :class:`BuildError` (an FMU could not be built); all are :class:`CosimError`.
 """
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import copy
 import csv
+import functools
 import json
 import numbers
 import os
@@ -47,6 +72,8 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from . import arguments as arg
+from .boundary import check_name, child
 from .errors import BuildError, ConfigError, CosimError, CosimWarning, SimulationError
 from .system import System, system_from_dict
 
@@ -64,6 +91,133 @@ RUN_INFO_KEYS = ("status", "message", "wall_time_s", "steps", "steps_done", "ste
 TEXT_COLUMNS = ("case_id", "case", "controller", "status", "message", "worker", "family", "seed_set", "base")
 
 ProgressFn = Callable[[int, int, float], None]
+#: the coupling algorithms and the backends a run takes
+ALGORITHMS = ("gauss-seidel", "jacobi")
+BACKENDS = ("fmi", "direct")
+
+
+# ---------------------------------------------------------------------- the API's words
+#: who called the public function running now: "cli" (the command line, cosim.cli, whose
+#: messages name its options) or "api" (any other caller: the keyword arguments); None
+#: outside a call
+_VOICE: contextvars.ContextVar = contextvars.ContextVar("cosim_api_voice", default=None)
+
+
+def _public(controller: str = "controller"):
+    """Decorator of a public function: a ConfigError leaving it is in the API's words
+    (:func:`cosim.arguments.api_words`; ``controller``: the keyword ``--controller`` is in
+    this function), unless the command line called it (it keeps its options' names). A
+    function called inside another keeps the outer caller's words."""
+    def decorate(fn):
+        @functools.wraps(fn)
+        def call(*args, **kwargs):
+            voice = _VOICE.get() or ("cli" if sys._getframe(1).f_globals.get("__name__") == "cosim.cli" else "api")
+            token = _VOICE.set(voice)
+            try:
+                return fn(*args, **kwargs)
+            except ConfigError as e:
+                if voice == "api" and e.args:
+                    e.args = (arg.api_words(str(e), controller),)
+                raise
+            finally:
+                _VOICE.reset(token)
+        return call
+    return decorate
+
+
+def _words(text: str, controller: str = "controller") -> str:
+    """``text`` in the words of the caller of the public function running now."""
+    return arg.api_words(text, controller) if _VOICE.get() == "api" else text
+
+
+class _WordsStream:
+    """A text stream that writes the lines ``cosim: ...`` (a warning, a note) in the API's
+    words, everything else (a progress line) as given."""
+
+    def __init__(self, stream, controller: str):
+        self._stream, self._controller = stream, controller
+
+    def write(self, s):
+        if isinstance(s, str) and s.startswith("cosim: "):
+            s = arg.api_words(s, self._controller)
+        return self._stream.write(s)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+@contextlib.contextmanager
+def _stderr_words(controller: str) -> Iterator[None]:
+    """While the block runs, the lines an engine prints on stderr (``cosim: warning: ...
+    (give --window-start)``) are in the words of the caller (see :func:`_public`)."""
+    if _VOICE.get() != "api":
+        yield
+        return
+    kept = sys.stderr
+    sys.stderr = _WordsStream(kept, controller)
+    try:
+        yield
+    finally:
+        if isinstance(sys.stderr, _WordsStream):
+            sys.stderr = kept
+
+
+# ---------------------------------------------------------------------- the arguments
+def _system_arg(system):
+    if system is None or isinstance(system, System):
+        return system
+    return arg.path(system, "system", what="a System, a built-in system name or a system file")
+
+
+def _out_arg(out):
+    """``out`` checked: None, a path or a :class:`NewFolder`."""
+    return out if isinstance(out, NewFolder) else arg.path(out, "out", what="a folder or a NewFolder")
+
+
+def _experiment_args(system=None, scenario=None, controller=None, plant=None, params=None, stop_time=None,
+                     step=None, algorithm=None, fmu_dir=None) -> dict:
+    """The arguments shared by run, compare_controllers, prepare and export_ssp, checked
+    (ConfigError naming the keyword) and normalised (numbers as float)."""
+    return {"system": _system_arg(system),
+            "scenario": arg.path(scenario, "scenario", what="a scenario name (list_scenarios()) or a scenario file"),
+            "controller": arg.path(controller, "controller",
+                                   what="'afsmc', 'smc', 'pid' or the path of a controller FMU"),
+            "plant": arg.path(plant, "plant", what="the path of a plant FMU"),
+            "params": arg.params(params),
+            "stop_time": arg.positive(stop_time, "stop_time"), "step": arg.positive(step, "step"),
+            "algorithm": arg.choice(algorithm, "algorithm", ALGORITHMS),
+            "fmu_dir": arg.path(fmu_dir, "fmu_dir", what="a folder")}
+
+
+def _controller_items(controllers, name: str = "controllers", mapping: bool = True) -> list:
+    """``controllers`` checked: a comma-separated text, a path, a list or tuple of names or
+    paths, or (``mapping``) a dict label -> name or path; returned as given, a list for
+    other iterables."""
+    what = "controller names or .fmu paths: a list, a comma-separated text" + (
+        " or a dict label -> controller" if mapping else "")
+    if isinstance(controllers, (str, os.PathLike)):
+        return arg.path(controllers, name, what=what)
+    if isinstance(controllers, Mapping):
+        if not mapping:
+            raise ConfigError(f"{name}: must be {what}, got {arg.shown(controllers)}")
+        for k, v in controllers.items():
+            check_name(k, f"{name}: label")
+            arg.path(v, f"{name}[{k!r}]", what="'afsmc', 'smc', 'pid' or the path of a controller FMU")
+        return controllers
+    if isinstance(controllers, (bytes, bytearray)) or not isinstance(controllers, Iterable):
+        raise ConfigError(f"{name}: must be {what}, got {arg.shown(controllers)}")
+    items = list(controllers)
+    for c in items:
+        arg.path(c, name, what="'afsmc', 'smc', 'pid' or the path of a controller FMU, each")
+    return items
+
+
+def _check_labels(items: Iterable, name: str = "controllers") -> None:
+    """Every controller's label (its name or FMU stem) follows the name rule."""
+    for c in items:
+        for part in str(c).split(","):
+            if part.strip():
+                check_name(controller_label(part.strip()), f"{name}: label")
 
 
 # ---------------------------------------------------------------------- folders
@@ -75,12 +229,18 @@ class NewFolder:
     parent: str | Path
     stem: str
 
+    def __post_init__(self):
+        arg.path(self.parent, "NewFolder: parent", optional=False, what="a folder")
+        arg.text(self.stem, "NewFolder: stem", optional=False, wanted="a folder name")
+        if self.stem in (".", "..") or any(c in self.stem for c in ("/", "\\", os.sep, "\0")):
+            raise ConfigError(f"NewFolder: stem must be a folder name (no path), got {arg.shown(self.stem)}")
 
-def _output_folder(out, overwrite: bool, inputs=()):
+
+def _output_folder(out, overwrite: bool, inputs=(), option: str = "--out"):
     from .output import OutputFolder
     if isinstance(out, NewFolder):
-        return OutputFolder(None, out.parent, out.stem, False, inputs=inputs)
-    return OutputFolder(out, "runs", "run", overwrite, inputs=inputs)
+        return OutputFolder(None, out.parent, out.stem, False, option=option, inputs=inputs)
+    return OutputFolder(out, "runs", "run", overwrite, option=option, inputs=inputs)
 
 
 @contextlib.contextmanager
@@ -203,7 +363,10 @@ class RunResult:
 
     @classmethod
     def from_folder(cls, folder: str | Path, keep_folder: bool = True) -> "RunResult":
-        folder = Path(folder).absolute()
+        """The run folder ``folder`` (a path) as a RunResult; ``keep_folder`` (a bool): whether
+        the result refers to the folder."""
+        folder = Path(arg.path(folder, "folder", optional=False, what="a run folder")).absolute()
+        arg.flag(keep_folder, "keep_folder")
         for name in ("results.csv", "metrics.json", "system.json"):
             if not (folder / name).is_file():
                 raise ConfigError(f"{folder}: not a run folder (no {name})")
@@ -249,9 +412,10 @@ class RunResult:
         return list(self.trajectories.dtype.names)
 
     def __getitem__(self, column: str) -> np.ndarray:
-        if column not in self.trajectories.dtype.names:
+        if not isinstance(column, str) or column not in self.trajectories.dtype.names:
             from .errors import suggest
-            raise KeyError(f"no column {column!r}{suggest(column, self.columns)}")
+            raise KeyError(f"no column {arg.shown(column)}"
+                           + (suggest(column, self.columns) if isinstance(column, str) else ""))
         return self.trajectories[column]
 
     # -------------------------------------------------------------- writing
@@ -263,36 +427,35 @@ class RunResult:
         with tempfile.TemporaryDirectory(prefix="cosim-plot-") as tmp:
             yield write_results(self.trajectories, Path(tmp) / "results.csv")
 
+    @_public()
     def plot(self, folder: str | Path | None = None, *, overwrite: bool = False) -> list[Path]:
         """Draw the system's figures (the paper's figures 2-6 for its system) as PNG files
-        into ``folder`` and return their paths. Without ``folder``, into the run folder
-        (a run kept in memory needs one). A folder that holds files is refused unless
-        ``overwrite``; then the figure files of the same names are replaced, nothing else."""
-        from .output import check_writable_folder
+        into ``folder`` (a path, or None) and return their paths. Without ``folder``, into
+        the run folder (a run kept in memory needs one). A folder that holds files is
+        refused unless ``overwrite`` (a bool); then the figure files of the same names are
+        replaced, nothing else."""
+        folder = arg.path(folder, "folder", what="a folder")
+        overwrite = arg.flag(overwrite, "overwrite")
         from .plots import make_figures, run_subtitle
-        if folder is None:
-            if self.folder is None:
-                raise ConfigError("plot: this run was kept in memory; give the folder to draw into, plot(folder)")
-            target = self.folder
-        else:
-            target = Path(folder).absolute()
-            if target.is_dir() and any(target.iterdir()) and not overwrite and target != self.folder:
-                raise ConfigError(f"plot {str(folder)!r}: the folder is not empty; pass overwrite=True to replace "
-                                  "its figures, or choose another folder")
-            check_writable_folder("plot", target)
+        target = _figure_folder(folder, overwrite, self.folder, "run")
         models = {n: f.get("model_name", "") for n, f in (self.metrics.get("fmus") or {}).items()
                   if isinstance(f, dict)}
         with self._csv() as csv_path:
             return make_figures(self.system.figures, csv_path, target,
                                 subtitle=run_subtitle(self.system.name, models))
 
+    @_public()
     def save(self, folder: str | Path, *, overwrite: bool = False, figures: bool = True) -> Path:
         """Write this run as a run folder (results.csv, metrics.json, system.json and, if
         ``figures``, the figures), as ``cosim run --out folder`` writes it: an existing run
-        folder is refused unless ``overwrite``, which replaces it whole. Returns the folder,
+        folder is refused unless ``overwrite``, which replaces it whole. ``folder``: a path
+        or a :class:`NewFolder`; ``overwrite``, ``figures``: bools. Returns the folder,
         which this result then refers to."""
+        if not isinstance(folder, NewFolder):
+            folder = arg.path(folder, "folder", optional=False, what="a folder or a NewFolder")
+        overwrite, figures = arg.flag(overwrite, "overwrite"), arg.flag(figures, "figures")
         from .output import atomic_write_text
-        with _output_folder(folder, overwrite) as out:
+        with _output_folder(folder, overwrite, option="folder") as out:
             write_results(self.trajectories, out.work / "results.csv")
             atomic_write_text(out.work / "metrics.json", json.dumps(self.metrics, indent=2) + "\n")
             atomic_write_text(out.work / "system.json", self._system_json or self.system.to_json())
@@ -314,6 +477,22 @@ class RunResult:
 def _compare_measures():
     from .compare import MEASURES
     return MEASURES
+
+
+def _figure_folder(folder, overwrite: bool, own: Path | None, kind: str) -> Path:
+    """The folder that ``plot(folder, overwrite=...)`` of a ``kind`` ("run") draws into."""
+    from .output import check_writable_folder
+    if folder is None:
+        if own is None:
+            raise ConfigError(f"folder: this {kind} was kept in memory; give the folder to draw into, "
+                              "plot(folder)")
+        return own
+    target = Path(folder).absolute()
+    if target.is_dir() and any(target.iterdir()) and not overwrite and target != own:
+        raise ConfigError(f"folder {str(folder)!r}: the folder is not empty; pass overwrite=True to replace "
+                          "its figures, or choose another folder")
+    check_writable_folder("folder", target)
+    return target
 
 
 @dataclass
@@ -344,23 +523,16 @@ class Comparison:
         """The table as dicts (None where a measure is undefined)."""
         return _records(self.table)
 
+    @_public()
     def plot(self, folder: str | Path | None = None, *, overwrite: bool = False) -> list[Path]:
         """The overlay figures of ``cosim compare`` (tracking error and control input of
-        every controller) into ``folder`` (default: the comparison's folder); a folder
-        that holds files is refused unless ``overwrite`` (the figures are replaced)."""
+        every controller) into ``folder`` (a path; default: the comparison's folder); a
+        folder that holds files is refused unless ``overwrite`` (a bool; the figures are
+        replaced)."""
+        folder = arg.path(folder, "folder", what="a folder")
+        overwrite = arg.flag(overwrite, "overwrite")
         from .compare import overlay_figures
-        from .output import check_writable_folder
-        if folder is None:
-            if self.folder is None:
-                raise ConfigError("plot: this comparison was kept in memory; give the folder to draw into, "
-                                  "plot(folder)")
-            target = self.folder
-        else:
-            target = Path(folder).absolute()
-            if target.is_dir() and any(target.iterdir()) and not overwrite and target != self.folder:
-                raise ConfigError(f"plot {str(folder)!r}: the folder is not empty; pass overwrite=True to replace "
-                                  "its figures, or choose another folder")
-            check_writable_folder("plot", target)
+        target = _figure_folder(folder, overwrite, self.folder, "comparison")
         with contextlib.ExitStack() as stack:
             csvs = {label: stack.enter_context(r._csv()) for label, r in self.results.items()}
             # the units of the axes come from the FMUs a run's metrics.json names
@@ -398,7 +570,9 @@ class SweepResult:
 
     @classmethod
     def from_folder(cls, folder: str | Path, keep_folder: bool = True) -> "SweepResult":
-        folder = Path(folder).absolute()
+        """The sweep folder ``folder`` (a path) as a SweepResult."""
+        folder = Path(arg.path(folder, "folder", optional=False, what="a sweep folder")).absolute()
+        arg.flag(keep_folder, "keep_folder")
         if not (folder / "summary.csv").is_file():
             raise ConfigError(f"{folder}: not a sweep folder (no summary.csv)")
         header, rows = _read_table(folder / "summary.csv")
@@ -431,7 +605,9 @@ class BenchResult:
 
     @classmethod
     def from_folder(cls, folder: str | Path, keep_folder: bool = True) -> "BenchResult":
-        folder = Path(folder).absolute()
+        """The benchmark folder ``folder`` (a path) as a BenchResult."""
+        folder = Path(arg.path(folder, "folder", optional=False, what="a benchmark folder")).absolute()
+        arg.flag(keep_folder, "keep_folder")
         for name in ("scorecard.csv", "runs.csv"):
             if not (folder / name).is_file():
                 raise ConfigError(f"{folder}: not a benchmark folder (no {name})")
@@ -451,14 +627,17 @@ class BenchResult:
         return dict(self.description.get("windows", {}))
 
 
+@_public()
 def load(folder: str | Path):
     """The result of a folder written by ``cosim run``, ``compare``, ``sweep`` or ``bench``
     (or by this API with ``out``): a :class:`RunResult`, :class:`Comparison`,
-    :class:`SweepResult` or :class:`BenchResult`. ConfigError if it holds none."""
+    :class:`SweepResult` or :class:`BenchResult`. ``folder``: a path (str or os.PathLike).
+    ConfigError if it holds none; a comparison's controller labels (comparison.csv) must
+    follow the name rule, each one's run folder lies inside ``folder``."""
     from .output import output_kinds
-    folder = Path(folder).absolute()
+    folder = Path(arg.path(folder, "folder", optional=False, what="a folder")).absolute()
     if not folder.is_dir():
-        raise ConfigError(f"load {str(folder)!r}: no such folder")
+        raise ConfigError(f"folder {str(folder)!r}: no such folder")
     kinds = output_kinds(folder)
     if "benchmark" in kinds:
         return BenchResult.from_folder(folder)
@@ -467,12 +646,13 @@ def load(folder: str | Path):
     if "comparison" in kinds:
         header, rows = _read_table(folder / "comparison.csv") if (folder / "comparison.csv").is_file() else ([], [])
         labels = [r[0] for r in rows if r]
-        results = {lab: RunResult.from_folder(folder / lab) for lab in labels}
+        results = {lab: RunResult.from_folder(child(folder, lab, f"{folder / 'comparison.csv'}: controller"))
+                   for lab in labels}
         system = next(iter(results.values())).system if results else None
         return Comparison(results, system, folder)
     if "run" in kinds:
         return RunResult.from_folder(folder)
-    raise ConfigError(f"load {str(folder)!r}: the folder holds no cosim output (results.csv, comparison.csv, "
+    raise ConfigError(f"folder {str(folder)!r}: the folder holds no cosim output (results.csv, comparison.csv, "
                       "summary.csv or scorecard.csv)")
 
 
@@ -639,7 +819,7 @@ def _check(system: System, sets: list, fmu_dir) -> System:
     loop = algebraic_loop(system, models)
     if loop and loop not in _WARNED:
         _WARNED.add(loop)
-        print(f"cosim: warning: {loop}", file=sys.stderr)
+        print(f"cosim: warning: {_words(loop)}", file=sys.stderr)
     return system
 
 
@@ -648,31 +828,39 @@ def _fmu_dir(fmu_dir):
     return check_fmu_dir(fmu_dir)
 
 
+@_public()
 def prepare(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None,
             step=None, algorithm=None, fmu_dir=None) -> System:
     """The :class:`~cosim.system.System` that :func:`run` with the same arguments runs,
-    every name checked against the FMUs (built if needed); ConfigError otherwise."""
-    fmu_dir = _fmu_dir(fmu_dir)
-    setup = _assemble(system, scenario=scenario, controller=controller, plant=plant, params=params,
-                      stop_time=stop_time, step=step, algorithm=algorithm, fmu_dir=fmu_dir)
+    every name checked against the FMUs (built if needed); ConfigError otherwise. The
+    arguments are those of :func:`run` (see the module's contract)."""
+    kw = _experiment_args(system, scenario, controller, plant, params, stop_time, step, algorithm, fmu_dir)
+    fmu_dir = _fmu_dir(kw.pop("fmu_dir"))
+    setup = _assemble(kw.pop("system"), **kw, fmu_dir=fmu_dir)
     return _check(setup.system, setup.sets, fmu_dir)
 
 
+@_public()
 def parameters(model, *, fmu_dir=None) -> dict[str, dict]:
     """The parameters of a model, read from its FMU's modelDescription: name -> ``{"start",
-    "unit", "min", "max", "description"}`` (None where not declared). ``model`` is a
-    controller name (``"afsmc"``), a built-in model name (``"DCMotor"``) or an .fmu path."""
+    "unit", "min", "max", "description"}`` (None where not declared). ``model`` (a str or
+    os.PathLike) is a controller name (``"afsmc"``), a built-in model name (``"DCMotor"``)
+    or an .fmu path; ``fmu_dir``: a folder or None."""
     from .fmu_loader import ModelInfo
+    model = arg.path(model, "model", optional=False, what="a model name, a controller name or an .fmu path")
+    fmu_dir = arg.path(fmu_dir, "fmu_dir", what="a folder")
     text = str(model)
-    if text.lower().endswith(".fmu") or "/" in text:
-        path = Path(_fmu_file("parameters", text))
+    if text.lower().endswith(".fmu") or "/" in text or isinstance(model, os.PathLike):
+        if not Path(text).is_file():
+            raise ConfigError(f"model {text!r}: FMU file not found")
+        path = Path(text).resolve()
     else:
         from .build import discover_models, ensure_fmus
         name = CONTROLLERS.get(text.lower(), text)
         known = discover_models()
         if name not in known:
             from .errors import suggest
-            raise ConfigError(f"parameters {text!r}: no built-in model of that name"
+            raise ConfigError(f"model {text!r}: no built-in model of that name"
                               f"{suggest(name, list(known) + list(CONTROLLERS))}")
         path = Path(ensure_fmus([name], _fmu_dir(fmu_dir))[name])
     info = ModelInfo.read(path)
@@ -744,6 +932,7 @@ def _figure_workers(wanted, started=None) -> Iterator[Any]:
         workers.close()
 
 
+@_public()
 def run(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None, step=None,
         algorithm=None, backend: str = "fmi", fmu_dir=None, out=None, overwrite: bool = False,
         figures: bool = True, progress: ProgressFn | None = None) -> RunResult:
@@ -752,12 +941,21 @@ def run(system=None, *, scenario=None, controller=None, plant=None, params=None,
     In memory unless ``out`` (a folder path, or :class:`NewFolder`) is given: then the run
     folder is written as ``cosim run --out`` writes it (with the figures unless
     ``figures=False``; an existing run folder only with ``overwrite=True``, replaced
-    whole). ``progress(k, N, t_k)`` is called about 100 times. A run that fails raises
-    :class:`SimulationError` whose ``result`` holds the rows before the failure (and, with
-    ``out``, the folder keeps them); so does the ``KeyboardInterrupt`` of a Ctrl-C."""
-    return _run(system, scenario=scenario, controller=controller, plant=plant, params=params,
-                stop_time=stop_time, step=step, algorithm=algorithm, backend=backend, fmu_dir=fmu_dir, out=out,
-                overwrite=overwrite, figures=figures, progress=progress)
+    whole). ``progress(k, N, t_k)`` (a callable, or None) is called about 100 times. A run
+    that fails raises :class:`SimulationError` whose ``result`` holds the rows before the
+    failure (and, with ``out``, the folder keeps them); so does the ``KeyboardInterrupt``
+    of a Ctrl-C.
+
+    Arguments (checked before anything runs; ConfigError naming the keyword): ``system``
+    None, a System, a name or a path; ``scenario``, ``controller``, ``plant``,
+    ``fmu_dir`` None or a non-empty str or os.PathLike; ``params`` None or a dict
+    name -> number or bool; ``stop_time``, ``step`` None or a number > 0 (numpy scalars
+    too); ``algorithm`` None, ``"gauss-seidel"`` or ``"jacobi"``; ``backend`` ``"fmi"`` or
+    ``"direct"``; ``overwrite``, ``figures`` bools."""
+    kw = _experiment_args(system, scenario, controller, plant, params, stop_time, step, algorithm, fmu_dir)
+    return _run(kw.pop("system"), **kw, backend=arg.choice(backend, "backend", BACKENDS, optional=False),
+                out=_out_arg(out), overwrite=arg.flag(overwrite, "overwrite"), figures=arg.flag(figures, "figures"),
+                progress=arg.callback(progress, "progress"))
 
 
 def _run(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None, step=None,
@@ -786,27 +984,36 @@ def _controller_map(controllers) -> dict[str, str]:
         raise ConfigError("--controllers: empty list")
     out: dict[str, str] = {}
     for label, c in items:
+        check_name(label, "--controllers: label")     # it names the controller's run folder
         if label in out:
             raise ConfigError(f"--controllers: {label!r} is given twice")
         out[label] = c
     return out
 
 
+@_public("controllers")
 def compare_controllers(controllers=("afsmc", "smc", "pid"), system=None, *, scenario=None, plant=None, params=None,
             stop_time=None, step=None, algorithm=None, backend: str = "fmi", fmu_dir=None, out=None,
             overwrite: bool = False, figures: bool = True,
             progress: Callable[[str], Any] | None = None) -> Comparison:
     """Run the same system with each controller (``cosim compare``) and return the
     :class:`Comparison`. ``controllers``: names or .fmu paths (a list, a comma-separated
-    text, or a dict label -> controller). Each controller gets the scenario's controller
-    parameters and ``params``. With ``out``, the folder holds one run folder per
-    controller, comparison.csv, comparison.md and the overlay figures (rules of
-    :func:`run`). ``progress(label)`` may return a progress callback for that run (with an
-    optional ``done()``)."""
-    fmu_dir = _fmu_dir(fmu_dir)
-    base = _assemble(system, scenario=scenario, plant=plant, params=params, stop_time=stop_time, step=step,
-                     algorithm=algorithm, fmu_dir=fmu_dir)
+    text, or a dict label -> controller); a label (a dict key, or the name or FMU stem)
+    names the controller's run folder and must follow the name rule (``"../X"`` is
+    refused). Each controller gets the scenario's controller parameters and ``params``.
+    With ``out``, the folder holds one run folder per controller, comparison.csv,
+    comparison.md and the overlay figures (rules of :func:`run`). ``progress(label)`` (a
+    callable, or None) may return a progress callback for that run (with an optional
+    ``done()``). The other arguments are those of :func:`run`, checked the same way."""
+    kw = _experiment_args(system, scenario, None, plant, params, stop_time, step, algorithm, fmu_dir)
+    controllers = _controller_items(controllers)
+    backend = arg.choice(backend, "backend", BACKENDS, optional=False)
+    out, overwrite, figures = _out_arg(out), arg.flag(overwrite, "overwrite"), arg.flag(figures, "figures")
+    progress = arg.callback(progress, "progress")
     labels = _controller_map(controllers)
+    kw.pop("controller")
+    fmu_dir = _fmu_dir(kw.pop("fmu_dir"))
+    base = _assemble(kw.pop("system"), **kw, fmu_dir=fmu_dir)
     if "controller" not in base.system.instances:
         raise ConfigError("--controller: the system has no instance named 'controller'")
     fmus = {label: _controller_fmu(c) for label, c in labels.items()}
@@ -828,13 +1035,14 @@ def compare_controllers(controllers=("afsmc", "smc", "pid"), system=None, *, sce
         systems = setups()
         done = {}
         for label, s in systems.items():
+            folder = child(work, label, "--controllers: label")      # inside work, whatever the label
             cb = progress(label) if progress is not None else None
             try:
-                run_system(s, work / label, fmu_dir=fmu_dir, progress=cb, figures=draw, backend=backend)
+                run_system(s, folder, fmu_dir=fmu_dir, progress=cb, figures=draw, backend=backend)
             finally:
                 if cb is not None and hasattr(cb, "done"):
                     cb.done()
-            done[label] = work / label
+            done[label] = folder
         results = {label: RunResult.from_folder(d, keep_folder=keep) for label, d in done.items()}
         write_table({k: r.metrics for k, r in results.items()}, work)
         if draw:
@@ -851,34 +1059,64 @@ def compare_controllers(controllers=("afsmc", "smc", "pid"), system=None, *, sce
     return load(folder.path)
 
 
+@_public()
 def export_ssp(file, system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None,
                step=None, algorithm=None, fmu_dir=None, overwrite: bool = False) -> Path:
     """Write the system that :func:`run` with the same arguments runs as an SSP 1.0 archive
     (``cosim export-ssp``): SystemStructure.ssd, the FMUs under resources/, the signal
-    sources as signal FMUs. An existing ``file`` is refused unless ``overwrite``. Returns
-    its absolute path."""
+    sources as signal FMUs. ``file``: a path ending in .ssp in a folder that can be written
+    (checked before anything is built); an existing ``file`` is refused unless
+    ``overwrite`` (a bool). The other arguments are those of :func:`run`, checked the same
+    way. Returns its absolute path."""
     from .build import ensure_fmus
     from .degrade import usable
     from .master import load_models, resolve_fmus
     from .output import check_output_file
     from .ssp import export_ssp as _export, signal_models
+    file = arg.path(file, "file", optional=False, what="the path of the archive to write (.ssp)")
+    kw = _experiment_args(system, scenario, controller, plant, params, stop_time, step, algorithm, fmu_dir)
+    overwrite = arg.flag(overwrite, "overwrite")
     if not str(file).lower().endswith(".ssp"):
-        raise ConfigError(f"export-ssp: {str(file)!r} must end in .ssp")
+        raise ConfigError(f"export-ssp {str(file)!r}: must end in .ssp")
     target = check_output_file("export-ssp", file)
     if target.exists() and not overwrite:
         raise ConfigError(f"export-ssp {str(file)!r}: the file exists; pass --overwrite to replace it, or choose "
                           "another name")
-    fmu_dir = _fmu_dir(fmu_dir)
-    setup = _assemble(system, scenario=scenario, controller=controller, plant=plant, params=params,
-                      stop_time=stop_time, step=step, algorithm=algorithm, fmu_dir=fmu_dir)
+    _check_can_write(target, file)
+    fmu_dir = _fmu_dir(kw.pop("fmu_dir"))
+    setup = _assemble(kw.pop("system"), **kw, fmu_dir=fmu_dir)
     system = _check(setup.system, setup.sets, fmu_dir)
     # what cosim run would run: without the measures a swapped-in FMU cannot feed
     system = usable(system, load_models(system, fmu_dir=fmu_dir))[0]
     paths = resolve_fmus(system, fmu_dir=fmu_dir)
     signals = ensure_fmus(signal_models(system), fmu_dir)
-    return Path(_export(system, paths, signals, target))
+    try:
+        return Path(_export(system, paths, signals, target))
+    except OSError as e:
+        raise ConfigError(f"export-ssp {str(file)!r}: cannot write the archive: {e.strerror or e}") from None
 
 
+def _check_can_write(target: Path, given) -> None:
+    """A file can be created beside ``target`` (a folder such as /proc that the permission
+    bits call writable may still refuse it): ConfigError before anything is built."""
+    try:
+        with tempfile.NamedTemporaryFile(dir=target.parent, prefix=f".{target.name}.probe-"):
+            pass
+    except OSError as e:
+        raise ConfigError(f"export-ssp {str(given)!r}: cannot write into the folder {target.parent}: "
+                          f"{e.strerror or e}") from None
+
+
+def _paths_arg(value, name: str, what: str) -> list:
+    """One path (a str or os.PathLike) or an iterable of them, as a list; ConfigError naming ``name``."""
+    if isinstance(value, (str, os.PathLike)):
+        return [arg.path(value, name, optional=False, what=what)]
+    if isinstance(value, (bytes, bytearray, Mapping)) or not isinstance(value, Iterable):
+        raise ConfigError(f"{name}: must be {what} or a list of them, got {arg.shown(value)}")
+    return [arg.path(v, name, optional=False, what=f"{what}, each") for v in value]
+
+
+@_public()
 def build_fmus(models: Iterable[str] | None = None, *, out=None, files: Iterable = ()) -> dict[str, Path]:
     """Build and validate FMUs; name or script -> FMU path.
 
@@ -887,11 +1125,17 @@ def build_fmus(models: Iterable[str] | None = None, *, out=None, files: Iterable
     post-processing as ours (cosim/build_user.py, docs/user_fmus.md); ``files`` are the
     modules such a script needs beside it. ``out``: the folder (default: where runs take
     their FMUs from, ``$COSIM_FMU_DIR`` or ``~/.cache/servo-cosim/fmus``, for a script the
-    current folder). ConfigError for an unknown model, a script that is not a pythonfmu
-    slave or an unusable folder, BuildError if a build fails."""
+    current folder). ``models`` and ``files``: one str or os.PathLike, or a list of them;
+    ``out``: a path or None. ConfigError for an argument of another type, an unknown model,
+    a script that is not a pythonfmu slave or an unusable folder, BuildError if a build
+    fails."""
     from .build import build_fmu, default_fmu_dir, discover_models
     from .build_user import build_user_fmu, looks_like_script
     from .output import check_writable_folder
+    if models is not None:
+        models = _paths_arg(models, "models", "a model name or the path of a pythonfmu script")
+    files = _paths_arg(files, "files", "the path of a file the script needs")
+    out = arg.path(out, "out", what="a folder")
     known = discover_models()
     names = [str(m) for m in models] if models is not None else list(known)
     scripts = [m for m in names if m not in known and looks_like_script(m)]
@@ -943,6 +1187,54 @@ def _system_file(system, tmp: Path) -> Iterator[str | None]:
     yield str(path)
 
 
+def _grid_arg(grid) -> Mapping | None:
+    """``grid`` checked: None or a dict name -> values (a text, a number, or numbers)."""
+    if grid is None:
+        return None
+    wanted = ("a dict of 'instance.parameter' -> values (a list of numbers or a text 'a,b,c', 'a:b:N' or "
+              "'a:b:logN')")
+    if not isinstance(grid, Mapping):
+        raise ConfigError(f"grid: must be {wanted}, got {arg.shown(grid)}")
+    out = {}
+    for k, v in grid.items():
+        arg.text(k, "grid: a name", optional=False, wanted="a name 'instance.parameter'")
+        if isinstance(v, str):
+            out[k] = v
+        elif arg.is_number(v):
+            out[k] = arg.number(v, f"grid[{k!r}]")
+        elif isinstance(v, (bytes, bytearray, Mapping)) or not isinstance(v, Iterable):
+            raise ConfigError(f"grid[{k!r}]: must be a list of numbers or a text 'a,b,c', 'a:b:N' or 'a:b:logN', "
+                              f"got {arg.shown(v)}")
+        else:
+            out[k] = [arg.number(x, f"grid[{k!r}]") for x in v]
+    return out
+
+
+def _random_arg(random) -> Mapping | None:
+    """``random`` checked: None or a dict name -> distribution text."""
+    if random is None:
+        return None
+    if not isinstance(random, Mapping):
+        raise ConfigError("random: must be a dict of 'instance.parameter' -> distribution ('uniform:LO:HI', "
+                          f"'normal:MEAN:STD' or 'loguniform:LO:HI'), got {arg.shown(random)}")
+    for k, v in random.items():
+        arg.text(k, "random: a name", optional=False, wanted="a name 'instance.parameter'")
+        arg.text(v, f"random[{k!r}]", optional=False,
+                 wanted="a distribution 'uniform:LO:HI', 'normal:MEAN:STD' or 'loguniform:LO:HI'")
+    return random
+
+
+def _engine_args(workers, dask, fmu_dir, out, kind: str) -> dict:
+    """The execution and output arguments of parameter_sweep and benchmark, checked."""
+    if isinstance(out, NewFolder):
+        raise ConfigError(f"out: NewFolder is for run and compare_controllers; give the {kind}'s folder as a path")
+    return {"workers": arg.count(workers, "workers"),
+            "dask": arg.text(dask, "dask", wanted="'local' or a scheduler address such as 'tcp://host:8786'"),
+            "fmu_dir": arg.path(fmu_dir, "fmu_dir", what="a folder"),
+            "out": arg.path(out, "out", what="a folder")}
+
+
+@_public("controllers")
 def parameter_sweep(grid: Mapping | None = None, *, random: Mapping | None = None, samples: int | None = None,
           seed: int | None = None, study=None, system=None, scenario=None, plant=None, controllers=None,
           params=None, stop_time=None, step=None, algorithm=None, window_start=None, workers: int | None = None,
@@ -954,15 +1246,36 @@ def parameter_sweep(grid: Mapping | None = None, *, random: Mapping | None = Non
     ``"a:b:logN"``); ``random``: name -> distribution (``"uniform:LO:HI"``,
     ``"normal:MEAN:STD"``, ``"loguniform:LO:HI"``) with ``samples`` and ``seed``;
     ``study``: a shipped study name or a study file; ``controllers``: one more design
-    dimension (list or comma-separated text). Names are ``instance.parameter`` or
-    ``source.N.field``. Runs on ``workers`` local processes (default: the cores) or the
-    Dask cluster at ``dask`` (``"local"`` for one on this machine). In memory unless
-    ``out`` (then summary.csv, sweep.json and figures there; ``resume`` continues it)."""
+    dimension (list or comma-separated text; each label, a name or FMU stem, follows the
+    name rule). Names are ``instance.parameter`` or ``source.N.field``. Runs on
+    ``workers`` local processes (default: the cores) or the Dask cluster at ``dask``
+    (``"local"`` for one on this machine). In memory unless ``out`` (then summary.csv,
+    sweep.json and figures there; ``resume`` continues it).
+
+    Arguments (checked before anything runs; ConfigError naming the keyword): ``samples``
+    and ``workers`` None or an integer >= 1, ``seed`` None or an integer >= 0;
+    ``window_start`` None or a number; ``study``, ``out``, ``fmu_dir`` None or a path;
+    ``dask`` None or a non-empty str; ``resume``, ``retry_failed``, ``keep_runs``,
+    ``figures``, ``progress`` bools; the others as in :func:`run`."""
     from .sweep.runner import SweepOptions, run_sweep
-    if isinstance(out, NewFolder):
-        raise ConfigError("out: NewFolder is for run and compare_controllers; give the sweep's folder as a path")
-    if isinstance(controllers, (list, tuple)):
-        controllers = ",".join(str(c) for c in controllers)
+    kw = _experiment_args(system, scenario, None, plant, params, stop_time, step, algorithm, None)
+    grid, random = _grid_arg(grid), _random_arg(random)
+    samples, seed = arg.count(samples, "samples"), arg.count(seed, "seed", minimum=0)
+    study = arg.path(study, "study", what="a shipped study name or a study file")
+    window_start = arg.optional_number(window_start, "window_start")
+    engine = _engine_args(workers, dask, fmu_dir, out, "sweep")
+    out = engine["out"]
+    resume, retry_failed = arg.flag(resume, "resume"), arg.flag(retry_failed, "retry_failed")
+    keep_runs, figures = arg.flag(keep_runs, "keep_runs"), arg.flag(figures, "figures")
+    progress = arg.flag(progress, "progress")
+    if controllers is not None:
+        controllers = _controller_items(controllers, mapping=False)
+        if not isinstance(controllers, (str, os.PathLike)):
+            controllers = ",".join(str(c) for c in controllers)
+        _check_labels([controllers])
+    system, scenario, plant, params = kw["system"], kw["scenario"], kw["plant"], kw["params"]
+    stop_time, step, algorithm, fmu_dir = kw["stop_time"], kw["step"], kw["algorithm"], engine["fmu_dir"]
+    workers, dask = engine["workers"], engine["dask"]
     with tempfile.TemporaryDirectory(prefix="cosim-sweep-") as tmp, _system_file(system, Path(tmp)) as sysfile:
         opts = SweepOptions(study=None if study is None else str(study), system=sysfile,
                             scenario=None if scenario is None else str(scenario),
@@ -976,31 +1289,61 @@ def parameter_sweep(grid: Mapping | None = None, *, random: Mapping | None = Non
                             no_figures=not figures or out is None, no_progress=not progress)
         if out is None and resume:
             raise ConfigError("--resume needs --out DIR: the folder of the sweep to continue")
-        outcome = run_sweep(opts)
+        with _stderr_words("controllers"):
+            outcome = run_sweep(opts)
         if outcome.interrupted:
             raise KeyboardInterrupt
         return SweepResult.from_folder(outcome.out, keep_folder=out is not None)
 
 
+def _seeds_arg(seeds) -> str:
+    """``seeds`` checked: a non-empty text, an integer >= 0 or a list of them; as a text."""
+    wanted = "'train', 'test', an integer >= 0, a text such as '7,8' or '10-14', or a list of integers"
+    if isinstance(seeds, str):
+        return arg.text(seeds, "seeds", optional=False, wanted=wanted)
+    if isinstance(seeds, numbers.Integral) and not isinstance(seeds, bool):
+        return str(arg.count(seeds, "seeds", minimum=0, optional=False))
+    if isinstance(seeds, (list, tuple)):
+        return ",".join(str(arg.count(s, "seeds", minimum=0, optional=False)) for s in seeds)
+    raise ConfigError(f"seeds: must be {wanted}, got {arg.shown(seeds)}")
+
+
+def _baselines_arg(baselines) -> str:
+    """``baselines`` checked: a comma-separated text or a list or tuple of names; as a text."""
+    if isinstance(baselines, str):
+        return arg.text(baselines, "baselines", optional=False, wanted="controller names ('smc,pid' or 'none')")
+    if isinstance(baselines, (list, tuple)):
+        names = [arg.text(b, "baselines", optional=False, wanted="a controller name, each") for b in baselines]
+        return ",".join(names) if names else "none"
+    raise ConfigError(f"baselines: must be a list of controller names (() for none) or a comma-separated text, "
+                      f"got {arg.shown(baselines)}")
+
+
+@_public("controllers")
 def benchmark(controllers, *, suite: str = "standard", seeds="train", stop_time: float | None = None,
           baselines=("smc", "pid"), workers: int | None = None, dask: str | None = None, fmu_dir=None, out=None,
           resume: bool = False, figures: bool = True, progress: bool = False) -> BenchResult:
     """Score controllers on a scenario suite (``cosim bench``) and return the
     :class:`BenchResult`. ``controllers``: names or .fmu paths with the controller
-    interface; ``suite``: ``standard``, ``robustness`` or ``tiny``; ``seeds``: ``"train"``,
-    ``"test"``, or integers (``[7, 8]``, ``"10-14"``); ``stop_time`` [s] (default 30) sets
-    the windows (:func:`cosim.bench.plan.windows_for`); ``baselines``: the controllers
-    the ratios refer to (``()`` for none). In memory unless ``out``."""
+    interface (one, or a list; each label, a name or FMU stem, follows the name rule);
+    ``suite``: ``standard``, ``robustness`` or ``tiny``; ``seeds``: ``"train"``,
+    ``"test"``, or integers (``[7, 8]``, ``"10-14"``); ``stop_time`` [s] (a number > 0,
+    default 30) sets the windows (:func:`cosim.bench.plan.windows_for`); ``baselines``:
+    the controllers the ratios refer to (``()`` for none). In memory unless ``out``.
+    ``workers``, ``dask``, ``fmu_dir``, ``out``, ``resume``, ``figures``, ``progress`` as
+    in :func:`parameter_sweep`; every argument is checked before anything runs."""
     from .bench.plan import DEFAULT_STOP_TIME
     from .bench.runner import BenchOptions, run_bench
-    if isinstance(out, NewFolder):
-        raise ConfigError("out: NewFolder is for run and compare_controllers; give the benchmark's folder as a path")
+    controllers = _controller_items(controllers, mapping=False)
     if isinstance(controllers, (str, os.PathLike)):
         controllers = [str(controllers)]
-    if isinstance(seeds, (list, tuple)):
-        seeds = ",".join(str(s) for s in seeds)
-    if isinstance(baselines, (list, tuple)):
-        baselines = ",".join(baselines) if baselines else "none"
+    _check_labels(controllers)
+    suite = arg.text(suite, "suite", optional=False, wanted="a suite name ('standard', 'robustness' or 'tiny')")
+    seeds, baselines = _seeds_arg(seeds), _baselines_arg(baselines)
+    stop_time = arg.positive(stop_time, "stop_time")
+    engine = _engine_args(workers, dask, fmu_dir, out, "benchmark")
+    workers, dask, fmu_dir, out = engine["workers"], engine["dask"], engine["fmu_dir"], engine["out"]
+    resume, figures, progress = arg.flag(resume, "resume"), arg.flag(figures, "figures"), arg.flag(progress, "progress")
     with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
         opts = BenchOptions(controller=[str(c) for c in controllers], suite=str(suite), seeds=str(seeds),
                             stop_time=DEFAULT_STOP_TIME if stop_time is None else stop_time,
@@ -1009,7 +1352,8 @@ def benchmark(controllers, *, suite: str = "standard", seeds="train", stop_time:
                             fmu_dir=fmu_dir, no_figures=not figures or out is None, no_progress=not progress)
         if out is None and resume:
             raise ConfigError("--resume needs --out DIR: the folder of the benchmark to continue")
-        outcome = run_bench(opts)
+        with _stderr_words("controllers"):
+            outcome = run_bench(opts)
         if outcome.interrupted:
             raise KeyboardInterrupt
         return BenchResult.from_folder(outcome.out, keep_folder=out is not None)

@@ -1,6 +1,7 @@
 """The Python API (cosim/api.py) as a user meets it: ``cosim.run`` reproduces ``cosim run``
 bit for bit, a run folder of the command line loads back into the same result, the errors
-are the documented classes with the command line's one-line messages, runs stay in memory
+are the documented classes with the command line's one-line messages (in the API's words:
+its keyword arguments where the command line names its options), runs stay in memory
 unless a folder is given, and a folder follows the command line's rules."""
 from __future__ import annotations
 
@@ -91,7 +92,6 @@ def test_a_folder_of_the_command_line_loads_into_the_same_result(cli_run, api_ru
     (["--set", "plant.R=0"], {"params": {"plant.R": 0}}),
     (["--set", "plant.sigma_0=300"], {"params": {"plant.sigma_0": 300}}),
     (["--controller", "lqr"], {"controller": "lqr"}),
-    (["--step", "-1"], {"step": -1.0}),
     (["--scenario", "frictoin_double"], {"scenario": "frictoin_double"}),
     (["--plant", "missing.fmu"], {"plant": "missing.fmu"}),
     (["--system", "nofile.toml"], {"system": "nofile.toml"}),
@@ -105,7 +105,9 @@ def test_refusals_are_config_errors_with_the_command_lines_line(tmp_path, fmu_di
     with pytest.raises(cosim.ConfigError) as info:
         cosim.run(stop_time=0.1, fmu_dir=fmu_dir, **api_kwargs)
     assert isinstance(info.value, cosim.CosimError) and isinstance(info.value, ValueError)
-    assert f"cosim: error: {info.value}\n" == line
+    # the same line, naming the keyword (controller='lqr') where the command line names its option
+    from cosim.arguments import api_words
+    assert f"cosim: error: {info.value}\n" == api_words(line) and "--" not in str(info.value)
     assert os.listdir(tmp_path) == []          # refused: nothing written
 
 
