@@ -57,7 +57,6 @@ failure), :class:`BuildError` (an FMU could not be built); all are :class:`Cosim
 from __future__ import annotations
 
 import contextlib
-import contextvars
 import copy
 import csv
 import functools
@@ -74,7 +73,7 @@ import numpy as np
 
 from . import arguments as arg
 from .boundary import check_name, child
-from .errors import BuildError, ConfigError, CosimError, CosimWarning, SimulationError
+from .errors import BuildError, ConfigError, CosimError, CosimWarning, SimulationError  # noqa: F401 (exported)
 from .system import System, system_from_dict
 
 __all__ = ["BenchResult", "BuildError", "Comparison", "ConfigError", "CosimError", "NewFolder", "RunResult",
@@ -97,10 +96,9 @@ BACKENDS = ("fmi", "direct")
 
 
 # ---------------------------------------------------------------------- the API's words
-#: who called the public function running now: "cli" (the command line, cosim.cli, whose
-#: messages name its options) or "api" (any other caller: the keyword arguments); None
-#: outside a call
-_VOICE: contextvars.ContextVar = contextvars.ContextVar("cosim_api_voice", default=None)
+#: whose words a refusal is in (cosim.arguments.VOICE): the command line sets "cli" for its
+#: whole command; any other caller of a public function gets "api" (the keyword arguments)
+_VOICE = arg.VOICE
 
 
 def _public(controller: str = "controller"):
@@ -111,7 +109,7 @@ def _public(controller: str = "controller"):
     def decorate(fn):
         @functools.wraps(fn)
         def call(*args, **kwargs):
-            voice = _VOICE.get() or ("cli" if sys._getframe(1).f_globals.get("__name__") == "cosim.cli" else "api")
+            voice = _VOICE.get() or "api"
             token = _VOICE.set(voice)
             try:
                 return fn(*args, **kwargs)

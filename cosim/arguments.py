@@ -31,6 +31,7 @@ overwrite=True``).
 from __future__ import annotations
 
 import ast
+import contextvars
 import math
 import numbers
 import os
@@ -40,6 +41,25 @@ from typing import Any, Iterable, Mapping
 
 from .boundary import quote
 from .errors import ConfigError
+
+#: whose words a refusal is in: "cli" while the command line runs a command (its messages
+#: name its options; :func:`command_line_words`), "api" inside a call of a public function
+#: from any other caller (the keyword arguments), None outside both
+VOICE: contextvars.ContextVar = contextvars.ContextVar("cosim_voice", default=None)
+
+
+def command_line_words():
+    """Context manager of the ``cosim`` command: everything it calls refuses in its options' words."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def scope():
+        token = VOICE.set("cli")
+        try:
+            yield
+        finally:
+            VOICE.reset(token)
+    return scope()
 
 __all__ = ["api_words", "callback", "choice", "count", "flag", "is_number", "number", "optional_number", "params",
            "path", "positive", "shown", "text"]

@@ -534,9 +534,11 @@ def _main(argv: list) -> int:
     _handle_termination()
     handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,
                 "sweep": _cmd_sweep, "bench": _cmd_bench}
+    from .arguments import command_line_words
     try:
         _refuse_empty(args)
-        return handlers[args.command](args)
+        with command_line_words():          # refusals name the options, not the API's keywords
+            return handlers[args.command](args)
     except ConfigError as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)
         return 2

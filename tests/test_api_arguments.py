@@ -406,14 +406,17 @@ def test_the_controllers_keyword_of_a_study():
     assert arg.api_words("--controller: empty list", "controllers") == "controllers: empty list"
 
 
-def test_the_command_line_keeps_its_options_words(tmp_path, monkeypatch):
+def test_the_command_line_keeps_its_options_words(tmp_path, monkeypatch, capsys):
     """The command line calls the same functions: its refusals name its options."""
     monkeypatch.chdir(tmp_path)
     (tmp_path / "x.ssp").write_bytes(b"")
-    cli = {"__name__": "cosim.cli", "cosim": cosim}
-    exec("def export(): return cosim.export_ssp('x.ssp', stop_time=0.01)", cli)
-    with pytest.raises(cosim.ConfigError, match=r"^export-ssp 'x.ssp': the file exists; pass --overwrite"):
-        cli["export"]()
+    from cosim.arguments import command_line_words
+    with command_line_words(), pytest.raises(cosim.ConfigError,
+                                             match=r"^export-ssp 'x.ssp': the file exists; pass --overwrite"):
+        cosim.export_ssp("x.ssp", stop_time=0.01)
+    from cosim.cli import main
+    assert main(["export-ssp", "x.ssp", "--stop-time", "0.01"]) == 2
+    assert "pass --overwrite" in capsys.readouterr().err
     with pytest.raises(cosim.ConfigError, match=r"^file='x.ssp': the file exists; pass overwrite=True"):
         cosim.export_ssp("x.ssp", stop_time=0.01)
 
