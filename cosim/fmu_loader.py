@@ -142,7 +142,8 @@ def safe_extract(path: str | Path, dest: str | Path, what: str = "FMU") -> Path:
         raise
     except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, NotImplementedError, *stream_errors) as e:
         where = f" (entry {entry!r})" if entry is not None else ""
-        raise ConfigError(f"{path.name}: broken {what} archive{where}: {e}") from None
+        kind = what if what.endswith("archive") else f"{what} archive"
+        raise ConfigError(f"{path.name}: broken {kind}{where}: {e}") from None
     except FileExistsError as e:
         raise ConfigError(f"{path.name}: archive entry appears twice: {e.filename}") from None
     except (OSError, RuntimeError) as e:
