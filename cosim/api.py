@@ -73,7 +73,7 @@ import numpy as np
 
 from . import arguments as arg
 from .boundary import check_name, child
-from .errors import BuildError, ConfigError, CosimError, CosimWarning, SimulationError  # noqa: F401 (exported)
+from .errors import BuildError, ConfigError, CosimError, CosimWarning, SimulationError, warn  # noqa: F401
 from .system import System, system_from_dict
 
 __all__ = ["BenchResult", "BuildError", "Comparison", "ConfigError", "CosimError", "NewFolder", "RunResult",
@@ -799,9 +799,6 @@ def _assemble(system=None, *, scenario=None, controller=None, plant=None, params
     return _Setup(base, scen, _sets(params), inputs + base.input_files())
 
 
-_WARNED: set = set()     # warnings already printed by this process
-
-
 def _check(system: System, sets: list, fmu_dir) -> System:
     """``--set`` applied and every name checked against the FMUs' modelDescriptions (the
     built-in FMUs built if needed); one warning line about an algebraic loop."""
@@ -815,9 +812,8 @@ def _check(system: System, sets: list, fmu_dir) -> System:
         raise ConfigError(f"cannot write {e.filename or 'the FMU folder'}: {e.strerror or e} (the built-in FMUs "
                           "are built in --fmu-dir, $COSIM_FMU_DIR or ~/.cache/servo-cosim/fmus)") from None
     loop = algebraic_loop(system, models)
-    if loop and loop not in _WARNED:
-        _WARNED.add(loop)
-        print(f"cosim: warning: {_words(loop)}", file=sys.stderr)
+    if loop:
+        warn(_words(loop))
     return system
 
 
