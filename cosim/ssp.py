@@ -613,7 +613,10 @@ def extract_ssp(path: str | Path, cache: Path | None = None) -> Path:
     dest = cache / digest
     remove_stale_extractions(cache)
     if not _use(dest):
-        members = check_archive(path, "SSP archive")      # names, links, entry count, size cap
+        try:
+            members = check_archive(path, "SSP archive")      # names, links, entry count, size cap
+        except (NotImplementedError, zipfile.LargeZipFile, EOFError) as e:     # 'zip file version 24.7'
+            raise ConfigError(f"{path.name}: broken SSP archive: {e}") from None
         names = {i.filename for i, _ in members}
         if SSD_NAME not in names:
             raise ConfigError(f"{path.name}: no {SSD_NAME} in the archive")
@@ -934,8 +937,8 @@ def _parameter_set(ps, origin: str, cname: str, params: dict, given: dict, archi
             raise ConfigError(f"{archive}: component {cname!r}: a parameter without a name ({origin})")
         value = _parameter_value(p, what, archive)
         if pname in params:
-            raise ConfigError(f"{archive}: {what} is given twice ({given[pname]} and {origin}); give each "
-                              "parameter once")
+            where = f"in {origin}" if given[pname] == origin else f"({given[pname]} and {origin})"
+            raise ConfigError(f"{archive}: {what} is given twice {where}; give each parameter once")
         params[pname], given[pname] = value, origin
 
 

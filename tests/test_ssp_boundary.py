@@ -402,7 +402,7 @@ SSD_CASES = {
                  ["component 'plant': parameter 'sigma0' value 'INF': must be a finite number"]),
     "enumeration": (lambda r: real_param(r, "plant", "sigma0").__setitem__(
         0, etree.Element(q("ssv", "Enumeration"), value="a")), ["ssv:Enumeration", "Real, Integer, Boolean, String"]),
-    "parameter twice": (_duplicate_first_parameter, ["parameter 'sigma0' is given twice"]),
+    "parameter twice": (_duplicate_first_parameter, ["parameter 'sigma0' is given twice in binding #1"]),
     "base step empty": (_set_attr(_fixed_step, "baseStepSize", ""),
                         ["osp:FixedStepAlgorithm/@baseStepSize ''", "finite number"]),
     "base step missing": (_set_attr(_fixed_step, "baseStepSize", None), ["osp:FixedStepAlgorithm/@baseStepSize is missing"]),
@@ -485,6 +485,15 @@ def test_broken_deflate_stream_in_the_archive(base, cache, tmp_path):
     bad.write_bytes(corrupt_deflate(src.read_bytes(), SSD_NAME))
     refused(bad, cache, "broken SSP archive (entry 'SystemStructure.ssd')", "invalid block type")
     assert not any(Path(cache).iterdir())       # the temporary folder is gone too
+
+
+def test_zip_of_an_unknown_version_is_refused(base, cache, tmp_path):
+    data = bytearray(base.read_bytes())
+    central = data.index(b"PK\x01\x02")
+    data[central + 6:central + 8] = struct.pack("<H", 247)     # version needed to extract: 24.7
+    bad = tmp_path / "version.ssp"
+    bad.write_bytes(bytes(data))
+    refused(bad, cache, "broken SSP archive: zip file version 24.7")
 
 
 def test_broken_deflate_stream_in_an_fmu(fmu_path, tmp_path):
