@@ -306,7 +306,9 @@ def export_ssp(system, fmu_paths: Mapping[str, Path], signal_fmus: Mapping[str, 
     etree.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=_num(system.step))
 
     d = system.to_dict()
-    extra = {k: d[k] for k in ("name", "algorithm", "order", "metrics", "figures", "step") if k in d}
+    extra = {k: d[k] for k in ("name", "algorithm", "order", "metrics", "figures", "step", "unconnected") if k in d}
+    if "limits" in d:       # JSON has no infinity: an unbounded output (inf) travels as null
+        extra["limits"] = {k: (None if v == math.inf else v) for k, v in d["limits"].items()}
     extra["sources"] = source_info
     extra["instances"] = {element: instance for instance, element in element_of.items()}
     annotations = etree.SubElement(sysel, _q("ssd", "Annotations"))
@@ -728,6 +730,8 @@ ANNOTATION_SCHEMA = _object(
                     estimates=_table(TEXT, _object(("estimate", "truth"), estimate=REF, truth=REF))),
     figures=_list(_object(("file", "series"), file=TEXT, title=TEXT, ylabel=TEXT,
                           series=_list(_object((), label=TEXT, column=REF, expr=TEXT)))),
+    unconnected=_list(REF),
+    limits=_table(TEXT, _or_null(POSITIVE)),
 )
 
 
@@ -1193,9 +1197,11 @@ def _system_data(folder: Path, archive: str, signal_fmus: bool) -> tuple[dict, b
          "algorithm": extra.get("algorithm", "jacobi"), "instances": instances,
          "connections": [{"from": f"{a}.{b}", "to": f"{c}.{e}"} for a, b, c, e in connections],
          "sources": sources}
-    for k in ("name", "metrics", "figures"):
+    for k in ("name", "metrics", "figures", "unconnected"):
         if k in extra:
             d[k] = extra[k]
+    if "limits" in extra:
+        d["limits"] = {k: (math.inf if v is None else v) for k, v in extra["limits"].items()}
     order = extra.get("order")
     if order is not None:
         if sorted(order) == sorted(instances):

@@ -224,3 +224,19 @@ def test_fifo_and_device_through_the_command_never_hang(tmp_path, fmu_path):
                 "--no-figures", "--out", str(tmp_path / "run"), cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
     assert p.stderr.splitlines()[0].startswith("cosim: warning: input fed by no connection or source: controller.theta")
+
+
+def test_an_ssp_export_keeps_the_declared_unconnected_inputs_and_the_limits(tmp_path, fmu_path, monkeypatch):
+    """Both were lost on export: the imported system then warned about an input its author had
+    declared, and ran with the default bound instead of the file's (inf = unbounded)."""
+    from cosim.ssp import import_ssp
+    fmu_dir = copy_fmus(tmp_path / "fmus", fmu_path, ("DCMotor", "AFSMC", "SineSignal"))
+    monkeypatch.setenv("COSIM_SSP_CACHE", str(tmp_path / "cache"))
+    text = PAPER.replace(THETA_LINK, "").replace("connections = [", 'unconnected = ["controller.theta"]\nconnections = [')
+    text += '\n[limits]\n"plant.theta" = 50.0\ndefault = inf\n'
+    out = cosim.export_ssp(tmp_path / "s.ssp", str(write(tmp_path, text)), fmu_dir=fmu_dir)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CosimWarning)
+        system = import_ssp(out)
+    assert system.unconnected == ["controller.theta"]
+    assert system.limits == {"plant.theta": 50.0, "default": float("inf")}
