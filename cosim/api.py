@@ -72,7 +72,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 import numpy as np
 
 from . import arguments as arg
-from .boundary import check_name, child
+from .boundary import check_name, check_regular_file, child
 from .errors import BuildError, ConfigError, CosimError, CosimWarning, SimulationError, warn  # noqa: F401
 from .system import System, system_from_dict
 
@@ -678,9 +678,7 @@ def _controller_fmu(value: str) -> str:
     path = Path(value)
     if path.suffix.lower() != ".fmu":
         raise ConfigError(f"--controller {value!r}: expected one of {', '.join(CONTROLLERS)} or a file ending in .fmu")
-    if not path.is_file():
-        raise ConfigError(f"--controller {value!r}: FMU file not found")
-    return str(path.resolve())
+    return _fmu_file("--controller", value)
 
 
 def controller_label(value: str) -> str:
@@ -690,9 +688,15 @@ def controller_label(value: str) -> str:
 
 
 def _fmu_file(option: str, value) -> str:
+    """The absolute path of an existing regular file ``value`` (a folder, a FIFO or a device
+    is named as such; never opened here)."""
     path = Path(value)
-    if not path.is_file():
+    if not path.exists():
         raise ConfigError(f"{option} {str(value)!r}: FMU file not found")
+    try:
+        check_regular_file(path, "FMU file")
+    except ConfigError as e:
+        raise ConfigError(f"{option} {str(value)!r}: {e}") from None
     return str(path.resolve())
 
 
@@ -845,8 +849,7 @@ def parameters(model, *, fmu_dir=None) -> dict[str, dict]:
     fmu_dir = arg.path(fmu_dir, "fmu_dir", what="a folder")
     text = str(model)
     if text.lower().endswith(".fmu") or "/" in text or isinstance(model, os.PathLike):
-        if not Path(text).is_file():
-            raise ConfigError(f"model {text!r}: FMU file not found")
+        _fmu_file("model", text)
         path = Path(text).resolve()
     else:
         from .build import discover_models, ensure_fmus

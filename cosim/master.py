@@ -62,6 +62,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from .degrade import usable, warning
+from .boundary import check_regular_file
 from .errors import ConfigError, SimulationError, warn
 from .fmu_loader import FmuInstance, ModelInfo, check_system, unfed_inputs, unfed_warning
 from .loop import CoSimulation, ProgressFn, derive_order
@@ -96,8 +97,12 @@ def resolve_fmus(system: System, resolver: Resolver | None = None, fmu_dir: Any 
         if p is None:
             builtin.append(system.instances[name].fmu)
         else:
-            if not p.is_file():
+            if not p.exists():
                 raise ConfigError(f"instance '{name}': FMU file not found: {p}")
+            try:
+                check_regular_file(p, "FMU file")          # a folder, a FIFO, a device
+            except ConfigError as e:
+                raise ConfigError(f"instance '{name}': {e}") from None
             paths[name] = p
     if builtin:
         wanted = list(dict.fromkeys(builtin))

@@ -240,3 +240,24 @@ def test_an_ssp_export_keeps_the_declared_unconnected_inputs_and_the_limits(tmp_
         system = import_ssp(out)
     assert system.unconnected == ["controller.theta"]
     assert system.limits == {"plant.theta": 50.0, "default": float("inf")}
+
+
+@pytest.mark.parametrize("kind,words", [("fifo", "is a named pipe (FIFO)"), ("dir", "is a folder"),
+                                        ("dev", "/dev/zero is a device")])
+def test_an_fmu_that_is_no_regular_file_is_named_never_opened(tmp_path, kind, words):
+    if kind == "fifo":
+        target = tmp_path / "c.fmu"
+        os.mkfifo(target)            # zipfile would block on it forever
+    elif kind == "dir":
+        target = tmp_path / "c.fmu"
+        target.mkdir()
+    else:
+        target = Path("/dev/zero")
+    for keyword in ("controller", "plant") if kind != "dev" else ("plant",):   # a controller ends in .fmu
+        with pytest.raises(ConfigError) as e:
+            cosim.run(**{keyword: str(target)}, stop_time=0.01, figures=False)
+        assert words in str(e.value) and str(e.value).startswith(f"{keyword}=")
+    path = write(tmp_path, PAPER.replace('fmu = "AFSMC"', f'fmu = "{target}"'))
+    with pytest.raises(ConfigError) as e:
+        cosim.run(str(path), stop_time=0.01, figures=False)
+    assert str(e.value).startswith("instance 'controller': FMU file ") and words in str(e.value)
