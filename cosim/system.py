@@ -415,9 +415,11 @@ def _text(text: Any, what: str) -> None:
         try:
             MathTextParser("path").parse(text)
         except Exception as e:
-            detail = " ".join(str(e).split())
-            raise ConfigError(f"{what} {quote(text)}: broken mathtext ({quote(detail, 120)[1:-1]}); write "
-                              "matplotlib mathtext between '$' or escape a literal '$' as '\\$'") from None
+            import re
+            col = re.search(r"col:(\d+)", str(e))
+            where = f" at character {col.group(1)} of the math between '$'" if col else ""
+            raise ConfigError(f"{what} {quote(text)}: broken mathtext{where}; write matplotlib mathtext "
+                              "between '$' or escape a literal '$' as '\\$'") from None
 
 
 def _check_param_value(inst: str, name: str, v: Any) -> None:
