@@ -41,7 +41,6 @@ import importlib.util
 import json
 import shutil
 import sys
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any, Mapping
@@ -114,7 +113,8 @@ def bundled_package(fmu: Path) -> tuple:
             raise ConfigError(f"{fmu}: not an FMU built by this project ({type(exc).__name__}: {exc})") from None
         if not _BUNDLED:
             atexit.register(_remove_bundles)
-        folder = Path(tempfile.mkdtemp(prefix="cosim_direct_"))
+        from .output import process_temp_dir     # a killed run's is removed by the next one
+        folder = Path(process_temp_dir("direct"))
         from .fmu_loader import safe_extract
         safe_extract(fmu, folder)
         _BUNDLED[fmu] = (folder, package)

@@ -42,7 +42,6 @@ import math
 import os
 import shutil
 import stat
-import tempfile
 import zipfile
 from ctypes import byref
 from operator import le as _le
@@ -53,6 +52,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .errors import ConfigError, SimulationError, suggest
+from .output import process_temp_dir
 from .system import DEFAULT_OUTPUT_LIMIT, System, split_ref
 
 STATUS_NAMES = ["ok", "warning", "discard", "error", "fatal", "pending"]
@@ -514,7 +514,9 @@ class FmuInstance:
         self._initialised = False
         self._broken: str | None = None   # "error"/"fatal" after such a status
         self.slave = None
-        self.unzip_dir = tempfile.mkdtemp(prefix=f"cosim_{name}_", dir=self.temp_root)
+        # cosim_<name>_<pid>-<start>_<random>: the folders of a killed run are removed by
+        # the next process that makes one (cosim.output.process_temp_dir)
+        self.unzip_dir = process_temp_dir(name, self.temp_root)
         cwd = os.getcwd()
         try:
             safe_extract(info.path, self.unzip_dir)

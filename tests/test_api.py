@@ -161,7 +161,8 @@ def test_in_memory_by_default_and_a_folder_follows_the_cli_rules(tmp_path, fmu_d
     with pytest.raises(cosim.ConfigError, match="holds an earlier run.*overwrite"):
         cosim.run(stop_time=0.2, fmu_dir=fmu_dir, out="r", figures=False)
     again = cosim.run(stop_time=0.3, fmu_dir=fmu_dir, out="r", overwrite=True, figures=False)
-    assert sorted(os.listdir(tmp_path / "r")) == ["metrics.json", "results.csv", "system.json"]   # no stale PNG
+    assert sorted(os.listdir(tmp_path / "r")) == [".cosim-manifest.json", "metrics.json", "results.csv",
+                                                  "system.json"]   # no stale PNG; the record
     assert again.steps == 300 and cosim.load("r").steps == 300
     with pytest.raises(cosim.ConfigError, match="holds an earlier run"):
         res.save("r")

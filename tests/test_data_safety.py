@@ -73,7 +73,8 @@ def test_existing_run_folder_refused_and_replaced_whole_with_overwrite(fmu_dir, 
               cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
     check_run(out, 2201)
-    assert sorted(x.name for x in out.iterdir()) == ["metrics.json", "results.csv", "system.json"]  # no stale png
+    assert sorted(x.name for x in out.iterdir()) == [".cosim-manifest.json", "metrics.json", "results.csv",
+                                                     "system.json"]  # no stale png; the record
     assert sorted(x.name for x in tmp_path.iterdir()) == ["run", "tmp"]      # no hidden work folders left
 
 
@@ -150,7 +151,7 @@ def test_compare_gets_a_new_folder_and_overwrite_leaves_no_stale_controller(fmu_
     assert "--overwrite" in msg and (old / "pid" / "results.csv").is_file()
     p = cosim(*args, "--controllers", "afsmc", "--out", str(old), "--overwrite", cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
-    assert sorted(x.name for x in old.iterdir()) == ["afsmc", "comparison.csv", "comparison.md"]
+    assert sorted(x.name for x in old.iterdir()) == [".cosim-manifest.json", "afsmc", "comparison.csv", "comparison.md"]
     assert (old / "comparison.csv").read_text().count("\n") == 2
 
 
@@ -158,16 +159,20 @@ def test_two_runs_at_once_into_one_new_out_folder_one_is_refused(fmu_dir, tmp_pa
     """The folder given with --out is claimed exclusively: the second run is refused in one
     line instead of writing into the same results.csv, even with --overwrite."""
     env = cli_env(fmu_dir, tmp_path, private_tmp=True)
-    first = subprocess.Popen([*COSIM, "run", "--stop-time", "20", "--no-figures", "--out", "same"], cwd=tmp_path,
+    # 60 s of run (about 4 s of loop): the first still runs when the other two look (with 20 s
+    # the first could end before the third started, and the third then rightly replaced it)
+    first = subprocess.Popen([*COSIM, "run", "--stop-time", "60", "--no-figures", "--out", "same"], cwd=tmp_path,
                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         import time
         deadline = time.time() + 60
         while time.time() < deadline and not (tmp_path / "same" / "results.csv").exists():
             time.sleep(0.05)
-        second = cosim("run", "--stop-time", "2.2", "--no-figures", "--out", "same", cwd=tmp_path, fmu_dir=fmu_dir)
-        third = cosim("run", "--stop-time", "2.2", "--no-figures", "--out", "same", "--overwrite",
-                      cwd=tmp_path, fmu_dir=fmu_dir)
+        others = [subprocess.Popen([*COSIM, "run", "--stop-time", "2.2", "--no-figures", "--out", "same", *extra],
+                                   cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                  for extra in ((), ("--overwrite",))]
+        second, third = (subprocess.CompletedProcess(p.args, p.returncode, *o)
+                         for p, o in [(p, p.communicate(timeout=300)) for p in others])
         out, err = first.communicate(timeout=300)
     finally:
         if first.poll() is None:
@@ -176,5 +181,5 @@ def test_two_runs_at_once_into_one_new_out_folder_one_is_refused(fmu_dir, tmp_pa
     msg = one_error_line(second)
     assert "'same'" in msg and ("another cosim command" in msg or "--overwrite" in msg)
     assert "another cosim command (process" in one_error_line(third)        # not even --overwrite
-    check_run(tmp_path / "same", 20001)
+    check_run(tmp_path / "same", 60001)
     assert not (tmp_path / "same" / ".cosim-writing").exists()

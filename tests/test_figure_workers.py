@@ -43,7 +43,7 @@ def test_the_command_draws_the_same_files_with_a_worker(runs):
         a, b = (runs / "w1" / name).read_bytes(), (runs / "w0" / name).read_bytes()
         assert a[:8] == b"\x89PNG\r\n\x1a\n" and a == b, name
     assert sorted(p.name for p in (runs / "w1").iterdir()) == sorted(
-        FIGURES + ["metrics.json", "results.csv", "system.json"])
+        FIGURES + [".cosim-manifest.json", "metrics.json", "results.csv", "system.json"])
 
 
 def drawn_in_process(runs, tmp_path):

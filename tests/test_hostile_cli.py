@@ -294,4 +294,4 @@ def test_sweep_into_a_folder_another_command_writes_is_refused(tmp_path, fmu_dir
     (out / ".cosim-writing").write_text(str(dead.pid))               # a killed one's claim
     p = cosim(*args, cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
-    assert sorted(os.listdir(out)) == ["summary.csv", "sweep.json"]
+    assert sorted(os.listdir(out)) == [".cosim-manifest.json", "summary.csv", "sweep.json"]   # + the record
