@@ -185,6 +185,8 @@ def path(value: Any, name: str, *, optional: bool = True, what: str = "a path") 
     if not isinstance(fs, str):
         raise _refuse(name, wanted, value)
     if not fs.strip():
+        if VOICE.get() == "cli":      # the command's option, as its other refusals of an empty value
+            raise ConfigError(f"--{name.replace('_', '-')} {fs!r}: an empty path; give {what}")
         raise ConfigError(f"{name}: must not be empty: give {what}, got {shown(value)}")
     if "\0" in fs:
         raise ConfigError(f"{name}: a path holds no NUL character, got {shown(value)}")

@@ -51,6 +51,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .boundary import check_regular_file
 from .errors import ConfigError, SimulationError, suggest
 from .output import process_temp_dir
 from .system import DEFAULT_OUTPUT_LIMIT, System, split_ref
@@ -85,12 +86,14 @@ def check_member_name(info: zipfile.ZipInfo, archive: Path) -> PurePosixPath:
 
 def check_archive(path: str | Path, what: str = "FMU") -> list[tuple[zipfile.ZipInfo, PurePosixPath]]:
     """Open ``path`` as a zip and check every entry (see module docstring); ConfigError otherwise."""
-    path = Path(path)
+    path = check_regular_file(path, f"{what} file")      # a FIFO or a device: refused, never opened
     try:
         with zipfile.ZipFile(path) as zf:
             infos = zf.infolist()
     except zipfile.BadZipFile:
         raise ConfigError(f"{path}: not an {what} (not a zip archive)") from None
+    except (NotImplementedError, zipfile.LargeZipFile, EOFError, ValueError) as e:   # a crafted header
+        raise ConfigError(f"{path}: broken {what} archive: {' '.join(str(e).split())}") from None
     except OSError as e:
         raise ConfigError(f"cannot read {what} file {path}: {e.strerror or e}") from None
     if len(infos) > MAX_MEMBERS:
@@ -244,9 +247,9 @@ class ModelInfo:
         which ModelInfo records anyway) is not parsed again: a run reads its FMUs once to
         check the system and again to run it."""
         path = Path(path)
-        if not path.is_file():
+        if not path.exists():
             raise ConfigError(f"FMU file not found: {path}")
-        members = check_archive(path, "FMU")      # first: refuses a file that is no zip at once
+        members = check_archive(path, "FMU")      # a folder, a FIFO or a device named as such; no zip at once
         try:
             key = (str(path.resolve()), sha256_of(path))
         except OSError as e:
