@@ -93,7 +93,8 @@ def check_archive(path: str | Path, what: str = "FMU") -> list[tuple[zipfile.Zip
     except zipfile.BadZipFile:
         raise ConfigError(f"{path}: not an {what} (not a zip archive)") from None
     except (NotImplementedError, zipfile.LargeZipFile, EOFError, ValueError) as e:   # a crafted header
-        raise ConfigError(f"{path}: broken {what} archive: {' '.join(str(e).split())}") from None
+        kind = what if what.endswith("archive") else f"{what} archive"
+        raise ConfigError(f"{path.name}: broken {kind}: {' '.join(str(e).split())}") from None
     except OSError as e:
         raise ConfigError(f"cannot read {what} file {path}: {e.strerror or e}") from None
     if len(infos) > MAX_MEMBERS:
