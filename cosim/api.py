@@ -422,7 +422,7 @@ class RunResult:
         if self.folder is not None and (self.folder / "results.csv").is_file():
             yield self.folder / "results.csv"
             return
-        with tempfile.TemporaryDirectory(prefix="cosim-plot-") as tmp:
+        with _temp_folder("plot") as tmp:
             yield write_results(self.trajectories, Path(tmp) / "results.csv")
 
     @_public()
@@ -534,7 +534,7 @@ class Comparison:
         with contextlib.ExitStack() as stack:
             csvs = {label: stack.enter_context(r._csv()) for label, r in self.results.items()}
             # the units of the axes come from the FMUs a run's metrics.json names
-            with tempfile.TemporaryDirectory(prefix="cosim-plot-") as tmp:
+            with _temp_folder("plot") as tmp:
                 runs = {}
                 for label, path in csvs.items():
                     d = Path(tmp) / f"run{len(runs)}"
@@ -803,6 +803,13 @@ def _assemble(system=None, *, scenario=None, controller=None, plant=None, params
     return _Setup(base, scen, _sets(params), inputs + base.input_files())
 
 
+def _temp_folder(name: str):
+    """A temporary folder of this process for the block (cosim.output.temp_folder): the next
+    command removes it if this process is killed."""
+    from .output import temp_folder
+    return temp_folder(name)
+
+
 def _check(system: System, sets: list, fmu_dir) -> System:
     """``--set`` applied and every name checked against the FMUs' modelDescriptions (the
     built-in FMUs built if needed); one warning line about an algebraic loop."""
@@ -888,7 +895,7 @@ def _run_prepared(setup: _Setup, fmu_dir, out, overwrite: bool, figures: bool, p
     from .master import run_system
     if out is None:
         system = _check(setup.system, setup.sets, fmu_dir)
-        with tempfile.TemporaryDirectory(prefix="cosim-run-") as tmp:
+        with _temp_folder("run") as tmp:
             work = Path(tmp) / "run"
             try:
                 run_system(system, work, fmu_dir=fmu_dir, progress=progress, figures=False, backend=backend)
@@ -1047,7 +1054,7 @@ def compare_controllers(controllers=("afsmc", "smc", "pid"), system=None, *, sce
         return results
 
     if out is None:
-        with tempfile.TemporaryDirectory(prefix="cosim-compare-") as tmp:
+        with _temp_folder("compare") as tmp:
             results = run_all(Path(tmp), keep=False, draw=False)
         return Comparison(results, base.system, None)
     with _output_folder(out, overwrite, inputs) as folder:
@@ -1273,7 +1280,7 @@ def parameter_sweep(grid: Mapping | None = None, *, random: Mapping | None = Non
     system, scenario, plant, params = kw["system"], kw["scenario"], kw["plant"], kw["params"]
     stop_time, step, algorithm, fmu_dir = kw["stop_time"], kw["step"], kw["algorithm"], engine["fmu_dir"]
     workers, dask = engine["workers"], engine["dask"]
-    with tempfile.TemporaryDirectory(prefix="cosim-sweep-") as tmp, _system_file(system, Path(tmp)) as sysfile:
+    with _temp_folder("sweep") as tmp, _system_file(system, Path(tmp)) as sysfile:
         opts = SweepOptions(study=None if study is None else str(study), system=sysfile,
                             scenario=None if scenario is None else str(scenario),
                             plant=None if plant is None else str(plant), controller=controllers,
@@ -1341,7 +1348,7 @@ def benchmark(controllers, *, suite: str = "standard", seeds="train", stop_time:
     engine = _engine_args(workers, dask, fmu_dir, out, "benchmark")
     workers, dask, fmu_dir, out = engine["workers"], engine["dask"], engine["fmu_dir"], engine["out"]
     resume, figures, progress = arg.flag(resume, "resume"), arg.flag(figures, "figures"), arg.flag(progress, "progress")
-    with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
+    with _temp_folder("bench") as tmp:
         opts = BenchOptions(controller=[str(c) for c in controllers], suite=str(suite), seeds=str(seeds),
                             stop_time=DEFAULT_STOP_TIME if stop_time is None else stop_time,
                             baselines=str(baselines), workers=workers, dask=dask,

@@ -80,7 +80,6 @@ import secrets
 import shutil
 import stat
 import tempfile
-import time
 from pathlib import Path
 from typing import Iterable, Iterator
 
@@ -296,6 +295,17 @@ def process_temp_dir(name: str, root: str | Path | None = None) -> str:
         except FileExistsError:
             continue
     raise FileExistsError(errno.EEXIST, "no unused temporary folder name", root)
+
+
+@contextlib.contextmanager
+def temp_folder(name: str) -> Iterator[Path]:
+    """A :func:`process_temp_dir` for the block, removed when it ends; a SIGKILLed process's
+    is removed by the next command (:func:`remove_dead_temp`)."""
+    path = Path(process_temp_dir(name))
+    try:
+        yield path
+    finally:
+        shutil.rmtree(path, ignore_errors=True)
 
 
 # ---------------------------------------------------------------------- writing files

@@ -301,3 +301,19 @@ def test_cli_the_temporary_folders_of_a_killed_run_go_with_the_next_run(fmu_dir,
     p = run_cli("run", *QUICK, cwd=tmp_path, fmu_dir=fmu_dir, private_tmp=True)
     assert p.returncode == 0, p.stderr
     assert os.listdir(tmp_path / "tmp") == []
+
+
+def test_the_apis_temporary_folders_are_process_folders_a_killed_runs_removed(tmp_path, monkeypatch):
+    """cosim.run in memory works in a temporary folder of its process (cosim-run-* of
+    tempfile stayed after a SIGKILL); a killed process's is removed by the next call."""
+    import tempfile
+    import cosim
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(output, "_TEMP_CLEANED", set())
+    dead = f"cosim_run_{_dead_pid()}-{output.process_start_ticks(os.getpid())}_deadbeef"
+    (tmp_path / dead / "run").mkdir(parents=True)
+    seen = []
+    res = cosim.run(stop_time=0.01, figures=False, progress=lambda *a: seen.extend(os.listdir(tmp_path)))
+    assert res.steps == 10 and not (tmp_path / dead).exists()
+    assert any(n.startswith(f"cosim_run_{os.getpid()}-") for n in seen)
+    assert not [n for n in os.listdir(tmp_path) if n.startswith("cosim_run_")]
