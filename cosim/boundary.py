@@ -75,8 +75,9 @@ def check_name(name, what: str) -> str:
 
 def child(folder: str | Path, name: str, what: str, ext: str = "") -> Path:
     """``folder / (name + ext)`` for a ``name`` that follows the name rule and an extension of
-    :data:`EXTENSIONS`; the path is checked to resolve inside ``folder`` (ConfigError)."""
-    if ext not in EXTENSIONS:
+    :data:`EXTENSIONS` (in any case); the path is checked to resolve inside ``folder``
+    (ConfigError)."""
+    if ext.lower() not in EXTENSIONS:
         raise ConfigError(f"{what} {quote(name + ext)}: the extension must be one of "
                           f"{', '.join(e for e in EXTENSIONS if e)}")
     check_name(name, what)
@@ -86,6 +87,12 @@ def child(folder: str | Path, name: str, what: str, ext: str = "") -> Path:
     if os.path.commonpath([root, target.resolve()]) != str(root):
         raise ConfigError(f"{what} {quote(name)}: resolves outside its folder {folder}")
     return target
+
+
+def child_file(folder: str | Path, filename: str, what: str, exts: tuple[str, ...]) -> Path:
+    """:func:`child` of a file name ``<name>.<ext>`` (:func:`check_name_with_ext`)."""
+    stem, ext = check_name_with_ext(filename, what, exts)
+    return child(folder, stem, what, ext)
 
 
 def check_name_with_ext(filename, what: str, exts: tuple[str, ...]) -> tuple[str, str]:

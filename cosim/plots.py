@@ -255,7 +255,8 @@ def prepare_figures(figures: list[FigureSpec], csv_path: str | Path) -> list[lis
 
 def draw_figure(f: FigureSpec, parts: list, out_dir: str | Path, dpi: int = 120, subtitle: str = "") -> Path:
     """Draw one figure from its :func:`prepare_figures` parts into ``out_dir / f.file``."""
-    return _draw_figure(f, parts, Path(out_dir) / f.file, dpi, subtitle)
+    from .boundary import child_file
+    return _draw_figure(f, parts, child_file(out_dir, f.file, "figure file", (".png",)), dpi, subtitle)
 
 
 def make_figures(figures: list[FigureSpec], csv_path: str | Path, out_dir: str | Path,

@@ -105,3 +105,9 @@ def test_a_set_value_and_a_grid_use_the_one_number_syntax():
         override(system, ["plant.R=1_0"])
     with pytest.raises(ConfigError, match="is not a number"):
         parse_values("1_0,2", "--grid plant.R")
+
+
+def test_child_file_keeps_the_extensions_case(tmp_path):
+    assert boundary.child_file(tmp_path, "fig.PNG", "figure file", (".png",)) == tmp_path / "fig.PNG"
+    with pytest.raises(ConfigError, match="figure file"):
+        boundary.child_file(tmp_path, "../fig.png", "figure file", (".png",))
