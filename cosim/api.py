@@ -72,7 +72,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 import numpy as np
 
 from . import arguments as arg
-from .boundary import check_name, check_regular_file, child
+from .boundary import check_name, check_regular_file, child, shown_path
 from .errors import BuildError, ConfigError, CosimError, CosimWarning, SimulationError, warn  # noqa: F401
 from .system import System, system_from_dict
 
@@ -308,14 +308,26 @@ def read_results(path: str | Path) -> np.ndarray:
     """A results.csv as a structured array: one float64 field per column, named exactly
     as the column (``"time"``, ``"plant.theta"``, ...), one element per row; the values
     are the file's to the last bit (it holds ``%.17g``)."""
-    path = Path(path)
-    with open(path) as f:
-        header = f.readline().rstrip("\n").split(",")
+    path = check_regular_file(path, "results file")      # a FIFO in a folder to load: refused
+    with open(path, encoding="utf-8", errors="strict") as f:
+        try:
+            header = f.readline(1 << 20).rstrip("\n").split(",")
+        except UnicodeDecodeError:
+            raise ConfigError(f"{shown_path(path)}: not a results.csv (its header is not UTF-8 text)") from None
+    if len(set(header)) != len(header) or not all(header):
+        raise ConfigError(f"{shown_path(path)}: not a results.csv (its header has an empty or repeated column name)")
     dtype = np.dtype([(c, "f8") for c in header])
     import warnings
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", "loadtxt: input contained no data", UserWarning)
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=float)
+        try:
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=float)
+        except (ValueError, UnicodeDecodeError) as e:
+            raise ConfigError(f"{shown_path(path)}: not a results.csv of {len(header)} numeric columns: "
+                              f"{' '.join(str(e).split())[:200]}") from None
+    if data.size and data.shape[1] != len(header):
+        raise ConfigError(f"{shown_path(path)}: not a results.csv: {data.shape[1]} values a row, "
+                          f"{len(header)} column names")
     out = np.empty(len(data), dtype=dtype)
     for j, c in enumerate(header):
         out[c] = data[:, j] if len(data) else []
@@ -632,8 +644,19 @@ def load(folder: str | Path):
     :class:`SweepResult` or :class:`BenchResult`. ``folder``: a path (str or os.PathLike).
     ConfigError if it holds none; a comparison's controller labels (comparison.csv) must
     follow the name rule, each one's run folder lies inside ``folder``."""
-    from .output import output_kinds
     folder = Path(arg.path(folder, "folder", optional=False, what="a folder")).absolute()
+    try:
+        return _load(folder)
+    except ConfigError:
+        raise
+    except (OSError, ValueError, KeyError, IndexError, TypeError) as e:    # a damaged or foreign file in it
+        detail = " ".join(str(e).split())
+        raise ConfigError(f"folder {shown_path(folder)!r}: cannot be read as cosim output: {type(e).__name__}: "
+                          f"{detail[:200]}") from None
+
+
+def _load(folder: Path):
+    from .output import output_kinds
     if not folder.is_dir():
         raise ConfigError(f"folder {str(folder)!r}: no such folder")
     kinds = output_kinds(folder)

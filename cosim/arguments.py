@@ -48,6 +48,10 @@ from .errors import ConfigError
 VOICE: contextvars.ContextVar = contextvars.ContextVar("cosim_voice", default=None)
 
 
+#: longest path an argument may name (Linux's PATH_MAX)
+MAX_PATH = 4096
+
+
 def command_line_words():
     """Context manager of the ``cosim`` command: everything it calls refuses in its options' words."""
     import contextlib
@@ -190,6 +194,8 @@ def path(value: Any, name: str, *, optional: bool = True, what: str = "a path") 
         raise ConfigError(f"{name}: must not be empty: give {what}, got {shown(value)}")
     if "\0" in fs:
         raise ConfigError(f"{name}: a path holds no NUL character, got {shown(value)}")
+    if len(fs) > MAX_PATH:
+        raise ConfigError(f"{name}: a path of at most {MAX_PATH} characters, got {shown(value)}")
     return value
 
 

@@ -122,6 +122,29 @@ def decimal(text, what: str) -> float:
     return v
 
 
+def check_numbers(data, where: str) -> None:
+    """ConfigError naming the key path of the first integer in ``data`` (nested dicts and
+    lists, as a TOML or JSON parser gives them) too large for a float (|n| >= 2**1024, which
+    float() cannot convert: an OverflowError deep inside otherwise)."""
+    stack = [(data, "")]
+    while stack:
+        node, at = stack.pop()
+        if isinstance(node, dict):
+            stack.extend((v, f"{at}.{k}" if at else str(k)) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, f"{at}[{i}]") for i, v in enumerate(node))
+        elif isinstance(node, int) and not isinstance(node, bool) and abs(node) >= 2 ** 1024:
+            digits = str(node)
+            raise ConfigError(f"{where}: {at[:80]} = {digits[:12]}... ({len(digits)} digits): a number too large "
+                              "(a finite number is at most about 1.8e308)")
+
+
+def shown_path(path) -> str:
+    """``path`` as text for a message: whole up to 240 characters, else its start and end."""
+    text = str(path)
+    return text if len(text) <= 240 else f"{text[:120]}...{text[-80:]} ({len(text)} characters)"
+
+
 def _kind(mode: int) -> str:
     if stat.S_ISDIR(mode):
         return "a folder"
@@ -141,9 +164,9 @@ def check_regular_file(path: str | Path, what: str) -> Path:
     try:
         st = os.stat(path)
     except OSError as e:
-        raise ConfigError(f"cannot read {what} {path}: {e.strerror or e}") from None
+        raise ConfigError(f"cannot read {what} {shown_path(path)}: {e.strerror or e}") from None
     if not stat.S_ISREG(st.st_mode):
-        raise ConfigError(f"{what} {path} is {_kind(st.st_mode)}; a regular file is needed")
+        raise ConfigError(f"{what} {shown_path(path)} is {_kind(st.st_mode)}; a regular file is needed")
     return path
 
 
@@ -156,21 +179,21 @@ def read_bytes(path: str | Path, what: str, max_bytes: int) -> bytes:
     try:
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
     except OSError as e:
-        raise ConfigError(f"cannot read {what} {path}: {e.strerror or e}") from None
+        raise ConfigError(f"cannot read {what} {shown_path(path)}: {e.strerror or e}") from None
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            raise ConfigError(f"{what} {path} is {_kind(st.st_mode)}; a regular file is needed")
+            raise ConfigError(f"{what} {shown_path(path)} is {_kind(st.st_mode)}; a regular file is needed")
         if st.st_size > max_bytes:
-            raise ConfigError(f"{what} {path}: {st.st_size} bytes exceed the limit of {max_bytes} bytes")
+            raise ConfigError(f"{what} {shown_path(path)}: {st.st_size} bytes exceed the limit of {max_bytes} bytes")
         with os.fdopen(os.dup(fd), "rb") as f:
             data = f.read(max_bytes + 1)
     except OSError as e:
-        raise ConfigError(f"cannot read {what} {path}: {e.strerror or e}") from None
+        raise ConfigError(f"cannot read {what} {shown_path(path)}: {e.strerror or e}") from None
     finally:
         os.close(fd)
     if len(data) > max_bytes:
-        raise ConfigError(f"{what} {path}: more than {max_bytes} bytes")
+        raise ConfigError(f"{what} {shown_path(path)}: more than {max_bytes} bytes")
     return data
 
 
@@ -190,4 +213,4 @@ def decode_utf8(data: bytes, where: str) -> str:
 
 def read_text(path: str | Path, what: str, max_bytes: int) -> str:
     """:func:`read_bytes` decoded by :func:`decode_utf8`."""
-    return decode_utf8(read_bytes(path, what, max_bytes), f"{what} {path}")
+    return decode_utf8(read_bytes(path, what, max_bytes), f"{what} {shown_path(path)}")

@@ -25,6 +25,18 @@ import difflib
 from typing import Iterable, Sequence
 
 
+#: characters Python's str.splitlines (and a terminal) take for a line end, beside \n
+_LINE_BREAKS = {c: f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}"
+                for c in "\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"}
+
+
+def one_line(message) -> str:
+    """``message`` as one line: each newline a space, any other line-breaking character (a
+    form feed or a U+2028 quoted from an input) shown as its escape."""
+    text = " ".join(str(message).split("\n"))
+    return text.translate(str.maketrans(_LINE_BREAKS)) if any(c in text for c in _LINE_BREAKS) else text
+
+
 class CosimError(Exception):
     """Base class of all errors raised on purpose by the master."""
 
@@ -35,7 +47,7 @@ class ConfigError(CosimError, ValueError):
     ``cosim`` prints after ``cosim: error:``."""
 
     def __init__(self, message: str):
-        super().__init__(" ".join(str(message).split("\n")))
+        super().__init__(one_line(message))
 
 
 class SimulationError(CosimError, RuntimeError):
@@ -48,7 +60,7 @@ class SimulationError(CosimError, RuntimeError):
     def __init__(self, message: str, *, instance: str | None = None,
                  function: str | None = None, status: str | None = None,
                  time: float | None = None, log_lines: Sequence[str] = ()):
-        super().__init__(message)
+        super().__init__(one_line(message))
         self.instance = instance
         self.function = function
         self.status = status

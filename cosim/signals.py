@@ -506,7 +506,7 @@ def make_signal(spec: Mapping[str, Any], base_dir: Path | None = None, where: st
     from .boundary import quote
     from .errors import suggest
     kind = spec.get("kind")
-    if kind not in _FIELDS:
+    if not isinstance(kind, str) or kind not in _FIELDS:
         raise ConfigError(f"{where + ': ' if where else ''}unknown source kind {quote(kind)}"
                           f"{suggest(str(kind), _FIELDS)}")
     where = where or f"{kind} source"

@@ -50,7 +50,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from . import system_schema as schema
-from .boundary import check_name, check_name_with_ext, decimal, quote
+from .boundary import check_name, check_name_with_ext, check_numbers, decimal, quote
 from .errors import ConfigError, suggest
 from .signals import make_signal
 
@@ -463,6 +463,7 @@ def _number(v: Any, where: str) -> float:
 def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -> System:
     """Build and validate a System from data of the file schema."""
     _keys(d, _TOP_KEYS, "system")
+    check_numbers(d, "system")
     _expect("instances" in d, "system: 'instances' is required")
     _expect("stop_time" in d, "system: 'stop_time' is required")
     _expect("step" in d, "system: 'step' is required")

@@ -34,7 +34,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-from .boundary import MAX_SYSTEM_FILE_BYTES, quote, read_text
+from .boundary import MAX_SYSTEM_FILE_BYTES, check_numbers, is_name, quote, read_text
 from .errors import ConfigError, suggest
 from .ssp import import_ssp
 from .system import MAX_TEXT, System, system_from_dict
@@ -71,6 +71,7 @@ def _read_data(path: Path) -> dict:
         raise ConfigError(f"{path}: invalid {kind}: {' '.join(str(e).split())}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a table of system keys at the top level")
+    check_numbers(data, str(path))
     return data
 
 
@@ -171,12 +172,12 @@ def _base_data(base: Any, name: str, folder: Path) -> dict:
         path = path if path.is_absolute() else folder / path
         data = _read_data(path)
         if "scenario" in data:
-            raise ConfigError(f"scenario {name!r}: its base {base!r} is a scenario file, not a system file")
+            raise ConfigError(f"scenario {name!r}: its base {quote(base)} is a scenario file, not a system file")
         return data
     path = builtin_systems_folder() / f"{base}.toml"
-    if not path.is_file():
+    if not is_name(base) or not path.is_file():
         avail = sorted(p.stem for p in builtin_systems_folder().glob("*.toml"))
-        raise ConfigError(f"scenario {name!r}: unknown base system {base!r}{suggest(base, avail)}")
+        raise ConfigError(f"scenario {name!r}: unknown base system {quote(base)}{suggest(base[:100], avail)}")
     return _read_data(path)
 
 

@@ -261,3 +261,41 @@ def test_an_fmu_that_is_no_regular_file_is_named_never_opened(tmp_path, kind, wo
     with pytest.raises(ConfigError) as e:
         cosim.run(str(path), stop_time=0.01, figures=False)
     assert str(e.value).startswith("instance 'controller': FMU file ") and words in str(e.value)
+
+
+# ------------------------------------------------------------------ found by the fuzz suite
+@pytest.mark.parametrize("old,new,words", [
+    ("stop_time = 10.0", "stop_time = " + "9" * 400, "stop_time = 999999999999... (400 digits): a number too large"),
+    ("fmu = \"DCMotor\"", "fmu = \"DCMotor\"\nparameters = { R = -" + "1" * 500 + " }",
+     "instances.plant.parameters.R = -11111111111... (501 digits)"),
+    ('kind = "sine"', 'kind = ["sine"]', "unknown source kind ['sine']"),
+])
+def test_damage_the_fuzzer_found_is_one_line(tmp_path, old, new, words):
+    assert words in refused(write(tmp_path, PAPER.replace(old, new, 1)))
+
+
+def test_a_scenario_base_of_a_million_characters_is_one_short_line(tmp_path):
+    path = write(tmp_path, f'[scenario]\nbase = "{"é" * 10**6}"\n')
+    msg = refused(path)
+    assert "unknown base system" in msg and len(msg) < 600
+
+
+def test_a_line_break_quoted_from_an_input_stays_on_one_line(tmp_path):
+    import json as _json
+    data = _json.loads(_json.dumps(load_system(ROOT / "cosim" / "systems" / "paper.toml").to_dict()))
+    data["metrics"]["tracking"]["actual"] = "ff\x0cname.theta\u2028"
+    msg = refused(write(tmp_path, _json.dumps(data), "s.json"))
+    assert len(msg.splitlines()) == 1 and "ff\\x0cname" in msg
+
+
+def test_load_of_a_damaged_folder_is_a_config_error(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "results.csv").write_text("time,a,b\n0,1,2\n0.1,1\n")
+    (run / "metrics.json").write_text('{"status": "ok"}')
+    (run / "system.json").write_text(load_system(ROOT / "cosim" / "systems" / "paper.toml").to_json())
+    with pytest.raises(ConfigError) as e:
+        cosim.load(run)
+    assert "\n" not in str(e.value) and "results.csv" in str(e.value)
+    with pytest.raises(ConfigError, match="a path of at most 4096 characters"):
+        cosim.load("x" * 100_000)
