@@ -75,8 +75,12 @@ def merged(stages: list) -> Outcome:
     every distinct violation of both."""
     last = stages[-1]
     seen, violations = set(), []
+    located = {v.kind for v in stages[0].violations} if len(stages) > 1 else set()
     for o in stages:
         for v in o.violations:
+            if o is not stages[0] and v.kind in located:
+                continue        # the command met what the in-process check met, and located
+
             key = (v.kind, ":".join(v.where.split(":")[:2]), normalize(v.detail))
             if key not in seen:
                 seen.add(key)
@@ -94,6 +98,7 @@ class Campaign:
         self.ws, self.keep, self.cli_sample, self.timeout = ws, keep, cli_sample, timeout
         self.rng = random.Random(f"cli-sample/{seed}")
         self.located = 0
+        self.results = None         # an open --results file: one line per case as it ends
 
     def file_case(self, case: Case) -> Outcome:
         stages = []
@@ -127,8 +132,16 @@ class Campaign:
         def one(kwargs):
             if len(outcomes) >= n:
                 return
-            out = check_api_call(self.ws, func, kwargs, f"api-{func}-{offset + len(outcomes)}", keep=self.keep)
+            try:
+                out = check_api_call(self.ws, func, kwargs, f"api-{func}-{offset + len(outcomes)}", keep=self.keep)
+            except Exception:           # a fault of the harness: said, and the campaign goes on
+                import traceback
+                print(f"harness error on {kwargs!r:.300}:\n{traceback.format_exc()}", file=sys.stderr)
+                return
             outcomes.append(merged([out]))
+            if self.results is not None:
+                self.results.write(json.dumps(record(outcomes[-1])) + "\n")
+                self.results.flush()
 
         one()
         return outcomes
@@ -261,7 +274,7 @@ def main(argv=None) -> int:
         counts = split(args.cases, {f: SHARE[f] for f in formats})
         by_format = {}
         t0 = time.perf_counter()
-        results = open(args.results, "a") if args.results else None
+        results = campaign.results = open(args.results, "a") if args.results else None
         try:
             for fmt in formats:
                 outcomes = []
@@ -272,14 +285,13 @@ def main(argv=None) -> int:
                     for i in range(counts[fmt]):
                         seed = args.seed * 1_000_000 + args.offset + i
                         outcomes.append(campaign.file_case(make_case(corpus, fmt, seed, root)))
+                        if results is not None:
+                            results.write(json.dumps(record(outcomes[-1])) + "\n")
+                            results.flush()
                         if (i + 1) % 50 == 0:
                             bad = sum(1 for o in outcomes if o.violations)
                             print(f"{fmt}: {i + 1}/{counts[fmt]} cases, {bad} with violations, "
                                   f"{time.perf_counter() - t0:.0f} s", flush=True)
-                if results is not None:
-                    for o in outcomes:
-                        results.write(json.dumps(record(o)) + "\n")
-                    results.flush()
                 by_format[fmt] = outcomes
                 bad = sum(1 for o in outcomes if o.violations)
                 print(f"{fmt}: {len(outcomes)} cases, {bad} with violations", flush=True)

@@ -118,3 +118,24 @@ def test_api_arguments(ws, func):
     one()
     assert len(outcomes) >= API_EXAMPLES[func] // 2
     assert not [o for o in outcomes if o.violations], text_report(outcomes)
+
+
+def test_the_checks_see_what_they_look_for(ws):
+    """The runner itself: a command that writes outside its folder, prints a traceback and a
+    refusal of two lines, or never ends, is reported for each (else the suite proves nothing)."""
+    d = ws.make_dirs("self-test")
+    try:
+        escape = ws.root / "ESCAPED_self_test"
+        script = (f"import sys; open({str(escape)!r}, 'w').close(); "
+                  "sys.stderr.write('Traceback (most recent call last):\\ncosim: error: two\\nlines\\n'); sys.exit(2)")
+        out = ws.run_command([ws.command_base()[0], "-c", script], d, timeout=30)
+        kinds = {v.kind for v in out.violations}
+        assert {"write outside folder", "traceback", "multi-line refusal"} <= kinds, out.summary()
+        assert not escape.exists() or escape.unlink() is None
+        out = ws.run_command([ws.command_base()[0], "-c", "import time; time.sleep(30)"], d, timeout=1)
+        assert [v.kind for v in out.violations] == ["hang"], out.summary()
+        out, _ = ws.call(d, lambda: int("x"))
+        assert [v.kind for v in out.violations] == ["internal error"], out.summary()
+        assert out.violations[0].where.startswith("tests/test_fuzz_inputs.py:<lambda>")
+    finally:
+        ws.remove(d)

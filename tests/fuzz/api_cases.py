@@ -354,9 +354,9 @@ def check_api_call(ws: Workspace, func: str, kwargs: dict, case_id: str, keep: P
         stable_sweep_server(ws.root.parent / f"{ws.root.name}-sweeps")
     d = ws.make_dirs(case_id)
     fill_api_folder(d, ws.corpus.folder)
-    resolved = self_resolve(kwargs, d, ws)
     fn = getattr(cosim, func)
-    out, _ = ws.call(d, lambda: fn(**resolved), None, stage="api")
+    # resolved inside the call: a NewFolder or a System refusing its arguments is the API's answer
+    out, _ = ws.call(d, lambda: fn(**self_resolve(kwargs, d, ws)), None, stage="api")
     out.message = out.message or ""
     out.api = describe(func, kwargs)
     if keep is not None and not out.ok:

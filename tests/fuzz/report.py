@@ -23,7 +23,9 @@ def group(outcomes) -> "OrderedDict[tuple, list]":
     for o in outcomes:
         for v in o.violations:
             key = (v.kind, _where(v), normalize(v.detail))
-            groups.setdefault(key, []).append((o, v))
+            items = groups.setdefault(key, [])
+            if not any(other is o for other, _ in items):     # a case once per cause
+                items.append((o, v))
     return OrderedDict(sorted(groups.items(), key=lambda kv: (-len(kv[1]), kv[0])))
 
 

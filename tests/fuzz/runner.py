@@ -106,8 +106,11 @@ def one_line(text: str, n: int = 300) -> str:
 
 
 def normalize(message: str) -> str:
-    """A message with names, paths and numbers blanked: violations of one cause group together."""
-    m = re.sub(r"'[^']{0,400}'", "'_'", message)
+    """A message with names, paths and numbers blanked: violations of one cause group together
+    (the command's ``cosim: internal error:`` line and the in-process exception alike)."""
+    m = re.sub(r"^cosim: internal error: ", "", message.strip())
+    m = re.sub(r" ?\(COSIM_TRACEBACK=1 shows the traceback\)$", "", m)
+    m = re.sub(r"'[^']{0,400}'", "'_'", m)
     m = re.sub(r'"[^"]{0,400}"', '"_"', m)
     m = re.sub(r"(?:/[^\s:'\",)]+)+", "<path>", m)
     m = re.sub(r"0x[0-9a-f]+|[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?", "N", m)
@@ -400,7 +403,7 @@ class Workspace:
         for ref in case.unfed:
             inst, var = ref.split(".", 1)
             if not any(inst in w and var in w for w in warning_lines):
-                out.violations.append(Violation(UNWARNED, f"no warning names the unconnected input {ref} "
+                out.violations.append(Violation(UNWARNED, f"no warning names the unconnected input '{ref}' "
                                                           f"(warnings: {one_line(' | '.join(warning_lines), 200) or 'none'})"))
 
     # ------------------------------------------------------------------ the command
@@ -457,7 +460,7 @@ class Workspace:
             out.violations.append(Violation(INTERNAL, one_line(line, 300)))
         if code == 2 and not hung:
             if len(failure) != 1 or not failure[0].startswith("cosim: error:"):
-                out.violations.append(Violation(MULTILINE, f"{len(failure)} lines besides warnings: "
+                out.violations.append(Violation(MULTILINE, f"{len(failure)} lines (besides warnings): "
                                                            f"{err[:300]!r}"))
             elif len(failure[0]) > LONG_MESSAGE:
                 out.notes.append(f"a refusal of {len(failure[0])} characters")
@@ -465,7 +468,9 @@ class Workspace:
                                                              "cosim: error:", "cosim: internal error"))
                                               for ln in lines):
             out.violations.append(Violation(EXIT, f"exit 1 without a failure line: {one_line(err, 300)!r}"))
-        if case is not None and code in (0, 1) and not hung:
+        ran = code == 0 or code == 1 and any(ln.startswith("cosim: run failed:") for ln in lines)
+        if case is not None and case.command == "run" and args[3:4] == ["run"] and ran and not hung:
+            # export-ssp runs nothing: the warning about an unconnected input is the run's
             self._check_unfed(case, out, [ln for ln in lines if ln.startswith("cosim: warning:")])
         changes = outside_changes(before, self._snap(), d.case) + self._markers(case)
         if changes:
