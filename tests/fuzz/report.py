@@ -92,7 +92,17 @@ def markdown(outcomes_by_format: dict, header: str, limit: int = 3) -> str:
                "ConfigError before anything ran; *run failed*: a documented run failure (SimulationError, "
                "BuildError, exit 1). A case counts once per kind of violation it shows.")
     if total["long refusal"]:
-        out.append(f"\nNote (not a violation): {total['long refusal']} refusal(s) longer than 2000 characters.")
+        out.append(f"\nNote (not a violation): {total['long refusal']} refusal(s) of one line longer than 2000 "
+                   "characters (the hostile value quoted whole), by where they were raised:")
+        out.append("")
+        where = Counter()
+        for outcomes in outcomes_by_format.values():
+            for o in outcomes:
+                for n in o.notes:
+                    at = n.split(" at ", 1)[1].split(":")[:2] if " at " in n else ["?"]
+                    where[":".join(at)] += 1
+        for w, k in where.most_common():
+            out.append(f"* `{w}`: {k}")
     out.append("")
     bad = [o for outcomes in outcomes_by_format.values() for o in outcomes if o.violations]
     groups = group(bad)

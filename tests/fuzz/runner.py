@@ -368,7 +368,11 @@ class Workspace:
                 out.violations.append(Violation(MULTILINE, f"{len(msg.splitlines())} lines: {msg[:200]!r}",
                                                 code_location(e)))
             if len(msg) > LONG_MESSAGE:
-                out.notes.append(f"a refusal of {len(msg)} characters")
+                origin = e          # a refusal re-raised with a prefix: where the first one rose
+                while isinstance(origin.__cause__ or origin.__context__, ConfigError):
+                    origin = origin.__cause__ or origin.__context__
+                out.notes.append(f"a refusal of {len(msg)} characters at {code_location(origin)}: "
+                                 f"{normalize(msg[:300])}")
             return out
         return Outcome(case, stage, "crashed", message=one_line(f"{type(e).__name__}: {msg}"),
                        violations=[Violation(INTERNAL, f"{type(e).__name__}: {one_line(msg, 200)}",
