@@ -1113,8 +1113,17 @@ def export_ssp(file, system=None, *, scenario=None, controller=None, plant=None,
     fmu_dir = _fmu_dir(kw.pop("fmu_dir"))
     setup = _assemble(kw.pop("system"), **kw, fmu_dir=fmu_dir)
     system = _check(setup.system, setup.sets, fmu_dir)
-    # what cosim run would run: without the measures a swapped-in FMU cannot feed
-    system = usable(system, load_models(system, fmu_dir=fmu_dir))[0]
+    # what cosim run would run: without the measures a swapped-in FMU cannot feed, and with
+    # the same warnings (an input nothing feeds travels into the archive as it is)
+    from .degrade import warning
+    from .fmu_loader import unfed_inputs, unfed_warning
+    models = load_models(system, fmu_dir=fmu_dir)
+    system, skipped = usable(system, models)
+    if skipped:
+        warn(_words(warning(skipped)))
+    unfed = unfed_inputs(system, models)
+    if unfed:
+        warn(unfed_warning(unfed))
     paths = resolve_fmus(system, fmu_dir=fmu_dir)
     signals = ensure_fmus(signal_models(system), fmu_dir)
     try:

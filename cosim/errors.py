@@ -30,11 +30,20 @@ _LINE_BREAKS = {c: f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}"
                 for c in "\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"}
 
 
+#: longest message of an error: beyond it the middle is cut (the start and the end kept)
+MAX_MESSAGE = 2000
+
+
 def one_line(message) -> str:
     """``message`` as one line: each newline a space, any other line-breaking character (a
-    form feed or a U+2028 quoted from an input) shown as its escape."""
+    form feed or a U+2028 quoted from an input) shown as its escape, at most MAX_MESSAGE
+    characters."""
     text = " ".join(str(message).split("\n"))
-    return text.translate(str.maketrans(_LINE_BREAKS)) if any(c in text for c in _LINE_BREAKS) else text
+    if any(c in text for c in _LINE_BREAKS):
+        text = text.translate(str.maketrans(_LINE_BREAKS))
+    if len(text) > MAX_MESSAGE:      # a hostile name quoted whole somewhere: still one readable line
+        text = f"{text[:MAX_MESSAGE - 200]} ... [{len(text) - MAX_MESSAGE + 200} more characters] ... {text[-150:]}"
+    return text
 
 
 class CosimError(Exception):
@@ -89,8 +98,11 @@ def warn(message: str, stacklevel: int = 2) -> None:
 
 def suggest(name: str, valid: Iterable[str]) -> str:
     """Return ' (valid: a, b, c; did you mean 'x'?)' for an unknown ``name``."""
-    valid = list(valid)
+    valid = [str(v) for v in valid]
     listed = ", ".join(valid) if valid else "none"
-    close = difflib.get_close_matches(name, valid, n=1, cutoff=0.5)
+    if len(listed) > 600:       # a model with thousands of variables, or names from a hostile file
+        listed = f"{listed[:500]}, ... ({len(valid)} in all)"
+    # difflib is quadratic in the length: a name of 10^6 characters is no typo of a valid one
+    close = difflib.get_close_matches(name, valid, n=1, cutoff=0.5) if len(str(name)) <= 200 else []
     hint = f"; did you mean '{close[0]}'?" if close else ""
     return f" (valid: {listed}{hint})"

@@ -51,7 +51,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .boundary import check_regular_file
+from .boundary import check_regular_file, quote
 from .errors import ConfigError, SimulationError, suggest
 from .output import process_temp_dir
 from .system import DEFAULT_OUTPUT_LIMIT, System, split_ref
@@ -74,13 +74,13 @@ def check_member_name(info: zipfile.ZipInfo, archive: Path) -> PurePosixPath:
     p = PurePosixPath(name)
     mode = info.external_attr >> 16
     if not name or name.startswith(("/", "\\")) or p.is_absolute() or (len(name) > 1 and name[1] == ":"):
-        raise ConfigError(f"{archive.name}: refusing archive entry with an absolute path: {name!r}")
+        raise ConfigError(f"{archive.name}: refusing archive entry with an absolute path: {quote(name)}")
     if ".." in p.parts or "\\" in name or "\0" in name:
-        raise ConfigError(f"{archive.name}: refusing archive entry with '..' or '\\' in its path: {name!r}")
+        raise ConfigError(f"{archive.name}: refusing archive entry with '..' or '\\' in its path: {quote(name)}")
     if stat.S_ISLNK(mode):
-        raise ConfigError(f"{archive.name}: refusing link entry in the archive: {name!r}")
+        raise ConfigError(f"{archive.name}: refusing link entry in the archive: {quote(name)}")
     if mode and not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)) and stat.S_IFMT(mode):
-        raise ConfigError(f"{archive.name}: refusing special-file entry in the archive: {name!r}")
+        raise ConfigError(f"{archive.name}: refusing special-file entry in the archive: {quote(name)}")
     return p
 
 
@@ -128,7 +128,7 @@ def safe_extract(path: str | Path, dest: str | Path, what: str = "FMU") -> Path:
                 entry = info.filename
                 target = root.joinpath(*p.parts)
                 if os.path.commonpath([root, target.resolve()]) != str(root):
-                    raise ConfigError(f"{path.name}: refusing archive entry outside the folder: {info.filename!r}")
+                    raise ConfigError(f"{path.name}: refusing archive entry outside the folder: {quote(info.filename)}")
                 if info.is_dir():
                     target.mkdir(parents=True, exist_ok=True)
                     continue
@@ -145,7 +145,7 @@ def safe_extract(path: str | Path, dest: str | Path, what: str = "FMU") -> Path:
     except ConfigError:
         raise
     except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, NotImplementedError, *stream_errors) as e:
-        where = f" (entry {entry!r})" if entry is not None else ""
+        where = f" (entry {quote(entry)})" if entry is not None else ""
         kind = what if what.endswith("archive") else f"{what} archive"
         raise ConfigError(f"{path.name}: broken {kind}{where}: {e}") from None
     except FileExistsError as e:
@@ -280,7 +280,7 @@ class ModelInfo:
             raise ConfigError(f"{path}: not a Co-Simulation FMU (no CoSimulation element)")
         ident = md.coSimulation.modelIdentifier
         if not ident or "/" in ident or "\\" in ident or ident in (".", ".."):
-            raise ConfigError(f"{path}: invalid modelIdentifier {ident!r}")
+            raise ConfigError(f"{path}: invalid modelIdentifier {quote(ident)}")
         plat = fmpy.platform
         binary = f"binaries/{plat}/{ident}{_BINARY_EXT.get(plat, '.so')}"
         if binary not in names:
@@ -335,19 +335,19 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
         pool = [n for n, v in info.variables.items() if v.causality in causalities
                 and not (causalities == ("input",) and f"{inst}.{n}" in fed)]
         if name not in info.variables:
-            problems.append(f"{what} {ref!r}: instance '{inst}' ({info.model_name}) has no variable '{name}'"
+            problems.append(f"{what} {quote(ref)}: instance '{inst}' ({info.model_name}) has no variable '{name}'"
                             f"{suggest(name, pool)}")
             return None
         v = info.variables[name]
         if v.causality not in causalities:
-            problems.append(f"{what} {ref!r}: '{name}' of instance '{inst}' is {v.causality}, not "
+            problems.append(f"{what} {quote(ref)}: '{name}' of instance '{inst}' is {v.causality}, not "
                             f"{' or '.join(causalities)}{suggest(name, pool)}")
             return None
         return v
 
     def real(v: VarInfo | None, ref: str, what: str) -> None:
         if v is not None and v.type != "Real":
-            problems.append(f"{what} {ref!r} has type {v.type}: only Real variables can be connected, fed or "
+            problems.append(f"{what} {quote(ref)} has type {v.type}: only Real variables can be connected, fed or "
                             "recorded")
 
     for c in system.connections:
@@ -373,16 +373,16 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
                                   f"{suggest(p, info.parameter_names)}")
             t = info.variables[p].type
             if t == "Integer" and (isinstance(value, bool) or float(value) != int(value)):
-                raise ConfigError(f"parameter {inst}.{p} is Integer, got {value!r}")
+                raise ConfigError(f"parameter {inst}.{p} is Integer, got {quote(value)}")
             if info.variables[p].whole and (isinstance(value, bool) or float(value) != round(float(value))):
                 raise ConfigError(f"parameter {inst}.{p} takes whole numbers only (declaredType "
-                                  f"{INTEGER_VALUED_TYPES[0]} in {info.path.name}), got {value!r}"
+                                  f"{INTEGER_VALUED_TYPES[0]} in {info.path.name}), got {quote(value)}"
                                   f"{_range_hint(info.variables[p])}")
             if t == "Real" and isinstance(value, bool):      # --set plant.R=true ran with R = 1
                 raise ConfigError(f"parameter {inst}.{p} is Real, got {str(value).lower()}: give a number"
                                   f"{_range_hint(info.variables[p])}")
             if t == "Boolean" and not isinstance(value, bool) and value not in (0, 1):
-                raise ConfigError(f"parameter {inst}.{p} is Boolean, got {value!r}")
+                raise ConfigError(f"parameter {inst}.{p} is Boolean, got {quote(value)}")
             if t not in ("Real", "Integer", "Boolean"):
                 raise ConfigError(f"parameter {inst}.{p} has type {t}: only Real, Integer and Boolean parameters can be set")
             v = info.variables[p]
@@ -391,7 +391,7 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
             below = lo is not None and not (x > lo if v.min_exclusive else x >= lo)
             above = hi is not None and not (x < hi if v.max_exclusive else x <= hi)
             if t != "Boolean" and (below or above):
-                raise ConfigError(f"parameter {inst}.{p} = {value!r} is out of range; allowed range: "
+                raise ConfigError(f"parameter {inst}.{p} = {quote(value)} is out of range; allowed range: "
                                   f"{_allowed(v)} (from {info.path.name})")
 
 
@@ -562,7 +562,7 @@ class FmuInstance:
         """Build the SimulationError for a failed call of ``function`` at self.time."""
         lines = self.last_log()
         log = " | ".join(lines) if lines else "(no log lines)"
-        at = f" at t={self.time!r} s" if self.time == self.time else ""     # not before setup
+        at = f" at t={quote(self.time)} s" if self.time == self.time else ""     # not before setup
         msg = (f"instance '{self.name}' ({self.info.model_name}): {function} returned status "
                f"'{status}'{at}{(': ' + detail) if detail else ''}; last FMU log: {log}")
         return SimulationError(msg, instance=self.name, function=function, status=status,
@@ -670,11 +670,11 @@ class FmuInstance:
         buf, names = np.array(values, dtype=float), self.info.outputs
         if not np.all(np.isfinite(buf)):
             i = int(np.flatnonzero(~np.isfinite(buf))[0])
-            return self.fail("fmi2GetReal", "non-finite", f"output '{names[i]}' = {float(buf[i])!r}")
+            return self.fail("fmi2GetReal", "non-finite", f"output '{names[i]}' = {quote(float(buf[i]))}")
         i = int(np.flatnonzero(np.abs(buf) > np.array(self.out_limit))[0])
         return self.fail("fmi2GetReal", "out-of-bounds",
-                         f"output '{names[i]}' = {float(buf[i])!r} is beyond its bound "
-                         f"|{names[i]}| <= {float(self.out_limit[i])!r} (system [limits]; "
+                         f"output '{names[i]}' = {quote(float(buf[i]))} is beyond its bound "
+                         f"|{names[i]}| <= {quote(float(self.out_limit[i]))} (system [limits]; "
                          f"the run is stopped as diverged)")
 
     def do_step(self, t: float, h: float) -> None:

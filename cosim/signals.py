@@ -57,7 +57,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .boundary import DECIMAL
+from .boundary import DECIMAL, quote
 from .errors import ConfigError
 
 MAX_ORDER = 2
@@ -68,7 +68,7 @@ MAX_TABLE_ROWS = 1_000_000
 
 def _check_order(order: int) -> int:
     if order not in (0, 1, 2):
-        raise ConfigError(f"derivative order must be 0, 1 or 2, got {order!r}")
+        raise ConfigError(f"derivative order must be 0, 1 or 2, got {quote(order)}")
     return int(order)
 
 
@@ -372,7 +372,7 @@ def load_table_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
             raise ConfigError(f"{path}:{lineno}: non-finite value in row {quote(row)} (beyond the largest float); "
                               f"times and values must be finite numbers")
         if times and t <= times[-1]:
-            raise ConfigError(f"{path}:{lineno}: time {t!r} is not greater than the previous time {times[-1]!r} (time must be strictly increasing)")
+            raise ConfigError(f"{path}:{lineno}: time {quote(t)} is not greater than the previous time {times[-1]!r} (time must be strictly increasing)")
         times.append(t)
         values.append(v)
         if len(times) > MAX_TABLE_ROWS:
@@ -457,7 +457,7 @@ def _num(where: str, key: str, v: Any) -> float:
         raise ConfigError(f"{where}: '{key}' must be a number, got {quote(v)}")
     v = float(v)
     if not math.isfinite(v):
-        raise ConfigError(f"{where}: '{key}' must be finite, got {v!r}")
+        raise ConfigError(f"{where}: '{key}' must be finite, got {quote(v)}")
     return v
 
 
@@ -482,7 +482,7 @@ def _increasing(where: str, times: np.ndarray) -> None:
     bad = np.flatnonzero(np.diff(times) <= 0)
     if bad.size:
         j = int(bad[0]) + 1
-        raise ConfigError(f"{where}: times[{j}] = {float(times[j])!r} is not greater than times[{j - 1}] = "
+        raise ConfigError(f"{where}: times[{j}] = {quote(float(times[j]))} is not greater than times[{j - 1}] = "
                           f"{float(times[j - 1])!r} (times must be strictly increasing)")
 
 

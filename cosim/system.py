@@ -75,7 +75,7 @@ def is_fmu_path(fmu: str) -> bool:
 def split_ref(ref: str, what: str = "variable reference") -> tuple[str, str]:
     """Split "inst.var" at the first '.'; ConfigError if malformed."""
     if not isinstance(ref, str) or "." not in ref or ref.startswith(".") or ref.endswith("."):
-        raise ConfigError(f"malformed {what} {ref!r}: expected 'instance.variable'")
+        raise ConfigError(f"malformed {what} {quote(ref)}: expected 'instance.variable'")
     inst, var = ref.split(".", 1)
     return inst.strip(), var.strip()
 
@@ -140,10 +140,10 @@ class SeriesSpec:
         """(column, subtracted column or None)."""
         text = self.column if self.column is not None else self.expr
         if text is None:
-            raise ConfigError(f"series {self.label!r}: needs 'column' or 'expr'")
+            raise ConfigError(f"series {quote(self.label)}: needs 'column' or 'expr'")
         parts = [p.strip() for p in text.split(" - ")] if " - " in text else [text.strip()]
         if len(parts) > 2 or not all(parts) or (self.column is not None and len(parts) != 1):
-            raise ConfigError(f"series {self.label!r}: expression {text!r} must be a column or 'a.x - b.y'")
+            raise ConfigError(f"series {quote(self.label)}: expression {quote(text)} must be a column or 'a.x - b.y'")
         for p in parts:
             split_ref(p, "column")
         return parts[0], (parts[1] if len(parts) == 2 else None)
@@ -238,16 +238,16 @@ class System:
         for key in ("start_time", "stop_time", "step"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ConfigError(f"{key} must be a finite number, got {v!r}")
+                raise ConfigError(f"{key} must be a finite number, got {quote(v)}")
         if self.step <= 0:
-            raise ConfigError(f"step must be > 0, got {self.step!r}")
+            raise ConfigError(f"step must be > 0, got {quote(self.step)}")
         if self.stop_time <= self.start_time:
-            raise ConfigError(f"stop_time ({self.stop_time!r}) must be greater than start_time ({self.start_time!r})")
+            raise ConfigError(f"stop_time ({quote(self.stop_time)}) must be greater than start_time ({quote(self.start_time)})")
         span = self.stop_time - self.start_time
         n = round(span / self.step)
         if n < 1 or abs(n * self.step - span) > STEP_REL_TOL * span:
             raise ConfigError(
-                f"stop_time - start_time = {span!r} s is not an integer multiple of step = {self.step!r} s "
+                f"stop_time - start_time = {quote(span)} s is not an integer multiple of step = {quote(self.step)} s "
                 f"(within {STEP_REL_TOL:g} relative); choose stop_time = start_time + N*step")
         if n > MAX_STEPS:
             raise ConfigError(
@@ -255,7 +255,7 @@ class System:
                 f"allowed range: 1 <= steps <= {MAX_STEPS:g} (a longer run would not end in hours and would fill "
                 f"the disk with results.csv): shorten stop_time or lengthen step")
         if self.algorithm not in ALGORITHMS:
-            raise ConfigError(f"unknown algorithm {self.algorithm!r}{suggest(str(self.algorithm), ALGORITHMS)}")
+            raise ConfigError(f"unknown algorithm {quote(self.algorithm)}{suggest(str(self.algorithm), ALGORITHMS)}")
         if not self.instances:
             raise ConfigError("system has no instances")
         names = list(self.instances)
@@ -269,7 +269,7 @@ class System:
         if self.order is not None:
             for o in self.order:
                 if o not in self.instances:
-                    raise ConfigError(f"order names unknown instance {o!r}{suggest(str(o), names)}")
+                    raise ConfigError(f"order names unknown instance {quote(o)}{suggest(str(o), names)}")
             if sorted(self.order) != sorted(names):
                 missing = [n for n in names if n not in self.order]
                 raise ConfigError(f"order must list every instance exactly once (missing: {', '.join(missing) or 'none'}; given: {', '.join(self.order)})")
@@ -287,7 +287,7 @@ class System:
             for tgt, order in s.targets.items():
                 self._check_ref(tgt, "source target")
                 if isinstance(order, bool) or order not in (0, 1, 2):
-                    raise ConfigError(f"source #{i + 1} target {tgt}: derivative order must be 0, 1 or 2, got {order!r}")
+                    raise ConfigError(f"source #{i + 1} target {tgt}: derivative order must be 0, 1 or 2, got {quote(order)}")
                 if tgt in fed:
                     raise ConfigError(f"input {tgt} is fed twice: by {fed[tgt]} and by source #{i + 1} ({s.spec.get('kind')})")
                 fed[tgt] = f"source #{i + 1} ({s.spec.get('kind')})"
@@ -304,25 +304,25 @@ class System:
             if ref != "default":
                 self._check_ref(ref, "limit")
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-                raise ConfigError(f"limits: bound of {ref!r} must be a number > 0 (inf = no bound), got {v!r}")
+                raise ConfigError(f"limits: bound of {quote(ref)} must be a number > 0 (inf = no bound), got {quote(v)}")
         if self.metrics is not None and not math.isfinite(self.metrics.window_start):
             raise ConfigError("metrics.window_start must be finite")
         if self.metrics is not None and self.metrics.window_end is not None:
             we = self.metrics.window_end
             if not (math.isfinite(we) and we > self.metrics.window_start):
                 raise ConfigError(f"metrics.window_end must be finite and > window_start "
-                                  f"({self.metrics.window_start:g} s), got {we!r}")
+                                  f"({self.metrics.window_start:g} s), got {quote(we)}")
         files = [f.file for f in self.figures]
         for f in self.figures:
             check_name_with_ext(f.file, "figure file", (".png",))
             if files.count(f.file) > 1:
-                raise ConfigError(f"figure file {f.file!r} is declared twice")
+                raise ConfigError(f"figure file {quote(f.file)} is declared twice")
             if not f.series:
-                raise ConfigError(f"figure {f.file!r} has no series")
-            _text(f.title, f"figure {f.file!r} title")
-            _text(f.ylabel, f"figure {f.file!r} ylabel")
+                raise ConfigError(f"figure {quote(f.file)} has no series")
+            _text(f.title, f"figure {quote(f.file)} title")
+            _text(f.ylabel, f"figure {quote(f.file)} ylabel")
             for sr in f.series:
-                _text(sr.label, f"figure {f.file!r} series label")
+                _text(sr.label, f"figure {quote(f.file)} series label")
         return self
 
     def referenced_columns(self) -> list[str]:
@@ -337,7 +337,7 @@ class System:
     def _check_ref(self, ref: str, what: str) -> None:
         inst, _ = split_ref(ref, what)
         if inst not in self.instances:
-            raise ConfigError(f"{what} {ref!r}: unknown instance '{inst}'{suggest(inst, self.instances)}")
+            raise ConfigError(f"{what} {quote(ref)}: unknown instance '{inst}'{suggest(inst, self.instances)}")
 
     # ------------------------------------------------------------------ serialisation
     def to_dict(self) -> dict[str, Any]:
@@ -426,7 +426,7 @@ def _check_param_value(inst: str, name: str, v: Any) -> None:
     if isinstance(v, bool):
         return
     if not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ConfigError(f"instance '{inst}': parameter '{name}' must be a finite number or a boolean, got {v!r}")
+        raise ConfigError(f"instance '{inst}': parameter '{name}' must be a finite number or a boolean, got {quote(v)}")
 
 
 # ---------------------------------------------------------------------- loading
@@ -447,16 +447,16 @@ def _keys(d: Mapping, allowed: set[str], where: str) -> None:
     _expect(isinstance(d, Mapping), f"{where} must be a table/object, got {type(d).__name__}")
     for k in d:
         if k not in allowed:
-            raise ConfigError(f"{where}: unknown key '{k}'{suggest(str(k), sorted(allowed))}")
+            raise ConfigError(f"{where}: unknown key {quote(str(k))}{suggest(str(k), sorted(allowed))}")
 
 
 def _str(v: Any, where: str) -> str:
-    _expect(isinstance(v, str) and v != "", f"{where} must be a non-empty string, got {v!r}")
+    _expect(isinstance(v, str) and v != "", f"{where} must be a non-empty string, got {quote(v)}")
     return v
 
 
 def _number(v: Any, where: str) -> float:
-    _expect(not isinstance(v, bool) and isinstance(v, (int, float)), f"{where} must be a number, got {v!r}")
+    _expect(not isinstance(v, bool) and isinstance(v, (int, float)), f"{where} must be a number, got {quote(v)}")
     return float(v)
 
 
@@ -481,12 +481,12 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
     for c in raw_conns:
         if isinstance(c, Mapping):
             _keys(c, {"from", "to"}, "connection")
-            _expect("from" in c and "to" in c, f"connection {dict(c)!r} needs 'from' and 'to'")
+            _expect("from" in c and "to" in c, f"connection {quote(dict(c))} needs 'from' and 'to'")
             connections.append(Connection(_str(c["from"], "connection 'from'"), _str(c["to"], "connection 'to'")))
         elif isinstance(c, (list, tuple)) and len(c) == 2:
             connections.append(Connection(_str(c[0], "connection source"), _str(c[1], "connection target")))
         else:
-            raise ConfigError(f"connection {c!r} must be {{from = 'a.y', to = 'b.u'}} or ['a.y', 'b.u']")
+            raise ConfigError(f"connection {quote(c)} must be {{from = 'a.y', to = 'b.u'}} or ['a.y', 'b.u']")
     sources = []
     raw_src = d.get("sources", [])
     _expect(isinstance(raw_src, list), "system: 'sources' must be a list of tables")
@@ -534,12 +534,12 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
         _keys(f, _FIGURE_KEYS, "figure")
         _expect("file" in f, "figure: 'file' is required")
         series = []
-        _expect(isinstance(f.get("series"), list), f"figure {f['file']!r}: 'series' must be a list")
+        _expect(isinstance(f.get("series"), list), f"figure {quote(f['file'])}: 'series' must be a list")
         for s in f["series"]:
-            _keys(s, _SERIES_KEYS, f"figure {f['file']!r} series")
-            _expect(("column" in s) != ("expr" in s), f"figure {f['file']!r}: each series needs exactly one of 'column' or 'expr'")
+            _keys(s, _SERIES_KEYS, f"figure {quote(f['file'])} series")
+            _expect(("column" in s) != ("expr" in s), f"figure {quote(f['file'])}: each series needs exactly one of 'column' or 'expr'")
             key = "column" if "column" in s else "expr"
-            col = _str(s[key], f"figure {f['file']!r} series {key}")
+            col = _str(s[key], f"figure {quote(f['file'])} series {key}")
             label = s.get("label", col)
             series.append(SeriesSpec(label=label, column=s.get("column"), expr=s.get("expr")))
         figures.append(FigureSpec(file=_str(f["file"], "figure file"), series=series,
@@ -594,26 +594,26 @@ def check_param_name(system: System, name: str, models: Mapping[str, Any] | None
         _, idx, fld = name.split(".")
         i = int(idx)
         if not 1 <= i <= len(system.sources):
-            raise ConfigError(f"parameter {name!r}: no source number {i} ({_describe_sources(system)})")
+            raise ConfigError(f"parameter {quote(name)}: no source number {i} ({_describe_sources(system)})")
         kind = system.sources[i - 1].spec.get("kind")
         valid = _NUMERIC_SOURCE_FIELDS.get(kind, ())
         if fld not in valid:
-            raise ConfigError(f"parameter {name!r}: source.{i} is a {kind} source without a numeric field "
+            raise ConfigError(f"parameter {quote(name)}: source.{i} is a {kind} source without a numeric field "
                               f"'{fld}'{suggest(fld, valid)}")
         return
     if name.startswith(SOURCE_PREFIX + ".") and SOURCE_PREFIX not in system.instances:
-        raise ConfigError(f"parameter {name!r}: signal parameters are 'source.N.field' with N = 1.."
+        raise ConfigError(f"parameter {quote(name)}: signal parameters are 'source.N.field' with N = 1.."
                           f"{len(system.sources)} ({_describe_sources(system)})")
     if name == "controller":
         raise ConfigError("'controller' is not a parameter: vary the controller with --controller a,b")
     inst, pname = split_ref(name, "parameter")
     if inst not in system.instances:
         valid = list(system.instances) + ([f"{SOURCE_PREFIX}.N"] if system.sources else [])
-        raise ConfigError(f"parameter {name!r}: unknown instance '{inst}'{suggest(inst, valid)}")
+        raise ConfigError(f"parameter {quote(name)}: unknown instance '{inst}'{suggest(inst, valid)}")
     if models is not None and inst in models:
         info = models[inst]
         if pname not in info.parameter_names:
-            raise ConfigError(f"parameter {name!r}: instance '{inst}' ({info.model_name}) has no parameter "
+            raise ConfigError(f"parameter {quote(name)}: instance '{inst}' ({info.model_name}) has no parameter "
                               f"'{pname}'{suggest(pname, info.parameter_names)}")
 
 
@@ -655,30 +655,30 @@ def override(system: System, sets: list[str], models: Mapping[str, Any] | None =
     given: dict[str, str] = {}
     for s in sets:
         if not isinstance(s, str) or "=" not in s:
-            raise ConfigError(f"--set {s!r}: expected 'instance.parameter=value'")
+            raise ConfigError(f"--set {quote(s)}: expected 'instance.parameter=value'")
         lhs, rhs = s.split("=", 1)
         if is_source_param(lhs.strip()) and "source" not in new.instances:   # source.N.field, as in a sweep
             name = lhs.strip()
             if name in given:
-                raise ConfigError(f"--set {name} is given twice ({given[name]!r} and {s!r}); give each parameter once")
+                raise ConfigError(f"--set {name} is given twice ({quote(given[name])} and {quote(s)}); give each parameter once")
             given[name] = s
             try:
                 check_param_name(new, name)
             except ConfigError as e:
-                raise ConfigError(f"--set {s!r}: {e}") from None
-            value = parse_set_value(rhs, f"--set {s!r}")
+                raise ConfigError(f"--set {quote(s)}: {e}") from None
+            value = parse_set_value(rhs, f"--set {quote(s)}")
             if isinstance(value, bool):
-                raise ConfigError(f"--set {s!r}: a source field takes a number")
+                raise ConfigError(f"--set {quote(s)}: a source field takes a number")
             new = apply_params(new, {name: value})
             continue
         inst, pname = split_ref(lhs.strip(), "--set target")
         if f"{inst}.{pname}" in given:
-            raise ConfigError(f"--set {inst}.{pname} is given twice ({given[f'{inst}.{pname}']!r} and {s!r}); "
+            raise ConfigError(f"--set {inst}.{pname} is given twice ({given[f'{inst}.{pname}']!r} and {quote(s)}); "
                               "give each parameter once")
         given[f"{inst}.{pname}"] = s
         if inst not in new.instances:
             valid = list(new.instances) + (["source.N.field"] if new.sources else [])
-            raise ConfigError(f"--set {s!r}: unknown instance '{inst}'{suggest(inst, valid)}")
+            raise ConfigError(f"--set {quote(s)}: unknown instance '{inst}'{suggest(inst, valid)}")
         text = rhs.strip()
         if text.lower() in ("true", "false"):
             value: Any = text.lower() == "true"
@@ -687,7 +687,7 @@ def override(system: System, sets: list[str], models: Mapping[str, Any] | None =
         if models is not None and inst in models:
             valid = models[inst].parameter_names
             if pname not in valid:
-                raise ConfigError(f"--set {s!r}: instance '{inst}' has no parameter '{pname}'{suggest(pname, valid)}")
+                raise ConfigError(f"--set {quote(s)}: instance '{inst}' has no parameter '{pname}'{suggest(pname, valid)}")
         new.instances[inst].parameters[pname] = value
         new.optional_parameters.get(inst, set()).discard(pname)     # given by the user: must exist
     return new

@@ -81,7 +81,7 @@ def _unique_keys(pairs: list) -> dict:
     out: dict = {}
     for k, v in pairs:
         if k in out:
-            raise ConfigError(f"key {k!r} appears twice in one object")
+            raise ConfigError(f"key {quote(k)} appears twice in one object")
         out[k] = v
     return out
 
@@ -113,7 +113,7 @@ def load_builtin_system(name: str = "paper") -> System:
     res = files / f"{name}.toml"
     if not res.is_file():
         avail = sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
-        raise ConfigError(f"no built-in system {name!r}{suggest(name, avail)}")
+        raise ConfigError(f"no built-in system {quote(name)}{suggest(name, avail)}")
     with resources.as_file(res) as p:
         return load_system(p)
 
@@ -132,7 +132,7 @@ class Scenario:
         if not self.controller_parameters:
             return system
         if instance not in system.instances:
-            raise ConfigError(f"scenario {self.name!r}: the system has no instance '{instance}'")
+            raise ConfigError(f"scenario {quote(self.name)}: the system has no instance '{instance}'")
         new = copy.deepcopy(system)
         new.instances[instance].parameters.update(self.controller_parameters)
         # the scenario does not know which controller runs: a controller without one of
@@ -166,18 +166,18 @@ def _merge(base: dict, over: Mapping) -> dict:
 def _base_data(base: Any, name: str, folder: Path) -> dict:
     """System data of a scenario's base: a built-in system name or a system file."""
     if not isinstance(base, str) or not base:
-        raise ConfigError(f"scenario {name!r}: scenario.base must be a built-in system name or a system file")
+        raise ConfigError(f"scenario {quote(name)}: scenario.base must be a built-in system name or a system file")
     if base.lower().endswith((".toml", ".json")) or "/" in base or "\\" in base:
         path = Path(base).expanduser()
         path = path if path.is_absolute() else folder / path
         data = _read_data(path)
         if "scenario" in data:
-            raise ConfigError(f"scenario {name!r}: its base {quote(base)} is a scenario file, not a system file")
+            raise ConfigError(f"scenario {quote(name)}: its base {quote(base)} is a scenario file, not a system file")
         return data
     path = builtin_systems_folder() / f"{base}.toml"
     if not is_name(base) or not path.is_file():
         avail = sorted(p.stem for p in builtin_systems_folder().glob("*.toml"))
-        raise ConfigError(f"scenario {name!r}: unknown base system {quote(base)}{suggest(base[:100], avail)}")
+        raise ConfigError(f"scenario {quote(name)}: unknown base system {quote(base)}{suggest(base[:100], avail)}")
     return _read_data(path)
 
 
@@ -186,26 +186,26 @@ def scenario_from_data(data: Mapping, name: str, folder: Path) -> Scenario:
     data = dict(data)
     meta = data.pop("scenario", {})
     if not isinstance(meta, Mapping):
-        raise ConfigError(f"scenario {name!r}: [scenario] must be a table")
+        raise ConfigError(f"scenario {quote(name)}: [scenario] must be a table")
     for k in meta:
         if k not in SCENARIO_KEYS:
-            raise ConfigError(f"scenario {name!r}: unknown key scenario.{k}{suggest(str(k), sorted(SCENARIO_KEYS))}")
+            raise ConfigError(f"scenario {quote(name)}: unknown key scenario.{k}{suggest(str(k), sorted(SCENARIO_KEYS))}")
     params = meta.get("controller_parameters", {})
     if not isinstance(params, Mapping):
-        raise ConfigError(f"scenario {name!r}: scenario.controller_parameters must be a table of name = value")
+        raise ConfigError(f"scenario {quote(name)}: scenario.controller_parameters must be a table of name = value")
     for k, v in params.items():
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ConfigError(f"scenario {name!r}: scenario.controller_parameters.{k} must be a finite number, "
+            raise ConfigError(f"scenario {quote(name)}: scenario.controller_parameters.{k} must be a finite number, "
                               f"got {quote(v)}")
     description = meta.get("description", "")
     if not isinstance(description, str) or len(description) > MAX_TEXT:
-        raise ConfigError(f"scenario {name!r}: scenario.description must be one line of text of at most "
+        raise ConfigError(f"scenario {quote(name)}: scenario.description must be one line of text of at most "
                           f"{MAX_TEXT} characters, got {quote(description)}")
     merged = _merge(_base_data(meta.get("base", "paper"), name, folder), data)
     try:
         system = system_from_dict(merged, base_dir=folder)
     except ConfigError as e:
-        raise ConfigError(f"scenario {name!r}: {e}") from None
+        raise ConfigError(f"scenario {quote(name)}: {e}") from None
     return Scenario(name, " ".join(description.split()), system, dict(params))
 
 

@@ -299,3 +299,17 @@ def test_load_of_a_damaged_folder_is_a_config_error(tmp_path):
     assert "\n" not in str(e.value) and "results.csv" in str(e.value)
     with pytest.raises(ConfigError, match="a path of at most 4096 characters"):
         cosim.load("x" * 100_000)
+
+
+def test_export_ssp_warns_about_an_unfed_input_as_run_does(tmp_path, fmu_path, monkeypatch):
+    fmu_dir = copy_fmus(tmp_path / "fmus", fmu_path, ("DCMotor", "AFSMC", "SineSignal"))
+    path = write(tmp_path, PAPER.replace(THETA_LINK, ""))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cosim.export_ssp(tmp_path / "s.ssp", str(path), fmu_dir=fmu_dir)
+    assert any("fed by no connection or source: controller.theta" in str(w.message) for w in caught)
+
+
+def test_a_hostile_key_of_a_million_characters_is_a_short_line_quickly(tmp_path):
+    msg = refused(write(tmp_path, '"' + "a\u2028" * 500_000 + '" = 1\n' + PAPER))
+    assert len(msg) < 2000 and "unknown key" in msg and len(msg.splitlines()) == 1
