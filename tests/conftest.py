@@ -5,6 +5,7 @@ project's master), so tests see what any FMI master sees: statuses and log messa
 """
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -24,6 +25,25 @@ settings.register_profile("mutation", phases=[Phase.explicit, Phase.generate], d
 from fmi_callbacks import make_callbacks
 
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "ci_must_run(tool): a test whose tool CI installs (.ci/run): under "
+                                       "CI=true a skip of it is a failure (unless .ci/run named the tool in "
+                                       "COSIM_CI_MISSING), so a missing install cannot pass unseen")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    report = outcome.get_result()
+    marker = item.get_closest_marker("ci_must_run")
+    missing = os.environ.get("COSIM_CI_MISSING", "").split(",")     # what .ci/run could not install
+    if (report.skipped and marker is not None and os.environ.get("CI") == "true"
+            and not set(marker.args) & set(missing)):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        report.outcome = "failed"
+        report.longrepr = f"skipped in CI, where it must run ({reason}): .ci/run installs its tool"
 
 
 @pytest.fixture(scope="session")

@@ -8,7 +8,12 @@ values only for a parameter set named on its command line (``--parameterSet``; o
 export names every inline set ``parameters``), which is what the README tells users.
 
 Ecos's fixed-step algorithm feeds every instance the values after the previous step, as
-our ``jacobi``: its CSV (printed with 6 decimals) equals our run to 1e-6.
+our ``jacobi``: its CSV (printed with 6 decimals) equals our run to 1e-6, the plant's
+states row for row and the controller's ``u`` one row later in ours (Ecos records an output
+as it reads after the step, ours records the voltage the plant got over the step).
+
+CI installs ecospy and libtbb12 (.ci/run), and there this test must run: a skip fails it
+(``ci_must_run``, tests/conftest.py).
 """
 from __future__ import annotations
 
@@ -42,7 +47,9 @@ def _ecos_binary():
 
 
 ECOS = _ecos_binary()
-pytestmark = pytest.mark.skipif(ECOS is None, reason="ecospy (with libtbb12) is not installed")
+# CI installs ecospy and libtbb12 (.ci/run): there a skip is a failure (tests/conftest.py)
+pytestmark = [pytest.mark.ci_must_run("ecos"),
+              pytest.mark.skipif(ECOS is None, reason="ecospy (with Debian's libtbb12) is not installed")]
 
 
 def test_ecos_runs_the_exported_ssp_like_our_jacobi_master(tmp_path, fmu_path):
@@ -66,8 +73,19 @@ def test_ecos_runs_the_exported_ssp_like_our_jacobi_master(tmp_path, fmu_path):
     ours = read_columns(tmp_path / "ours" / "results.csv", ["time", "plant.theta", "plant.omega", "controller.u"])
     k = np.rint(t / 1e-3).astype(int)
     np.testing.assert_allclose(ours["time"][k], t, atol=1e-12)
-    for ecos_name, our_name in (("plant::theta[REAL]", "plant.theta"), ("plant::omega[REAL]", "plant.omega"),
-                                ("controller::u[REAL]", "controller.u")):
+    for ecos_name, our_name in (("plant::theta[REAL]", "plant.theta"), ("plant::omega[REAL]", "plant.omega")):
         e = np.array([float(r[ecos_name]) for r in rows])
         assert np.abs(e - ours[our_name][k]).max() <= 1e-6 * max(1.0, np.abs(e).max()), ecos_name
+    # Ecos records every variable as it reads after a step, the inputs of the next step set
+    # (its CSV row t_k: the controller's u computed from the plant's outputs at t_k). Our
+    # results.csv row k holds the voltage the plant got over [t_k, t_k + h), which under
+    # Jacobi is the controller's output from the step before: row k+1 holds what Ecos shows
+    # at t_k. Like with like: Ecos's u at t_k against our u at t_(k+1).
+    u = np.array([float(r["controller::u[REAL]"]) for r in rows])
+    ours_u = ours["controller.u"]
+    inside = k + 1 < len(ours_u)
+    scale = max(1.0, np.abs(u).max())
+    assert np.abs(u[inside] - ours_u[k[inside] + 1]).max() <= 1e-6 * scale
+    # ... and the two records are one step apart, not equal: the comparison fails if either moves
+    assert np.abs(u - ours_u[k]).max() > 1e-3 * scale
     assert np.abs([float(r["plant::theta[REAL]"]) for r in rows]).max() > 0.04   # it tracked the reference

@@ -21,11 +21,15 @@ the same time to round-off (the measured trajectories agree to < 1e-15 rad).
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
 
-libcosimpy = pytest.importorskip("libcosimpy")
+if os.environ.get("CI") == "true":
+    import libcosimpy                      # a test requirement CI installs: missing is an error there
+else:
+    libcosimpy = pytest.importorskip("libcosimpy")
 
 from libcosimpy.CosimExecution import CosimExecution  # noqa: E402
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level  # noqa: E402
