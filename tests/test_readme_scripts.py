@@ -41,6 +41,8 @@ QUICK = {
     "benchmarks/split_study.py": (["--quick", "--out", "{out}/split.md", "--figure", "{out}/split.png"],
                                   ["split.md"]),
     "benchmarks/window_spread.py": (["--quick", "--out", "{out}/spread.md"], ["spread.md", "spread.json"]),
+    "benchmarks/fuzz_campaign.py": (["--cases", "10", "--cli-sample", "0", "--formats", "toml,json,csv,api",
+                                     "--out", "{out}/fuzz.md"], ["fuzz.md"]),
     "docs/api_reference.py": (["--check"], []),
     "examples/api_tour.py": (["{out}/tour", "--stop-time", "2.05"],
                              ["tour/tour.txt", "tour/paper/fig2_friction.png", "tour/compare/compare_tracking_error.png"]),
