@@ -161,7 +161,8 @@ def test_temp_folder_removed_after_a_run(fmus, tmp_path, monkeypatch):
     private.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(private))
     run_system(system_from_dict({"stop_time": 0.2, "step": 0.1,
-                                 "instances": {"g": {"fmu": str(fmus["gain"])}}}), tmp_path / "r", figures=False)
+                                 "instances": {"g": {"fmu": str(fmus["gain"])}}, "unconnected": ["g.u"]}),
+               tmp_path / "r", figures=False)
     assert list(private.iterdir()) == []
 
 
