@@ -351,8 +351,10 @@ def _cmd_run(args) -> int:
     with contextlib.nullcontext() if args.no_figures else (early or _figure_workers()) as workers:
         from .api import NewFolder, _run
 
-        label = (args.controller or "afsmc").lower() if not (args.controller or "").endswith(".fmu") \
-            else Path(args.controller).stem
+        from .api import _controller_fmu, controller_label
+        if args.controller is not None:
+            _controller_fmu(args.controller)       # refused here in its own words, not as a folder name
+        label = controller_label(args.controller or "afsmc")
         progress = Progress()
         try:
             # the measures are printed, the rows are not: results.csv is not read back
