@@ -290,6 +290,7 @@ class Progress:
 
     def __call__(self, k, n, t):
         if k == 0:
+            release_warnings()             # the run starts: what was held is now worth reading
             self.start = time.perf_counter()
             return
         elapsed = time.perf_counter() - self.start
@@ -515,19 +516,40 @@ def entry() -> None:
 
 
 _PYTHON_SHOWWARNING = None
+#: CosimWarnings held until the run starts (None: printed as they come), and the process
+#: that holds them (a forked sweep worker prints its own at once)
+_HELD: list | None = None
+_HOLDER = 0
 
 
 def _print_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    """``warnings.showwarning`` of the command: a CosimWarning as one line ``cosim: warning: ...``."""
+    """``warnings.showwarning`` of the command: a CosimWarning as one line ``cosim: warning: ...``,
+    held until the run starts (:func:`release_warnings`): a command refused before it runs
+    prints its one error line and no warning of a run that never started."""
     if issubclass(category, CosimWarning):
-        print(f"cosim: warning: {' '.join(str(message).split())}", file=sys.stderr)
+        text = f"cosim: warning: {' '.join(str(message).split())}"
+        if _HELD is not None and os.getpid() == _HOLDER:
+            _HELD.append(text)
+        else:
+            print(text, file=sys.stderr)
     else:
         _PYTHON_SHOWWARNING(message, category, filename, lineno, file, line)
 
 
+def release_warnings(drop: bool = False) -> None:
+    """Print the held warnings (or drop them: the command was refused) and print later ones
+    as they come."""
+    global _HELD
+    held, _HELD = _HELD, None
+    if held and not drop and os.getpid() == _HOLDER:
+        for text in held:
+            print(text, file=sys.stderr)
+
+
 def _main(argv: list) -> int:
     import warnings
-    global _PYTHON_SHOWWARNING
+    global _PYTHON_SHOWWARNING, _HELD, _HOLDER
+    _HELD, _HOLDER = [], os.getpid()
     if warnings.showwarning is not _print_warning:
         _PYTHON_SHOWWARNING = warnings.showwarning
         warnings.showwarning = _print_warning
@@ -538,9 +560,15 @@ def _main(argv: list) -> int:
                 "sweep": _cmd_sweep, "bench": _cmd_bench}
     from .arguments import command_line_words
     try:
-        _refuse_empty(args)
-        with command_line_words():          # refusals name the options, not the API's keywords
-            return handlers[args.command](args)
+        try:
+            _refuse_empty(args)
+            with command_line_words():          # refusals name the options, not the API's keywords
+                return handlers[args.command](args)
+        except ConfigError:
+            release_warnings(drop=True)         # the refusal is the one line
+            raise
+        finally:
+            release_warnings()
     except ConfigError as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)
         return 2

@@ -313,3 +313,18 @@ def test_export_ssp_warns_about_an_unfed_input_as_run_does(tmp_path, fmu_path, m
 def test_a_hostile_key_of_a_million_characters_is_a_short_line_quickly(tmp_path):
     msg = refused(write(tmp_path, '"' + "a\u2028" * 500_000 + '" = 1\n' + PAPER))
     assert len(msg) < 2000 and "unknown key" in msg and len(msg.splitlines()) == 1
+
+
+def test_a_refused_command_prints_its_one_line_and_no_warning_of_the_run_it_never_ran(tmp_path, fmu_path,
+                                                                                       small_controllers):
+    """The swapped-in controller's skipped links are warned about while the run is set up; the
+    direct backend then refuses the FMU: one line, the refusal. Run with the FMI backend, the
+    same warning comes first, before the run's output."""
+    fmu_dir = copy_fmus(tmp_path / "fmus", fmu_path, ("DCMotor", "AFSMC", "SineSignal"))
+    ctrl = str(small_controllers["ThetaOnly"])
+    p = run_cli("run", "--controller", ctrl, "--backend", "direct", "--stop-time", "0.01", "--no-figures",
+                cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and p.stderr.startswith("cosim: error: "), p.stderr
+    p = run_cli("run", "--controller", ctrl, "--stop-time", "0.01", "--no-figures", "--out", str(tmp_path / "r"),
+                cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0 and p.stderr.startswith("cosim: warning: links skipped"), p.stderr
