@@ -85,7 +85,7 @@ __all__ = ["BenchResult", "BuildError", "Comparison", "ConfigError", "CosimError
 CONTROLLERS = {"afsmc": "AFSMC", "smc": "SMC", "pid": "PID"}
 #: metrics.json keys that describe the run rather than measure it
 RUN_INFO_KEYS = ("status", "message", "wall_time_s", "steps", "steps_done", "step", "start_time", "stop_time",
-                 "algorithm", "order", "fmus", "controller", "backend", "skipped", "measures_note")
+                 "algorithm", "order", "fmus", "controller", "backend", "skipped", "measures_note", "unfed_inputs")
 #: text columns of summary.csv, runs.csv and scorecard.csv (every other column is a number)
 TEXT_COLUMNS = ("case_id", "case", "controller", "status", "message", "worker", "family", "seed_set", "base")
 

@@ -403,16 +403,29 @@ def unfed_inputs(system: System, models: Mapping[str, ModelInfo]) -> list[tuple[
     fed |= set(system.unconnected)
     out = []
     for inst, info in models.items():
-        starts = {v.name: v.start for v in getattr(info.description, "modelVariables", ())}
+        starts = {v.name: _start_value(v.start) for v in getattr(info.description, "modelVariables", ())}
         for name, v in info.variables.items():
             if v.causality == "input" and f"{inst}.{name}" not in fed:
                 out.append((f"{inst}.{name}", starts.get(name)))
     return out
 
 
+def _start_value(text):
+    """A modelDescription start value (text, or None) as a number where it is one."""
+    if text is None:
+        return None
+    if str(text).lower() in ("true", "false"):
+        return str(text).lower() == "true"
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return str(text)
+
+
 def unfed_warning(unfed: list[tuple[str, Any]]) -> str:
     """One line naming every unfed input and the value it is held at."""
-    items = [f"{ref} (held at {start if start is not None else 'its start value'})" for ref, start in unfed]
+    items = [f"{ref} (held at {'its start value' if start is None else f'{start:g}' if isinstance(start, float) else start})"
+             for ref, start in unfed]
     return (f"{'input' if len(unfed) == 1 else 'inputs'} fed by no connection or source: {', '.join(items)}; "
             "the FMU keeps each at that value for the whole run (declare an input fed by nothing on purpose "
             "in the system's 'unconnected' list to silence this)")

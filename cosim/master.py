@@ -195,6 +195,8 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
     info["backend"] = backend
     if skipped:
         info["skipped"] = skipped
+    if unfed:          # the warning's record: input -> the start value it was held at
+        info["unfed_inputs"] = {ref: start for ref, start in unfed}
     metrics_path = out / "metrics.json"
     instances = open_instances(system, models, backend, direct_models)
     recorder = None

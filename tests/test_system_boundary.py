@@ -132,6 +132,7 @@ def test_a_deleted_connection_is_warned_about_naming_the_input_and_its_value(tmp
     assert len(caught) == 1, caught
     assert "fed by no connection or source: controller.theta (held at 0" in caught[0]
     assert (res["controller.theta"] == 0).all()
+    assert res.metrics["unfed_inputs"] == {"controller.theta": 0.0} and "unfed_inputs" not in res.measures
     _, none = _run_warnings(str(ROOT / "cosim" / "systems" / "paper.toml"))
     assert none == []
 
