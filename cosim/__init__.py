@@ -15,20 +15,21 @@ The Python API (module :mod:`cosim.api`, documented in docs/api.md)::
 Functions: ``run``, ``compare_controllers``, ``parameter_sweep``, ``benchmark``, ``load``, ``prepare``,
 ``export_ssp``, ``build_fmus``, ``parameters``, ``list_scenarios``, ``list_systems``. Results: ``RunResult``,
 ``Comparison``, ``SweepResult``, ``BenchResult``; ``NewFolder``. Errors: ``CosimError`` and
-its subclasses ``ConfigError``, ``SimulationError``, ``BuildError``; warnings are ``CosimWarning``. ``__version__``.
+its subclasses ``ConfigError`` (and its ``UserScriptError``), ``SimulationError``, ``BuildError``;
+warnings are ``CosimWarning``. ``__version__``.
 
 ``import cosim`` is light: the API's modules (numpy, fmpy, matplotlib) load when a name
 above is first used, importlib.metadata when ``__version__`` is.
 """
 from __future__ import annotations
 
-from .errors import BuildError, ConfigError, CosimError, CosimWarning, SimulationError
+from .errors import BuildError, ConfigError, CosimError, CosimWarning, SimulationError, UserScriptError
 
 #: the names of the Python API, loaded from cosim.api when first used
 _API = ("BenchResult", "Comparison", "NewFolder", "RunResult", "SweepResult", "benchmark", "build_fmus",
         "compare_controllers", "export_ssp", "list_scenarios", "list_systems", "load", "parameter_sweep", "parameters", "prepare", "run")
 
-__all__ = ["BuildError", "ConfigError", "CosimError", "CosimWarning", "SimulationError", "__version__", *_API]
+__all__ = ["BuildError", "ConfigError", "CosimError", "CosimWarning", "SimulationError", "UserScriptError", "__version__", *_API]
 
 
 def _installed_version() -> str:

@@ -73,7 +73,8 @@ import numpy as np
 
 from . import arguments as arg
 from .boundary import check_name, check_regular_file, child, shown_path
-from .errors import BuildError, ConfigError, CosimError, CosimWarning, SimulationError, warn  # noqa: F401
+from .errors import (BuildError, ConfigError, CosimError, CosimWarning, SimulationError,  # noqa: F401
+                     UserScriptError, warn)
 from .system import System, system_from_dict
 
 __all__ = ["BenchResult", "BuildError", "Comparison", "ConfigError", "CosimError", "NewFolder", "RunResult",

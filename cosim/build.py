@@ -440,12 +440,16 @@ def _folder_lock(folder: Path):
     except ImportError:  # pragma: no cover - Windows: atomic replace still keeps files whole
         yield
         return
-    with open(folder / ".build.lock", "a") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
+    # the lock is on the folder itself: no lock file is left in it (a user's build folder)
+    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
         try:
             yield
         finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
 
 
 def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Optional[Path] = None) -> Path:

@@ -57,15 +57,13 @@ from xml.etree.ElementTree import Element, SubElement, fromstring, tostring
 from .build import FILE_HELP, MODELS_HELP  # noqa: F401  (re-exported; kept in cosim.build for the parser)
 from .build import (SHARED_PACKAGE, SHIM_SOURCE, SOURCES, BuildError, _folder_lock, _package_files, _purge_modules,
                     _rewrite_archive, build_fmu, compile_shim, default_fmu_dir, discover_models, validate)
-from .errors import ConfigError
+from .errors import ConfigError, UserScriptError  # noqa: F401 (UserScriptError: raised here)
 
 #: bumped when the generated entry or the post-processing changes (part of the digest)
 USER_BUILD_FORMAT = "1"
 _GUID_NAMESPACE = uuid.UUID("0f6f3f55-2f7e-4c0e-9a3b-3c5d7a1e2b90")
 
 
-class UserScriptError(ConfigError):
-    """A user's script cannot be built (one line naming the file)."""
 
 
 # The entry module bundled into the FMU (slavemodule.txt names it). Runs at build time (to

@@ -83,6 +83,12 @@ class BuildError(CosimError, RuntimeError):
     """An FMU could not be built or failed validation; the message is one line."""
 
 
+class UserScriptError(ConfigError):
+    """A user's pythonfmu script (``cosim build Model.py``, ``cosim.build_fmus``) cannot be
+    built: missing, not Python, no slave class, a bundled file that is unsafe; one line
+    naming the file. A ConfigError (exit 2 from the command line)."""
+
+
 class CosimWarning(UserWarning):
     """A run goes ahead but something in its input deserves a look (an input no connection
     feeds, an archive imported without this project's annotation). Issued with

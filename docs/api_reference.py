@@ -25,7 +25,7 @@ SECTIONS = (
     ("Systems, models and files", ("prepare", "parameters", "list_systems", "list_scenarios", "export_ssp",
                                    "build_fmus", "NewFolder")),
     ("Results", ("RunResult", "Comparison", "SweepResult", "BenchResult")),
-    ("Errors", ("CosimError", "ConfigError", "SimulationError", "BuildError", "CosimWarning")),
+    ("Errors", ("CosimError", "ConfigError", "UserScriptError", "SimulationError", "BuildError", "CosimWarning")),
 )
 
 

@@ -79,4 +79,4 @@ def test_concurrent_processes_share_one_build(tmp_path):
     assert {o.strip() for o, _ in outs} == {str(fmu)}
     assert validate_fmu(str(fmu)) == []
     assert built_digest(fmu) == source_digest(discover_models()["PID"])
-    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".build.lock")) == ["PID.fmu"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["PID.fmu"]
