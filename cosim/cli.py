@@ -192,6 +192,26 @@ class _VersionAction(argparse.Action):
 _OWN_COMMANDS = ("build", "run", "compare", "export-ssp")
 
 
+def _unknown_options(parser: argparse.ArgumentParser, command: str, extra: list) -> None:
+    """Exit 2 with one line naming the arguments ``command`` does not take, the nearest option
+    it has and the subcommand's own --help."""
+    import difflib
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[command]
+    options = [o for o in sub._option_string_actions if o.startswith("--")]
+    hints = []
+    for word in extra:
+        if word.startswith("-"):
+            name = word.split("=", 1)[0]
+            close = difflib.get_close_matches(name, options, n=1, cutoff=0.75)
+            if close:
+                hints.append(f"{name}: did you mean {close[0]}?")
+    hint = "; ".join(hints) + "; " if hints else ""
+    shown = " ".join(extra)
+    shown = shown if len(shown) <= 200 else shown[:200] + "..."
+    sub.exit(2, f"cosim {command}: error: unrecognized arguments: {' '.join(shown.split())} ({hint}see cosim "
+                f"{command} --help)\n")
+
+
 def _command_of(argv) -> str | None:
     """The subcommand ``argv`` starts with, or None (options first: ``cosim -h``, ``--version``)."""
     return argv[0] if argv and not argv[0].startswith("-") else None
@@ -554,7 +574,10 @@ def _main(argv: list) -> int:
         _PYTHON_SHOWWARNING = warnings.showwarning
         warnings.showwarning = _print_warning
     warnings.simplefilter("default", CosimWarning)     # each message once (compare runs several)
-    args = _parser(all_commands=_command_of(argv) not in _OWN_COMMANDS).parse_args(argv)
+    parser = _parser(all_commands=_command_of(argv) not in _OWN_COMMANDS)
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        _unknown_options(parser, args.command, extra)
     _handle_termination()
     handlers = {"build": _cmd_build, "run": _cmd_run, "compare": _cmd_compare, "export-ssp": _cmd_export_ssp,
                 "sweep": _cmd_sweep, "bench": _cmd_bench}

@@ -181,3 +181,16 @@ def test_compare_sets_controller_parameters_on_every_controller(tmp_path, fmu_di
     for label in ("afsmc", "pid"):
         params = json.loads((tmp_path / "c" / label / "system.json").read_text())["instances"]["controller"]
         assert params["parameters"] == {name: pa[name]["start"]}, label
+
+
+def test_an_unknown_option_points_at_the_subcommands_help_and_its_nearest_option(capsys):
+    from cosim.cli import main
+    with pytest.raises(SystemExit) as info:
+        main(["compare", "--controller", "pid"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err == ("cosim compare: error: unrecognized arguments: --controller pid (--controller: did you mean "
+                   "--controllers?; see cosim compare --help)\n")
+    with pytest.raises(SystemExit):
+        main(["run", "--bogus"])
+    assert capsys.readouterr().err == "cosim run: error: unrecognized arguments: --bogus (see cosim run --help)\n"
