@@ -35,6 +35,7 @@ import functools
 import hashlib
 import importlib
 import json
+import logging
 import os
 import platform
 import re
@@ -43,11 +44,16 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+import time
 import zipfile
 from pathlib import Path
 from typing import Iterable, Optional
 
 from .errors import BuildError  # noqa: F401  (raised here; documented in cosim.errors)
+
+#: what a build says while it works (the first run builds the FMUs: tens of seconds); the
+#: command shows these lines on a terminal, Python code sees them through logging
+LOG = logging.getLogger("cosim.build")
 
 PACKAGE_ROOT = Path(__file__).resolve().parent
 SOURCES = PACKAGE_ROOT.parent / "fmu_sources"
@@ -521,17 +527,26 @@ def ensure_fmus(names: Iterable[str], fmu_dir: Optional[Path] = None) -> dict:
     """Return model name -> FMU path, building those missing or built from other sources."""
     fmu_dir = Path(fmu_dir) if fmu_dir else default_fmu_dir()
     models = discover_models()
-    result = {}
+    names = list(dict.fromkeys(names))
     for name in names:
         if name not in models:
             from .errors import ConfigError
             raise ConfigError(f"unknown built-in model {name!r}; known: {', '.join(models)}")
+    digests = {name: source_digest(models[name]) for name in names}
+    todo = [n for n in names if built_digest(fmu_dir / f"{n}.fmu") != digests[n]]
+    if todo:        # a first run (or changed sources): tens of seconds, said before, not after
+        LOG.info("building %d FMU%s (%s) into %s: once, up to about a minute on a first run, which also "
+                 "compiles the models' modules", len(todo), "" if len(todo) == 1 else "s", ", ".join(todo), fmu_dir)
+    result = {}
+    for name in names:
         fmu = fmu_dir / f"{name}.fmu"
-        digest = source_digest(models[name])
-        if built_digest(fmu) != digest:
+        if name in todo:
             with _folder_lock(fmu_dir):
-                if built_digest(fmu) != digest:      # not built meanwhile by another process
+                if built_digest(fmu) != digests[name]:      # not built meanwhile by another process
+                    t0 = time.perf_counter()
                     build_fmu(name, fmu_dir, models[name])
+                    LOG.info("built and validated %s (%d of %d, %.0f s)", fmu.name, todo.index(name) + 1,
+                             len(todo), time.perf_counter() - t0)
         result[name] = fmu
     return result
 

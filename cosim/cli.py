@@ -192,6 +192,20 @@ class _VersionAction(argparse.Action):
 _OWN_COMMANDS = ("build", "run", "compare", "export-ssp")
 
 
+def _show_build_progress() -> None:
+    """On a terminal, the build's lines (logger ``cosim.build``: a first run builds the FMUs for
+    tens of seconds) as ``cosim: ...`` on stderr; nothing extra when stderr is not a terminal."""
+    import logging
+    log = logging.getLogger("cosim.build")
+    if not sys.stderr.isatty() or any(getattr(h, "_cosim", False) for h in log.handlers):
+        return
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("cosim: %(message)s"))
+    handler._cosim = True
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+
+
 def _unknown_options(parser: argparse.ArgumentParser, command: str, extra: list) -> None:
     """Exit 2 with one line naming the arguments ``command`` does not take, the nearest option
     it has and the subcommand's own --help."""
@@ -574,6 +588,7 @@ def _main(argv: list) -> int:
         _PYTHON_SHOWWARNING = warnings.showwarning
         warnings.showwarning = _print_warning
     warnings.simplefilter("default", CosimWarning)     # each message once (compare runs several)
+    _show_build_progress()
     parser = _parser(all_commands=_command_of(argv) not in _OWN_COMMANDS)
     args, extra = parser.parse_known_args(argv)
     if extra:

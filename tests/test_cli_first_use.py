@@ -158,3 +158,48 @@ def test_output_into_a_closed_pipe_is_quiet(tmp_path, fmu_dir):
         os.close(w)
     assert p.stderr == "", p.stderr
     assert p.returncode == 141
+
+
+def test_a_build_says_what_it_does_through_logging_and_the_command_on_a_terminal(tmp_path, caplog):
+    """The first run was silent for about a minute while it built the FMUs."""
+    import logging
+    from cosim.build import ensure_fmus
+    with caplog.at_level(logging.INFO, logger="cosim.build"):
+        ensure_fmus(["PID"], tmp_path / "fmus")
+        ensure_fmus(["PID"], tmp_path / "fmus")          # built: nothing to say
+    lines = [r.getMessage() for r in caplog.records if r.name == "cosim.build"]
+    assert len(lines) == 2, lines
+    assert lines[0].startswith(f"building 1 FMU (PID) into {tmp_path / 'fmus'}")
+    assert lines[1].startswith("built and validated PID.fmu (1 of 1, ")
+
+
+def test_the_command_shows_the_build_on_a_terminal_and_nothing_extra_elsewhere(tmp_path):
+    import os
+    import pty
+    import select
+    import subprocess
+    import sys
+    from cli_helpers import cli_env
+    args = [sys.executable, "-m", "cosim", "run", "--stop-time", "0.01", "--no-figures"]
+    master, slave = pty.openpty()
+    env = cli_env(tmp_path / "fmus_tty")
+    p = subprocess.run(args + ["--out", str(tmp_path / "a")], stderr=slave, stdout=subprocess.PIPE, env=env,
+                       cwd=tmp_path, timeout=300)
+    os.close(slave)
+    text = b""
+    while select.select([master], [], [], 0.5)[0]:
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:
+            break
+        if not chunk:
+            break
+        text += chunk
+    os.close(master)
+    assert p.returncode == 0
+    lines = text.decode().splitlines()
+    assert lines[0].startswith("cosim: building 2 FMUs (DCMotor, AFSMC) into "), lines
+    assert any(line.startswith("cosim: built and validated AFSMC.fmu (2 of 2,") for line in lines), lines
+    p = subprocess.run(args + ["--out", str(tmp_path / "b")], capture_output=True, text=True,
+                       env=cli_env(tmp_path / "fmus_pipe"), cwd=tmp_path, timeout=300)
+    assert p.returncode == 0 and "building" not in p.stderr, p.stderr
