@@ -447,12 +447,12 @@ class RunResult:
         replaced, nothing else."""
         folder = arg.path(folder, "folder", what="a folder")
         overwrite = arg.flag(overwrite, "overwrite")
-        from .plots import make_figures, run_subtitle
+        from .plots import make_figures, run_subtitle, with_measure_window
         target = _figure_folder(folder, overwrite, self.folder, "run")
         models = {n: f.get("model_name", "") for n, f in (self.metrics.get("fmus") or {}).items()
                   if isinstance(f, dict)}
         with self._csv() as csv_path:
-            return make_figures(self.system.figures, csv_path, target,
+            return make_figures(with_measure_window(self.system.figures, self.system.metrics), csv_path, target,
                                 subtitle=run_subtitle(self.system.name, models))
 
     @_public()

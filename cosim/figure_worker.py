@@ -79,7 +79,8 @@ def _figure_dicts(figures) -> list[dict]:
             sd = {"label": s.label}
             sd.update({"column": s.column} if s.column is not None else {"expr": s.expr})
             series.append(sd)
-        out.append({"file": f.file, "title": f.title, "ylabel": f.ylabel, "series": series})
+        out.append({"file": f.file, "title": f.title, "ylabel": f.ylabel, "series": series,
+                    "zoom_from": f.zoom_from})
     return out
 
 
@@ -87,7 +88,7 @@ def _figure_specs(dicts: list[dict]):
     from .system import FigureSpec, SeriesSpec
     return [FigureSpec(file=d["file"], title=d["title"], ylabel=d["ylabel"],
                        series=[SeriesSpec(label=s["label"], column=s.get("column"), expr=s.get("expr"))
-                               for s in d["series"]]) for d in dicts]
+                               for s in d["series"]], zoom_from=d.get("zoom_from")) for d in dicts]
 
 
 class FigureWorkers:

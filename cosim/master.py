@@ -259,11 +259,12 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         raise failure
     drawing = None
     if figures and system.figures:
-        from .plots import run_subtitle
+        from .plots import run_subtitle, with_measure_window
         subtitle = run_subtitle(system.name, {n: m.model_name for n, m in models.items()})
+        drawn = with_measure_window(system.figures, system.metrics)
         if figure_workers is not None:
             # handed over now: the workers draw while the measures are computed here
-            figure_workers.submit(system.figures, out / "results.csv", out, subtitle=subtitle)
+            figure_workers.submit(drawn, out / "results.csv", out, subtitle=subtitle)
             drawing = figure_workers
     measures = tap.result() if tap is not None else compute_metrics(system.metrics, out / "results.csv")
     for key in skipped.get("measures", ()):     # lumped_nrmse of the estimates that remain is not it
@@ -277,5 +278,5 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         drawing.wait()
     elif figures and system.figures:
         from .plots import make_figures
-        make_figures(system.figures, out / "results.csv", out, subtitle=subtitle)
+        make_figures(drawn, out / "results.csv", out, subtitle=subtitle)
     return RunResult(run_dir=out, status="ok", steps=steps, wall_time_s=wall, metrics=json_safe(data))

@@ -144,7 +144,47 @@ def read_window(csv_path, columns: list[str], functions: list, rows: int = DETAI
     return [(last["time"], fn(last)) for fn in functions]
 
 
-def draw_series(ax, t: np.ndarray, y: np.ndarray, label: str = "", color=None, linewidth: float = 1.0) -> bool:
+#: a figure shows its measure window in a panel of its own when the curves span less than
+#: this fraction of their whole-run range there (a start-up transient hides the rest)
+ZOOM_RANGE = 0.2
+#: line styles of a figure's series in turn: a curve drawn over another stays visible
+LINE_STYLES = ("-", "--", "-.", ":")
+
+
+def with_measure_window(figures: list[FigureSpec], metrics) -> list[FigureSpec]:
+    """``figures`` with ``zoom_from`` set to the measure window's start (``metrics``: a
+    cosim.system.MetricsSpec or None)."""
+    import dataclasses
+    start = getattr(metrics, "window_start", None)
+    if start is None:
+        return list(figures)
+    return [dataclasses.replace(f, zoom_from=float(start)) for f in figures]
+
+
+def _zoom(f: FigureSpec, parts: list):
+    """(t0, t1) of the measure window when the figure needs its own panel for it, else None:
+    the window holds samples and the curves span there less than ZOOM_RANGE of their range."""
+    if f.zoom_from is None:
+        return None
+    lo_all, hi_all, lo_w, hi_w, t_end = np.inf, -np.inf, np.inf, -np.inf, -np.inf
+    for (t, y), _, _ in parts:
+        if not len(t):
+            continue
+        finite = np.isfinite(y)
+        if not finite.any():
+            continue
+        lo_all, hi_all = min(lo_all, float(np.min(y[finite]))), max(hi_all, float(np.max(y[finite])))
+        w = finite & (t >= f.zoom_from)
+        if w.sum() >= 2:
+            lo_w, hi_w = min(lo_w, float(np.min(y[w]))), max(hi_w, float(np.max(y[w])))
+            t_end = max(t_end, float(t[-1]))
+    if not (hi_w > lo_w and hi_all > lo_all) or hi_w - lo_w >= ZOOM_RANGE * (hi_all - lo_all):
+        return None
+    return f.zoom_from, t_end
+
+
+def draw_series(ax, t: np.ndarray, y: np.ndarray, label: str = "", color=None, linewidth: float = 1.0,
+                linestyle: str = "-") -> bool:
     """Plot one series on ``ax``: a line, or for a chattering series its band and mean.
     Returns True when it drew a band."""
     if chatters(y):
@@ -153,7 +193,7 @@ def draw_series(ax, t: np.ndarray, y: np.ndarray, label: str = "", color=None, l
                         label=f"{label} (line: mean, band: min to max)" if label else "mean; band: min to max")
         ax.fill_between(tb, lo, hi, color=line.get_color(), alpha=0.3, linewidth=0)
         return True
-    ax.plot(t, y, label=label or None, color=color, linewidth=linewidth)
+    ax.plot(t, y, label=label or None, color=color, linewidth=linewidth, linestyle=linestyle)
     return False
 
 
@@ -204,16 +244,33 @@ def _draw_figure(f: FigureSpec, parts: list, path: Path, dpi: int, subtitle: str
     from matplotlib.ticker import MaxNLocator
 
     windows = [w for _, _, w in parts]
+    zax = None
+    zoom = None
     if any(d for _, d, _ in parts):
         fig = Figure(figsize=(9.6, 3.9))
         ax, dax = fig.subplots(1, 2, gridspec_kw={"width_ratios": [3, 1]})
     else:
-        fig = Figure(figsize=(7.0, 3.9))
-        ax = fig.subplots()
+        zoom = _zoom(f, parts)
+        fig = Figure(figsize=(7.0, 6.0 if zoom else 3.9))
+        if zoom:
+            ax, zax = fig.subplots(2, 1, gridspec_kw={"height_ratios": [3, 2]})
+        else:
+            ax = fig.subplots()
         dax = None
     FigureCanvasAgg(fig)
     for i, (s, ((t, y), _, _)) in enumerate(zip(f.series, parts)):
-        draw_series(ax, t, y, s.label, color=f"C{i}")
+        draw_series(ax, t, y, s.label, color=f"C{i}", linestyle=LINE_STYLES[i % len(LINE_STYLES)])
+    if zax is not None:
+        t0, t1 = zoom
+        for i, (s, ((t, y), _, _)) in enumerate(zip(f.series, parts)):
+            w = t >= t0
+            zax.plot(t[w], y[w], color=f"C{i}", linewidth=1.0, linestyle=LINE_STYLES[i % len(LINE_STYLES)])
+        zax.set_xlim(t0, t1)
+        zax.set_xlabel("time [s]")
+        zax.set_ylabel(f.ylabel)
+        zax.grid(True, alpha=0.3)
+        zax.set_title(f"the measure window, t >= {t0:g} s, at its own scale", fontsize=8, loc="left", color="0.3")
+        ax.axvline(t0, color="0.5", linewidth=0.8, linestyle=":")
     ax.set_xlabel("time [s]")
     ax.set_ylabel(f.ylabel)
     _title(fig, ax, f.title, subtitle)

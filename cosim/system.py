@@ -155,6 +155,9 @@ class FigureSpec:
     series: list[SeriesSpec]
     title: str = ""
     ylabel: str = ""
+    #: start [s] of the measure window, set by the master (not a file key): a figure whose
+    #: curves move much less there than over the whole run also shows the window at its own scale
+    zoom_from: float | None = None
 
 
 @dataclass

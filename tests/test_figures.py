@@ -128,3 +128,54 @@ def test_histogram_bins_are_shared_and_log_spaced_across_decades():
     assert not log and np.allclose(np.diff(edges), np.diff(edges)[0])
     edges, log = histogram_bins(np.array([1.0, 1.0]), 10)
     assert edges[0] < 1.0 < edges[-1]
+
+
+def _png_size(path):
+    import struct
+    data = path.read_bytes()
+    return struct.unpack(">II", data[16:24])
+
+
+def test_a_transient_that_hides_the_measure_window_gets_a_panel_at_its_own_scale(tmp_path):
+    """Fig. 5: a start-up error of 7e-3 rad made the 3e-5 rad error the measures report a flat
+    line; the figure now also shows the window t >= window_start at its own scale."""
+    from cosim.plots import make_figures, with_measure_window, _zoom
+    from cosim.system import FigureSpec, MetricsSpec, SeriesSpec
+    t = np.linspace(0.0, 10.0, 10001)
+    e = -7e-3 * np.exp(-t / 0.1) * np.sin(np.pi * np.minimum(t, 0.3) / 0.3) + 3e-5 * np.sin(2 * np.pi * t)
+    csv = tmp_path / "results.csv"
+    csv.write_text("time,a.e\n" + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(t, e)))
+    fig = FigureSpec(file="err.png", series=[SeriesSpec(label="error", column="a.e")], ylabel="rad")
+    plain = make_figures([fig], csv, tmp_path)[0]
+    h_plain = _png_size(plain)[1]
+    [zoomed] = with_measure_window([fig], MetricsSpec(window_start=2.0))
+    assert zoomed.zoom_from == 2.0 and with_measure_window([fig], None)[0].zoom_from is None
+    out = tmp_path / "z"
+    out.mkdir()
+    path = make_figures([zoomed], csv, out)[0]
+    assert _png_size(path)[1] > 1.4 * h_plain                # the second panel
+    parts = [((t, e), False, None)]
+    assert _zoom(zoomed, parts) == (2.0, 10.0)
+    steady = [((t, 3e-5 * np.sin(2 * np.pi * t)), False, None)]   # no transient: no panel
+    assert _zoom(zoomed, steady) is None
+    late = FigureSpec(file="x.png", series=fig.series, zoom_from=20.0)   # a window after the run
+    assert _zoom(late, parts) is None
+
+
+def test_several_series_are_drawn_in_line_styles_of_their_own(tmp_path, monkeypatch):
+    """Fig. 4: the reference was hidden under the position (both solid)."""
+    from cosim import plots
+    from cosim.system import FigureSpec, SeriesSpec
+    seen = []
+    real = plots.draw_series
+
+    def spy(ax, t, y, label="", color=None, linewidth=1.0, linestyle="-"):
+        seen.append(linestyle)
+        return real(ax, t, y, label, color, linewidth, linestyle)
+
+    monkeypatch.setattr(plots, "draw_series", spy)
+    csv = tmp_path / "results.csv"
+    csv.write_text("time,a.x,a.y\n0,0,0\n1,1,1\n")
+    fig = FigureSpec(file="f.png", series=[SeriesSpec("ref", "a.x"), SeriesSpec("pos", "a.y")])
+    plots.make_figures([fig], csv, tmp_path)
+    assert seen == ["-", "--"]
