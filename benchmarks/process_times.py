@@ -142,7 +142,7 @@ def _bench(sides, work: Path) -> dict:
     bench = {}
     for s in sides:
         out = work / f"bench-{s.name}"
-        wall, cpu = timed(s.cosim("bench", "--controller", "afsmc", "--suite", "standard", "--seeds", "test",
+        wall, cpu = timed(s.cosim("bench", "--controllers", "afsmc", "--suite", "standard", "--seeds", "test",
                                   "--workers", "2", "--no-figures", "--no-progress", "--out", str(out)),
                           s.env, work)
         bench[s.name] = {"wall_s": wall, "cpu_s": cpu}

@@ -96,7 +96,7 @@ def run_sweep(plant, ctrl, out: Path, workers: int, engine: str, stop: float, ca
     cluster = start_cluster(workers) if engine == "running" else None
     dask_args = {"local": [], "local-dask": ["--dask", "local"],
                  "running": ["--dask", cluster.scheduler_address] if cluster else []}[engine]
-    argv = [sys.executable, "-m", "cosim", "sweep", "--plant", plant, "--controller", ctrl,
+    argv = [sys.executable, "-m", "cosim", "sweep", "--plant", plant, "--controllers", ctrl,
             "--stop-time", str(stop), "--grid", f"plant.sigma0=200:340:{cases}", "--workers", str(workers),
             "--no-figures", "--no-progress", "--out", str(out)] + dask_args
     idle_before = wait_quiet()

@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+from .boundary import quote
 from .errors import BuildError, ConfigError, CosimWarning, SimulationError
 
 CONTROLLERS = {"afsmc": "AFSMC", "smc": "SMC", "pid": "PID"}
@@ -71,6 +72,33 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
 
 
+def _controllers_option(p, tail: str, old_spelling: bool = True) -> None:
+    """``--controllers`` of compare, sweep and bench: one name, one list syntax (commas, spaces
+    or both: ``--controllers afsmc,pid`` = ``--controllers afsmc pid``). Sweep and bench took
+    ``--controller`` before: still read, with a line saying it goes in the next release."""
+    p.add_argument("--controllers", nargs="+", metavar="CTRL",
+                   help=f"controllers, comma- or space-separated: afsmc, smc, pid or .fmu files; {tail}")
+    if old_spelling:
+        p.add_argument("--controller", dest="controllers_old", nargs="+", metavar="CTRL", help=argparse.SUPPRESS)
+
+
+def _controllers(args, command: str) -> list[str] | None:
+    """The controllers of ``--controllers`` (or its old spelling) as a list, None if not given."""
+    given, old = args.controllers, getattr(args, "controllers_old", None)
+    if old is not None:
+        if given is not None:
+            raise ConfigError("--controller and --controllers: give the controllers once, with --controllers")
+        print(f"cosim: warning: cosim {command} --controller is the old spelling of --controllers; it is read "
+              "for this release and goes in the next", file=sys.stderr)
+        given = old
+    if given is None:
+        return None
+    items = [c.strip() for word in given for c in word.split(",")]
+    if not all(items):
+        raise ConfigError(f"--controllers {quote(' '.join(given))}: an empty item in the list")
+    return items
+
+
 def _sweep_options(p: argparse.ArgumentParser) -> None:
     from .sweep.design import builtin_studies
     g = p.add_argument_group("what to run")
@@ -82,9 +110,8 @@ def _sweep_options(p: argparse.ArgumentParser) -> None:
                    help="a named robustness scenario as the base system (list: cosim run --list-scenarios); its "
                         "controller parameters are set on every controller the sweep runs")
     g.add_argument("--plant", metavar="FILE.fmu", help="plant FMU to use instead of DCMotor")
-    g.add_argument("--controller", metavar="LIST",
-                   help="controller(s), comma-separated: afsmc, smc, pid or .fmu files; several = one more "
-                        "design dimension (column 'controller'); default: the system's controller")
+    _controllers_option(g, "several = one more design dimension (column 'controller'); default: the system's "
+                           "controller")
     g.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
                    help="fixed value for every case, e.g. plant.sigma1=2.5 or source.2.frequency=2 (repeatable)")
     g.add_argument("--stop-time", type=float, metavar="S", help="stop time [s]")
@@ -123,9 +150,7 @@ def _sweep_options(p: argparse.ArgumentParser) -> None:
 
 def _bench_options(p: argparse.ArgumentParser) -> None:
     from .bench.plan import BASELINES, CONVERGED_LENGTH, DEFAULT_STOP_TIME, PAPER_WINDOW
-    p.add_argument("--controller", nargs="+", required=True, metavar="CTRL",
-                   help="controllers (space- or comma-separated): afsmc, smc, pid or .fmu files with the "
-                        "controller interface")
+    _controllers_option(p, "with the controller interface; required")
     from .bench.suite import suite_names
     p.add_argument("--suite", default="standard", metavar="NAME", help=f"{' | '.join(suite_names())} (default standard)")
     p.add_argument("--seeds", default="train", metavar="SEEDS",
@@ -267,8 +292,7 @@ def _parser(all_commands: bool = True) -> argparse.ArgumentParser:
                        description="Run each controller on the same scenario; write comparison.csv/.md and overlay figures.")
     _experiment_options(c)
     _backend_option(c)
-    c.add_argument("--controllers", default="afsmc,smc,pid", metavar="LIST",
-                   help="comma-separated controllers (afsmc, smc, pid or .fmu files); default afsmc,smc,pid")
+    _controllers_option(c, "default afsmc,smc,pid", old_spelling=False)
     c.add_argument("--out", metavar="DIR",
                    help="output folder (default: a new folder runs/compare-<time>[-n]); an existing one is "
                         "only replaced with --overwrite")
@@ -438,9 +462,8 @@ def _shown(path: Path) -> Path:
 def _cmd_compare(args) -> int:
     from .api import NewFolder, compare_controllers
 
-    labels = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    if not labels:
-        raise ConfigError("--controllers: empty list")
+    labels = _controllers(args, "compare") or ["afsmc", "smc", "pid"]
+    args.controllers = ",".join(labels)
     from .api import controller_label
     seen = set()
     for c in labels:
@@ -476,12 +499,17 @@ def _cmd_export_ssp(args) -> int:
 
 def _cmd_sweep(args) -> int:
     from .sweep.runner import SweepOptions, run_sweep
+    controllers = _controllers(args, "sweep")
+    args.controller = ",".join(controllers) if controllers else None
     outcome = run_sweep(SweepOptions.from_namespace(args), echo=lambda line: print(line, flush=True))
     return 130 if outcome.interrupted else 0
 
 
 def _cmd_bench(args) -> int:
     from .bench.runner import BenchOptions, run_bench
+    args.controller = _controllers(args, "bench")
+    if not args.controller:
+        raise ConfigError("--controllers is required: the controllers to score (afsmc, smc, pid or .fmu files)")
     outcome = run_bench(BenchOptions.from_namespace(args), echo=lambda line: print(line, flush=True))
     return 130 if outcome.interrupted else 0
 

@@ -33,7 +33,7 @@ def bench(tmp_path_factory, fmu_dir):
     shutil.copy(fmu_dir / "SMC.fmu", mine)
     pd = cwd / "pd_ctrl.fmu"
     shutil.copy(build_fmus()["fakectrl"], pd)
-    args = ("bench", "--controller", *CONTROLLERS, str(pd), str(mine), "--suite", "tiny", "--seeds", "train",
+    args = ("bench", "--controllers", *CONTROLLERS, str(pd), str(mine), "--suite", "tiny", "--seeds", "train",
             "--stop-time", "1", "--workers", "1", "--out", "out")
     p = run_cli(*args, cwd=cwd, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
@@ -138,10 +138,10 @@ def test_resume_runs_nothing_more_and_keeps_the_scorecard(bench, fmu_dir):
     (["--seeds", "train,x"], "--seeds"),
     (["--seeds", "-3"], "--seeds"),
     (["--stop-time", "0"], "--stop-time"),
-    (["--controller", "missing.fmu"], "file not found"),
-    (["--controller", "{notfmu}"], "not an FMU"),
-    (["--controller", "{plant}"], "not a controller FMU of this interface: no Real input theta_ref"),
-    (["--controller", "smc", "SMC"], "'smc' is given twice"),
+    (["--controllers", "missing.fmu"], "file not found"),
+    (["--controllers", "{notfmu}"], "not an FMU"),
+    (["--controllers", "{plant}"], "not a controller FMU of this interface: no Real input theta_ref"),
+    (["--controllers", "smc", "SMC"], "'smc' is given twice"),
     (["--workers", "0"], "--workers"),
     (["--out", ""], "--out '': an empty path"),
     (["--out", "{notfmu}"], "exists and is not a folder"),
@@ -152,8 +152,8 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, fmu_dir, extra, expected):
     notfmu.write_text("not a zip\n")
     extra = [e.format(notfmu=notfmu, plant=fmu_dir / "DCMotor.fmu") for e in extra]
     args = ["bench", "--suite", "tiny", "--stop-time", "0.2", "--out", "o"]
-    if "--controller" not in extra:
-        args += ["--controller", "smc"]
+    if "--controllers" not in extra:
+        args += ["--controllers", "smc"]
     p = run_cli(*args, *extra, cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 2, (p.stdout, p.stderr)
     lines = p.stderr.strip().splitlines()

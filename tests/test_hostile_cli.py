@@ -198,22 +198,22 @@ def test_a_load_so_large_the_plant_diverges_names_the_inputs(tmp_path, fmu_dir):
 @pytest.mark.parametrize("args, words", [
     (["run", "--stop-time", "abc"], "cosim run: error: argument --stop-time: invalid float value: 'abc'"),
     (["sweep", "--workers", "1.5"], "cosim sweep: error: argument --workers: invalid int value: '1.5'"),
-    (["bench"], "cosim bench: error: the following arguments are required: --controller"),
+    (["bench"], "cosim: error: --controllers is required"),
     (["frob"], "cosim: error: argument COMMAND: invalid choice: 'frob'"),
     (["sweep", "--grid", "plant.J=1", "--workers", "100000", "--dry-run"], "allowed range: 1 <= workers <= 1024"),
     (["sweep", "--grid", "plant.J=1", "--workers", "-1", "--dry-run"], "allowed range: 1 <= workers <= 1024"),
     (["sweep", "--grid", "plant.J=1", "--connect-timeout", "inf", "--dry-run"], "0 < connect-timeout <= 3600 s"),
-    (["bench", "--controller", "afsmc", "--workers", "0"], "allowed range: 1 <= workers <= 1024"),
-    (["bench", "--controller", "afsmc", "--connect-timeout", "nan"], "0 < connect-timeout <= 3600 s"),
-    (["bench", "--controller", "afsmc", "--seeds", "1,x"], "--seeds '1,x'"),
+    (["bench", "--controllers", "afsmc", "--workers", "0"], "allowed range: 1 <= workers <= 1024"),
+    (["bench", "--controllers", "afsmc", "--connect-timeout", "nan"], "0 < connect-timeout <= 3600 s"),
+    (["bench", "--controllers", "afsmc", "--seeds", "1,x"], "--seeds '1,x'"),
     (["run", "--system", ""], "--system '': an empty value"),        # ran the paper scenario for 10 s
     (["run", "--plant", " "], "--plant ' ': an empty value"),
-    (["compare", "--controllers", ""], "--controllers '': an empty value"),
+    (["compare", "--controllers", ""], "--controllers '': an empty item in the list"),
     (["sweep", "--study", ""], "--study '': an empty value"),       # said 'nothing to vary'
-    (["sweep", "--grid", "plant.J=1", "--controller", "", "--dry-run"], "--controller '': an empty value"),
+    (["sweep", "--grid", "plant.J=1", "--controllers", "", "--dry-run"], "--controllers '': an empty item in the list"),
     (["compare", "--controllers", "afsmc,AFSMC", "--stop-time", "0.1"], "'afsmc' is given twice"),
     (["sweep", "--grid", "plant.J=1", "--resume"], "--resume needs --out DIR"),     # started a new sweep
-    (["bench", "--controller", "afsmc", "--resume"], "--resume needs --out DIR"),
+    (["bench", "--controllers", "afsmc", "--resume"], "--resume needs --out DIR"),
 ], ids=lambda v: " ".join(v) if isinstance(v, list) else None)
 def test_option_value_refused_in_one_line(tmp_path, fmu_dir, args, words):
     """argparse printed its usage block before the error; --workers 100000 started a

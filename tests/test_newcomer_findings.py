@@ -84,7 +84,7 @@ def test_sweep_out_refuses_a_folder_of_other_output(tmp_path, fmu_dir, capsys, f
 ], ids=["run", "sweep", "user files"])
 def test_bench_out_refuses_a_folder_of_other_output(tmp_path, fmu_dir, capsys, files, expected):
     out = _folder(tmp_path / "out", files)
-    rc = cli_main(["bench", "--controller", "pid", "--baselines", "none", "--suite", "tiny", "--stop-time", "0.5",
+    rc = cli_main(["bench", "--controllers", "pid", "--baselines", "none", "--suite", "tiny", "--stop-time", "0.5",
                    "--fmu-dir", str(fmu_dir), "--no-progress", "--out", str(out)])
     assert rc == 2
     assert expected in one_line_error(capsys)
@@ -127,7 +127,7 @@ def test_bench_resume_refusal_says_which_settings_differ(tmp_path, fmu_dir, caps
     recorded = BenchPlan(["pid"], "tiny", "train", 1.0, [], fmu_dir=fmu_dir).settings()
     out = _folder(tmp_path / "b", {"runs.csv": "case_id\n"})
     (out / "bench.json").write_text(json.dumps({"digest": "of another benchmark", "settings": recorded}))
-    rc = cli_main(["bench", "--controller", "pid", "--baselines", "none", "--suite", "tiny", "--stop-time", "0.5",
+    rc = cli_main(["bench", "--controllers", "pid", "--baselines", "none", "--suite", "tiny", "--stop-time", "0.5",
                    "--fmu-dir", str(fmu_dir), "--no-progress", "--out", str(out), "--resume"])
     assert rc == 2
     err = one_line_error(capsys)
@@ -194,3 +194,20 @@ def test_an_unknown_option_points_at_the_subcommands_help_and_its_nearest_option
     with pytest.raises(SystemExit):
         main(["run", "--bogus"])
     assert capsys.readouterr().err == "cosim run: error: unrecognized arguments: --bogus (see cosim run --help)\n"
+
+
+def test_one_spelling_for_the_controllers_of_compare_sweep_and_bench(capsys):
+    """compare took --controllers a,b, sweep --controller a,b, bench --controller a b: now
+    --controllers everywhere, commas or spaces; the old spelling is read with one line."""
+    from cosim.cli import _controllers, _parser
+    for command in (["compare"], ["sweep", "--grid", "plant.J=1"], ["bench"]):
+        args = _parser().parse_args(command + ["--controllers", "afsmc,smc", "pid"])
+        assert _controllers(args, command[0]) == ["afsmc", "smc", "pid"]
+    for command in (["sweep", "--grid", "plant.J=1"], ["bench"]):
+        args = _parser().parse_args(command + ["--controller", "afsmc", "pid"])
+        assert _controllers(args, command[0]) == ["afsmc", "pid"]
+        assert capsys.readouterr().err == (f"cosim: warning: cosim {command[0]} --controller is the old spelling of "
+                                           "--controllers; it is read for this release and goes in the next\n")
+    args = _parser().parse_args(["bench", "--controller", "pid", "--controllers", "smc"])
+    with pytest.raises(Exception, match="give the controllers once"):
+        _controllers(args, "bench")

@@ -36,15 +36,15 @@ def fmus(fmu_path):
     (["--grid", "plant.F_c=1,2", "--dask", "tcp://127.0.0.1:9", "--connect-timeout", "1"],
      "cannot reach the Dask scheduler"),
     (["--grid", "plant.F_c=1,2", "--set", "plant.F_c=3"], "both fixed"),
-    (["--grid", "plant.F_c=1,2", "--controller", "lqr"], "expected one of afsmc, smc, pid"),
+    (["--grid", "plant.F_c=1,2", "--controllers", "lqr"], "expected one of afsmc, smc, pid"),
     (["--study", "nosuchstudy"], "no such shipped study"),
     (["--grid", "plant.F_c=1,2", "--workers", "0"], "--workers must be >= 1"),
 ])
 def test_bad_input_one_line_exit_2_nothing_run(tmp_path, fmus, capsys, args, expected):
     out = tmp_path / "out"
     argv = ["--plant", fmus["plant"], "--stop-time", "0.5", "--out", str(out), *args]
-    if "--controller" not in args:
-        argv += ["--controller", fmus["ctrl"]]
+    if "--controllers" not in args:
+        argv += ["--controllers", fmus["ctrl"]]
     rc = sweep_main(argv)
     err = capsys.readouterr().err
     assert rc == 2, err
@@ -65,7 +65,7 @@ def test_help_and_parser_wiring():
 
 
 def test_dry_run_lists_cases(tmp_path, fmus, capsys):
-    rc = sweep_main(["--plant", fmus["plant"], "--controller", fmus["ctrl"], "--grid", "plant.F_c=1:3:3",
+    rc = sweep_main(["--plant", fmus["plant"], "--controllers", fmus["ctrl"], "--grid", "plant.F_c=1:3:3",
                      "--grid", "source.2.amplitude=0,10", "--dry-run", "--out", str(tmp_path / "o")])
     assert rc == 0 and capsys.readouterr().out.startswith("6 cases")
     assert not (tmp_path / "o").exists()

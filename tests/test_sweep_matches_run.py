@@ -65,7 +65,7 @@ def test_one_point_sweep_of_a_scenario_file_equals_cosim_run(tmp_path, fmu_dir, 
         (tmp_path / "scen" / "study.toml").write_text('name = "s"\nsystem = "limit.toml"\n'
                                                       '[sets]\n"plant.sigma1" = 2.0\n')
         where = ["--study", str(tmp_path / "scen" / "study.toml")]
-    p = run_cli("sweep", *where, "--controller", "afsmc,smc", "--grid", "plant.J=1.5", "--stop-time", STOP,
+    p = run_cli("sweep", *where, "--controllers", "afsmc,smc", "--grid", "plant.J=1.5", "--stop-time", STOP,
                 "--keep-runs", "--no-figures", "--no-progress", "--workers", "1", "--out", str(tmp_path / "sw"),
                 cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
@@ -77,7 +77,7 @@ def test_one_point_sweep_of_a_scenario_file_equals_cosim_run(tmp_path, fmu_dir, 
 
 
 def test_sweep_of_a_named_scenario_with_set_equals_cosim_run(tmp_path, fmu_dir):
-    p = run_cli("sweep", "--scenario", "actuator_limit", "--controller", "pid", "--grid", "plant.J=1.5",
+    p = run_cli("sweep", "--scenario", "actuator_limit", "--controllers", "pid", "--grid", "plant.J=1.5",
                 "--set", "controller.u_max=6", "--stop-time", STOP, "--keep-runs", "--no-figures", "--no-progress",
                 "--workers", "1", "--out", str(tmp_path / "sw"), cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr

@@ -31,7 +31,7 @@ def fmus(fmu_path):
 
 
 def base_args(fmus, out, *extra):
-    return ["--plant", fmus["plant"], "--controller", fmus["ctrl"], "--stop-time", "0.5",
+    return ["--plant", fmus["plant"], "--controllers", fmus["ctrl"], "--stop-time", "0.5",
             "--window-start", "0.1", "--no-progress", "--out", str(out), *extra]
 
 

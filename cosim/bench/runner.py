@@ -4,9 +4,9 @@ of the Python API fills them too).
 
 Usage::
 
-    cosim bench --controller afsmc smc pid my_controller.fmu --suite standard --seeds test
-    cosim bench --controller afsmc --suite robustness --workers 2 --out runs/bench-rob
-    cosim bench --controller afsmc --suite standard --seeds train --out runs/b --resume
+    cosim bench --controllers afsmc smc pid my_controller.fmu --suite standard --seeds test
+    cosim bench --controllers afsmc --suite robustness --workers 2 --out runs/bench-rob
+    cosim bench --controllers afsmc --suite standard --seeds train --out runs/b --resume
 
 Every case of the suite (:mod:`cosim.bench.suite`) is run once per controller for
 ``--stop-time`` seconds (default 30) through the sweep engine (local worker processes or

@@ -6,11 +6,11 @@ of docs/design.md section 5, on local worker processes or a Dask cluster
 Usage (see ``cosim sweep --help``)::
 
     cosim sweep --grid plant.sigma0=200,260,320 --grid source.2.amplitude=0:20:5
-    cosim sweep --grid controller.eta=1e-5:1e-3:log5 --controller afsmc
-    cosim sweep --random plant.F_c=uniform:2:3 --samples 100 --seed 1 --controller afsmc,smc
+    cosim sweep --grid controller.eta=1e-5:1e-3:log5 --controllers afsmc
+    cosim sweep --random plant.F_c=uniform:2:3 --samples 100 --seed 1 --controllers afsmc,smc
     cosim sweep --study robustness --dask tcp://scheduler:8786
     cosim sweep --study robustness --out runs/rob --resume
-    cosim sweep --scenario actuator_limit --controller afsmc,pid --grid plant.J=0.8,1,1.2
+    cosim sweep --scenario actuator_limit --controllers afsmc,pid --grid plant.J=0.8,1,1.2
 
 A scenario (``--scenario NAME``, or a scenario file as ``--system`` or as a study's
 ``system``) is the base system, and its controller parameters are set on every
