@@ -109,7 +109,7 @@ def usable(system: System, models: Mapping[str, Any]) -> tuple[System, dict]:
     links = missing_links(system, models)
     if links:
         system = _without_links(system, links)
-        links = link_notes(links, models)
+        links = link_notes(links, models, system)
     if params:
         system = copy.copy(system)
         system.instances = {n: copy.deepcopy(s) for n, s in system.instances.items()}
@@ -158,20 +158,28 @@ def usable(system: System, models: Mapping[str, Any]) -> tuple[System, dict]:
     return new, skipped
 
 
-def _hint(link: str, models: Mapping[str, Any]) -> str:
-    """`` (did you mean 'x'?)`` for the variable of ``link`` that its instance's FMU lacks."""
+def _hint(link: str, models: Mapping[str, Any], fed: set) -> str:
+    """`` (did you mean 'x'?)`` for the variable of ``link`` that its instance's FMU lacks: the
+    nearest one of the right causality that no kept link uses yet (a hint at an input that is
+    fed already would be wrong)."""
     import difflib
-    for ref in reversed(link.split(" -> ")):
+    for end, ref in zip(("output", "input"), link.split(" -> ")):
         inst, name = split_ref(ref) if "." in ref and not ref.startswith("source #") else (None, None)
         if inst in models and name not in models[inst].variables:
-            close = difflib.get_close_matches(name, list(models[inst].variables), n=1, cutoff=0.6)
+            pool = [n for n, v in models[inst].variables.items()
+                    if v.causality == end and not (end == "input" and f"{inst}.{n}" in fed)]
+            close = difflib.get_close_matches(name, pool, n=1, cutoff=0.6)
             return f" (did you mean '{close[0]}'?)" if close else ""
     return ""
 
 
-def link_notes(links: list[str], models: Mapping[str, Any]) -> list[str]:
-    """The skipped links with a hint at the nearest variable the FMU has."""
-    return [link + _hint(link, models) for link in links]
+def link_notes(links: list[str], models: Mapping[str, Any], system: System | None = None) -> list[str]:
+    """The skipped links with a hint at the nearest variable the FMU has (``system``: the
+    system without them, whose fed inputs are no hint)."""
+    fed = set()
+    if system is not None:
+        fed = {c.target for c in system.connections} | {t for s in system.sources for t in s.targets}
+    return [link + _hint(link, models, fed) for link in links]
 
 
 def warning(skipped: dict, where: str = "metrics.json") -> str:

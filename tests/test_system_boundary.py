@@ -329,3 +329,11 @@ def test_a_refused_command_prints_its_one_line_and_no_warning_of_the_run_it_neve
     p = run_cli("run", "--controller", ctrl, "--stop-time", "0.01", "--no-figures", "--out", str(tmp_path / "r"),
                 cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0 and p.stderr.startswith("cosim: warning: links skipped"), p.stderr
+
+
+def test_a_skipped_links_hint_never_names_an_input_that_is_fed_already(small_controllers):
+    """ThetaOnly has theta_ref (fed by the reference): 'did you mean theta_ref?' for the
+    skipped omega_ref and alpha_ref links was a wrong hint."""
+    _, caught = _run_warnings(None, controller=str(small_controllers["ThetaOnly"]))
+    notes = " ".join(caught)
+    assert "source #1 -> controller.omega_ref" in notes and "did you mean 'theta_ref'" not in notes
