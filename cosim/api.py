@@ -1097,8 +1097,7 @@ def export_ssp(file, system=None, *, scenario=None, controller=None, plant=None,
     ``overwrite`` (a bool). The other arguments are those of :func:`run`, checked the same
     way. Returns its absolute path."""
     from .build import ensure_fmus
-    from .degrade import usable
-    from .master import load_models, resolve_fmus
+    from .master import load_models, resolve_fmus, usable_system
     from .output import check_output_file
     from .ssp import export_ssp as _export, signal_models
     file = arg.path(file, "file", optional=False, what="the path of the archive to write (.ssp)")
@@ -1116,15 +1115,7 @@ def export_ssp(file, system=None, *, scenario=None, controller=None, plant=None,
     system = _check(setup.system, setup.sets, fmu_dir)
     # what cosim run would run: without the measures a swapped-in FMU cannot feed, and with
     # the same warnings (an input nothing feeds travels into the archive as it is)
-    from .degrade import warning
-    from .fmu_loader import unfed_inputs, unfed_warning
-    models = load_models(system, fmu_dir=fmu_dir)
-    system, skipped = usable(system, models)
-    if skipped:
-        warn(_words(warning(skipped)))
-    unfed = unfed_inputs(system, models)
-    if unfed:
-        warn(unfed_warning(unfed))
+    system = usable_system(system, load_models(system, fmu_dir=fmu_dir))[0]
     paths = resolve_fmus(system, fmu_dir=fmu_dir)
     signals = ensure_fmus(signal_models(system), fmu_dir)
     try:

@@ -18,6 +18,7 @@ live in one place:
     pipe can neither hang a command nor fill its memory), at most ``max_bytes``; text is
     UTF-8 (a byte-order mark is dropped), and a file in another encoding is refused naming
     the line of the first byte that is not UTF-8.
+  * :func:`unique_keys` -- JSON objects without a key given twice.
   * :func:`decimal` -- a number written as text, by one syntax (no ``1_0``, no non-ASCII
     digits, finite).
   * :func:`check_regular_file` -- the same check for a file that a library opens itself
@@ -120,6 +121,17 @@ def decimal(text, what: str) -> float:
     if not math.isfinite(v):
         raise ConfigError(f"{what}: {quote(t)} is not finite")
     return v
+
+
+def unique_keys(pairs: list) -> dict:
+    """``object_pairs_hook`` of ``json.loads`` for untrusted JSON: an object with a key twice
+    is refused (the last one would silently win)."""
+    out: dict = {}
+    for k, v in pairs:
+        if k in out:
+            raise ConfigError(f"key {quote(k, 40)} appears twice in one object")
+        out[k] = v
+    return out
 
 
 def check_numbers(data, where: str) -> None:

@@ -173,12 +173,10 @@ def _hint(link: str, models: Mapping[str, Any], fed: set) -> str:
     return ""
 
 
-def link_notes(links: list[str], models: Mapping[str, Any], system: System | None = None) -> list[str]:
+def link_notes(links: list[str], models: Mapping[str, Any], system: System) -> list[str]:
     """The skipped links with a hint at the nearest variable the FMU has (``system``: the
     system without them, whose fed inputs are no hint)."""
-    fed = set()
-    if system is not None:
-        fed = {c.target for c in system.connections} | {t for s in system.sources for t in s.targets}
+    fed = system.fed_inputs()
     return [link + _hint(link, models, fed) for link in links]
 
 

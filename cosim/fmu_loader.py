@@ -326,7 +326,7 @@ def check_system(system: System, models: Mapping[str, ModelInfo]) -> None:
     problems joined by ``; ``), so that an FMU that does not fit shows its whole mismatch at
     once. A suggested name for an input is one that nothing else feeds yet."""
     problems: list[str] = []
-    fed = {c.target for c in system.connections} | {t for s in system.sources for t in s.targets}
+    fed = system.fed_inputs()
 
     def var(ref: str, what: str, causality: str | tuple[str, ...]) -> VarInfo | None:
         inst, name = split_ref(ref, what)
@@ -399,8 +399,7 @@ def unfed_inputs(system: System, models: Mapping[str, ModelInfo]) -> list[tuple[
     """``(instance.input, start value)`` of every input of every instance that no connection
     or source feeds and that ``system.unconnected`` does not declare: the FMU holds it at its
     start value (None when it declares none) for the whole run."""
-    fed = {c.target for c in system.connections} | {t for s in system.sources for t in s.targets}
-    fed |= set(system.unconnected)
+    fed = system.fed_inputs() | set(system.unconnected)
     out = []
     for inst, info in models.items():
         starts = {v.name: _start_value(v.start) for v in getattr(info.description, "modelVariables", ())}

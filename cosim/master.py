@@ -125,6 +125,19 @@ def load_models(system: System, resolver: Resolver | None = None, fmu_dir: Any =
     return models
 
 
+def usable_system(system: System, models: Mapping[str, ModelInfo]) -> tuple[System, dict, list]:
+    """(the system as it runs with ``models`` (cosim.degrade.usable), what that dropped, the
+    inputs nothing feeds (cosim.fmu_loader.unfed_inputs)); what was dropped and the unfed
+    inputs are each said in one CosimWarning."""
+    system, skipped = usable(system, models)
+    if skipped:
+        warn(warning(skipped))
+    unfed = unfed_inputs(system, models)
+    if unfed:
+        warn(unfed_warning(unfed))
+    return system, skipped, unfed
+
+
 def _run_info(system: System, models: Mapping[str, ModelInfo]) -> dict[str, Any]:
     info: dict[str, Any] = {
         "steps": system.n_steps, "step": system.step, "start_time": system.start_time,
@@ -182,12 +195,7 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
     if backend not in BACKENDS:
         raise ConfigError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
     models = load_models(system, resolver, fmu_dir)
-    system, skipped = usable(system, models)
-    if skipped:
-        warn(warning(skipped))
-    unfed = unfed_inputs(system, models)
-    if unfed:
-        warn(unfed_warning(unfed))
+    system, skipped, unfed = usable_system(system, models)
     direct_models = check_direct(system) if backend == "direct" else {}
     out = Path(out_dir).absolute()     # never depend on the working folder (fmpy changes it)
     created = not out.exists()

@@ -416,7 +416,7 @@ def _cells_of(path: Path, lineno: int, raw: str, first: bool) -> list[str] | Non
 #: (a sine without phase or offset, a step from zero, a ramp from zero at t = 0 that never
 #: stops, a multisine of zero phases). See the module docstring for the reasons.
 REQUIRED = object()
-_SPEC = {
+SOURCE_FIELDS = {
     "sine": {"amplitude": REQUIRED, "frequency": REQUIRED, "phase": 0.0, "offset": 0.0},
     "step": {"time": REQUIRED, "after": REQUIRED, "before": 0.0},
     "ramp": {"slope": REQUIRED, "start": 0.0, "offset": 0.0, "stop": None},
@@ -426,7 +426,7 @@ _SPEC = {
     "multisine": {"amplitudes": REQUIRED, "frequencies": REQUIRED, "phases": None, "offset": 0.0},
     "moves": {"times": REQUIRED, "positions": REQUIRED},
 }
-_FIELDS = {kind: set(fields) for kind, fields in _SPEC.items()}
+_FIELDS = {kind: set(fields) for kind, fields in SOURCE_FIELDS.items()}
 INTERPOLATIONS = ("linear", "hold")
 
 
@@ -439,7 +439,7 @@ def kind_fields(kind: str) -> str:
     if kind == "table":
         return ("table fields: 'file' (a CSV time,value) or 'times' and 'values' (lists), and "
                 "'interpolation' ('linear' or 'hold'), all required")
-    spec = _SPEC[kind]
+    spec = SOURCE_FIELDS[kind]
     req = [f"'{k}'" for k, d in spec.items() if d is REQUIRED]
     opt = [f"'{k}' (default {'zeros' if k == 'phases' else 'never' if k == 'stop' else repr(d)})"
            for k, d in spec.items() if d is not REQUIRED]
@@ -538,7 +538,7 @@ def make_signal(spec: Mapping[str, Any], base_dir: Path | None = None, where: st
             p = Path(base_dir) / p
         times, values = load_table_csv(p)
         return Table(times, values, interp, str(p))
-    for key, default in _SPEC[kind].items():
+    for key, default in SOURCE_FIELDS[kind].items():
         if default is REQUIRED and key not in fields:
             raise _missing(where, kind, key, " (a list of numbers)" if kind in ("multisine", "moves") else "")
     if kind == "multisine":
@@ -555,7 +555,7 @@ def make_signal(spec: Mapping[str, Any], base_dir: Path | None = None, where: st
         _increasing(where, times)
         return Moves(times, pos)
     nums = {k: (None if (k == "stop" and fields.get(k, d) is None) else _num(where, k, fields.get(k, d)))
-            for k, d in _SPEC[kind].items()}
+            for k, d in SOURCE_FIELDS[kind].items()}
     if kind == "sine":
         return Sine(**nums)
     if kind == "step":

@@ -103,7 +103,7 @@ except ImportError:  # pragma: no cover - not POSIX: extractions in use cannot b
     fcntl = None
 
 from .boundary import (MAX_SYSTEM_FILE_BYTES, NAME_RULE, check_name, check_regular_file, child, is_name, quote,
-                       read_bytes)
+                       read_bytes, unique_keys)
 from .errors import ConfigError, suggest, warn
 from .fmu_loader import MAX_UNCOMPRESSED_BYTES, check_archive, safe_extract
 from .system import system_from_dict
@@ -816,15 +816,6 @@ def check_schema(t, value, where: str, path: str = "") -> None:
         raise AssertionError(t)
 
 
-def _json_object(pairs):
-    d = {}
-    for k, v in pairs:
-        if k in d:
-            raise ConfigError(f"key {quote(k, 40)} appears twice in one object")
-        d[k] = v
-    return d
-
-
 def _json_constant(name):
     raise ConfigError(f"{name} is not a finite number")
 
@@ -835,7 +826,7 @@ def parse_annotation(text, archive: str) -> dict:
     if not isinstance(text, str) or not text.strip():
         raise ConfigError(f"{where}: servo:System holds no JSON (an object of the system's keys)")
     try:
-        data = json.loads(text, object_pairs_hook=_json_object, parse_constant=_json_constant)
+        data = json.loads(text, object_pairs_hook=unique_keys, parse_constant=_json_constant)
     except ConfigError as e:
         raise ConfigError(f"{where}: invalid JSON: {e}") from None
     except RecursionError:

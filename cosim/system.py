@@ -45,6 +45,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -328,6 +329,10 @@ class System:
                 _text(sr.label, f"figure {quote(f.file)} series label")
         return self
 
+    def fed_inputs(self) -> set[str]:
+        """The inputs ("inst.var") a connection or a source feeds."""
+        return {c.target for c in self.connections} | {t for s in self.sources for t in s.targets}
+
     def referenced_columns(self) -> list[str]:
         """Columns named by the metrics and figures specs."""
         cols = self.metrics.columns() if self.metrics else []
@@ -418,7 +423,6 @@ def _text(text: Any, what: str) -> None:
         try:
             MathTextParser("path").parse(text)
         except Exception as e:
-            import re
             col = re.search(r"col:(\d+)", str(e))
             where = f" at character {col.group(1)} of the math between '$'" if col else ""
             raise ConfigError(f"{what} {quote(text)}: broken mathtext{where}; write matplotlib mathtext "

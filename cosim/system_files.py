@@ -34,7 +34,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-from .boundary import MAX_SYSTEM_FILE_BYTES, check_numbers, is_name, quote, read_text
+from .boundary import MAX_SYSTEM_FILE_BYTES, check_numbers, is_name, quote, read_text, unique_keys
 from .errors import ConfigError, suggest
 from .ssp import import_ssp
 from .system import MAX_TEXT, System, system_from_dict
@@ -62,7 +62,7 @@ def _read_data(path: Path) -> dict:
     text = read_text(path, "system file", MAX_SYSTEM_FILE_BYTES)
     kind = "JSON" if path.suffix.lower() == ".json" else "TOML"
     try:
-        data = json.loads(text, object_pairs_hook=_unique_keys) if kind == "JSON" else toml_loads(text)
+        data = json.loads(text, object_pairs_hook=unique_keys) if kind == "JSON" else toml_loads(text)
     except RecursionError:
         raise ConfigError(f"{path}: invalid {kind}: nested too deeply") from None
     except ConfigError as e:
@@ -73,17 +73,6 @@ def _read_data(path: Path) -> dict:
         raise ConfigError(f"{path}: expected a table of system keys at the top level")
     check_numbers(data, str(path))
     return data
-
-
-def _unique_keys(pairs: list) -> dict:
-    """``object_pairs_hook`` of json.loads: an object with a key twice is refused (the last
-    one would silently win)."""
-    out: dict = {}
-    for k, v in pairs:
-        if k in out:
-            raise ConfigError(f"key {quote(k)} appears twice in one object")
-        out[k] = v
-    return out
 
 
 def load_system(path: str | Path) -> System:

@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 from .boundary import NAME_MAX
-from .signals import INTERPOLATIONS, REQUIRED, _SPEC as SIGNAL_FIELDS
+from .signals import INTERPOLATIONS, REQUIRED, SOURCE_FIELDS as SIGNAL_FIELDS
 
 REF = {"type": "string", "pattern": r"^[A-Za-z][A-Za-z0-9_ -]*\..+$",
        "description": "instance.variable"}

@@ -60,11 +60,6 @@ DISTRIBUTIONS = ("uniform", "normal", "loguniform")
 
 
 # ---------------------------------------------------------------------- numbers
-def _float(text: str, where: str) -> float:
-    """The number written as ``text`` (cosim.boundary.decimal: no ``1_0``, no non-ASCII digits)."""
-    return decimal(text, where)
-
-
 def parse_values(text: Any, where: str) -> tuple[list[float], bool]:
     """Values of a grid axis from ``a,b,c`` / ``a:b:N`` / ``a:b:logN`` or a list of numbers.
 
@@ -76,7 +71,7 @@ def parse_values(text: Any, where: str) -> tuple[list[float], bool]:
         for v in text:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(f"{where}: value {v!r} is not a number")
-            vals.append(_float(v, where))
+            vals.append(decimal(v, where))
         return _unique(vals, where), False
     if isinstance(text, bool) or not isinstance(text, (str, int, float)):
         raise ConfigError(f"{where}: expected a list of numbers or a string 'a,b,c', 'a:b:N' or 'a:b:logN', got {text!r}")
@@ -87,7 +82,7 @@ def parse_values(text: Any, where: str) -> tuple[list[float], bool]:
         parts = s.split(":")
         if len(parts) != 3:
             raise ConfigError(f"{where}: range {s!r} must be 'a:b:N' (linear) or 'a:b:logN' (log-spaced)")
-        a, b = _float(parts[0], where), _float(parts[1], where)
+        a, b = decimal(parts[0], where), decimal(parts[1], where)
         m = re.fullmatch(r"(log)?\s*([+-]?\d+)", parts[2].strip())
         if not m:
             raise ConfigError(f"{where}: range {s!r}: the count {parts[2]!r} must be an integer N or logN")
@@ -110,7 +105,7 @@ def parse_values(text: Any, where: str) -> tuple[list[float], bool]:
     items = [p for p in s.split(",")]
     if any(not p.strip() for p in items):
         raise ConfigError(f"{where}: empty item in list {s!r}")
-    return _unique([_float(p, where) for p in items], where), False
+    return _unique([decimal(p, where) for p in items], where), False
 
 
 def _unique(vals: list[float], where: str) -> list[float]:
@@ -140,7 +135,7 @@ class Distribution:
         kind = parts[0].lower()
         if kind not in DISTRIBUTIONS:
             raise ConfigError(f"{where}: unknown distribution {parts[0]!r}{suggest(kind, DISTRIBUTIONS)}")
-        a, b = _float(parts[1], where), _float(parts[2], where)
+        a, b = decimal(parts[1], where), decimal(parts[2], where)
         if kind == "normal" and not b > 0:
             raise ConfigError(f"{where}: normal:{a:g}:{b:g}: the standard deviation must be > 0")
         if kind in ("uniform", "loguniform") and not a < b:
