@@ -75,7 +75,7 @@ from . import arguments as arg
 from .boundary import check_name, check_regular_file, child, shown_path
 from .errors import (BuildError, ConfigError, CosimError, CosimWarning, SimulationError,  # noqa: F401
                      UserScriptError, warn)
-from .system import System, system_from_dict
+from .system import ALGORITHMS, System, system_from_dict
 
 __all__ = ["BenchResult", "BuildError", "Comparison", "ConfigError", "CosimError", "NewFolder", "RunResult",
            "SimulationError", "SweepResult", "benchmark", "build_fmus", "compare_controllers", "export_ssp",
@@ -91,8 +91,7 @@ RUN_INFO_KEYS = ("status", "message", "wall_time_s", "steps", "steps_done", "ste
 TEXT_COLUMNS = ("case_id", "case", "controller", "status", "message", "worker", "family", "seed_set", "base")
 
 ProgressFn = Callable[[int, int, float], None]
-#: the coupling algorithms and the backends a run takes
-ALGORITHMS = ("gauss-seidel", "jacobi")
+#: the backends a run takes (cosim.direct.BACKENDS, not imported here: it loads the FMI layer)
 BACKENDS = ("fmi", "direct")
 
 

@@ -429,3 +429,8 @@ def test_a_warning_of_a_sweep_names_the_keyword(fmu_dir, tmp_path, monkeypatch, 
     assert len(sw.summary) == 1 and sw.failed == 0
     err = capsys.readouterr().err
     assert "(give window_start=)" in err and "--" not in err, err
+
+
+def test_the_apis_choices_are_the_masters():
+    from cosim import api, direct, system
+    assert api.ALGORITHMS is system.ALGORITHMS and api.BACKENDS == direct.BACKENDS
