@@ -458,8 +458,18 @@ def _folder_lock(folder: Path):
         os.close(fd)
 
 
-def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Optional[Path] = None) -> Path:
-    """Build, post-process and validate one FMU; return its path in ``out_dir``."""
+def _stage_line(stage: str, fmu: str, position: Optional[tuple], text: str, *args) -> None:
+    """One INFO record of ``cosim.build`` for a stage of an FMU's build; its ``extra`` fields
+    (``stage``: compile, package or validate; ``fmu``; ``position``: (index, total) of the FMU
+    in the build, or None) let a terminal draw them as one progress line."""
+    LOG.info(text, *args, extra={"stage": stage, "fmu": fmu, "position": position})
+
+
+def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Optional[Path] = None, *,
+              position: Optional[tuple] = None) -> Path:
+    """Build, post-process and validate one FMU; return its path in ``out_dir``. Each stage
+    (compiling its modules, packaging, validating) is one INFO record of logger ``cosim.build``
+    (:func:`_stage_line`); ``position`` = (index, total) places it in a build of several."""
     from pythonfmu import FmuBuilder
     from fmu_sources.servo.documentation import render
 
@@ -473,7 +483,10 @@ def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Op
         staged_script, package_dir = _stage(model, script, digest, stage)
         wanted = [m for m in imported_modules(script)
                   if m in MODEL_COMPILED_MODULES.get(model, COMPILED_MODULES)]
+        if wanted:
+            _stage_line("compile", model, position, "compiling %s's modules (%s)", model, ", ".join(wanted))
         compiled = compile_modules(package_dir, wanted, compile_cache_dir())
+        _stage_line("package", model, position, "packaging %s.fmu", model)
         docs = tmp / "documentation"
         docs.mkdir()
         (docs / "index.html").write_text(render(_model_class(model)))
@@ -507,6 +520,7 @@ def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Op
         part = Path(name)
         try:
             _rewrite_archive(Path(raw), part, model, shim, info)
+            _stage_line("validate", model, position, "validating %s", dest.name)
             validate(part, dest.name)
             os.replace(part, dest)
         finally:
@@ -544,7 +558,7 @@ def ensure_fmus(names: Iterable[str], fmu_dir: Optional[Path] = None) -> dict:
             with _folder_lock(fmu_dir):
                 if built_digest(fmu) != digests[name]:      # not built meanwhile by another process
                     t0 = time.perf_counter()
-                    build_fmu(name, fmu_dir, models[name])
+                    build_fmu(name, fmu_dir, models[name], position=(todo.index(name), len(todo)))
                     LOG.info("built and validated %s (%d of %d, %.0f s)", fmu.name, todo.index(name) + 1,
                              len(todo), time.perf_counter() - t0)
         result[name] = fmu

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime
+import logging
 import os
 import sys
 import time
@@ -217,17 +218,50 @@ class _VersionAction(argparse.Action):
 _OWN_COMMANDS = ("build", "run", "compare", "export-ssp")
 
 
+class _BuildLines(logging.Handler):
+    """The build's records on a terminal: a record of a stage (compiling, packaging,
+    validating one FMU) rewrites one progress line in place, ``cosim: [####------] 1 of 2
+    FMUs, 23 s: validating AFSMC.fmu``; every other record is a line of its own."""
+
+    WIDTH = 20
+    #: how far into one FMU's build each stage starts (compiling takes most of a first build)
+    STAGE_START = {"compile": 0.0, "package": 0.6, "validate": 0.85}
+
+    def __init__(self, stream):
+        super().__init__(logging.INFO)
+        self.stream = stream
+        self.start = time.perf_counter()
+        self.bar = False
+        self._cosim = True
+
+    def emit(self, record):
+        try:
+            message = record.getMessage()
+            stage, position = getattr(record, "stage", None), getattr(record, "position", None)
+            if stage in self.STAGE_START and position:
+                index, total = position
+                done = (index + self.STAGE_START[stage]) / total
+                filled = int(round(self.WIDTH * done))
+                line = (f"cosim: [{'#' * filled}{'-' * (self.WIDTH - filled)}] {index} of {total} FMUs built, "
+                        f"{time.perf_counter() - self.start:.0f} s: {message}")
+                self.stream.write("\r\x1b[K" + line)
+                self.bar = True
+            else:
+                self.stream.write(("\r\x1b[K" if self.bar else "") + f"cosim: {message}\n")
+                self.bar = False
+            self.stream.flush()
+        except Exception:        # a broken terminal must not stop a build
+            self.handleError(record)
+
+
 def _show_build_progress() -> None:
     """On a terminal, the build's lines (logger ``cosim.build``: a first run builds the FMUs for
-    tens of seconds) as ``cosim: ...`` on stderr; nothing extra when stderr is not a terminal."""
-    import logging
+    tens of seconds) on stderr, its stages as one progress line (:class:`_BuildLines`);
+    nothing extra when stderr is not a terminal."""
     log = logging.getLogger("cosim.build")
     if not sys.stderr.isatty() or any(getattr(h, "_cosim", False) for h in log.handlers):
         return
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("cosim: %(message)s"))
-    handler._cosim = True
-    log.addHandler(handler)
+    log.addHandler(_BuildLines(sys.stderr))
     log.setLevel(logging.INFO)
 
 

@@ -167,10 +167,15 @@ def test_a_build_says_what_it_does_through_logging_and_the_command_on_a_terminal
     with caplog.at_level(logging.INFO, logger="cosim.build"):
         ensure_fmus(["PID"], tmp_path / "fmus")
         ensure_fmus(["PID"], tmp_path / "fmus")          # built: nothing to say
-    lines = [r.getMessage() for r in caplog.records if r.name == "cosim.build"]
+    records = [r for r in caplog.records if r.name == "cosim.build"]
+    lines = [r.getMessage() for r in records if not hasattr(r, "stage")]
     assert len(lines) == 2, lines
     assert lines[0].startswith(f"building 1 FMU (PID) into {tmp_path / 'fmus'}")
     assert lines[1].startswith("built and validated PID.fmu (1 of 1, ")
+    stages = [(r.stage, r.fmu, r.position, r.getMessage()) for r in records if hasattr(r, "stage")]
+    assert [s[0] for s in stages] == ["compile", "package", "validate"], stages     # one record per stage
+    assert stages[0][3].startswith("compiling PID's modules (") and stages[-1][3] == "validating PID.fmu"
+    assert all(s[1:3] == ("PID", (0, 1)) for s in stages)
 
 
 def test_the_command_shows_the_build_on_a_terminal_and_nothing_extra_elsewhere(tmp_path):
@@ -197,9 +202,13 @@ def test_the_command_shows_the_build_on_a_terminal_and_nothing_extra_elsewhere(t
         text += chunk
     os.close(master)
     assert p.returncode == 0
-    lines = text.decode().splitlines()
+    lines = text.decode().replace("\r\x1b[K", "\r").split("\n")
     assert lines[0].startswith("cosim: building 2 FMUs (DCMotor, AFSMC) into "), lines
-    assert any(line.startswith("cosim: built and validated AFSMC.fmu (2 of 2,") for line in lines), lines
+    assert any("cosim: built and validated AFSMC.fmu (2 of 2," in line for line in lines), lines
+    # the stages of a build rewrite one progress line in place: a bar, the FMUs built, the stage
+    bar = [part for line in lines for part in line.split("\r") if part.startswith("cosim: [")]
+    assert any(part.startswith("cosim: [") and "1 of 2 FMUs built" in part and part.endswith("validating AFSMC.fmu")
+               for part in bar), bar
     p = subprocess.run(args + ["--out", str(tmp_path / "b")], capture_output=True, text=True,
                        env=cli_env(tmp_path / "fmus_pipe"), cwd=tmp_path, timeout=300)
     assert p.returncode == 0 and "building" not in p.stderr, p.stderr
