@@ -30,7 +30,14 @@ The build (:func:`build_user_fmu`) gives the FMU what ours get (``cosim/build.py
    (unless ``SOURCE_DATE_EPOCH`` is set);
 4. the C shim (fmi2Error from a logged error, the interpreter found without ``PATH``,
    unloading in any order, pythonfmu's exit-time double free) and the reproducible
-   archive of ``cosim/build.py``; then ``fmpy.validation.validate_fmu``.
+   archive of ``cosim/build.py``; then ``fmpy.validation.validate_fmu``;
+5. an exception in the user's code fails the FMI call with fmi2Error instead of pythonfmu's
+   fmi2Fatal: the entry's class wraps the FMI methods (``do_step``, initialisation, the
+   getters and setters, the FMU state), logs the traceback at debug level and one error line
+   naming the last frame in the user's files by their own names
+   (``Model.do_step at t = 0.5 s: ZeroDivisionError: float division by zero (Model.py:23 in
+   law)``), so that any FMI master sees where; after a failed step or initialisation every
+   further ``do_step`` fails too (docs/user_fmus.md, tests/test_user_errors.py).
 
 Refusals (one line, :class:`UserScriptError`, exit 2 from the command line) name the file:
 missing, not a ``.py`` file, not UTF-8 Python, a syntax error, an import that fails, no
@@ -60,7 +67,7 @@ from .build import (SHARED_PACKAGE, SHIM_SOURCE, SOURCES, BuildError, _folder_lo
 from .errors import ConfigError, UserScriptError  # noqa: F401 (UserScriptError: raised here)
 
 #: bumped when the generated entry or the post-processing changes (part of the digest)
-USER_BUILD_FORMAT = "1"
+USER_BUILD_FORMAT = "2"
 _GUID_NAMESPACE = uuid.UUID("0f6f3f55-2f7e-4c0e-9a3b-3c5d7a1e2b90")
 
 
@@ -142,9 +149,124 @@ def _slave_class(module):
 _UserSlave = _slave_class(_load())
 del _Finder
 
+# An exception in the user's code becomes one error line naming the last frame in the user's
+# files ("Model.do_step at t = 0.5 s: ZeroDivisionError: division by zero (Model.py:23 in law)"),
+# after the traceback at debug level; the call then fails as FMI wants (fmi2Error through the
+# shim), where pythonfmu would destroy the instance (fmi2Fatal) and log no file or line. After
+# a failed step or initialisation every further do_step fails too.
+_FILES = {{_os.path.normcase(_os.path.join(_DIR, f)): f for f in _LOCAL.values()}}
+
+
+def _where(exc):
+    import traceback
+    frames = traceback.extract_tb(exc.__traceback__)
+    mine = [f for f in frames if _os.path.normcase(f.filename) in _FILES]
+    if not frames:
+        return ""
+    f = (mine or frames)[-1]
+    name = _FILES.get(_os.path.normcase(f.filename), _os.path.basename(f.filename))
+    return " (" + name + ":" + str(f.lineno) + " in " + f.name + ")"
+
+
+def _report(slave, method, exc, at=""):
+    import traceback
+    from pythonfmu.enums import Fmi2Status
+    text = " ".join(str(exc).split())
+    message = (type(slave).__name__ + "." + method + at + ": " + type(exc).__name__ + (": " + text if text else "")
+               + _where(exc))
+    try:        # the traceback from the user's call on, the user's files by their own names
+        frames = [f for f in traceback.extract_tb(exc.__traceback__) if f.filename != __file__]
+        trace = "".join(["Traceback (most recent call last):\\n", *traceback.format_list(frames),
+                         *traceback.format_exception_only(type(exc), exc)])
+        slave.log(trace.replace(_DIR + _os.sep, ""), Fmi2Status.ok, "logAll")
+        slave.log(message, Fmi2Status.error)
+    except Exception:
+        pass
+    return message
+
+
+def _guarded(method, failed):
+    inner = getattr(_UserSlave, method)
+
+    def call(self, *args, **kwargs):
+        try:
+            return inner(self, *args, **kwargs)
+        except Exception as exc:
+            _report(self, method, exc)
+            return failed(args)
+    call.__name__ = method
+    call.__doc__ = inner.__doc__
+    return call
+
+
+def _guarded_state(method):
+    inner = getattr(_UserSlave, method)
+
+    def call(self, *args, **kwargs):
+        try:
+            value = inner(self, *args, **kwargs)
+        except Exception as exc:
+            self._cosim_failure = _report(self, method, exc)
+            return None
+        if method == "_set_fmu_state":
+            self._cosim_failure = None
+        return value
+    call.__name__ = method
+    call.__doc__ = inner.__doc__
+    return call
+
+
+def _none(args):
+    return None
+
+
+def _nan(args):
+    return [float("nan")] * len(args[0]) if args else []
+
+
+def _zero(args):
+    return [0] * len(args[0]) if args else []
+
+
+def _false(args):
+    return [False] * len(args[0]) if args else []
+
+
+def _empty(args):
+    return [""] * len(args[0]) if args else []
+
 
 class {model}(_UserSlave):
     __doc__ = _UserSlave.__doc__
+    _cosim_failure = None
+
+    def do_step(self, current_time, step_size):
+        from pythonfmu.enums import Fmi2Status
+        if self._cosim_failure is not None:
+            self.log(type(self).__name__ + ".do_step at t = " + format(current_time, ".9g") + " s: cannot step "
+                     "after an earlier failure: " + self._cosim_failure, Fmi2Status.error)
+            return False
+        try:
+            return _UserSlave.do_step(self, current_time, step_size)
+        except Exception as exc:
+            self._cosim_failure = _report(self, "do_step", exc, " at t = " + format(current_time, ".9g") + " s")
+            return False
+    do_step.__doc__ = _UserSlave.do_step.__doc__
+
+    exit_initialization_mode = _guarded_state("exit_initialization_mode")
+    _set_fmu_state = _guarded_state("_set_fmu_state")
+    _get_fmu_state = _guarded("_get_fmu_state", _none)
+    setup_experiment = _guarded("setup_experiment", _none)
+    enter_initialization_mode = _guarded("enter_initialization_mode", _none)
+    terminate = _guarded("terminate", _none)
+    get_real = _guarded("get_real", _nan)
+    get_integer = _guarded("get_integer", _zero)
+    get_boolean = _guarded("get_boolean", _false)
+    get_string = _guarded("get_string", _empty)
+    set_real = _guarded("set_real", _none)
+    set_integer = _guarded("set_integer", _none)
+    set_boolean = _guarded("set_boolean", _none)
+    set_string = _guarded("set_string", _none)
 '''
 
 

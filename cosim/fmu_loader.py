@@ -59,6 +59,7 @@ from .system import DEFAULT_OUTPUT_LIMIT, System, split_ref
 STATUS_NAMES = ["ok", "warning", "discard", "error", "fatal", "pending"]
 LOG_LINES_KEPT = 50
 LOG_LINES_IN_MESSAGE = 5
+_TRACEBACK = "] Traceback (most recent call last):"
 #: caps of an archive (FMU or SSP): total uncompressed size and number of entries
 MAX_UNCOMPRESSED_BYTES = 1 << 30
 MAX_MEMBERS = 10_000
@@ -568,7 +569,10 @@ class FmuInstance:
         shutil.rmtree(self.unzip_dir, ignore_errors=True)
 
     def last_log(self, n: int = LOG_LINES_IN_MESSAGE) -> list[str]:
-        return list(self.log)[-n:]
+        """The last ``n`` lines of the FMU's log for a one-line message, without the Python
+        tracebacks it logged (a user's FMU logs one at debug level before its error line,
+        which names the file and line); ``log_lines`` keeps them all."""
+        return [line for line in self.log if _TRACEBACK not in line[:60]][-n:]
 
     def fail(self, function: str, status: str, detail: str = "") -> SimulationError:
         """Build the SimulationError for a failed call of ``function`` at self.time."""

@@ -37,7 +37,9 @@ the instance and the reason.
 Failure: a ``SimulationError`` (FMI call failed, non-finite output) or a
 ``KeyboardInterrupt`` ends the run; results.csv keeps every complete row before the
 failing step, metrics.json gets ``"status": "failed"`` and ``"message"``, every FMU is
-terminated/freed and its temp dir removed, then the exception is re-raised (the CLI
+terminated/freed and its temp dir removed, the figures (if ``figures``) are drawn from the
+rows kept after a SimulationError (subtitle ``run failed at t = ... s; ...``; a figure that
+cannot be drawn is left out), then the exception is re-raised (the CLI
 should print the message and exit 1, or 130 for KeyboardInterrupt). A SimulationError
 before every instance left initialisation mode (a value refused by an FMU at
 initialisation) leaves no run folder (no files of the run, if ``out_dir`` existed).
@@ -188,6 +190,29 @@ def _remove_run_files(out: Path, created: bool) -> None:
         (out / name).unlink(missing_ok=True)
 
 
+def _subtitle(system: System, models: Mapping[str, ModelInfo]) -> str:
+    from .plots import run_subtitle
+    return run_subtitle(system.name, {n: m.model_name for n, m in models.items()})
+
+
+def _partial_figures(system: System, models: Mapping[str, ModelInfo], out: Path, t_fail: float,
+                     figure_workers: Any = None) -> None:
+    """The figures of a run that failed at ``t_fail``, drawn from the rows results.csv kept
+    (their subtitle says so); never raises: the run's own error is what the caller reports."""
+    from .plots import make_figures, with_measure_window
+    subtitle = f"run failed at t = {t_fail:.6g} s; {_subtitle(system, models)}"
+    drawn = with_measure_window(system.figures, system.metrics)
+    try:
+        if figure_workers is not None:
+            figure_workers.submit(drawn, out / "results.csv", out, subtitle=subtitle)
+            figure_workers.wait()
+        else:
+            make_figures(drawn, out / "results.csv", out, subtitle=subtitle)
+    except Exception:      # a figure never hides why the run failed
+        import logging
+        logging.getLogger("cosim").debug("the figures of the failed run could not be drawn", exc_info=True)
+
+
 def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None = None,
                fmu_dir: Any = None, progress: ProgressFn | None = None, figures: bool = True,
                block_rows: int = 500, backend: str = "fmi", figure_workers: Any = None) -> RunResult:
@@ -264,11 +289,14 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
     if failure is not None:
         data = {"status": "failed", "message": message, "wall_time_s": wall, "steps_done": steps, **info}
         _write_json(metrics_path, data)
+        if isinstance(failure, SimulationError) and steps > 0 and figures and system.figures:
+            _partial_figures(system, models, out, failure.time if failure.time is not None else system.time(steps),
+                             figure_workers)
         raise failure
     drawing = None
     if figures and system.figures:
-        from .plots import run_subtitle, with_measure_window
-        subtitle = run_subtitle(system.name, {n: m.model_name for n, m in models.items()})
+        from .plots import with_measure_window
+        subtitle = _subtitle(system, models)
         drawn = with_measure_window(system.figures, system.metrics)
         if figure_workers is not None:
             # handed over now: the workers draw while the measures are computed here
