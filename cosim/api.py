@@ -53,6 +53,11 @@ Errors: :class:`ConfigError` (input refused before anything ran; one line, the m
 ``cosim`` prints after ``cosim: error:``, naming keyword arguments where it names
 options), :class:`SimulationError` (a run failed; its ``result`` holds the rows up to the
 failure), :class:`BuildError` (an FMU could not be built); all are :class:`CosimError`.
+Warnings (an input nothing feeds, a measure a swapped-in FMU cannot give, a sweep's measure
+window that starts after ``stop_time``, a scenario parameter a benchmarked controller does
+not have) are :class:`CosimWarning`, issued with :func:`warnings.warn` in the words of the
+keyword arguments: ``warnings.catch_warnings(record=True)`` records them, a filter silences
+them.
 """
 from __future__ import annotations
 
@@ -129,8 +134,8 @@ def _words(text: str, controller: str = "controller") -> str:
 
 
 class _WordsStream:
-    """A text stream that writes the lines ``cosim: ...`` (a warning, a note) in the API's
-    words, everything else (a progress line) as given."""
+    """A text stream that writes the lines ``cosim: ...`` (the note of an interrupted sweep
+    or benchmark) in the API's words, everything else (a progress line) as given."""
 
     def __init__(self, stream, controller: str):
         self._stream, self._controller = stream, controller
@@ -146,8 +151,9 @@ class _WordsStream:
 
 @contextlib.contextmanager
 def _stderr_words(controller: str) -> Iterator[None]:
-    """While the block runs, the lines an engine prints on stderr (``cosim: warning: ...
-    (give --window-start)``) are in the words of the caller (see :func:`_public`)."""
+    """While the block runs, the lines an engine prints on stderr (``cosim: sweep
+    interrupted; ... rerun with --resume ...``) are in the words of the caller (see
+    :func:`_public`); its warnings are CosimWarnings in those words already."""
     if _VOICE.get() != "api":
         yield
         return

@@ -65,7 +65,7 @@ def command_line_words():
             VOICE.reset(token)
     return scope()
 
-__all__ = ["api_words", "callback", "choice", "count", "flag", "is_number", "number", "optional_number", "params",
+__all__ = ["api_words", "callback", "caller_words", "choice", "count", "flag", "is_number", "number", "optional_number", "params",
            "path", "positive", "shown", "text"]
 
 
@@ -269,6 +269,14 @@ def _set_text(quoted: str) -> str:
         except ValueError:
             shown_value = repr(v)
     return f"params={{{key.strip()!r}: {shown_value}}}"
+
+
+def caller_words(message: str, controller: str = "controller") -> str:
+    """``message`` in the words of whoever called the public function running now: the
+    API's (:func:`api_words`) inside a call from Python code, as written (the command line's
+    options) otherwise (:data:`VOICE`). For what an engine says while it runs, such as a
+    warning (``give --window-start`` -> ``give window_start=``)."""
+    return api_words(message, controller) if VOICE.get() == "api" else message
 
 
 def api_words(message: str, controller: str = "controller") -> str:

@@ -531,11 +531,18 @@ def _cmd_export_ssp(args) -> int:
     return 0
 
 
+def _echo(line: str) -> None:
+    """A line of a sweep or a benchmark on stdout; the first one says it starts: the warnings
+    held until then are printed first (:func:`release_warnings`)."""
+    release_warnings()
+    print(line, flush=True)
+
+
 def _cmd_sweep(args) -> int:
     from .sweep.runner import SweepOptions, run_sweep
     controllers = _controllers(args, "sweep")
     args.controller = ",".join(controllers) if controllers else None
-    outcome = run_sweep(SweepOptions.from_namespace(args), echo=lambda line: print(line, flush=True))
+    outcome = run_sweep(SweepOptions.from_namespace(args), echo=_echo)
     return 130 if outcome.interrupted else 0
 
 
@@ -544,7 +551,7 @@ def _cmd_bench(args) -> int:
     args.controller = _controllers(args, "bench")
     if not args.controller:
         raise ConfigError("--controllers is required: the controllers to score (afsmc, smc, pid or .fmu files)")
-    outcome = run_bench(BenchOptions.from_namespace(args), echo=lambda line: print(line, flush=True))
+    outcome = run_bench(BenchOptions.from_namespace(args), echo=_echo)
     return 130 if outcome.interrupted else 0
 
 

@@ -423,12 +423,16 @@ def test_the_command_line_keeps_its_options_words(tmp_path, monkeypatch, capsys)
 
 def test_a_warning_of_a_sweep_names_the_keyword(fmu_dir, tmp_path, monkeypatch, capsys):
     """The sweep warns that its cases have no measures (the window starts after stop_time):
-    the API's warning says ``window_start=``, not ``--window-start``."""
+    the API's warning (a CosimWarning, nothing printed) says ``window_start=``, not ``--window-start``."""
+    import warnings
     monkeypatch.chdir(tmp_path)
-    sw = cosim.parameter_sweep({"plant.F_c": [1.5]}, stop_time=0.05, workers=np.int64(1), fmu_dir=fmu_dir)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sw = cosim.parameter_sweep({"plant.F_c": [1.5]}, stop_time=0.05, workers=np.int64(1), fmu_dir=fmu_dir)
     assert len(sw.summary) == 1 and sw.failed == 0
-    err = capsys.readouterr().err
-    assert "(give window_start=)" in err and "--" not in err, err
+    assert capsys.readouterr().err == ""
+    texts = [str(w.message) for w in caught if issubclass(w.category, cosim.CosimWarning)]
+    assert len(texts) == 1 and "(give window_start=)" in texts[0] and "--" not in texts[0], texts
 
 
 def test_the_apis_choices_are_the_masters():

@@ -42,7 +42,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from ..errors import ConfigError, suggest
+from ..arguments import caller_words
+from ..errors import ConfigError, suggest, warn
 from ..output import (atomic_write_text, check_fmu_dir, check_study_folder, check_writable_folder, claimed, new_folder,
                       remove_stale)
 from .plan import BASELINES, DEFAULT_STOP_TIME, BenchPlan
@@ -180,7 +181,8 @@ def run_bench(args: BenchOptions, echo=None) -> BenchOutcome:
     """Run the benchmark described by ``args`` (BenchOptions); ConfigError for refused input.
 
     ``echo(line)`` gets the lines ``cosim bench`` prints on stdout (None: silent); the
-    progress line (unless ``no_progress``) goes to stderr. An interrupted benchmark returns
+    progress line (unless ``no_progress``) goes to stderr; the scenario parameters a
+    controller does not have are each a CosimWarning, issued before the first line is echoed. An interrupted benchmark returns
     with ``interrupted`` set (its finished runs kept in runs.csv)."""
     echo = echo or (lambda line: None)
     Summary, run_local, run_dask, dask_client = _engine()
@@ -198,9 +200,6 @@ def run_bench(args: BenchOptions, echo=None) -> BenchOutcome:
     args.fmu_dir = check_fmu_dir(args.fmu_dir)
     plan = BenchPlan(args.controller, args.suite, args.seeds, args.stop_time, _baselines(args.baselines),
                      fmu_dir=args.fmu_dir)
-    for note in plan.notes:
-        print(f"cosim: warning: {note} (run without them; the runs' message in scorecard.csv says so)",
-              file=sys.stderr)
     stem = f"bench-{plan.suite}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
     # a default folder is new: nothing to check; it is created once the input is accepted
     runs_csv = out / "runs.csv" if out is not None else None
@@ -232,6 +231,9 @@ def run_bench(args: BenchOptions, echo=None) -> BenchOutcome:
         todo = {r.run_id for r in runnable if r.run_id not in store.rows}
         skipped = len(plan.runs) - len(runnable)
         engine = f"Dask {args.dask}" if args.dask else f"{min(workers, max(1, len(todo)))} local worker processes"
+        for note in dict.fromkeys(plan.notes):     # input accepted: a CosimWarning each, in the caller's words
+            warn(caller_words(f"{note} (run without them; the runs' message in scorecard.csv says so)",
+                              "controllers"))
         echo(f"bench {plan.suite}: {len(plan.cases)} cases x {len(plan.controllers)} controllers "
               f"({', '.join(plan.controllers)}), {len(runnable) - len(todo)} runs already in runs.csv, "
               f"{len(todo)} to run on {engine}" + (f", {skipped} skipped" if skipped else "") + f"; output {out}")

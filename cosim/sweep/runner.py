@@ -77,7 +77,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from ..errors import ConfigError
+from ..errors import ConfigError, warn
 from ..output import (atomic_target, atomic_write_bytes, atomic_write_text, check_fmu_dir, check_writable_folder,
                       check_study_folder, claimed, new_folder, remove_stale)
 from .design import (Axis, Design, Distribution, RandomParam, Study, apply_params, check_param_name, load_study,
@@ -581,25 +581,30 @@ def check_engine_options(workers: int | None, connect_timeout: float | None) -> 
 
 
 def _warn(plan: Plan) -> None:
-    """The warnings of an accepted plan, each one line on stderr."""
+    """The warnings of an accepted plan, each a CosimWarning (cosim.errors.warn) in the
+    caller's words; ``cosim sweep`` prints each as one line ``cosim: warning: ...``. Issued
+    here, in the process that plans the sweep (the cases' workers issue none), so that
+    Python code can record them (``warnings.catch_warnings``)."""
+    from ..arguments import caller_words
     from ..degrade import warning
     m = next(iter(plan.variants.values())).metrics
     if m is not None and not m.window_start < plan.stop_time:
-        print(f"cosim: warning: the measures' window starts at t = {m.window_start:g} s, not before "
-              f"stop_time = {plan.stop_time:g} s: the cases will have no measures (give --window-start)",
-              file=sys.stderr)
+        warn(caller_words(f"the measures' window starts at t = {m.window_start:g} s, not before stop_time = "
+                          f"{plan.stop_time:g} s: the cases will have no measures (give --window-start)",
+                          "controllers"))
     # a sweep draws no run figures: only the measures matter
     for text in dict.fromkeys(warning({k: sk[k] for k in ("columns", "measures", "parameters") if k in sk},
                                       "sweep.json")
                               for sk in plan.skipped.values() if sk):
-        print(f"cosim: warning: {text}", file=sys.stderr)
+        warn(caller_words(text, "controllers"))
 
 
 def run_sweep(args: SweepOptions, echo=None) -> SweepOutcome:
     """Run the sweep described by ``args`` (SweepOptions); ConfigError for refused input.
 
-    ``echo(line)`` gets the lines ``cosim sweep`` prints on stdout (None: silent); warnings
-    and the progress line (unless ``no_progress``) go to stderr. Returns the outcome; an
+    ``echo(line)`` gets the lines ``cosim sweep`` prints on stdout (None: silent); the
+    progress line (unless ``no_progress``) goes to stderr; warnings are CosimWarnings
+    (:func:`_warn`), issued before the first line is echoed. Returns the outcome; an
     interrupted sweep returns with ``interrupted`` set (its finished cases kept)."""
     echo = echo or (lambda line: None)
     workers = check_engine_options(args.workers, args.connect_timeout)
