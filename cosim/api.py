@@ -12,6 +12,14 @@ run folder as ``cosim run --out`` writes it; the same rules apply: an existing r
 refused unless ``overwrite=True``, which replaces it whole (no file of the earlier run stays),
 and a folder holding anything that is not cosim output is never replaced.
 
+The first call of a process may build the FMUs it needs (tens of seconds once, then they are
+reused from the FMU folder). A build says what it does through :mod:`logging`, never on
+stdout or stderr: logger ``cosim.build`` gives one INFO record when it starts
+(``building 2 FMUs (DCMotor, AFSMC) into ...``), one per stage of each FMU (compiling its
+modules, packaging, validating; with the fields ``stage``, ``fmu`` and ``position`` =
+(index, total)) and one when each FMU is built. ``logging.basicConfig(level=logging.INFO)``
+shows them; ``cosim run`` draws them as a progress line on a terminal.
+
 Every function checks its arguments first, before anything is read, built, written or run
 (:mod:`cosim.arguments`): a wrong type or value is a ConfigError whose one line starts with
 the keyword's name (``stop_time: must be a finite number > 0, got 1e+400``), never a raw

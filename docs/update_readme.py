@@ -11,9 +11,15 @@ Sections live between ``<!-- generated:NAME:start -->`` and ``<!-- generated:NAM
   Parameter and Port tables that register the FMI variables (tests/test_readme.py checks
   they match);
 * ``defaults`` (in docs/design.md): the default values of the plant and controller parameters;
-* ``scenario-parameters`` (in README.md): the controller parameters scenarios and studies set;
+* ``scenario-parameters`` (in docs/usage.md): the controller parameters scenarios and studies set;
 * ``results`` (in README.md): the measured AFSMC / SMC / PID table and the paper's figures,
   written by ``cosim compare`` into docs/results/compare/ (the figures are copied to docs/figures/);
+* ``suite`` (in README.md): the test suite's counts and wall time, from the record
+  ``python benchmarks/suite_time.py`` writes (benchmarks/results/suite.json);
+* ``measured`` (in each example's README): the measures of the runs the README names, from
+  ``examples/<example>/measured.json``, which a run of this script (without ``--no-run``) writes
+  by building the example with ``cosim build`` and running it (tests/test_user_fmus.py checks that
+  the recorded numbers are what the runs give);
 * ``robustness``, ``performance``, ``sweep``, ``scaling``, ``bench`` (in docs/results.md): the
   Markdown reports of the benchmark scripts (docs/results/robustness.md, benchmarks/results/perf.md,
   docs/results/sweep.md, benchmarks/results/sweep_scaling.md, docs/results/bench/floors.md), if present.
@@ -34,12 +40,29 @@ README = ROOT / "README.md"
 DESIGN = ROOT / "docs" / "design.md"
 FMU_REFERENCE = ROOT / "docs" / "fmus.md"
 RESULTS_PAGE = ROOT / "docs" / "results.md"
+USAGE = ROOT / "docs" / "usage.md"
 #: models whose default values docs/design.md tabulates (section "Default values")
 DESIGN_DEFAULTS = ("DCMotor", "AFSMC", "SMC", "PID")
 COMPARE = ROOT / "docs" / "results" / "compare"
 FIGURES = ROOT / "docs" / "figures"
 PAPER_FIGURES = ("fig2_friction.png", "fig3_load.png", "fig4_position.png", "fig5_tracking_error.png",
                  "fig6_control.png")
+SUITE_RECORD = ROOT / "benchmarks" / "results" / "suite.json"
+EXAMPLES = ROOT / "examples"
+#: example -> (how cosim build builds it, the run it measures, the built-in run it is set against,
+#: the sentence; {ours} and {builtin} are the two rms tracking errors, {window} the window's start)
+EXAMPLE_RUNS = {
+    "pd_controller": (
+        ["examples/pd_controller/PDFeedforward.py"], ["--controller", "PDFeedforward.fmu", "--stop-time", "4"],
+        ["--stop-time", "4"],
+        "Measured (`cosim run --controller PDFeedforward.fmu --stop-time 4`): rms tracking error {ours} rad over "
+        "t >= {window:g} s, against {builtin} rad for AFSMC (`cosim run --stop-time 4`)."),
+    "two_inertia_plant": (
+        ["examples/two_inertia_plant/TwoInertiaDrive.py", "--file", "examples/two_inertia_plant/two_inertia.py"],
+        ["--plant", "TwoInertiaDrive.fmu", "--stop-time", "4"], ["--stop-time", "4"],
+        "Measured (`cosim run --plant TwoInertiaDrive.fmu --stop-time 4`): AFSMC tracks the load angle to {ours} "
+        "rad rms over t >= {window:g} s ({builtin} on the rigid built-in plant, `cosim run --stop-time 4`)."),
+}
 REPORTS = {"robustness": ROOT / "docs" / "results" / "robustness.md",
            "performance": ROOT / "benchmarks" / "results" / "perf.md",
            "sweep": ROOT / "docs" / "results" / "sweep.md",
@@ -86,16 +109,21 @@ def defaults_section() -> str:
     return "\n".join(parts)
 
 
-def results_section() -> str:
-    """The comparison table and the paper's figures (AFSMC run) from docs/results/compare/."""
+def results_section(full: bool = False) -> str:
+    """The comparison table and figures from docs/results/compare/: in the README the table, fig. 5
+    and the controllers' tracking errors side by side; with ``full`` (docs/results.md) every figure."""
     table = (COMPARE / "comparison.md").read_text()
-    figs = "\n".join(f"![{name[:-4]}](docs/figures/{name})" for name in PAPER_FIGURES)
-    overlays = "\n".join(f"![{name[:-4]}](docs/figures/{name})"
-                         for name in ("compare_tracking_error.png", "compare_control_input.png"))
-    return ("Measured by `cosim compare` on the paper scenario (10 s, 1 ms step, measures over "
-            "t >= 2 s; regenerate with `python docs/update_readme.py`):\n\n" + table
-            + "\nThe paper's figures 2-6, from the AFSMC run:\n\n" + figs
-            + "\n\nTracking error and control input of the three controllers:\n\n" + overlays + "\n")
+    pictures = lambda names: "\n".join(f"![{name[:-4]}](docs/figures/{name})" for name in names)
+    overlays = ("compare_tracking_error.png", "compare_control_input.png")
+    head = ("Measured by `cosim compare` on the paper scenario (10 s, 1 ms step, measures over "
+            "t >= 2 s; regenerate with `python docs/update_readme.py`):\n\n" + table)
+    if full:
+        return (head + "\nThe paper's figures 2-6, from the AFSMC run:\n\n" + pictures(PAPER_FIGURES)
+                + "\n\nTracking error and control input of the three controllers:\n\n" + pictures(overlays) + "\n")
+    return (head + "\nThe AFSMC run's tracking error (the paper's fig. 5), and the three controllers' on shared "
+            "axes:\n\n" + pictures(("fig5_tracking_error.png", overlays[0]))
+            + "\n\nEvery figure of the run (the paper's figures 2-6) and the control inputs: "
+              "[docs/results.md](docs/results.md#paper-scenario).\n")
 
 
 def splice(text: str, name: str, body: str, where: str = "README.md") -> str:
@@ -156,6 +184,52 @@ def run_compare() -> None:
             shutil.copy(out / name, FIGURES / name)
 
 
+def short(x: float) -> str:
+    """A measured number with two significant digits, as the READMEs write it: 2.3e-3, 0.16, 21."""
+    if x == 0 or 1e-2 <= abs(x) < 1e3:
+        return f"{x:.2g}"
+    mantissa, exponent = f"{x:.1e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def suite_section(record: dict) -> str:
+    """The README's sentence about the test suite, from benchmarks/suite_time.py's record."""
+    minutes, seconds = divmod(round(record["wall_s"]), 60)
+    skipped = record["skipped"]
+    n_skipped = sum(skipped.values())
+    why = "; ".join(reason if n == n_skipped else f"{n}: {reason}" for reason, n in sorted(skipped.items()))
+    return (f"{record['tests']} tests, {minutes} min {seconds:02d} s of wall time on {record['cores']} cores "
+            f"(load {record['load_before']:g} before the run), {record['passed']} passed"
+            + (f", {n_skipped} skipped ({why})" if n_skipped else "")
+            + f"; measured at commit {record['commit']} on {record['date']} by `python benchmarks/suite_time.py`.")
+
+
+def measured_section(example: str, record: dict) -> str:
+    """An example README's measured sentence, from its measured.json."""
+    text = EXAMPLE_RUNS[example][3]
+    return text.format(ours=short(record["ours"]["rms_tracking_error"]),
+                       builtin=short(record["builtin"]["rms_tracking_error"]), window=record["window_start"])
+
+
+def measure_example(example: str) -> dict:
+    """Build ``example`` with ``cosim build`` and run what its README names; their measures."""
+    import json
+    build, ours, builtin = EXAMPLE_RUNS[example][:3]
+    record = {"window_start": None}
+    with tempfile.TemporaryDirectory(prefix="update_readme_example_") as tmp:
+        cosim = [sys.executable, "-m", "cosim"]
+        subprocess.run([*cosim, "build", *(str(ROOT / a) if a.startswith("examples/") else a for a in build),
+                        "--out", tmp], check=True, cwd=tmp)
+        for key, args in (("ours", ours), ("builtin", builtin)):
+            out = Path(tmp) / key
+            subprocess.run([*cosim, "run", *args, "--no-figures", "--out", str(out)], check=True, cwd=tmp)
+            metrics = json.loads((out / "metrics.json").read_text())
+            record[key] = {"command": "cosim run " + " ".join(args),
+                           **{m: metrics[m] for m in ("rms_tracking_error", "max_tracking_error")}}
+            record["window_start"] = json.loads((out / "system.json").read_text())["metrics"]["window_start"]
+    return record
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-run", action="store_true", help="do not run cosim compare")
@@ -166,9 +240,14 @@ def main(argv=None) -> int:
         parser.error("--check needs --no-run (it compares with the committed results)")
     if not args.no_run:
         run_compare()
-    generated = {README: readme_text(README.read_text()), FMU_REFERENCE: fmu_reference(),
+        import json
+        for example in EXAMPLE_RUNS:
+            (EXAMPLES / example / "measured.json").write_text(json.dumps(measure_example(example), indent=2) + "\n")
+    generated = {README: readme_text(README.read_text()), USAGE: usage_text(USAGE.read_text()),
+                 FMU_REFERENCE: fmu_reference(),
                  DESIGN: splice(DESIGN.read_text(), "defaults", defaults_section(), "docs/design.md"),
-                 RESULTS_PAGE: results_page(RESULTS_PAGE.read_text())}
+                 RESULTS_PAGE: results_page(RESULTS_PAGE.read_text()),
+                 **{EXAMPLES / ex / "README.md": example_text(ex) for ex in EXAMPLE_RUNS}}
     if args.check:
         stale = [str(path.relative_to(ROOT)) for path, text in generated.items()
                  if not path.exists() or path.read_text() != text]
@@ -194,14 +273,31 @@ def scenario_parameters_section() -> str:
 
 def readme_text(text: str) -> str:
     """README.md with its generated sections regenerated."""
-    text = splice(text, "scenario-parameters", scenario_parameters_section())
+    import json
     if (COMPARE / "comparison.md").exists():
         text = splice(text, "results", results_section())
+    if SUITE_RECORD.exists():
+        text = splice(text, "suite", suite_section(json.loads(SUITE_RECORD.read_text())))
     return text
+
+
+def usage_text(text: str) -> str:
+    """docs/usage.md with its generated section regenerated."""
+    return splice(text, "scenario-parameters", scenario_parameters_section(), "docs/usage.md")
+
+
+def example_text(example: str) -> str:
+    """An example's README with its measured sentence regenerated from its measured.json."""
+    import json
+    path = EXAMPLES / example / "README.md"
+    record = json.loads((EXAMPLES / example / "measured.json").read_text())
+    return splice(path.read_text(), "measured", measured_section(example, record), str(path.relative_to(ROOT)))
 
 
 def results_page(text: str) -> str:
     """docs/results.md with every report regenerated (figure links relative to docs/)."""
+    if (COMPARE / "comparison.md").exists():
+        text = splice(text, "paper", results_section(full=True).replace("](docs/", "]("), "docs/results.md")
     for name, path in REPORTS.items():
         if path.exists():
             body = report_body(path.read_text(), README_SUBSECTIONS.get(name, ()))

@@ -34,16 +34,49 @@ def test_ci_runs_the_readme_test_command():
     assert out.stdout.strip() == quick_start_commands()[1]
 
 
-def test_readme_keeps_to_what_a_user_needs_first():
-    """The README's top-level sections are the user's; references live in docs/ and are linked."""
+def test_readme_is_a_front_door():
+    """What this is and the paper's figures 2 and 3 before anything else, then the two commands,
+    then how to run one's own controller; the manual lives in docs/ and is linked."""
     headings = re.findall(r"(?m)^## (.+)$", README)
-    for needed in ("Quick start", "What you get", "Results on the paper scenario", "Using the FMUs in other tools",
-                   "Development"):
+    assert headings[:2] == ["Quick start", "Run your own controller"], headings
+    for needed in ("What you get", "Use from Python", "Results on the paper scenario", "Using the FMUs in other tools",
+                   "Documentation", "Development"):
         assert needed in headings, needed
-    assert headings[0] == "Quick start"
+    intro = README[:README.index("## Quick start")]
+    assert "](docs/figures/fig2_friction.png)" in intro and "](docs/figures/fig3_load.png)" in intro
+    assert len(README.splitlines()) < 200, "the README is a front door, the manual goes in docs/"
     assert "### DCMotor" not in README and "generated:fmus" not in README     # the FMU reference is in docs/fmus.md
-    for doc in ("docs/design.md", "docs/fmus.md", "docs/results.md"):
-        assert f"]({doc})" in README, doc
+
+
+def test_every_document_is_reached_from_the_readme():
+    """Every page in docs/ can be found by following links from the README."""
+    seen, todo = set(), [ROOT / "README.md"]
+    while todo:
+        doc = todo.pop()
+        for target in re.findall(r"\]\(([^)#:\s]+\.md)(?:#[^)]*)?\)", doc.read_text()):
+            path = (doc.parent / target).resolve()
+            if path.is_file() and path not in seen:
+                seen.add(path)
+                todo.append(path)
+    unreached = [p.name for p in sorted((ROOT / "docs").glob("*.md")) if p.resolve() not in seen]
+    assert not unreached, f"docs not linked from the README or a page it links: {unreached}"
+
+
+def test_readme_own_controller_commands_are_the_examples():
+    """The README's own-controller commands are the example's, which tests/test_user_fmus.py runs."""
+    block = re.search(r"## Run your own controller.*?```bash\n(.*?)```", README, re.S).group(1)
+    example = (ROOT / "examples" / "pd_controller" / "README.md").read_text()
+    commands = [line.split("#")[0].strip() for line in block.splitlines() if line.strip()]
+    assert len(commands) == 3 and commands[0].startswith("cosim build examples/")
+    listed = {line.split("#")[0].strip() for line in example.splitlines()}
+    assert set(commands) <= listed, set(commands) - listed
+
+
+def test_suite_sentence_is_the_recorded_run():
+    mod = _update_module()
+    record = ROOT / "benchmarks" / "results" / "suite.json"
+    import json
+    assert mod.section(README, "suite") == mod.suite_section(json.loads(record.read_text()))
 
 
 def test_results_page_is_generated_from_the_reports():

@@ -44,6 +44,7 @@ QUICK = {
     "benchmarks/fuzz_campaign.py": (["--cases", "10", "--cli-sample", "0", "--formats", "toml,json,csv,api",
                                      "--out", "{out}/fuzz.md"], ["fuzz.md"]),
     "docs/api_reference.py": (["--check"], []),
+    "benchmarks/suite_time.py": (["--quick", "--out", "{out}/suite.json"], ["suite.json"]),
     "examples/api_tour.py": (["{out}/tour", "--stop-time", "2.05"],
                              ["tour/tour.txt", "tour/paper/fig2_friction.png", "tour/compare/compare_tracking_error.png"]),
 }

@@ -70,7 +70,7 @@ def test_the_readme_lists_the_parameters_scenarios_and_studies_set():
     spec = importlib.util.spec_from_file_location("update_readme", ROOT / "docs" / "update_readme.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    readme = (ROOT / "README.md").read_text()
+    readme = (ROOT / "docs" / "usage.md").read_text()
     assert mod.section(readme, "scenario-parameters") == mod.scenario_parameters_section().rstrip()
     for name in found:
         assert f"| `{name}` |" in readme

@@ -239,3 +239,31 @@ def test_user_fmus_in_the_c_host_and_libcosim(examples, tmp_path, fmu_path, monk
     assert np.all(np.isfinite(got))
     ref = 0.05 * np.sin(2 * np.pi * got[:, 0])
     assert np.sqrt(np.mean((got[got[:, 0] >= 0.5, 1] - ref[got[:, 0] >= 0.5]) ** 2)) < 5e-3
+
+
+def _update_readme():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("update_readme", ROOT / "docs" / "update_readme.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("example", ["pd_controller", "two_inertia_plant"])
+def test_the_numbers_an_example_readme_gives_are_what_its_runs_give(example, examples, tmp_path, fmu_dir):
+    """Each example README's measured sentence is written by docs/update_readme.py from
+    measured.json; the runs it names, made here with the example built as a user builds it,
+    give those numbers."""
+    mod = _update_readme()
+    record = json.loads((ROOT / "examples" / example / "measured.json").read_text())
+    readme = (ROOT / "examples" / example / "README.md").read_text()
+    assert mod.section(readme, "measured") == mod.measured_section(example, record).rstrip()
+    fmus = {"PDFeedforward.fmu": examples["controller"], "TwoInertiaDrive.fmu": examples["plant"]}
+    for key in ("ours", "builtin"):
+        args = [str(fmus.get(a, a)) for a in record[key]["command"].split()[2:]]
+        assert args == [str(fmus.get(a, a)) for a in mod.EXAMPLE_RUNS[example][1 if key == "ours" else 2]]
+        p = run_cli("run", *args, "--no-figures", "--out", str(tmp_path / key), cwd=tmp_path, fmu_dir=fmu_dir)
+        assert p.returncode == 0, p.stderr
+        metrics = json.loads((tmp_path / key / "metrics.json").read_text())
+        for measure in ("rms_tracking_error", "max_tracking_error"):
+            assert metrics[measure] == pytest.approx(record[key][measure], rel=1e-6), (key, measure)
