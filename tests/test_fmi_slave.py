@@ -10,6 +10,7 @@ checked end to end by test_fmi_contract.py, test_fmu_metadata.py and test_fmu_st
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 from pythonfmu.enums import Fmi2Status
@@ -65,6 +66,11 @@ def started(t0=0.0, **params):
         s.set_real([vr(s, k)], [v])
     s.exit_initialization_mode()
     return s
+
+
+def line_of(text: str) -> int:
+    """The line of this file that holds ``text``."""
+    return next(i for i, line in enumerate(Path(__file__).read_text().splitlines(), start=1) if text in line)
 
 
 def last_log(s):
@@ -178,7 +184,9 @@ def test_non_finite_inputs_and_errors_in_the_model_fail_the_step_in_one_line():
     s = started(t0=0.123456789012)
     s.raise_in_advance = ZeroDivisionError("float division by zero")
     assert not s.do_step(0.123456789012, 0.1)
-    assert s.failure == "Toy: ZeroDivisionError in the step from t = 0.123456789 s: float division by zero"
+    # the last frame in the model's code: Toy.advance's raise, in this file
+    assert s.failure == ("Toy: ZeroDivisionError in the step from t = 0.123456789 s: float division by zero "
+                         f"(test_fmi_slave.py:{line_of('raise self.raise_in_advance')} in advance)")
     assert last_log(s) == (Fmi2Status.error, s.failure)
     s = started()
     s.raise_in_advance = InvalidValue("Toy: x too large")
@@ -200,7 +208,8 @@ def test_invalid_parameters_fail_initialisation_naming_each():
     s = started(count=5.0)
     assert s.failure == "Toy: parameter count = 5 1 is out of range; allowed range: 1 <= count < 5"
     s = started(bias=7.0, gain=8.0)
-    assert s.failure == "Toy: RuntimeError during initialisation: seven"
+    raised = line_of('raise RuntimeError("seven")')
+    assert s.failure == f"Toy: RuntimeError during initialisation: seven (test_fmi_slave.py:{raised} in initialize_state)"
     assert started(gain=10.0, count=1.0).failure is None
 
 

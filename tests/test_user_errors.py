@@ -221,3 +221,40 @@ def test_a_failed_step_is_fmi2error_and_every_later_step_fails_too(model, tmp_pa
     trace = [m for s, m in out["logged"] if s == "ok" and m.startswith("Traceback")]
     assert len(trace) == 1 and f'File "Model.py", line {line_of(MODEL, "RAISE-LAW")}, in law' in trace[0]
     assert "tmp" not in trace[0] and "cosim_user_" not in trace[0]
+
+
+SERVO_MODEL = '''"""A controller built on our ServoSlave, whose advance raises from t = 0.5 s."""
+from fmu_sources.servo.fmi_slave import Port, ServoSlave
+
+UNITS = (("theta_ref", "rad"), ("omega_ref", "rad/s"), ("alpha_ref", "rad/s2"), ("theta", "rad"), ("omega", "rad/s"))
+
+
+class ServoModel(ServoSlave):
+    INPUTS = tuple(Port(name, unit, name) for name, unit in UNITS)
+    OUTPUTS = (Port("u", "V", "voltage"), Port("s", "rad/s", "sliding variable"), Port("f_hat", "rad/s2", "none"),
+               Port("T_friction_hat", "N.m", "none"), Port("T_load_hat", "N.m", "none"))
+
+    def initialize_state(self):
+        self.state = {}
+
+    def update_outputs(self):
+        self.out_values = [50.0 * (self.theta_ref - self.theta), 0.0, 0.0, 0.0, 0.0]
+
+    def advance(self, t, h):
+        if t >= 0.5:
+            self.out_values[0] = 1.0 / (t - t)        # RAISE-SERVO
+'''
+
+
+def test_a_script_on_our_servoslave_names_the_line_too(fmu_dir, tmp_path):
+    """ServoSlave catches the exception itself (fmi2Error, later steps refused): its message
+    ends with the last frame in the model's code as well."""
+    import cosim
+    (tmp_path / "ServoModel.py").write_text(SERVO_MODEL)
+    p = run_cli("build", "ServoModel.py", "--out", "out", cwd=tmp_path, fmu_dir=fmu_dir)
+    assert p.returncode == 0, p.stderr
+    with pytest.raises(cosim.SimulationError) as ei:
+        cosim.run(controller=str(tmp_path / "out" / "ServoModel.fmu"), stop_time=1, fmu_dir=fmu_dir)
+    assert ("ServoModel: ZeroDivisionError in the step from t = 0.5 s: float division by zero "
+            + at("RAISE-SERVO", "advance", SERVO_MODEL, "ServoModel.py")) in str(ei.value), str(ei.value)
+    assert ei.value.status == "error"

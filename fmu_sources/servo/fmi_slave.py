@@ -19,7 +19,8 @@ ends and inputs when a step starts; a fixed parameter set after initialisation, 
 size that is not a finite number > 0 and a step that does not start where the previous
 one ended (or at the start time, or at a restored FMU state) are refused. A problem is
 logged with status ``fmi2Error`` and a message naming the variable, its value, the
-allowed range and the time; the call then fails. (pythonfmu's own binary cannot return fmi2Error from Python; the build
+allowed range and the time (an exception in the model's code: its type, its text and the
+file and line where it rose in that code, :func:`where`); the call then fails. (pythonfmu's own binary cannot return fmi2Error from Python; the build
 wraps it in a small C shim that turns a call during which the slave logged an error
 into fmi2Error, see ``cosim/shim/fmi2_shim.c``.) After a failure every further ``do_step``
 fails too, so no master can continue on invalid values.
@@ -105,6 +106,28 @@ class Port:
     depends_on: Optional[tuple] = None
     initial_depends_on: Optional[tuple] = None
     initial_constant: tuple = ()
+
+
+def where(exc: BaseException) -> str:
+    """``" (file.py:N in function)"``: the last frame of ``exc``'s traceback in the model's own
+    code (outside this module, the standard library and the installed packages, such as
+    numpy's), else its last frame; ``""`` without a traceback. Our failure messages end with it,
+    so that an exception in a subclass's :meth:`advance` says where it rose."""
+    import sysconfig
+    import traceback
+    frames = traceback.extract_tb(exc.__traceback__)
+    if not frames:
+        return ""
+    paths = sysconfig.get_paths()
+    library = tuple({os.path.normcase(os.path.realpath(paths[k])) + os.sep
+                     for k in ("stdlib", "platstdlib", "purelib", "platlib") if paths.get(k)})
+    here = os.path.normcase(os.path.realpath(__file__))
+
+    def own(frame) -> bool:
+        name = os.path.normcase(os.path.realpath(frame.filename))
+        return name != here and not name.startswith(library)
+    frame = ([f for f in frames if own(f)] or frames)[-1]
+    return f" ({os.path.basename(frame.filename)}:{frame.lineno} in {frame.name})"
 
 
 def _indices(names, index_of: dict) -> str:
@@ -317,7 +340,7 @@ class ServoSlave(Fmi2Slave):
         except InvalidValue as exc:
             self.fail(str(exc))
         except Exception as exc:  # a bug must not become fmi2Fatal (pythonfmu destroys the instance)
-            self.fail(f"{self.modelName}: {type(exc).__name__} during initialisation: {exc}")
+            self.fail(f"{self.modelName}: {type(exc).__name__} during initialisation: {exc}{where(exc)}")
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.failure is not None:
@@ -344,7 +367,8 @@ class ServoSlave(Fmi2Slave):
             self.fail(str(exc))
             return False
         except Exception as exc:  # a bug must not become fmi2Fatal (pythonfmu destroys the instance)
-            self.fail(f"{self.modelName}: {type(exc).__name__} in the step from t = {current_time:.9g} s: {exc}")
+            self.fail(f"{self.modelName}: {type(exc).__name__} in the step from t = {current_time:.9g} s: {exc}"
+                      f"{where(exc)}")
             return False
         self.time = current_time + step_size
         self._dirty = False
