@@ -3,7 +3,9 @@
 ``compare_controllers(system, controllers, out_dir, ...)`` runs one co-simulation per
 controller (each in ``out_dir/<label>/``), then writes ``comparison.csv`` and
 ``comparison.md`` (one row per controller, one column per measure) and overlay figures
-of the tracking error and of the control input, which show the chattering of each law.
+of the tracking error and of the control input: every controller on the same axes, at the
+same scale (with the measure window at its own scale where the start-up hides it), which
+show the size and the chattering of each law side by side (:func:`comparison_figures`).
 """
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ from typing import Callable, Mapping, Optional
 
 from .master import run_system
 from .output import atomic_write_text, save_figure
-from .plots import DETAIL_ROWS, chatters, draw_series, read_curves, run_subtitle, variable_units
+from .plots import DETAIL_ROWS, chatters, read_curves, runs_subtitle, variable_units
 from .system import System
 
 MEASURES = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
@@ -58,76 +60,86 @@ def write_table(rows: Mapping[str, Mapping], out_dir: Path, measures=MEASURES) -
     return csv_path, md_path
 
 
-def _run_units(csv_path: Path) -> dict:
-    """Variable units of a run, from the FMUs its metrics.json names."""
+def _run_record(csv_path: Path) -> dict:
+    """The metrics.json beside a run's results.csv ({} when it cannot be read)."""
     import json
     try:
-        fmus = json.loads((Path(csv_path).parent / "metrics.json").read_text()).get("fmus", {})
+        data = json.loads((Path(csv_path).parent / "metrics.json").read_text())
     except (OSError, ValueError):
         return {}
-    return variable_units({inst: f["path"] for inst, f in fmus.items() if isinstance(f, dict) and "path" in f})
+    return data if isinstance(data, dict) else {}
+
+
+def _fmus(record: dict) -> dict:
+    fmus = record.get("fmus")
+    return {inst: f for inst, f in fmus.items() if isinstance(f, dict)} if isinstance(fmus, dict) else {}
+
+
+def _run_units(csv_path: Path) -> dict:
+    """Variable units of a run, from the FMUs its metrics.json names."""
+    return variable_units({inst: f["path"] for inst, f in _fmus(_run_record(csv_path)).items() if "path" in f})
+
+
+def _plots(spec, unit) -> list:
+    """(file, title, ylabel, series text, columns, value function) of each overlay figure."""
+    plots = []
+    if spec is not None and spec.tracking:
+        what = f"{spec.tracking[0]} - {spec.tracking[1]}"
+        plots.append(("compare_tracking_error.png", f"Tracking error ({what}) of each controller",
+                      "error" + unit(spec.tracking[0]), what, list(spec.tracking),
+                      lambda c: c[spec.tracking[0]] - c[spec.tracking[1]]))
+    if spec is not None and spec.control:
+        plots.append(("compare_control_input.png", f"Control input ({spec.control}) of each controller",
+                      spec.control.split(".", 1)[-1] + unit(spec.control), spec.control, [spec.control],
+                      lambda c: c[spec.control]))
+    return plots
+
+
+def comparison_figures(runs: Mapping[str, Path], system: System) -> list:
+    """(file name, matplotlib Figure) of each overlay figure of the runs (label -> results.csv):
+    the tracking error and the control input of every run on one shared axes, one colour and
+    line style per run and a legend (cosim.plots.build_figure, as the run figures are drawn); a
+    chattering series is drawn as a translucent band and its mean, with a detail panel of the
+    end of the runs beside; where the start-up hides the measure window (metrics.window_start),
+    a second panel shows the window at its own scale. The subtitle names the system and the
+    model of each instance as each run ran it (from the runs' metrics.json); the axes' units
+    come from the modelDescriptions. A run whose results lack a column is left out of the figure."""
+    from .plots import build_figure, with_measure_window
+    from .recorder import read_header
+    from .system import FigureSpec, SeriesSpec
+
+    spec = system.metrics
+    records = {label: _run_record(csv_path) for label, csv_path in runs.items()}
+    units = _run_units(next(iter(runs.values()))) if runs else {}
+    unit = lambda col: f" [{units[col]}]" if col in units else ""
+    subtitle = runs_subtitle(system.name, {label: {inst: str(f.get("model_name") or f.get("fmu") or "")
+                                                   for inst, f in _fmus(r).items()}
+                                           for label, r in records.items()})
+    out = []
+    for file, title, ylabel, what, columns, value in _plots(spec, unit):
+        drawn = {label: p for label, p in runs.items() if set(columns) <= set(read_header(p))}
+        if not drawn:
+            continue
+        # the curve and the detail window of each run in one pass over its file
+        parts = []
+        for csv_path in drawn.values():
+            (curve,), (window,) = read_curves(csv_path, columns, [value], DETAIL_ROWS)
+            parts.append((curve, chatters(curve[1]), window))
+        figure = FigureSpec(file=file, title=title, ylabel=ylabel,
+                            series=[SeriesSpec(label=label, expr=what) for label in drawn])
+        [figure] = with_measure_window([figure], spec)
+        out.append((file, build_figure(figure, parts, subtitle)))
+    return out
 
 
 def overlay_figures(runs: Mapping[str, Path], system: System, out_dir: Path) -> list:
-    """Tracking error and control input of every run, one panel per run on a shared time
-    axis (PNG). A chattering series is drawn as band and mean, with a detail panel of the
-    end of the run beside it (cosim.plots.draw_series); units from the modelDescriptions."""
-    import matplotlib
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    spec = system.metrics
-    units = _run_units(next(iter(runs.values()))) if runs else {}
-    unit = lambda col: f" [{units[col]}]" if col in units else ""
+    """Write the overlay figures of :func:`comparison_figures` into ``out_dir`` (PNG); return
+    their paths."""
+    from .plots import PNG_COMPRESS_LEVEL
     written = []
-    plots = []
-    if spec is not None and spec.tracking:
-        plots.append(("compare_tracking_error.png", "Tracking error",
-                      f"{spec.tracking[0]} - {spec.tracking[1]}", "error" + unit(spec.tracking[0]),
-                      lambda c: c[spec.tracking[0]] - c[spec.tracking[1]], list(spec.tracking)))
-    if spec is not None and spec.control:
-        plots.append(("compare_control_input.png", "Control input", spec.control,
-                      spec.control.split(".", 1)[-1] + unit(spec.control), lambda c: c[spec.control],
-                      [spec.control]))
-    subtitle = run_subtitle(system.name, {})
-    for file, title, what, ylabel, value, columns in plots:
-        # the curve and the detail window of each run in one pass over its file
-        read = {label: read_curves(csv_path, columns, [value], DETAIL_ROWS) for label, csv_path in runs.items()}
-        curves = {label: c[0] for label, (c, _) in read.items()}
-        detail = any(chatters(y) for _, y in curves.values())
-        ncols = 2 if detail else 1
-        fig, axes = plt.subplots(len(runs), ncols, figsize=(9.6 if detail else 7.0, 2.0 * len(runs) + 0.9),
-                                 squeeze=False, gridspec_kw={"width_ratios": [3, 1]} if detail else None)
-        for row, label in enumerate(runs):
-            ax = axes[row, 0]
-            t, y = curves[label]
-            banded = draw_series(ax, t, y, "", linewidth=0.7)
-            ax.set_ylabel(ylabel, fontsize=8)
-            ax.set_title(f"{label}" + (" (line: mean, band: min to max)" if banded else ""), fontsize=9, loc="left")
-            ax.grid(True, alpha=0.3)
-            if row < len(runs) - 1:
-                ax.tick_params(labelbottom=False)
-            if detail:
-                tw, yw = read[label][1][0]
-                dax = axes[row, 1]
-                dax.plot(tw, yw, linewidth=0.7, marker=".", markersize=2)
-                dax.grid(True, alpha=0.3)
-                dax.tick_params(labelsize=7)
-                dax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(3))
-                if len(tw):
-                    ax.axvspan(float(tw[0]), float(tw[-1]), color="0.5", alpha=0.25, linewidth=0)
-                    if row == 0:
-                        dax.set_title(f"detail: last {len(tw)} samples", fontsize=8, loc="right")
-                if row == len(runs) - 1:
-                    dax.set_xlabel("time [s]")
-        for row in range(len(runs) - 1):
-            axes[row, 0].sharex(axes[-1, 0])
-        axes[-1, 0].set_xlabel("time [s]")
-        fig.suptitle(f"{title} ({what}) of each controller" + (f"\n{subtitle}" if subtitle else ""), fontsize=10)
-        fig.tight_layout()
-        path = out_dir / file
-        save_figure(fig, path, dpi=110)
-        plt.close(fig)
+    for file, fig in comparison_figures(runs, system):
+        path = Path(out_dir) / file
+        save_figure(fig, path, dpi=110, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
         written.append(path)
     return written
 

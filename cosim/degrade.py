@@ -10,7 +10,9 @@ plant with the bare interface ``u, T_load -> theta, omega`` has no ``T_friction`
 * control -> ``control_tv_per_s``;
 * estimate ``k`` needs its estimate and truth -> ``k_nrmse``; ``lumped_nrmse`` sums all
   estimates, so it goes when any estimate goes;
-* a figure series needing a missing column; a figure with no series left.
+* a figure series needing a missing column; a figure with no series left. A figure that
+  keeps some of its series is titled by what it still draws (``FigureSpec.title_of``: the
+  series' own ``title``, e.g. "Friction torque" without "and its estimate").
 
 The record of what went (``skipped``: missing columns, measures, figures and series)
 goes into metrics.json and one warning line (:func:`warning`). A column missing from an
@@ -144,6 +146,7 @@ def usable(system: System, models: Mapping[str, Any]) -> tuple[System, dict]:
         if keep:
             g = copy.copy(f)
             g.series = keep
+            g.title = f.title_of(keep)          # says only what is drawn
             figures.append(g)
         else:
             dropped.append(f.file)

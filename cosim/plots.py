@@ -14,14 +14,22 @@ rows keeps its smallest and largest value, in time order), so chattering stays v
 and memory stays bounded for any run length.
 
 A series that reverses direction at most of its samples (a chattering control input) would
-draw as a solid block: it is drawn as a band (min to max per pixel column) with its mean
-as a line, and a detail panel beside the figure shows the last ``DETAIL_ROWS`` rows of the
-run at full resolution (:func:`chatters`, :func:`draw_series`).
+draw as a solid block: it is drawn as a translucent band (min to max per pixel column) with
+its mean as a line, and a detail panel beside the figure shows the last ``DETAIL_ROWS`` rows
+of the run at full resolution (:func:`chatters`, :func:`draw_series`).
+
+What a reader sees is built as a matplotlib Figure first (:func:`build_figure`, which
+``cosim compare``'s overlays use too), then written: the series in colours and line styles
+of their own; the measure window at its own scale in a second panel where the start-up
+hides it (:func:`with_measure_window`); title and subtitle wrapped or shrunk to the figure's
+width (:func:`fit_text`); the legend where it covers no data (:func:`place_legend`); tick
+labels that carry their whole value, without an offset (:func:`plain_tick_labels`).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 
@@ -189,9 +197,10 @@ def draw_series(ax, t: np.ndarray, y: np.ndarray, label: str = "", color=None, l
     Returns True when it drew a band."""
     if chatters(y):
         tb, lo, hi, mean = band(t, y)
-        line, = ax.plot(tb, mean, color=color, linewidth=linewidth,
+        line, = ax.plot(tb, mean, color=color, linewidth=linewidth, linestyle=linestyle,
                         label=f"{label} (line: mean, band: min to max)" if label else "mean; band: min to max")
-        ax.fill_between(tb, lo, hi, color=line.get_color(), alpha=0.3, linewidth=0)
+        # translucent: curves drawn before or over it (another controller's) stay visible
+        ax.fill_between(tb, lo, hi, color=line.get_color(), alpha=0.25, linewidth=0)
         return True
     ax.plot(t, y, label=label or None, color=color, linewidth=linewidth, linestyle=linestyle)
     return False
@@ -204,6 +213,27 @@ def run_subtitle(system_name: str, models: dict) -> str:
     if models:
         parts.append(", ".join(f"{inst} = {model}" for inst, model in models.items()))
     return "; ".join(parts)
+
+
+def runs_subtitle(system_name: str, models: Mapping[str, Mapping[str, str]]) -> str:
+    """What ran in several runs (a comparison, a sweep), for their figures: the system's name
+    and the model of each instance as each run ran it (``models``: run label -> instance ->
+    model name, e.g. from the runs' metrics.json). An instance that ran the same model in every
+    run is named once (``plant = TwoInertiaDrive``); one that differs lists the model of each
+    run in the order of the runs, with the run's label where it is not the model's name
+    (``controller = AFSMC, SMC, PID``; ``controller = LeadLag (mine), PID``)."""
+    per_inst: dict[str, dict[str, str]] = {}
+    for label, inst_models in models.items():
+        for inst, model in inst_models.items():
+            per_inst.setdefault(inst, {})[label] = model
+    named = {}
+    for inst, by_run in per_inst.items():
+        if len(set(by_run.values())) == 1:
+            named[inst] = next(iter(by_run.values()))
+        else:
+            named[inst] = ", ".join(model if model.lower() == label.lower() else f"{model} ({label})"
+                                    for label, model in by_run.items())
+    return run_subtitle(system_name, named)
 
 
 def variable_units(paths: dict) -> dict[str, str]:
@@ -223,6 +253,115 @@ def variable_units(paths: dict) -> dict[str, str]:
     return units
 
 
+#: smallest font size [pt] a title or subtitle is shrunk to before a word of it is broken
+MIN_TITLE_SIZE = 6.0
+#: the legend's place inside the axes, in the order they are tried; the first that covers no
+#: drawn data is taken (else the y range is extended above the data to make room)
+LEGEND_PLACES = ("upper right", "upper left", "lower left", "lower right", "center right", "center left",
+                 "lower center", "upper center")
+
+
+def plain_tick_labels(*axes) -> None:
+    """Tick labels that each carry their whole value on the linear axes of ``axes``: no
+    offset (``+2.129e1`` beside ticks 0.001-0.004) and no ``1e-5`` multiplier at the end of
+    the axis, which a reader misses or misreads; a small value reads ``2.5e-5`` at its tick."""
+    from matplotlib.ticker import ScalarFormatter
+
+    class WholeValues(ScalarFormatter):
+        def __init__(self):
+            super().__init__(useOffset=False, useMathText=False)
+
+        def __call__(self, x, pos=None):
+            s = super().__call__(x, pos)
+            # the power of ten the labels are scaled by (a private name since matplotlib 3.11)
+            power = getattr(self, "_orderOfMagnitude", None)
+            if power is None:
+                power = self.orderOfMagnitude
+            if not power or not s:
+                return s
+            return "0" if float(s.replace("\N{MINUS SIGN}", "-")) == 0 else self.fix_minus(f"{s}e{power}")
+
+        def get_offset(self):
+            return ""
+
+    for ax in axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            if axis.get_scale() == "linear":
+                axis.set_major_formatter(WholeValues())
+
+
+def _dollars(s: str) -> int:
+    """Unescaped '$' in ``s`` (an even number > 0: matplotlib draws it as mathtext)."""
+    return s.count("$") - s.count("\\$")
+
+
+def _words(paragraph: str) -> list[str]:
+    """The words of a line of a title, ``name = value`` kept as one (``plant = DCMotor``), and
+    a mathtext span ``$...$`` never cut."""
+    out: list[str] = []
+    for token in paragraph.split():
+        if out and (_dollars(out[-1]) % 2 or out[-1].endswith(" =") or token == "="):
+            out[-1] = f"{out[-1]} {token}"
+        else:
+            out.append(token)
+    return out
+
+
+def fit_text(text, width: float, renderer, min_size: float = MIN_TITLE_SIZE) -> bool:
+    """Wrap the matplotlib Text ``text`` at its spaces into lines at most ``width`` display
+    units wide (``name = value`` kept on one line where it fits); a word wider than that
+    shrinks the font (down to ``min_size``), and a word still wider at that size is broken.
+    Returns True when the text or its size changed. The text as first given is kept
+    (``fit_text`` again rewraps it, to another width).
+
+    Each word is measured once, at the text's own size (a width scales with the font size);
+    a line is the sum of its words and spaces, less 2 % for what kerning may add."""
+    source = getattr(text, "_cosim_source", None)
+    if source is None:
+        source = text._cosim_source = (text.get_text(), text.get_fontsize(), {})
+    paragraphs, size0, measured = source[0].split("\n"), source[1], source[2]
+    prop = text.get_fontproperties().copy()
+    prop.set_size(size0)
+
+    def wide0(s: str) -> float:                      # at the text's own size
+        if s not in measured:
+            n = _dollars(s)
+            measured[s] = renderer.get_text_width_height_descent(s, prop, ismath=bool(n and n % 2 == 0))[0]
+        return measured[s]
+
+    space0 = wide0("a a") - 2 * wide0("a")
+    width = 0.98 * width
+    size = size0
+    while size > min_size and any(wide0(w) * size / size0 > width for p in paragraphs for w in p.split()):
+        size = max(min_size, size - 0.5)
+    scale = size / size0
+    wide = lambda s: wide0(s) * scale
+    lines = []
+    for paragraph in paragraphs:
+        line, line_width = "", 0.0
+        for unit in _words(paragraph):
+            for w in (unit.split() if wide(unit) > width and "$" not in unit else [unit]):
+                while wide(w) > width and len(w) > 1 and "$" not in w:     # only at the smallest size
+                    k = max((i for i in range(1, len(w)) if wide(w[:i]) <= width), default=1)
+                    if line:
+                        lines.append(line)
+                    lines.append(w[:k])
+                    line, line_width, w = "", 0.0, w[k:]
+                if line and line_width + space0 * scale + wide(w) > width:
+                    lines.append(line)
+                    line, line_width = w, wide(w)
+                elif line:
+                    line, line_width = f"{line} {w}", line_width + space0 * scale + wide(w)
+                else:
+                    line, line_width = w, wide(w)
+        lines.append(line)
+    wrapped = "\n".join(lines)
+    changed = wrapped != text.get_text() or size != text.get_fontsize()
+    text.set_text(wrapped)
+    text.set_fontsize(size)
+    return changed
+
+
 def _title(fig, ax, title: str, subtitle: str) -> None:
     if title:
         fig.suptitle(title, fontsize=11)
@@ -230,13 +369,109 @@ def _title(fig, ax, title: str, subtitle: str) -> None:
         ax.set_title(subtitle, fontsize=8, loc="left", color="0.3")
 
 
+def fit_titles(fig, ax, renderer, right=None) -> bool:
+    """Fit the figure's title into the figure's width and the subtitle of ``ax`` (its left
+    title) into the width from the axes' left edge to ``right`` (a display x; default: the
+    figure's right edge, less a margin), by :func:`fit_text`; True when one changed."""
+    margin = 0.08 * fig.dpi
+    changed = False
+    if fig._suptitle is not None and fig._suptitle.get_text():
+        changed |= fit_text(fig._suptitle, fig.bbox.width - 2 * margin, renderer)
+    sub = ax._left_title                  # the subtitle: set_title(..., loc="left")
+    if sub.get_text():
+        edge = fig.bbox.x1 - margin if right is None else right
+        changed |= fit_text(sub, edge - ax.get_position().x0 * fig.bbox.width, renderer)
+    return changed
+
+
+def _data_paths(ax) -> list:
+    """(display path, filled) of what ``ax`` draws as data: its lines and bands (markers of
+    its own, e.g. the measure window's start, are left out: gid "cosim-marker")."""
+    from matplotlib.path import Path as MPath
+    out = []
+    for line in ax.get_lines():
+        if line.get_gid() == "cosim-marker" or not line.get_visible():
+            continue
+        xy = np.asarray(line.get_xydata(), dtype=float)
+        xy = xy[np.isfinite(xy).all(axis=1)]
+        if len(xy):
+            out.append((MPath(line.get_transform().transform(xy)), False))
+    for coll in ax.collections:
+        if coll.get_gid() == "cosim-marker":
+            continue
+        tr = coll.get_transform()
+        for p in coll.get_paths():
+            if len(p.vertices):
+                out.append((MPath(tr.transform(p.vertices)), True))
+    return out
+
+
+def covers_data(legend, ax, renderer) -> bool:
+    """True when ``legend``'s box (with a small margin) meets a line or band drawn on ``ax``."""
+    from matplotlib.transforms import Bbox
+    box = legend.get_window_extent(renderer)
+    pad = 0.02 * ax.figure.dpi
+    box = Bbox.from_extents(box.x0 - pad, box.y0 - pad, box.x1 + pad, box.y1 + pad)
+    return any(path.intersects_bbox(box, filled=filled) for path, filled in _data_paths(ax))
+
+
+def _set_loc(legend, loc: str) -> None:
+    if hasattr(legend, "set_loc"):              # matplotlib >= 3.8
+        legend.set_loc(loc)
+    else:
+        legend._loc = type(legend).codes[loc]
+
+
+def place_legend(ax, renderer, **kwargs):
+    """A legend on ``ax`` where it covers no drawn data: the first of LEGEND_PLACES free of
+    data, else the upper corner that needs the least room, made by extending the y range above
+    the data (the data keep their shape; the axes get headroom). Call it once the layout is
+    done (the places are measured in display units)."""
+    legend = ax.legend(loc=LEGEND_PLACES[0], **kwargs)
+    for loc in LEGEND_PLACES:
+        _set_loc(legend, loc)
+        if not covers_data(legend, ax, renderer):
+            return legend
+    lo, hi = ax.get_ylim()
+    best = None
+    for loc in ("upper right", "upper left"):
+        _set_loc(legend, loc)
+        for k in range(1, 41):
+            ax.set_ylim(lo, hi + 0.05 * k * (hi - lo))
+            if not covers_data(legend, ax, renderer):
+                break
+        if best is None or k < best[1]:
+            best = (loc, k)
+    _set_loc(legend, best[0])
+    ax.set_ylim(lo, hi + 0.05 * best[1] * (hi - lo))
+    return legend
+
+
 #: PNG zlib level: 1 writes a figure in a fraction of the time of the default 6, files about a
 #: third larger (a figure is written once and looked at, not archived)
 PNG_COMPRESS_LEVEL = 1
 
 
-def _draw_figure(f: FigureSpec, parts: list, path: Path, dpi: int, subtitle: str) -> Path:
-    """Draw one figure (its series' (curve, dense, detail window)) and write it to ``path``."""
+def _legend_label(label: str, y: np.ndarray) -> str:
+    """A series' legend entry; one that is 0 at every sample says so (the estimate of a
+    controller without an estimator is drawn, as a line on the zero axis)."""
+    y = np.asarray(y, dtype=float)
+    if label and len(y) > 1 and np.all(y[np.isfinite(y)] == 0) and np.isfinite(y).any():
+        return f"{label} (0 throughout)"
+    return label
+
+
+def build_figure(f: FigureSpec, parts: list, subtitle: str = ""):
+    """The matplotlib Figure (on an Agg canvas, laid out, not written) of one figure spec
+    from its series' ``((t, y), dense, detail window)`` (:func:`prepare_figures`):
+
+    * the series on one axes, each in a colour and line style of its own, a chattering one
+      as band and mean (:func:`draw_series`), with a detail panel of the last samples beside;
+    * with ``f.zoom_from`` set and a start-up that hides the rest (:func:`_zoom`), a second
+      panel below: the measure window at its own scale;
+    * title and subtitle wrapped or shrunk to the figure's width (:func:`fit_titles`), the
+      legend where it covers no data (:func:`place_legend`), tick labels without an offset
+      (:func:`plain_tick_labels`)."""
     # figures as objects of their own on the Agg canvas: no pyplot (its import and its global
     # figure registry are not needed to write PNG files)
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -244,55 +479,66 @@ def _draw_figure(f: FigureSpec, parts: list, path: Path, dpi: int, subtitle: str
     from matplotlib.ticker import MaxNLocator
 
     windows = [w for _, _, w in parts]
-    zax = None
-    zoom = None
-    if any(d for _, d, _ in parts):
-        fig = Figure(figsize=(9.6, 3.9))
-        ax, dax = fig.subplots(1, 2, gridspec_kw={"width_ratios": [3, 1]})
-    else:
-        zoom = _zoom(f, parts)
-        fig = Figure(figsize=(7.0, 6.0 if zoom else 3.9))
-        if zoom:
-            ax, zax = fig.subplots(2, 1, gridspec_kw={"height_ratios": [3, 2]})
-        else:
-            ax = fig.subplots()
-        dax = None
+    dense = any(d for _, d, _ in parts)
+    zoom = _zoom(f, parts)
+    fig = Figure(figsize=(9.6 if dense else 7.0, 6.0 if zoom else 3.9))
+    grid = fig.add_gridspec(2 if zoom else 1, 2 if dense else 1,
+                            width_ratios=[3, 1] if dense else None, height_ratios=[3, 2] if zoom else None)
+    ax = fig.add_subplot(grid[0, 0])
+    dax = fig.add_subplot(grid[0, 1]) if dense else None
+    zax = fig.add_subplot(grid[1, :]) if zoom else None
     FigureCanvasAgg(fig)
+    style = lambda i: {"color": f"C{i}", "linestyle": LINE_STYLES[i % len(LINE_STYLES)]}
     for i, (s, ((t, y), _, _)) in enumerate(zip(f.series, parts)):
-        draw_series(ax, t, y, s.label, color=f"C{i}", linestyle=LINE_STYLES[i % len(LINE_STYLES)])
+        draw_series(ax, t, y, _legend_label(s.label, y), **style(i))
     if zax is not None:
         t0, t1 = zoom
-        for i, (s, ((t, y), _, _)) in enumerate(zip(f.series, parts)):
+        for i, ((t, y), _, _) in enumerate(parts):
             w = t >= t0
-            zax.plot(t[w], y[w], color=f"C{i}", linewidth=1.0, linestyle=LINE_STYLES[i % len(LINE_STYLES)])
+            draw_series(zax, t[w], y[w], **style(i))
         zax.set_xlim(t0, t1)
         zax.set_xlabel("time [s]")
         zax.set_ylabel(f.ylabel)
         zax.grid(True, alpha=0.3)
         zax.set_title(f"the measure window, t >= {t0:g} s, at its own scale", fontsize=8, loc="left", color="0.3")
-        ax.axvline(t0, color="0.5", linewidth=0.8, linestyle=":")
+        ax.axvline(t0, color="0.5", linewidth=0.8, linestyle=":", gid="cosim-marker")
     ax.set_xlabel("time [s]")
     ax.set_ylabel(f.ylabel)
     _title(fig, ax, f.title, subtitle)
     ax.grid(True, alpha=0.3)
     if dax is not None:
-        for i, (s, (tw, yw)) in enumerate(zip(f.series, windows)):
-            dax.plot(tw, yw, color=f"C{i}", linewidth=0.8, marker=".", markersize=2)
-        if len(windows) and len(windows[0][0]):
-            t0, t1 = float(windows[0][0][0]), float(windows[0][0][-1])
-            ax.axvspan(t0, t1, color="0.5", alpha=0.25, linewidth=0)
-            dax.set_title(f"detail: last {len(windows[0][0])} samples", fontsize=8, loc="right")
+        for i, (tw, yw) in enumerate(windows):
+            if tw is not None:
+                dax.plot(tw, yw, color=f"C{i}", linewidth=0.8, marker=".", markersize=2)
+        shown = [w for w in windows if w is not None and len(w[0])]
+        if shown:
+            t0, t1 = float(shown[0][0][0]), float(shown[0][0][-1])
+            ax.axvspan(t0, t1, color="0.5", alpha=0.25, linewidth=0, gid="cosim-marker")
+            dax.set_title(f"detail: last {len(shown[0][0])} samples", fontsize=8, loc="right")
         dax.set_xlabel("time [s]")
         dax.grid(True, alpha=0.3)
         dax.tick_params(labelsize=8)
         dax.xaxis.set_major_locator(MaxNLocator(3))
+    plain_tick_labels(*fig.axes)
+    renderer = fig.canvas.get_renderer()
+    # fitted to the axes as they will be (estimated), then checked on the layout; the subtitle
+    # beside a detail panel ends where the main axes end (the panel's title is on its right)
+    right = lambda: None if dax is None else ax.get_position().x1 * fig.bbox.width
+    fit_titles(fig, ax, renderer, right=right())
     fig.tight_layout()
+    if fit_titles(fig, ax, renderer, right=right()):
+        fig.tight_layout()
     fig.set_layout_engine(None)
     # the legend inside the axes, placed after the layout: the layout pass does not need its
-    # extent, and its "best" place is searched once (at the draw), not twice
+    # extent, and where it covers no data is measured on the axes as they are drawn
     if len(f.series) > 1 or f.series[0].label or dax is not None:
-        ax.legend(loc="best", fontsize=8)
-    save_figure(fig, path, dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+        place_legend(ax, renderer, fontsize=8)
+    return fig
+
+
+def _draw_figure(f: FigureSpec, parts: list, path: Path, dpi: int, subtitle: str) -> Path:
+    """Draw one figure (:func:`build_figure`) and write it to ``path``."""
+    save_figure(build_figure(f, parts, subtitle), path, dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     return path
 
 

@@ -729,7 +729,7 @@ ANNOTATION_SCHEMA = _object(
                     control=REF,
                     estimates=_table(TEXT, _object(("estimate", "truth"), estimate=REF, truth=REF))),
     figures=_list(_object(("file", "series"), file=TEXT, title=TEXT, ylabel=TEXT,
-                          series=_list(_object((), label=TEXT, column=REF, expr=TEXT)))),
+                          series=_list(_object((), label=TEXT, title=TEXT, column=REF, expr=TEXT)))),
     unconnected=_list(REF),
     limits=_table(TEXT, _or_null(POSITIVE)),
 )

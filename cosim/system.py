@@ -132,10 +132,13 @@ class MetricsSpec:
 
 @dataclass
 class SeriesSpec:
-    """A plotted series: ``column`` or ``expr`` ("a.x - b.y" or a single column)."""
+    """A plotted series: ``column`` or ``expr`` ("a.x - b.y" or a single column); ``title``:
+    what the series is, in the figure's title when the figure is drawn without some of its
+    series (:meth:`FigureSpec.title_of`)."""
     label: str
     column: str | None = None
     expr: str | None = None
+    title: str = ""
 
     def operands(self) -> tuple[str, str | None]:
         """(column, subtracted column or None)."""
@@ -159,6 +162,22 @@ class FigureSpec:
     #: start [s] of the measure window, set by the master (not a file key): a figure whose
     #: curves move much less there than over the whole run also shows the window at its own scale
     zoom_from: float | None = None
+
+    def title_of(self, drawn: list[SeriesSpec]) -> str:
+        """The title of this figure drawing only the series ``drawn`` (cosim.degrade drops a
+        series whose column a swapped-in FMU lacks): its ``title`` when every series is drawn;
+        else what the drawn series are, from their own ``title`` ("Friction torque"), a series
+        without one by its label after the quantity of the y label ("Torque: true"), so that
+        the title never names a curve that is not drawn."""
+        if len(drawn) == len(self.series) or not drawn:
+            return self.title
+        titles = [s.title for s in drawn if s.title]
+        labels = [s.label for s in drawn if not s.title]
+        if labels:
+            quantity = re.sub(r"\s*\[[^\]]*\]\s*$", "", self.ylabel).strip()
+            titles.append(f"{quantity}: {', '.join(labels)}" if quantity else ", ".join(labels))
+        text = titles[0] if len(titles) == 1 else ", ".join(titles[:-1]) + " and " + titles[-1]
+        return text[:1].upper() + text[1:]
 
 
 @dataclass
@@ -327,6 +346,7 @@ class System:
             _text(f.ylabel, f"figure {quote(f.file)} ylabel")
             for sr in f.series:
                 _text(sr.label, f"figure {quote(f.file)} series label")
+                _text(sr.title, f"figure {quote(f.file)} series title")
         return self
 
     def fed_inputs(self) -> set[str]:
@@ -392,6 +412,8 @@ class System:
                     sd["column"] = s.column
                 else:
                     sd["expr"] = s.expr
+                if s.title:
+                    sd["title"] = s.title
                 series.append(sd)
             d["figures"].append({"file": f.file, "title": f.title, "ylabel": f.ylabel, "series": series})
         if self.limits:
@@ -548,7 +570,8 @@ def system_from_dict(d: Mapping[str, Any], base_dir: str | Path | None = None) -
             key = "column" if "column" in s else "expr"
             col = _str(s[key], f"figure {quote(f['file'])} series {key}")
             label = s.get("label", col)
-            series.append(SeriesSpec(label=label, column=s.get("column"), expr=s.get("expr")))
+            series.append(SeriesSpec(label=label, column=s.get("column"), expr=s.get("expr"),
+                                     title=s.get("title", "")))
         figures.append(FigureSpec(file=_str(f["file"], "figure file"), series=series,
                                   title=f.get("title", ""), ylabel=f.get("ylabel", "")))
     order = d.get("order")

@@ -137,7 +137,11 @@ SCHEMA: dict = {
                         "oneOf": [{"required": ["column"]}, {"required": ["expr"]}],
                         "properties": {"column": REF, "expr": {"type": "string", "minLength": 1,
                                                                "description": "a column or 'a.x - b.y'"},
-                                       "label": TEXT}}},
+                                       "label": TEXT,
+                                       "title": {**TEXT, "description": (
+                                           "what the series is in the figure's title when the figure "
+                                           "is drawn without some of its series (a swapped-in FMU "
+                                           "lacks their column), e.g. 'Friction torque'")}}}},
                 },
             },
         },
@@ -214,6 +218,8 @@ def markdown() -> str:
     table("`[instances.<name>]`", SCHEMA["properties"]["instances"]["additionalProperties"])
     table("`[metrics]`", SCHEMA["properties"]["metrics"])
     table("`[[figures]]`", SCHEMA["properties"]["figures"]["items"])
+    table("`series` of a figure (each one `column` or `expr`)",
+          SCHEMA["properties"]["figures"]["items"]["properties"]["series"]["items"])
     lines.extend(["## `[[sources]]`", "", "Each source has `kind`, `targets` (a table input -> derivative order "
                   "0, 1 or 2) and the fields of its kind:", "", "| kind | required | optional (default) |",
                   "| --- | --- | --- |"])

@@ -179,3 +179,175 @@ def test_several_series_are_drawn_in_line_styles_of_their_own(tmp_path, monkeypa
     fig = FigureSpec(file="f.png", series=[SeriesSpec("ref", "a.x"), SeriesSpec("pos", "a.y")])
     plots.make_figures([fig], csv, tmp_path)
     assert seen == ["-", "--"]
+
+
+# ---------------------------------------------------------------- what a reader sees
+# (the Figure objects cosim.plots.build_figure draws, inspected without reading pixels;
+# tests/figure_checks.py measures them independently of cosim.plots)
+
+from figure_checks import legend_hits, offset_texts, outside_figure   # noqa: E402
+
+LONG_NAME = "LeadLagControllerWithAnUnusuallyLongModelNameForTheServo_v22"
+
+
+def _parts(*series):
+    return [((np.asarray(t, dtype=float), np.asarray(y, dtype=float)), False, None) for t, y in series]
+
+
+def test_a_long_controller_name_is_wrapped_into_the_figure_not_cut_off():
+    """A 60-character controller name ran past the figure's edge in the subtitle."""
+    from cosim.plots import build_figure
+    assert len(LONG_NAME) == 60
+    t = np.linspace(0, 1, 200)
+    subtitle = run_subtitle("paper scenario: DC motor position control, LuGre friction, sine load",
+                            {"plant": "DCMotor", "controller": LONG_NAME})
+    spec = FigureSpec("u.png", [SeriesSpec("u", "c.u")], f"Control input of {LONG_NAME} and {LONG_NAME}", "u [V]")
+    fig = build_figure(spec, _parts((t, np.sin(t))), subtitle)
+    sub = fig.axes[0]._left_title
+    assert LONG_NAME in sub.get_text() and "controller = " + LONG_NAME in sub.get_text().replace("\n", " ")
+    assert "\n" in fig._suptitle.get_text()                    # two names do not fit one line: wrapped
+    assert outside_figure(fig, [fig._suptitle, sub]) == []
+    # beside a detail panel the subtitle ends where the main axes end (the panel has its own title)
+    u = 5 * np.sin(2 * np.pi * t.repeat(30)) + 10 * (-1.0) ** np.arange(t.size * 30)
+    tt = np.linspace(0, 1, u.size)
+    fig = build_figure(spec, [((tt, u), True, (tt[-100:], u[-100:]))], subtitle)
+    ax, dax = fig.axes[:2]
+    fig.canvas.draw()
+    box = ax._left_title.get_window_extent(fig.canvas.get_renderer())
+    assert box.x1 <= dax.get_window_extent().x0 and outside_figure(fig, [fig._suptitle, ax._left_title]) == []
+
+
+def test_a_word_wider_than_the_figure_shrinks_then_breaks():
+    from cosim.plots import MIN_TITLE_SIZE, build_figure
+    t = np.linspace(0, 1, 50)
+    fig = build_figure(FigureSpec("x.png", [SeriesSpec("x", "p.x")], "X" * 150, "x"), _parts((t, t)))
+    title = fig._suptitle
+    assert title.get_fontsize() == MIN_TITLE_SIZE and title.get_text().replace("\n", "") == "X" * 150
+    assert outside_figure(fig, [title]) == []
+
+
+def _fake_models(system, lacking: dict):
+    """ModelInfo stand-ins: every variable the system names, but ``lacking`` (instance -> names)."""
+    from pathlib import Path
+    from types import SimpleNamespace
+    names: dict = {inst: {} for inst in system.instances}
+    for c in system.connections:
+        for ref, causality in ((c.source, "output"), (c.target, "input")):
+            inst, name = ref.split(".", 1)
+            names[inst][name] = causality
+    for s in system.sources:
+        for ref in s.targets:
+            inst, name = ref.split(".", 1)
+            names[inst][name] = "input"
+    for ref in system.referenced_columns():
+        inst, name = ref.split(".", 1)
+        names[inst].setdefault(name, "output")
+    out = {}
+    for inst, vs in names.items():
+        vs = {n: SimpleNamespace(causality=c) for n, c in vs.items() if n not in lacking.get(inst, ())}
+        out[inst] = SimpleNamespace(variables=vs, parameter_names=[], path=Path(f"{inst}.fmu"), model_name=inst,
+                                    inputs=[n for n, v in vs.items() if v.causality == "input"],
+                                    outputs=[n for n, v in vs.items() if v.causality == "output"])
+    return out
+
+
+def test_a_figure_without_some_of_its_series_is_titled_by_what_it_draws():
+    """Fig. 2 kept "Friction torque and its estimate" under a controller without an estimate
+    output; the title is now that of the series drawn (each series' ``title``), for every
+    figure that loses a series, and a figure that keeps all of them keeps its title."""
+    from cosim.degrade import usable
+    from cosim.plots import build_figure
+    from cosim.system_files import load_builtin_system
+    system = load_builtin_system("paper")
+    system.swapped = {"controller", "plant"}
+    kept, skipped = usable(system, _fake_models(system, {"controller": {"T_friction_hat", "T_load_hat"}}))
+    titles = {f.file: f.title for f in kept.figures}
+    assert titles["fig2_friction.png"] == "Friction torque" and titles["fig3_load.png"] == "Load torque"
+    assert titles["fig4_position.png"] == "Position and reference"          # all its series: as written
+    assert "fig2_friction.png: estimate" in skipped["series"]
+    fig2 = next(f for f in kept.figures if f.file == "fig2_friction.png")
+    t = np.linspace(0, 1, 100)
+    assert build_figure(fig2, _parts((t, np.sin(t))))._suptitle.get_text() == "Friction torque"
+    kept, _ = usable(system, _fake_models(system, {"plant": {"T_friction"}}))   # a plant without friction output
+    assert {f.file: f.title for f in kept.figures}["fig2_friction.png"] == "Friction torque estimate"
+    # a spec whose series carry no title: named by their labels, after the y quantity
+    spec = FigureSpec("f.png", [SeriesSpec("true", "p.T"), SeriesSpec("estimate", "c.T_hat")],
+                      "Torque and its estimate", "torque [N.m]")
+    assert spec.title_of(spec.series[:1]) == "Torque: true" and spec.title_of(spec.series) == spec.title
+
+
+def test_a_series_that_is_zero_throughout_says_so_in_the_legend():
+    """PID's estimate output is 0 at every step: drawn, its legend entry says it is 0."""
+    from cosim.plots import build_figure
+    t = np.linspace(0, 1, 100)
+    spec = FigureSpec("f.png", [SeriesSpec("true", "p.T"), SeriesSpec("estimate", "c.T_hat")], "T", "T [N.m]")
+    fig = build_figure(spec, _parts((t, np.sin(t)), (t, np.zeros_like(t))))
+    assert [x.get_text() for x in fig.axes[0].get_legend().get_texts()] == ["true", "estimate (0 throughout)"]
+
+
+def test_the_legend_covers_no_peak_of_the_curves():
+    """Two-inertia fig. 2: a friction torque whose +-3.3 N.m plateaus fill the axes from edge to
+    edge, and a zero estimate through the middle; the legend sat on the peaks ("best" found no
+    free place). It is now where no curve is, the y range given headroom where none is free."""
+    from cosim.plots import build_figure
+    t = np.linspace(0, 4, 8001)
+    friction = 3.3 * np.tanh(40 * np.sin(2 * np.pi * t)) * (1 - 0.2 * np.cos(4 * np.pi * t) ** 2)
+    spec = FigureSpec("fig2.png", [SeriesSpec("true", "plant.T_friction"), SeriesSpec("estimate", "c.T_hat")],
+                      "Friction torque and its estimate", "torque [N.m]")
+    for parts in (_parts((t, friction), (t, np.zeros_like(t))), _parts((t, friction), (t, 0.9 * friction))):
+        fig = build_figure(spec, parts, "two-inertia; plant = TwoInertiaDrive, controller = AFSMC")
+        fig.canvas.draw()
+        assert legend_hits(fig.axes[0], fig.canvas.get_renderer()) == 0
+    # where there is room, the data keep the axes' full height: no headroom added
+    calm = _parts((t, np.sin(2 * np.pi * t) * np.exp(-t)), (t, 0.9 * np.sin(2 * np.pi * t) * np.exp(-t)))
+    fig = build_figure(spec, calm)
+    fig.canvas.draw()
+    assert legend_hits(fig.axes[0], fig.canvas.get_renderer()) == 0 and fig.axes[0].get_ylim()[1] < 1.2
+
+
+def test_no_axis_of_a_run_figure_has_an_offset_text():
+    """A value of 21.29 that moves by 1e-3 was drawn as ticks 0.001-0.004 and '+2.129e1' at the
+    end of the axis; an error of 3e-5 as ticks 1-3 and '1e-5'. Each tick now carries its value."""
+    from cosim.plots import build_figure
+    t = np.linspace(2.000, 2.003, 400)
+    spec = FigureSpec("tv.png", [SeriesSpec("tv", "c.tv")], "TV", "tv [V/s]", zoom_from=2.0015)
+    tv = 21.291 + (t - 2.0) + 0.5 * (t < 2.0002)               # a start-up: the window panel too
+    fig = build_figure(spec, _parts((t, tv)))
+    assert len(fig.axes) == 2 and offset_texts(fig) == []
+    labels = [x.get_text() for x in fig.axes[0].get_yticklabels()]
+    assert any(x.startswith("21.") for x in labels) and any(x.startswith("2.00") for x in
+                                                            (y.get_text() for y in fig.axes[0].get_xticklabels()))
+    fig = build_figure(FigureSpec("e.png", [SeriesSpec("e", "a.e")], "E", "e [rad]"), _parts((t, 3e-5 * np.sin(t * 1e3))))
+    assert offset_texts(fig) == []
+    assert any("e-5" in x.get_text().replace("\N{MINUS SIGN}", "-") for x in fig.axes[0].get_yticklabels())
+
+
+def _sweep_plan(grid, controllers=("afsmc", "pid"), random=()):
+    from types import SimpleNamespace
+    from cosim.system_files import load_builtin_system
+    system = load_builtin_system("paper")
+    models = {c: {"plant": SimpleNamespace(path="/nonexistent/DCMotor.fmu", model_name="TwoInertiaDrive"),
+                  "controller": SimpleNamespace(path="/nonexistent/c.fmu", model_name=c.upper())}
+              for c in controllers}
+    design = SimpleNamespace(controllers=list(controllers), grid=grid, random=list(random))
+    return SimpleNamespace(design=design, name="study", variants={c: system for c in controllers}, models=models)
+
+
+def test_no_axis_of_a_sweep_figure_has_an_offset_text():
+    """The sweep figure's control_tv_per_s axis read '+2.129e1' over ticks 0.001-0.004."""
+    from types import SimpleNamespace
+    from cosim.sweep.plots import sweep_figures
+    axis = SimpleNamespace(name="plant.F_c", values=[2.0, 2.001, 2.002, 2.003], log=False)
+    rows = [{"status": "ok", "controller": c, "plant.F_c": repr(v), "rms_tracking_error": repr(2.4e-5 + k * 1e-8),
+             "control_tv_per_s": repr(21.291 + v - 2.0 + k * 1e-3), "friction_nrmse": "0.1"}
+            for k, c in enumerate(("afsmc", "pid")) for v in axis.values]
+    [(name, fig, _)] = sweep_figures(_sweep_plan([axis]), rows)
+    assert name == "sweep_plant.F_c.png" and offset_texts(fig) == []
+    assert "plant = TwoInertiaDrive" in fig._suptitle.get_text().replace("\n", " ")
+    assert legend_hits(fig.axes[0], fig.canvas.get_renderer()) == 0
+    axis2 = SimpleNamespace(name="plant.sigma2", values=[1.0, 1.5], log=False)
+    rows = [dict(r, **{"plant.sigma2": repr(s)}) for r in rows for s in axis2.values]
+    figures = sweep_figures(_sweep_plan([axis, axis2]), rows)
+    assert {n for n, _, _ in figures} >= {"heatmap_control_tv_per_s.png"}
+    for _, fig, _ in figures:
+        assert offset_texts(fig) == []

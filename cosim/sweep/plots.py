@@ -10,22 +10,25 @@
 Axes carry units: a measure's from the columns its metrics spec names (tracking error in
 the unit of the tracked output, control total variation in the control's unit per second,
 nrmse dimensionless), a parameter's from its FMU's modelDescription or, for a signal field
-``source.N.field``, from the input the signal feeds. Titles name the study, the system and
-the controllers.
+``source.N.field``, from the input the signal feeds; tick labels carry their whole value (no
+offset). Titles name the study, the system and the model each instance ran (the controllers
+in turn), wrapped to the figure's width; the controllers' curves differ in colour, line style
+and marker, and their legend covers no curve.
 """
 from __future__ import annotations
 
 import math
-import textwrap
 from pathlib import Path
 
 from ..output import save_figure
-from ..plots import variable_units
+from ..plots import LINE_STYLES, fit_text, place_legend, plain_tick_labels, runs_subtitle, variable_units
 from .execute import MEASURES
 
 #: source fields whose unit is that of the fed input; the others have fixed units
 _SIGNAL_VALUE_FIELDS = {"amplitude", "offset", "value", "before", "after"}
 _SIGNAL_FIXED_UNITS = {"frequency": "Hz", "phase": "rad", "start": "s", "stop": "s", "step_time": "s"}
+#: markers of the controllers' curves in turn (with cosim.plots.LINE_STYLES)
+MARKERS = ("o", "s", "^", "D", "v")
 
 
 def _num(r: dict, key: str) -> float:
@@ -98,10 +101,34 @@ def _label(name: str, unit: str) -> str:
 
 
 def make_figures(plan, rows: list[dict], out: Path) -> list[Path]:
-    """Measure against parameter (1-D), heat maps (2-D grid), histograms (Monte Carlo)."""
-    import matplotlib
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    """Measure against parameter (1-D), heat maps (2-D grid), histograms (Monte Carlo), written
+    into ``out`` (PNG, :func:`sweep_figures`); their paths."""
+    written = []
+    for name, fig, tight in sweep_figures(plan, rows):
+        path = Path(out) / name
+        save_figure(fig, path, dpi=110, **({"bbox_inches": "tight"} if tight else {}))
+        written.append(path)
+    return written
+
+
+def _suptitle(fig, text: str) -> None:
+    """The figure's title, wrapped (or shrunk) to the figure's width (cosim.plots.fit_text)."""
+    fit_text(fig.suptitle(text, fontsize=9), fig.bbox.width - 0.16 * fig.dpi, fig.canvas.get_renderer())
+
+
+def _figure(**kwargs):
+    """A matplotlib Figure on an Agg canvas of its own (no pyplot: no global figure registry)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(**kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def sweep_figures(plan, rows: list[dict]) -> list[tuple]:
+    """(file name, matplotlib Figure, whether it is written with a tight bounding box) of each
+    figure of the sweep (see the module docstring); tick labels carry their whole value (no
+    offset such as ``+2.129e1``: cosim.plots.plain_tick_labels)."""
     import numpy as np
     from matplotlib.colors import LogNorm
     from matplotlib.ticker import MaxNLocator
@@ -117,9 +144,9 @@ def make_figures(plan, rows: list[dict], out: Path) -> list[Path]:
     units = variable_units({inst: m.path for inst, m in plan.models[first].items()})
     m_label = {m: _label(m, measure_unit(m, system.metrics, units)) for m in measures}
     p_label = lambda name: _label(name, parameter_unit(name, system, units))
-    what = system.name or "system"
-    if design.controllers:
-        what += f"; controllers {', '.join(design.controllers)}"
+    # the system and the model each instance ran (the controller of each variant)
+    what = runs_subtitle(system.name or "system", {label: {inst: m.model_name for inst, m in models.items()}
+                                                    for label, models in plan.models.items()})
 
     def of(label):
         return [r for r in ok if label is None or r.get("controller") == label]
@@ -127,7 +154,7 @@ def make_figures(plan, rows: list[dict], out: Path) -> list[Path]:
     def axis_format(ax, log: bool):
         if not log:
             ax.xaxis.set_major_locator(MaxNLocator(4))
-            ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4))
+        plain_tick_labels(ax)
         ax.tick_params(labelsize=8)
 
     written = []
@@ -135,7 +162,8 @@ def make_figures(plan, rows: list[dict], out: Path) -> list[Path]:
     nrow = math.ceil(len(measures) / ncol)
     safe = lambda s: "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in s)
     if design.random:
-        fig, axes = plt.subplots(nrow, ncol, figsize=(4.4 * ncol, 3.3 * nrow + 0.9), squeeze=False)
+        fig = _figure(figsize=(4.4 * ncol, 3.3 * nrow + 0.9))
+        axes = fig.subplots(nrow, ncol, squeeze=False)
         for ax, m in zip(axes.flat, measures):
             values = {label: np.array([v for v in (_num(r, m) for r in of(label)) if math.isfinite(v)])
                       for label in labels}
@@ -155,43 +183,38 @@ def make_figures(plan, rows: list[dict], out: Path) -> list[Path]:
             ax.set_visible(False)
         names = ", ".join(f"{r.name} ~ {r.dist.text}" for r in design.random)
         title = f"{plan.name}: distribution of each measure over {len(ok)} cases of {what}"
-        fig.suptitle("\n".join(textwrap.wrap(f"{title}. Random: {names}", width=int(11 * fig.get_figwidth()))),
-                     fontsize=9)
+        _suptitle(fig, f"{title}. Random: {names}")
         fig.tight_layout()
-        path = out / "histograms.png"
-        save_figure(fig, path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        written.append(("histograms.png", fig, False))
     elif len(design.grid) == 1:
         axis = design.grid[0]
-        fig, axes = plt.subplots(nrow, ncol, figsize=(4.4 * ncol, 3.3 * nrow + 0.6), squeeze=False)
+        fig = _figure(figsize=(4.4 * ncol, 3.3 * nrow + 0.6))
+        axes = fig.subplots(nrow, ncol, squeeze=False)
         for ax, m in zip(axes.flat, measures):
-            for label in labels:
+            for i, label in enumerate(labels):
                 pts = sorted((_num(r, axis.name), _num(r, m)) for r in of(label))
-                if pts:
-                    ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=3, label=label or m)
+                if pts:     # a line style and marker each: equal curves stay told apart
+                    ax.plot([p[0] for p in pts], [p[1] for p in pts], linestyle=LINE_STYLES[i % len(LINE_STYLES)],
+                            marker=MARKERS[i % len(MARKERS)], ms=3, label=label or m)
             if axis.log:
                 ax.set_xscale("log")
             axis_format(ax, axis.log)
             ax.set_xlabel(p_label(axis.name), fontsize=9)
             ax.set_ylabel(m_label[m], fontsize=9)
             ax.grid(True, alpha=0.3)
-        if design.controllers:
-            axes.flat[0].legend(fontsize=8)
         for ax in list(axes.flat)[len(measures):]:
             ax.set_visible(False)
-        fig.suptitle("\n".join(textwrap.wrap(f"{plan.name}: measures against {axis.name}; {what}",
-                                             width=int(11 * fig.get_figwidth()))), fontsize=9)
+        _suptitle(fig, f"{plan.name}: measures against {axis.name}; {what}")
         fig.tight_layout()
-        path = out / f"sweep_{safe(axis.name)}.png"
-        save_figure(fig, path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        fig.set_layout_engine(None)
+        if design.controllers:      # after the layout: placed where it covers no curve
+            place_legend(axes.flat[0], fig.canvas.get_renderer(), fontsize=8)
+        written.append((f"sweep_{safe(axis.name)}.png", fig, False))
     elif len(design.grid) == 2:
         ax0, ax1 = design.grid
         for m in measures:
-            fig, axes = plt.subplots(1, len(labels), figsize=(4.4 * len(labels) + 1.4, 4.3), squeeze=False,
-                                     layout="constrained")
+            fig = _figure(figsize=(4.4 * len(labels) + 1.4, 4.3), layout="constrained")
+            axes = fig.subplots(1, len(labels), squeeze=False)
             grids = []
             for label in labels:
                 z = np.full((len(ax1.values), len(ax0.values)), np.nan)
@@ -220,11 +243,8 @@ def make_figures(plan, rows: list[dict], out: Path) -> list[Path]:
                             fontsize=7, color="k" if bright else "w")
             bar = fig.colorbar(im, ax=list(axes[0]), shrink=0.9)
             bar.set_label(m_label[m] + (" (log scale)" if log else ""), fontsize=9)
-            lines = textwrap.wrap(f"{plan.name}: {m_label[m]} over {ax0.name} x {ax1.name}; {what}",
-                                  width=int(11 * fig.get_figwidth()))
-            fig.suptitle("\n".join(lines), fontsize=9)
-            path = out / f"heatmap_{m}.png"
-            save_figure(fig, path, dpi=110, bbox_inches="tight")
-            plt.close(fig)
-            written.append(path)
+            if not log:
+                plain_tick_labels(bar.ax)
+            _suptitle(fig, f"{plan.name}: {m_label[m]} over {ax0.name} x {ax1.name}; {what}")
+            written.append((f"heatmap_{m}.png", fig, True))
     return written
