@@ -59,6 +59,10 @@ PACKAGE_ROOT = Path(__file__).resolve().parent
 SOURCES = PACKAGE_ROOT.parent / "fmu_sources"
 SHARED_PACKAGE = SOURCES / "servo"
 SHIM_SOURCE = PACKAGE_ROOT / "shim" / "fmi2_shim.c"
+#: the part of the shims that finds and starts Python, included by the FMI 2.0 shim and the FMI 3.0 front
+RUNTIME_HEADER = PACKAGE_ROOT / "shim" / "python_runtime.h"
+#: the FMI versions a build makes (FMI 2.0 is the default)
+FMI_VERSIONS = (2, 3)
 BUILD_INFO = "resources/build_info.json"
 FIXED_DATE = (1980, 1, 1, 0, 0, 0)
 
@@ -111,6 +115,8 @@ COMPILE_ENV = "COSIM_COMPILE"
 #: does not import the user-script builder for the other commands
 MODELS_HELP = ("built-in models to build (default: all) and/or paths of your own pythonfmu slave scripts "
                "(Model.py: built with the same post-processing, into the current folder unless --out)")
+FMI_HELP = ("the FMI version(s) to build: 2 (FMI 2.0 co-simulation, the default: Model.fmu), 3 (FMI 3.0: "
+            "Model_fmi3.fmu) or 2,3 (both, side by side)")
 FILE_HELP = ("a file your script needs beside it (a module it imports, a data file); repeat for several. "
              "Bundled with every script given")
 
@@ -168,13 +174,19 @@ def _toolchain(cc_env, path_env) -> Optional[str]:
     return f"cython {cython} / {os.path.basename(cc)}"
 
 
-def source_digest(script: Path) -> str:
+def source_digest(script: Path, fmi: int = 2) -> str:
     """SHA-256 over everything that goes into one FMU (script, shared package, shim, pythonfmu,
-    and whether and for which interpreter its modules are compiled)."""
+    and whether and for which interpreter its modules are compiled); for FMI 3.0 also the
+    FMI 3.0 binary's sources, so that its bundled package has a name of its own."""
     import pythonfmu
 
     h = hashlib.sha256()
-    for path in [script, SHIM_SOURCE, *_package_files(SHARED_PACKAGE)]:
+    extra = []
+    if fmi == 3:
+        from . import fmi3
+        h.update(b"fmi3\0")
+        extra = [p for p in fmi3.SOURCES if p != RUNTIME_HEADER]
+    for path in [script, SHIM_SOURCE, RUNTIME_HEADER, *extra, *_package_files(SHARED_PACKAGE)]:
         h.update(path.name.encode())
         h.update(path.read_bytes())
     h.update(pythonfmu.__version__.encode())
@@ -333,11 +345,8 @@ def _c_string(text: str) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def compile_shim(out: Path) -> Path:
-    """Compile the FMI shim into ``out`` with the system C compiler."""
-    cc = _c_compiler()
-    if not cc:
-        raise BuildError("a C compiler (cc or gcc) is needed to build the FMI shim; install gcc")
+def _runtime_flags() -> list:
+    """Compiler flags that tell the shims where the build's Python is (python_runtime.h)."""
     libdir = sysconfig.get_config_var("LIBDIR") or ""
     soname = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
     libpython = os.path.join(libdir, soname) if libdir and soname else soname
@@ -346,21 +355,57 @@ def compile_shim(out: Path) -> Path:
     defines = {"SHIM_LIBPYTHON": libpython, "SHIM_LIBPYTHON_SONAME": soname,
                "SHIM_PYTHONHOME": sys.base_prefix, "SHIM_PYTHONPATH": pythonpath}
     flags = [f"-DSHIM_PY_MAJOR={sys.version_info.major}", f"-DSHIM_PY_MINOR={sys.version_info.minor}"]
-    include = paths.get("include") or ""
-    if include and os.path.isfile(os.path.join(include, "Python.h")):
+    include = _python_include()
+    if include:
         # PyConfig start-up (errors reported, never an abort); types only, no link to libpython
         flags += ["-DSHIM_PYCONFIG", f"-I{include}"]
-    cmd = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", *flags,
-           *(f"-D{k}={_c_string(v)}" for k, v in defines.items()),
-           "-o", str(out), str(SHIM_SOURCE), "-ldl"]
+    return flags + [f"-D{k}={_c_string(v)}" for k, v in defines.items()]
+
+
+def _python_include() -> Optional[str]:
+    include = sysconfig.get_paths().get("include") or ""
+    return include if include and os.path.isfile(os.path.join(include, "Python.h")) else None
+
+
+def _compile_c(cmd: list, what: str) -> None:
+    cc = cmd[0]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True)
     except OSError as e:              # $CC names no program (or one that cannot run)
         raise BuildError(f"the C compiler {cc!r} cannot be run ({e.strerror or e}); it is needed to build the "
-                         "FMI shim: install gcc, or set $CC to a C compiler") from None
+                         f"{what}: install gcc, or set $CC to a C compiler") from None
     if proc.returncode != 0:
-        raise BuildError(f"compiling the FMI shim failed: {' '.join(cmd)}\n{proc.stderr}")
+        raise BuildError(f"compiling the {what} failed: {' '.join(cmd)}\n{proc.stderr}")
+
+
+def compile_shim(out: Path) -> Path:
+    """Compile the FMI shim into ``out`` with the system C compiler."""
+    cc = _c_compiler()
+    if not cc:
+        raise BuildError("a C compiler (cc or gcc) is needed to build the FMI shim; install gcc")
+    cmd = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", *_runtime_flags(),
+           "-o", str(out), str(SHIM_SOURCE), "-ldl"]
+    _compile_c(cmd, "FMI shim")
     return out
+
+
+def compile_fmi3_binaries(out_dir: Path) -> tuple:
+    """Compile the FMI 3.0 front (cosim/shim/fmi3_shim.c) and the bridge to the Python slave
+    (cosim/shim/fmi3_bridge.c, against Python.h's limited API) into ``out_dir``; return both paths."""
+    from . import fmi3
+    cc = _c_compiler()
+    if not cc:
+        raise BuildError("a C compiler (cc or gcc) is needed to build the FMI 3.0 binary; install gcc")
+    include = _python_include()
+    if include is None:
+        raise BuildError("Python's headers (Python.h) are needed to build the FMI 3.0 binary; install the Python "
+                         "development headers (python3-dev)")
+    front, bridge = Path(out_dir) / "fmi3_front.so", Path(out_dir) / "fmi3_bridge.so"
+    common = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall"]
+    _compile_c([*common, *_runtime_flags(), "-o", str(front), str(fmi3.FRONT_SOURCE), "-ldl"], "FMI 3.0 front")
+    # no -lpython: its symbols come from the process (a Python host) or the libpython the front loads
+    _compile_c([*common, f"-I{include}", "-o", str(bridge), str(fmi3.BRIDGE_SOURCE)], "FMI 3.0 bridge")
+    return front, bridge
 
 
 def _purge_modules(names: Iterable[str]) -> None:
@@ -405,7 +450,11 @@ def bytecode_entries(entries: dict) -> dict:
         return {p.relative_to(tmp).as_posix(): p.read_bytes() for p in sorted(Path(tmp).rglob("*.pyc"))}
 
 
-def _rewrite_archive(raw: Path, dest: Path, model: str, shim: Optional[Path], info: dict) -> None:
+def _rewrite_archive(raw: Path, dest: Path, model: str, shim: Optional[Path], info: dict,
+                     fmi3_binaries: Optional[tuple] = None) -> None:
+    """Write the FMU ``dest`` from pythonfmu's archive ``raw``: the FMI 2.0 shim in front of
+    pythonfmu's binary, or with ``fmi3_binaries`` (front, bridge) the FMI 3.0 FMU made from
+    it (cosim/fmi3.py); bytecode and build_info.json added; reproducible."""
     entries = {}
     with zipfile.ZipFile(raw) as zf:
         for item in zf.infolist():
@@ -414,7 +463,10 @@ def _rewrite_archive(raw: Path, dest: Path, model: str, shim: Optional[Path], in
             entries[item.filename] = zf.read(item)
     entries.update(bytecode_entries(entries))
     linux = f"binaries/linux64/{model}.so"
-    if shim is not None and linux in entries:
+    if fmi3_binaries is not None:
+        from . import fmi3
+        entries = fmi3.convert_entries(entries, model, info["source_digest"], *fmi3_binaries)
+    elif shim is not None and linux in entries:
         entries[f"binaries/linux64/{model}_pythonfmu.so"] = entries[linux]
         entries[linux] = shim.read_bytes()
     entries[BUILD_INFO] = (json.dumps(info, indent=2, sort_keys=True) + "\n").encode()
@@ -465,32 +517,73 @@ def _stage_line(stage: str, fmu: str, position: Optional[tuple], text: str, *arg
     LOG.info(text, *args, extra={"stage": stage, "fmu": fmu, "position": position})
 
 
+def fmu_filename(model: str, fmi: int = 2) -> str:
+    """``AFSMC.fmu`` (FMI 2.0) or ``AFSMC_fmi3.fmu`` (FMI 3.0): both fit in one folder."""
+    if fmi == 3:
+        from . import fmi3
+        return fmi3.fmu_name(model)
+    return f"{model}.fmu"
+
+
+def _check_fmi(fmi) -> int:
+    if isinstance(fmi, bool) or fmi not in FMI_VERSIONS:
+        from .errors import ConfigError
+        raise ConfigError(f"fmi={fmi!r}: the FMI versions built are 2 (FMI 2.0, the default) and 3 (FMI 3.0)")
+    return int(fmi)
+
+
+def parse_fmi_versions(text: str) -> tuple:
+    """``"2"``, ``"3"``, ``"2,3"`` (or ``"3 2"``, ``"2.0"``) -> the versions, in order, each once;
+    ConfigError (one line) for anything else."""
+    from .errors import ConfigError
+    items = [x for x in re.split(r"[,\s]+", str(text).strip()) if x]
+    versions = []
+    for item in items:
+        v = {"2": 2, "2.0": 2, "3": 3, "3.0": 3}.get(item)
+        if v is None:
+            raise ConfigError(f"--fmi {text}: the FMI versions are 2 and 3 (--fmi 3, or --fmi 2,3 for both)")
+        if v not in versions:
+            versions.append(v)
+    if not versions:
+        raise ConfigError("--fmi '': give 2, 3 or 2,3")
+    return tuple(versions)
+
+
 def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Optional[Path] = None, *,
-              position: Optional[tuple] = None) -> Path:
-    """Build, post-process and validate one FMU; return its path in ``out_dir``. Each stage
-    (compiling its modules, packaging, validating) is one INFO record of logger ``cosim.build``
-    (:func:`_stage_line`); ``position`` = (index, total) places it in a build of several."""
+              position: Optional[tuple] = None, fmi: int = 2) -> Path:
+    """Build, post-process and validate one FMU; return its path in ``out_dir``: FMI 2.0
+    (``<model>.fmu``, the default) or with ``fmi=3`` FMI 3.0 (``<model>_fmi3.fmu``), from the
+    same slave class (cosim/fmi3.py). Each stage (compiling its modules, packaging,
+    validating) is one INFO record of logger ``cosim.build`` (:func:`_stage_line`);
+    ``position`` = (index, total) places it in a build of several."""
     from pythonfmu import FmuBuilder
     from fmu_sources.servo.documentation import render
 
+    fmi = _check_fmi(fmi)
     script = script or SOURCES / f"{model}.py"
-    digest = source_digest(script)
+    digest = source_digest(script, fmi)
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"build_{model}_") as tmp:
         tmp = Path(tmp)
         stage = tmp / "stage"
         stage.mkdir()
-        staged_script, package_dir = _stage(model, script, digest, stage)
+        # FMI 3.0: a package name of its own (an FMI 2.0 FMU of the model in the same process
+        # must not share it), independent of the FMI 3.0 binary's sources (compiled modules cached)
+        package_key = digest if fmi == 2 else hashlib.sha256(b"fmi3\0" + source_digest(script).encode()).hexdigest()
+        staged_script, package_dir = _stage(model, script, package_key, stage)
         wanted = [m for m in imported_modules(script)
                   if m in MODEL_COMPILED_MODULES.get(model, COMPILED_MODULES)]
         if wanted:
             _stage_line("compile", model, position, "compiling %s's modules (%s)", model, ", ".join(wanted))
         compiled = compile_modules(package_dir, wanted, compile_cache_dir())
-        _stage_line("package", model, position, "packaging %s.fmu", model)
+        _stage_line("package", model, position, "packaging %s", fmu_filename(model, fmi))
         docs = tmp / "documentation"
         docs.mkdir()
         (docs / "index.html").write_text(render(_model_class(model)))
-        if shim is None and sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64"):
+        fmi3_binaries = None
+        if fmi == 3:
+            fmi3_binaries = compile_fmi3_binaries(tmp)
+        elif shim is None and sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64"):
             shim = compile_shim(tmp / "shim.so")
         try:
             raw = FmuBuilder.build_FMU(staged_script, dest=tmp / "raw", project_files=[package_dir],
@@ -506,7 +599,9 @@ def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Op
         import pythonfmu
         info = {"model": model, "source_digest": digest, "pythonfmu": pythonfmu.__version__,
                 "package": package_dir.name, "compiled_modules": compiled}
-        dest = out_dir / f"{model}.fmu"
+        if fmi == 3:
+            info["fmi_version"] = "3.0"
+        dest = out_dir / fmu_filename(model, fmi)
         # written and validated under a private name, then renamed: a reader (another
         # process) sees the previous FMU or the new one, never a partial or unvalidated file
         from .output import FILE_MODE, remove_stale
@@ -519,7 +614,7 @@ def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Op
         os.close(fd)
         part = Path(name)
         try:
-            _rewrite_archive(Path(raw), part, model, shim, info)
+            _rewrite_archive(Path(raw), part, model, shim, info, fmi3_binaries)
             _stage_line("validate", model, position, "validating %s", dest.name)
             validate(part, dest.name)
             os.replace(part, dest)
@@ -537,8 +632,10 @@ def built_digest(fmu: Path) -> Optional[str]:
         return None
 
 
-def ensure_fmus(names: Iterable[str], fmu_dir: Optional[Path] = None) -> dict:
-    """Return model name -> FMU path, building those missing or built from other sources."""
+def ensure_fmus(names: Iterable[str], fmu_dir: Optional[Path] = None, fmi: int = 2) -> dict:
+    """Return model name -> FMU path, building those missing or built from other sources
+    (``fmi=3``: the FMI 3.0 FMUs, ``<model>_fmi3.fmu``)."""
+    fmi = _check_fmi(fmi)
     fmu_dir = Path(fmu_dir) if fmu_dir else default_fmu_dir()
     models = discover_models()
     names = list(dict.fromkeys(names))
@@ -546,19 +643,19 @@ def ensure_fmus(names: Iterable[str], fmu_dir: Optional[Path] = None) -> dict:
         if name not in models:
             from .errors import ConfigError
             raise ConfigError(f"unknown built-in model {name!r}; known: {', '.join(models)}")
-    digests = {name: source_digest(models[name]) for name in names}
-    todo = [n for n in names if built_digest(fmu_dir / f"{n}.fmu") != digests[n]]
+    digests = {name: source_digest(models[name], fmi) for name in names}
+    todo = [n for n in names if built_digest(fmu_dir / fmu_filename(n, fmi)) != digests[n]]
     if todo:        # a first run (or changed sources): tens of seconds, said before, not after
         LOG.info("building %d FMU%s (%s) into %s: once, up to about a minute on a first run, which also "
                  "compiles the models' modules", len(todo), "" if len(todo) == 1 else "s", ", ".join(todo), fmu_dir)
     result = {}
     for name in names:
-        fmu = fmu_dir / f"{name}.fmu"
+        fmu = fmu_dir / fmu_filename(name, fmi)
         if name in todo:
             with _folder_lock(fmu_dir):
                 if built_digest(fmu) != digests[name]:      # not built meanwhile by another process
                     t0 = time.perf_counter()
-                    build_fmu(name, fmu_dir, models[name], position=(todo.index(name), len(todo)))
+                    build_fmu(name, fmu_dir, models[name], position=(todo.index(name), len(todo)), fmi=fmi)
                     LOG.info("built and validated %s (%d of %d, %.0f s)", fmu.name, todo.index(name) + 1,
                              len(todo), time.perf_counter() - t0)
         result[name] = fmu
@@ -572,12 +669,14 @@ def main(argv=None) -> int:
     parser.add_argument("--out", "-o", default=None,
                         help="output folder (default: the folder 'cosim run' takes its FMUs from, $COSIM_FMU_DIR "
                              "or ~/.cache/servo-cosim/fmus)")
+    parser.add_argument("--fmi", default="2", metavar="VERSIONS", help=FMI_HELP)
     args = parser.parse_args(argv)
     if args.out is None:
         args.out = default_fmu_dir()
     from .errors import ConfigError
     from .output import check_writable_folder
     try:
+        versions = parse_fmi_versions(args.fmi)
         args.out = check_writable_folder("--out", args.out)
     except ConfigError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
@@ -589,8 +688,9 @@ def main(argv=None) -> int:
         return 2
     try:
         for model in args.models or models:
-            path = build_fmu(model, args.out, models[model])
-            print(f"built and validated {path}")
+            for fmi in versions:
+                path = build_fmu(model, args.out, models[model], fmi=fmi)
+                print(f"built and validated {path}")
     except BuildError as exc:
         print(f"{parser.prog}: build failed: {exc}", file=sys.stderr)
         return 1

@@ -60,6 +60,21 @@ def fmu_path(tmp_path_factory):
     return get
 
 
+@pytest.fixture(scope="session")
+def fmu3_path(tmp_path_factory):
+    """``fmu3_path("DCMotor")`` -> path of that model's FMI 3.0 FMU (DCMotor_fmi3.fmu), built
+    once per session."""
+    out = tmp_path_factory.mktemp("fmus3")
+    cache = {}
+
+    def get(model: str) -> Path:
+        if model not in cache:
+            cache[model] = build_fmu(model, out, fmi=3)
+        return cache[model]
+
+    return get
+
+
 class FmuDriver:
     """Drive one FMI 2.0 co-simulation instance with fmpy and keep its log messages."""
 
