@@ -331,14 +331,17 @@ def read_results(path: str | Path) -> np.ndarray:
     if len(set(header)) != len(header) or not all(header):
         raise ConfigError(f"{shown_path(path)}: not a results.csv (its header has an empty or repeated column name)")
     dtype = np.dtype([(c, "f8") for c in header])
-    import warnings
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "loadtxt: input contained no data", UserWarning)
-        try:
+    # no rows: an empty array, not loadtxt's UserWarning (silencing it with catch_warnings
+    # would reset Python's once-per-call-site record of the user's warnings)
+    try:
+        from .recorder import has_rows
+        if not has_rows(path):
+            data = np.empty((0, len(header)))
+        else:
             data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=float)
-        except (ValueError, UnicodeDecodeError) as e:
-            raise ConfigError(f"{shown_path(path)}: not a results.csv of {len(header)} numeric columns: "
-                              f"{' '.join(str(e).split())[:200]}") from None
+    except (ValueError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{shown_path(path)}: not a results.csv of {len(header)} numeric columns: "
+                          f"{' '.join(str(e).split())[:200]}") from None
     if data.size and data.shape[1] != len(header):
         raise ConfigError(f"{shown_path(path)}: not a results.csv: {data.shape[1]} values a row, "
                           f"{len(header)} column names")

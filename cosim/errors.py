@@ -96,10 +96,26 @@ class CosimWarning(UserWarning):
     the ``cosim`` command prints each one as ``cosim: warning: <message>``."""
 
 
-def warn(message: str, stacklevel: int = 2) -> None:
-    """Issue ``message`` (one line) as a :class:`CosimWarning`."""
+def _outside_cosim() -> int:
+    """The ``stacklevel`` of the first frame, from warn's caller outwards, that is not inside
+    the cosim package: the user's line that called the API (or the command's entry point)."""
+    import sys
+    frame, level = sys._getframe(2), 2          # 1: warn itself; 2: the cosim function calling it
+    while frame is not None:
+        name = frame.f_globals.get("__name__", "")
+        if name != "cosim" and not name.startswith("cosim."):
+            return level
+        frame, level = frame.f_back, level + 1
+    return level - 1                             # all of the stack is cosim (the command's main)
+
+
+def warn(message: str) -> None:
+    """Issue ``message`` (one line) as a :class:`CosimWarning`, reported at the caller's line
+    outside cosim: Python's rules then show a warning once per call site in the user's code
+    (a second ``cosim.run(...)`` line with the same FMU warns again), and the warning's
+    file and line are the user's, not cosim's."""
     import warnings
-    warnings.warn(" ".join(str(message).split()), CosimWarning, stacklevel=stacklevel + 1)
+    warnings.warn(" ".join(str(message).split()), CosimWarning, stacklevel=_outside_cosim())
 
 
 def suggest(name: str, valid: Iterable[str]) -> str:

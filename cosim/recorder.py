@@ -24,7 +24,7 @@ Contract:
 
 from __future__ import annotations
 
-import warnings
+import itertools
 from pathlib import Path
 from typing import Iterable, Iterator
 
@@ -150,16 +150,23 @@ def iter_column_blocks(path: str | Path, names: Iterable[str],
     with open(path) as f:
         f.readline()
         while True:
-            # loadtxt with max_rows on the open file stops after that many rows and leaves
-            # the file there (numpy >= 1.23); memory is one block of parsed values
-            with warnings.catch_warnings():
-                warnings.filterwarnings("ignore", "loadtxt: input contained no data", UserWarning)
-                data = np.loadtxt(f, delimiter=",", usecols=idx, ndmin=2, max_rows=rows)
-            if not len(data):
+            # one block of lines at a time (memory: one block); none left: done, without
+            # loadtxt's UserWarning about no data (silencing it with catch_warnings would reset
+            # Python's once-per-call-site record of the user's warnings)
+            block = list(itertools.islice(f, rows))
+            lines = [line for line in block if line.strip()]
+            if lines:
+                data = np.loadtxt(lines, delimiter=",", usecols=idx, ndmin=2)
+                yield {n: data[:, i] for i, n in enumerate(names)}
+            if len(block) < rows:
                 return
-            yield {n: data[:, i] for i, n in enumerate(names)}
-            if len(data) < rows:
-                return
+
+
+def has_rows(path: str | Path) -> bool:
+    """Whether a results.csv holds a data row after its header (a line that is not blank)."""
+    with open(path, "rb") as f:
+        f.readline()
+        return any(line.strip() for line in f)
 
 
 def count_rows(path: str | Path) -> int:

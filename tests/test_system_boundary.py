@@ -337,3 +337,18 @@ def test_a_skipped_links_hint_never_names_an_input_that_is_fed_already(small_con
     _, caught = _run_warnings(None, controller=str(small_controllers["ThetaOnly"]))
     notes = " ".join(caught)
     assert "source #1 -> controller.omega_ref" in notes and "did you mean 'theta_ref'" not in notes
+
+
+def test_a_warning_is_reported_at_the_users_line_and_once_per_call_site_by_pythons_rules(tmp_path):
+    """The warning points at the line that called the API (not at a line inside cosim), so
+    Python's default filter shows it once per call site: two calls on two lines warn twice,
+    the same line in a loop once."""
+    path = str(write(tmp_path, PAPER.replace(THETA_LINK, "")))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        for _ in range(2):
+            cosim.run(path, stop_time=0.01, figures=False)          # one call site, twice
+        cosim.run(path, stop_time=0.01, figures=False)              # another call site
+    ours = [w for w in caught if issubclass(w.category, CosimWarning)]
+    assert {w.filename for w in ours} == {__file__}, [(w.filename, w.lineno) for w in ours]
+    assert len(ours) == 2 and ours[0].lineno != ours[1].lineno
