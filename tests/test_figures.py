@@ -351,3 +351,24 @@ def test_no_axis_of_a_sweep_figure_has_an_offset_text():
     assert {n for n, _, _ in figures} >= {"heatmap_control_tv_per_s.png"}
     for _, fig, _ in figures:
         assert offset_texts(fig) == []
+
+
+def test_the_labels_of_a_short_log_axis_do_not_run_into_each_other():
+    """The Monte Carlo histograms' rms axis (3e-5 to 3e-4, log) labelled every minor tick in
+    mathtext ('3x10^-5 4x10^-5 6x10^-5'), on top of each other."""
+    from types import SimpleNamespace
+    from cosim.sweep.plots import sweep_figures
+    rows = [{"status": "ok", "controller": c, "rms_tracking_error": repr(v), "control_tv_per_s": repr(w)}
+            for c, vs, w in (("afsmc", (2.5e-5, 2.7e-5, 2.9e-5, 3.0e-5), 21.0), ("pid", (2.9e-4, 3.1e-4, 3.3e-4), 1.2e4))
+            for v in vs]
+    random = [SimpleNamespace(name="plant.sigma0", dist=SimpleNamespace(text="uniform:150:400"))]
+    [(name, fig, _)] = sweep_figures(_sweep_plan([], random=random), rows)
+    assert name == "histograms.png" and offset_texts(fig) == []
+    renderer = fig.canvas.get_renderer()
+    for ax in fig.axes:
+        if not ax.get_visible():
+            continue
+        boxes = sorted((t.get_window_extent(renderer) for t in ax.get_xticklabels(which="both")
+                        if t.get_visible() and t.get_text()), key=lambda b: b.x0)
+        assert len(boxes) >= 2
+        assert all(a.x1 < b.x0 for a, b in zip(boxes, boxes[1:])), [t.get_text() for t in ax.get_xticklabels()]

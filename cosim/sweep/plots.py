@@ -111,6 +111,28 @@ def make_figures(plan, rows: list[dict], out: Path) -> list[Path]:
     return written
 
 
+def _short(v: float, _pos=None) -> str:
+    """A tick label of a log axis: 0.02, 500, 5e-5 (no 5x10^-5 in mathtext: labels stay apart)."""
+    if v <= 0:
+        return ""
+    if 1e-3 <= v < 1e4:
+        return f"{v:g}"
+    mantissa, exponent = f"{v:.0e}".split("e")
+    return f"{mantissa}e{int(exponent)}".replace("-", "\N{MINUS SIGN}")
+
+
+def log_tick_labels(axis) -> None:
+    """Labels of a log axis that do not run into each other: within about a decade and a half,
+    ticks at 1, 2 and 5 times each power of ten, labelled short (``5e-5``), and no labels on
+    the minor ticks (matplotlib labels them all on a short log axis, in mathtext, overlapping)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+    lo, hi = sorted(axis.get_view_interval())
+    if lo > 0 and math.log10(hi / lo) <= 1.5:
+        axis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+        axis.set_major_formatter(FuncFormatter(_short))
+    axis.set_minor_formatter(NullFormatter())
+
+
 def _suptitle(fig, text: str) -> None:
     """The figure's title, wrapped (or shrunk) to the figure's width (cosim.plots.fit_text)."""
     fit_text(fig.suptitle(text, fontsize=9), fig.bbox.width - 0.16 * fig.dpi, fig.canvas.get_renderer())
@@ -154,6 +176,8 @@ def sweep_figures(plan, rows: list[dict]) -> list[tuple]:
     def axis_format(ax, log: bool):
         if not log:
             ax.xaxis.set_major_locator(MaxNLocator(4))
+        else:
+            log_tick_labels(ax.xaxis)
         plain_tick_labels(ax)
         ax.tick_params(labelsize=8)
 
