@@ -333,7 +333,7 @@ def _sweep_plan(grid, controllers=("afsmc", "pid"), random=()):
     return SimpleNamespace(design=design, name="study", variants={c: system for c in controllers}, models=models)
 
 
-def test_no_axis_of_a_sweep_figure_has_an_offset_text():
+def test_no_axis_of_a_sweep_figure_has_an_offset_text_and_its_ticks_tell_values_apart():
     """The sweep figure's control_tv_per_s axis read '+2.129e1' over ticks 0.001-0.004."""
     from types import SimpleNamespace
     from cosim.sweep.plots import sweep_figures
@@ -351,6 +351,8 @@ def test_no_axis_of_a_sweep_figure_has_an_offset_text():
     assert {n for n, _, _ in figures} >= {"heatmap_control_tv_per_s.png"}
     for _, fig, _ in figures:
         assert offset_texts(fig) == []
+        # the grid's values told apart at their ticks (they read 2, 2, 2, 2)
+        assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == ["2", "2.001", "2.002", "2.003"]
 
 
 def test_the_labels_of_a_short_log_axis_do_not_run_into_each_other():

@@ -91,6 +91,16 @@ def heatmap_norm(vmin: float, vmax: float):
     return Normalize(vmin, vmax if vmax > vmin else vmin + 1.0)
 
 
+def distinct_labels(values, digits: int = 3) -> list[str]:
+    """The values as labels of at least ``digits`` significant digits and as many more (up to
+    12) as tell different values apart (2, 2.001, 2.002: not 2, 2, 2)."""
+    for d in range(digits, 13):
+        labels = [f"{v:.{d}g}" for v in values]
+        if len(set(labels)) == len(set(values)):
+            return labels
+    return labels
+
+
 def _cell(v: float) -> str:
     """A heat-map cell's value: whole numbers from 100 up, two significant digits below."""
     return f"{v:.0f}" if abs(v) >= 100 else f"{v:.2g}"
@@ -256,8 +266,8 @@ def sweep_figures(plan, rows: list[dict]) -> list[tuple]:
             log = isinstance(norm, LogNorm)
             for ax, label, z in zip(axes[0], labels, grids):
                 im = ax.imshow(np.ma.masked_invalid(z), origin="lower", aspect="auto", norm=norm, cmap="viridis")
-                ax.set_xticks(range(len(ax0.values)), [f"{v:.3g}" for v in ax0.values], fontsize=8)
-                ax.set_yticks(range(len(ax1.values)), [f"{v:.3g}" for v in ax1.values], fontsize=8)
+                ax.set_xticks(range(len(ax0.values)), distinct_labels(ax0.values), fontsize=8)
+                ax.set_yticks(range(len(ax1.values)), distinct_labels(ax1.values), fontsize=8)
                 ax.set_xlabel(p_label(ax0.name), fontsize=9)
                 ax.set_ylabel(p_label(ax1.name), fontsize=9)
                 ax.set_title(label or m, fontsize=10)
