@@ -174,3 +174,44 @@ def test_fmi3_initial_unknowns_by_perturbation(model, fmu3_path, monkeypatch):
 def test_fmi3_output_dependencies_by_perturbation(model, fmu3_path, monkeypatch):
     monkeypatch.setattr(test_initial_unknowns, "FmuDriver", Fmu3Driver)
     test_initial_unknowns.test_outputs_at_a_communication_point_depend_on_the_declared_inputs(model, fmu3_path)
+
+
+@pytest.mark.parametrize("model", ["DCMotor", "AFSMC", "Sensor"])
+def test_fmi3_fmu_state_get_set_and_serialize(model, fmu3_path):
+    """fmi3GetFMUState / fmi3SetFMUState and the serialised state (the slave's state and the
+    FMU's time): the steps after a restore repeat the steps after the save, bit for bit,
+    also from a state deserialised into another instance."""
+    params = {"Sensor": {"noise_std": 0.1}}.get(model, {})
+    d, e = Fmu3Driver(fmu3_path(model)), Fmu3Driver(fmu3_path(model))
+    try:
+        inputs = [v.name for v in d.md.modelVariables if v.causality == "input"]
+        outputs = [v.name for v in d.md.modelVariables if v.causality == "output"]
+        rng = random.Random(7)
+        seq = [{n: rng.uniform(-0.1, 0.1) for n in inputs} for _ in range(60)]
+        for drv in (d, e):
+            drv.initialize(parameters=params, start_time=0.5)
+
+        def run(drv, t0, part):
+            rows, t = [], t0
+            for values in part:
+                drv.set(values)
+                drv.step(t, 1e-3)
+                t += 1e-3
+                rows.append(drv.get(outputs + ["time"]))
+            return rows
+        run(d, 0.5, seq[:20])
+        t_save = d.get(["time"])[0]
+        state = d.slave.getFMUState()
+        blob = d.slave.serializeFMUState(state)
+        after = run(d, t_save, seq[20:])
+        d.slave.setFMUState(state)
+        assert d.get(["time"]) == [t_save]
+        assert run(d, t_save, seq[20:]) == after
+        other = e.slave.deserializeFMUState(blob)
+        e.slave.setFMUState(other)
+        assert run(e, t_save, seq[20:]) == after
+        d.slave.freeFMUState(state)
+        e.slave.freeFMUState(other)
+    finally:
+        d.close()
+        e.close()
