@@ -273,9 +273,11 @@ def _compile_one(package_dir: Path, module: str, work: Path, cache: Optional[Pat
     return out
 
 
-def compile_modules(package_dir: Path, modules: Iterable[str], cache: Optional[Path] = None) -> list:
+def compile_modules(package_dir: Path, modules: Iterable[str], cache: Optional[Path] = None,
+                    on_done=None) -> list:
     """Compile ``modules`` of the staged package ``package_dir`` into its ``_compiled/`` folder
     with the manifest ``fmu_sources/servo/compiled.py`` reads; return the names compiled.
+    ``on_done(module, done, total)``, if given, is called as each module is compiled.
 
     Without Cython, a C compiler or Python's headers nothing is compiled (the FMU runs its
     pure modules) and a warning says so (unless ``COSIM_COMPILE=0`` asked for that); so does
@@ -291,7 +293,7 @@ def compile_modules(package_dir: Path, modules: Iterable[str], cache: Optional[P
                           "pure-Python FMUs, which give the same results several times slower (pip install cython; "
                           "install gcc and the Python development headers)", RuntimeWarning, stacklevel=2)
         return []
-    from concurrent.futures import ThreadPoolExecutor
+    from concurrent.futures import ThreadPoolExecutor, as_completed
 
     from fmu_sources.servo.compiled import FOLDER, MANIFEST
     folder = package_dir / FOLDER
@@ -299,7 +301,12 @@ def compile_modules(package_dir: Path, modules: Iterable[str], cache: Optional[P
     with tempfile.TemporaryDirectory(prefix="compile_") as work:
         try:
             with ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1))) as pool:
-                built = list(pool.map(lambda m: _compile_one(package_dir, m, Path(work), cache), modules))
+                jobs = {pool.submit(_compile_one, package_dir, m, Path(work), cache): m for m in modules}
+                for done, job in enumerate(as_completed(jobs), 1):
+                    job.result()
+                    if on_done is not None:
+                        on_done(jobs[job], done, len(modules))
+                built = [job.result() for job in jobs]
         except (BuildError, OSError) as exc:
             lines = str(exc).splitlines()
             warnings.warn(f"cosim build: compiling the modules of {package_dir.name} failed, building a pure-Python "
@@ -510,11 +517,12 @@ def _folder_lock(folder: Path):
         os.close(fd)
 
 
-def _stage_line(stage: str, fmu: str, position: Optional[tuple], text: str, *args) -> None:
+def _stage_line(stage: str, fmu: str, position: Optional[tuple], text: str, *args, part: float = 0.0) -> None:
     """One INFO record of ``cosim.build`` for a stage of an FMU's build; its ``extra`` fields
     (``stage``: compile, package or validate; ``fmu``; ``position``: (index, total) of the FMU
-    in the build, or None) let a terminal draw them as one progress line."""
-    LOG.info(text, *args, extra={"stage": stage, "fmu": fmu, "position": position})
+    in the build, or None; ``part``: how much of the stage is done, 0 to 1) let a terminal draw
+    them as one progress line."""
+    LOG.info(text, *args, extra={"stage": stage, "fmu": fmu, "position": position, "part": part})
 
 
 def fmu_filename(model: str, fmi: int = 2) -> str:
@@ -575,7 +583,8 @@ def build_fmu(model: str, out_dir: Path, script: Optional[Path] = None, shim: Op
                   if m in MODEL_COMPILED_MODULES.get(model, COMPILED_MODULES)]
         if wanted:
             _stage_line("compile", model, position, "compiling %s's modules (%s)", model, ", ".join(wanted))
-        compiled = compile_modules(package_dir, wanted, compile_cache_dir())
+        compiled = compile_modules(package_dir, wanted, compile_cache_dir(), on_done=lambda m, done, n: _stage_line(
+            "compile", model, position, "compiled %s (%d of %d modules of %s)", m, done, n, model, part=done / n))
         _stage_line("package", model, position, "packaging %s", fmu_filename(model, fmi))
         docs = tmp / "documentation"
         docs.mkdir()

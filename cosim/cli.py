@@ -240,7 +240,10 @@ class _BuildLines(logging.Handler):
             stage, position = getattr(record, "stage", None), getattr(record, "position", None)
             if stage in self.STAGE_START and position:
                 index, total = position
-                done = (index + self.STAGE_START[stage]) / total
+                starts = sorted(self.STAGE_START.values()) + [1.0]
+                start = self.STAGE_START[stage]
+                length = starts[starts.index(start) + 1] - start
+                done = (index + start + length * min(1.0, max(0.0, getattr(record, "part", 0.0)))) / total
                 filled = int(round(self.WIDTH * done))
                 line = (f"cosim: [{'#' * filled}{'-' * (self.WIDTH - filled)}] {index} of {total} FMUs built, "
                         f"{time.perf_counter() - self.start:.0f} s: {message}")

@@ -172,8 +172,13 @@ def test_a_build_says_what_it_does_through_logging_and_the_command_on_a_terminal
     assert len(lines) == 2, lines
     assert lines[0].startswith(f"building 1 FMU (PID) into {tmp_path / 'fmus'}")
     assert lines[1].startswith("built and validated PID.fmu (1 of 1, ")
-    stages = [(r.stage, r.fmu, r.position, r.getMessage()) for r in records if hasattr(r, "stage")]
-    assert [s[0] for s in stages] == ["compile", "package", "validate"], stages     # one record per stage
+    stages = [(r.stage, r.fmu, r.position, r.getMessage(), r.part) for r in records if hasattr(r, "stage")]
+    names = [s[0] for s in stages]
+    assert names[0] == "compile" and names[-2:] == ["package", "validate"], stages     # each stage said once...
+    compiled = stages[1:-2]                                 # ... and the long one, compiling, module by module
+    assert compiled and all(s[0] == "compile" for s in compiled), stages
+    assert [s[4] for s in compiled] == [(k + 1) / len(compiled) for k in range(len(compiled))]
+    assert all(f"of {len(compiled)} modules of PID" in s[3] for s in compiled)
     assert stages[0][3].startswith("compiling PID's modules (") and stages[-1][3] == "validating PID.fmu"
     assert all(s[1:3] == ("PID", (0, 1)) for s in stages)
 
