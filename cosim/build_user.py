@@ -61,9 +61,10 @@ from typing import Iterable, Optional, Sequence
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, fromstring, tostring
 
-from .build import FILE_HELP, MODELS_HELP  # noqa: F401  (re-exported; kept in cosim.build for the parser)
+from .build import FILE_HELP, FMI_HELP, MODELS_HELP  # noqa: F401  (re-exported; kept in cosim.build for the parser)
 from .build import (SHARED_PACKAGE, SHIM_SOURCE, SOURCES, BuildError, _folder_lock, _package_files, _purge_modules,
-                    _rewrite_archive, build_fmu, compile_shim, default_fmu_dir, discover_models, validate)
+                    _rewrite_archive, build_fmu, compile_fmi3_binaries, compile_shim, default_fmu_dir, discover_models,
+                    fmu_filename, parse_fmi_versions, validate)
 from .errors import ConfigError, UserScriptError  # noqa: F401 (UserScriptError: raised here)
 
 #: bumped when the generated entry or the post-processing changes (part of the digest)
@@ -505,8 +506,10 @@ def complete_model_description(xml: bytes, cls, script: Path) -> bytes:
     return _pretty(root)
 
 
-def build_user_fmu(script: Path, out_dir: Path, files: Iterable[Path] = (), shim: Optional[Path] = None) -> Path:
-    """Build, post-process and validate the FMU of a user's pythonfmu script; return its path."""
+def build_user_fmu(script: Path, out_dir: Path, files: Iterable[Path] = (), shim: Optional[Path] = None,
+                   fmi: int = 2) -> Path:
+    """Build, post-process and validate the FMU of a user's pythonfmu script; return its path
+    (``fmi=3``: the FMI 3.0 FMU, ``<Model>_fmi3.fmu``, cosim/fmi3.py)."""
     from pythonfmu import FmuBuilder
     script = Path(script)
     texts = {script: _check_script(script)}
@@ -516,6 +519,12 @@ def build_user_fmu(script: Path, out_dir: Path, files: Iterable[Path] = (), shim
             texts[f] = f.read_text(encoding="utf-8")
     uses_servo = any(re.search(r"\bfmu_sources\.servo\b", t) for t in texts.values())
     digest = user_digest(script, files, uses_servo)
+    if fmi == 3:        # modules of their own beside the FMI 2.0 FMU's; the FMI 3.0 binary's sources in the digest
+        from . import fmi3
+        h = hashlib.sha256(b"fmi3\0" + digest.encode())
+        for path in fmi3.SOURCES:
+            h.update(path.read_bytes())
+        digest = h.hexdigest()
     out_dir = Path(out_dir)
     with tempfile.TemporaryDirectory(prefix="build_user_") as tmp:
         tmp = Path(tmp)
@@ -546,7 +555,8 @@ def build_user_fmu(script: Path, out_dir: Path, files: Iterable[Path] = (), shim
         docs = tmp / "documentation"
         docs.mkdir()
         (docs / "index.html").write_text(_documentation(cls, script))
-        if shim is None and sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64"):
+        fmi3_binaries = compile_fmi3_binaries(tmp) if fmi == 3 else None
+        if fmi == 2 and shim is None and sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64"):
             shim = compile_shim(tmp / "shim.so")
         state = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True} if _servo_based(cls) else {}
         try:
@@ -572,7 +582,7 @@ def build_user_fmu(script: Path, out_dir: Path, files: Iterable[Path] = (), shim
         info = {"model": model, "script": script.name, "files": [f.name for f in files],
                 "source_digest": digest, "pythonfmu": pythonfmu.__version__, "package": entry}
         out_dir.mkdir(parents=True, exist_ok=True)
-        dest = out_dir / f"{model}.fmu"
+        dest = out_dir / fmu_filename(model, fmi)
         with _folder_lock(out_dir):
             from .output import FILE_MODE
             fd, name = tempfile.mkstemp(prefix=f".{model}.{os.getpid()}-", suffix=".fmu.tmp", dir=out_dir)
@@ -583,7 +593,7 @@ def build_user_fmu(script: Path, out_dir: Path, files: Iterable[Path] = (), shim
             os.close(fd)
             part = Path(name)
             try:
-                _rewrite_archive(patched, part, model, shim, info)
+                _rewrite_archive(patched, part, model, shim, info, fmi3_binaries)
                 validate(part, dest.name)
                 os.replace(part, dest)
             finally:
@@ -618,6 +628,7 @@ def main(argv=None) -> int:
                         help="output folder (default: the folder 'cosim run' takes its FMUs from, $COSIM_FMU_DIR "
                              "or ~/.cache/servo-cosim/fmus; for a script of your own: the current folder)")
     parser.add_argument("--file", action="append", default=[], metavar="FILE", help=FILE_HELP)
+    parser.add_argument("--fmi", default="2", metavar="VERSIONS", help=FMI_HELP)
     args = parser.parse_args(argv)
     from .output import check_writable_folder
     models = discover_models()
@@ -629,6 +640,7 @@ def main(argv=None) -> int:
                               "(or give the path of your own pythonfmu script, Model.py)")
         if args.file and not scripts:
             raise ConfigError("--file goes with a script of your own (cosim build path/to/Model.py --file extra.py)")
+        versions = parse_fmi_versions(args.fmi)
         builtin = [m for m in args.models if m in models] if args.models else list(models)
         out = check_writable_folder("--out", args.out) if args.out is not None else None
         out_builtin = out or (check_writable_folder("--out", default_fmu_dir()) if builtin else None)
@@ -638,11 +650,13 @@ def main(argv=None) -> int:
         return 2
     try:
         for model in builtin:
-            path = build_fmu(model, out_builtin, models[model])
-            print(f"built and validated {path}")
+            for fmi in versions:
+                path = build_fmu(model, out_builtin, models[model], fmi=fmi)
+                print(f"built and validated {path}")
         for script in scripts:
-            path = build_user_fmu(Path(script), out_user, [Path(f) for f in args.file])
-            print(f"built and validated {path}")
+            for fmi in versions:
+                path = build_user_fmu(Path(script), out_user, [Path(f) for f in args.file], fmi=fmi)
+                print(f"built and validated {path}")
     except UserScriptError as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)
         return 2

@@ -75,3 +75,61 @@ def test_ensure_fmus_builds_the_fmi3_fmu_once(tmp_path):
     assert ensure_fmus(["ConstantSignal"], tmp_path, fmi=3) == first
     assert first["ConstantSignal"].stat().st_mtime_ns == stamp        # not built again
     assert not (tmp_path / "ConstantSignal.fmu").exists()            # nor the FMI 2.0 one
+
+
+BROKEN = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+
+
+def law(x):
+    return 1.0 / x
+
+
+class Broken(Fmi2Slave):
+    """y = 1 / x"""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.x, self.y = 1.0, 0.0
+        self.register_variable(Real("x", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous))
+        self.register_variable(Real("y", causality=Fmi2Causality.output, variability=Fmi2Variability.continuous))
+
+    def do_step(self, current_time, step_size):
+        self.y = law(self.x)
+        return True
+'''
+
+
+def test_a_user_script_builds_as_fmi3_too(tmp_path):
+    """cosim build Model.py --fmi 2,3: the example controller in both versions, valid, the
+    same bits from fmpy.simulate_fmu; a user's exception reaches the FMI 3.0 log as the line
+    naming the user's file and line (cosim/build_user.py's wrappers), with fmi3Error."""
+    import fmpy
+    from fmpy.fmi1 import FMICallException
+    from fmpy.validation import validate_fmu
+
+    from cosim.build_user import main
+    from fmi3_driver import Fmu3Driver
+    out = tmp_path / "out"
+    assert main([str(ROOT / "examples" / "pd_controller" / "PDFeedforward.py"), "--fmi", "2,3", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["PDFeedforward.fmu", "PDFeedforward_fmi3.fmu"]
+    assert validate_fmu(str(out / "PDFeedforward_fmi3.fmu")) == []
+    runs = [fmpy.simulate_fmu(str(out / name), start_time=0.5, stop_time=0.6, step_size=1e-3,
+                              start_values={"theta_ref": 0.1, "theta": 0.02})
+            for name in ("PDFeedforward.fmu", "PDFeedforward_fmi3.fmu")]
+    assert runs[0].dtype.names == runs[1].dtype.names and runs[0].tobytes() == runs[1].tobytes()
+    assert abs(runs[1]["u"]).max() > 0
+
+    (tmp_path / "Broken.py").write_text(BROKEN)
+    assert main([str(tmp_path / "Broken.py"), "--fmi", "3", "--out", str(out)]) == 0
+    d = Fmu3Driver(out / "Broken_fmi3.fmu")
+    try:
+        d.initialize(start_time=0.0)
+        d.set({"x": 0.0})
+        with pytest.raises(FMICallException, match="status 3"):
+            d.step(0.0, 0.1)
+        errors = [m for s, m in d.messages if s == "ERROR"]
+        assert len(errors) == 1 and "Broken.do_step at t = 0 s: ZeroDivisionError" in errors[0]
+        assert "(Broken.py:6 in law)" in errors[0]
+    finally:
+        d.close()
