@@ -92,7 +92,21 @@ def fmu_reference() -> str:
             "variables; do not edit, rerun it -->\n\n"
             "Interfaces and parameters of every FMU built from `fmu_sources/`. Each FMU also carries this in "
             "`documentation/index.html`, with its equations; the equations and the reasons for the defaults "
-            "are in [design.md](design.md).\n\n" + re.sub(r"(?m)^### ", "## ", fmus_section()))
+            "are in [design.md](design.md).\n\n" + FMI_VERSIONS_TEXT + re.sub(r"(?m)^### ", "## ", fmus_section()))
+
+
+#: the part of docs/fmus.md on the two FMI versions (the details: docs/fmi3.md)
+FMI_VERSIONS_TEXT = (
+    "## FMI 2.0 and FMI 3.0\n\n"
+    "Every model is built as an FMI 2.0 co-simulation FMU (`<model>.fmu`, the default) and, with `cosim build "
+    "--fmi 3` (or `--fmi 2,3` for both), as an FMI 3.0 co-simulation FMU (`<model>_fmi3.fmu`, modelIdentifier "
+    "`<model>_fmi3`), from the same slave class: the tables below hold for both. The FMI 3.0 modelDescription is "
+    "converted from the FMI 2.0 one (the same variables and value references, units, bounds, starts and "
+    "ModelStructure dependencies, plus the independent `time` and an `instantiationToken`), and its binary is "
+    "this project's C wrapper around the same Python slave object, not pythonfmu3 (which aborts the host on "
+    "unimplemented functions, loses a raising setter as fmi3Fatal and ignores the start time). The same inputs "
+    "give the same outputs bit for bit in both versions. How the FMI 3.0 FMUs are made, what was measured "
+    "before choosing, what is pinned and what is not supported: [fmi3.md](fmi3.md).\n\n")
 
 
 def defaults_section() -> str:
