@@ -300,7 +300,7 @@ def _parser(all_commands: bool = True) -> argparse.ArgumentParser:
     parser.add_argument("--version", action=_VersionAction, help="print the version of servo-cosim and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    from .build import FILE_HELP, MODELS_HELP
+    from .build import FILE_HELP, FMI_HELP, MODELS_HELP
     b = sub.add_parser("build", help="build and validate the FMUs, or your own pythonfmu script (Model.py)",
                        description="Build every FMU in fmu_sources/ (or those named), post-process and validate them; "
                                    "or build your own pythonfmu slave script (path/to/Model.py) the same way "
@@ -311,6 +311,7 @@ def _parser(all_commands: bool = True) -> argparse.ArgumentParser:
                         "~/.cache/servo-cosim/fmus; a run with --fmu-dir DIR uses a folder built elsewhere; for "
                         "a script of your own: the current folder)")
     b.add_argument("--file", action="append", default=[], metavar="FILE", help=FILE_HELP)
+    b.add_argument("--fmi", default="2", metavar="VERSIONS", help=FMI_HELP)
 
     r = sub.add_parser("run", help="run a co-simulation (default: the paper scenario with AFSMC)",
                        description="Run a co-simulation and write results.csv, metrics.json, system.json and figures.")
@@ -421,7 +422,7 @@ def _cmd_build(args) -> int:
     if args.out is not None and str(args.out).strip() == "":
         raise ConfigError("--out '': an empty path; give a folder")
     return build_main([*args.models, *(["--out", str(args.out)] if args.out is not None else []),
-                       *(a for f in args.file for a in ("--file", f))])
+                       *(a for f in args.file for a in ("--file", f)), "--fmi", str(args.fmi)])
 
 
 def _cmd_list_scenarios() -> int:

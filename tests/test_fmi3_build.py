@@ -133,3 +133,14 @@ def test_a_user_script_builds_as_fmi3_too(tmp_path):
         assert "(Broken.py:6 in law)" in errors[0]
     finally:
         d.close()
+
+
+def test_cosim_build_takes_fmi(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "cosim", "build", "RampSignal", "--fmi", "3", "--out", str(out)],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert [p.name for p in out.iterdir()] == ["RampSignal_fmi3.fmu"]
+    bad = subprocess.run([sys.executable, "-m", "cosim", "build", "RampSignal", "--fmi", "2,4", "--out", str(out)],
+                         capture_output=True, text=True, cwd=tmp_path)
+    assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0 and "--fmi 2,4" in bad.stderr
