@@ -641,30 +641,46 @@ def built_digest(fmu: Path) -> Optional[str]:
         return None
 
 
+def builtin_model(name: str, fmi: int = 2) -> tuple:
+    """(model, FMI version) of a built-in FMU name: ``AFSMC`` is that model in version ``fmi``,
+    ``AFSMC_fmi3`` its FMI 3.0 FMU whatever ``fmi`` (a system can mix the two); ConfigError
+    naming the known models otherwise."""
+    from . import fmi3
+    models = discover_models()
+    if name in models:
+        return name, fmi
+    if name.endswith(fmi3.SUFFIX) and name[:-len(fmi3.SUFFIX)] in models:
+        return name[:-len(fmi3.SUFFIX)], 3
+    from .errors import ConfigError
+    raise ConfigError(f"unknown built-in model {name!r}; known: {', '.join(models)} (FMI 2.0 by default; "
+                      f"<model>{fmi3.SUFFIX} for a model's FMI 3.0 FMU)")
+
+
 def ensure_fmus(names: Iterable[str], fmu_dir: Optional[Path] = None, fmi: int = 2) -> dict:
-    """Return model name -> FMU path, building those missing or built from other sources
-    (``fmi=3``: the FMI 3.0 FMUs, ``<model>_fmi3.fmu``)."""
+    """Return name -> FMU path, building those missing or built from other sources. A name is
+    a built-in model (in FMI version ``fmi``: 2, the default, or 3: ``<model>_fmi3.fmu``) or a
+    model's FMI 3.0 FMU by its name ``<model>_fmi3`` (:func:`builtin_model`)."""
     fmi = _check_fmi(fmi)
     fmu_dir = Path(fmu_dir) if fmu_dir else default_fmu_dir()
     models = discover_models()
     names = list(dict.fromkeys(names))
-    for name in names:
-        if name not in models:
-            from .errors import ConfigError
-            raise ConfigError(f"unknown built-in model {name!r}; known: {', '.join(models)}")
-    digests = {name: source_digest(models[name], fmi) for name in names}
-    todo = [n for n in names if built_digest(fmu_dir / fmu_filename(n, fmi)) != digests[n]]
+    wanted = {name: builtin_model(name, fmi) for name in names}
+    digests = {name: source_digest(models[m], v) for name, (m, v) in wanted.items()}
+    files = {name: fmu_dir / fmu_filename(m, v) for name, (m, v) in wanted.items()}
+    todo = [n for n in names if built_digest(files[n]) != digests[n]]
     if todo:        # a first run (or changed sources): tens of seconds, said before, not after
         LOG.info("building %d FMU%s (%s) into %s: once, up to about a minute on a first run, which also "
-                 "compiles the models' modules", len(todo), "" if len(todo) == 1 else "s", ", ".join(todo), fmu_dir)
+                 "compiles the models' modules", len(todo), "" if len(todo) == 1 else "s",
+                 ", ".join(files[n].stem for n in todo), fmu_dir)
     result = {}
     for name in names:
-        fmu = fmu_dir / fmu_filename(name, fmi)
+        fmu = files[name]
+        model, version = wanted[name]
         if name in todo:
             with _folder_lock(fmu_dir):
                 if built_digest(fmu) != digests[name]:      # not built meanwhile by another process
                     t0 = time.perf_counter()
-                    build_fmu(name, fmu_dir, models[name], position=(todo.index(name), len(todo)), fmi=fmi)
+                    build_fmu(model, fmu_dir, models[model], position=(todo.index(name), len(todo)), fmi=version)
                     LOG.info("built and validated %s (%d of %d, %.0f s)", fmu.name, todo.index(name) + 1,
                              len(todo), time.perf_counter() - t0)
         result[name] = fmu

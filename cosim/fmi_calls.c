@@ -10,9 +10,12 @@
  * same bytes; compiled on first use by cosim/fmi_calls.py, which falls back to ctypes when
  * it cannot be built or loaded.
  *
- * Contract of ``Calls(component, set_real, get_real, do_step, in_vrs, out_vrs)``
+ * Contract of ``Calls(component, set_real, get_real, do_step, in_vrs, out_vrs[, version])``
  * (addresses as ints: the fmi2Component and the three functions; value references as
- * sequences of ints):
+ * sequences of ints; ``version`` 2, the default, or 3: the same calls as fmi3SetFloat64,
+ * fmi3GetFloat64 (nValues = the number of value references) and fmi3DoStep (its four
+ * output arguments into locals; an FMU that asks for event handling, termination or an
+ * early return makes the step's status fmi3Error, which these FMUs never do)):
  *   set(values) -> status      fmi2SetReal(component, in_vrs, n_in, values); ``values`` a
  *                              sequence of n_in numbers (TypeError / ValueError otherwise,
  *                              before any call)
@@ -32,6 +35,9 @@
 typedef int (*set_real_fn)(void *, const unsigned int *, size_t, const double *);
 typedef int (*get_real_fn)(void *, const unsigned int *, size_t, double *);
 typedef int (*do_step_fn)(void *, double, double, int);
+typedef int (*set_float64_fn)(void *, const unsigned int *, size_t, const double *, size_t);
+typedef int (*get_float64_fn)(void *, const unsigned int *, size_t, double *, size_t);
+typedef int (*do_step3_fn)(void *, double, double, _Bool, _Bool *, _Bool *, _Bool *, double *);
 
 typedef struct {
     PyObject_HEAD
@@ -43,6 +49,7 @@ typedef struct {
     unsigned int *in_vr, *out_vr;
     double *in_buf, *out_buf;
     int status;
+    int version; /* 2: FMI 2.0 signatures, 3: FMI 3.0 */
 } Calls;
 
 static void *address(PyObject *obj, const char *what) {
@@ -90,6 +97,7 @@ static void Calls_dealloc(Calls *self) {
 
 static int Calls_init(Calls *self, PyObject *args, PyObject *kwds) {
     PyObject *component, *set_real, *get_real, *do_step, *in_vrs, *out_vrs;
+    int version = 2;
     if (self->in_vr != NULL) {
         PyErr_SetString(PyExc_RuntimeError, "Calls: already initialised");
         return -1;
@@ -98,8 +106,14 @@ static int Calls_init(Calls *self, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_TypeError, "Calls() takes no keyword arguments");
         return -1;
     }
-    if (!PyArg_ParseTuple(args, "OOOOOO:Calls", &component, &set_real, &get_real, &do_step, &in_vrs, &out_vrs))
+    if (!PyArg_ParseTuple(args, "OOOOOO|i:Calls", &component, &set_real, &get_real, &do_step, &in_vrs, &out_vrs,
+                          &version))
         return -1;
+    if (version != 2 && version != 3) {
+        PyErr_Format(PyExc_ValueError, "Calls: FMI version %d (2 or 3)", version);
+        return -1;
+    }
+    self->version = version;
     self->component = address(component, "component");
     if (self->component == NULL)
         return -1;
@@ -148,14 +162,22 @@ static PyObject *Calls_set(Calls *self, PyObject *values) {
         self->in_buf[i] = v;
     }
     Py_DECREF(fast);
-    self->status = self->set_real(self->component, self->in_vr, (size_t)self->n_in, self->in_buf);
+    if (self->version == 3)
+        self->status = ((set_float64_fn)self->set_real)(self->component, self->in_vr, (size_t)self->n_in,
+                                                        self->in_buf, (size_t)self->n_in);
+    else
+        self->status = self->set_real(self->component, self->in_vr, (size_t)self->n_in, self->in_buf);
     if (PyErr_Occurred()) /* left by code the FMU ran in this interpreter: raised, as ctypes.PyDLL does */
         return NULL;
     return PyLong_FromLong(self->status);
 }
 
 static PyObject *Calls_get(Calls *self, PyObject *Py_UNUSED(ignored)) {
-    self->status = self->get_real(self->component, self->out_vr, (size_t)self->n_out, self->out_buf);
+    if (self->version == 3)
+        self->status = ((get_float64_fn)self->get_real)(self->component, self->out_vr, (size_t)self->n_out,
+                                                        self->out_buf, (size_t)self->n_out);
+    else
+        self->status = self->get_real(self->component, self->out_vr, (size_t)self->n_out, self->out_buf);
     if (PyErr_Occurred())
         return NULL;
     if (self->status > 1)
@@ -185,7 +207,15 @@ static PyObject *Calls_step(Calls *self, PyObject *const *args, Py_ssize_t nargs
     double h = PyFloat_AsDouble(args[1]);
     if (h == -1.0 && PyErr_Occurred())
         return NULL;
-    self->status = self->do_step(self->component, t, h, 1); /* noSetFMUStatePriorToCurrentPoint */
+    if (self->version == 3) {
+        _Bool event = 0, terminate = 0, early = 0;
+        double last = t;
+        self->status = ((do_step3_fn)self->do_step)(self->component, t, h, 1, &event, &terminate, &early, &last);
+        if (self->status <= 1 && (event || terminate || early))
+            self->status = 3; /* an event, a termination or an early return: not a step the master can take */
+    } else {
+        self->status = self->do_step(self->component, t, h, 1); /* noSetFMUStatePriorToCurrentPoint */
+    }
     if (PyErr_Occurred())
         return NULL;
     return PyLong_FromLong(self->status);

@@ -2,10 +2,12 @@
 
 Contract:
 
-* :func:`calls_for(dll, component, in_vrs, out_vrs)` returns an object with ``set(values)
+* :func:`calls_for(dll, component, in_vrs, out_vrs[, fmi])` returns an object with ``set(values)
   -> status`` (one fmi2SetReal of all inputs), ``get() -> list | None`` (one fmi2GetReal of
   all outputs; None when the status is above fmi2Warning, which ``status`` then holds) and
-  ``step(t, h) -> status`` (fmi2DoStep with noSetFMUStatePriorToCurrentPoint = fmi2True).
+  ``step(t, h) -> status`` (fmi2DoStep with noSetFMUStatePriorToCurrentPoint = fmi2True); with
+  ``fmi=3`` the same through fmi3SetFloat64, fmi3GetFloat64 and fmi3DoStep (a step that asks
+  for event handling, termination or an early return has status fmi3Error).
 * Two implementations make the same C calls with the same arguments in the same order, so
   a run gives the same bytes with either: :class:`CtypesCalls` (ctypes, always available)
   and ``_fmi_calls.Calls`` (``cosim/fmi_calls.c``, a CPython extension that calls the
@@ -28,13 +30,15 @@ import subprocess
 import sys
 import sysconfig
 import threading
-from ctypes import PyDLL, c_double, c_int, c_size_t, c_uint, c_void_p, cast
+from ctypes import PyDLL, byref, c_bool, c_double, c_int, c_size_t, c_uint, c_void_p, cast
 from pathlib import Path
 
 SOURCE = Path(__file__).resolve().with_name("fmi_calls.c")
 MODULE = "_fmi_calls"
 ENV = "COSIM_FMI_CALLS"
 COMPILE_FLAGS = ("-O2", "-shared", "-fPIC")
+#: FMI version -> the per-step functions (set the inputs, get the outputs, step)
+NAMES = {2: ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep"), 3: ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep")}
 #: the loaded extension module, False once it could not be had in this process, None before
 _EXT: list = [None]
 _LOCK = threading.Lock()
@@ -58,9 +62,9 @@ class CtypesCalls:
 
     def __init__(self, dll, component: int, in_vrs, out_vrs):
         self._component = c_void_p(component)   # a bare int would be passed as a 32-bit C int
-        self._set = _c_function(dll, "fmi2SetReal")
-        self._get = _c_function(dll, "fmi2GetReal")
-        self._step = _c_function(dll, "fmi2DoStep")
+        self._set = _c_function(dll, NAMES[2][0])
+        self._get = _c_function(dll, NAMES[2][1])
+        self._step = _c_function(dll, NAMES[2][2])
         self._in_vr = (c_uint * len(in_vrs))(*in_vrs)
         self._out_vr = (c_uint * len(out_vrs))(*out_vrs)
         self._in_buf = (c_double * len(in_vrs))()
@@ -83,6 +87,44 @@ class CtypesCalls:
             self._h, self._c_h = h, c_double(h)
         self.status = self._step(self._component, c_double(t), self._c_h, 1)
         return self.status
+
+
+class CtypesCalls3(CtypesCalls):
+    """The FMI 3.0 per-step calls through ctypes."""
+
+    def __init__(self, dll, component: int, in_vrs, out_vrs):
+        self._component = c_void_p(component)
+        self._set = _c_function(dll, NAMES[3][0])
+        self._get = _c_function(dll, NAMES[3][1])
+        self._step = _c_function(dll, NAMES[3][2])
+        self._in_vr = (c_uint * len(in_vrs))(*in_vrs)
+        self._out_vr = (c_uint * len(out_vrs))(*out_vrs)
+        self._in_buf = (c_double * len(in_vrs))()
+        self._out_buf = (c_double * len(out_vrs))()
+        self._n_in, self._n_out = c_size_t(len(in_vrs)), c_size_t(len(out_vrs))
+        self._h, self._c_h = None, c_double(0.0)
+        self._flags = [c_bool() for _ in range(3)]
+        self._last = c_double()
+        self._outs = [byref(f) for f in self._flags] + [byref(self._last)]
+        self.status = 0
+
+    def set(self, values) -> int:
+        self._in_buf[:] = values
+        self.status = self._set(self._component, self._in_vr, self._n_in, self._in_buf, self._n_in)
+        return self.status
+
+    def get(self):
+        self.status = self._get(self._component, self._out_vr, self._n_out, self._out_buf, self._n_out)
+        return None if self.status > 1 else self._out_buf[:]
+
+    def step(self, t: float, h: float) -> int:
+        if h != self._h:
+            self._h, self._c_h = h, c_double(h)
+        status = self._step(self._component, c_double(t), self._c_h, c_bool(True), *self._outs)
+        if status <= 1 and any(f.value for f in self._flags):
+            status = 3          # an event, a termination or an early return: not a step the master can take
+        self.status = status
+        return status
 
 
 def _requested() -> str:
@@ -158,17 +200,18 @@ def backend() -> str:
     return "c" if _requested() == "c" and extension() is not None else "ctypes"
 
 
-def calls_for(dll, component: int, in_vrs, out_vrs):
+def calls_for(dll, component: int, in_vrs, out_vrs, fmi: int = 2):
     """The per-step calls of one instance (``dll``: fmpy's library object; ``component``:
-    the fmi2Component as an int; value references of the inputs and the outputs)."""
+    the fmi2Component / fmi3Instance as an int; value references of the inputs and the
+    outputs; ``fmi``: the FMU's FMI version, 2 or 3)."""
+    names = NAMES[fmi]
     if _requested() == "c":
         ext = extension()
         if ext is not None:
             def address(name):
                 return cast(getattr(dll, name), c_void_p).value
-            return ext.Calls(component, address("fmi2SetReal"), address("fmi2GetReal"), address("fmi2DoStep"),
-                             list(in_vrs), list(out_vrs))
-    return CtypesCalls(dll, component, in_vrs, out_vrs)
+            return ext.Calls(component, *(address(n) for n in names), list(in_vrs), list(out_vrs), fmi)
+    return (CtypesCalls3 if fmi == 3 else CtypesCalls)(dll, component, in_vrs, out_vrs)
 
 
-__all__ = ["CtypesCalls", "backend", "calls_for", "extension", "extension_path"]
+__all__ = ["CtypesCalls", "CtypesCalls3", "NAMES", "backend", "calls_for", "extension", "extension_path"]

@@ -1,4 +1,10 @@
-"""Loading FMI 2.0 Co-Simulation FMUs through fmpy, and checking a System against them.
+"""Loading FMI 2.0 and FMI 3.0 Co-Simulation FMUs through fmpy, and checking a System against them.
+
+FMI 3.0 (``ModelInfo.fmi_version`` "3.0"): its types are named as FMI 2.0's in ``VarInfo``
+(Float64 is "Real", Int32 "Integer"), so a system checks and connects the same way; the
+instance is an fmpy ``FMU3Slave``, the start and stop time go to fmi3EnterInitializationMode,
+and the per-step calls are fmi3SetFloat64 / fmi3GetFloat64 / fmi3DoStep (cosim/fmi_calls.py).
+Messages name the FMI function of the FMU's version.
 
 Contract:
   * ``ModelInfo.read(path)`` reads a modelDescription once: variables by name (value
@@ -67,6 +73,19 @@ MAX_MEMBERS = 10_000
 #: FMUs declare their counts, switches and seeds with the first)
 INTEGER_VALUED_TYPES = ("IntegerValuedReal",)
 _BINARY_EXT = {"linux64": ".so", "linux32": ".so", "darwin64": ".dylib", "win64": ".dll", "win32": ".dll"}
+#: FMI 3.0 type -> the FMI 2.0 name VarInfo.type uses
+FMI3_TYPES = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean", "String": "String",
+              "Enumeration": "Enumeration"}
+#: FMI version -> what its functions are called in messages
+FMI_FUNCTIONS = {
+    2: {"instantiate": "fmi2Instantiate", "setup": "fmi2SetupExperiment", "enter": "fmi2EnterInitializationMode",
+        "exit": "fmi2ExitInitializationMode", "set_real": "fmi2SetReal", "set_integer": "fmi2SetInteger",
+        "set_boolean": "fmi2SetBoolean", "get_real": "fmi2GetReal", "step": "fmi2DoStep"},
+    3: {"instantiate": "fmi3InstantiateCoSimulation", "setup": "fmi3EnterInitializationMode",
+        "enter": "fmi3EnterInitializationMode", "exit": "fmi3ExitInitializationMode", "set_real": "fmi3SetFloat64",
+        "set_integer": "fmi3SetInt32", "set_boolean": "fmi3SetBoolean", "get_real": "fmi3GetFloat64",
+        "step": "fmi3DoStep"},
+}
 
 
 def check_member_name(info: zipfile.ZipInfo, archive: Path) -> PurePosixPath:
@@ -181,8 +200,10 @@ def exclusive_bounds(path: Path) -> dict[str, tuple[bool, bool]]:
             root = ET.fromstring(zf.read("modelDescription.xml"))
     except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
         return out
-    for sv in root.iterfind("ModelVariables/ScalarVariable"):
+    for sv in root.iterfind("ModelVariables/*"):       # FMI 2.0 ScalarVariable/Tool, FMI 3.0 <type>/Annotation
         r = sv.find(f"Annotations/Tool[@name='{EXCLUSIVE_BOUNDS_TOOL}']/Range")
+        if r is None:
+            r = sv.find(f"Annotations/Annotation[@type='{EXCLUSIVE_BOUNDS_TOOL}']/Range")
         if r is not None and sv.get("name"):
             out[sv.get("name")] = (r.get("minExclusive") == "true", r.get("maxExclusive") == "true")
     return out
@@ -275,28 +296,32 @@ class ModelInfo:
             md = fmpy.read_model_description(str(path), validate=False)
         except Exception as e:
             raise ConfigError(f"cannot read modelDescription of {path}: {' '.join(str(e).split())}") from None
-        if not md.fmiVersion.startswith("2."):
-            raise ConfigError(f"{path}: FMI version {md.fmiVersion} is not supported (FMI 2.0 only)")
+        fmi3 = md.fmiVersion.startswith("3.")
+        if not (md.fmiVersion.startswith("2.") or fmi3):
+            raise ConfigError(f"{path}: FMI version {md.fmiVersion} is not supported (FMI 2.0 and 3.0)")
         if md.coSimulation is None:
             raise ConfigError(f"{path}: not a Co-Simulation FMU (no CoSimulation element)")
         ident = md.coSimulation.modelIdentifier
         if not ident or "/" in ident or "\\" in ident or ident in (".", ".."):
             raise ConfigError(f"{path}: invalid modelIdentifier {quote(ident)}")
-        plat = fmpy.platform
-        binary = f"binaries/{plat}/{ident}{_BINARY_EXT.get(plat, '.so')}"
+        plat = fmpy.platform_tuple if fmi3 else fmpy.platform
+        binary = f"binaries/{plat}/{ident}{_BINARY_EXT.get(fmpy.platform, '.so')}"
         if binary not in names:
             have = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2
                            and n.split("/")[1]})
             raise ConfigError(f"{path}: no binary for this platform ({binary} missing; the FMU has binaries for: "
                               f"{', '.join(have) or 'none'})")
         exclusive = exclusive_bounds(path)
-        variables = {v.name: VarInfo(v.name, v.valueReference, v.causality, v.type, _bound(v.min), _bound(v.max),
+
+        def kind(v):        # FMI 3.0 types by their FMI 2.0 names (Float32, Int8 ... stay as they are)
+            return FMI3_TYPES.get(v.type, v.type) if fmi3 else v.type
+        variables = {v.name: VarInfo(v.name, v.valueReference, v.causality, kind(v), _bound(v.min), _bound(v.max),
                                      *exclusive.get(v.name, (False, False)),
-                                     whole=v.type == "Real"
+                                     whole=kind(v) == "Real"
                                      and getattr(v.declaredType, "name", None) in INTEGER_VALUED_TYPES)
                      for v in md.modelVariables}
-        inputs = [v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
-        outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+        inputs = [v.name for v in md.modelVariables if v.causality == "input" and kind(v) == "Real"]
+        outputs = [v.name for v in md.modelVariables if v.causality == "output" and kind(v) == "Real"]
         params = [v.name for v in md.modelVariables if v.causality == "parameter"]
         input_set = {v.name for v in md.modelVariables if v.causality == "input"}
         ft = {o: True for o in outputs}
@@ -522,8 +547,12 @@ class FmuInstance:
 
     def __init__(self, name: str, info: ModelInfo):
         from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi3 import FMU3Slave
         self.name = name
         self.info = info
+        self.fmi = 3 if info.fmi_version.startswith("3") else 2
+        self.fn = FMI_FUNCTIONS[self.fmi]     # the FMI functions' names, for messages
+        self._stop_time = None
         self._log_key = None
         self.log: collections.deque[str] = collections.deque(maxlen=LOG_LINES_KEPT)
         self.time = float("nan")          # current communication time, for messages
@@ -538,8 +567,9 @@ class FmuInstance:
         try:
             safe_extract(info.path, self.unzip_dir)
             try:
-                self.slave = FMU2Slave(guid=info.guid, unzipDirectory=self.unzip_dir,
-                                       modelIdentifier=info.model_identifier, instanceName=name)
+                self.slave = (FMU3Slave if self.fmi == 3 else FMU2Slave)(
+                    guid=info.guid, unzipDirectory=self.unzip_dir, modelIdentifier=info.model_identifier,
+                    instanceName=name)
             finally:
                 # fmpy changes into the binaries folder to load the library and does not
                 # change back when loading fails
@@ -559,6 +589,10 @@ class FmuInstance:
         self.set_limits({})
 
     # ------------------------------------------------------------------ internals
+    def _on_log3(self, env, status, category, message) -> None:
+        """fmi3LogMessageCallback (no instance name)."""
+        self._on_log(env, None, status, category, message)
+
     def _on_log(self, env, instance_name, status, category, message) -> None:
         label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
         cat = category.decode("utf-8", "replace") if category else ""
@@ -602,7 +636,7 @@ class FmuInstance:
         same C calls fmpy makes, without its per-call wrapper. A status above warning goes
         through :meth:`_status_failure`, as fmpy's FMICallException does."""
         from .fmi_calls import calls_for
-        self._use_calls(calls_for(self.slave.dll, self.slave.component, self.in_vr, self.out_vr))
+        self._use_calls(calls_for(self.slave.dll, self.slave.component, self.in_vr, self.out_vr, self.fmi))
 
     def _use_calls(self, calls) -> None:
         """Make ``calls`` (:mod:`cosim.fmi_calls`) this instance's per-step calls; their bound
@@ -614,46 +648,59 @@ class FmuInstance:
         """The SimulationError for an FMI status above warning; error and fatal mark the
         instance broken."""
         name = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
-        if status >= 3:          # error/fatal: FMI 2.0 allows no fmi2Terminate afterwards
+        if status >= 3:          # error/fatal: FMI allows no terminate afterwards
             self._broken = name
         return self.fail(function, name)
 
     # ------------------------------------------------------------------ lifecycle
     def create(self) -> None:
-        """fmi2Instantiate, once (``instantiate`` calls it if it was not called before)."""
+        """fmi2Instantiate / fmi3InstantiateCoSimulation, once (``instantiate`` calls it if it
+        was not called before)."""
         if self._instantiated:
             return
         try:
-            self._call("fmi2Instantiate", self.slave.instantiate, False, self._callbacks, True)
+            if self.fmi == 3:
+                self._call(self.fn["instantiate"], self.slave.instantiate, False, True, False, False, self._on_log3)
+            else:
+                self._call("fmi2Instantiate", self.slave.instantiate, False, self._callbacks, True)
         except SimulationError as e:
             if not e.log_lines:
                 raise
             # fmpy says only "Failed to instantiate model"; the FMU's log says why
-            raise self.fail("fmi2Instantiate", "refused", "the FMU returned no instance") from None
+            raise self.fail(self.fn["instantiate"], "refused", "the FMU returned no instance") from None
         self._instantiated = True
         self._bind_hot_calls()
 
     def instantiate(self, start_time: float, stop_time: float) -> None:
         self.time = start_time
         self.create()
+        if self.fmi == 3:        # FMI 3.0 has no setup: the times go to fmi3EnterInitializationMode
+            self._stop_time = stop_time
+            return
         self._call("fmi2SetupExperiment", self.slave.setupExperiment, None, start_time, stop_time)
 
     def enter_initialization(self) -> None:
-        self._call("fmi2EnterInitializationMode", self.slave.enterInitializationMode)
+        if self.fmi == 3:
+            self._call(self.fn["enter"], self.slave.enterInitializationMode, None, self.time, self._stop_time)
+        else:
+            self._call("fmi2EnterInitializationMode", self.slave.enterInitializationMode)
         self._initialised = True
 
     def exit_initialization(self) -> None:
-        self._call("fmi2ExitInitializationMode", self.slave.exitInitializationMode)
+        self._call(self.fn["exit"], self.slave.exitInitializationMode)
 
     def set_parameters(self, params: Mapping[str, Any]) -> None:
         for name, value in params.items():
             v = self.info.variables[name]
+            three = self.fmi == 3
             if v.type == "Real":
-                self._call("fmi2SetReal", self.slave.setReal, [v.vr], [float(value)])
+                self._call(self.fn["set_real"], self.slave.setFloat64 if three else self.slave.setReal, [v.vr],
+                           [float(value)])
             elif v.type == "Integer":
-                self._call("fmi2SetInteger", self.slave.setInteger, [v.vr], [int(value)])
+                self._call(self.fn["set_integer"], self.slave.setInt32 if three else self.slave.setInteger, [v.vr],
+                           [int(value)])
             else:
-                self._call("fmi2SetBoolean", self.slave.setBoolean, [v.vr], [bool(value)])
+                self._call(self.fn["set_boolean"], self.slave.setBoolean, [v.vr], [bool(value)])
 
     def set_inputs(self, values) -> None:
         """Set all inputs (modelDescription order) to ``values`` (a sequence of floats):
@@ -661,7 +708,7 @@ class FmuInstance:
         if self.n_in:
             status = self._set(values)
             if status > 1:
-                raise self._status_failure("fmi2SetReal", status)
+                raise self._status_failure(self.fn["set_real"], status)
 
     def set_limits(self, limits: Mapping[str, float], default: float = DEFAULT_OUTPUT_LIMIT) -> None:
         """Bound |output| <= limit: ``limits`` maps output name -> bound, others get ``default``."""
@@ -675,7 +722,7 @@ class FmuInstance:
             return []
         values = self._get()
         if values is None:
-            raise self._status_failure("fmi2GetReal", self._calls.status)
+            raise self._status_failure(self.fn["get_real"], self._calls.status)
         if not within_limits(values, self.out_limit, self._min_limit):
             raise self.output_failure(values)
         return values
@@ -684,11 +731,12 @@ class FmuInstance:
         """The SimulationError for the first output in ``values`` that is not finite
         (status 'non-finite') or beyond its bound (status 'out-of-bounds')."""
         buf, names = np.array(values, dtype=float), self.info.outputs
+        get = getattr(self, "fn", FMI_FUNCTIONS[2])["get_real"]     # (cosim.direct borrows this method)
         if not np.all(np.isfinite(buf)):
             i = int(np.flatnonzero(~np.isfinite(buf))[0])
-            return self.fail("fmi2GetReal", "non-finite", f"output '{names[i]}' = {quote(float(buf[i]))}")
+            return self.fail(get, "non-finite", f"output '{names[i]}' = {quote(float(buf[i]))}")
         i = int(np.flatnonzero(np.abs(buf) > np.array(self.out_limit))[0])
-        return self.fail("fmi2GetReal", "out-of-bounds",
+        return self.fail(get, "out-of-bounds",
                          f"output '{names[i]}' = {quote(float(buf[i]))} is beyond its bound "
                          f"|{names[i]}| <= {quote(float(self.out_limit[i]))} (system [limits]; "
                          f"the run is stopped as diverged)")
@@ -697,7 +745,7 @@ class FmuInstance:
         self.time = t
         status = self._step(t, h)       # noSetFMUStatePriorToCurrentPoint = fmi2True
         if status > 1:
-            raise self._status_failure("fmi2DoStep", status)
+            raise self._status_failure(self.fn["step"], status)
 
     def close(self) -> None:
         """terminate (if initialised) + freeInstance + remove the temp dir; never raises."""
@@ -713,7 +761,10 @@ class FmuInstance:
                 # alive (e.g. an exception traceback after fmi2Fatal) crashes the process
                 # at garbage collection. The file is deleted; the mapping stays until exit.
                 if self._broken != "fatal":
-                    self.slave.fmi2FreeInstance(self.slave.component)
+                    if self.fmi == 3:
+                        self.slave.fmi3FreeInstance(self.slave.component)
+                    else:
+                        self.slave.fmi2FreeInstance(self.slave.component)
             except Exception:
                 pass
             self._instantiated = False
