@@ -979,7 +979,7 @@ def _figure_workers(wanted, started=None) -> Iterator[Any]:
 @_public()
 def run(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None, step=None,
         algorithm=None, backend: str = "fmi", fmu_dir=None, out=None, overwrite: bool = False,
-        figures: bool = True, progress: ProgressFn | None = None) -> RunResult:
+        figures: bool = True, progress: ProgressFn | None = None, fmi: int = 2) -> RunResult:
     """Run one co-simulation and return its :class:`RunResult` (``cosim run``).
 
     In memory unless ``out`` (a folder path, or :class:`NewFolder`) is given: then the run
@@ -995,23 +995,35 @@ def run(system=None, *, scenario=None, controller=None, plant=None, params=None,
     ``fmu_dir`` None or a non-empty str or os.PathLike; ``params`` None or a dict
     name -> number or bool; ``stop_time``, ``step`` None or a number > 0 (numpy scalars
     too); ``algorithm`` None, ``"gauss-seidel"`` or ``"jacobi"``; ``backend`` ``"fmi"`` or
-    ``"direct"``; ``overwrite``, ``figures`` bools."""
+    ``"direct"``; ``overwrite``, ``figures`` bools; ``fmi`` 2 (default) or 3: the built-in
+    FMUs in that FMI version (docs/fmi3.md; a system may also name ``<model>_fmi3``)."""
     kw = _experiment_args(system, scenario, controller, plant, params, stop_time, step, algorithm, fmu_dir)
     return _run(kw.pop("system"), **kw, backend=arg.choice(backend, "backend", BACKENDS, optional=False),
                 out=_out_arg(out), overwrite=arg.flag(overwrite, "overwrite"), figures=arg.flag(figures, "figures"),
-                progress=arg.callback(progress, "progress"))
+                progress=arg.callback(progress, "progress"), fmi=_fmi_arg(fmi))
+
+
+def _fmi_arg(fmi) -> int:
+    if isinstance(fmi, bool) or fmi not in (2, 3):
+        raise ConfigError(f"fmi={fmi!r}: the FMI version of the built-in FMUs is 2 (the default) or 3")
+    return int(fmi)
 
 
 def _run(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None, step=None,
          algorithm=None, backend: str = "fmi", fmu_dir=None, out=None, overwrite: bool = False,
          figures: bool = True, progress: ProgressFn | None = None, read_back: bool = True,
-         figure_workers=None) -> RunResult:
+         figure_workers=None, fmi: int = 2) -> RunResult:
     """:func:`run`; ``read_back=False`` (``cosim run``, which prints the measures only): with
     ``out``, results.csv is not read back and the result's ``trajectories`` are None.
     ``figure_workers``: see :func:`_run_prepared`."""
     fmu_dir = _fmu_dir(fmu_dir)
     setup = _assemble(system, scenario=scenario, controller=controller, plant=plant, params=params,
                       stop_time=stop_time, step=step, algorithm=algorithm, fmu_dir=fmu_dir)
+    if fmi != 2:
+        if backend != "fmi":
+            raise ConfigError(f"--fmi {fmi} goes with --backend fmi (--backend {backend} runs no FMU)")
+        from .fmi3 import system_in_version
+        setup.system = system_in_version(setup.system, fmi)
     return _run_prepared(setup, fmu_dir, out, overwrite, figures, progress, backend, read_back=read_back,
                          figure_workers=figure_workers)
 

@@ -53,6 +53,15 @@ def _experiment_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
 
 
+def _fmi_version(text: str) -> int:
+    """``--fmi`` of a run: one FMI version (2 or 3)."""
+    if text.strip() in ("2", "2.0"):
+        return 2
+    if text.strip() in ("3", "3.0"):
+        return 3
+    raise argparse.ArgumentTypeError(f"{text!r}: one FMI version, 2 or 3")
+
+
 def _backend_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=("fmi", "direct"), default="fmi",
                    help="fmi (default): run the FMUs through fmpy; direct: run the built-in models' Python "
@@ -320,6 +329,8 @@ def _parser(all_commands: bool = True) -> argparse.ArgumentParser:
     r.add_argument("--list-scenarios", action="store_true",
                    help="list the named scenarios (for --scenario) with a one-line description, and exit")
     r.add_argument("--controller", metavar="afsmc|smc|pid|FILE.fmu", help="controller (default: afsmc)")
+    r.add_argument("--fmi", type=_fmi_version, default=2, metavar="2|3",
+                   help="FMI version of the built-in FMUs (default 2; 3: <model>_fmi3.fmu, built if missing)")
     r.add_argument("--out", metavar="DIR",
                    help="run folder (default: a new folder runs/<controller>-<time>[-n]); an existing run is "
                         "only replaced with --overwrite")
@@ -458,7 +469,7 @@ def _cmd_run(args) -> int:
             result = _run(**_api_args(args), controller=args.controller, backend=args.backend,
                           out=args.out if args.out is not None else NewFolder("runs", f"{label}-{_stamp()}"),
                           overwrite=args.overwrite, figures=not args.no_figures, progress=progress,
-                          read_back=False, figure_workers=workers)
+                          read_back=False, figure_workers=workers, fmi=args.fmi)
         finally:
             progress.done()
     print(f"run folder: {_shown(result.folder)}")

@@ -284,3 +284,18 @@ def convert_entries(entries: dict, model: str, digest: str, front: Path, bridge:
               "module_name": f"_cosim_fmi3_{module}_{digest[:16]}", **info}
     out[CONFIG] = (json.dumps(config, indent=2, sort_keys=True) + "\n").encode()
     return out
+
+
+def system_in_version(system, fmi: int):
+    """``system`` with every built-in FMU in FMI version ``fmi`` (3: ``AFSMC`` -> ``AFSMC_fmi3``;
+    FMU files and names already ``<model>_fmi3`` as they are); ``system`` itself for 2."""
+    if fmi == 2:
+        return system
+    import copy
+
+    from .system import is_fmu_path
+    out = copy.deepcopy(system)
+    for spec in out.instances.values():
+        if not is_fmu_path(spec.fmu) and not spec.fmu.endswith(SUFFIX):
+            spec.fmu = spec.fmu + SUFFIX
+    return out

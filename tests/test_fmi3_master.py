@@ -106,3 +106,40 @@ def test_fmi3_stop_time_reaches_the_fmu(resolver, tmp_path):
             inst.do_step(0.001, 0.001)
         finally:
             inst.close()
+
+
+@pytest.fixture(scope="module")
+def both_versions(tmp_path_factory, fmu_path, fmu3_path):
+    """An FMU folder holding the FMI 2.0 and FMI 3.0 FMUs of the paper's models and PID."""
+    dest = tmp_path_factory.mktemp("fmus_2_3")
+    for model in ("DCMotor", "AFSMC", "PID"):
+        (dest / f"{model}.fmu").write_bytes(fmu_path(model).read_bytes())
+        (dest / f"{model}_fmi3.fmu").write_bytes(fmu3_path(model).read_bytes())
+    return dest
+
+
+def test_cosim_run_fmi3_writes_the_fmi2_results(both_versions, tmp_path):
+    from cli_helpers import run_cli
+    for fmi in ("2", "3"):
+        p = run_cli("run", "--fmi", fmi, "--stop-time", "1.5", "--out", f"r{fmi}", "--no-figures", cwd=tmp_path,
+                    fmu_dir=both_versions)
+        assert p.returncode == 0, p.stderr
+    assert (tmp_path / "r3" / "results.csv").read_bytes() == (tmp_path / "r2" / "results.csv").read_bytes()
+    metrics = (tmp_path / "r3" / "metrics.json").read_text()
+    assert "AFSMC_fmi3" in metrics and "DCMotor_fmi3" in metrics
+    bad = run_cli("run", "--fmi", "2,3", "--no-figures", cwd=tmp_path, fmu_dir=both_versions)
+    assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0 and "--fmi" in bad.stderr
+
+
+@pytest.mark.parametrize("scenario, controller", [("friction_double", "pid"), ("load_steps", "afsmc")])
+def test_api_run_fmi3_on_a_robustness_scenario(scenario, controller, both_versions):
+    import cosim
+    runs = {fmi: cosim.run(scenario=scenario, controller=controller, stop_time=3.0, fmi=fmi, fmu_dir=both_versions)
+            for fmi in (2, 3)}
+    assert all(r.status == "ok" for r in runs.values())
+    a, b = runs[2].trajectories, runs[3].trajectories
+    assert a.dtype == b.dtype and len(a) == 3001 and a.tobytes() == b.tobytes()
+    assert {Path(s.fmu).name for s in runs[3].system.instances.values()} == {f"{controller.upper()}_fmi3.fmu",
+                                                                           "DCMotor_fmi3.fmu"}
+    with pytest.raises(ConfigError, match="fmi=4"):
+        cosim.run(fmi=4, fmu_dir=both_versions)
