@@ -1173,7 +1173,7 @@ def _paths_arg(value, name: str, what: str) -> list:
 
 
 @_public()
-def build_fmus(models: Iterable[str] | None = None, *, out=None, files: Iterable = ()) -> dict[str, Path]:
+def build_fmus(models: Iterable[str] | None = None, *, out=None, files: Iterable = (), fmi: int = 2) -> dict[str, Path]:
     """Build and validate FMUs; name or script -> FMU path.
 
     ``models`` holds built-in model names (default: all of ``fmu_sources/``) and/or paths of
@@ -1184,8 +1184,10 @@ def build_fmus(models: Iterable[str] | None = None, *, out=None, files: Iterable
     current folder). ``models`` and ``files``: one str or os.PathLike, or a list of them;
     ``out``: a path or None. ConfigError for an argument of another type, an unknown model,
     a script that is not a pythonfmu slave or an unusable folder, BuildError if a build
-    fails."""
+    fails. ``fmi``: 2 (FMI 2.0, the default: ``Model.fmu``) or 3 (FMI 3.0: ``Model_fmi3.fmu``,
+    docs/fmi3.md); call once for each version to have both."""
     from .build import build_fmu, default_fmu_dir, discover_models
+    fmi = _fmi_arg(fmi)
     from .build_user import build_user_fmu, looks_like_script
     from .output import check_writable_folder
     if models is not None:
@@ -1206,10 +1208,10 @@ def build_fmus(models: Iterable[str] | None = None, *, out=None, files: Iterable
     builtin = [m for m in names if m in known]
     if builtin:
         folder = check_writable_folder("--out", out if out is not None else default_fmu_dir())
-        built.update({m: build_fmu(m, folder, known[m]) for m in builtin})
+        built.update({m: build_fmu(m, folder, known[m], fmi=fmi) for m in builtin})
     if scripts:
         folder = check_writable_folder("--out", out if out is not None else Path.cwd())
-        built.update({m: build_user_fmu(Path(m), folder, files) for m in scripts})
+        built.update({m: build_user_fmu(Path(m), folder, files, fmi=fmi) for m in scripts})
     return built
 
 

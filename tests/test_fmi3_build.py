@@ -144,3 +144,11 @@ def test_cosim_build_takes_fmi(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "cosim", "build", "RampSignal", "--fmi", "2,4", "--out", str(out)],
                          capture_output=True, text=True, cwd=tmp_path)
     assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0 and "--fmi 2,4" in bad.stderr
+
+
+def test_api_build_fmus_takes_fmi(tmp_path):
+    import cosim
+    built = cosim.build_fmus(["SineSignal"], out=tmp_path, fmi=3)
+    assert built == {"SineSignal": tmp_path / "SineSignal_fmi3.fmu"} and built["SineSignal"].is_file()
+    with pytest.raises(ConfigError, match="fmi="):
+        cosim.build_fmus(["SineSignal"], out=tmp_path, fmi="3")
