@@ -143,3 +143,20 @@ def test_api_run_fmi3_on_a_robustness_scenario(scenario, controller, both_versio
                                                                            "DCMotor_fmi3.fmu"}
     with pytest.raises(ConfigError, match="fmi=4"):
         cosim.run(fmi=4, fmu_dir=both_versions)
+
+
+def test_a_mixed_system_exported_as_ssp_runs_from_it(both_versions, tmp_path):
+    from cli_helpers import run_cli
+    text = (ROOT / "cosim" / "systems" / "paper.toml").read_text().replace('fmu = "AFSMC"', 'fmu = "AFSMC_fmi3"')
+    assert 'fmu = "AFSMC_fmi3"' in text
+    (tmp_path / "mixed.toml").write_text(text)
+    p = run_cli("export-ssp", "--system", "mixed.toml", "mixed.ssp", cwd=tmp_path, fmu_dir=both_versions)
+    assert p.returncode == 0, p.stderr
+    import zipfile
+    with zipfile.ZipFile(tmp_path / "mixed.ssp") as zf:
+        assert {"resources/AFSMC_fmi3.fmu", "resources/DCMotor.fmu"} <= set(zf.namelist())
+    for system, out in (("mixed.toml", "a"), ("mixed.ssp", "b")):
+        p = run_cli("run", "--system", system, "--stop-time", "1", "--no-figures", "--out", out, cwd=tmp_path,
+                    fmu_dir=both_versions)
+        assert p.returncode == 0, p.stderr
+    assert (tmp_path / "a" / "results.csv").read_bytes() == (tmp_path / "b" / "results.csv").read_bytes()
