@@ -1009,6 +1009,17 @@ def _fmi_arg(fmi) -> int:
     return int(fmi)
 
 
+def _in_version(system: System, fmi: int, backend: str = "fmi") -> System:
+    """``system`` with its built-in FMUs in FMI version ``fmi`` (cosim.fmi3.system_in_version:
+    3 names ``AFSMC`` ``AFSMC_fmi3``); the ``--fmi`` of run, compare, sweep and bench."""
+    if fmi == 2:
+        return system
+    if backend != "fmi":
+        raise ConfigError(f"--fmi {fmi} goes with --backend fmi (--backend {backend} runs no FMU)")
+    from .fmi3 import system_in_version
+    return system_in_version(system, fmi)
+
+
 def _run(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None, step=None,
          algorithm=None, backend: str = "fmi", fmu_dir=None, out=None, overwrite: bool = False,
          figures: bool = True, progress: ProgressFn | None = None, read_back: bool = True,
@@ -1019,11 +1030,7 @@ def _run(system=None, *, scenario=None, controller=None, plant=None, params=None
     fmu_dir = _fmu_dir(fmu_dir)
     setup = _assemble(system, scenario=scenario, controller=controller, plant=plant, params=params,
                       stop_time=stop_time, step=step, algorithm=algorithm, fmu_dir=fmu_dir)
-    if fmi != 2:
-        if backend != "fmi":
-            raise ConfigError(f"--fmi {fmi} goes with --backend fmi (--backend {backend} runs no FMU)")
-        from .fmi3 import system_in_version
-        setup.system = system_in_version(setup.system, fmi)
+    setup.system = _in_version(setup.system, fmi, backend)
     return _run_prepared(setup, fmu_dir, out, overwrite, figures, progress, backend, read_back=read_back,
                          figure_workers=figure_workers)
 
@@ -1051,7 +1058,7 @@ def _controller_map(controllers) -> dict[str, str]:
 def compare_controllers(controllers=("afsmc", "smc", "pid"), system=None, *, scenario=None, plant=None, params=None,
             stop_time=None, step=None, algorithm=None, backend: str = "fmi", fmu_dir=None, out=None,
             overwrite: bool = False, figures: bool = True,
-            progress: Callable[[str], Any] | None = None) -> Comparison:
+            progress: Callable[[str], Any] | None = None, fmi: int = 2) -> Comparison:
     """Run the same system with each controller (``cosim compare``) and return the
     :class:`Comparison`. ``controllers``: names or .fmu paths (a list, a comma-separated
     text, or a dict label -> controller); a label (a dict key, or the name or FMU stem)
@@ -1060,10 +1067,13 @@ def compare_controllers(controllers=("afsmc", "smc", "pid"), system=None, *, sce
     With ``out``, the folder holds one run folder per controller, comparison.csv,
     comparison.md and the overlay figures (rules of :func:`run`). ``progress(label)`` (a
     callable, or None) may return a progress callback for that run (with an optional
-    ``done()``). The other arguments are those of :func:`run`, checked the same way."""
+    ``done()``). ``fmi``: 2 (default) or 3, the built-in controllers and models of every run
+    in that FMI version, as in :func:`run`. The other arguments are those of :func:`run`,
+    checked the same way."""
     kw = _experiment_args(system, scenario, None, plant, params, stop_time, step, algorithm, fmu_dir)
     controllers = _controller_items(controllers)
     backend = arg.choice(backend, "backend", BACKENDS, optional=False)
+    fmi = _fmi_arg(fmi)
     out, overwrite, figures = _out_arg(out), arg.flag(overwrite, "overwrite"), arg.flag(figures, "figures")
     progress = arg.callback(progress, "progress")
     labels = _controller_map(controllers)
@@ -1072,6 +1082,7 @@ def compare_controllers(controllers=("afsmc", "smc", "pid"), system=None, *, sce
     base = _assemble(kw.pop("system"), **kw, fmu_dir=fmu_dir)
     if "controller" not in base.system.instances:
         raise ConfigError("--controller: the system has no instance named 'controller'")
+    base.system = _in_version(base.system, fmi, backend)
     fmus = {label: _controller_fmu(c) for label, c in labels.items()}
     inputs = base.inputs + [Path(f) for f in fmus.values() if f.lower().endswith(".fmu")]
 
@@ -1082,7 +1093,7 @@ def compare_controllers(controllers=("afsmc", "smc", "pid"), system=None, *, sce
             s = with_controller(base.system, fmu)
             if base.scenario is not None:
                 s = base.scenario.apply_controller_parameters(s)
-            out_s[label] = _check(s, base.sets, fmu_dir)
+            out_s[label] = _check(_in_version(s, fmi, backend), base.sets, fmu_dir)
         return out_s
 
     def run_all(work: Path, keep: bool, draw: bool) -> dict:
@@ -1297,7 +1308,7 @@ def parameter_sweep(grid: Mapping | None = None, *, random: Mapping | None = Non
           seed: int | None = None, study=None, system=None, scenario=None, plant=None, controllers=None,
           params=None, stop_time=None, step=None, algorithm=None, window_start=None, workers: int | None = None,
           dask: str | None = None, fmu_dir=None, out=None, resume: bool = False, retry_failed: bool = False,
-          keep_runs: bool = False, figures: bool = True, progress: bool = False) -> SweepResult:
+          keep_runs: bool = False, figures: bool = True, progress: bool = False, fmi: int = 2) -> SweepResult:
     """Run a parameter study (``cosim sweep``) and return its :class:`SweepResult`.
 
     ``grid``: name -> values (a list of numbers, or a text ``"a,b,c"``, ``"a:b:N"``,
@@ -1314,8 +1325,11 @@ def parameter_sweep(grid: Mapping | None = None, *, random: Mapping | None = Non
     and ``workers`` None or an integer >= 1, ``seed`` None or an integer >= 0;
     ``window_start`` None or a number; ``study``, ``out``, ``fmu_dir`` None or a path;
     ``dask`` None or a non-empty str; ``resume``, ``retry_failed``, ``keep_runs``,
-    ``figures``, ``progress`` bools; the others as in :func:`run`."""
+    ``figures``, ``progress`` bools; ``fmi`` 2 (default) or 3: the built-in FMUs of every case
+    in that FMI version (sweep.json records it; ``resume`` with another is refused); the
+    others as in :func:`run`."""
     from .sweep.runner import SweepOptions, run_sweep
+    fmi = _fmi_arg(fmi)
     kw = _experiment_args(system, scenario, None, plant, params, stop_time, step, algorithm, None)
     grid, random = _grid_arg(grid), _random_arg(random)
     samples, seed = arg.count(samples, "samples"), arg.count(seed, "seed", minimum=0)
@@ -1344,7 +1358,7 @@ def parameter_sweep(grid: Mapping | None = None, *, random: Mapping | None = Non
                             random=_assignments(random, "random"), samples=samples, seed=seed, workers=workers,
                             dask=dask, out=str(out) if out is not None else str(Path(tmp) / "sweep"),
                             resume=resume, retry_failed=retry_failed, keep_runs=keep_runs and out is not None,
-                            no_figures=not figures or out is None, no_progress=not progress)
+                            no_figures=not figures or out is None, no_progress=not progress, fmi=fmi)
         if out is None and resume:
             raise ConfigError("--resume needs --out DIR: the folder of the sweep to continue")
         with _stderr_words("controllers"):
@@ -1380,7 +1394,7 @@ def _baselines_arg(baselines) -> str:
 @_public("controllers")
 def benchmark(controllers, *, suite: str = "standard", seeds="train", stop_time: float | None = None,
           baselines=("smc", "pid"), workers: int | None = None, dask: str | None = None, fmu_dir=None, out=None,
-          resume: bool = False, figures: bool = True, progress: bool = False) -> BenchResult:
+          resume: bool = False, figures: bool = True, progress: bool = False, fmi: int = 2) -> BenchResult:
     """Score controllers on a scenario suite (``cosim bench``) and return the
     :class:`BenchResult`. ``controllers``: names or .fmu paths with the controller
     interface (one, or a list; each label, a name or FMU stem, follows the name rule);
@@ -1389,8 +1403,11 @@ def benchmark(controllers, *, suite: str = "standard", seeds="train", stop_time:
     default 30) sets the windows (:func:`cosim.bench.plan.windows_for`); ``baselines``:
     the controllers the ratios refer to (``()`` for none). In memory unless ``out``.
     ``workers``, ``dask``, ``fmu_dir``, ``out``, ``resume``, ``figures``, ``progress`` as
-    in :func:`parameter_sweep`; every argument is checked before anything runs."""
+    in :func:`parameter_sweep`; ``fmi`` 2 (default) or 3: the built-in controllers and models
+    of every run in that FMI version (bench.json records it); every argument is checked
+    before anything runs."""
     from .bench.plan import DEFAULT_STOP_TIME
+    fmi = _fmi_arg(fmi)
     from .bench.runner import BenchOptions, run_bench
     controllers = _controller_items(controllers, mapping=False)
     if isinstance(controllers, (str, os.PathLike)):
@@ -1407,7 +1424,8 @@ def benchmark(controllers, *, suite: str = "standard", seeds="train", stop_time:
                             stop_time=DEFAULT_STOP_TIME if stop_time is None else stop_time,
                             baselines=str(baselines), workers=workers, dask=dask,
                             out=str(out) if out is not None else str(Path(tmp) / "bench"), resume=resume,
-                            fmu_dir=fmu_dir, no_figures=not figures or out is None, no_progress=not progress)
+                            fmu_dir=fmu_dir, no_figures=not figures or out is None, no_progress=not progress,
+                            fmi=fmi)
         if out is None and resume:
             raise ConfigError("--resume needs --out DIR: the folder of the benchmark to continue")
         with _stderr_words("controllers"):

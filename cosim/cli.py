@@ -62,6 +62,12 @@ def _fmi_version(text: str) -> int:
     raise argparse.ArgumentTypeError(f"{text!r}: one FMI version, 2 or 3")
 
 
+def _fmi_option(p) -> None:
+    """``--fmi`` of run, compare, sweep and bench: one FMI version of the built-in FMUs."""
+    p.add_argument("--fmi", type=_fmi_version, default=2, metavar="2|3",
+                   help="FMI version of the built-in FMUs (default 2; 3: <model>_fmi3.fmu, built if missing)")
+
+
 def _backend_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=("fmi", "direct"), default="fmi",
                    help="fmi (default): run the FMUs through fmpy; direct: run the built-in models' Python "
@@ -129,6 +135,7 @@ def _sweep_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), help="coupling algorithm")
     g.add_argument("--window-start", type=float, metavar="S", help="start of the measures' window [s]")
     g.add_argument("--fmu-dir", metavar="DIR", help="where built-in FMUs are built and cached")
+    _fmi_option(g)
     d = p.add_argument_group("design (names: INSTANCE.PARAMETER or source.N.FIELD, N = 1-based index in [[sources]])")
     d.add_argument("--grid", action="append", default=[], metavar="NAME=VALUES",
                    help="grid axis: 'a,b,c', 'a:b:N' (N linearly spaced, ends included) or 'a:b:logN' "
@@ -182,6 +189,7 @@ def _bench_options(p: argparse.ArgumentParser) -> None:
                                                 "a folder holding other output (a run, a sweep) is refused")
     p.add_argument("--resume", action="store_true", help="continue in --out: skip the runs already in runs.csv")
     p.add_argument("--fmu-dir", metavar="DIR", help="where built-in FMUs are built and cached")
+    _fmi_option(p)
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
 
@@ -329,8 +337,7 @@ def _parser(all_commands: bool = True) -> argparse.ArgumentParser:
     r.add_argument("--list-scenarios", action="store_true",
                    help="list the named scenarios (for --scenario) with a one-line description, and exit")
     r.add_argument("--controller", metavar="afsmc|smc|pid|FILE.fmu", help="controller (default: afsmc)")
-    r.add_argument("--fmi", type=_fmi_version, default=2, metavar="2|3",
-                   help="FMI version of the built-in FMUs (default 2; 3: <model>_fmi3.fmu, built if missing)")
+    _fmi_option(r)
     r.add_argument("--out", metavar="DIR",
                    help="run folder (default: a new folder runs/<controller>-<time>[-n]); an existing run is "
                         "only replaced with --overwrite")
@@ -342,6 +349,7 @@ def _parser(all_commands: bool = True) -> argparse.ArgumentParser:
     _experiment_options(c)
     _backend_option(c)
     _controllers_option(c, "default afsmc,smc,pid", old_spelling=False)
+    _fmi_option(c)
     c.add_argument("--out", metavar="DIR",
                    help="output folder (default: a new folder runs/compare-<time>[-n]); an existing one is "
                         "only replaced with --overwrite")
@@ -522,7 +530,7 @@ def _cmd_compare(args) -> int:
     result = compare_controllers(labels, **_api_args(args), backend=args.backend,
                      out=args.out if args.out is not None else NewFolder("runs", f"compare-{_stamp()}"),
                      overwrite=args.overwrite, figures=not args.no_figures,
-                     progress=lambda label: Progress(f"{label}: "))
+                     progress=lambda label: Progress(f"{label}: "), fmi=args.fmi)
     out = _shown(result.folder)
     print((result.folder / "comparison.md").read_text(), end="")
     _print_notes(result.results)

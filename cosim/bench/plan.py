@@ -49,15 +49,16 @@ def controller_label(value: str) -> str:
     return key if key in BUILTIN else Path(value.strip()).stem
 
 
-def check_controller(value: str, fmu_dir: Any = None):
-    """(label, fmu for the system, ModelInfo) of ``--controller`` item ``value``;
-    ConfigError (one line) for a missing file, a file that is not an FMU or an FMU
-    without the controller interface."""
+def check_controller(value: str, fmu_dir: Any = None, fmi: int = 2):
+    """(label, fmu for the system, ModelInfo) of ``--controller`` item ``value`` (a built-in
+    controller in FMI version ``fmi``: 3 is ``<model>_fmi3``); ConfigError (one line) for a
+    missing file, a file that is not an FMU or an FMU without the controller interface."""
     from ..build import ensure_fmus
+    from ..fmi3 import SUFFIX
     from ..fmu_loader import ModelInfo
     key = value.strip().lower()
     if key in BUILTIN:
-        fmu = BUILTIN[key]
+        fmu = BUILTIN[key] + (SUFFIX if fmi == 3 else "")
         path = Path(ensure_fmus([fmu], fmu_dir)[fmu])
     else:
         path = Path(value.strip()).expanduser()
@@ -93,7 +94,8 @@ class BenchPlan:
     """Everything resolved and checked before any case runs."""
 
     def __init__(self, controllers: list[str], suite: str, seeds: str, stop_time: float,
-                 baselines: list[str] | None = None, fmu_dir: Any = None):
+                 baselines: list[str] | None = None, fmu_dir: Any = None, fmi: int = 2):
+        from ..fmi3 import system_in_version
         from ..fmu_loader import ModelInfo, check_system
         from ..master import resolve_fmus
         controllers = [c.strip() for item in controllers for c in str(item).split(",") if c.strip()]
@@ -102,6 +104,7 @@ class BenchPlan:
         if not (stop_time > 0 and stop_time < 1e6):
             raise ConfigError(f"--stop-time must be > 0 and < 1e6 s, got {stop_time!r}")
         self.suite = suite
+        self.fmi = fmi            # FMI version of the built-in FMUs (2 or 3)
         self.seed_text = seeds
         self.seeds = parse_seeds(seeds)
         self.cases = suite_cases(suite, self.seeds)
@@ -113,7 +116,7 @@ class BenchPlan:
         self.controllers: dict[str, str] = {}
         infos = {}
         for c in items:
-            label, fmu, info = check_controller(c, fmu_dir)
+            label, fmu, info = check_controller(c, fmu_dir, fmi)
             if label in self.controllers:
                 raise ConfigError(f"--controller: {label!r} is given twice")
             self.controllers[label] = fmu
@@ -138,6 +141,7 @@ class BenchPlan:
                                 f"{', '.join(missing)}")
                     self.notes.append(run.note)
                 system = case_system(case, fmu, (base[0], {k: v for k, v in base[1].items() if k not in missing}))
+                system = system_in_version(system, fmi)      # the plant (and any other built-in FMU)
                 system.stop_time = self.stop_time
                 system.figures = []
                 if system.metrics is not None and not self.estimates[label]:
@@ -230,7 +234,8 @@ class BenchPlan:
         return "train" if seed in TRAIN_SEEDS else "test" if seed in TEST_SEEDS else "other"
 
     def describe(self) -> dict:
-        return {"suite": self.suite, "seeds": self.case_seeds, "seed_text": self.seed_text, "stop_time": self.stop_time,
+        return {"suite": self.suite, "fmi": self.fmi, "seeds": self.case_seeds, "seed_text": self.seed_text,
+                "stop_time": self.stop_time,
                 "windows": self.windows, "digest": self.digest(), "settings": self.settings(),
                 "controllers": self.controllers,
                 "baselines": self.baselines,

@@ -73,6 +73,7 @@ class BenchOptions:
     fmu_dir: Any = None
     no_figures: bool = False
     no_progress: bool = False
+    fmi: int = 2
 
     @classmethod
     def from_namespace(cls, ns) -> "BenchOptions":
@@ -198,8 +199,9 @@ def run_bench(args: BenchOptions, echo=None) -> BenchOutcome:
     if out is not None and out.exists() and not out.is_dir():
         raise ConfigError(f"--out {args.out!r}: exists and is not a folder")
     args.fmu_dir = check_fmu_dir(args.fmu_dir)
+    from ..sweep.runner import check_fmi
     plan = BenchPlan(args.controller, args.suite, args.seeds, args.stop_time, _baselines(args.baselines),
-                     fmu_dir=args.fmu_dir)
+                     fmu_dir=args.fmu_dir, fmi=check_fmi(args.fmi))
     stem = f"bench-{plan.suite}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
     # a default folder is new: nothing to check; it is created once the input is accepted
     runs_csv = out / "runs.csv" if out is not None else None
@@ -208,7 +210,8 @@ def run_bench(args: BenchOptions, echo=None) -> BenchOutcome:
     if out is not None:
         check_study_folder(out, "benchmark")    # not into a run, a comparison or a sweep
     check_resume(runs_csv, bench_json, plan.digest(), args.resume, "benchmark",
-                 "another benchmark (suite, seeds, stop time, controllers or FMUs differ)", plan.settings())
+                 "another benchmark (suite, seeds, stop time, controllers or FMUs differ)", plan.settings(),
+                 plan.fmi)
     client = cluster = None
     if args.dask:
         client, cluster = dask_client(args.dask, min(workers, max(1, len(plan.runs))), args.connect_timeout)
@@ -223,7 +226,7 @@ def run_bench(args: BenchOptions, echo=None) -> BenchOutcome:
             check_study_folder(out, "benchmark")
             check_resume(runs_csv, bench_json, plan.digest(), args.resume, "benchmark",
                          "another benchmark (suite, seeds, stop time, controllers or FMUs differ)",
-                         plan.settings())   # again, claimed
+                         plan.settings(), plan.fmi)   # again, claimed
             remove_stale(out)          # temporary files of a killed earlier run of this command
         store = Summary(runs_csv, RUN_COLUMNS, args.resume)
         _write_json(bench_json, plan.describe())

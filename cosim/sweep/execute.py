@@ -23,8 +23,9 @@ folder when the client calls ``cleanup_worker`` on them at the end of a sweep.
 What a worker reuses across cases: the extracted FMU files, the parsed modelDescriptions
 and the FMU instances themselves. After a case, every healthy instance is terminated and
 reset with fmi2Reset (pythonfmu then builds a fresh slave object: the state of the next
-case is that of a new instance; tests check that the measures equal a fresh run's), and
-the next case only calls fmi2SetupExperiment again. An instance that reported
+case is that of a new instance; tests check that the measures equal a fresh run's; an FMI
+3.0 FMU's fmi3Reset does the same), and the next case only calls fmi2SetupExperiment again
+(an FMI 3.0 FMU gets the times in fmi3EnterInitializationMode). An instance that reported
 error/fatal or raised is freed and replaced by a new one. Instances are kept per thread.
 
 A case is run with the master's own loop (cosim.loop.CoSimulation, cosim.recorder,
@@ -186,19 +187,23 @@ def _pooled_class():
     from ..fmu_loader import FmuInstance
 
     class PooledInstance(FmuInstance):
-        """An FmuInstance that survives a case: fmi2Reset instead of fmi2FreeInstance."""
+        """An FmuInstance that survives a case: fmi2Reset / fmi3Reset instead of freeing it."""
 
         temp_root = str(worker_dir())
 
         def instantiate(self, start_time, stop_time):
             if self._instantiated:
                 self.time = start_time
-                self._call("fmi2SetupExperiment", self.slave.setupExperiment, None, start_time, stop_time)
+                if self.fmi == 3:        # no setup in FMI 3.0: the times go to fmi3EnterInitializationMode
+                    self._stop_time = stop_time
+                else:
+                    self._call("fmi2SetupExperiment", self.slave.setupExperiment, None, start_time, stop_time)
             else:
                 super().instantiate(start_time, stop_time)
 
         def recycle(self) -> bool:
-            """Terminate + fmi2Reset for the next case; False if the instance is unusable."""
+            """Terminate + reset (fmi2Reset, fmi3Reset) for the next case; False if the instance
+            is unusable."""
             if self._broken is not None or self.slave is None:
                 return False
             try:

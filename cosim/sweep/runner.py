@@ -122,6 +122,7 @@ class SweepOptions:
     no_figures: bool = False
     no_progress: bool = False
     dry_run: bool = False
+    fmi: int = 2
 
     @classmethod
     def from_namespace(cls, ns) -> "SweepOptions":
@@ -244,13 +245,15 @@ class Plan:
     def __init__(self, args):
         from ..compare import with_controller
         from ..degrade import usable
+        from ..fmi3 import system_in_version
         from ..fmu_loader import check_system
         from ..master import load_models
 
         self.study = load_study(args.study) if args.study else Study()
         self.name = self.study.name or (Path(args.study).stem if args.study else "custom")
         self.scenario = _scenario(args, self.study)
-        base = _base_system(args, self.study, self.scenario)
+        self.fmi = check_fmi(args.fmi)
+        base = system_in_version(_base_system(args, self.study, self.scenario), self.fmi)
         self.design = _design(args, self.study)
         ctrl_spec = args.controller.split(",") if args.controller else self.study.controllers
         controllers: dict[str, str] = {}
@@ -285,6 +288,7 @@ class Plan:
                 system = with_controller(base, controllers[label])
                 if self.scenario is not None:
                     system = self.scenario.apply_controller_parameters(system)
+                system = system_in_version(system, self.fmi)
             models = load_models(system, fmu_dir=args.fmu_dir)
             for n in list(sets) + self.design.names:
                 check_param_name(system, n, models)
@@ -348,7 +352,8 @@ class Plan:
 
     def describe(self) -> dict:
         return {
-            "study": self.name, "digest": self.digest(), "settings": self.settings(), "columns": self.columns,
+            "study": self.name, "digest": self.digest(), "fmi": self.fmi, "settings": self.settings(),
+            "columns": self.columns,
             "grid": [{"name": a.name, "values": a.values, "log": a.log} for a in self.design.grid],
             "random": [{"name": r.name, "distribution": r.dist.text} for r in self.design.random],
             "samples": self.design.samples, "seed": self.design.seed,
@@ -400,13 +405,22 @@ def settings_differences(old: Any, new: Any, limit: int = 4) -> str:
     return text
 
 
+def check_fmi(fmi: Any) -> int:
+    """The ``--fmi`` of a sweep or a benchmark: 2 or 3, else ConfigError (one line)."""
+    if isinstance(fmi, bool) or fmi not in (2, 3):
+        raise ConfigError(f"--fmi {fmi!r}: the FMI version of the built-in FMUs is 2 (the default) or 3")
+    return int(fmi)
+
+
 def check_resume(table: Path | None, meta: Path | None, digest: str, resume: bool, kind: str,
-                 other: str, settings: Any = None) -> None:
+                 other: str, settings: Any = None, fmi: int | None = None) -> None:
     """Refuse, with one line, to write into a folder that holds a run table (``summary.csv``,
     ``runs.csv``) unless ``resume``; and to resume from one whose description ``meta``
-    (``sweep.json``, ``bench.json``) records another ``digest``. The refusal says what
-    differs: ``settings`` (this study's) against the ``settings`` recorded in ``meta``, new
-    value and old; ``other`` says what may differ when ``meta`` records no settings."""
+    (``sweep.json``, ``bench.json``) records another ``digest`` or another FMI version
+    ``fmi`` (its ``fmi``; a record without one is of FMI 2.0, written before ``--fmi``). The
+    refusal says what differs: the FMI version, then ``settings`` (this study's) against the
+    ``settings`` recorded in ``meta``, new value and old; ``other`` says what may differ when
+    ``meta`` records no settings."""
     if table is not None and table.exists() and not resume:
         raise ConfigError(f"{table} exists: pass --resume to continue that {kind}, or choose another --out")
     if resume and meta is not None and meta.is_file():
@@ -416,10 +430,15 @@ def check_resume(table: Path | None, meta: Path | None, digest: str, resume: boo
             old = {}
         if not isinstance(old, dict):
             old = {}
-        if old.get("digest") != digest:
+        version = ""
+        if fmi is not None and old.get("fmi", 2) != fmi:
+            version = f"fmi: {json.dumps(old.get('fmi', 2))} -> {fmi}"
+        if old.get("digest") != digest or version:
             diff = ""
             if settings is not None and isinstance(old.get("settings"), dict):
-                diff = settings_differences(old["settings"], json.loads(json.dumps(settings, default=str)))
+                diff = settings_differences(old["settings"], json.loads(json.dumps(settings, default=str)),
+                                            limit=3 if version else 4)
+            diff = "; ".join(d for d in (version, diff) if d)
             what = f"{other.split(' (')[0]}; what differs (recorded -> now): {diff}" if diff else other
             raise ConfigError(f"--resume: {meta.parent} holds {what}; use another --out")
 
@@ -633,7 +652,7 @@ def run_sweep(args: SweepOptions, echo=None) -> SweepOutcome:
     summary_path = out / "summary.csv" if out is not None else None
     sweep_json = out / "sweep.json" if out is not None else None
     check_resume(summary_path, sweep_json, plan.digest(), args.resume, "sweep",
-                 "another study (its systems or FMUs differ from this one's)", plan.settings())
+                 "another study (its systems or FMUs differ from this one's)", plan.settings(), plan.fmi)
     client = cluster = None
     if args.dask:
         from .execute import dask_client
@@ -649,7 +668,7 @@ def run_sweep(args: SweepOptions, echo=None) -> SweepOutcome:
             check_study_folder(out, "sweep")    # not into a run, a comparison or a benchmark
             check_resume(summary_path, sweep_json, plan.digest(), args.resume, "sweep",
                          "another study (its systems or FMUs differ from this one's)",
-                         plan.settings())   # again, claimed
+                         plan.settings(), plan.fmi)   # again, claimed
             remove_stale(out)          # temporary files of a killed earlier run of this command
         summary = Summary(summary_path, plan.columns, args.resume)
         if args.retry_failed:
