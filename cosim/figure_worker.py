@@ -8,12 +8,22 @@ Contract:
   interpreter of this process, this ``cosim`` package first on its path; ``n=None``:
   :func:`default_workers`). Each imports matplotlib and :mod:`cosim.plots`, draws one
   throw-away figure in memory (the font and text caches loaded) unless the job is waiting
-  already, and waits for one job on its stdin. Nothing is started when ``n`` is 0 or this
-  process's interpreter is not a Python executable (:func:`cosim.processes.python_executable`:
-  Python embedded in another program).
+  already, says it is ready (a line ``READY_LINE`` on its stdout) and waits for one job on
+  its stdin. On Linux that warm-up runs in a thread of its own at the lowest priority
+  (nice 19: Linux keeps a nice value per thread), so that it only takes CPU time the run and
+  its results writer leave idle; the thread that reads the job and draws keeps the priority
+  the worker started with, so the drawing after the loop runs at once. Nothing is started
+  when ``n`` is 0 or this process's interpreter is not a Python executable
+  (:func:`cosim.processes.python_executable`: Python embedded in another program).
 * ``submit(figures, csv_path, out_dir, dpi, subtitle)`` sends each worker its share of the
   figures (round robin, in order) and returns at once; ``wait()`` returns the written paths
-  in the order of ``figures``. The worker draws its share with :func:`draw_shared` (with
+  in the order of ``figures``. A worker still warming up when the figures are submitted
+  gives its warm-up thread its priority back as the job arrives, where the system lets a
+  process raise a priority (root with CAP_SYS_NICE, or an RLIMIT_NICE that allows it:
+  :func:`can_restore_priority`); where it does not, and no CPU would be left for the
+  warm-up once this process waits (:func:`_cpu_for_warm_up`: at the lowest priority it
+  would wait for the machine's other jobs), the worker gets no job: it is ended, and its
+  share is drawn in this process. The worker draws its share with :func:`draw_shared` (with
   two CPUs, it and a forked copy of it each draw half): the files are those an in-process
   :func:`cosim.plots.make_figures` writes (the same function on the same rows). A share
   whose worker could not start, died, or reported an error is drawn in this process by
@@ -30,8 +40,8 @@ by ``RESULT_PREFIX`` (anything else a library prints there is ignored).
 
 ``COSIM_FIGURE_WORKERS`` (an integer >= 0; any other value is ignored with one warning line
 on stderr) overrides the number of workers
-(:func:`default_workers`: 1 when a CPU is idle when the run starts and matplotlib is not
-imported yet, else 0).
+(:func:`default_workers`: 1 when this process may use two CPUs or more, one of them is idle
+when the run starts and matplotlib is not imported yet, else 0).
 """
 from __future__ import annotations
 
@@ -39,13 +49,18 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import warnings
 from pathlib import Path
 
-from .processes import idle_cpus, ignored_setting, python_executable, usable_cpus
+from .processes import add_background, discard_background, idle_cpus, ignored_setting, python_executable, usable_cpus
 
 #: the line of the worker's stdout that carries its answer starts with this
 RESULT_PREFIX = "cosim-figure-worker:"
+#: the worker's line on stdout once it is warm (matplotlib imported, a figure drawn)
+READY_LINE = "cosim-figure-worker-ready"
+#: the nice value of the worker's warm-up thread (Linux), the lowest priority there is
+WARM_UP_NICE = 19
 #: seconds to wait for a killed worker to be reaped
 CLOSE_TIMEOUT_S = 5.0
 ENV_WORKERS = "COSIM_FIGURE_WORKERS"
@@ -54,9 +69,11 @@ ENV_WORKERS = "COSIM_FIGURE_WORKERS"
 def default_workers() -> int:
     """Workers for one run's figures: ``$COSIM_FIGURE_WORKERS`` if set to an integer >= 0;
     else 0 when matplotlib is imported in this process already (drawing here costs less
-    than importing it again elsewhere); else 1 when a CPU of this process's is idle now
-    (:func:`idle_cpus` >= 1: one co-simulates, one draws), else 0: on a machine whose cores
-    are all busy a worker would only add its own start-up to the CPU time."""
+    than importing it again elsewhere) or this process may use one CPU only (the worker
+    could never run beside the run: it would only add its own start-up); else 1 when a CPU
+    of this process's is idle now (:func:`idle_cpus` >= 1: one co-simulates, one draws),
+    else 0: on a machine whose cores are all busy a worker would only add its own start-up
+    to the CPU time."""
     text = os.environ.get(ENV_WORKERS, "").strip()
     if text:
         try:
@@ -68,7 +85,7 @@ def default_workers() -> int:
         ignored_setting(ENV_WORKERS, text, "a whole number >= 0")
     if "matplotlib" in sys.modules:       # imported here already: drawing here is cheaper
         return 0
-    return 1 if idle_cpus() >= 1.0 else 0
+    return 1 if usable_cpus() >= 2 and idle_cpus() >= 1.0 else 0
 
 
 def _figure_dicts(figures) -> list[dict]:
@@ -89,6 +106,59 @@ def _figure_specs(dicts: list[dict]):
     return [FigureSpec(file=d["file"], title=d["title"], ylabel=d["ylabel"],
                        series=[SeriesSpec(label=s["label"], column=s.get("column"), expr=s.get("expr"))
                                for s in d["series"]], zoom_from=d.get("zoom_from")) for d in dicts]
+
+
+def _ready(proc) -> bool | None:
+    """Whether the worker ``proc`` has said it is ready (:data:`READY_LINE` on its stdout,
+    read here without waiting); None where that cannot be known without waiting (no
+    ``select`` on pipes: Windows) or the worker has closed its stdout (it died: its share is
+    drawn here by :meth:`FigureWorkers.wait`)."""
+    ready = getattr(proc, "cosim_ready", False)
+    if ready:
+        return True
+    try:
+        import select
+        while select.select([proc.stdout], [], [], 0)[0]:
+            line = proc.stdout.readline()
+            if not line:
+                return None
+            if line.strip() == READY_LINE:
+                proc.cosim_ready = True
+                return True
+    except (OSError, ValueError, TypeError, ImportError):
+        return None
+    return False
+
+
+_CAN_RESTORE: list = []
+
+
+def can_restore_priority() -> bool:
+    """Whether a thread of this process (and so of a worker it starts: the same user,
+    capabilities and limits) given the lowest priority can be given its priority back:
+    tried once per process on a thread of its own (Linux; False elsewhere)."""
+    if not _CAN_RESTORE:
+        result = []
+
+        def attempt() -> None:
+            tid = threading.get_native_id()
+            try:
+                base = os.getpriority(os.PRIO_PROCESS, tid)
+                result.append(lower_thread_priority() and restore_priority(tid, base))
+            except (OSError, AttributeError):
+                result.append(False)
+        thread = threading.Thread(target=attempt, name="cosim-priority-probe", daemon=True)
+        thread.start()
+        thread.join()
+        _CAN_RESTORE.append(bool(result and result[0]))
+    return _CAN_RESTORE[0]
+
+
+def _cpu_for_warm_up() -> bool:
+    """Whether a CPU is left for the workers still warming up once this process waits: at
+    the lowest priority they only get one that no other task wants (:func:`idle_cpus`, which
+    leaves their own warm-up threads out)."""
+    return idle_cpus() >= 1.0
 
 
 class FigureWorkers:
@@ -114,6 +184,7 @@ class FigureWorkers:
                     stdout=subprocess.PIPE, env=env, text=True, close_fds=True))
             except OSError:
                 break
+            add_background(self.procs[-1].pid)      # its warm-up leaves the CPUs to the run's processes
 
     def __enter__(self):
         return self
@@ -126,6 +197,11 @@ class FigureWorkers:
         self._figures = list(figures)
         self._args = (str(Path(csv_path).absolute()), str(Path(out_dir).absolute()), int(dpi), str(subtitle))
         procs = [p for p in self.procs if p.poll() is None]
+        waiting = [p for p in procs if _ready(p) is False]
+        if waiting and not _cpu_for_warm_up() and not can_restore_priority():
+            for p in waiting:          # its warm-up would wait for the machine's other jobs: drawn here
+                p.kill()
+            procs = [p for p in procs if p not in waiting]
         shares = [list(range(i, len(self._figures), len(procs))) for i in range(len(procs))] if procs else []
         self._jobs = []
         for proc, share in zip(procs, shares):
@@ -183,6 +259,7 @@ class FigureWorkers:
         that got no job, or whose answer was not collected, is killed at once; one that
         answered is reaped."""
         for proc in self.procs:
+            discard_background(proc.pid)
             try:
                 if proc.poll() is None:
                     proc.kill()
@@ -294,24 +371,89 @@ def _job_waiting() -> bool:
         return False
 
 
+def lower_thread_priority(tid: int | None = None, nice: int = WARM_UP_NICE) -> bool:
+    """Give the thread ``tid`` of this process (None: the calling thread), and only it, the
+    nice value ``nice`` (never a higher priority than it has); True if done. Linux only,
+    where a nice value belongs to a thread (``setpriority`` of a thread id): elsewhere it
+    belongs to the whole process, whose drawing must keep its priority, so nothing is
+    changed there."""
+    if not sys.platform.startswith("linux") or not hasattr(os, "setpriority"):
+        return False
+    try:
+        tid = threading.get_native_id() if tid is None else tid
+        os.setpriority(os.PRIO_PROCESS, tid, max(nice, os.getpriority(os.PRIO_PROCESS, tid)))
+        return True
+    except (OSError, AttributeError):
+        return False
+
+
+def restore_priority(tid: int, nice: int) -> bool:
+    """Give the thread ``tid`` of this process the nice value ``nice`` again; True if done
+    (False where the system does not let this process raise a priority: :func:`can_restore_priority`)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, tid, nice)
+        return os.getpriority(os.PRIO_PROCESS, tid) == nice
+    except (OSError, AttributeError):
+        return False
+
+
+def _warm_up_all(job_arrived: threading.Event | None = None) -> None:
+    """The worker's warm-up: :mod:`cosim.plots` (numpy, the readers), then matplotlib and a
+    throw-away figure unless the job is there already (then it would only delay it); then
+    the ready line. Never raises: the job's own drawing reports what is wrong."""
+    try:
+        import cosim.plots  # noqa: F401
+        if not (job_arrived is not None and job_arrived.is_set()) and not _job_waiting():
+            _warm_up()
+    except Exception:
+        pass
+    try:
+        sys.stdout.write(READY_LINE + "\n")
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        pass
+
+
+def start_warm_up() -> tuple:
+    """(the thread warming up at the lowest priority, the event to set when the job has
+    arrived), or (None, None) after warming up in this thread, where a thread of its own
+    would not run at a lower priority (not Linux). The event's ``nice`` is the priority the
+    worker started with, which the thread gets back when the job arrives where that is
+    allowed (:func:`restore_priority`)."""
+    if not sys.platform.startswith("linux"):
+        _warm_up_all()
+        return None, None
+    job_arrived = threading.Event()
+    try:
+        job_arrived.nice = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    except (OSError, AttributeError):
+        job_arrived.nice = None
+
+    thread = threading.Thread(target=_warm_up_all, args=(job_arrived,), name="cosim-figure-warm-up", daemon=True)
+    thread.start()
+    lower_thread_priority(thread.native_id)      # before the job can arrive (it is read after this)
+    return thread, job_arrived
+
+
 def main() -> int:
-    """The worker: warm up, read one job from stdin, draw it, answer on stdout. Ctrl-C is
-    the parent's to handle (it ends the worker); a parent that dies closes the worker's
-    stdin, and the worker exits."""
+    """The worker: warm up (a thread at the lowest priority, :func:`start_warm_up`), read one
+    job from stdin, wait for the warm-up to end (at the worker's own priority where that can
+    be given back), draw the job at the worker's own priority, answer on stdout. Ctrl-C is the parent's to handle (it ends the worker); a parent that
+    dies closes the worker's stdin, and the worker exits."""
     import signal
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     except (ValueError, OSError, AttributeError):  # pragma: no cover
         pass
-    try:
-        import cosim.plots  # noqa: F401  (numpy, the readers)
-        if not _job_waiting():               # else the warm-up would only delay the job
-            _warm_up()
-    except Exception:
-        pass                                 # the job's own drawing reports what is wrong
+    thread, job_arrived = start_warm_up()
     line = sys.stdin.readline()
     if not line.strip():                     # closed without a job: the run needs no figures
-        return 0
+        os._exit(0)                          # (the warm-up thread may be importing still)
+    if thread is not None:
+        job_arrived.set()
+        if thread.is_alive() and job_arrived.nice is not None:     # the rest of it at the worker's priority
+            restore_priority(thread.native_id, job_arrived.nice)
+        thread.join()                        # its imports are the drawing's
     try:
         job = json.loads(line)
         paths = draw_shared(_figure_specs(job["figures"]), job["csv"], job["out"], dpi=int(job["dpi"]),

@@ -26,14 +26,53 @@ def usable_cpus() -> int:
         return os.cpu_count() or 1
 
 
+#: processes this one started whose threads may run at a low priority (a figure worker's
+#: warm-up, cosim.figure_worker): their running threads of nice >= BACKGROUND_NICE take only
+#: a CPU that no other task wants, so :func:`idle_cpus` does not count them
+_BACKGROUND: set = set()
+BACKGROUND_NICE = 10
+
+
+def add_background(pid: int) -> None:
+    """Note a helper process whose low-priority threads :func:`idle_cpus` leaves out."""
+    _BACKGROUND.add(int(pid))
+
+
+def discard_background(pid: int) -> None:
+    _BACKGROUND.discard(int(pid))
+
+
+def background_running() -> int:
+    """Threads of the :func:`add_background` processes that are running or runnable now at a
+    nice value >= BACKGROUND_NICE (Linux, /proc/PID/task/TID/stat; 0 elsewhere)."""
+    n = 0
+    for pid in list(_BACKGROUND):
+        try:
+            tids = os.listdir(f"/proc/{pid}/task")
+        except OSError:              # ended (or no /proc)
+            continue
+        for tid in tids:
+            try:
+                with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+                # fields from the state (stat field 3) on: the nice value is field 19
+                n += fields[0] == "R" and int(fields[16]) >= BACKGROUND_NICE
+            except (OSError, ValueError, IndexError):
+                continue
+    return n
+
+
 def idle_cpus() -> float:
     """Usable CPUs minus the tasks that want one now besides this process: the
     instantaneous count of runnable tasks (Linux, /proc/loadavg), else the 1-minute load
-    average; all usable CPUs where neither exists."""
+    average; all usable CPUs where neither exists. The low-priority threads of this
+    process's helpers (:func:`add_background`) are not counted: they only take a CPU that
+    nothing else wants."""
     cpus = usable_cpus()
     try:
         with open("/proc/loadavg") as f:
             others = int(f.read().split()[3].split("/")[0]) - 1      # this process is running
+        others -= background_running()
     except (OSError, ValueError, IndexError):
         try:
             others = os.getloadavg()[0]

@@ -57,11 +57,23 @@ def drawn_in_process(runs, tmp_path):
     return run, figures, ref, out
 
 
+def wait_ready(workers, timeout=120.0):
+    """Until every worker has said it is ready (a worker still warming up when the figures
+    are submitted to it is ended on a busy machine, and its share drawn here)."""
+    import time
+    from cosim.figure_worker import _ready
+    end = time.monotonic() + timeout
+    while not all(_ready(p) for p in workers.procs):
+        assert time.monotonic() < end, "the workers never said they were ready"
+        time.sleep(0.05)
+
+
 def test_workers_draw_what_make_figures_draws(runs, tmp_path):
     run, figures, ref, out = drawn_in_process(runs, tmp_path)
     with FigureWorkers(2) as workers:
         procs = list(workers.procs)
         assert len(procs) == 2
+        wait_ready(workers)
         workers.submit(figures, run / "results.csv", out, subtitle="what ran")
         paths = workers.wait()
     assert [p.name for p in paths] == FIGURES
@@ -216,3 +228,139 @@ def test_a_run_uses_the_worker_started_before_parsing(monkeypatch, tmp_path, fmu
     assert len(started) == 1 and all(p.returncode is not None for p in started[0])
     assert sorted(p.name for p in (tmp_path / "run").glob("*.png")) == [
         "fig2_friction.png", "fig3_load.png", "fig4_position.png", "fig5_tracking_error.png", "fig6_control.png"]
+
+
+LINUX = __import__("sys").platform.startswith("linux")
+
+_SPY_WORKER = r"""
+import json, os, sys, threading
+import cosim.figure_worker as w
+seen = {"main": os.getpriority(os.PRIO_PROCESS, threading.get_native_id())}
+real_warm_up, real_draw = w._warm_up, w.draw_shared
+def warm_up():
+    seen["warm_up"] = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    real_warm_up()
+def draw(*a, **k):
+    seen["draw"] = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    sys.stderr.write(json.dumps(seen) + "\n")
+    sys.stderr.flush()
+    return real_draw(*a, **k)
+w._warm_up, w.draw_shared = warm_up, draw
+w.main()
+"""
+
+
+@pytest.mark.skipif(not LINUX, reason="a nice value per thread is Linux's")
+def test_the_warm_up_runs_at_the_lowest_priority_and_the_drawing_does_not(runs, tmp_path):
+    """The worker's warm-up (matplotlib's import, a throw-away figure) leaves the CPUs to the
+    run and its results writer; the job is drawn at the priority the worker started with."""
+    import os
+    import subprocess
+    import sys
+    from cosim.figure_worker import READY_LINE, RESULT_PREFIX, _figure_dicts
+    run, figures, ref, out = drawn_in_process(runs, tmp_path)
+    proc = subprocess.Popen([sys.executable, "-c", _SPY_WORKER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == READY_LINE      # warm: the job comes after the warm-up
+        job = {"figures": _figure_dicts(figures), "csv": str(run / "results.csv"), "out": str(out), "dpi": 120,
+               "subtitle": "what ran"}
+        answer, err = proc.communicate(json.dumps(job) + "\n", timeout=120)
+    finally:
+        proc.kill()
+        proc.wait()
+    seen = json.loads(err.strip().splitlines()[-1])
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    assert seen == {"main": base, "warm_up": 19, "draw": base}
+    assert json.loads(answer.strip().splitlines()[-1][len(RESULT_PREFIX):])["ok"]
+    for name in FIGURES:
+        assert (out / name).read_bytes() == (ref / name).read_bytes(), name
+
+
+def stopped_worker(monkeypatch, idle: float, can_restore: bool):
+    """One worker, stopped (SIGSTOP) before it could say it is ready, on a machine with
+    ``idle`` CPUs left, where a priority can (or cannot) be given back."""
+    import signal
+    from cosim import figure_worker
+    monkeypatch.setattr(figure_worker, "idle_cpus", lambda: idle)
+    monkeypatch.setattr(figure_worker, "can_restore_priority", lambda: can_restore)
+    workers = FigureWorkers(1)
+    workers.procs[0].send_signal(signal.SIGSTOP)
+    assert figure_worker._ready(workers.procs[0]) is False
+    return workers
+
+
+@pytest.mark.skipif(not LINUX, reason="the warm-up runs at a lower priority on Linux only")
+def test_a_worker_still_warming_up_on_a_busy_machine_gets_no_job(runs, tmp_path, monkeypatch):
+    """At the lowest priority, its warm-up would wait for the machine's other jobs: the
+    figures are drawn here at once, the same files, and the worker is ended."""
+    import signal
+    run, figures, ref, out = drawn_in_process(runs, tmp_path)
+    with stopped_worker(monkeypatch, idle=0.0, can_restore=False) as workers:
+        proc = workers.procs[0]
+        workers.submit(figures, run / "results.csv", out, subtitle="what ran")
+        proc.wait(timeout=30)
+        assert proc.returncode == -signal.SIGKILL
+        paths = workers.wait()
+    assert [p.name for p in paths] == FIGURES
+    for name in FIGURES:
+        assert (out / name).read_bytes() == (ref / name).read_bytes(), name
+
+
+@pytest.mark.skipif(not LINUX, reason="the warm-up runs at a lower priority on Linux only")
+@pytest.mark.parametrize("idle, can_restore", [(1.0, False), (0.0, True)])
+def test_a_worker_still_warming_up_gets_the_job_where_it_can_finish(runs, tmp_path, monkeypatch, idle, can_restore):
+    """A CPU is left for its warm-up, or the worker gives the warm-up its priority back as
+    the job arrives: the worker draws the figures."""
+    import signal
+    run, figures, ref, out = drawn_in_process(runs, tmp_path)
+    with stopped_worker(monkeypatch, idle=idle, can_restore=can_restore) as workers:
+        proc = workers.procs[0]
+        workers.submit(figures, run / "results.csv", out, subtitle="what ran")
+        assert proc.poll() is None
+        proc.send_signal(signal.SIGCONT)
+        paths = workers.wait()
+        assert proc.returncode == 0
+    assert [p.name for p in paths] == FIGURES
+    for name in FIGURES:
+        assert (out / name).read_bytes() == (ref / name).read_bytes(), name
+
+
+def test_no_worker_on_a_single_usable_cpu(monkeypatch):
+    """The worker could never run beside the run: it would only add its own start-up."""
+    import sys
+    from cosim import figure_worker
+    monkeypatch.delenv("COSIM_FIGURE_WORKERS", raising=False)
+    monkeypatch.delitem(sys.modules, "matplotlib", raising=False)
+    monkeypatch.setattr(figure_worker, "idle_cpus", lambda: 1.0)
+    monkeypatch.setattr(figure_worker, "usable_cpus", lambda: 1)
+    assert default_workers() == 0
+    monkeypatch.setattr(figure_worker, "usable_cpus", lambda: 2)
+    assert default_workers() == 1
+
+
+@pytest.mark.skipif(not LINUX, reason="/proc/PID/task")
+def test_idle_cpus_leaves_out_the_low_priority_threads_of_helpers():
+    """A helper's thread at the lowest priority takes only a CPU nothing else wants: the
+    results writer and the figure worker's decisions do not count it as a task that wants one."""
+    import subprocess
+    import sys
+    import time
+    from cosim import processes
+    spin = [sys.executable, "-c", "while True: pass"]
+    low = subprocess.Popen(["nice", "-n", "19", *spin])
+    normal = subprocess.Popen(spin)
+    try:
+        processes.add_background(low.pid)
+        processes.add_background(normal.pid)
+        end = time.monotonic() + 10
+        while processes.background_running() != 1:      # the low one, running (a spin is always runnable)
+            assert time.monotonic() < end
+            time.sleep(0.01)
+        processes.discard_background(low.pid)
+        assert processes.background_running() == 0
+    finally:
+        for p in (low, normal):
+            processes.discard_background(p.pid)
+            p.kill()
+            p.wait()
