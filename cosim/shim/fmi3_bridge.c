@@ -414,6 +414,14 @@ static int new_slave(Slave* s, const char* where)
     }
     free_slave_objects(s);
     s->slave = slave;
+    /* the slave runs as FMI 3.0: one whose class declares fmi_version (the project's ServoSlave)
+     * names the FMI 3.0 functions in its messages (fmi3Reset, not fmi2Reset); nothing else is set
+     * on a class of one's own */
+    if (PyObject_HasAttrString(slave, "fmi_version")) {
+        PyObject* three = PyLong_FromLong(3);
+        if (three == NULL || PyObject_SetAttrString(slave, "fmi_version", three) != 0) PyErr_Clear();
+        Py_XDECREF(three);
+    }
     s->queue = PyObject_CallMethod(slave, "_get_log_queue", NULL);
     s->get_real = PyObject_GetAttrString(slave, "get_real");
     s->set_real = PyObject_GetAttrString(slave, "set_real");

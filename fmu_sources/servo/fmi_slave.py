@@ -18,7 +18,8 @@ Error contract, valid in any FMI master: parameters are checked when initialisat
 ends and inputs when a step starts; a fixed parameter set after initialisation, a step
 size that is not a finite number > 0 and a step that does not start where the previous
 one ended (or at the start time, or at a restored FMU state) are refused. A problem is
-logged with status ``fmi2Error`` and a message naming the variable, its value, the
+logged with status ``fmi2Error`` (``fmi3Error`` in the FMI 3.0 FMU, whose messages name the
+FMI 3.0 functions: :attr:`ServoSlave.fmi_version`) and a message naming the variable, its value, the
 allowed range and the time (an exception in the model's code: its type, its text and the
 file and line where it rose in that code, :func:`where`); the call then fails. (pythonfmu's own binary cannot return fmi2Error from Python; the build
 wraps it in a small C shim that turns a call during which the slave logged an error
@@ -161,6 +162,10 @@ class ServoSlave(Fmi2Slave):
     #: vector set of the inputs then leaves the outputs as they are instead of marking them
     #: for recomputation (a subclass may set it in :meth:`initialize_state`)
     inputs_feed_outputs: bool = True
+    #: the FMI version the instance is driven in, for the FMI functions its messages name: 2
+    #: (pythonfmu's binary), or 3, set on every slave it makes by the FMI 3.0 bridge
+    #: (cosim/shim/fmi3_bridge.c), which sets it on a slave whose class declares it
+    fmi_version: int = 2
 
     author = "servo-cosim developers"
     license = "MIT"
@@ -247,16 +252,22 @@ class ServoSlave(Fmi2Slave):
             self._dirty = True
         return setter
 
+    def fmi_function(self, name: str) -> str:
+        """The FMI function ``name`` (``"Reset"``) of the version this instance runs in:
+        ``fmi2Reset`` or ``fmi3Reset`` (:attr:`fmi_version`)."""
+        return f"fmi{3 if self.fmi_version == 3 else 2}{name}"
+
     def _parameter_setter(self, name):
-        """Setter of a fixed parameter: refused (fmi2Error, value kept) once initialisation
-        has ended, as FMI 2.0 allows fixed parameters to change only before that."""
+        """Setter of a fixed parameter: refused (fmi2Error / fmi3Error, value kept) once
+        initialisation has ended, as FMI 2.0 and 3.0 allow fixed parameters to change only
+        before that."""
         mark = self._marking_setter(name)
 
         def setter(value):
             if self._initialized:
                 self.log(f"{self.modelName}: parameter {name} is fixed and cannot be set after "
                          f"initialisation (value {value!r} refused, {getattr(self, name)!r} kept; "
-                         "fmi2Reset and initialise again to change it)", Fmi2Status.error)
+                         f"{self.fmi_function('Reset')} and initialise again to change it)", Fmi2Status.error)
                 return
             mark(value)
         return setter
