@@ -1009,13 +1009,14 @@ def _fmi_arg(fmi) -> int:
     return int(fmi)
 
 
-def _in_version(system: System, fmi: int, backend: str = "fmi") -> System:
+def _in_version(system: System, fmi: int) -> System:
     """``system`` with its built-in FMUs in FMI version ``fmi`` (cosim.fmi3.system_in_version:
-    3 names ``AFSMC`` ``AFSMC_fmi3``); the ``--fmi`` of run, compare, sweep and bench."""
+    3 names ``AFSMC`` ``AFSMC_fmi3``); the ``--fmi`` of run, compare, sweep and bench. With
+    ``--backend direct`` too: the master reads the FMI 3.0 modelDescriptions and runs the
+    models' classes, which are the same for both versions (cosim.direct), so the rows are
+    those of FMI 2.0."""
     if fmi == 2:
         return system
-    if backend != "fmi":
-        raise ConfigError(f"--fmi {fmi} goes with --backend fmi (--backend {backend} runs no FMU)")
     from .fmi3 import system_in_version
     return system_in_version(system, fmi)
 
@@ -1030,7 +1031,7 @@ def _run(system=None, *, scenario=None, controller=None, plant=None, params=None
     fmu_dir = _fmu_dir(fmu_dir)
     setup = _assemble(system, scenario=scenario, controller=controller, plant=plant, params=params,
                       stop_time=stop_time, step=step, algorithm=algorithm, fmu_dir=fmu_dir)
-    setup.system = _in_version(setup.system, fmi, backend)
+    setup.system = _in_version(setup.system, fmi)
     return _run_prepared(setup, fmu_dir, out, overwrite, figures, progress, backend, read_back=read_back,
                          figure_workers=figure_workers)
 
@@ -1082,7 +1083,7 @@ def compare_controllers(controllers=("afsmc", "smc", "pid"), system=None, *, sce
     base = _assemble(kw.pop("system"), **kw, fmu_dir=fmu_dir)
     if "controller" not in base.system.instances:
         raise ConfigError("--controller: the system has no instance named 'controller'")
-    base.system = _in_version(base.system, fmi, backend)
+    base.system = _in_version(base.system, fmi)
     fmus = {label: _controller_fmu(c) for label, c in labels.items()}
     inputs = base.inputs + [Path(f) for f in fmus.values() if f.lower().endswith(".fmu")]
 
@@ -1093,7 +1094,7 @@ def compare_controllers(controllers=("afsmc", "smc", "pid"), system=None, *, sce
             s = with_controller(base.system, fmu)
             if base.scenario is not None:
                 s = base.scenario.apply_controller_parameters(s)
-            out_s[label] = _check(_in_version(s, fmi, backend), base.sets, fmu_dir)
+            out_s[label] = _check(_in_version(s, fmi), base.sets, fmu_dir)
         return out_s
 
     def run_all(work: Path, keep: bool, draw: bool) -> dict:

@@ -27,6 +27,10 @@ Contract of :class:`DirectInstance` (the same interface as
 * only the project's built-in models run directly: an instance whose ``fmu`` is a file
   is refused (one line, :class:`~cosim.errors.ConfigError`) unless the file is an FMU
   built here from exactly the current sources (``resources/build_info.json``);
+* a model's FMI 3.0 FMU (``AFSMC_fmi3``, ``--fmi 3``) runs the same class as its FMI 2.0 FMU,
+  so the rows are the same; the instance stands for the FMU whose modelDescription the
+  master read, and its failures name that FMU's FMI functions (fmi3DoStep, as the FMI
+  path says them);
 * ``DirectInstance(..., compiled=True)`` runs the slave class bundled in the instance's FMU
   (its package, with the compiled modules the FMU ships, see ``fmu_sources/servo/compiled.py``)
   instead of ``fmu_sources/``: the same arithmetic as the FMI backend, for measuring what
@@ -46,7 +50,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .errors import ConfigError, SimulationError
-from .fmu_loader import LOG_LINES_KEPT, STATUS_NAMES, FmuInstance, ModelInfo, within_limits
+from .fmu_loader import FMI_FUNCTIONS, LOG_LINES_KEPT, STATUS_NAMES, FmuInstance, ModelInfo, within_limits
 
 BACKENDS = ("fmi", "direct")
 #: default of ``DirectInstance(compiled=...)``: False, the classes of fmu_sources/ (for a
@@ -62,19 +66,22 @@ def _builtin_models() -> dict:
 
 
 def direct_model_name(system, instance: str) -> str:
-    """The built-in model an instance runs in-process, or ConfigError (one line)."""
+    """The built-in model an instance runs in-process, or ConfigError (one line). A model's
+    FMI 3.0 FMU (``AFSMC_fmi3``, or its file built here) runs the same class as its FMI 2.0 FMU."""
     spec = system.instances[instance]
     models = _builtin_models()
     path = system.fmu_path(instance)
     if path is None:
-        if spec.fmu not in models:
+        from .build import builtin_model
+        try:
+            return builtin_model(spec.fmu)[0]
+        except ConfigError:
             raise ConfigError(f"--backend direct: instance '{instance}': unknown built-in model "
-                              f"{spec.fmu!r}; known: {', '.join(models)}")
-        return spec.fmu
+                              f"{spec.fmu!r}; known: {', '.join(models)}") from None
     from .build import built_digest, source_digest
     digest = built_digest(Path(path))
     for name, script in models.items():
-        if digest is not None and digest == source_digest(script):
+        if digest is not None and digest in (source_digest(script), source_digest(script, 3)):
             return name
     raise ConfigError(f"--backend direct: instance '{instance}' uses the FMU file {path}, which was not "
                       f"built from this project's current sources; only the built-in models "
@@ -164,6 +171,9 @@ class DirectInstance:
         self.slave = None
         compiled = COMPILED if compiled is None else compiled
         self._cls = bundled_class(model, info.path) if compiled else model_class(model)
+        #: the FMI version of the FMU the instance stands for: its functions name the failures
+        self.fmi = 3 if info.fmi_version.startswith("3") else 2
+        self.fn = FMI_FUNCTIONS[self.fmi]
         self.in_vr = [info.variables[n].vr for n in info.inputs]
         self.out_vr = [info.variables[n].vr for n in info.outputs]
         self.set_limits({})
@@ -210,6 +220,8 @@ class DirectInstance:
 
     def _check_variables(self) -> None:
         for vname, v in self.info.variables.items():
+            if v.causality == "independent":      # FMI 3.0's time: the wrapper's, not the class's
+                continue
             var = self.slave.vars.get(v.vr)
             if var is None or var.name != vname:
                 raise SimulationError(
@@ -226,27 +238,29 @@ class DirectInstance:
         except Exception as e:
             raise SimulationError(f"instance '{self.name}': cannot instantiate {self.model} in-process: "
                                   f"{type(e).__name__}: {e}", instance=self.name,
-                                  function="fmi2Instantiate") from e
+                                  function=self.fn["instantiate"]) from e
+        if self.fmi == 3 and hasattr(self.slave, "fmi_version"):
+            self.slave.fmi_version = 3           # as the FMI 3.0 bridge tells it (its messages)
         self._instantiated = True
         self._check_variables()
-        self._call("fmi2SetupExperiment", self.slave.setup_experiment, start_time, stop_time, None)
+        self._call(self.fn["setup"], self.slave.setup_experiment, start_time, stop_time, None)
 
     def enter_initialization(self) -> None:
-        self._call("fmi2EnterInitializationMode", self.slave.enter_initialization_mode)
+        self._call(self.fn["enter"], self.slave.enter_initialization_mode)
         self._initialised = True
 
     def exit_initialization(self) -> None:
-        self._call("fmi2ExitInitializationMode", self.slave.exit_initialization_mode)
+        self._call(self.fn["exit"], self.slave.exit_initialization_mode)
 
     def set_parameters(self, params: Mapping[str, Any]) -> None:
         for name, value in params.items():
             v = self.info.variables[name]
             if v.type == "Real":
-                self._call("fmi2SetReal", self.slave.set_real, [v.vr], [float(value)])
+                self._call(self.fn["set_real"], self.slave.set_real, [v.vr], [float(value)])
             elif v.type == "Integer":
-                self._call("fmi2SetInteger", self.slave.set_integer, [v.vr], [int(value)])
+                self._call(self.fn["set_integer"], self.slave.set_integer, [v.vr], [int(value)])
             else:
-                self._call("fmi2SetBoolean", self.slave.set_boolean, [v.vr], [bool(value)])
+                self._call(self.fn["set_boolean"], self.slave.set_boolean, [v.vr], [bool(value)])
 
     # The per-step calls: what _call does, inlined (one Python call into the slave each).
     def set_inputs(self, values) -> None:
@@ -256,9 +270,9 @@ class DirectInstance:
             try:
                 slave.set_real(self.in_vr, list(map(float, values)))
             except Exception as e:
-                raise self._fatal("fmi2SetReal", e) from e
+                raise self._fatal(self.fn["set_real"], e) from e
             if slave.log_queue and self._drain_log():
-                raise self._error("fmi2SetReal")
+                raise self._error(self.fn["set_real"])
 
     def get_outputs(self) -> list:
         """All outputs as a new list: one ``get_real``; the same checks and messages as
@@ -269,9 +283,9 @@ class DirectInstance:
         try:
             values = list(map(float, slave.get_real(self.out_vr)))
         except Exception as e:
-            raise self._fatal("fmi2GetReal", e) from e
+            raise self._fatal(self.fn["get_real"], e) from e
         if slave.log_queue and self._drain_log():
-            raise self._error("fmi2GetReal")
+            raise self._error(self.fn["get_real"])
         if not within_limits(values, self.out_limit, self._min_limit):
             raise self.output_failure(values)
         return values
@@ -282,9 +296,9 @@ class DirectInstance:
         try:
             ok = slave.do_step(t, h)
         except Exception as e:
-            raise self._fatal("fmi2DoStep", e) from e
+            raise self._fatal(self.fn["step"], e) from e
         if (slave.log_queue and self._drain_log()) or ok is False:
-            raise self._error("fmi2DoStep")
+            raise self._error(self.fn["step"])
 
     def close(self) -> None:
         """terminate (if initialised and not broken); never raises."""

@@ -139,3 +139,34 @@ def test_api_refuses_a_wrong_fmi(call):
     with pytest.raises(ConfigError, match=r"^fmi=(4|True): the FMI version of the built-in FMUs is 2 \(the default\) "
                                           r"or 3$"):
         call()
+
+
+def test_backend_direct_with_fmi3_runs_the_classes_of_the_fmi3_fmus(fmus, tmp_path):
+    """--backend direct runs the models' classes, the same for both FMI versions: --fmi 3 is
+    taken (the FMI 3.0 FMUs' modelDescriptions, their names in metrics.json) and the rows are
+    those of every other way of running the same system."""
+    runs = {"fmi3-direct": ("--fmi", "3", "--backend", "direct"), "fmi2-direct": ("--backend", "direct"),
+            "fmi3": ("--fmi", "3")}
+    for out, options in runs.items():
+        p = run_cli("run", *options, "--stop-time", "1", "--no-figures", "--out", out, cwd=tmp_path, fmu_dir=fmus)
+        assert p.returncode == 0, p.stderr
+    rows = {out: (tmp_path / out / "results.csv").read_bytes() for out in runs}
+    assert rows["fmi3-direct"] == rows["fmi2-direct"] == rows["fmi3"]
+    metrics = json.loads((tmp_path / "fmi3-direct" / "metrics.json").read_text())
+    assert metrics["backend"] == "direct" and _fmus_of(tmp_path / "fmi3-direct" / "metrics.json") == {
+        "AFSMC_fmi3", "DCMotor_fmi3"}
+    # a system naming a model's FMI 3.0 FMU runs directly too, and so does compare
+    both = cosim.compare_controllers(["pid"], backend="direct", stop_time=0.5, fmu_dir=fmus, fmi=3)
+    alone = cosim.run(controller="pid", stop_time=0.5, fmu_dir=fmus)
+    assert both.results["pid"].trajectories.tobytes() == alone.trajectories.tobytes()
+
+
+def test_a_direct_failure_names_the_fmi3_function_as_the_fmu_does(fmus):
+    from cosim.errors import SimulationError
+    errors = {}
+    for backend in ("fmi", "direct"):
+        with pytest.raises(SimulationError) as e:
+            cosim.run(params={"controller.b": 0.0}, stop_time=0.5, backend=backend, fmu_dir=fmus, fmi=3)
+        errors[backend] = e.value
+    assert errors["direct"].function == errors["fmi"].function == "fmi3ExitInitializationMode"
+    assert str(errors["direct"]) == str(errors["fmi"])
