@@ -168,8 +168,8 @@ def controller(name, overrides):
 
 
 def job(a):
-    name, overrides, case = a
-    t, ref, L = make_case(*case)
+    name, overrides, case, T = a
+    t, ref, L = make_case(*case, T=T)
     return name, case, measures(simulate(*controller(name, overrides), t, ref, L))
 
 
@@ -236,7 +236,8 @@ def sensor_jobs():
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", type=Path, help="JSON object: name -> parameter overrides")
-    ap.add_argument("--quick", action="store_true", help="default only, 4 cases, no drift check")
+    ap.add_argument("--quick", action="store_true", help="default only, 4 cases of 3 s (the measures over "
+                    "t >= 2 s), no drift check: a smoke test")
     ap.add_argument("--sensors-only", action="store_true", help="only the sensor checks (noise, delay, encoder)")
     args = ap.parse_args(argv)
     if args.sensors_only:
@@ -244,12 +245,12 @@ def main(argv=None):
             print_sensors(dict(ex.map(sensor_check, sensor_jobs())))
         return 0
     variants = json.loads(args.variants.read_text()) if args.variants else dict(VARIANTS)
-    cases = CASES
+    cases, T = CASES, 10.0
     if args.quick:
-        variants, cases = {"default": {}}, CASES[:4]
+        variants, cases, T = {"default": {}}, CASES[:4], 3.0
     names = list(variants) + ["smc", "pid"]
     with ProcessPoolExecutor(2) as ex:
-        res = list(ex.map(job, [(n, variants.get(n, {}), c) for n in names for c in cases]))
+        res = list(ex.map(job, [(n, variants.get(n, {}), c, T) for n in names for c in cases]))
         drifts = [] if args.quick else list(ex.map(drift, DRIFT_VARIANTS.items()))
     tab = collections.defaultdict(dict)
     for n, c, m in res:

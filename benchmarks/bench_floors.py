@@ -2,7 +2,7 @@
 floors of issue 11, pass/fail per case.
 
     python benchmarks/bench_floors.py [--workers 2] [--resume] [--seeds train,test] [--out docs/results/bench]
-    python benchmarks/bench_floors.py --quick --out DIR   # the tiny suite, 3 s runs (a smoke test)
+    python benchmarks/bench_floors.py --quick --out DIR   # the tiny suite, 1 s runs (a smoke test)
     python benchmarks/bench_floors.py --no-run            # floors.md again from the scorecards in --out
 
 Runs, through the real command line (each run 30 s at 1 ms):
@@ -155,14 +155,14 @@ def main(argv=None) -> int:
                     help="run nothing: rebuild floors.md/.csv from the scorecards already in --out (every group "
                          "asked for must be there, e.g. a standard-train/ folder copied from another bench)")
     ap.add_argument("--quick", action="store_true",
-                    help="the tiny suite (two cases) on the first seed set, 3 s runs, no robustness suite: "
+                    help="the tiny suite (two cases) on the first seed set, 1 s runs, no robustness suite: "
                          "checks the script, measures nothing worth keeping; needs --out")
     args = ap.parse_args(argv)
     suite = "standard"
     if args.quick:
         if args.out.resolve() == (ROOT / "docs" / "results" / "bench").resolve():
             ap.error("--quick needs --out DIR (it must not replace the committed reports)")
-        suite, args.stop_time, args.no_robustness = "tiny", 3.0, True
+        suite, args.stop_time, args.no_robustness = "tiny", 1.0, True
         args.seeds = args.seeds.split(",")[0]
     sets = [s.strip() for s in args.seeds.split(",") if s.strip()]
     if not sets or any(s not in ("train", "test") for s in sets):

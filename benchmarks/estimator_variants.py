@@ -314,8 +314,8 @@ def _job(arg):
 
 
 def run_set(variant: str, which: str, quick: bool = False) -> list[dict]:
-    """Every case of ``which`` under ``variant`` (``quick``: the first two cases, 6 s)."""
-    T = 6.0 if quick else T_END
+    """Every case of ``which`` under ``variant`` (``quick``: the first two cases, 3 s)."""
+    T = 3.0 if quick else T_END
     jobs = [("dev", c, T) for c in CASES] if which == "dev" else [
         ("suite", f"{l}-{r}-s{s}", T) for s in SEEDS[which] for l in LOADS for r in REFS]
     if quick:
@@ -421,7 +421,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sets", default="dev,train,test")
     ap.add_argument("--check", action="store_true")
     ap.add_argument("--quick", action="store_true",
-                    help="a smoke test: --check, then the default and whitened variants on two development cases of 6 s")
+                    help="a smoke test: --check, then the default and whitened variants on two development cases of 3 s")
     ap.add_argument("--trace", metavar="VARIANT:CASE", help="print one case's coefficients over time, then stop")
     ap.add_argument("--out", default=str(HERE / "results" / "estimator_variants.md"))
     a = ap.parse_args(argv)

@@ -207,13 +207,13 @@ def bench_libcosim(repeats, stop=10.0):
 
 # ------------------------------------------------------------------ plant accuracy
 def bench_plant_accuracy(quick=False):
-    """Accuracy and cost of every integrator setting; ``quick``: the first second of the
+    """Accuracy and cost of every integrator setting; ``quick``: the first 0.2 s of the
     profile and the default internal-step bound only."""
     import numpy as np
     from plant_reference import simulate
     from test_plant_reference import FINE, SEGMENTS
     from fmu_sources.servo.plant_model import INTEGRATORS, PlantParams, make_stepper
-    segments = SEGMENTS[:1] if quick else SEGMENTS
+    segments = [(0.2, *SEGMENTS[0][1:])] if quick else SEGMENTS
     t0 = time.perf_counter()
     _, th_ref, om_ref = simulate(segments, FINE)
     ref_s = time.perf_counter() - t0
@@ -263,9 +263,10 @@ print(json.dumps({{"stop": {stop!r}, "wall_time_s": r.wall_time_s, "steps": r.st
 """
 
 
-def bench_memory(long_stop):
+def bench_memory(long_stop, base=10.0):
+    """Peak memory of a ``long_stop`` s run against a ``base`` s run (10 s; shorter in --quick)."""
     out = {}
-    for stop in (10.0, float(long_stop)):
+    for stop in (float(base), float(long_stop)):
         t0 = time.perf_counter()
         cp = subprocess.run([sys.executable, "-c", CHILD.format(root=str(ROOT), stop=stop)],
                             capture_output=True, text=True, cwd=str(ROOT))
@@ -274,7 +275,7 @@ def bench_memory(long_stop):
         res = json.loads(cp.stdout.strip().splitlines()[-1])
         res["process_s"] = time.perf_counter() - t0
         out[f"{stop:g}"] = res
-    a, b = out["10"], out[f"{float(long_stop):g}"]
+    a, b = out[f"{float(base):g}"], out[f"{float(long_stop):g}"]
     out["ratio_long_over_10s"] = b["vmhwm_kib"] / a["vmhwm_kib"]
     return out
 
@@ -312,7 +313,7 @@ def bench_micro(n=20000):
         st = stepper(p, 2.5e-4, 1)
         res["plant_step_1ms_default_us"] = timeit.timeit(lambda: st(x, 3.0, 1.0, 1e-3), number=n) / n * 1e6
     res["plant_advance_1ms_rk4_25us_substep_us"] = timeit.timeit(
-        lambda: pm.advance(x, 3.0, 1.0, 1e-3, p, 2.5e-5), number=2000) / 2000 * 1e6
+        lambda: pm.advance(x, 3.0, 1.0, 1e-3, p, 2.5e-5), number=min(n, 2000)) / min(n, 2000) * 1e6
     cfg = afsmc_config(defaults_of(AFSMC_PARAMETERS))
     state = afsmc_initial_state(cfg)
     res["afsmc_evaluate_us"] = timeit.timeit(
@@ -352,7 +353,7 @@ def bench_micro(n=20000):
         res["master_set_inputs_2_values_us"] = timeit.timeit(lambda: inst.set_inputs(u), number=n) / n * 1e6
         steps = iter(range(10 ** 9))   # a step starts where the previous one ended (the FMU refuses others)
         res["master_do_step_1ms_us"] = timeit.timeit(lambda: inst.do_step(next(steps) * 1e-3, 1e-3),
-                                                     number=5000) / 5000 * 1e6
+                                                     number=min(n, 5000)) / min(n, 5000) * 1e6
     finally:
         inst.close()
     res["python_call_overhead_us"] = timeit.timeit(lambda: None, number=n) / n * 1e6
@@ -798,13 +799,14 @@ def main(argv=None):
     ap.add_argument("--render-only", action="store_true",
                     help="rewrite perf.md from the measurements in perf.json, measuring nothing")
     ap.add_argument("--quick", action="store_true",
-                    help="every step once and shortened (1 s runs, one repeat, no 'before', no callgrind, 2 s memory run): "
+                    help="every step once and shortened (0.2 s runs, one repeat, no 'before', no callgrind, a 1 s "
+                         "against a 0.5 s memory run): "
                          "checks the script, measures nothing worth keeping; needs --out")
     a = ap.parse_args(argv)
     if a.quick:
         if a.out == RESULTS:
             ap.error("--quick needs --out DIR (it must not replace the committed measurements)")
-        a.repeats, a.long_stop, a.skip_before, a.skip_callgrind = 1, 2.0, True, True
+        a.repeats, a.long_stop, a.skip_before, a.skip_callgrind = 1, 1.0, True, True
     if a.render_only:
         d = json.loads((a.out / "perf.json").read_text())
         d["_out"] = a.out
@@ -814,13 +816,13 @@ def main(argv=None):
     d = {"machine": {"date": time.strftime("%Y-%m-%d %H:%M"), "cpus": os.cpu_count(),
                      "python": platform.python_version(), "platform": platform.platform()},
          "long_stop": a.long_stop}
-    stop = 1.0 if a.quick else 10.0
+    stop = 0.2 if a.quick else 10.0
     steps = [("backends", lambda: bench_backends(a.repeats, stop=stop)),
              ("libcosim", lambda: bench_libcosim(a.repeats, stop=stop)),
              ("budget", lambda: budget.bench_budget(a.repeats, stop=stop)),
              ("plant_accuracy", lambda: bench_plant_accuracy(quick=a.quick)),
-             ("micro", lambda: bench_micro(2000 if a.quick else 20000)),
-             ("profile", lambda: bench_profile(stop=0.5 if a.quick else 3.0))]
+             ("micro", lambda: bench_micro(500 if a.quick else 20000)),
+             ("profile", lambda: bench_profile(stop=0.2 if a.quick else 3.0))]
     if not a.skip_callgrind:
         steps.append(("budget_instructions", budget.bench_budget_instructions))
     if not a.skip_before:
@@ -828,7 +830,7 @@ def main(argv=None):
     if a.interleaved:
         steps.append(("interleaved", lambda: bench_interleaved(a.repeats, a.before_rev)))
     if not a.skip_memory:
-        steps.append(("memory", lambda: bench_memory(a.long_stop)))
+        steps.append(("memory", lambda: bench_memory(a.long_stop, base=0.5 if a.quick else 10.0)))
     d["machine"]["load_average_start"] = list(os.getloadavg())
     for key, fn in steps:
         t0 = time.perf_counter()

@@ -3,7 +3,7 @@
 
     python docs/sweep_report.py            # runs both studies (a few minutes on 2 cores)
     python docs/sweep_report.py --no-run   # rebuild the report from existing summaries
-    python docs/sweep_report.py --quick --out DIR   # both studies shrunk to a few short cases (~20 s)
+    python docs/sweep_report.py --quick --out DIR   # both studies shrunk to a few short cases (~10 s)
 
 Each study runs into a fresh folder beside its committed one, which it replaces only when
 the sweep succeeded (a failed or interrupted sweep leaves the committed results as they were).
@@ -29,10 +29,11 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
 FIGURES = ROOT / "docs" / "figures"
 STUDIES = {"robustness": "study_robustness", "montecarlo": "study_montecarlo"}
-#: --quick: each study on a 2 x 2 grid or 4 samples, 2.5 s per case (the report's code paths, in seconds)
+#: --quick: each study on a 2 x 2 grid or 4 samples, 0.5 s per case with the measures over t >= 0.25 s
+#: (the report's code paths, in seconds)
 QUICK = {"robustness": ["--grid", "plant.F_c=1,2.5", "--grid", "source.2.amplitude=0,10"],
          "montecarlo": ["--samples", "4"]}
-QUICK_STOP_TIME = 2.5
+QUICK_STOP_TIME, QUICK_WINDOW_START = 0.5, 0.25
 MEASURES = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s", "friction_nrmse", "load_nrmse",
             "lumped_nrmse")
 
@@ -113,7 +114,8 @@ def main(argv=None) -> int:
     stop_time = QUICK_STOP_TIME if args.quick else 10.0
     if not args.no_run:
         for study, name in STUDIES.items():
-            run_study(study, results / name, QUICK[study] + ["--stop-time", str(QUICK_STOP_TIME)] if args.quick else [])
+            run_study(study, results / name, QUICK[study] + ["--stop-time", str(QUICK_STOP_TIME), "--window-start",
+                                                             str(QUICK_WINDOW_START)] if args.quick else [])
     figures.mkdir(parents=True, exist_ok=True)
     (results / "sweep.md").write_text(report(results, figures, stop_time))
     print(f"written {results / 'sweep.md'}")

@@ -4,7 +4,8 @@ Each script is run as a user runs it (``python SCRIPT ...`` from the repository 
 subprocess) with its quick options; the test checks that it succeeds, writes what it
 says, and leaves the committed results (README, docs/, benchmarks/results/) untouched.
 The quick options are the scripts' own (``--quick`` with ``--out``), so these runs check
-the scripts' code paths; their numbers are not kept.
+the scripts' code paths; their numbers are not kept. The built-in FMUs come from the session's
+builds (``COSIM_FMU_DIR``, or ``--fmu-dir`` where a script takes one), never built again here.
 """
 from __future__ import annotations
 
@@ -21,7 +22,8 @@ from cli_helpers import cli_env, copy_fmus
 ROOT = Path(__file__).resolve().parents[1]
 DOCUMENTS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
-#: script -> (quick arguments, files it must write) with {out} the test's output folder
+#: script -> (quick arguments, files it must write) with {out} the test's output folder and {fmus}
+#: the folder of the session's FMUs
 QUICK = {
     "build_fmus.py": (["--out", "{out}/fmus", "ConstantSignal"], ["fmus/ConstantSignal.fmu"]),
     "docs/update_readme.py": (["--no-run", "--check"], []),
@@ -42,7 +44,7 @@ QUICK = {
                                   ["split.md"]),
     "benchmarks/window_spread.py": (["--quick", "--out", "{out}/spread.md"], ["spread.md", "spread.json"]),
     "benchmarks/fuzz_campaign.py": (["--cases", "10", "--cli-sample", "0", "--formats", "toml,json,csv,api",
-                                     "--out", "{out}/fuzz.md"], ["fuzz.md"]),
+                                     "--fmu-dir", "{fmus}", "--out", "{out}/fuzz.md"], ["fuzz.md"]),
     "docs/api_reference.py": (["--check"], []),
     "benchmarks/suite_time.py": (["--quick", "--out", "{out}/suite.json"], ["suite.json"]),
     "benchmarks/fmi3_calls.py": (["--steps", "100", "--repeats", "1", "--models", "DCMotor"], []),
@@ -75,8 +77,11 @@ def test_every_named_script_has_a_quick_run_here():
 
 @pytest.fixture(scope="module")
 def script_fmus(tmp_path_factory, fmu_path):
+    """The FMUs the scripts use: the cosim commands' and the fuzz campaign's (its cases copy
+    every built-in model; without --fmu-dir it would build its own in a folder beside these)."""
+    from fuzz.corpus import FMU_MODELS
     return copy_fmus(tmp_path_factory.mktemp("script_fmus"), fmu_path,
-                     ("DCMotor", "AFSMC", "SMC", "PID", "Sensor", "SineSignal"))
+                     dict.fromkeys(("DCMotor", "AFSMC", "SMC", "PID", "Sensor", "SineSignal", *FMU_MODELS)))
 
 
 def test_every_named_script_runs_in_quick_mode(tmp_path, script_fmus):
@@ -87,7 +92,7 @@ def test_every_named_script_runs_in_quick_mode(tmp_path, script_fmus):
     for i, (script, (args, _)) in enumerate(sorted(QUICK.items())):
         out = tmp_path / f"s{i}"
         out.mkdir()
-        procs[script] = (out, subprocess.Popen([sys.executable, script, *(a.format(out=out) for a in args)],
+        procs[script] = (out, subprocess.Popen([sys.executable, script, *(a.format(out=out, fmus=script_fmus) for a in args)],
                                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                                env=cli_env(script_fmus)))
     problems = []
