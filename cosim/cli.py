@@ -492,7 +492,8 @@ def _cmd_run(args) -> int:
 
 def _figure_workers():
     from .figure_worker import FigureWorkers
-    return FigureWorkers()
+    # forked from this process where that is safe: numpy and the readers imported once, here
+    return FigureWorkers(fork=True)
 
 
 #: figure workers started by :func:`main` for a ``cosim run`` that will draw figures

@@ -4,9 +4,12 @@ the other core while this process co-simulates and computes the measures.
 
 Contract:
 
-* ``FigureWorkers(n)`` starts ``n`` processes ``python -m cosim.figure_worker`` (the
-  interpreter of this process, this ``cosim`` package first on its path; ``n=None``:
-  :func:`default_workers`). Each imports matplotlib and :mod:`cosim.plots`, draws one
+* ``FigureWorkers(n, fork=False)`` starts ``n`` processes ``python -m cosim.figure_worker``
+  (the interpreter of this process, this ``cosim`` package first on its path; ``n=None``:
+  :func:`default_workers`); with ``fork=True`` (the ``cosim`` command, a process of its
+  own) they are forked from this process where that is safe (:func:`can_fork`: Linux, no
+  other Python thread), after numpy and :mod:`cosim.plots` are imported here, so a worker
+  has only matplotlib to import (:func:`fork_worker`). Each imports matplotlib and :mod:`cosim.plots`, draws one
   throw-away figure in memory (the font and text caches loaded) unless the job is waiting
   already, says it is ready (a line ``READY_LINE`` on its stdout) and waits for one job on
   its stdin. On Linux that warm-up runs in a thread of its own at the lowest priority
@@ -51,6 +54,7 @@ import subprocess
 import sys
 import threading
 import warnings
+import weakref
 from pathlib import Path
 
 from .processes import add_background, discard_background, idle_cpus, ignored_setting, python_executable, usable_cpus
@@ -161,10 +165,149 @@ def _cpu_for_warm_up() -> bool:
     return idle_cpus() >= 1.0
 
 
+class ForkedWorker:
+    """What :class:`FigureWorkers` uses of a ``subprocess.Popen`` (``pid``, ``stdin``,
+    ``stdout``, ``returncode``, ``poll``, ``wait``, ``kill``, ``send_signal``), for a worker
+    forked from this process (:func:`fork_worker`)."""
+
+    def __init__(self, pid: int, stdin, stdout):
+        self.pid, self.stdin, self.stdout = pid, stdin, stdout
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:          # reaped elsewhere: its status is lost
+                self.returncode = -1
+            else:
+                if pid:
+                    self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        if timeout is None:
+            while self.returncode is None:
+                try:
+                    _, status = os.waitpid(self.pid, 0)
+                    self.returncode = os.waitstatus_to_exitcode(status)
+                except ChildProcessError:
+                    self.returncode = -1
+                except InterruptedError:       # pragma: no cover  (retried by Python itself)
+                    continue
+            return self.returncode
+        import time
+        end = time.monotonic() + timeout
+        while self.poll() is None:
+            if time.monotonic() > end:
+                raise subprocess.TimeoutExpired(f"figure worker {self.pid}", timeout)
+            time.sleep(0.002)
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            try:
+                os.kill(self.pid, sig)
+            except ProcessLookupError:         # pragma: no cover  (ended meanwhile)
+                pass
+
+    def kill(self) -> None:
+        import signal
+        self.send_signal(signal.SIGKILL)
+
+
+#: the workers forked from this process: a worker forked later closes this process's ends of
+#: their pipes (it must not hold another worker's job open after this process has ended)
+_FORKED: "weakref.WeakSet[ForkedWorker]" = weakref.WeakSet()
+
+
+def _open_fds(workers) -> set:
+    """This process's open ends of the pipes of ``workers``."""
+    fds = set()
+    for w in list(workers):
+        for f in (w.stdin, w.stdout):
+            try:
+                if not f.closed:
+                    fds.add(f.fileno())
+            except (OSError, ValueError):
+                pass
+    return fds
+
+
+def can_fork() -> bool:
+    """Whether a worker may be forked from this process instead of started afresh: Linux (a
+    forked process without exec is safe there, not on macOS), and no other Python thread
+    (one might hold a lock the copy would then wait for forever)."""
+    return sys.platform.startswith("linux") and hasattr(os, "fork") and threading.active_count() == 1
+
+
+def fork_worker() -> ForkedWorker | None:
+    """A worker forked from this process, :func:`serve` on two pipes; None if no pipe or
+    process can be made. The copy shares what this process imported: numpy and
+    :mod:`cosim.plots` are imported first (this process uses them anyway), so the worker
+    only imports matplotlib, at the lowest priority, about half of a fresh worker's warm-up."""
+    import cosim.plots  # noqa: F401
+    try:
+        job_r, job_w = os.pipe()
+    except OSError:
+        return None
+    try:
+        ans_r, ans_w = os.pipe()
+    except OSError:
+        os.close(job_r)
+        os.close(job_w)
+        return None
+    sys.stdout.flush()
+    sys.stderr.flush()
+    parent = os.getpid()
+    others = _open_fds(_FORKED)
+    try:
+        with warnings.catch_warnings():
+            # Python 3.12+ warns when a process with other threads forks: here numpy's BLAS
+            # pool, whose fork handlers make that safe (no other Python thread: can_fork)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            pid = os.fork()
+    except OSError:
+        for fd in (job_r, job_w, ans_r, ans_w):
+            os.close(fd)
+        return None
+    if pid == 0:                                      # the worker: serve, never return
+        try:
+            import signal
+            for fd in (job_w, ans_r, *others):
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+            # not the command's stdin and stdout: a reader of its output (cosim run | tee)
+            # must not wait for this process (stderr is kept, as a started worker's)
+            null = os.open(os.devnull, os.O_RDWR)
+            os.dup2(null, 0)
+            os.dup2(null, 1)
+            os.close(null)
+            _die_with_parent()
+            if os.getppid() != parent:              # the parent ended before the request took
+                os._exit(1)
+            for name in ("SIGTERM", "SIGHUP"):       # a handler of the command's: not the worker's
+                if hasattr(signal, name):
+                    signal.signal(getattr(signal, name), signal.SIG_DFL)
+            os.environ.pop("MPLBACKEND", None)      # drawn with Agg whatever the user's default is
+            serve(os.fdopen(job_r, "r"), os.fdopen(ans_w, "w"))
+        except BaseException:                        # noqa: BLE001  (the parent draws its share)
+            pass
+        finally:
+            os._exit(1)
+    os.close(job_r)
+    os.close(ans_w)
+    worker = ForkedWorker(pid, os.fdopen(job_w, "w"), os.fdopen(ans_r, "r"))
+    _FORKED.add(worker)
+    return worker
+
+
 class FigureWorkers:
     """Worker processes for one run's figures (see the module docstring)."""
 
-    def __init__(self, n: int | None = None):
+    def __init__(self, n: int | None = None, fork: bool = False):
         n = default_workers() if n is None else max(0, int(n))
         self.procs: list = []
         self._jobs: list = []           # (proc or None, [figure indices])
@@ -178,6 +321,12 @@ class FigureWorkers:
         env["PYTHONPATH"] = os.pathsep.join([here] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
         env.pop("MPLBACKEND", None)     # the worker draws with Agg whatever the user's default is
         for _ in range(n):
+            if fork and can_fork():
+                proc = fork_worker()
+                if proc is not None:
+                    self.procs.append(proc)
+                    add_background(proc.pid)
+                    continue
             try:
                 self.procs.append(subprocess.Popen(
                     [exe, "-m", "cosim.figure_worker"], stdin=subprocess.PIPE,
@@ -362,11 +511,12 @@ def draw_shared(figures, csv_path, out_dir, dpi: int = 120, subtitle: str = "") 
     return [done[i] for i in everything]
 
 
-def _job_waiting() -> bool:
-    """True when the job is on stdin already (the run ended before this worker was ready)."""
+def _job_waiting(job_in=None) -> bool:
+    """True when the job is on ``job_in`` (None: stdin) already (the run ended before this
+    worker was ready)."""
     try:
         import select
-        return bool(select.select([sys.stdin], [], [], 0)[0])
+        return bool(select.select([sys.stdin if job_in is None else job_in], [], [], 0)[0])
     except (OSError, ValueError, TypeError):   # no select on this stream (Windows pipes)
         return False
 
@@ -397,56 +547,68 @@ def restore_priority(tid: int, nice: int) -> bool:
         return False
 
 
-def _warm_up_all(job_arrived: threading.Event | None = None) -> None:
+def _warm_up_all(job_arrived: threading.Event | None, job_in, answers) -> None:
     """The worker's warm-up: :mod:`cosim.plots` (numpy, the readers), then matplotlib and a
-    throw-away figure unless the job is there already (then it would only delay it); then
-    the ready line. Never raises: the job's own drawing reports what is wrong."""
+    throw-away figure unless the job is there already on ``job_in`` (then it would only
+    delay it); then the ready line on ``answers``. Never raises: the job's own drawing
+    reports what is wrong."""
     try:
         import cosim.plots  # noqa: F401
-        if not (job_arrived is not None and job_arrived.is_set()) and not _job_waiting():
+        if not (job_arrived is not None and job_arrived.is_set()) and not _job_waiting(job_in):
             _warm_up()
     except Exception:
         pass
     try:
-        sys.stdout.write(READY_LINE + "\n")
-        sys.stdout.flush()
+        answers.write(READY_LINE + "\n")
+        answers.flush()
     except (OSError, ValueError):
         pass
 
 
-def start_warm_up() -> tuple:
+def start_warm_up(job_in=None, answers=None) -> tuple:
     """(the thread warming up at the lowest priority, the event to set when the job has
-    arrived), or (None, None) after warming up in this thread, where a thread of its own
-    would not run at a lower priority (not Linux). The event's ``nice`` is the priority the
-    worker started with, which the thread gets back when the job arrives where that is
-    allowed (:func:`restore_priority`)."""
+    arrived on ``job_in``), or (None, None) after warming up in this thread, where a thread
+    of its own would not run at a lower priority (not Linux); the ready line goes to
+    ``answers`` (None: stdin and stdout). The event's ``nice`` is the priority the worker
+    started with, which the thread gets back when the job arrives where that is allowed
+    (:func:`restore_priority`)."""
+    job_in = sys.stdin if job_in is None else job_in
+    answers = sys.stdout if answers is None else answers
     if not sys.platform.startswith("linux"):
-        _warm_up_all()
+        _warm_up_all(None, job_in, answers)
         return None, None
     job_arrived = threading.Event()
     try:
         job_arrived.nice = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
     except (OSError, AttributeError):
         job_arrived.nice = None
-
-    thread = threading.Thread(target=_warm_up_all, args=(job_arrived,), name="cosim-figure-warm-up", daemon=True)
+    thread = threading.Thread(target=_warm_up_all, args=(job_arrived, job_in, answers), name="cosim-figure-warm-up",
+                              daemon=True)
     thread.start()
     lower_thread_priority(thread.native_id)      # before the job can arrive (it is read after this)
     return thread, job_arrived
 
 
 def main() -> int:
+    """The worker started as ``python -m cosim.figure_worker``: :func:`serve` on its stdin and
+    stdout."""
+    serve(sys.stdin, sys.stdout)
+    return 0                                 # pragma: no cover  (serve leaves with os._exit)
+
+
+def serve(job_in, answers) -> None:
     """The worker: warm up (a thread at the lowest priority, :func:`start_warm_up`), read one
-    job from stdin, wait for the warm-up to end (at the worker's own priority where that can
-    be given back), draw the job at the worker's own priority, answer on stdout. Ctrl-C is the parent's to handle (it ends the worker); a parent that
-    dies closes the worker's stdin, and the worker exits."""
+    job from ``job_in``, wait for the warm-up to end (at the worker's own priority where that
+    can be given back), draw the job at the worker's own priority, answer on ``answers``,
+    and leave the process (``os._exit``). Ctrl-C is the parent's to handle (it ends the
+    worker); a parent that dies closes the job's pipe, and the worker exits."""
     import signal
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     except (ValueError, OSError, AttributeError):  # pragma: no cover
         pass
-    thread, job_arrived = start_warm_up()
-    line = sys.stdin.readline()
+    thread, job_arrived = start_warm_up(job_in, answers)
+    line = job_in.readline()
     if not line.strip():                     # closed without a job: the run needs no figures
         os._exit(0)                          # (the warm-up thread may be importing still)
     if thread is not None:
@@ -461,8 +623,8 @@ def main() -> int:
         answer = {"ok": True, "written": [str(p) for p in paths]}
     except BaseException as exc:             # noqa: BLE001  (reported; the parent draws it again)
         answer = {"ok": False, "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
-    sys.stdout.write(RESULT_PREFIX + json.dumps(answer) + "\n")
-    sys.stdout.flush()
+    answers.write(RESULT_PREFIX + json.dumps(answer) + "\n")
+    answers.flush()
     # the parent reads until this process's stdout closes: leave now, without the teardown
     # of an interpreter that imported matplotlib (a tenth of a second; the files are closed)
     os._exit(0)

@@ -364,3 +364,72 @@ def test_idle_cpus_leaves_out_the_low_priority_threads_of_helpers():
             processes.discard_background(p.pid)
             p.kill()
             p.wait()
+
+
+def _forking():
+    from cosim.figure_worker import can_fork
+    return can_fork()
+
+
+def _threads_nice(pid: int) -> list:
+    """The nice values of the threads of ``pid`` (Linux)."""
+    import os
+    out = []
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                out.append(int(f.read().rsplit(")", 1)[1].split()[16]))
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
+
+
+@pytest.mark.skipif(not _forking(), reason="a worker is forked on Linux from a process without other threads")
+def test_a_forked_worker_draws_what_make_figures_draws(runs, tmp_path):
+    """The ``cosim`` command forks its worker (numpy and the readers imported once); it warms
+    up at the lowest priority as a started one does and draws the same bytes."""
+    import time
+    from cosim.figure_worker import ForkedWorker, _ready
+    run, figures, ref, out = drawn_in_process(runs, tmp_path)
+    with FigureWorkers(1, fork=True) as workers:
+        proc = workers.procs[0]
+        assert isinstance(proc, ForkedWorker)
+        with open(f"/proc/{proc.pid}/cmdline", "rb") as f:
+            assert b"cosim.figure_worker" not in f.read()              # no new interpreter
+        niced, end = False, time.monotonic() + 120
+        while not _ready(proc):
+            niced = niced or 19 in _threads_nice(proc.pid)
+            assert time.monotonic() < end
+            time.sleep(0.001)
+        assert niced                                                  # its warm-up thread
+        workers.submit(figures, run / "results.csv", out, subtitle="what ran")
+        paths = workers.wait()
+        assert proc.returncode == 0
+    assert [p.name for p in paths] == FIGURES
+    for name in FIGURES:
+        assert (out / name).read_bytes() == (ref / name).read_bytes(), name
+
+
+@pytest.mark.skipif(not _forking(), reason="a worker is forked on Linux from a process without other threads")
+def test_a_forked_worker_is_ended_with_its_run():
+    """Ended and reaped by close() when no job came; ended when the process that forked it
+    ends without closing it (its job pipe closes, and Linux's parent-death signal)."""
+    import os
+    import subprocess
+    import sys
+    import time
+    workers = FigureWorkers(2, fork=True)
+    procs = list(workers.procs)
+    workers.close()
+    assert len(procs) == 2 and all(p.returncode is not None for p in procs)
+    for p in procs:
+        with pytest.raises(ChildProcessError):
+            os.waitpid(p.pid, os.WNOHANG)                     # reaped: no zombie left
+    script = ("import os, sys\nfrom cosim.figure_worker import FigureWorkers\nw = FigureWorkers(1, fork=True)\n"
+              "print(w.procs[0].pid, flush=True)\nos._exit(0)\n")
+    cp = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    pid = int(cp.stdout.split()[0])
+    end = time.monotonic() + 30
+    while os.path.exists(f"/proc/{pid}") and "Z" not in open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1][:3]:
+        assert time.monotonic() < end, "the forked worker outlived the process that forked it"
+        time.sleep(0.02)
