@@ -283,6 +283,7 @@ def main(argv=None) -> int:
     fmus = fmu_folder(args.fmu_dir)
     base = Path(tempfile.mkdtemp(prefix="cosim-fuzz-"))
     root = base / "root"
+    ws = None
     try:
         (root / "fmus").mkdir(parents=True)
         for m in FMU_MODELS:
@@ -336,6 +337,8 @@ def main(argv=None) -> int:
             keep.rmdir()
         return 0
     finally:
+        if ws is not None:
+            ws.close()
         shutil.rmtree(base, ignore_errors=True)
 
 

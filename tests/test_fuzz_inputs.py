@@ -47,7 +47,9 @@ def ws(tmp_path_factory, fmu_path):
         (fmus / f"{m}.fmu").write_bytes(fmu_path(m).read_bytes())
     corpus = build_corpus(root / "corpus", fmus)
     make_good_run(corpus.folder, fmus)
-    return Workspace(root, fmus, corpus)
+    ws = Workspace(root, fmus, corpus)
+    yield ws
+    ws.close()
 
 
 @pytest.mark.parametrize("fmt", FORMATS)

@@ -235,7 +235,12 @@ def _signal_name(code: int) -> str:
 
 
 class Workspace:
-    """The watched root, the corpus and the FMUs the cases copy."""
+    """The watched root, the corpus and the FMUs the cases copy.
+
+    A finished case's folder is moved out of the root at once and deleted by a background
+    thread (:meth:`remove`): deleting is mostly waiting for the file system (a rmdir takes
+    milliseconds on a disk mounted with ``discard``, and a case has about ten folders), which
+    then overlaps the next case. :meth:`close` waits for the deletions."""
 
     def __init__(self, root: Path, fmu_src: Path, corpus, models=FMU_MODELS):
         self.root = Path(root).resolve()
@@ -243,6 +248,9 @@ class Workspace:
         self.corpus = corpus
         self.models = models
         self.extra_watch: list[Path] = []       # further folders whose changes are violations
+        self._trash: Path | None = None         # beside the root (unwatched), on its file system
+        self._deleter = None
+        self._removed = 0
 
     # ------------------------------------------------------------------ folders
     def make_dirs(self, case_id: str) -> CaseDirs:
@@ -269,7 +277,26 @@ class Workspace:
         return d
 
     def remove(self, d: CaseDirs) -> None:
-        shutil.rmtree(d.case, ignore_errors=True)
+        """``d``'s folder gone from the root now, deleted in the background."""
+        from concurrent.futures import ThreadPoolExecutor
+        if self._deleter is None:
+            self._trash = Path(tempfile.mkdtemp(prefix=f".{self.root.name}-removed-", dir=self.root.parent))
+            self._deleter = ThreadPoolExecutor(1, thread_name_prefix="fuzz-remove")
+        self._removed += 1
+        target = self._trash / f"{self._removed}-{d.case.name}"
+        try:
+            os.rename(d.case, target)
+        except OSError:
+            shutil.rmtree(d.case, ignore_errors=True)
+            return
+        self._deleter.submit(shutil.rmtree, target, True)
+
+    def close(self) -> None:
+        """Wait for the folders :meth:`remove` handed to the background thread to be deleted."""
+        if self._deleter is not None:
+            self._deleter.shutdown(wait=True)
+            shutil.rmtree(self._trash, ignore_errors=True)
+            self._deleter = self._trash = None
 
     def keep(self, d: CaseDirs, dest: Path) -> None:
         """Move the case's input (its reproduction) to ``dest`` and remove the rest."""
