@@ -16,7 +16,6 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-from cosim.build import build_fmu
 from fmi_callbacks import make_callbacks
 from fmu_sources.servo.controller_parameters import (AFSMC_PARAMETERS, CONTROLLER_INPUTS, PID_PARAMETERS,
                                                      SMC_PARAMETERS)
@@ -27,9 +26,9 @@ OUTPUTS = ("u", "s", "f_hat", "T_friction_hat", "T_load_hat")
 
 
 @pytest.fixture(scope="session")
-def controller_fmus(tmp_path_factory):
-    out = tmp_path_factory.mktemp("controller_fmus")
-    return {m: build_fmu(m, out) for m in CONTROLLERS}
+def controller_fmus(fmu_path):
+    """The session's builds (conftest.fmu_path: cosim.build.build_fmu, which validates them)."""
+    return {m: fmu_path(m) for m in CONTROLLERS}
 
 
 class Instance:

@@ -13,7 +13,6 @@ import shutil
 import numpy as np
 import pytest
 
-from cosim.build import build_fmu
 
 W = 2.0 * math.pi
 H = 1e-3
@@ -111,9 +110,9 @@ def measures(run: dict, window: float = WINDOW) -> dict:
 
 
 @pytest.fixture(scope="session")
-def paper_fmus(tmp_path_factory):
-    out = tmp_path_factory.mktemp("paper_fmus")
-    return {m: build_fmu(m, out) for m in ("DCMotor", "AFSMC", "SMC", "PID")}
+def paper_fmus(fmu_path):
+    """The session's builds of the plant and the three controllers (conftest.fmu_path)."""
+    return {m: fmu_path(m) for m in ("DCMotor", "AFSMC", "SMC", "PID")}
 
 
 @pytest.fixture(scope="session")
