@@ -106,6 +106,8 @@ TEXT_COLUMNS = ("case_id", "case", "controller", "status", "message", "worker", 
 ProgressFn = Callable[[int, int, float], None]
 #: the backends a run takes (cosim.direct.BACKENDS, not imported here: it loads the FMI layer)
 BACKENDS = ("fmi", "direct")
+#: the formats of a run's results file (cosim.recorder.RESULTS_FILES): results.csv, results.npz
+RESULTS_FORMATS = ("csv", "npz")
 
 
 # ---------------------------------------------------------------------- the API's words
@@ -321,7 +323,11 @@ def _records(arr: np.ndarray) -> list[dict]:
 def read_results(path: str | Path) -> np.ndarray:
     """A results.csv as a structured array: one float64 field per column, named exactly
     as the column (``"time"``, ``"plant.theta"``, ...), one element per row; the values
-    are the file's to the last bit (it holds ``%.17g``)."""
+    are the file's to the last bit (it holds ``%.17g``). A path ending in ``.npz``: a
+    results.npz (cosim.results_npz, checked as untrusted), the same array."""
+    if str(path).lower().endswith(".npz"):
+        from .results_npz import read_all
+        return read_all(path)
     path = check_regular_file(path, "results file")      # a FIFO in a folder to load: refused
     with open(path, encoding="utf-8", errors="strict") as f:
         try:
@@ -394,7 +400,9 @@ class RunResult:
         the result refers to the folder."""
         folder = Path(arg.path(folder, "folder", optional=False, what="a run folder")).absolute()
         arg.flag(keep_folder, "keep_folder")
-        for name in ("results.csv", "metrics.json", "system.json"):
+        from .recorder import results_file
+        results = results_file(folder)
+        for name in (results.name, "metrics.json", "system.json"):
             if not (folder / name).is_file():
                 raise ConfigError(f"{folder}: not a run folder (no {name})")
         try:
@@ -403,7 +411,7 @@ class RunResult:
             system = system_from_dict(json.loads(system_text), base_dir=folder)
         except ValueError as e:
             raise ConfigError(f"{folder}: cannot read the run: {' '.join(str(e).split())}") from None
-        result = cls(read_results(folder / "results.csv"), metrics, system, folder if keep_folder else None)
+        result = cls(read_results(results), metrics, system, folder if keep_folder else None)
         result._system_json = system_text
         return result
 
@@ -448,8 +456,10 @@ class RunResult:
     # -------------------------------------------------------------- writing
     @contextlib.contextmanager
     def _csv(self) -> Iterator[Path]:
-        if self.folder is not None and (self.folder / "results.csv").is_file():
-            yield self.folder / "results.csv"
+        """The run's results file (results.csv or results.npz), written for a run in memory."""
+        from .recorder import results_file
+        if self.folder is not None and results_file(self.folder).is_file():
+            yield results_file(self.folder)
             return
         with _temp_folder("plot") as tmp:
             yield write_results(self.trajectories, Path(tmp) / "results.csv")
@@ -568,9 +578,9 @@ class Comparison:
                 for label, path in csvs.items():
                     d = Path(tmp) / f"run{len(runs)}"
                     d.mkdir()
-                    os.symlink(path, d / "results.csv")
+                    os.symlink(path, d / path.name)         # results.csv or results.npz
                     (d / "metrics.json").write_text(json.dumps(self.results[label].metrics))
-                    runs[label] = d / "results.csv"
+                    runs[label] = d / path.name
                 return overlay_figures(runs, self.system, target)
 
 
@@ -927,7 +937,7 @@ def parameters(model, *, fmu_dir=None) -> dict[str, dict]:
 # ---------------------------------------------------------------------- running
 def _run_prepared(setup: _Setup, fmu_dir, out, overwrite: bool, figures: bool, progress, backend: str,
                   folder_ready: Callable[[Path], None] | None = None, read_back: bool = True,
-                  figure_workers=None) -> RunResult:
+                  figure_workers=None, results: str = "csv") -> RunResult:
     """The run of :func:`run`; with ``out`` and ``read_back=False`` the result's
     ``trajectories`` are None (results.csv not read back: the command line prints the
     measures only). ``figure_workers``: a :class:`cosim.figure_worker.FigureWorkers` the
@@ -938,7 +948,10 @@ def _run_prepared(setup: _Setup, fmu_dir, out, overwrite: bool, figures: bool, p
         with _temp_folder("run") as tmp:
             work = Path(tmp) / "run"
             try:
-                run_system(system, work, fmu_dir=fmu_dir, progress=progress, figures=False, backend=backend)
+                # kept in memory: recorded as results.npz whatever ``results`` says (nobody sees the
+                # file; the same values as results.csv, read back at a fraction of the cost)
+                run_system(system, work, fmu_dir=fmu_dir, progress=progress, figures=False, backend=backend,
+                           results="npz")
             except (SimulationError, KeyboardInterrupt) as e:     # the rows before it are kept in memory
                 if (work / "metrics.json").is_file():
                     e.result = RunResult.from_folder(work, keep_folder=False)
@@ -951,7 +964,7 @@ def _run_prepared(setup: _Setup, fmu_dir, out, overwrite: bool, figures: bool, p
             folder_ready(folder.path)
         with _noting_folder(folder.path):
             run_system(system, folder.work, fmu_dir=fmu_dir, progress=progress, figures=figures, backend=backend,
-                       figure_workers=workers)
+                       figure_workers=workers, results=results)
     if not read_back:
         return RunResult(None, json.loads((folder.path / "metrics.json").read_text()), system, folder.path)
     return RunResult.from_folder(folder.path)
@@ -979,7 +992,8 @@ def _figure_workers(wanted, started=None) -> Iterator[Any]:
 @_public()
 def run(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None, step=None,
         algorithm=None, backend: str = "fmi", fmu_dir=None, out=None, overwrite: bool = False,
-        figures: bool = True, progress: ProgressFn | None = None, fmi: int = 2) -> RunResult:
+        figures: bool = True, progress: ProgressFn | None = None, fmi: int = 2,
+        results: str = "csv") -> RunResult:
     """Run one co-simulation and return its :class:`RunResult` (``cosim run``).
 
     In memory unless ``out`` (a folder path, or :class:`NewFolder`) is given: then the run
@@ -996,11 +1010,15 @@ def run(system=None, *, scenario=None, controller=None, plant=None, params=None,
     name -> number or bool; ``stop_time``, ``step`` None or a number > 0 (numpy scalars
     too); ``algorithm`` None, ``"gauss-seidel"`` or ``"jacobi"``; ``backend`` ``"fmi"`` or
     ``"direct"``; ``overwrite``, ``figures`` bools; ``fmi`` 2 (default) or 3: the built-in
-    FMUs in that FMI version (docs/fmi3.md; a system may also name ``<model>_fmi3``)."""
+    FMUs in that FMI version (docs/fmi3.md; a system may also name ``<model>_fmi3``);
+    ``results`` ``"csv"`` (default: results.csv) or ``"npz"``: the rows as results.npz,
+    float64 columns named as results.csv's (``numpy.load``; :func:`load` reads either),
+    cheaper to write and read for long runs, packed when the run ends."""
     kw = _experiment_args(system, scenario, controller, plant, params, stop_time, step, algorithm, fmu_dir)
     return _run(kw.pop("system"), **kw, backend=arg.choice(backend, "backend", BACKENDS, optional=False),
                 out=_out_arg(out), overwrite=arg.flag(overwrite, "overwrite"), figures=arg.flag(figures, "figures"),
-                progress=arg.callback(progress, "progress"), fmi=_fmi_arg(fmi))
+                progress=arg.callback(progress, "progress"), fmi=_fmi_arg(fmi),
+                results=arg.choice(results, "results", RESULTS_FORMATS, optional=False))
 
 
 def _fmi_arg(fmi) -> int:
@@ -1024,7 +1042,7 @@ def _in_version(system: System, fmi: int) -> System:
 def _run(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None, step=None,
          algorithm=None, backend: str = "fmi", fmu_dir=None, out=None, overwrite: bool = False,
          figures: bool = True, progress: ProgressFn | None = None, read_back: bool = True,
-         figure_workers=None, fmi: int = 2) -> RunResult:
+         figure_workers=None, fmi: int = 2, results: str = "csv") -> RunResult:
     """:func:`run`; ``read_back=False`` (``cosim run``, which prints the measures only): with
     ``out``, results.csv is not read back and the result's ``trajectories`` are None.
     ``figure_workers``: see :func:`_run_prepared`."""
@@ -1033,7 +1051,7 @@ def _run(system=None, *, scenario=None, controller=None, plant=None, params=None
                       stop_time=stop_time, step=step, algorithm=algorithm, fmu_dir=fmu_dir)
     setup.system = _in_version(setup.system, fmi)
     return _run_prepared(setup, fmu_dir, out, overwrite, figures, progress, backend, read_back=read_back,
-                         figure_workers=figure_workers)
+                         figure_workers=figure_workers, results=results)
 
 
 def _controller_map(controllers) -> dict[str, str]:
@@ -1309,7 +1327,8 @@ def parameter_sweep(grid: Mapping | None = None, *, random: Mapping | None = Non
           seed: int | None = None, study=None, system=None, scenario=None, plant=None, controllers=None,
           params=None, stop_time=None, step=None, algorithm=None, window_start=None, workers: int | None = None,
           dask: str | None = None, fmu_dir=None, out=None, resume: bool = False, retry_failed: bool = False,
-          keep_runs: bool = False, figures: bool = True, progress: bool = False, fmi: int = 2) -> SweepResult:
+          keep_runs: bool = False, figures: bool = True, progress: bool = False, fmi: int = 2,
+          results: str = "csv") -> SweepResult:
     """Run a parameter study (``cosim sweep``) and return its :class:`SweepResult`.
 
     ``grid``: name -> values (a list of numbers, or a text ``"a,b,c"``, ``"a:b:N"``,
@@ -1327,10 +1346,12 @@ def parameter_sweep(grid: Mapping | None = None, *, random: Mapping | None = Non
     ``window_start`` None or a number; ``study``, ``out``, ``fmu_dir`` None or a path;
     ``dask`` None or a non-empty str; ``resume``, ``retry_failed``, ``keep_runs``,
     ``figures``, ``progress`` bools; ``fmi`` 2 (default) or 3: the built-in FMUs of every case
-    in that FMI version (sweep.json records it; ``resume`` with another is refused); the
-    others as in :func:`run`."""
+    in that FMI version (sweep.json records it; ``resume`` with another is refused);
+    ``results`` ``"csv"`` or ``"npz"``: the format of the runs ``keep_runs`` keeps (as in
+    :func:`run`); the others as in :func:`run`."""
     from .sweep.runner import SweepOptions, run_sweep
     fmi = _fmi_arg(fmi)
+    results = arg.choice(results, "results", RESULTS_FORMATS, optional=False)
     kw = _experiment_args(system, scenario, None, plant, params, stop_time, step, algorithm, None)
     grid, random = _grid_arg(grid), _random_arg(random)
     samples, seed = arg.count(samples, "samples"), arg.count(seed, "seed", minimum=0)
@@ -1359,7 +1380,8 @@ def parameter_sweep(grid: Mapping | None = None, *, random: Mapping | None = Non
                             random=_assignments(random, "random"), samples=samples, seed=seed, workers=workers,
                             dask=dask, out=str(out) if out is not None else str(Path(tmp) / "sweep"),
                             resume=resume, retry_failed=retry_failed, keep_runs=keep_runs and out is not None,
-                            no_figures=not figures or out is None, no_progress=not progress, fmi=fmi)
+                            no_figures=not figures or out is None, no_progress=not progress, fmi=fmi,
+                            results=results)
         if out is None and resume:
             raise ConfigError("--resume needs --out DIR: the folder of the sweep to continue")
         with _stderr_words("controllers"):

@@ -240,14 +240,15 @@ OPTIONS = {"stop-time": "stop_time", "step": "step", "algorithm": "algorithm", "
            "controllers": "controllers", "fmu-dir": "fmu_dir", "out": "out", "window-start": "window_start",
            "workers": "workers", "dask": "dask", "samples": "samples", "seed": "seed", "seeds": "seeds",
            "suite": "suite", "baselines": "baselines", "grid": "grid", "random": "random", "study": "study",
-           "file": "files", "set": "params", "connect-timeout": "connect_timeout"}
+           "file": "files", "set": "params", "connect-timeout": "connect_timeout",
+           "results": "results"}
 #: switches of the command line -> the API's keyword argument and value
 SWITCHES = {"overwrite": "overwrite=True", "resume": "resume=True", "retry-failed": "retry_failed=True",
             "keep-runs": "keep_runs=True", "no-figures": "figures=False", "no-progress": "progress=False"}
 
 _QUOTED = r"'(?:[^'\\]|\\.)*'|\"(?:[^\"\\]|\\.)*\""
 _SET = re.compile(r"(?<![\w-])--set (%s)" % _QUOTED)
-_VALUE = {"algorithm": r"gauss-seidel|jacobi", "backend": r"fmi|direct"}
+_VALUE = {"algorithm": r"gauss-seidel|jacobi", "backend": r"fmi|direct", "results": r"csv|npz"}
 _FLAG = re.compile(r"(?<![\w-])--([a-z][a-z-]*)(?![\w-])( (?=['\"0-9-])| [A-Z]+\b)?")
 
 

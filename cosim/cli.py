@@ -160,6 +160,8 @@ def _sweep_options(p: argparse.ArgumentParser) -> None:
     o.add_argument("--retry-failed", action="store_true", help="with --resume: run failed cases again")
     o.add_argument("--keep-runs", action="store_true",
                    help="keep every case's run folder (results.csv, metrics.json, system.json) in DIR/runs/<case_id>")
+    o.add_argument("--results", choices=("csv", "npz"), default="csv",
+                   help="with --keep-runs: each kept run's rows as results.csv (default) or results.npz")
     o.add_argument("--no-figures", action="store_true", help="skip the sweep figures")
     o.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     o.add_argument("--dry-run", action="store_true", help="check everything, list the cases, run nothing")
@@ -343,6 +345,9 @@ def _parser(all_commands: bool = True) -> argparse.ArgumentParser:
                         "only replaced with --overwrite")
     r.add_argument("--overwrite", action="store_true",
                    help="replace the run folder given by --out if it holds an earlier run")
+    r.add_argument("--results", choices=("csv", "npz"), default="csv",
+                   help="format of the rows: csv (default: results.csv) or npz (results.npz: float64 columns named "
+                        "as results.csv's, for numpy.load and cosim.load; cheaper for long runs, written at the end)")
 
     c = sub.add_parser("compare", help="run AFSMC, SMC and PID on the same scenario and tabulate the measures",
                        description="Run each controller on the same scenario; write comparison.csv/.md and overlay figures.")
@@ -477,7 +482,7 @@ def _cmd_run(args) -> int:
             result = _run(**_api_args(args), controller=args.controller, backend=args.backend,
                           out=args.out if args.out is not None else NewFolder("runs", f"{label}-{_stamp()}"),
                           overwrite=args.overwrite, figures=not args.no_figures, progress=progress,
-                          read_back=False, figure_workers=workers, fmi=args.fmi)
+                          read_back=False, figure_workers=workers, fmi=args.fmi, results=args.results)
         finally:
             progress.done()
     print(f"run folder: {_shown(result.folder)}")

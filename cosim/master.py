@@ -11,8 +11,10 @@ Public API (the CLI calls these):
   (``ConfigError`` with one line on any problem). Use it for a "check" command or to
   validate ``--set`` names early (``cosim.system.override(system, sets, models)``).
 * ``run_system(system, out_dir, *, resolver=None, fmu_dir=None, progress=None,
-  figures=True, block_rows=500, backend="fmi") -> RunResult``
-  ``backend="direct"`` runs the built-in models' classes in-process without the FMI
+  figures=True, block_rows=500, backend="fmi", results="csv") -> RunResult``
+  ``results="npz"`` records the rows as results.npz (cosim.results_npz: float64 columns,
+  packed when the run ends) instead of results.csv; everything below says results.csv
+  for either. ``backend="direct"`` runs the built-in models' classes in-process without the FMI
   layer (cosim.direct; ConfigError before anything runs for any other FMU).
   Writes into ``out_dir`` (created): ``system.json`` (the system, FMU paths resolved),
   ``results.csv`` (streamed, see cosim.loop), ``metrics.json`` and, if ``figures``, the
@@ -70,7 +72,7 @@ from .fmu_loader import FmuInstance, ModelInfo, check_system, unfed_inputs, unfe
 from .loop import CoSimulation, ProgressFn, derive_order
 from .metrics import RecordedMeasures, compute_metrics, json_safe, measures_note
 from .output import atomic_write_text
-from .recorder import CsvRecorder
+from .recorder import RESULTS_FILES, recorder_for
 from .system import System
 
 Resolver = Callable[[list[str], Any], Mapping[str, Path]]
@@ -186,7 +188,7 @@ def _remove_run_files(out: Path, created: bool) -> None:
     if created:
         shutil.rmtree(out, ignore_errors=True)
         return
-    for name in ("system.json", "results.csv", "metrics.json"):
+    for name in ("system.json", *RESULTS_FILES.values(), "metrics.json"):
         (out / name).unlink(missing_ok=True)
 
 
@@ -196,18 +198,19 @@ def _subtitle(system: System, models: Mapping[str, ModelInfo]) -> str:
 
 
 def _partial_figures(system: System, models: Mapping[str, ModelInfo], out: Path, t_fail: float,
-                     figure_workers: Any = None) -> None:
+                     figure_workers: Any = None, results: Path | None = None) -> None:
     """The figures of a run that failed at ``t_fail``, drawn from the rows results.csv kept
     (their subtitle says so); never raises: the run's own error is what the caller reports."""
     from .plots import make_figures, with_measure_window
     subtitle = f"run failed at t = {t_fail:.6g} s; {_subtitle(system, models)}"
     drawn = with_measure_window(system.figures, system.metrics)
+    results = out / RESULTS_FILES["csv"] if results is None else results
     try:
         if figure_workers is not None:
-            figure_workers.submit(drawn, out / "results.csv", out, subtitle=subtitle)
+            figure_workers.submit(drawn, results, out, subtitle=subtitle)
             figure_workers.wait()
         else:
-            make_figures(drawn, out / "results.csv", out, subtitle=subtitle)
+            make_figures(drawn, results, out, subtitle=subtitle)
     except Exception:      # a figure never hides why the run failed
         import logging
         logging.getLogger("cosim").debug("the figures of the failed run could not be drawn", exc_info=True)
@@ -215,10 +218,13 @@ def _partial_figures(system: System, models: Mapping[str, ModelInfo], out: Path,
 
 def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None = None,
                fmu_dir: Any = None, progress: ProgressFn | None = None, figures: bool = True,
-               block_rows: int = 500, backend: str = "fmi", figure_workers: Any = None) -> RunResult:
+               block_rows: int = 500, backend: str = "fmi", figure_workers: Any = None,
+               results: str = "csv") -> RunResult:
     from .direct import BACKENDS, check_direct
     if backend not in BACKENDS:
         raise ConfigError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
+    if results not in RESULTS_FILES:
+        raise ConfigError(f"results {results!r}: expected one of {', '.join(RESULTS_FILES)}")
     models = load_models(system, resolver, fmu_dir)
     system, skipped, unfed = usable_system(system, models)
     direct_models = check_direct(system) if backend == "direct" else {}
@@ -231,6 +237,7 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
     if unfed:          # the warning's record: input -> the start value it was held at
         info["unfed_inputs"] = {ref: start for ref, start in unfed}
     metrics_path = out / "metrics.json"
+    results_path = out / RESULTS_FILES[results]
     instances = open_instances(system, models, backend, direct_models)
     recorder = None
     tap = None
@@ -245,7 +252,7 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         atomic_write_text(out / "system.json", run_sys.to_json())
         metrics_path.unlink(missing_ok=True)
         sim = CoSimulation(system, models, instances, block_rows=block_rows)
-        recorder = CsvRecorder(out / "results.csv", sim.columns, block_rows, expected_rows=sim.N + 1)
+        recorder = recorder_for(results_path, sim.columns, block_rows, expected_rows=sim.N + 1)
         if system.metrics is not None:
             try:             # the measures accumulated as the rows are written: not read back
                 recorder.tap = tap = RecordedMeasures(system.metrics, sim.columns)
@@ -291,7 +298,7 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         _write_json(metrics_path, data)
         if isinstance(failure, SimulationError) and steps > 0 and figures and system.figures:
             _partial_figures(system, models, out, failure.time if failure.time is not None else system.time(steps),
-                             figure_workers)
+                             figure_workers, results_path)
         raise failure
     drawing = None
     if figures and system.figures:
@@ -300,9 +307,9 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         drawn = with_measure_window(system.figures, system.metrics)
         if figure_workers is not None:
             # handed over now: the workers draw while the measures are computed here
-            figure_workers.submit(drawn, out / "results.csv", out, subtitle=subtitle)
+            figure_workers.submit(drawn, results_path, out, subtitle=subtitle)
             drawing = figure_workers
-    measures = tap.result() if tap is not None else compute_metrics(system.metrics, out / "results.csv")
+    measures = tap.result() if tap is not None else compute_metrics(system.metrics, results_path)
     for key in skipped.get("measures", ()):     # lumped_nrmse of the estimates that remain is not it
         measures.pop(key, None)
     data = {**measures, "status": "ok", "wall_time_s": wall, **info}
@@ -314,5 +321,5 @@ def run_system(system: System, out_dir: str | Path, *, resolver: Resolver | None
         drawing.wait()
     elif figures and system.figures:
         from .plots import make_figures
-        make_figures(drawn, out / "results.csv", out, subtitle=subtitle)
+        make_figures(drawn, results_path, out, subtitle=subtitle)
     return RunResult(run_dir=out, status="ok", steps=steps, wall_time_s=wall, metrics=json_safe(data))

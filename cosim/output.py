@@ -93,18 +93,18 @@ CLAIM = ".cosim-writing"
 #: the lock file beside a folder NAME: ``.NAME`` + this
 LOCK_SUFFIX = ".cosim-lock"
 #: names whose presence marks a folder as written by cosim (run, compare, sweep, bench)
-RUN_MARKERS = ("results.csv", "metrics.json", "system.json", "comparison.csv", "comparison.md",
+RUN_MARKERS = ("results.csv", "metrics.json", "system.json", "results.npz", "comparison.csv", "comparison.md",
                "summary.csv", "sweep.json", "bench.json", MANIFEST, CLAIM)
 #: the files that mark each kind of cosim output; a sweep or a benchmark writes only into a
 #: folder that is new, empty or holds its own kind (:func:`check_study_folder`)
 OUTPUT_KINDS = {
-    "run": ("results.csv", "metrics.json", "system.json"),
+    "run": ("results.csv", "results.npz", "metrics.json", "system.json"),
     "comparison": ("comparison.csv", "comparison.md"),
     "sweep": ("summary.csv", "sweep.json"),
     "benchmark": ("runs.csv", "bench.json", "scorecard.csv", "scorecard.md"),
 }
 #: the files of one run folder (a comparison's per-controller folder, a sweep's runs/<case>/)
-RUN_FILES = ("results.csv", "metrics.json", "system.json")
+RUN_FILES = ("results.csv", "results.npz", "metrics.json", "system.json")
 #: the files cosim writes at the top of a folder (the known layout, for folders without a record)
 LAYOUT_FILES = frozenset(RUN_FILES + tuple(n for names in OUTPUT_KINDS.values() for n in names))
 #: the figure files cosim writes (besides those a system.json declares)

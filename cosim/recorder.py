@@ -20,6 +20,10 @@ Contract:
   * ``iter_column_blocks(path, names, rows)`` yields the same columns block by block
     (at most ``rows`` rows each), so a reader of a long run needs one block of memory;
     ``count_rows(path)`` counts the data rows without parsing them.
+  * The readers take a results.npz as well (a path ending in ``.npz``: cosim.results_npz,
+    the binary format of ``--results npz``) and give the same arrays; ``recorder_for(path,
+    ...)`` is the recorder of the format the path's name ends in, ``RESULTS_FILES`` the
+    file name of each format, ``results_file(folder)`` a run folder's results file.
 """
 
 from __future__ import annotations
@@ -35,6 +39,32 @@ from .errors import ConfigError
 DEFAULT_BLOCK_ROWS = 500
 #: rows per block when results are read back (a few MB whatever the run length)
 READ_BLOCK_ROWS = 10_000
+#: a run's results file in each format (``--results``; csv is the default)
+RESULTS_FILES = {"csv": "results.csv", "npz": "results.npz"}
+
+
+def _npz(path) -> bool:
+    return str(path).lower().endswith(".npz")
+
+
+def recorder_for(path: str | Path, columns: list[str], block_rows: int = DEFAULT_BLOCK_ROWS,
+                 expected_rows: int | None = None):
+    """The recorder of the format ``path`` names: a :class:`~cosim.results_npz.NpzRecorder`
+    for ``*.npz``, else a :class:`CsvRecorder` (the same interface)."""
+    if _npz(path):
+        from .results_npz import NpzRecorder
+        return NpzRecorder(path, columns, block_rows, expected_rows)
+    return CsvRecorder(path, columns, block_rows, expected_rows)
+
+
+def results_file(folder: str | Path) -> Path:
+    """The results file of the run folder ``folder``: its results.csv, else its results.npz,
+    else (neither exists) the results.csv path."""
+    folder = Path(folder)
+    for name in RESULTS_FILES.values():
+        if (folder / name).is_file():
+            return folder / name
+    return folder / RESULTS_FILES["csv"]
 
 
 class CsvRecorder:
@@ -114,6 +144,9 @@ class CsvRecorder:
 
 
 def read_header(path: str | Path) -> list[str]:
+    if _npz(path):
+        from . import results_npz
+        return results_npz.read_header(path)
     with open(path) as f:
         return f.readline().rstrip("\n").split(",")
 
@@ -129,6 +162,9 @@ def _column_indices(path: str | Path, names: list[str]) -> list[int]:
 
 def read_columns(path: str | Path, names: Iterable[str]) -> dict[str, np.ndarray]:
     """Named columns of a results.csv as 1-D float arrays (empty arrays if no rows)."""
+    if _npz(path):
+        from . import results_npz
+        return results_npz.read_columns(path, names)
     names = list(dict.fromkeys(names))
     idx = _column_indices(path, names)
     if not names:
@@ -142,6 +178,10 @@ def read_columns(path: str | Path, names: Iterable[str]) -> dict[str, np.ndarray
 def iter_column_blocks(path: str | Path, names: Iterable[str],
                        rows: int = READ_BLOCK_ROWS) -> Iterator[dict[str, np.ndarray]]:
     """The columns of :func:`read_columns`, as consecutive blocks of at most ``rows`` rows."""
+    if _npz(path):
+        from . import results_npz
+        yield from results_npz.iter_column_blocks(path, names, rows)
+        return
     names = list(dict.fromkeys(names))
     idx = _column_indices(path, names)
     if not names:
@@ -164,6 +204,9 @@ def iter_column_blocks(path: str | Path, names: Iterable[str],
 
 def has_rows(path: str | Path) -> bool:
     """Whether a results.csv holds a data row after its header (a line that is not blank)."""
+    if _npz(path):
+        from . import results_npz
+        return results_npz.has_rows(path)
     with open(path, "rb") as f:
         f.readline()
         return any(line.strip() for line in f)
@@ -171,6 +214,9 @@ def has_rows(path: str | Path) -> bool:
 
 def count_rows(path: str | Path) -> int:
     """Number of data rows (lines after the header) of a results.csv."""
+    if _npz(path):
+        from . import results_npz
+        return results_npz.count_rows(path)
     n = 0
     with open(path, "rb") as f:
         f.readline()

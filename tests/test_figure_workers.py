@@ -390,7 +390,10 @@ def test_a_forked_worker_draws_what_make_figures_draws(runs, tmp_path):
     up at the lowest priority as a started one does and draws the same bytes."""
     import time
     from cosim.figure_worker import ForkedWorker, _ready
+    import threading
     run, figures, ref, out = drawn_in_process(runs, tmp_path)
+    if not _forking():
+        pytest.skip(f"other threads run in this process: {[t.name for t in threading.enumerate()]}")
     with FigureWorkers(1, fork=True) as workers:
         proc = workers.procs[0]
         assert isinstance(proc, ForkedWorker)
@@ -417,7 +420,10 @@ def test_a_forked_worker_is_ended_with_its_run():
     import os
     import subprocess
     import sys
+    import threading
     import time
+    if not _forking():
+        pytest.skip(f"other threads run in this process: {[t.name for t in threading.enumerate()]}")
     workers = FigureWorkers(2, fork=True)
     procs = list(workers.procs)
     workers.close()

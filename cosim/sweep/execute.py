@@ -7,7 +7,8 @@ also to a worker that joins or restarts). It holds::
 
     {"key": digest, "files": {sha256: FMU bytes},
      "variants": {label: {"system": System.to_dict(), "fmus": {instance: [sha256, file name]}}},
-     "keep_runs": bool, "test_crash": [case index, marker path] or None}
+     "keep_runs": bool, "results": "csv" or "npz" (the kept runs' format; default csv),
+     "test_crash": [case index, marker path] or None}
 
 A worker has no shared file system with the client: it writes each FMU once into its
 private work folder ``$TMPDIR/cosim_worker_<pid>_*/fmus/<sha256>/<name>.fmu`` (atomic
@@ -31,9 +32,12 @@ error/fatal or raised is freed and replaced by a new one. Instances are kept per
 A case is run with the master's own loop (cosim.loop.CoSimulation, cosim.recorder,
 cosim.metrics) into a worker-local run folder written as ``cosim run`` writes it
 (results.csv, metrics.json, system.json); with ``keep_runs`` those files travel back
-compressed and the client writes them under ``<out>/runs/<case_id>/``. A task with
+compressed and the client writes them under ``<out>/runs/<case_id>/``, results.csv or,
+with ``"results": "npz"``, results.npz. A run that is not kept records results.npz, which
+nobody sees: the same values (results.csv's ``%.17g`` round-trips them) and so the same
+measures, read back at a fraction of the cost of parsing results.csv. A task with
 ``windows`` ({name: [start, end or None]}) also gets the measures over each of those
-windows (``result["windows"]``, one pass over results.csv).
+windows (``result["windows"]``, one pass over the results file).
 """
 from __future__ import annotations
 
@@ -278,7 +282,7 @@ def run_case(blob: dict, task: dict) -> dict:
     from ..errors import CosimError, SimulationError
     from ..loop import CoSimulation
     from ..metrics import compute_metrics, compute_metrics_windows, json_safe
-    from ..recorder import CsvRecorder
+    from ..recorder import RESULTS_FILES, recorder_for
     from .design import apply_params
 
     t0 = time.perf_counter()
@@ -290,6 +294,8 @@ def run_case(blob: dict, task: dict) -> dict:
     base, models = _variant(blob, label)
     system = apply_params(base, task["params"])
     run_dir = Path(tempfile.mkdtemp(prefix=f"cosim_case_{task['case_id']}_", dir=worker_dir()))
+    # a run nobody sees is recorded as results.npz: the same values, cheaper to write and read back
+    results = run_dir / RESULTS_FILES[blob.get("results", "csv") if blob.get("keep_runs") else "npz"]
     instances: dict = {}
     sim = None
     recorder = None
@@ -307,17 +313,17 @@ def run_case(blob: dict, task: dict) -> dict:
         try:
             instances = _instances(models)
             sim = CoSimulation(system, models, instances)
-            recorder = CsvRecorder(run_dir / "results.csv", sim.columns, 500)
+            recorder = recorder_for(results, sim.columns, 500)
             sim.recorder = recorder
             sim.run()
             recorder.close()
             recorder = None
-            measures = compute_metrics(system.metrics, run_dir / "results.csv")
+            measures = compute_metrics(system.metrics, results)
             for key in skipped.get("measures", ()):   # as cosim run does (cosim.degrade)
                 measures.pop(key, None)
             result["measures"] = json_safe(measures)
             if task.get("windows") and system.metrics is not None:   # {name: [start, end or None]}
-                result["windows"] = json_safe(compute_metrics_windows(system.metrics, run_dir / "results.csv",
+                result["windows"] = json_safe(compute_metrics_windows(system.metrics, results,
                                                                       task["windows"]))
             result["status"] = "ok"
         except (SimulationError, CosimError) as e:

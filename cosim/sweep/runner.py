@@ -119,6 +119,7 @@ class SweepOptions:
     resume: bool = False
     retry_failed: bool = False
     keep_runs: bool = False
+    results: str = "csv"
     no_figures: bool = False
     no_progress: bool = False
     dry_run: bool = False
@@ -313,7 +314,7 @@ class Plan:
         self.columns = (["case_id"] + (["controller"] if controllers else []) + self.design.names
                         + list(MEASURES) + ["status", "message", "wall_time_s", "loop_time_s", "worker", "attempts"])
 
-    def blob(self, keep_runs: bool) -> dict:
+    def blob(self, keep_runs: bool, results: str = "csv") -> dict:
         files: dict[str, bytes] = {}
         variants = {}
         for label, system in self.variants.items():
@@ -330,7 +331,7 @@ class Plan:
             idx, marker = crash.split(":", 1)
             hook = [int(idx), marker]
         return {"key": self.digest(), "files": files, "variants": variants, "keep_runs": keep_runs,
-                "test_crash": hook}
+                "results": results, "test_crash": hook}
 
     def settings(self) -> dict:
         """What every case shares, per controller label: the system (FMU paths replaced by
@@ -707,7 +708,7 @@ def run_sweep(args: SweepOptions, echo=None) -> SweepOutcome:
         try:
             if todo:
                 tasks = [c.task() for c in todo]
-                blob = plan.blob(args.keep_runs)
+                blob = plan.blob(args.keep_runs, args.results)
                 if client is not None:
                     from .execute import run_dask
                     run_dask(client, blob, tasks, on_result)
