@@ -1,7 +1,7 @@
 """Scaling of ``cosim sweep`` (run on demand, not part of the tests).
 
     python benchmarks/sweep_scaling.py [--stop-time 10] [--cases 8]
-    python benchmarks/sweep_scaling.py --quick --out DIR   # 2 short cases, no --dask local, no waiting
+    python benchmarks/sweep_scaling.py --quick --out DIR   # 2 short cases, no --dask local, one cluster, no waiting
 
 Runs the same 8-case sweep (paper scenario, DCMotor + AFSMC, or the fakectrl PD fixture
 if AFSMC does not build; plant.sigma0 varied) on 1 and on 2 workers: with local worker
@@ -92,8 +92,10 @@ def start_cluster(workers: int):
                                         dashboard_address=None, silence_logs=40)
 
 
-def run_sweep(plant, ctrl, out: Path, workers: int, engine: str, stop: float, cases: int) -> dict:
-    cluster = start_cluster(workers) if engine == "running" else None
+def run_sweep(plant, ctrl, out: Path, workers: int, engine: str, stop: float, cases: int, shared=None) -> dict:
+    """One sweep; the "running" engine's cluster is started for it with ``workers`` processes,
+    or is ``shared`` (--quick: one cluster for both worker counts), which it leaves running."""
+    cluster = (shared or start_cluster(workers)) if engine == "running" else None
     dask_args = {"local": [], "local-dask": ["--dask", "local"],
                  "running": ["--dask", cluster.scheduler_address] if cluster else []}[engine]
     argv = [sys.executable, "-m", "cosim", "sweep", "--plant", plant, "--controllers", ctrl,
@@ -105,7 +107,7 @@ def run_sweep(plant, ctrl, out: Path, workers: int, engine: str, stop: float, ca
         p = subprocess.run(argv, capture_output=True, text=True)
         total = time.perf_counter() - t0
     finally:
-        if cluster is not None:
+        if cluster is not None and cluster is not shared:
             cluster.close()
     if p.returncode != 0:
         raise SystemExit(f"sweep failed: {p.stderr}")
@@ -139,8 +141,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=HERE / "results",
                     help="folder of sweep_scaling.json and .md (default: benchmarks/results)")
     ap.add_argument("--quick", action="store_true",
-                    help="2 cases of 0.5 s, no --dask local, no waiting for an idle machine: checks the script, "
-                         "measures nothing "
+                    help="2 cases of 0.5 s, no --dask local, one running cluster (1 worker process) for both "
+                         "worker counts, no waiting for an idle machine: checks the script, measures nothing "
                          "worth keeping; needs --out")
     args = ap.parse_args(argv)
     if args.quick:
@@ -156,11 +158,17 @@ def main(argv=None) -> int:
         plant, ctrl, label = fmus(tmp / "fmus")
         single = run_single(plant, ctrl, tmp / "single", args.stop_time, tmp / "fmus")
         results = []
-        for engine in ENGINES:
-            for workers in (1, 2):
-                r = run_sweep(plant, ctrl, tmp / f"sw-{engine}-{workers}", workers, engine, args.stop_time, args.cases)
-                print(f"{r['engine']:18s} {workers} worker(s): {r['total_s']:6.2f} s", file=sys.stderr)
-                results.append(r)
+        shared = start_cluster(1) if args.quick and "running" in ENGINES else None
+        try:
+            for engine in ENGINES:
+                for workers in (1, 2):
+                    r = run_sweep(plant, ctrl, tmp / f"sw-{engine}-{workers}", workers, engine, args.stop_time,
+                                  args.cases, shared)
+                    print(f"{r['engine']:18s} {workers} worker(s): {r['total_s']:6.2f} s", file=sys.stderr)
+                    results.append(r)
+        finally:
+            if shared is not None:
+                shared.close()
     same_values = len({json.dumps(r.pop("values"), sort_keys=True) for r in results}) == 1
     speedup = {}
     for engine in ENGINES.values():
