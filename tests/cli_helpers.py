@@ -5,6 +5,8 @@ FMUs taken from ``fmu_dir`` (``COSIM_FMU_DIR``) and matplotlib's Agg backend; wi
 ``private_tmp`` the process gets its own TMPDIR (``cwd/tmp``) so that a test can check
 that nothing is left behind. Extra keyword arguments are further environment variables.
 ``copy_fmus(dest, fmu_path, models)`` fills such an FMU folder from the session's builds.
+``cli_in_process(*args, cwd, fmu_dir)`` runs the same command through ``cosim.cli.main`` in
+the test's process, for tests whose point is what the command does rather than the process.
 """
 from __future__ import annotations
 
@@ -29,6 +31,38 @@ def cli_env(fmu_dir, cwd=None, private_tmp: bool = False, **extra) -> dict:
 def run_cli(*args, cwd, fmu_dir, private_tmp: bool = False, timeout: float = 600, **extra):
     return subprocess.run([*COSIM, *args], capture_output=True, text=True, cwd=cwd,
                           env=cli_env(fmu_dir, cwd, private_tmp, **extra), timeout=timeout)
+
+
+def cli_in_process(*args, cwd, fmu_dir, **extra) -> subprocess.CompletedProcess:
+    """``cosim ARGS`` through :func:`cosim.cli.main` in this process, in ``cwd`` with run_cli's
+    variables (COSIM_FMU_DIR, MPLBACKEND=Agg and ``extra``), stdout and stderr captured: the
+    exit code and output run_cli's process gives, without an interpreter's start-up and
+    imports (about 0.45 s of CPU a command). For tests of what a command computes and writes;
+    the command as a process (signals, start-up, imports, a real stderr, warnings shown once
+    per process) stays run_cli's."""
+    import contextlib
+    import io
+
+    from cosim.cli import main
+    env = {"COSIM_FMU_DIR": str(fmu_dir), "MPLBACKEND": "Agg", **{k: str(v) for k, v in extra.items()}}
+    saved, old_cwd = {k: os.environ.get(k) for k in env}, os.getcwd()
+    out, err = io.StringIO(), io.StringIO()
+    os.environ.update(env)
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(list(args))
+            except SystemExit as e:               # argparse's refusals exit 2, as the command does
+                code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    finally:
+        os.chdir(old_cwd)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return subprocess.CompletedProcess(["cosim", *args], code, out.getvalue(), err.getvalue())
 
 
 def copy_fmus(dest: Path, fmu_path, models) -> Path:

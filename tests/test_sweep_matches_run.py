@@ -1,6 +1,7 @@
 """Every case of a sweep runs exactly the system a single ``cosim run`` with the same base
 (scenario file, ``--scenario``, a study naming a scenario file), controller and ``--set``
-runs: same parameters in system.json, same results.csv.
+runs: same parameters in system.json, same results.csv. The commands run in this process
+(cli_in_process: what they compute and write is the point, not the process).
 
 Before the fix a sweep with ``--controller`` dropped the scenario's controller parameters
 (``controller_parameters = { u_max = 5.0 }``): its cases ran the controller unsaturated.
@@ -11,7 +12,7 @@ import json
 
 import pytest
 
-from cli_helpers import copy_fmus, run_cli
+from cli_helpers import cli_in_process as run_cli, copy_fmus
 
 SCENARIO = """\
 [scenario]
