@@ -10,6 +10,10 @@
   side in one process and each keeps its own code (plain pythonfmu builds would not);
 * a build is byte-for-byte reproducible;
 * bad scripts are refused in one line (exit 2) naming the file.
+
+Builds, and a run whose stderr must hold no warning, are the command as a process (run_cli);
+the other runs, compare and bench, whose files are checked, run in this process
+(cli_in_process).
 """
 from __future__ import annotations
 
@@ -24,7 +28,7 @@ import pytest
 from fmpy import read_model_description
 
 from cosim.recorder import read_columns
-from cli_helpers import copy_fmus, run_cli
+from cli_helpers import cli_in_process, copy_fmus, run_cli
 
 ROOT = Path(__file__).resolve().parent.parent
 PD = ROOT / "examples" / "pd_controller" / "PDFeedforward.py"
@@ -104,8 +108,8 @@ def test_user_controller_runs_against_our_plant_and_a_scenario_sets_its_u_max(ex
 
 
 def test_user_plant_runs_under_our_controller(examples, tmp_path, fmu_dir):
-    p = run_cli("run", "--plant", str(examples["plant"]), "--stop-time", STOP, "--out", str(tmp_path / "a"),
-                "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
+    p = cli_in_process("run", "--plant", str(examples["plant"]), "--stop-time", STOP, "--out", str(tmp_path / "a"),
+                       "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
     metrics, _ = _check_run(tmp_path / "a", 1e-3)           # AFSMC on the flexible drive: measured 2.3e-4
     assert metrics["friction_nrmse"] is not None             # the plant reports T_friction
@@ -113,14 +117,15 @@ def test_user_plant_runs_under_our_controller(examples, tmp_path, fmu_dir):
 
 def test_user_controller_in_compare_and_bench(examples, tmp_path, fmu_dir):
     ctrl = str(examples["controller"])
-    p = run_cli("compare", "--controllers", f"pid,{ctrl}", "--stop-time", STOP,
-                "--out", str(tmp_path / "c"), "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
+    p = cli_in_process("compare", "--controllers", f"pid,{ctrl}", "--stop-time", STOP,
+                       "--out", str(tmp_path / "c"), "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
     table = (tmp_path / "c" / "comparison.md").read_text()
     assert "| PDFeedforward |" in table and "| pid |" in table           # beside PID
     _check_run(tmp_path / "c" / "PDFeedforward", 1e-2)
-    p = run_cli("bench", "--controller", ctrl, "--suite", "tiny", "--stop-time", "2.5", "--baselines", "none",
-                "--out", str(tmp_path / "b"), "--workers", "1", "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
+    p = cli_in_process("bench", "--controller", ctrl, "--suite", "tiny", "--stop-time", "2.5", "--baselines",
+                       "none", "--out", str(tmp_path / "b"), "--workers", "1", "--no-figures", cwd=tmp_path,
+                       fmu_dir=fmu_dir)
     assert p.returncode == 0, p.stderr
     rows = (tmp_path / "b" / "scorecard.csv").read_text()
     assert rows.count("PDFeedforward,ok") == 2, rows
@@ -262,7 +267,7 @@ def test_the_numbers_an_example_readme_gives_are_what_its_runs_give(example, exa
     for key in ("ours", "builtin"):
         args = [str(fmus.get(a, a)) for a in record[key]["command"].split()[2:]]
         assert args == [str(fmus.get(a, a)) for a in mod.EXAMPLE_RUNS[example][1 if key == "ours" else 2]]
-        p = run_cli("run", *args, "--no-figures", "--out", str(tmp_path / key), cwd=tmp_path, fmu_dir=fmu_dir)
+        p = cli_in_process("run", *args, "--no-figures", "--out", str(tmp_path / key), cwd=tmp_path, fmu_dir=fmu_dir)
         assert p.returncode == 0, p.stderr
         metrics = json.loads((tmp_path / key / "metrics.json").read_text())
         for measure in ("rms_tracking_error", "max_tracking_error"):
