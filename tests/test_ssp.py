@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd
 
-from cli_helpers import copy_fmus, run_cli
+from cli_helpers import cli_in_process, copy_fmus
 from cosim.errors import ConfigError
 from cosim.master import run_system
 from cosim.recorder import read_columns
@@ -33,7 +33,9 @@ STOP = 3.0
 
 
 def cosim(*args, cwd, fmu_dir, cache):
-    return run_cli(*args, cwd=cwd, fmu_dir=fmu_dir, COSIM_SSP_CACHE=cache)
+    """The command in this process (cli_in_process): the archives it writes and the runs it
+    makes are what these tests check."""
+    return cli_in_process(*args, cwd=cwd, fmu_dir=fmu_dir, COSIM_SSP_CACHE=cache)
 
 
 @pytest.fixture(scope="module")
