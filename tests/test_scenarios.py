@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from cli_helpers import copy_fmus, run_cli
+from cli_helpers import cli_in_process, copy_fmus
 from cosim.recorder import read_columns
 from cosim.scenarios import list_scenarios, load_scenario
 from fmu_sources.servo import sensor_model
@@ -185,8 +185,8 @@ def test_sensor_seed_must_be_an_integer(driver, fmu_path):
 def test_cli_list_and_run_scenario(tmp_path, fmu_path):
     fmu_dir = copy_fmus(tmp_path / "fmus", fmu_path, ("DCMotor", "AFSMC", "PID", "Sensor"))
 
-    def cosim(*args):
-        return run_cli(*args, cwd=tmp_path, fmu_dir=fmu_dir, timeout=300)
+    def cosim(*args):          # in this process: the options' effects on the run folder are the point
+        return cli_in_process(*args, cwd=tmp_path, fmu_dir=fmu_dir)
 
     p = cosim("run", "--list-scenarios")
     assert p.returncode == 0
