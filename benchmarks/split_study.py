@@ -12,7 +12,7 @@ over 300 s (2 s windows from 8 s on) for both laws, the default over 1000 s, and
 both estimates against the truth over 300 s.
 
 Usage: ``python benchmarks/split_study.py [--quick] [--out benchmarks/results/split_study.md]``
-(``--quick``: 2 cases of 3 s, 10 s long runs (one window), 3 s mismatch runs, no figure: a smoke test).
+(``--quick``: 2 cases of 3 s, one 10 s long run (one window), 3 s mismatch runs, no figure: a smoke test).
 """
 import argparse
 import math
@@ -147,7 +147,7 @@ def main(argv=None):
     T = 3.0 if args.quick else 30.0
     long_T = 10.0 if args.quick else 300.0
     with ProcessPoolExecutor(2) as ex:
-        longs = [ex.submit(long_job, (n, long_T)) for n in LAWS]
+        longs = [ex.submit(long_job, (n, long_T)) for n in (list(LAWS)[:1] if args.quick else LAWS)]
         if not args.quick:
             longs.append(ex.submit(long_job, ("default (estimator = 1)", 1000.0)))
         res = list(ex.map(job, [(n, c, T) for n in list(LAWS) + ["smc"] for c in cases]))
