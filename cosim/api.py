@@ -1147,13 +1147,14 @@ def compare_controllers(controllers=("afsmc", "smc", "pid"), system=None, *, sce
 
 @_public()
 def export_ssp(file, system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None,
-               step=None, algorithm=None, fmu_dir=None, overwrite: bool = False) -> Path:
+               step=None, algorithm=None, fmu_dir=None, overwrite: bool = False, fmi: int = 2) -> Path:
     """Write the system that :func:`run` with the same arguments runs as an SSP 1.0 archive
     (``cosim export-ssp``): SystemStructure.ssd, the FMUs under resources/, the signal
     sources as signal FMUs. ``file``: a path ending in .ssp in a folder that can be written
     (checked before anything is built); an existing ``file`` is refused unless
-    ``overwrite`` (a bool). The other arguments are those of :func:`run`, checked the same
-    way. Returns its absolute path."""
+    ``overwrite`` (a bool). ``fmi`` 2 (default) or 3: every built-in FMU in the archive, the
+    signal sources' too, in that FMI version (``<model>_fmi3.fmu``). The other arguments are
+    those of :func:`run`, checked the same way. Returns its absolute path."""
     from .build import ensure_fmus
     from .master import load_models, resolve_fmus, usable_system
     from .output import check_output_file
@@ -1161,6 +1162,7 @@ def export_ssp(file, system=None, *, scenario=None, controller=None, plant=None,
     file = arg.path(file, "file", optional=False, what="the path of the archive to write (.ssp)")
     kw = _experiment_args(system, scenario, controller, plant, params, stop_time, step, algorithm, fmu_dir)
     overwrite = arg.flag(overwrite, "overwrite")
+    fmi = _fmi_arg(fmi)
     if not str(file).lower().endswith(".ssp"):
         raise ConfigError(f"export-ssp {str(file)!r}: must end in .ssp")
     target = check_output_file("export-ssp", file)
@@ -1170,12 +1172,12 @@ def export_ssp(file, system=None, *, scenario=None, controller=None, plant=None,
     _check_can_write(target, file)
     fmu_dir = _fmu_dir(kw.pop("fmu_dir"))
     setup = _assemble(kw.pop("system"), **kw, fmu_dir=fmu_dir)
-    system = _check(setup.system, setup.sets, fmu_dir)
+    system = _check(_in_version(setup.system, fmi), setup.sets, fmu_dir)
     # what cosim run would run: without the measures a swapped-in FMU cannot feed, and with
     # the same warnings (an input nothing feeds travels into the archive as it is)
     system = usable_system(system, load_models(system, fmu_dir=fmu_dir))[0]
     paths = resolve_fmus(system, fmu_dir=fmu_dir)
-    signals = ensure_fmus(signal_models(system), fmu_dir)
+    signals = ensure_fmus(signal_models(system), fmu_dir, fmi=fmi)
     try:
         return Path(_export(system, paths, signals, target))
     except OSError as e:

@@ -374,6 +374,7 @@ def _parser(all_commands: bool = True) -> argparse.ArgumentParser:
     _experiment_options(e)
     e.add_argument("--controller", metavar="afsmc|smc|pid|FILE.fmu", help="controller (default: afsmc)")
     e.add_argument("--overwrite", action="store_true", help="replace FILE.ssp if it exists")
+    _fmi_option(e)
 
     if all_commands:
         s = sub.add_parser("sweep", help="parameter study (grid, ranges, Monte Carlo) over many co-simulations",
@@ -554,7 +555,7 @@ def _print_notes(results: dict) -> None:
 def _cmd_export_ssp(args) -> int:
     from .api import export_ssp, prepare
 
-    out = export_ssp(args.file, **_api_args(args), controller=args.controller, overwrite=args.overwrite)
+    out = export_ssp(args.file, **_api_args(args), controller=args.controller, overwrite=args.overwrite, fmi=args.fmi)
     system = prepare(**_api_args(args), controller=args.controller)
     print(f"written: {_shown(out)} ({len(system.instances)} FMU instances, {len(system.sources)} signal sources)")
     return 0

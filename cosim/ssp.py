@@ -284,7 +284,8 @@ def export_ssp(system, fmu_paths: Mapping[str, Path], signal_fmus: Mapping[str, 
         if model not in signal_fmus:
             raise ConfigError(f"export-ssp: no FMU for signal model {model}")
         info = ModelInfo.read(signal_fmus[model])
-        component(sname, resource(Path(signal_fmus[model]), model), info, _source_parameters(s.spec, system.base_dir),
+        component(sname, resource(Path(signal_fmus[model]), info.model_identifier), info,
+                  _source_parameters(s.spec, system.base_dir),
                   sname)
         for tgt, order in s.targets.items():
             links.append(((sname, ORDER_OUTPUT[int(order)]), endpoint(tgt)))

@@ -160,3 +160,24 @@ def test_a_mixed_system_exported_as_ssp_runs_from_it(both_versions, tmp_path):
                     fmu_dir=both_versions)
         assert p.returncode == 0, p.stderr
     assert (tmp_path / "a" / "results.csv").read_bytes() == (tmp_path / "b" / "results.csv").read_bytes()
+
+
+def test_export_ssp_fmi3_holds_only_fmi3_fmus_and_runs_as_the_fmi2_archive(both_versions, tmp_path):
+    """cosim export-ssp --fmi 3: every FMU in the archive, the signal sources' too, is the FMI 3.0
+    one, and the archive runs to the rows of the FMI 2.0 archive."""
+    import zipfile
+    from cli_helpers import run_cli
+    for fmi in ("2", "3"):
+        p = run_cli("export-ssp", "--fmi", fmi, f"paper{fmi}.ssp", cwd=tmp_path, fmu_dir=both_versions)
+        assert p.returncode == 0, p.stderr
+    with zipfile.ZipFile(tmp_path / "paper3.ssp") as zf:
+        fmus = [n for n in zf.namelist() if n.endswith(".fmu")]
+    assert fmus and all(n.endswith("_fmi3.fmu") for n in fmus), fmus
+    assert {"resources/AFSMC_fmi3.fmu", "resources/DCMotor_fmi3.fmu"} <= set(fmus)
+    for fmi in ("2", "3"):
+        p = run_cli("run", "--system", f"paper{fmi}.ssp", "--stop-time", "1", "--no-figures", "--out", f"r{fmi}",
+                    cwd=tmp_path, fmu_dir=both_versions)
+        assert p.returncode == 0, p.stderr
+    assert (tmp_path / "r3" / "results.csv").read_bytes() == (tmp_path / "r2" / "results.csv").read_bytes()
+    bad = run_cli("export-ssp", "--fmi", "4", "x.ssp", cwd=tmp_path, fmu_dir=both_versions)
+    assert bad.returncode == 2 and "--fmi" in bad.stderr and not (tmp_path / "x.ssp").exists()
