@@ -92,6 +92,9 @@ def main(argv=None) -> int:
     ap.add_argument("--after-fmu-dir", type=Path, help="default: $COSIM_FMU_DIR or the user's FMU cache")
     ap.add_argument("--skip-identical", action="store_true",
                     help="do not compare the results.csv of every controller (item 2)")
+    ap.add_argument("--estimator-case", action="store_true",
+                    help="also compare the before side's AFSMC with the after side's --set controller.estimator=0 "
+                         "(a before commit older than issue 19)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--bench", action="store_true", help="also time cosim bench --suite standard --seeds test")
     ap.add_argument("--bench-only", action="store_true",
@@ -144,10 +147,11 @@ def main(argv=None) -> int:
         d["machine"]["load_average_end"] = list(os.getloadavg())
         return _write(d, a.out)
     same = {}
-    # the after side's AFSMC with estimator = 0 too: the paper's friction rules, the law of commits
-    # before issue 19 (the default since then identifies the friction part instead)
-    cases = {"afsmc": ([], []), "smc": ([], []), "pid": ([], []),
-             "afsmc (after: --set controller.estimator=0)": ([], ["--set", "controller.estimator=0"])}
+    cases = {"afsmc": ([], []), "smc": ([], []), "pid": ([], [])}
+    if a.estimator_case:
+        # the after side's AFSMC with estimator = 0 too: the paper's friction rules, the law of commits
+        # before issue 19 (the default since then identifies the friction part instead)
+        cases["afsmc (after: --set controller.estimator=0)"] = ([], ["--set", "controller.estimator=0"])
     for controller, (before_extra, after_extra) in cases.items():
         files = []
         for s in sides:

@@ -43,8 +43,8 @@ by ``RESULT_PREFIX`` (anything else a library prints there is ignored).
 
 ``COSIM_FIGURE_WORKERS`` (an integer >= 0; any other value is ignored with one warning line
 on stderr) overrides the number of workers
-(:func:`default_workers`: 1 when this process may use two CPUs or more, one of them is idle
-when the run starts and matplotlib is not imported yet, else 0).
+(:func:`default_workers`: 1 when this process may use two CPUs or more and matplotlib is not
+imported yet, on a platform other than Linux only when a CPU is idle as the run starts; else 0).
 """
 from __future__ import annotations
 
@@ -74,10 +74,13 @@ def default_workers() -> int:
     """Workers for one run's figures: ``$COSIM_FIGURE_WORKERS`` if set to an integer >= 0;
     else 0 when matplotlib is imported in this process already (drawing here costs less
     than importing it again elsewhere) or this process may use one CPU only (the worker
-    could never run beside the run: it would only add its own start-up); else 1 when a CPU
-    of this process's is idle now (:func:`idle_cpus` >= 1: one co-simulates, one draws),
-    else 0: on a machine whose cores are all busy a worker would only add its own start-up
-    to the CPU time."""
+    could never run beside the run: it would only add its own start-up); else, on Linux,
+    1: its warm-up runs at the lowest priority (:func:`start_warm_up`), so it takes only CPU
+    time nothing else wants, however busy the machine, and a worker not ready when the loop
+    ends on a machine with no CPU left for it is ended and the figures drawn here
+    (:meth:`FigureWorkers.submit`); elsewhere (a nice value per process: the warm-up would
+    compete with the run) 1 when a CPU of this process's is idle now (:func:`idle_cpus` >= 1),
+    else 0."""
     text = os.environ.get(ENV_WORKERS, "").strip()
     if text:
         try:
@@ -89,7 +92,9 @@ def default_workers() -> int:
         ignored_setting(ENV_WORKERS, text, "a whole number >= 0")
     if "matplotlib" in sys.modules:       # imported here already: drawing here is cheaper
         return 0
-    return 1 if usable_cpus() >= 2 and idle_cpus() >= 1.0 else 0
+    if usable_cpus() < 2:
+        return 0
+    return 1 if sys.platform.startswith("linux") or idle_cpus() >= 1.0 else 0
 
 
 def _figure_dicts(figures) -> list[dict]:

@@ -326,17 +326,23 @@ def test_a_worker_still_warming_up_gets_the_job_where_it_can_finish(runs, tmp_pa
         assert (out / name).read_bytes() == (ref / name).read_bytes(), name
 
 
-def test_no_worker_on_a_single_usable_cpu(monkeypatch):
-    """The worker could never run beside the run: it would only add its own start-up."""
+@pytest.mark.parametrize("platform", ["linux", "darwin"])
+def test_the_default_number_of_workers(monkeypatch, platform):
+    """None on a single usable CPU (the worker could never run beside the run: it would only
+    add its own start-up); else one on Linux, where its warm-up takes only CPU time nothing
+    else wants, however busy the machine is; elsewhere one only when a CPU is idle."""
     import sys
     from cosim import figure_worker
     monkeypatch.delenv("COSIM_FIGURE_WORKERS", raising=False)
     monkeypatch.delitem(sys.modules, "matplotlib", raising=False)
-    monkeypatch.setattr(figure_worker, "idle_cpus", lambda: 1.0)
+    monkeypatch.setattr(sys, "platform", platform)
     monkeypatch.setattr(figure_worker, "usable_cpus", lambda: 1)
+    monkeypatch.setattr(figure_worker, "idle_cpus", lambda: 1.0)
     assert default_workers() == 0
     monkeypatch.setattr(figure_worker, "usable_cpus", lambda: 2)
     assert default_workers() == 1
+    monkeypatch.setattr(figure_worker, "idle_cpus", lambda: -2.0)     # every CPU busy
+    assert default_workers() == (1 if platform == "linux" else 0)
 
 
 @pytest.mark.skipif(not LINUX, reason="/proc/PID/task")
@@ -350,7 +356,7 @@ def test_idle_cpus_leaves_out_the_low_priority_threads_of_helpers():
     spin = [sys.executable, "-c", "while True: pass"]
     low = subprocess.Popen(["nice", "-n", "19", *spin])
     normal = subprocess.Popen(spin)
-    try:
+    try:                                    # (ended first of all below, whatever fails here)
         processes.add_background(low.pid)
         processes.add_background(normal.pid)
         end = time.monotonic() + 10
@@ -361,9 +367,10 @@ def test_idle_cpus_leaves_out_the_low_priority_threads_of_helpers():
         assert processes.background_running() == 0
     finally:
         for p in (low, normal):
-            processes.discard_background(p.pid)
             p.kill()
             p.wait()
+        for p in (low, normal):
+            processes.discard_background(p.pid)
 
 
 def _forking():
