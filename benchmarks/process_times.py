@@ -216,6 +216,11 @@ def _write(d: dict, out: Path) -> int:
     return 0
 
 
+def _label(commit: str) -> str:
+    """A commit as the report names it: a hash shortened, a description (a .commit file) whole."""
+    return f"commit `{commit[:7]}`" if " " not in commit.strip() else commit.strip()
+
+
 def markdown(d: dict) -> str:
     r = d["cosim_run"]
     b, a = r["before"], r["after"]
@@ -224,7 +229,7 @@ def markdown(d: dict) -> str:
          f"Python {d['machine']['python']}, load average {d['machine']['load_average_start'][0]:.1f} at the start, "
          f"{d['machine']['load_average_end'][0]:.1f} at the end: other jobs were running). Before: commit "
          f"`{d['before_commit'][:7]}`, its FMUs built by its own sources; "
-         + (f"after: commit `{d['after_commit'][:7]}`; " if d.get("after_commit") else "")
+         + (f"after: {_label(d['after_commit'])}; " if d.get("after_commit") else "")
          + "both sides in one run, interleaved, "
          f"median of {d['repeats']}; FMUs already built.", "",
          "| command | before wall [s] | after wall [s] | after / before | before CPU [s] | after CPU [s] |",

@@ -155,7 +155,8 @@ def section(text: str, name: str) -> str:
 
 
 #: for long reports, the subsections docs/results.md shows (the rest stays in the report file)
-README_SUBSECTIONS = {"performance": ("Targets of issue 21 (compiled models' arithmetic)", "Targets of issue 6",
+README_SUBSECTIONS = {"performance": ("Targets of issue 21 (compiled models' arithmetic)",
+                                      "Targets of issue 33: `cosim run` and recording", "Targets of issue 6",
                                       "Budget", "Paper scenario: FMI and direct backends", "Memory",
                                       "What limits each target"),
                       "bench": ("Summary",)}
