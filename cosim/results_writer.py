@@ -51,7 +51,7 @@ CLOSE_TIMEOUT_S = 300.0
 #: the writer: blocks of (uint32 row count, rows x width native doubles) on stdin, each
 #: appended to the file as '%.17g' rows at once; its CPU time on stdout at the end
 _CHILD = r"""
-import os, signal, struct, sys
+import os, signal, struct, sys, time
 from array import array
 for s in (signal.SIGINT, signal.SIGTERM):
     signal.signal(s, signal.SIG_IGN)
@@ -75,8 +75,8 @@ try:
 except OSError as e:
     sys.stderr.write(f"cannot write {path}: {e.strerror or e}\n")
     sys.exit(1)
-t = os.times()
-sys.stdout.write(repr(t.user + t.system) + "\n")
+# process_time: the process's CPU clock (os.times counts 10 ms ticks: a short job reads 0.0)
+sys.stdout.write(repr(time.process_time()) + "\n")
 """
 
 
