@@ -27,8 +27,9 @@ def usable_cpus() -> int:
 
 
 #: processes this one started whose threads may run at a low priority (a figure worker's
-#: warm-up, cosim.figure_worker): their running threads of nice >= BACKGROUND_NICE take only
-#: a CPU that no other task wants, so :func:`idle_cpus` does not count them
+#: warm-up, cosim.figure_worker): their running threads whose nice value is BACKGROUND_NICE
+#: above this thread's (or 19, the lowest priority) take only a CPU that no other task of
+#: this one's priority wants, so :func:`idle_cpus` does not count them
 _BACKGROUND: set = set()
 BACKGROUND_NICE = 10
 
@@ -44,8 +45,15 @@ def discard_background(pid: int) -> None:
 
 def background_running() -> int:
     """Threads of the :func:`add_background` processes that are running or runnable now at a
-    nice value >= BACKGROUND_NICE (Linux, /proc/PID/task/TID/stat; 0 elsewhere)."""
+    nice value at least BACKGROUND_NICE above this thread's, or 19 (Linux,
+    /proc/PID/task/TID/stat; 0 elsewhere)."""
     n = 0
+    if not _BACKGROUND:
+        return 0
+    try:
+        low = min(19, os.getpriority(os.PRIO_PROCESS, 0) + BACKGROUND_NICE)
+    except (OSError, AttributeError):
+        return 0
     for pid in list(_BACKGROUND):
         try:
             tids = os.listdir(f"/proc/{pid}/task")
@@ -56,7 +64,7 @@ def background_running() -> int:
                 with open(f"/proc/{pid}/task/{tid}/stat") as f:
                     fields = f.read().rsplit(")", 1)[1].split()
                 # fields from the state (stat field 3) on: the nice value is field 19
-                n += fields[0] == "R" and int(fields[16]) >= BACKGROUND_NICE
+                n += fields[0] == "R" and int(fields[16]) >= low
             except (OSError, ValueError, IndexError):
                 continue
     return n

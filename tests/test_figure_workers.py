@@ -355,7 +355,7 @@ def test_idle_cpus_leaves_out_the_low_priority_threads_of_helpers():
     from cosim import processes
     spin = [sys.executable, "-c", "while True: pass"]
     low = subprocess.Popen(["nice", "-n", "19", *spin])
-    normal = subprocess.Popen(spin)
+    normal = subprocess.Popen(spin)         # at this test's own priority (nice 10 under `nice pytest`)
     try:                                    # (ended first of all below, whatever fails here)
         processes.add_background(low.pid)
         processes.add_background(normal.pid)

@@ -55,7 +55,9 @@ def _alive(pid):
 
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc")
 def test_sigkilled_sweep_leaves_no_worker_and_no_work_folder(fmu_dir, tmp_path):
-    proc = subprocess.Popen([*COSIM, *SWEEP, "--grid", "plant.sigma0=200,300", "--stop-time", "60"], cwd=tmp_path,
+    # cases long enough (600 s, several seconds each) to find both workers inside them: the sweep is
+    # killed as soon as they are seen
+    proc = subprocess.Popen([*COSIM, *SWEEP, "--grid", "plant.sigma0=200,300", "--stop-time", "600"], cwd=tmp_path,
                             env=cli_env(fmu_dir, tmp_path, private_tmp=True),
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     workers = []
