@@ -60,11 +60,14 @@ def _c_function(dll, name: str):
 class CtypesCalls:
     """The per-step calls through ctypes (the module docstring's contract)."""
 
+    #: the FMI version whose functions (NAMES) it calls
+    VERSION = 2
+
     def __init__(self, dll, component: int, in_vrs, out_vrs):
         self._component = c_void_p(component)   # a bare int would be passed as a 32-bit C int
-        self._set = _c_function(dll, NAMES[2][0])
-        self._get = _c_function(dll, NAMES[2][1])
-        self._step = _c_function(dll, NAMES[2][2])
+        self._set = _c_function(dll, NAMES[self.VERSION][0])
+        self._get = _c_function(dll, NAMES[self.VERSION][1])
+        self._step = _c_function(dll, NAMES[self.VERSION][2])
         self._in_vr = (c_uint * len(in_vrs))(*in_vrs)
         self._out_vr = (c_uint * len(out_vrs))(*out_vrs)
         self._in_buf = (c_double * len(in_vrs))()
@@ -92,21 +95,13 @@ class CtypesCalls:
 class CtypesCalls3(CtypesCalls):
     """The FMI 3.0 per-step calls through ctypes."""
 
+    VERSION = 3
+
     def __init__(self, dll, component: int, in_vrs, out_vrs):
-        self._component = c_void_p(component)
-        self._set = _c_function(dll, NAMES[3][0])
-        self._get = _c_function(dll, NAMES[3][1])
-        self._step = _c_function(dll, NAMES[3][2])
-        self._in_vr = (c_uint * len(in_vrs))(*in_vrs)
-        self._out_vr = (c_uint * len(out_vrs))(*out_vrs)
-        self._in_buf = (c_double * len(in_vrs))()
-        self._out_buf = (c_double * len(out_vrs))()
-        self._n_in, self._n_out = c_size_t(len(in_vrs)), c_size_t(len(out_vrs))
-        self._h, self._c_h = None, c_double(0.0)
+        super().__init__(dll, component, in_vrs, out_vrs)
         self._flags = [c_bool() for _ in range(3)]
         self._last = c_double()
         self._outs = [byref(f) for f in self._flags] + [byref(self._last)]
-        self.status = 0
 
     def set(self, values) -> int:
         self._in_buf[:] = values
