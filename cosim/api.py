@@ -510,6 +510,11 @@ class RunResult:
         return (f"RunResult(status={self.status!r}, steps={self.steps}, columns={len(self.columns)}, "
                 f"measures={self.measures!r}{where})")
 
+    def _repr_html_(self) -> str:
+        """The run as Jupyter shows it: HTML of its table and key figure (:func:`cosim.notebook.run_html`)."""
+        from .notebook import run_html
+        return run_html(self)
+
 
 def _compare_measures():
     from .compare import MEASURES
@@ -583,6 +588,12 @@ class Comparison:
                     runs[label] = d / path.name
                 return overlay_figures(runs, self.system, target)
 
+    def _repr_html_(self) -> str:
+        """The comparison as Jupyter shows it: HTML of its table and overlay figure
+        (:func:`cosim.notebook.comparison_html`)."""
+        from .notebook import comparison_html
+        return comparison_html(self)
+
 
 def _description(path: Path) -> dict:
     """A study folder's description file (sweep.json, bench.json) as a dict; ``{}`` where it is
@@ -627,6 +638,12 @@ class SweepResult:
         """Cases whose status is not ok."""
         return int(np.sum(self.summary["status"] != "ok")) if len(self.summary) else 0
 
+    def _repr_html_(self) -> str:
+        """The sweep as Jupyter shows it: HTML of its table and a figure
+        (:func:`cosim.notebook.sweep_html`)."""
+        from .notebook import sweep_html
+        return sweep_html(self)
+
 
 @dataclass
 class BenchResult:
@@ -662,6 +679,12 @@ class BenchResult:
     def windows(self) -> dict:
         """The measure windows used: name -> [start, end] [s]."""
         return dict(self.description.get("windows", {}))
+
+    def _repr_html_(self) -> str:
+        """The benchmark as Jupyter shows it: HTML of its tables and a figure
+        (:func:`cosim.notebook.bench_html`)."""
+        from .notebook import bench_html
+        return bench_html(self)
 
 
 @_public()
