@@ -66,6 +66,10 @@ window that starts after ``stop_time``, a scenario parameter a benchmarked contr
 not have) are :class:`CosimWarning`, issued with :func:`warnings.warn` in the words of the
 keyword arguments: ``warnings.catch_warnings(record=True)`` records them, a filter silences
 them.
+
+In a Jupyter notebook every result shows itself as a cell's value (:mod:`cosim.notebook`): the
+measures as a table with their units, and its key figure inline (a run's tracking error, a
+comparison's overlay of every controller's; a sweep's or a benchmark's figure from its folder).
 """
 from __future__ import annotations
 
