@@ -3,7 +3,9 @@
 Measured in one process, all runs interleaved, median over ``repeats`` (10 s at 1 ms,
 10000 steps, each run on fresh instances):
 
-* ``fmi``: the loop wall time of the FMI backend, recording on (``metrics.json`` wall_time_s);
+* ``fmi``: the loop wall time of the FMI backend, recording on (``metrics.json`` wall_time_s),
+  its steps in the compiled loop (cosim/compiled_loop.py) where it applies, as a run does;
+* ``fmi_python_loop``: the same with the Python loop (``COSIM_COMPILED_LOOP=0``);
 * ``direct``: the same with the direct backend (the same slave classes in-process);
 * ``direct_norec``: the direct backend without a recorder;
 * ``slave_replay``: exactly the calls the master makes into the slaves (``set_real`` of the
@@ -28,7 +30,12 @@ The budget (us per macro step) then attributes, summing to the FMI loop by const
     slave     = slave_replay - physics_replay        (pythonfmu Fmi2Slave + ServoSlave layer)
     master    = direct_norec - slave_replay + skeleton
     recording = direct - direct_norec
-    fmi       = fmi - direct                         (the calls, C shim, pythonfmu's C++ wrapper)
+    fmi       = fmi_python_loop - direct             (the calls, C shim, pythonfmu's C++ wrapper)
+    compiled_loop = fmi - fmi_python_loop            (the compiled loop in place of the Python one;
+                                                      negative: what it saves)
+
+(a measurement without ``fmi_python_loop``, from sources before the compiled loop: fmi = fmi -
+direct and no compiled_loop part).
 
 The replays produce the same trajectory as the run (the same arithmetic on the same
 inputs); ``physics_per_model`` times each instance's arithmetic alone.
@@ -85,16 +92,19 @@ class _CpuClock:
     perf_counter = staticmethod(time.process_time)
 
 
-def run_loop(backend: str, record: bool, out: Path, stop=None) -> float:
+def run_loop(backend: str, record: bool, out: Path, stop=None, compiled: bool = True) -> float:
     """Loop CPU time [s] of one paper run: the master's loop (``wall_time_s``, measured
     in CPU time), with results.csv recorded into ``out`` if ``record``; nothing else
-    (no metrics, no figures)."""
+    (no metrics, no figures). ``compiled`` False: the Python loop (COSIM_COMPILED_LOOP=0)."""
+    import os
     import cosim.loop as loop_module
     from cosim.recorder import CsvRecorder
     sim, _, insts = _fresh(_paper(stop), backend)
     recorder = None
     saved = loop_module._time
     loop_module._time = _CpuClock
+    saved_env = os.environ.get("COSIM_COMPILED_LOOP")
+    os.environ["COSIM_COMPILED_LOOP"] = "1" if compiled else "0"
     try:
         if record:
             Path(out).mkdir(parents=True, exist_ok=True)
@@ -107,6 +117,10 @@ def run_loop(backend: str, record: bool, out: Path, stop=None) -> float:
         return sim.wall_time_s
     finally:
         loop_module._time = saved
+        if saved_env is None:
+            os.environ.pop("COSIM_COMPILED_LOOP", None)
+        else:
+            os.environ["COSIM_COMPILED_LOOP"] = saved_env
         if recorder is not None:
             recorder.close()
         _close(insts)
@@ -197,10 +211,12 @@ def bench_budget(repeats: int = 5, stop: float = 10.0) -> dict:
         order = sim.order
         _close(insts)
         inputs = _recorded_inputs(tmp / "ref" / "results.csv", system, models, order)
-        runs = {k: [] for k in ("fmi", "direct", "direct_norec", "slave_replay", "physics_replay", "skeleton")}
+        runs = {k: [] for k in ("fmi", "fmi_python_loop", "direct", "direct_norec", "slave_replay",
+                                "physics_replay", "skeleton")}
         per_model = {name: [] for name in order}
         for _ in range(repeats):
             runs["fmi"].append(run_loop("fmi", True, tmp / "fmi", stop))
+            runs["fmi_python_loop"].append(run_loop("fmi", True, tmp / "fmi_py", stop, compiled=False))
             runs["direct"].append(run_loop("direct", True, tmp / "direct", stop))
             runs["direct_norec"].append(run_loop("direct", False, tmp / "norec", stop))
             runs["slave_replay"].append(replay("slave", inputs, stop=stop))
@@ -222,6 +238,9 @@ def summarize(runs: dict, per_model: dict, n: int, repeats: int, order) -> dict:
               "master": med["direct_norec"] - med["slave_replay"] + med["skeleton"],
               "recording": med["direct"] - med["direct_norec"],
               "fmi": med["fmi"] - med["direct"]}
+    if "fmi_python_loop" in med:
+        budget["fmi"] = med["fmi_python_loop"] - med["direct"]
+        budget["compiled_loop"] = med["fmi"] - med["fmi_python_loop"]
     return {"steps": n, "repeats": repeats, "runs_s": runs, "median_us_per_step": med,
             "budget_us_per_step": budget, "loop_us_per_step": med["fmi"],
             "outside_physics_over_physics": (med["fmi"] - budget["physics"]) / budget["physics"],
@@ -234,6 +253,14 @@ BUDGET_ROWS = (("physics", "physics: the models' arithmetic (update_outputs + ad
                ("fmi", "FMI layer: the calls (from C), C shim, pythonfmu's C++ wrapper"),
                ("master", "master: cosim.loop (inputs, wiring, bound checks) and the backend calls"),
                ("recording", "recording: results.csv rows and their formatting"))
+#: the row of the compiled loop (a budget measured before it has none)
+COMPILED_ROW = ("compiled_loop", "compiled loop (cosim/compiled_loop.py) in place of the Python loop's steps: "
+                "negative, what it saves")
+
+
+def rows_of(budget: dict) -> list:
+    """The (key, text) rows of ``budget`` (a budget_us_per_step or budget_instructions_per_step)."""
+    return list(BUDGET_ROWS) + ([COMPILED_ROW] if COMPILED_ROW[0] in budget else [])
 
 
 def budget_markdown(after: dict, before: dict | None = None, before_label: str = "before") -> list:
@@ -242,8 +269,9 @@ def budget_markdown(after: dict, before: dict | None = None, before_label: str =
     head = "| part | " + (f"{before_label} [us/step] | " if before else "") + "after [us/step] |"
     sep = "| --- | " + ("--- | " if before else "") + "--- |"
     L = [head, sep]
-    for key, text in BUDGET_ROWS:
-        bb = f"{before['budget_us_per_step'][key]:.1f} | " if before else ""
+    for key, text in rows_of(b):
+        value = before["budget_us_per_step"].get(key) if before else None
+        bb = ("" if not before else "| " if value is None else f"{value:.1f} | ")
         L.append(f"| {text} | {bb}{b[key]:.1f} |")
     bb = f"**{before['loop_us_per_step']:.1f}** | " if before else ""
     L.append(f"| **loop, FMI backend, recording on (sum)** | {bb}**{after['loop_us_per_step']:.1f}** |")
@@ -253,14 +281,15 @@ def budget_markdown(after: dict, before: dict | None = None, before_label: str =
 
 
 # ------------------------------------------------------------------ instruction counts
-PARTS = ("fmi", "direct", "direct_norec", "slave_replay", "physics_replay", "skeleton")
+PARTS = ("fmi", "fmi_python_loop", "direct", "direct_norec", "slave_replay", "physics_replay", "skeleton")
 _CHILD = r"""
 import json, sys
 sys.path.insert(0, {bench!r})
 import budget
 part, stop = {part!r}, {stop!r}
-if part in ("fmi", "direct", "direct_norec"):
-    budget.run_loop("fmi" if part == "fmi" else "direct", part != "direct_norec", {out!r}, stop)
+if part in ("fmi", "fmi_python_loop", "direct", "direct_norec"):
+    budget.run_loop("fmi" if part.startswith("fmi") else "direct", part != "direct_norec", {out!r}, stop,
+                    compiled=part != "fmi_python_loop")
 else:
     budget.replay(part.split("_")[0], json.load(open({inputs!r})), stop=stop)
 """
@@ -308,7 +337,8 @@ def bench_budget_instructions(short: float = 0.2, long: float = 1.2) -> dict:
               "slave": counts["slave_replay"] - counts["physics_replay"],
               "master": counts["direct_norec"] - counts["slave_replay"] + counts["skeleton"],
               "recording": counts["direct"] - counts["direct_norec"],
-              "fmi": counts["fmi"] - counts["direct"]}
+              "fmi": counts["fmi_python_loop"] - counts["direct"],
+              "compiled_loop": counts["fmi"] - counts["fmi_python_loop"]}
     return {"instructions_per_step": counts, "budget_instructions_per_step": budget,
             "loop_instructions_per_step": counts["fmi"],
             "outside_physics_over_physics": (counts["fmi"] - budget["physics"]) / budget["physics"],

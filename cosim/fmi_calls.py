@@ -19,6 +19,10 @@ Contract:
   compiler), and loaded from there afterwards. Where it cannot be built or loaded (no
   compiler, no headers, a read-only cache), :func:`calls_for` uses ctypes without a word:
   only the speed differs. :func:`backend` says which one runs.
+* The extension also holds ``Loop``, the compiled fixed-step loop over instances whose calls
+  are all its ``Calls`` (the contract in ``cosim/fmi_calls.c``; driven by
+  :mod:`cosim.compiled_loop`). It is compiled with ``-ffp-contract=off``: t_k = start + k*h
+  is rounded as Python rounds it, never fused into one multiply-add.
 * ``COSIM_FMI_CALLS=ctypes`` forces the ctypes implementation (``c``, the default, uses the
   extension where it can be had; any other value is ignored with one warning line).
 """
@@ -36,7 +40,7 @@ from pathlib import Path
 SOURCE = Path(__file__).resolve().with_name("fmi_calls.c")
 MODULE = "_fmi_calls"
 ENV = "COSIM_FMI_CALLS"
-COMPILE_FLAGS = ("-O2", "-shared", "-fPIC")
+COMPILE_FLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")   # no fused multiply-add: t_k as Python computes it
 #: FMI version -> the per-step functions (set the inputs, get the outputs, step)
 NAMES = {2: ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep"), 3: ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep")}
 #: the loaded extension module, False once it could not be had in this process, None before

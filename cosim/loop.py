@@ -53,6 +53,11 @@ Contract of ``CoSimulation(system, models, instances, recorder).run(progress)``:
   becomes an FMI error of that step, which the caller reports as the interrupt because
   ``self.interrupted`` is set); a second Ctrl-C raises at once. The previous handlers are
   restored on return.
+* Compiled loop: when every instance's per-step calls are the C extension's
+  (cosim/fmi_calls.c), ``run`` does steps 0..N-1 and row N in C (cosim/compiled_loop.py):
+  everything above holds unchanged, the same rows to the byte; ``self.compiled`` says
+  whether it ran. ``COSIM_COMPILED_LOOP=0`` keeps these steps in Python (``_run_steps``,
+  the reference), which also runs any other system.
 """
 
 from __future__ import annotations
@@ -64,6 +69,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
+from . import compiled_loop as _compiled
 from .fmu_loader import FmuInstance, ModelInfo
 from .recorder import CsvRecorder
 from .system import System, split_ref
@@ -234,7 +240,10 @@ class CoSimulation:
                 self.insts[ii].src.append((models[ii].inputs.index(iv), len(self.signals)))
                 self.signals.append((sig, int(order)))
         self._src_rows: list[list[float]] = []   # source values per step of the current block
+        self._src_block = np.zeros((0, len(self.signals)))   # the same as an array
         self._src_k0 = 0
+        self._compiled = None                    # the compiled loop while it runs (cosim.compiled_loop)
+        self.compiled = False                    # whether the last run's steps ran in the compiled loop
         self._order_insts = [self.insts[n] for n in self.order]
         position = {n: i for i, n in enumerate(self.order)}
         for c in system.connections:
@@ -258,14 +267,30 @@ class CoSimulation:
         """Source values at t_k (list of floats), evaluated vectorised for blocks of steps."""
         j = k - self._src_k0
         if j < 0 or j >= len(self._src_rows):
+            self._source_block(k)
+            j = 0
+        return self._src_rows[j]
+
+    def _source_block(self, k: int) -> tuple:
+        """``(k0, rows)``: the source values of the block of steps that holds step ``k``, row j
+        those of step k0 + j (a C-contiguous float64 array of shape (steps, sources)). A step
+        outside the current block starts a new one there, of ``block`` steps (fewer at the end):
+        stepping through 0..N evaluates the same blocks whichever loop asks."""
+        j = k - self._src_k0
+        if j < 0 or j >= len(self._src_rows):
             self._src_k0 = k
             ks = np.arange(k, min(k + self.block, self.N + 1))
             ts = self.system.start_time + ks * self.h
             block = np.array([np.asarray(sig.value(ts, o), dtype=float) for sig, o in self.signals]
                              ).reshape(len(self.signals), len(ks))
-            self._src_rows = block.T.tolist()
-            j = 0
-        return self._src_rows[j]
+            self._src_block = np.ascontiguousarray(block.T)
+            self._src_rows = self._src_block.tolist()
+        return self._src_k0, self._src_block
+
+    def _source_end(self, k: int) -> int:
+        """The first step after the source block that holds step ``k``."""
+        k0, rows = self._source_block(k)
+        return k0 + len(rows)
 
     def _inputs(self, inst: _Inst, src: list, init: bool = False) -> list:
         u = inst.default_in[:]
@@ -403,6 +428,8 @@ class CoSimulation:
         if self.interrupted:
             raise KeyboardInterrupt
         self.interrupted = True
+        if self._compiled is not None:
+            self._compiled.c.interrupted = 1     # stops before its next step
         # a step that does not reach the next boundary within INTERRUPT_GRACE_S is
         # interrupted where it is: SIGALRM raises KeyboardInterrupt in the FMU's own Python
         # code (pythonfmu) or as soon as a C FMU returns
@@ -438,6 +465,22 @@ class CoSimulation:
         except (ValueError, OSError):  # pragma: no cover - not the main interpreter
             return None
 
+    def _run_steps(self, progress: ProgressFn | None) -> None:
+        """Steps 0..N-1 and row N in Python (the reference of cosim.compiled_loop)."""
+        step = self.step_gauss_seidel if self.system.algorithm == "gauss-seidel" else self.step_jacobi
+        every = max(1, self.N // 100)
+        for k in range(self.N):
+            self.k = k
+            if self.interrupted:
+                raise KeyboardInterrupt
+            step(k)
+            if progress is not None and k % every == 0:
+                progress(k, self.N, self.t(k))
+        self.k = self.N
+        if self.interrupted:
+            raise KeyboardInterrupt
+        step(self.N, do_step=False)
+
     def run(self, progress: ProgressFn | None = None) -> int:
         """Initialise, do N steps, record N+1 rows; returns N. wall_time_s = loop only."""
         self.interrupted = False
@@ -448,21 +491,16 @@ class CoSimulation:
             _RUNNING.append(self)
         try:
             self.initialise()
-            step = self.step_gauss_seidel if self.system.algorithm == "gauss-seidel" else self.step_jacobi
-            every = max(1, self.N // 100)
+            compiled = _compiled.compiled_loop(self)
+            self.compiled = compiled is not None
             t0 = _time.perf_counter()
-            for k in range(self.N):
-                self.k = k
-                if self.interrupted:
-                    raise KeyboardInterrupt
-                step(k)
-                if progress is not None and k % every == 0:
-                    progress(k, self.N, self.t(k))
-            self.k = self.N
-            if self.interrupted:
-                raise KeyboardInterrupt
-            step(self.N, do_step=False)
+            if compiled is not None:
+                self._compiled = compiled
+                compiled.run(progress)
+            else:
+                self._run_steps(progress)
         finally:
+            self._compiled = None
             if main and _RUNNING and _RUNNING[-1] is self:
                 _RUNNING.pop()
             self.wall_time_s = _time.perf_counter() - t0
