@@ -168,8 +168,10 @@ def _units(metrics: dict) -> dict:
 
 
 def _measure_unit(measure: str, spec, units: dict) -> str:
-    from .sweep.plots import measure_unit
+    """A measure's unit (cosim.sweep.plots.measure_unit: the sweep's axes are labelled alike),
+    "" where it cannot be told: a unit is a label, never a reason not to show the table."""
     try:
+        from .sweep.plots import measure_unit
         return measure_unit(measure, spec, units)
     except Exception:
         return ""
@@ -234,9 +236,13 @@ def run_html(result) -> str:
     """A RunResult: status (a failed run's message), steps and stop time, what ran (system
     name, instance = model), the measures (measure, value, unit) and the key figure."""
     m = result.metrics
-    head = (f"<p><b>cosim run</b>: {_status(result.status)}, {result.steps} steps"
-            + (f" to t = {esc(value_text(m['stop_time']))} s" if "stop_time" in m else "")
-            + (f" &mdash; {_what_ran(result.system, m)}" if _what_ran(result.system, m) else "") + "</p>")
+    stop = f"t = {esc(value_text(m['stop_time']))} s" if "stop_time" in m else ""
+    if result.status == "ok":
+        steps = f"{result.steps} steps" + (f" to {stop}" if stop else "")
+    else:
+        steps = f"after {result.steps} steps" + (f" of a run to {stop}" if stop else "")
+    what = _what_ran(result.system, m)
+    head = (f"<p><b>cosim run</b>: {_status(result.status)}, {steps}" + (f" &mdash; {what}" if what else "") + "</p>")
     if result.status != "ok" and result.message:
         head += f'<p class="failed">{esc(result.message)}</p>'
     measures = result.measures

@@ -143,7 +143,7 @@ def test_a_failed_run_shows_its_status_and_message(fmu_dir):
     res = info.value.result
     assert res.status == "failed" and "SubstepLimitError" in res.message
     page = Page(res._repr_html_())
-    assert "failed" in page.text and res.message in page.text
+    assert f"failed, after {res.steps} steps of a run to t = 0.5 s" in page.text and res.message in page.text
 
 
 def test_a_system_without_figures_shows_no_image_and_no_error(run):
@@ -167,7 +167,7 @@ def test_a_result_that_cannot_be_shown_gives_its_repr_and_why(run):
     broken = copy.copy(run)
     broken.metrics = None
     page = Page(broken._repr_html_())           # never raises in a notebook
-    assert "cannot show this result as HTML: AttributeError" in page.text
+    assert "cannot show this result as HTML: TypeError" in page.text
     assert page.tags("pre")
 
 
