@@ -65,15 +65,24 @@ def executed(tmp_path_factory, fmu_path):
     """The notebook after a run of every cell, in a scratch folder (and that folder)."""
     fmus = copy_fmus(tmp_path_factory.mktemp("notebook_fmus"), fmu_path, ("DCMotor", "AFSMC", "SMC", "PID"))
     work = tmp_path_factory.mktemp("notebook_work")
+    private = tmp_path_factory.mktemp("notebook_private")
     nb = nbformat.read(NOTEBOOK, as_version=4)
     with pytest.MonkeyPatch.context() as mp:
-        # the kernel inherits this environment: the session's FMUs, and matplotlib's inline
-        # backend (a test run's MPLBACKEND=Agg would override it)
+        # the kernel inherits this environment: the session's FMUs, matplotlib's inline backend
+        # (a test run's MPLBACKEND=Agg would override it), a temporary folder of its own (which
+        # the runs kept in memory must leave empty), and IPython's and Jupyter's folders in the
+        # test's (not the user's home)
         mp.setenv("COSIM_FMU_DIR", str(fmus))
         mp.delenv("MPLBACKEND", raising=False)
+        for name in ("tmp", "ipython", "runtime"):
+            (private / name).mkdir()
+        mp.setenv("TMPDIR", str(private / "tmp"))
+        mp.setenv("IPYTHONDIR", str(private / "ipython"))
+        mp.setenv("JUPYTER_RUNTIME_DIR", str(private / "runtime"))
         client = nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
                                          resources={"metadata": {"path": str(work)}})
         client.execute()            # raises CellExecutionError, naming the cell, when one fails
+    assert list((private / "tmp").iterdir()) == []
     return nb, work
 
 
