@@ -64,7 +64,8 @@ def test_sigkilled_sweep_leaves_no_worker_and_no_work_folder(fmu_dir, tmp_path):
     try:
         assert proc.stdout.readline().startswith("sweep ")     # the cases are being submitted
         deadline = time.time() + 60                             # both workers inside their case
-        while time.time() < deadline and proc.poll() is None and len(_descendants(proc.pid)) < 3:
+        # (forked from the client, or by the fork server: then 3 descendants)
+        while time.time() < deadline and proc.poll() is None and len(_descendants(proc.pid)) < 2:
             time.sleep(0.2)
         time.sleep(1.0)
         workers = _descendants(proc.pid)

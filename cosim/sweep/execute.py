@@ -1,9 +1,13 @@
 """Execution of sweep cases: the worker side and the two engines (local processes, Dask).
 
-The payload (``blob``) goes to each worker once: for local processes as the pool
-initializer's argument (one pickle per worker process), for Dask as one ``scatter(...,
-broadcast=True)`` future that every task names (the scheduler copies it once per worker,
-also to a worker that joins or restarts). It holds::
+Local workers are forked from the client where that is safe (:func:`start_method`: they
+start with every module imported and the payload in memory), else started by a fork
+server that imports :data:`PRELOAD` (started early, :func:`prestart`, so that its imports
+run while the sweep is planned). The payload (``blob``) goes to each worker once: for local
+processes as the pool initializer's argument (a copy in a forked worker, else one pickle
+per worker process), for Dask as one ``scatter(..., broadcast=True)`` future that every
+task names (the scheduler copies it once per worker, also to a worker that joins or
+restarts). It holds::
 
     {"key": digest, "files": {sha256: FMU bytes},
      "variants": {label: {"system": System.to_dict(), "fmus": {instance: [sha256, file name]}}},
@@ -53,6 +57,7 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 import zlib
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -357,6 +362,10 @@ def run_case(blob: dict, task: dict) -> dict:
 def _init_worker(blob: dict, client_pid: int | None = None) -> None:
     global _BLOB
     _BLOB = blob
+    # a forked worker starts with a copy of the client's state: none of it is this worker's
+    _LOCAL.__dict__.clear()
+    _STATES.clear()
+    _WORKDIR.clear()
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the client handles Ctrl-C and stops us
     if client_pid is not None:
@@ -415,16 +424,65 @@ def client_temp_dir() -> None:
     mpu.Finalize(None, shutil.rmtree, args=(d, True), exitpriority=-100)
 
 
-def mp_context():
-    """'forkserver' on Linux (its server imports only numpy/fmpy/cosim, never an FMU), else
-    'spawn'. Never 'fork': the client may have loaded an FMU's embedded interpreter."""
+#: the start method of local worker processes, "fork" or "forkserver" (tests only; default:
+#: :func:`start_method`)
+ENV_START = "COSIM_SWEEP_START"
+#: what the fork server imports once, before it forks the workers (never an FMU)
+PRELOAD = ["cosim.sweep.execute", "cosim.loop", "cosim.fmu_loader", "fmpy"]
+
+
+def fmu_code_loaded() -> bool:
+    """Whether this process has mapped an FMU's shared library (``.../binaries/<platform>/``,
+    where every FMU keeps its binaries): an FMU ran here, its embedded interpreter with it.
+    True where it cannot be told (no ``/proc/self/maps``)."""
+    try:
+        with open("/proc/self/maps") as f:
+            return any("/binaries/" in line for line in f)
+    except OSError:
+        return True
+
+
+def start_method() -> str:
+    """How local workers are started: ``"fork"`` where that is safe, so that a worker has
+    every module this process imported at no cost (no interpreter start-up, no import, no
+    pickled payload): Linux, no other Python thread (one might hold a lock the copy would
+    wait for forever) and no FMU's code loaded in this process (``cosim sweep`` loads
+    none: it reads modelDescriptions only; a notebook that ran an FMU in-process has);
+    else ``"forkserver"`` on Linux (its server imports :data:`PRELOAD`, never an FMU), else
+    ``"spawn"``. ``$COSIM_SWEEP_START`` (tests) picks fork or forkserver where they exist."""
     import multiprocessing as mp
     methods = mp.get_all_start_methods()
-    if "forkserver" in methods:
-        ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["cosim.sweep.execute", "cosim.loop", "cosim.fmu_loader", "fmpy"])
-        return ctx
-    return mp.get_context("spawn")
+    forced = os.environ.get(ENV_START, "").strip()
+    if forced in ("fork", "forkserver") and forced in methods:
+        return forced
+    if (sys.platform.startswith("linux") and "fork" in methods and threading.active_count() == 1
+            and not fmu_code_loaded()):
+        return "fork"
+    return "forkserver" if "forkserver" in methods else "spawn"
+
+
+def mp_context(method: str | None = None):
+    """The multiprocessing context of ``method`` (default :func:`start_method`); a fork
+    server imports :data:`PRELOAD`."""
+    import multiprocessing as mp
+    ctx = mp.get_context(method or start_method())
+    if ctx.get_start_method() == "forkserver":
+        ctx.set_forkserver_preload(PRELOAD)
+    return ctx
+
+
+def prestart() -> str:
+    """Start what local workers will be started from, now, so that it gets ready while this
+    process plans the sweep: the fork server (its imports, about 0.2-0.3 s, run beside the
+    plan instead of before the first case); nothing for fork and spawn. Returns the start
+    method."""
+    method = start_method()
+    if method == "forkserver":
+        client_temp_dir()
+        mp_context(method)
+        from multiprocessing import forkserver
+        forkserver.ensure_running()
+    return method
 
 
 @contextlib.contextmanager
@@ -458,8 +516,8 @@ def run_local(blob: dict, tasks: list[dict], workers: int, on_result: Callable[[
     concurrent.futures cannot tell which process died)."""
     pending = collections.deque(dict(t, attempt=1) for t in tasks)
     client_temp_dir()
-    ctx = mp_context()
     while pending:
+        ctx = mp_context()      # fork where safe, at each (re)start of the pool
         ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
                                  initargs=(blob, os.getpid()))
         inflight: dict = {}
@@ -469,7 +527,12 @@ def run_local(blob: dict, tasks: list[dict], workers: int, on_result: Callable[[
                 while pending and len(inflight) < workers:
                     t = pending.popleft()
                     try:
-                        with main_script_hidden():      # submit starts the worker processes
+                        sys.stdout.flush()     # a forked worker would write what is buffered again
+                        sys.stderr.flush()
+                        with main_script_hidden(), warnings.catch_warnings():   # submit starts the workers
+                            # Python 3.12+ warns when a process with other threads forks: here
+                            # numpy's BLAS pool, whose fork handlers make that safe (start_method)
+                            warnings.simplefilter("ignore", DeprecationWarning)
                             inflight[ex.submit(_local_case, t)] = t
                     except BrokenProcessPool:
                         pending.appendleft(t)

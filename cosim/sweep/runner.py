@@ -52,7 +52,9 @@ cases finish (completion order); when the sweep ends the file is rewritten in de
 order. ``sweep.json`` -- the study (systems, FMU digests, cases, and ``settings``: what a
 ``--resume`` must match, named in its refusal when it differs). Figures: measure
 against the parameter (one varied parameter), heat maps (two-parameter grid),
-histograms (any random parameter). ``runs/<case_id>/`` with ``--keep-runs``. A folder that holds
+histograms (any random parameter), drawn by a process started with the sweep, which
+imports matplotlib while the cases run (``cosim.sweep.figure_process``; in this process
+where that would not save time). ``runs/<case_id>/`` with ``--keep-runs``. A folder that holds
 other output (a run, a comparison, a benchmark) or files that are not a sweep is refused
 (``cosim.output.check_study_folder``).
 
@@ -633,6 +635,26 @@ def run_sweep(args: SweepOptions, echo=None) -> SweepOutcome:
     if args.retry_failed and not args.resume:
         raise ConfigError("--retry-failed needs --resume")
     args.fmu_dir = check_fmu_dir(args.fmu_dir)
+    drawer = None
+    try:
+        if not args.dry_run:
+            # started now, they get ready while the sweep is planned: the fork server of the
+            # local workers (if they are not forked from here) and the figures' process
+            if not args.dask:
+                from .execute import prestart
+                prestart()
+            if not args.no_figures:
+                from .figure_process import FigureProcess
+                drawer = FigureProcess.start()
+        return _run_sweep(args, echo, workers, drawer)
+    finally:
+        if drawer is not None:
+            drawer.close()
+
+
+def _run_sweep(args: SweepOptions, echo, workers: int, drawer) -> SweepOutcome:
+    """:func:`run_sweep` after its first checks; ``drawer``: a started FigureProcess or None
+    (figures drawn here)."""
     plan = Plan(args)
     if args.out is not None and str(args.out).strip() == "":
         raise ConfigError("--out '': an empty path; give a folder (default: a new folder in runs/)")
@@ -725,7 +747,12 @@ def run_sweep(args: SweepOptions, echo=None) -> SweepOutcome:
         summary.finish([c.case_id for c in plan.cases])
         rows = [summary.rows[c.case_id] for c in plan.cases if c.case_id in summary.rows]
         failed = sum(1 for r in rows if r.get("status") != "ok")
-        figures = [] if args.no_figures else make_figures(plan, rows, out)
+        if args.no_figures:
+            figures = []
+        elif drawer is not None:      # drawn by the process that imported matplotlib meanwhile
+            figures = drawer.draw(plan, rows, out)
+        else:
+            figures = make_figures(plan, rows, out)
         echo(_statistics(plan, rows))
         echo(f"{len(rows)} cases in {summary_path} ({failed} failed)")
         if figures:
