@@ -592,6 +592,11 @@ class Comparison:
                     runs[label] = d / path.name
                 return overlay_figures(runs, self.system, target)
 
+    def __repr__(self) -> str:
+        where = f", folder={str(self.folder)!r}" if self.folder else ""
+        runs = ", ".join(f"{label!r}: {r.status!r}" for label, r in self.results.items())
+        return f"Comparison(controllers={{{runs}}}, system={getattr(self.system, 'name', None)!r}{where})"
+
     def _repr_html_(self) -> str:
         """The comparison as Jupyter shows it: HTML of its table and overlay figure
         (:func:`cosim.notebook.comparison_html`)."""
@@ -642,6 +647,10 @@ class SweepResult:
         """Cases whose status is not ok."""
         return int(np.sum(self.summary["status"] != "ok")) if len(self.summary) else 0
 
+    def __repr__(self) -> str:
+        where = f", folder={str(self.folder)!r}" if self.folder else ""
+        return f"SweepResult(cases={len(self.summary)}, failed={self.failed}, figures={len(self.figures)}{where})"
+
     def _repr_html_(self) -> str:
         """The sweep as Jupyter shows it: HTML of its table and a figure
         (:func:`cosim.notebook.sweep_html`)."""
@@ -683,6 +692,13 @@ class BenchResult:
     def windows(self) -> dict:
         """The measure windows used: name -> [start, end] [s]."""
         return dict(self.description.get("windows", {}))
+
+    def __repr__(self) -> str:
+        where = f", folder={str(self.folder)!r}" if self.folder else ""
+        controllers = sorted({str(c) for c in self.scorecard["controller"]}) \
+            if "controller" in (self.scorecard.dtype.names or ()) else []
+        return (f"BenchResult(controllers={controllers!r}, scorecard_rows={len(self.scorecard)}, "
+                f"runs={len(self.runs)}, figures={len(self.figures)}{where})")
 
     def _repr_html_(self) -> str:
         """The benchmark as Jupyter shows it: HTML of its tables and a figure

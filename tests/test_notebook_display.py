@@ -205,6 +205,9 @@ def test_a_comparison_shows_a_row_per_controller_and_the_overlay(comparison):
         assert_values(r[3:], [result.metrics[m] for m in measures])
         assert_values(r[3:], [comparison.table[comparison.table["controller"] == label][m][0] for m in measures])
     assert_one_figure(page)
+    # the plain-text form Jupyter stores beside the HTML: one short line, not the dataclass's dump
+    assert repr(comparison) == (f"Comparison(controllers={{'afsmc': 'ok', 'pid': 'ok'}}, "
+                                f"system={comparison.system.name!r})")
 
 
 def test_a_sweep_shows_its_summary_failed_count_and_figure(fmu_dir, tmp_path):
@@ -218,6 +221,7 @@ def test_a_sweep_shows_its_summary_failed_count_and_figure(fmu_dir, tmp_path):
         assert_values([c for c, h in zip(r, header) if h not in ("case_id", "status")],
                       [row[h] for h in header if h not in ("case_id", "status")])
     assert_one_figure(page)
+    assert repr(sweep) == f"SweepResult(cases=2, failed=0, figures={len(sweep.figures)}, folder={str(sweep.folder)!r})"
     in_memory = dataclasses.replace(sweep, folder=None, figures=[])
     page = Page(in_memory._repr_html_())
     assert page.tags("img") == [] and "figures: none in memory" in page.text
@@ -248,6 +252,8 @@ def test_a_benchmark_shows_its_medians_scorecard_and_figure(fmu_dir, tmp_path):
     scorecard = page.rows(1)
     assert scorecard[0] == list(bench.scorecard.dtype.names) and len(scorecard) == 1 + len(bench.scorecard)
     assert_one_figure(page)
+    assert repr(bench) == (f"BenchResult(controllers=['pid'], scorecard_rows={len(bench.scorecard)}, "
+                           f"runs={len(bench.runs)}, figures={len(bench.figures)}, folder={str(bench.folder)!r})")
 
 
 def test_showing_results_writes_nothing_and_keeps_the_backend(run, comparison, tmp_path, monkeypatch):
