@@ -142,9 +142,13 @@ class CompiledLoop:
         rec = self.sim.recorder
         if done and rec is not None:
             self.sim.k = k0 + done - 1      # only the last commit can write the block
-            commit = rec.commit
-            for _ in range(done):
-                commit()
+            commit_rows = getattr(rec, "commit_rows", None)
+            if commit_rows is not None:
+                commit_rows(done)
+            else:
+                commit = rec.commit
+                for _ in range(done):
+                    commit()
         self.sim.k = k0 + done
 
     def run(self, progress=None) -> None:

@@ -5,7 +5,8 @@ Contract:
     then rows in blocks. The block is one preallocated flat list ``buf`` of floats
     (``block_rows`` rows of ``width = len(columns)`` values); ``next_row()`` returns the
     offset in ``buf`` where the row being filled starts (column ``j`` is
-    ``buf[offset + j]``), ``commit()`` marks it complete. A block of complete rows is
+    ``buf[offset + j]``), ``commit()`` marks it complete (``commit_rows(n)``: n rows
+    filled one after the other, at most the rest of the block). A block of complete rows is
     written with ``'%.17g'`` (round-trips every float exactly) and flushed when it is
     full, on ``flush()`` and on ``close()``. An uncommitted (partly filled) row is never
     written, so the file never holds a truncated row. Memory: one block. ``tap``, if set,
@@ -98,6 +99,17 @@ class CsvRecorder:
 
     def commit(self) -> None:
         self._n += 1
+        if self._n == self.block_rows:
+            self.flush()
+
+    def commit_rows(self, n: int) -> None:
+        """``commit()`` of the ``n`` rows filled from ``next_row()`` on, one after the other
+        (at most the rows left in the block: the block is written once it is full)."""
+        if n <= 0:
+            return
+        if self._n + n > self.block_rows:
+            raise ValueError(f"commit_rows: {n} rows, {self.block_rows - self._n} left in the block")
+        self._n += n
         if self._n == self.block_rows:
             self.flush()
 

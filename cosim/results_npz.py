@@ -106,6 +106,17 @@ class NpzRecorder:
         if self._n == self.block_rows:
             self.flush()
 
+    def commit_rows(self, n: int) -> None:
+        """``commit()`` of the ``n`` rows filled from ``next_row()`` on, one after the other
+        (at most the rows left in the block: the block is written once it is full)."""
+        if n <= 0:
+            return
+        if self._n + n > self.block_rows:
+            raise ValueError(f"commit_rows: {n} rows, {self.block_rows - self._n} left in the block")
+        self._n += n
+        if self._n == self.block_rows:
+            self.flush()
+
     def flush(self) -> None:
         """Append the complete rows of the block to the columns' file: column 0's values of
         the block, then column 1's, ..."""

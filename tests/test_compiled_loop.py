@@ -129,6 +129,14 @@ def test_a_chain_with_sources_and_integrators(algorithm, fmus, tmp_path, monkeyp
     same_files(runs, with_measures=False)
 
 
+def test_results_npz_and_small_blocks(fmus, tmp_path, monkeypatch, used):
+    """results.npz (NpzRecorder) and blocks of 3 rows (the C loop's blocks end with each)."""
+    runs = both(monkeypatch, tmp_path, lambda: chain(fmus, "gauss-seidel", stop=2.0), used, results="npz",
+                block_rows=3)
+    a, b = (runs[c][1] / "results.npz" for c in (True, False))
+    assert a.read_bytes() == b.read_bytes()
+
+
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 @pytest.mark.parametrize("case", [
     {"fail_mode": 1},                                 # fmi2DoStep returns fmi2Discard at t=0.5
