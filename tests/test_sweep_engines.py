@@ -46,6 +46,7 @@ def results(out):
 def test_start_method_forks_only_where_safe(monkeypatch):
     monkeypatch.delenv(execute.ENV_START, raising=False)
     monkeypatch.setattr(execute, "fmu_code_loaded", lambda: False)
+    monkeypatch.setattr(execute.threading, "active_count", lambda: 1)   # (an earlier Dask test leaves threads)
     assert execute.start_method() == "fork"
     monkeypatch.setattr(execute, "fmu_code_loaded", lambda: True)    # an FMU ran in this process
     assert execute.start_method() == "forkserver"
@@ -103,6 +104,12 @@ def test_figures_of_the_figure_process_are_those_drawn_here(tmp_path, fmus, monk
     there = (tmp_path / "there" / "sweep_plant.sigma0.png").read_bytes()
     assert len(there) > 5000 and there == (tmp_path / "here" / "sweep_plant.sigma0.png").read_bytes()
     assert "figures: " in capsys.readouterr().out
+    # no case left to run: the job goes to the process when the figures are due
+    monkeypatch.setattr(figure_process, "worth_starting", lambda: True)
+    (tmp_path / "there" / "sweep_plant.sigma0.png").unlink()
+    assert run(fmus, tmp_path / "there", "--workers", "2", "--resume") == 0
+    assert "0 to run" in capsys.readouterr().out and len(started) == 2 and not started[1].proc.is_alive()
+    assert (tmp_path / "there" / "sweep_plant.sigma0.png").read_bytes() == there
 
 
 def test_a_dead_figure_process_loses_no_figure(tmp_path, fmus, monkeypatch, capsys):

@@ -14,7 +14,9 @@ Contract:
   process. It imports matplotlib and :mod:`cosim.sweep.plots` at once, at the priority of
   this process (the import takes CPU time the cases do not use; where they use every CPU,
   a share of it, as drawing here after them would take all of it), and waits for a job.
-* ``draw(plan, rows, out)`` sends the job and returns the paths written: the files
+* ``submit(plan, rows, out)`` sends the job and returns at once (the sweep sends it as its
+  last case ends, so that the figures are drawn while its workers end);
+  ``draw(plan, rows, out)`` sends it unless sent and returns the paths written: the files
   ``make_figures(plan, rows, out)`` writes here (the same function on the same rows, the
   plan's figure part: :func:`figure_plan`). If the process died, could not import
   matplotlib or reported an error, the figures are drawn here by ``make_figures``, so a
@@ -106,6 +108,7 @@ class FigureProcess:
 
     def __init__(self, proc, conn):
         self.proc, self.conn = proc, conn
+        self._sent = None           # the rows of the job sent, once sent
 
     @classmethod
     def start(cls) -> "FigureProcess | None":
@@ -131,12 +134,24 @@ class FigureProcess:
             return None
         return cls(proc, here)
 
+    def submit(self, plan, rows: list[dict], out: Path) -> None:
+        """Send the job and return at once (the process draws while this one goes on)."""
+        if self._sent is None:
+            self._sent = list(rows)
+            try:
+                self.conn.send((figure_plan(plan), self._sent, str(out)))
+            except (OSError, ValueError):
+                pass                    # dead: draw() draws here
+
     def draw(self, plan, rows: list[dict], out: Path) -> list[Path]:
-        """The figures of ``rows`` in ``out``, drawn by the process or, failing that, here."""
+        """The figures of ``rows`` in ``out``, drawn by the process (the job :meth:`submit`
+        sent if its rows are these, else these) or, failing that, here."""
         from .plots import make_figures
         answer = None
         try:
-            self.conn.send((figure_plan(plan), rows, str(out)))
+            if self._sent is not None and self._sent != rows:
+                raise ValueError("another job was sent")
+            self.submit(plan, rows, out)
             while answer is None:
                 if self.conn.poll(0.05):
                     answer = self.conn.recv()

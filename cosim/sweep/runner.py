@@ -706,6 +706,11 @@ def _run_sweep(args: SweepOptions, echo, workers: int, drawer) -> SweepOutcome:
         by_id = {c.case_id: c for c in plan.cases}
         progress = SweepProgress(len(todo), enabled=not args.no_progress)
         interrupt_after = int(os.environ.get(ENV_INTERRUPT, "0") or 0)
+
+        def _rows() -> list[dict]:
+            """summary.csv's rows in design order (as rewritten when the sweep ends)."""
+            return [summary.rows[c.case_id] for c in plan.cases if c.case_id in summary.rows]
+
         state = {"n": 0}
 
         def on_result(res: dict) -> None:
@@ -724,6 +729,8 @@ def _run_sweep(args: SweepOptions, echo, workers: int, drawer) -> SweepOutcome:
                     atomic_write_bytes(d / name, zlib.decompress(data))
             progress.update(res["status"] == "ok")
             state["n"] += 1
+            if drawer is not None and not args.no_figures and state["n"] == len(todo):
+                drawer.submit(plan, _rows(), out)    # the last case: drawn while the workers end
             if interrupt_after and state["n"] >= interrupt_after:
                 raise KeyboardInterrupt   # test hook: the user pressed Ctrl-C here
 
@@ -745,7 +752,7 @@ def _run_sweep(args: SweepOptions, echo, workers: int, drawer) -> SweepOutcome:
             return SweepOutcome(out, list(summary.rows.values()), interrupted=True, cases=plan.cases)
         progress.close()
         summary.finish([c.case_id for c in plan.cases])
-        rows = [summary.rows[c.case_id] for c in plan.cases if c.case_id in summary.rows]
+        rows = _rows()
         failed = sum(1 for r in rows if r.get("status") != "ok")
         if args.no_figures:
             figures = []
