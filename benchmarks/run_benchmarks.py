@@ -717,8 +717,9 @@ def budget_section(d):
         have_b = "budget_instructions_per_step" in ins_b
         L += ["| part | " + (f"{label} | " if have_b else "") + "after |",
               "| --- | " + ("--- | " if have_b else "") + "--- |"]
-        for key, text in budget.BUDGET_ROWS:
-            b = f"{ins_b['budget_instructions_per_step'][key] / 1e3:.0f} | " if have_b else ""
+        for key, text in budget.rows_of(ins["budget_instructions_per_step"]):
+            before = ins_b["budget_instructions_per_step"].get(key) if have_b else None
+            b = ("-" if before is None else f"{before / 1e3:.0f}") + " | " if have_b else ""
             L.append(f"| {text} | {b}{ins['budget_instructions_per_step'][key] / 1e3:.0f} |")
         b = f"**{ins_b['loop_instructions_per_step'] / 1e3:.0f}** | " if have_b else ""
         L.append(f"| **loop (sum)** | {b}**{ins['loop_instructions_per_step'] / 1e3:.0f}** |")
