@@ -229,8 +229,19 @@ def _pooled_class():
     return PooledInstance
 
 
+def _model_info(path: Path, sha: str):
+    """The ModelInfo of this worker's copy ``path`` of the FMU of SHA-256 ``sha``: one parsed
+    already in this process from a file of the same bytes (a forked worker has the client's,
+    which read the FMUs to plan the sweep) with this path, else read from ``path``."""
+    import dataclasses
+    from .. import fmu_loader
+    for (_, digest), info in list(fmu_loader._READ_CACHE.items()):
+        if digest == sha:
+            return dataclasses.replace(info, path=path)
+    return fmu_loader.ModelInfo.read(path)
+
+
 def _variant(blob: dict, label: str):
-    from ..fmu_loader import ModelInfo
     from ..system import system_from_dict
 
     st = _state()
@@ -242,7 +253,7 @@ def _variant(blob: dict, label: str):
         for inst, (sha, fname) in var["fmus"].items():
             path = local_fmu(sha, fname, blob["files"][sha])
             d["instances"][inst]["fmu"] = str(path)
-            models[inst] = ModelInfo.read(path)
+            models[inst] = _model_info(path, sha)
         system = system_from_dict(d)
         st.variants[key] = (system, models)
     return st.variants[key]
