@@ -139,3 +139,31 @@ def test_the_figure_process_ends_with_an_interrupted_or_refused_sweep(tmp_path, 
     for d in started:
         assert d is not None and d.proc.exitcode is not None          # ended and reaped
     assert not list((tmp_path / "int").glob("*.png")) and not (tmp_path / "bad").exists()
+
+
+UNGUARDED = """\
+import cosim
+with open({marker!r}, "a") as f:     # at the top level, no `if __name__ == "__main__":`
+    f.write("ran\\n")
+r = cosim.parameter_sweep({{"plant.sigma0": [200.0, 300.0]}}, plant={plant!r}, controllers={ctrl!r},
+                          stop_time=0.2, window_start=0.1, workers=2, figures=True, out={out!r})
+print(len(r.rows) if hasattr(r, "rows") else "done")
+"""
+
+
+@pytest.mark.parametrize("method", ["fork", "forkserver"])
+def test_a_script_without_a_main_guard_runs_once(tmp_path, fmus, method):
+    """The worker processes, the fork server and the figure process never run the caller's
+    script again (spawn and forkserver run the main module in a new process)."""
+    import subprocess
+    import sys
+    from cli_helpers import cli_env
+    marker = tmp_path / "ran.txt"
+    script = tmp_path / "study.py"
+    script.write_text(UNGUARDED.format(marker=str(marker), plant=fmus["plant"], ctrl=fmus["ctrl"],
+                                       out=str(tmp_path / "out")))
+    p = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=300,
+                       env=cli_env(tmp_path, **{execute.ENV_START: method}))
+    assert p.returncode == 0, p.stderr
+    assert marker.read_text() == "ran\n"
+    assert (tmp_path / "out" / "sweep_plant.sigma0.png").is_file()
