@@ -18,7 +18,8 @@ uses those FMUs as they are. For each model script in
 3. runs pythonfmu's builder, with ``documentation/index.html`` generated from metadata;
 4. replaces the Linux binary by ``cosim/shim/fmi2_shim.c`` compiled with the system C
    compiler, which forwards to pythonfmu's binary (shipped beside it) and returns
-   fmi2Error when the slave logged an error (see the C file for why);
+   fmi2Error when the slave logged an error (see the C file for why); the shims' binaries
+   are compiled once per inputs and kept (:func:`_compile_cached`);
 5. rewrites the archive reproducibly: sorted entries, fixed timestamps and permissions,
    no build time in the modelDescription (unless ``SOURCE_DATE_EPOCH`` is set) and a GUID
    derived from the interface, so two builds of the same sources are byte-identical;
@@ -226,8 +227,9 @@ def imported_modules(script: Path, package: Path = SHARED_PACKAGE) -> list:
 
 
 def compile_cache_dir() -> Path:
-    """Where compiled modules are kept between builds (keyed by their exact inputs, so any
-    FMU folder may share it): ``$COSIM_COMPILE_CACHE`` or a per-user cache folder."""
+    """Where compiled modules (and in ``shims/`` the shims' binaries) are kept between builds
+    (keyed by their exact inputs, so any FMU folder may share it): ``$COSIM_COMPILE_CACHE`` or
+    a per-user cache folder."""
     env = os.environ.get("COSIM_COMPILE_CACHE")
     if env:
         return Path(env)
@@ -385,20 +387,98 @@ def _compile_c(cmd: list, what: str) -> None:
         raise BuildError(f"compiling the {what} failed: {' '.join(cmd)}\n{proc.stderr}")
 
 
-def compile_shim(out: Path) -> Path:
-    """Compile the FMI shim into ``out`` with the system C compiler."""
+#: the shims' binaries compiled in this process: cache key -> bytes (:func:`_compile_cached`)
+_SHIM_BINARIES: dict = {}
+
+
+def _compiler_identity(cc: str) -> Optional[tuple]:
+    """(real path, size, modification time) of the compiler program ``cc``, or None when it
+    cannot be found (then nothing is cached and the compilation itself reports it)."""
+    found = shutil.which(cc)
+    if not found:
+        return None
+    real = os.path.realpath(found)
+    try:
+        st = os.stat(real)
+    except OSError:
+        return None
+    return real, st.st_size, st.st_mtime_ns
+
+
+def _shim_key(cmd: list, out: Path) -> Optional[str]:
+    """The cache key of a shim compilation ``cmd`` (which writes ``out``): the command with the
+    output's place left out, the compiler program's identity, every source and header of
+    ``cosim/shim/`` and the interpreter (whose headers the shims include); None if the
+    compiler cannot be found."""
+    ident = _compiler_identity(cmd[0])
+    if ident is None:
+        return None
+    h = hashlib.sha256()
+    h.update(repr(([a if a != str(out) else "<out>" for a in cmd], ident, sys.version, sys.executable)).encode())
+    for path in sorted((PACKAGE_ROOT / "shim").iterdir()):
+        if path.suffix in (".c", ".h"):
+            h.update(path.name.encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()[:32]
+
+
+def _compile_cached(cmd: list, what: str, out: Path, cache: bool = True) -> Path:
+    """``_compile_c(cmd)`` writing ``out``, or the same bytes from an earlier compilation of the
+    same inputs (:func:`_shim_key`): kept in this process and in ``<compile cache>/shims/`` as
+    ``<what>.<key>.<sha256 of the binary>.so`` (a damaged entry does not match its name and is
+    compiled again). The compiler gives the same bytes for the same inputs (the builds are
+    reproducible), so a cached binary is the one a compilation would give; ``cache=False``
+    compiles and keeps nothing."""
+    out = Path(out)
+    key = _shim_key(cmd, out) if cache else None
+    if key is None:
+        _compile_c(cmd, what)
+        return out
+    data = _SHIM_BINARIES.get(key)
+    folder, stem = compile_cache_dir() / "shims", re.sub(r"\W+", "_", what.lower())
+    if data is None:
+        for entry in folder.glob(f"{stem}.{key}.*.so") if folder.is_dir() else ():
+            try:
+                blob = entry.read_bytes()
+            except OSError:
+                continue
+            if hashlib.sha256(blob).hexdigest()[:16] == entry.name.split(".")[-2]:
+                data = blob
+                break
+    if data is not None:
+        _SHIM_BINARIES[key] = data
+        out.write_bytes(data)
+        with contextlib.suppress(OSError):
+            os.chmod(out, 0o755)                  # as the compiler writes it
+        return out
+    _compile_c(cmd, what)
+    data = out.read_bytes()
+    _SHIM_BINARIES[key] = data
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        entry = folder / f"{stem}.{key}.{hashlib.sha256(data).hexdigest()[:16]}.so"
+        tmp = entry.with_name(f".{entry.name}.{os.getpid()}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, entry)
+    except OSError:
+        pass                                      # no cache folder: compiled again next time
+    return out
+
+
+def compile_shim(out: Path, cache: bool = True) -> Path:
+    """Compile the FMI shim into ``out`` with the system C compiler (the same bytes from the
+    shim cache when it was compiled from the same inputs before, :func:`_compile_cached`)."""
     cc = _c_compiler()
     if not cc:
         raise BuildError("a C compiler (cc or gcc) is needed to build the FMI shim; install gcc")
     cmd = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", *_runtime_flags(),
            "-o", str(out), str(SHIM_SOURCE), "-ldl"]
-    _compile_c(cmd, "FMI shim")
-    return out
+    return _compile_cached(cmd, "FMI shim", out, cache)
 
 
-def compile_fmi3_binaries(out_dir: Path) -> tuple:
+def compile_fmi3_binaries(out_dir: Path, cache: bool = True) -> tuple:
     """Compile the FMI 3.0 front (cosim/shim/fmi3_shim.c) and the bridge to the Python slave
-    (cosim/shim/fmi3_bridge.c, against Python.h's limited API) into ``out_dir``; return both paths."""
+    (cosim/shim/fmi3_bridge.c, against Python.h's limited API) into ``out_dir``; return both paths
+    (each from the shim cache when compiled from the same inputs before, :func:`_compile_cached`)."""
     from . import fmi3
     cc = _c_compiler()
     if not cc:
@@ -409,9 +489,11 @@ def compile_fmi3_binaries(out_dir: Path) -> tuple:
                          "development headers (python3-dev)")
     front, bridge = Path(out_dir) / "fmi3_front.so", Path(out_dir) / "fmi3_bridge.so"
     common = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall"]
-    _compile_c([*common, *_runtime_flags(), "-o", str(front), str(fmi3.FRONT_SOURCE), "-ldl"], "FMI 3.0 front")
+    _compile_cached([*common, *_runtime_flags(), "-o", str(front), str(fmi3.FRONT_SOURCE), "-ldl"],
+                    "FMI 3.0 front", front, cache)
     # no -lpython: its symbols come from the process (a Python host) or the libpython the front loads
-    _compile_c([*common, f"-I{include}", "-o", str(bridge), str(fmi3.BRIDGE_SOURCE)], "FMI 3.0 bridge")
+    _compile_cached([*common, f"-I{include}", "-o", str(bridge), str(fmi3.BRIDGE_SOURCE)], "FMI 3.0 bridge",
+                    bridge, cache)
     return front, bridge
 
 

@@ -6,6 +6,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+import pytest
 from fmpy.validation import validate_fmu
 
 from cosim.build import build_fmu, built_digest, discover_models, source_digest
@@ -80,3 +81,34 @@ def test_concurrent_processes_share_one_build(tmp_path):
     assert validate_fmu(str(fmu)) == []
     assert built_digest(fmu) == source_digest(discover_models()["PID"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["PID.fmu"]
+
+
+def test_the_shim_cache_gives_what_the_compiler_gives_and_only_for_the_same_inputs(tmp_path, monkeypatch):
+    """The shims' binaries are compiled once per inputs (cosim.build._compile_cached): a cached
+    binary is byte for byte a fresh compilation's (the compiler is deterministic, which the
+    reproducible builds rely on too), a damaged cache entry is compiled again, and a changed
+    flag is compiled, never taken from the cache."""
+    from cosim import build
+    monkeypatch.setenv("COSIM_COMPILE_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(build, "_SHIM_BINARIES", {})
+    fresh = build.compile_shim(tmp_path / "fresh.so", cache=False).read_bytes()
+    assert not (tmp_path / "cache").exists()                    # cache=False keeps nothing
+    assert build.compile_shim(tmp_path / "first.so").read_bytes() == fresh
+    [entry] = (tmp_path / "cache" / "shims").iterdir()
+    assert entry.read_bytes() == fresh
+    damaged = bytearray(fresh)
+    damaged[100] ^= 0xFF
+    entry.write_bytes(bytes(damaged))
+    monkeypatch.setattr(build, "_SHIM_BINARIES", {})
+    assert build.compile_shim(tmp_path / "again.so").read_bytes() == fresh    # compiled again
+    assert entry.read_bytes() == fresh                                        # and the entry repaired
+
+    def no_compiler(cmd, what):
+        raise build.BuildError(f"compiled {what}")
+    monkeypatch.setattr(build, "_compile_c", no_compiler)
+    monkeypatch.setattr(build, "_SHIM_BINARIES", {})
+    assert build.compile_shim(tmp_path / "cached.so").read_bytes() == fresh   # from the folder
+    flags = build._runtime_flags
+    monkeypatch.setattr(build, "_runtime_flags", lambda: [*flags(), "-DSHIM_OTHER=1"])
+    with pytest.raises(build.BuildError, match="compiled FMI shim"):
+        build.compile_shim(tmp_path / "other.so")
