@@ -1,7 +1,7 @@
 """``cosim bench`` end to end as a user runs it (a subprocess): the tiny suite, 1 s runs,
 the built-in controllers, a foreign controller FMU (the fakectrl PD fixture) and a copy of
 SMC.fmu under another name; the scorecard's files, columns and values; --resume; bad
-input is one line and exit 2."""
+input is one line and exit 2 (checked in-process, and once as a process)."""
 import csv
 import math
 import shutil
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from cli_helpers import copy_fmus, run_cli
+from cli_helpers import cli_in_process, copy_fmus, run_cli
 from fixtures.build_test_fmus import build_fmus
 
 from cosim.bench.plan import windows_for
@@ -148,13 +148,23 @@ def test_resume_runs_nothing_more_and_keeps_the_scorecard(bench, fmu_dir):
     (["--fmu-dir", "{notfmu}"], "--fmu-dir"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, fmu_dir, extra, expected):
+    """What the command refuses (in-process: the same exit code and stderr; the refusal by the
+    command as a process: test_a_refusal_by_the_command_is_one_line_on_its_stderr)."""
+    bad_input(tmp_path, fmu_dir, extra, expected, cli_in_process)
+
+
+def test_a_refusal_by_the_command_is_one_line_on_its_stderr(tmp_path, fmu_dir):
+    bad_input(tmp_path, fmu_dir, ["--suite", "tinyy"], "--suite 'tinyy': unknown suite", run_cli)
+
+
+def bad_input(tmp_path, fmu_dir, extra, expected, runner):
     notfmu = tmp_path / "text.fmu"
     notfmu.write_text("not a zip\n")
     extra = [e.format(notfmu=notfmu, plant=fmu_dir / "DCMotor.fmu") for e in extra]
     args = ["bench", "--suite", "tiny", "--stop-time", "0.2", "--out", "o"]
     if "--controllers" not in extra:
         args += ["--controllers", "smc"]
-    p = run_cli(*args, *extra, cwd=tmp_path, fmu_dir=fmu_dir)
+    p = runner(*args, *extra, cwd=tmp_path, fmu_dir=fmu_dir)
     assert p.returncode == 2, (p.stdout, p.stderr)
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("cosim: error:") and expected in lines[0], p.stderr

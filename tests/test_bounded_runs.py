@@ -8,6 +8,7 @@ folder and the working folder unchanged; an algebraic loop is reported in one li
 """
 import json
 import math
+import os
 import signal
 import subprocess
 import time
@@ -92,17 +93,28 @@ def test_stiff_parameter_set_answers_within_seconds(fmu_dir, tmp_path):
     assert list((tmp_path / "tmp").iterdir()) == []
 
 
-def interrupt_running(args, out, tmp_path, fmu_dir, settle, timeout):
-    """Start ``cosim ARGS``, wait until its results.csv exists and then ``settle`` seconds,
-    send one SIGINT; return the finished process and the seconds it took to end after it."""
-    proc = subprocess.Popen([*COSIM, *args], cwd=tmp_path, env=cli_env(fmu_dir, tmp_path, private_tmp=True),
+def cpu_seconds(pid: int) -> float:
+    """CPU time (user + system) of process ``pid`` so far (Linux /proc; elsewhere the wall clock)."""
+    try:
+        fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    except OSError:
+        return time.monotonic()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def interrupt_running(args, out, tmp_path, fmu_dir, ready, timeout, **env):
+    """Start ``cosim ARGS``, wait until its results.csv exists and then until ``ready(proc)``
+    (polled, at most 60 s), send one SIGINT; return the finished process and the seconds it
+    took to end after it."""
+    proc = subprocess.Popen([*COSIM, *args], cwd=tmp_path, env=cli_env(fmu_dir, tmp_path, private_tmp=True, **env),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=interactive_sigint)
     try:
         deadline = time.time() + 60
         while time.time() < deadline and not (out / "results.csv").exists():
             time.sleep(0.05)
-        time.sleep(settle)
+        while time.time() < deadline and proc.poll() is None and not ready(proc):
+            time.sleep(0.05)
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGINT)
         t0 = time.monotonic()
@@ -114,14 +126,26 @@ def interrupt_running(args, out, tmp_path, fmu_dir, settle, timeout):
     return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr), waited
 
 
+def after_cpu(seconds):
+    """``ready`` once the process has spent ``seconds`` more CPU time than when first asked
+    (several slow steps done, however loaded the machine is)."""
+    start = []
+
+    def ready(proc):
+        now = cpu_seconds(proc.pid)
+        start[:] = start or [now]
+        return now - start[0] >= seconds
+    return ready
+
+
 def test_one_sigint_in_long_steps_ends_the_run_promptly(fmu_dir, tmp_path):
     """Steps of 10 ms with internal steps of at most 2e-7 s: 50000 internal steps, about
     half a second, per step (the run would take minutes). One SIGINT ends the run within
     seconds, exit 130, complete rows only."""
     out = tmp_path / "run"
+    # interrupted after about three slow steps of CPU time (it waited 4 s, "even when loaded")
     p, waited = interrupt_running(["run", "--step", "0.01", "--set", "plant.max_substep=2e-7", "--no-figures",
-                                   "--out", str(out)], out, tmp_path, fmu_dir,
-                                  settle=4.0, timeout=30)  # well inside the slow steps, even when loaded
+                                   "--out", str(out)], out, tmp_path, fmu_dir, ready=after_cpu(1.5), timeout=30)
     assert "interrupted" in one_line(p, 130)
     assert waited < 10, waited
     m = complete_rows(out)
@@ -218,6 +242,11 @@ def test_no_warning_without_a_loop(fmu_dir, tmp_path):
     assert p.returncode == 0 and p.stderr == "", p.stderr
 
 
+def after_busy(marker, seconds=0.3) -> bool:
+    """True ``seconds`` after ``marker`` was created (well inside the busy loop)."""
+    return time.time() - marker.stat().st_mtime >= seconds
+
+
 def test_one_sigint_inside_a_60_s_python_step_ends_the_run_within_seconds(fmu_dir, tmp_path):
     """A step that busy-loops 60 s in an FMU's Python code: the step boundary is far away,
     so the interrupt is delivered inside the step (it waited the 60 s before); the FMU
@@ -225,10 +254,12 @@ def test_one_sigint_inside_a_60_s_python_step_ends_the_run_within_seconds(fmu_di
     every row before the step kept."""
     fmus = build_fmus()
     path = faulty_system(tmp_path / "slow.toml", fmus, mode=3, stop_time=10.0, step=0.01)
-    out = tmp_path / "run"
-    # inside the 60 s step that starts at t = 0.5 s, even when loaded
+    out, marker = tmp_path / "run", tmp_path / "busy"
+    # inside the 60 s step that starts at t = 0.5 s: the FMU creates the marker as it begins it
+    # (it waited 6 s, "even when loaded")
     p, waited = interrupt_running(["run", "--system", str(path), "--out", str(out)], out, tmp_path, fmu_dir,
-                                  settle=6.0, timeout=50)
+                                  ready=lambda proc: marker.exists() and after_busy(marker), timeout=50,
+                                  COSIMTEST_BUSY_MARKER=marker)
     assert "interrupted" in one_line(p, 130)
     assert waited < 10, waited
     m = complete_rows(out)
