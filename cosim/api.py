@@ -799,21 +799,23 @@ def _is_path(value) -> bool:
         or "\\" in text or Path(text).is_file()
 
 
-def _scenario_of(system, scenario):
-    """The Scenario given (a name or a scenario file), or the one ``system`` is a file of."""
-    from .system_files import is_scenario_file, load_scenario_file
+def _scenario_of(system, scenario) -> tuple:
+    """(scenario, system): the Scenario given (a name or a scenario file) or the one ``system``
+    is a file of, else None; and the System of a ``system`` file, read here once (its file
+    parsed once), else None."""
+    from .system_files import load_scenario_file, read_system_file
     if scenario is not None:
         if system is not None:
             raise ConfigError("--scenario and --system exclude each other")
         if not isinstance(scenario, (str, os.PathLike)) or not str(scenario).strip():
             raise ConfigError(f"--scenario {scenario!r}: give a scenario name (list_scenarios()) or a scenario file")
         if _is_path(scenario):
-            return load_scenario_file(scenario)
+            return load_scenario_file(scenario), None
         from .scenarios import load_scenario
-        return load_scenario(str(scenario))
-    if isinstance(system, (str, os.PathLike)) and _is_path(system) and is_scenario_file(system):
-        return load_scenario_file(system)
-    return None
+        return load_scenario(str(scenario)), None
+    if isinstance(system, (str, os.PathLike)) and _is_path(system):
+        return read_system_file(system)
+    return None, None
 
 
 def _base_system(system, scen) -> System:
@@ -870,8 +872,8 @@ def _sets(params) -> list[str]:
 
 def _assemble(system=None, *, scenario=None, controller=None, plant=None, params=None, stop_time=None,
               step=None, algorithm=None, fmu_dir=None) -> _Setup:
-    scen = _scenario_of(system, scenario)
-    base = _base_system(system, scen)
+    scen, loaded = _scenario_of(system, scenario)
+    base = loaded if loaded is not None else _base_system(system, scen)
     if stop_time is not None:
         base.stop_time = stop_time
     if step is not None:

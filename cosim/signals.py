@@ -263,6 +263,10 @@ _LINE_BREAK = re.compile(r"\r\n|\r|\n")
 _BLANKS = re.compile(r"[ \t]*")
 #: the common row, two unquoted numbers (and a comment): read without splitting it into cells
 _PLAIN_ROW = re.compile(r"[ \t]*(%s)[ \t]*,[ \t]*(%s)[ \t]*(?:#.*)?" % (NUMBER.pattern, NUMBER.pattern), re.DOTALL)
+#: a table body of ``number,number`` rows, one a line (\n), no blanks, quotes or comments: the
+#: characters of a number and one comma a line (the numbers are checked by float(), which
+#: reads exactly NUMBER among these characters)
+_STRICT_BODY = re.compile(r"[0-9.eE+-]*,[0-9.eE+-]*(?:\n[0-9.eE+-]*,[0-9.eE+-]*)*")
 TABLE_FORMAT = ("a row is 'time,value', two plain decimal numbers (optional sign, digits, optional "
                 "fraction and exponent: 0, -1.5, 2.5e-3), each optionally in double quotes")
 
@@ -351,6 +355,9 @@ def load_table_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
         raise ConfigError(f"{path}:{lineno}: character {_char_name(bad.group())} at column {col}: a table line "
                           f"may hold no control or separator character but tab and space (lines end at \\n, "
                           f"\\r\\n or \\r)")
+    plain = _read_plain_table(path, text)
+    if plain is not None:
+        return plain
     times: list[float] = []
     values: list[float] = []
     first = True
@@ -380,6 +387,38 @@ def load_table_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if not times:
         raise ConfigError(f"table file {path}: no data rows")
     return np.asarray(times), np.asarray(values)
+
+
+def _read_plain_table(path: Path, text: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """The common table, an optional header line and then only ``number,number`` rows (no
+    blanks, quotes, comments or blank lines but one line end at the end), read in one pass
+    (about 3 times faster than row by row: a table of 10^6 rows in 0.6 s); None for any other
+    table and for one with a refusal other than too many rows, which the row-by-row read
+    reads. The same rows, numbers and refusals as the row-by-row read."""
+    text = text.replace("\r\n", "\n").replace("\r", "\n")     # the same lines: \r\n, \r and \n end one
+    if text.endswith("\n"):
+        text = text[:-1]
+    first, _, rest = text.partition("\n")
+    offset = 1                                    # the line number of the first row of ``body``
+    if _STRICT_BODY.fullmatch(first):
+        body = text
+    elif _PLAIN_ROW.fullmatch(first) is None and _cells_of(path, 1, first, True) == []:
+        body, offset = rest, 2                    # a header
+    else:
+        return None
+    if not body or not _STRICT_BODY.fullmatch(body):
+        return None
+    try:
+        numbers = np.array(list(map(float, body.replace("\n", ",").split(","))))
+    except ValueError:
+        return None
+    times, values = numbers[0::2].copy(), numbers[1::2].copy()
+    n = min(len(times), MAX_TABLE_ROWS + 1)       # the row-by-row read stops at the row beyond the limit
+    if not (np.isfinite(numbers[:2 * n]).all() and (times[1:n] > times[:n - 1]).all()):
+        return None
+    if len(times) > MAX_TABLE_ROWS:
+        raise ConfigError(f"{path}:{offset + MAX_TABLE_ROWS}: more than {MAX_TABLE_ROWS} data rows")
+    return times, values
 
 
 def _cells_of(path: Path, lineno: int, raw: str, first: bool) -> list[str] | None:

@@ -40,6 +40,11 @@ from .ssp import import_ssp
 from .system import MAX_TEXT, System, system_from_dict
 
 SCENARIO_KEYS = {"description", "base", "controller_parameters"}
+#: longest line of a TOML system or scenario file, in characters: checked before the file is
+#: parsed (TOML's parser takes about a second per 10^7 characters of a string), so a hostile
+#: line of megabytes is refused at once. An array may span several lines; a long table
+#: belongs in a CSV file (a ``table`` source's ``file``).
+MAX_TOML_LINE = 256 * 1024
 
 
 def toml_loads(text: str) -> dict:
@@ -50,17 +55,34 @@ def toml_loads(text: str) -> dict:
     return tomllib.loads(text)
 
 
+def check_toml_lines(text: str, where) -> None:
+    """ConfigError ``<where>:<line>: a line of N characters, more than the limit of
+    MAX_TOML_LINE ...`` for the first line of ``text`` longer than :data:`MAX_TOML_LINE`."""
+    if len(text) <= MAX_TOML_LINE:
+        return
+    lines = text.split("\n")
+    if max(map(len, lines)) <= MAX_TOML_LINE:
+        return
+    lineno = next(i for i, line in enumerate(lines, 1) if len(line) > MAX_TOML_LINE)
+    raise ConfigError(f"{where}:{lineno}: a line of {len(lines[lineno - 1])} characters, more than the limit of "
+                      f"{MAX_TOML_LINE} characters of a TOML line (an array may span several lines; a long table "
+                      f"belongs in a CSV file)")
+
+
 def _read_data(path: Path) -> dict:
     """The JSON or TOML data of a system or scenario file; ConfigError on any problem.
 
     The file is read through :mod:`cosim.boundary` (a regular file of at most
-    MAX_SYSTEM_FILE_BYTES, UTF-8); a JSON object with a key twice is refused (TOML's parser
+    MAX_SYSTEM_FILE_BYTES, UTF-8), a TOML file's lines of at most MAX_TOML_LINE characters are
+    checked before it is parsed (:func:`check_toml_lines`); a JSON object with a key twice is refused (TOML's parser
     refuses it already), and so is nesting deeper than the parsers can take."""
     if path.suffix.lower() == ".fmu":
         raise ConfigError(f"{path}: an .fmu is a model, not a system file: give it as --controller or --plant "
                           "(or as an instance's 'fmu' in a system file)")
     text = read_text(path, "system file", MAX_SYSTEM_FILE_BYTES)
     kind = "JSON" if path.suffix.lower() == ".json" else "TOML"
+    if kind == "TOML":
+        check_toml_lines(text, path)
     try:
         data = json.loads(text, object_pairs_hook=unique_keys) if kind == "JSON" else toml_loads(text)
     except RecursionError:
@@ -79,15 +101,23 @@ def load_system(path: str | Path) -> System:
     """Load a system file: .json is JSON, .ssp an SSP 1.0 archive (cosim.ssp), anything
     else TOML; a TOML file with a [scenario] table is a scenario file (module doc).
     ConfigError on any problem."""
+    return read_system_file(path)[1]
+
+
+def read_system_file(path: str | Path) -> tuple[Scenario | None, System]:
+    """(scenario, system) of a system file, read once: the Scenario of a TOML scenario file
+    (:func:`is_scenario_file`) or None, and the system :func:`load_system` gives (a scenario
+    file's merged system with its controller parameters set). ConfigError on any problem."""
     path = Path(path)
     if path.suffix.lower() == ".ssp":
-        return import_ssp(path)
+        return None, import_ssp(path)
     data = _read_data(path)
     if "scenario" in data:
         scenario = scenario_from_data(data, path.stem, path.resolve().parent)
-        return scenario.apply_controller_parameters(scenario.system)
+        return (None if path.suffix.lower() == ".json" else scenario), \
+            scenario.apply_controller_parameters(scenario.system)
     try:
-        return system_from_dict(data, base_dir=path.resolve().parent)
+        return None, system_from_dict(data, base_dir=path.resolve().parent)
     except ConfigError as e:
         raise ConfigError(f"{path.name}: {e}") from None
 
@@ -138,7 +168,9 @@ def is_scenario_file(path: str | Path) -> bool:
     if path.suffix.lower() in (".json", ".ssp"):
         return False
     try:
-        return "scenario" in toml_loads(read_text(path, "system file", MAX_SYSTEM_FILE_BYTES))
+        text = read_text(path, "system file", MAX_SYSTEM_FILE_BYTES)
+        check_toml_lines(text, path)
+        return "scenario" in toml_loads(text)
     except Exception:
         return False
 

@@ -275,10 +275,38 @@ def test_damage_the_fuzzer_found_is_one_line(tmp_path, old, new, words):
     assert words in refused(write(tmp_path, PAPER.replace(old, new, 1)))
 
 
-def test_a_scenario_base_of_a_million_characters_is_one_short_line(tmp_path):
-    path = write(tmp_path, f'[scenario]\nbase = "{"é" * 10**6}"\n')
+def test_a_scenario_base_of_200000_characters_is_one_short_line(tmp_path):
+    path = write(tmp_path, f'[scenario]\nbase = "{"é" * 200_000}"\n')
     msg = refused(path)
     assert "unknown base system" in msg and len(msg) < 600
+
+
+@pytest.mark.parametrize("name", ["sys.toml", "scenario.toml"])
+def test_a_toml_line_beyond_the_limit_is_refused_before_parsing_naming_the_limit(tmp_path, name):
+    """A line of 10^7 characters (a string TOML's parser reads in about a second) is refused at
+    once, in one line naming the line and the limit; a line at the limit is parsed. JSON, read
+    by a fast parser (and often written on one line), has no line limit."""
+    import time
+    from cosim.system_files import MAX_TOML_LINE
+    head = "[scenario]\n" if name.startswith("scenario") else ""
+    path = write(tmp_path, f'{head}name = "x"\nbase = "{"x" * 10**7}"\n', name)
+    start = time.process_time()
+    msg = refused(path)
+    assert time.process_time() - start < 0.5
+    assert msg == (f"{path}:{2 + bool(head)}: a line of {10**7 + 9} characters, more than the limit of {MAX_TOML_LINE} "
+                   f"characters of a TOML line (an array may span several lines; a long table belongs in a CSV file)")
+    assert cosim_prepare_refusal(path) == msg
+    at_limit = 'base = "' + "é" * (MAX_TOML_LINE - 9) + '"'
+    assert len(at_limit) == MAX_TOML_LINE
+    assert "unknown base system" in refused(write(tmp_path, f"[scenario]\n{at_limit}\n", name))
+    assert "base" in refused(write(tmp_path, json.dumps({"scenario": {"base": "é" * 10**6}}), "sys.json"))
+
+
+def cosim_prepare_refusal(path) -> str:
+    """The refusal of ``cosim.prepare(system=path)`` (the command's way in)."""
+    with pytest.raises(ConfigError) as e:
+        cosim.prepare(system=str(path))
+    return str(e.value)
 
 
 def test_a_line_break_quoted_from_an_input_stays_on_one_line(tmp_path):
@@ -311,8 +339,9 @@ def test_export_ssp_warns_about_an_unfed_input_as_run_does(tmp_path, fmu_path, m
     assert any("fed by no connection or source: controller.theta" in str(w.message) for w in caught)
 
 
-def test_a_hostile_key_of_a_million_characters_is_a_short_line_quickly(tmp_path):
-    msg = refused(write(tmp_path, '"' + "a\u2028" * 500_000 + '" = 1\n' + PAPER))
+def test_a_hostile_key_of_200000_characters_is_a_short_line_quickly(tmp_path):
+    """(A longer line is refused before parsing: test_a_toml_line_beyond_the_limit_...)"""
+    msg = refused(write(tmp_path, '"' + "a\u2028" * 100_000 + '" = 1\n' + PAPER))
     assert len(msg) < 2000 and "unknown key" in msg and len(msg.splitlines()) == 1
 
 

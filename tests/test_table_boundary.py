@@ -258,3 +258,48 @@ def test_the_fmu_table_text_reads_the_same_number_syntax(text, message):
     assert str(exc.value) == message
     times, values = [0.1, 1 / 3, 2.0], [-1e-300, 2 / 3, 5e20]
     assert parse_table(format_table(times, values).replace("; ", ";\r\n")) == (times, values)
+
+
+# ------------------------------------------------------------------ the one-pass read of the common table
+ONE_PASS_TABLES = [
+    "time,value\n0,1\n0.5,2\n1,3\n", "0,1\n0.5,2\n1,3", "t,y\r\n0,1\r\n2.5e-1,-2\r\n", "t,y\r0,1\r1,2\r",
+    "0,1\n1,2\n2,3\n3,4\n4,5\n5,6\n6,7\n", "0,1\n1,2\n2,3\n3,4\n4,5\n5,6\n6,7\n7,8\n",   # at the limit, one beyond
+    "t,y\n0,1\n1,2\n2,3\n3,4\n4,5\n5,6\n6,7\n7,8\n8,9\n",        # a header, beyond the limit
+    "0,1\n1,2\n2,3\n3,4\n4,5\n5,6\n6,inf\n7,8\n",                 # beyond the limit after a non-finite row
+    "0,1\n1,2\n2,3\n3,4\n4,5\n5,6\n6,7\n7,inf\n",                 # the row beyond the limit non-finite
+    "t,y\n0,1\n0,2\n", "t,y\n0,1\n-0.5,2\n", "t,y\n-0.0,1\n0.0,2\n", "t,y\n0,1e400\n", "t,y\n0,1\n1,.\n",
+    "t,y\n0,1\n1,1e\n", "t,y\n0,1\n1,+-2\n", "t,y\n+.5,5.\n1E2,-3e+02\n", "t,y\n0,1,2\n", "t,y\n0\n1,2\n",
+    "t,y\n0,1\n\n1,2\n", "t,y\n0,1\n1,2\n\n", "t,y\n", "t,y\n0,1\n1,2#c\n", "# c\n0,1\n", "0,1 \n1,2\n",
+    '"t","y"\n0,1\n', "t,y,z\n0,1\n", "0x1,2\n", "1_0,2\n", "t,y\n0,1\n1,2\n1,3\n",
+]
+
+
+@pytest.mark.parametrize("text", ONE_PASS_TABLES)
+def test_the_one_pass_read_gives_the_row_by_row_reads_rows_and_refusals(tmp_path, monkeypatch, text):
+    """cosim.signals._read_plain_table reads the common table (a header, then number,number rows)
+    in one pass: the same arrays, or the same refusal, as the row-by-row read (here with a limit
+    of 7 rows)."""
+    from cosim import signals
+    monkeypatch.setattr(signals, "MAX_TABLE_ROWS", 7)
+    p = _table(tmp_path, text)
+
+    def outcome():
+        try:
+            t, v = load_table_csv(p)
+            return [x.hex() for x in t.tolist()], [x.hex() for x in v.tolist()], t.dtype, v.dtype
+        except ConfigError as e:
+            return str(e)
+
+    fast = outcome()
+    monkeypatch.setattr(signals, "_read_plain_table", lambda path, text: None)
+    assert fast == outcome()
+
+
+def test_the_one_pass_read_takes_the_common_tables(tmp_path, monkeypatch):
+    """(Else the test above compares the row-by-row read with itself.)"""
+    from cosim import signals
+    for text in ONE_PASS_TABLES[:4]:
+        assert signals._read_plain_table(tmp_path / "x.csv", text) is not None, text
+    monkeypatch.setattr(signals, "MAX_TABLE_ROWS", 7)
+    with pytest.raises(ConfigError, match=r"x.csv:9: more than 7 data rows"):
+        signals._read_plain_table(tmp_path / "x.csv", "t,y\n" + "".join(f"{k},0\n" for k in range(9)))

@@ -32,6 +32,7 @@ command must warn about each one when it runs such a system.
 from __future__ import annotations
 
 import copy
+import functools
 import io
 import json
 import math
@@ -609,11 +610,14 @@ def mutate_bytes(ctx: _Ctx, data: bytes, kind: str) -> bytes:
 
 # ----------------------------------------------------------------------------- system files
 def _loads(data: bytes, fmt: str):
-    """The data the loader would read from ``data``, or None where it would refuse it."""
+    """The data the loader would read from ``data``, or None where it would refuse it (a TOML
+    line beyond the loader's limit is refused before it is parsed)."""
     try:
         text = data.decode("utf-8")
         if fmt == "json":
             return json.loads(text)
+        from cosim.system_files import check_toml_lines
+        check_toml_lines(text, "case")
         import tomllib
         return tomllib.loads(text)
     except (ValueError, RecursionError, UnicodeDecodeError):
@@ -735,6 +739,12 @@ def _csv_case(ctx: _Ctx, seed) -> None:
         ctx.case.files[seed.target] = mutate_bytes(ctx, ctx.case.files[seed.target], "csv")
 
 
+@functools.lru_cache(maxsize=2)
+def _many_rows(n: int) -> str:
+    """A table of ``n`` data rows (made once per size: the cases that use it take it as it is)."""
+    return "\n".join(["time,value"] + [f"{k * 1e-6!r},{k % 7}" for k in range(n)])
+
+
 def _csv_op(ctx: _Ctx, text: str):
     rng = ctx.rng
     lines = text.split("\n")
@@ -810,8 +820,8 @@ def _csv_op(ctx: _Ctx, text: str):
             ctx.note(f"line {j + 1} = line {i + 1} (a repeated time)")
     elif op == "many_rows":
         n = rng.choice([200_000, 1_000_001])
-        lines = ["time,value"] + [f"{k * 1e-6!r},{k % 7}" for k in range(n)]
         ctx.note(f"{n} data rows")
+        return _many_rows(n)
     elif op == "columns" and data_idx:
         i = rng.choice(data_idx)
         lines[i] = rng.choice([lines[i] + ",1", lines[i].split(",")[0], lines[i] + ",", "," + lines[i]])
