@@ -33,22 +33,30 @@ def run_cli(*args, cwd, fmu_dir, private_tmp: bool = False, timeout: float = 600
                           env=cli_env(fmu_dir, cwd, private_tmp, **extra), timeout=timeout)
 
 
-def cli_in_process(*args, cwd, fmu_dir, **extra) -> subprocess.CompletedProcess:
+def cli_in_process(*args, cwd, fmu_dir, private_tmp: bool = False, **extra) -> subprocess.CompletedProcess:
     """``cosim ARGS`` through :func:`cosim.cli.main` in this process, in ``cwd`` with run_cli's
     variables (COSIM_FMU_DIR, MPLBACKEND=Agg and ``extra``), stdout and stderr captured: the
     exit code and output run_cli's process gives, without an interpreter's start-up and
-    imports (about 0.45 s of CPU a command). For tests of what a command computes and writes;
-    the command as a process (signals, start-up, imports, a real stderr, warnings shown once
-    per process) stays run_cli's."""
+    imports (about 0.45 s of CPU a command). With ``private_tmp`` the command's temporary
+    folder is ``cwd/tmp`` (TMPDIR and ``tempfile.tempdir``), as run_cli's. For tests of what a
+    command computes and writes; the command as a process (signals, start-up, imports, a real
+    stderr, warnings shown once per process, a hang ended by a timeout) stays run_cli's."""
     import contextlib
     import io
+    import tempfile
 
     from cosim.cli import main
     env = {"COSIM_FMU_DIR": str(fmu_dir), "MPLBACKEND": "Agg", **{k: str(v) for k, v in extra.items()}}
-    saved, old_cwd = {k: os.environ.get(k) for k in env}, os.getcwd()
+    if private_tmp:
+        tmp = Path(cwd) / "tmp"
+        tmp.mkdir(exist_ok=True)
+        env["TMPDIR"] = str(tmp)
+    saved, old_cwd, old_tempdir = {k: os.environ.get(k) for k in env}, os.getcwd(), tempfile.tempdir
     out, err = io.StringIO(), io.StringIO()
     os.environ.update(env)
     os.chdir(cwd)
+    if private_tmp:
+        tempfile.tempdir = env["TMPDIR"]
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             try:
@@ -57,6 +65,7 @@ def cli_in_process(*args, cwd, fmu_dir, **extra) -> subprocess.CompletedProcess:
                 code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
     finally:
         os.chdir(old_cwd)
+        tempfile.tempdir = old_tempdir
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)

@@ -14,7 +14,7 @@ import math
 
 import pytest
 
-from cli_helpers import copy_fmus, run_cli
+from cli_helpers import cli_in_process, copy_fmus, run_cli
 from fmu_sources.servo.plant_model import PlantParams, make_stepper, parameter_relations
 
 
@@ -25,6 +25,13 @@ def fmu_dir(tmp_path_factory, fmu_path):
 
 def cosim(*args, cwd, fmu_dir, timeout=120):
     return run_cli(*args, cwd=cwd, fmu_dir=fmu_dir, private_tmp=True, timeout=timeout)
+
+
+def cosim_in_process(*args, cwd, fmu_dir):
+    """What the command refuses, through cli_in_process (the same exit code and stderr; its
+    temporary folder cwd/tmp too); refusals that guard against a hang or a run of processes
+    stay cosim()'s, a process with a timeout."""
+    return cli_in_process(*args, cwd=cwd, fmu_dir=fmu_dir, private_tmp=True)
 
 
 def one_line(p, code):
@@ -48,7 +55,8 @@ def nothing_written(tmp_path):
     ("controller.mf_overlap=1e-300", "allowed range: mf_overlap >= 0.001"),
 ])
 def test_tiny_parameter_is_refused_with_its_range(tmp_path, fmu_dir, assignment, range_text):
-    p = cosim("run", "--set", assignment, "--stop-time", "0.1", "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
+    p = cosim_in_process("run", "--set", assignment, "--stop-time", "0.1", "--no-figures", cwd=tmp_path,
+                         fmu_dir=fmu_dir)
     msg = one_line(p, 2)
     assert assignment.split("=")[0] in msg and range_text in msg, msg
     nothing_written(tmp_path)
@@ -73,7 +81,8 @@ def test_friction_levels_too_far_apart_are_refused_naming_both(tmp_path, fmu_dir
     assert parameter_relations(PlantParams(F_c=1e6, F_s=1.0)) == []
     assert "F_s/F_c" in parameter_relations(PlantParams(F_c=1e300))[0]
     assert "F_s/F_c" in parameter_relations(PlantParams(F_s=1e7, F_c=1.0))[0]
-    p = cosim("run", "--set", "plant.F_c=1e300", "--stop-time", "0.1", "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
+    p = cosim_in_process("run", "--set", "plant.F_c=1e300", "--stop-time", "0.1", "--no-figures", cwd=tmp_path,
+                         fmu_dir=fmu_dir)
     msg = one_line(p, 1)
     assert "ZeroDivisionError" not in msg and "F_c = 1e+300" in msg
     assert "allowed range: 1e-06 <= F_s/F_c <= 1e+06" in msg, msg
@@ -112,15 +121,16 @@ def test_sweep_whose_window_starts_after_the_stop_time_says_so(tmp_path, fmu_dir
 
 def test_a_boolean_for_a_real_parameter_is_refused(tmp_path, fmu_dir):
     """--set plant.R=true ran with R = 1."""
-    p = cosim("run", "--set", "plant.R=true", "--stop-time", "0.1", "--no-figures", cwd=tmp_path, fmu_dir=fmu_dir)
+    p = cosim_in_process("run", "--set", "plant.R=true", "--stop-time", "0.1", "--no-figures", cwd=tmp_path,
+                         fmu_dir=fmu_dir)
     assert "parameter plant.R is Real, got true: give a number; allowed: R > 0" in one_line(p, 2)
     nothing_written(tmp_path)
 
 
 def test_a_parameter_set_twice_is_refused(tmp_path, fmu_dir):
     """--set plant.R=1 --set plant.R=2 silently ran with R = 2."""
-    p = cosim("run", "--set", "plant.R=1", "--set", " plant.R =2", "--stop-time", "0.1", "--no-figures",
-              cwd=tmp_path, fmu_dir=fmu_dir)
+    p = cosim_in_process("run", "--set", "plant.R=1", "--set", " plant.R =2", "--stop-time", "0.1", "--no-figures",
+                         cwd=tmp_path, fmu_dir=fmu_dir)
     assert "--set plant.R is given twice" in one_line(p, 2)
     nothing_written(tmp_path)
 
@@ -218,7 +228,9 @@ def test_a_load_so_large_the_plant_diverges_names_the_inputs(tmp_path, fmu_dir):
 def test_option_value_refused_in_one_line(tmp_path, fmu_dir, args, words):
     """argparse printed its usage block before the error; --workers 100000 started a
     Dask LocalCluster of 100000 processes; --connect-timeout inf could wait forever."""
-    p = cosim(*args, cwd=tmp_path, fmu_dir=fmu_dir, timeout=60)
+    hang_guarded = "--connect-timeout" in args or "100000" in args      # a regression would wait or spawn
+    p = (cosim(*args, cwd=tmp_path, fmu_dir=fmu_dir, timeout=60) if hang_guarded
+         else cosim_in_process(*args, cwd=tmp_path, fmu_dir=fmu_dir))
     assert words in one_line(p, 2)
     nothing_written(tmp_path)
 
