@@ -225,8 +225,13 @@ def main(argv=None) -> int:
     for key in dict.fromkeys(_key(r) for r in results):
         t1 = statistics.median(r["total_s"] for r in results if _key(r) == key and r["workers"] == 1)
         t2 = statistics.median(r["total_s"] for r in results if _key(r) == key and r["workers"] == 2)
+        c1 = statistics.median(r["case_wall_mean_s"] for r in results if _key(r) == key and r["workers"] == 1)
+        c2 = statistics.median(r["case_wall_mean_s"] for r in results if _key(r) == key and r["workers"] == 2)
+        o1 = statistics.median(r["outside_cases_s"] for r in results if _key(r) == key and r["workers"] == 1)
+        o2 = statistics.median(r["outside_cases_s"] for r in results if _key(r) == key and r["workers"] == 2)
         summary[key] = {"t1_s": t1, "t2_s": t2, "speedup": t1 / t2, "serial_s": 2 * t2 - t1,
-                        "parallel_s": 2 * (t1 - t2)}
+                        "parallel_s": 2 * (t1 - t2), "case_2_over_1": c2 / c1,
+                        "outside_cases_1_s": o1, "outside_cases_2_s": o2}
     one_worker = [r for r in results if r["engine"] == ENGINES["local"] and r["workers"] == 1 and not r["figures"]]
     per_case_sweep = statistics.median(r["total_s"] for r in one_worker) / args.cases
     case_loop = statistics.median(r["case_loop_mean_s"] for r in one_worker)
@@ -266,10 +271,12 @@ def main(argv=None) -> int:
              "S = 2 T2 - T1 (Amdahl's T(w) = S + P/w through the two medians). Before each sweep the script waits "
              "until the machine is idle; CPU idle fraction over the second before each sweep "
              f"{min(idle):.2f} to {max(idle):.2f}, 1-minute load average {min(loads):.2f} to {max(loads):.2f}.", "",
-             "| engine | T1 [s] | T2 [s] | speed-up | serial part S [s] |",
-             "| --- | --- | --- | --- | --- |"]
+             "| engine | T1 [s] | T2 [s] | speed-up | serial part S [s] | outside the cases, 1 / 2 workers [s] "
+             "| a case on 2 workers / on 1 |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
     for key, v in summary.items():
-        lines.append(f"| {key} | {v['t1_s']:.2f} | {v['t2_s']:.2f} | {v['speedup']:.2f} | {v['serial_s']:.2f} |")
+        lines.append(f"| {key} | {v['t1_s']:.2f} | {v['t2_s']:.2f} | {v['speedup']:.2f} | {v['serial_s']:.2f} | "
+                     f"{v['outside_cases_1_s']:.2f} / {v['outside_cases_2_s']:.2f} | {v['case_2_over_1']:.2f} |")
     lines += ["", "Every sweep:", "",
               "| engine | workers | total [s] | mean case on worker [s] | of which loop [s] | outside the cases [s] "
               "| idle before | load |",
@@ -280,7 +287,9 @@ def main(argv=None) -> int:
                      f"{r['load_1min_before']:.2f} |")
     pc = report["per_case"]
     lines += ["", "'Outside the cases': the total less the cases' time on their workers divided by the workers "
-              "(start-up, plan, summary, figures, exit, and the wait for the slower worker).", "",
+              "(start-up, plan, summary, figures, exit, and the wait for the slower worker). 'A case on 2 workers / "
+              "on 1': the mean case's time on its worker with 2 workers over that with 1 (above 1 where two busy "
+              "cores run slower than one, as on a shared or throttled machine: S then includes it).", "",
               f"Same summary values on every engine and worker count: {same_values}.", "",
               "Per-case cost, sweep (local, 1 worker, no figures) against one `cosim run` of the same case:", "",
               f"- `cosim run` (subprocess): {single['total_s']:.2f} s total, of which loop {single['loop_s']:.2f} s: "
