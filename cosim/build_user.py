@@ -544,7 +544,7 @@ def build_user_fmu(script: Path, out_dir: Path, files: Iterable[Path] = (), shim
             cls(instance_name="cosim_build_probe", resources=str(stage))
         except Exception as e:
             raise UserScriptError(f"{script}: instantiating {model} failed: {type(e).__name__}: "
-                                  + " ".join(str(e).split())) from None
+                                  + " ".join(str(e).split()) + module._where(e)) from None
         if not model.isidentifier() or not model.isascii():
             raise UserScriptError(f"{script}: the class name {model!r} must be an ASCII identifier "
                                   "(it becomes the FMU's modelIdentifier)")

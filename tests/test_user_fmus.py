@@ -176,7 +176,7 @@ BAD = {
     "Raises.py": ("from pythonfmu import Fmi2Slave\n\n\nclass Raises(Fmi2Slave):\n    def __init__(self, **kw):\n"
                   "        super().__init__(**kw)\n        raise RuntimeError('no\\nway')\n\n"
                   "    def do_step(self, t, h):\n        return True\n",
-                  "instantiating Raises failed: RuntimeError: no way"),
+                  "instantiating Raises failed: RuntimeError: no way (Raises.py:7 in __init__)"),
     "BadUnits.py": ("from pythonfmu import Fmi2Slave, Fmi2Causality, Real\n\n\nclass BadUnits(Fmi2Slave):\n"
                     "    UNITS = {'nope': 'rad'}\n\n    def __init__(self, **kw):\n        super().__init__(**kw)\n"
                     "        self.y = 0.0\n        self.register_variable(Real('y', causality=Fmi2Causality.output))\n\n"
