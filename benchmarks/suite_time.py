@@ -4,7 +4,7 @@
     python benchmarks/suite_time.py                  # the whole suite -> benchmarks/results/suite.json
     python benchmarks/suite_time.py --quick --out F  # one small test file -> F (checks this script)
 
-The record holds the counts (tests, passed, skipped with their reasons, failed), the wall time
+The command is the README's (``python -m pytest -q -n auto``: on every core). The record holds the counts (tests, passed, skipped with their reasons, failed), the wall time
 of the pytest process, the machine's cores and load average before the run, the commit and the
 date. ``docs/update_readme.py`` writes the README's sentence about the suite from it, so the
 numbers the README gives are the numbers of a run, never typed. Run it on a quiet machine, on a
@@ -17,6 +17,8 @@ import argparse
 import datetime
 import json
 import os
+import re
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -58,19 +60,33 @@ def junit_counts(xml_path: Path) -> dict:
             "slowest_s": {k: round(v, 1) for k, v in slowest.items()}}
 
 
+def readme_test_args(readme: Path = ROOT / "README.md") -> list:
+    """The arguments after ``pytest`` of the test line of the README's quick start (the line
+    ``.ci/run`` runs): ``["-q", "-n", "auto"]``."""
+    text = readme.read_text(encoding="utf-8")
+    start = text.find("## Quick start")
+    block = re.search(r"^```[^\n]*\n(.*?)^```", text[start:], re.S | re.M) if start >= 0 else None
+    for line in (block.group(1).splitlines() if block else []):
+        words = shlex.split(line)
+        if "pytest" in words:
+            return words[words.index("pytest") + 1:]
+    raise SystemExit("suite_time: no pytest line in the README's quick start")
+
+
 def run_suite(test_args: list) -> dict:
-    """``python -m pytest -q`` (the README's command) with ``test_args``; the record of the run."""
+    """The README's test command (:func:`readme_test_args`) with ``test_args``; the record of the run."""
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     with tempfile.TemporaryDirectory(prefix="suite_time_") as tmp:
         xml = Path(tmp) / "junit.xml"
         start = time.perf_counter()
-        p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--junitxml={xml}",
-                            *test_args], cwd=ROOT)
+        readme_args = readme_test_args()
+        p = subprocess.run([sys.executable, "-m", "pytest", *readme_args, "-p", "no:cacheprovider",
+                            f"--junitxml={xml}", *test_args], cwd=ROOT)
         wall = time.perf_counter() - start
         if not xml.exists():
             raise SystemExit(f"suite_time: pytest exited {p.returncode} without a report")
         counts = junit_counts(xml)
-    return {**counts, "exit_code": p.returncode, "wall_s": round(wall, 1), "cores": os.cpu_count(),
+    return {**counts, "command": shlex.join(["python", "-m", "pytest", *readme_args]), "exit_code": p.returncode, "wall_s": round(wall, 1), "cores": os.cpu_count(),
             "load_before": None if load is None else round(load, 2), "commit": _commit(),
             "date": datetime.date.today().isoformat(), "python": sys.version.split()[0]}
 

@@ -216,7 +216,8 @@ def suite_section(record: dict) -> str:
     return (f"{record['tests']} tests, {minutes} min {seconds:02d} s of wall time on {record['cores']} cores "
             f"(load {record['load_before']:g} before the run), {record['passed']} passed"
             + (f", {n_skipped} skipped ({why})" if n_skipped else "")
-            + f"; measured at commit {record['commit']} on {record['date']} by `python benchmarks/suite_time.py`.")
+            + f"; measured at commit {record['commit']} on {record['date']} by `python benchmarks/suite_time.py`"
+            + (f" (`{record['command']}`)." if record.get("command") else "."))
 
 
 def measured_section(example: str, record: dict) -> str:

@@ -6,9 +6,12 @@ checked exactly. Before the fix a 2-case sweep on 2 workers left a ``cosim_plant
 a ``cosim_controller_*`` folder (about 870 KB each) per worker, and the FMU cache.
 """
 import os
+import shutil
 import signal
 import subprocess
+import tempfile
 import time
+from pathlib import Path
 
 import pytest
 
@@ -18,6 +21,15 @@ from cli_helpers import COSIM, cli_env, copy_fmus, run_cli
 @pytest.fixture(scope="module")
 def fmu_dir(tmp_path_factory, fmu_path):
     return copy_fmus(tmp_path_factory.mktemp("left_fmus"), fmu_path, ("DCMotor", "AFSMC"))
+
+
+@pytest.fixture
+def short_tmp():
+    """A folder with a short path (pytest's, under pytest-xdist, can be too long for the
+    client's multiprocessing folder, whose socket path is limited), removed afterwards."""
+    path = Path(tempfile.mkdtemp(prefix="cnlb", dir="/tmp" if os.path.isdir("/tmp") else None))
+    yield path
+    shutil.rmtree(path, ignore_errors=True)
 
 
 SWEEP = ["sweep", "--workers", "2", "--no-progress", "--no-figures"]
@@ -54,11 +66,11 @@ def _alive(pid):
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc")
-def test_sigkilled_sweep_leaves_no_worker_and_no_work_folder(fmu_dir, tmp_path):
+def test_sigkilled_sweep_leaves_no_worker_and_no_work_folder(fmu_dir, short_tmp):
     # cases long enough (600 s, several seconds each) to find both workers inside them: the sweep is
     # killed as soon as they are seen
-    proc = subprocess.Popen([*COSIM, *SWEEP, "--grid", "plant.sigma0=200,300", "--stop-time", "600"], cwd=tmp_path,
-                            env=cli_env(fmu_dir, tmp_path, private_tmp=True),
+    proc = subprocess.Popen([*COSIM, *SWEEP, "--grid", "plant.sigma0=200,300", "--stop-time", "600"], cwd=short_tmp,
+                            env=cli_env(fmu_dir, short_tmp, private_tmp=True),
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     workers = []
     try:
@@ -76,14 +88,14 @@ def test_sigkilled_sweep_leaves_no_worker_and_no_work_folder(fmu_dir, tmp_path):
         while time.time() < deadline and any(_alive(w) for w in workers):
             time.sleep(0.1)
         assert not [w for w in workers if _alive(w)]
-        assert len(str(tmp_path / "tmp")) <= 72       # so the client's folder is in it, not in /tmp
+        assert len(str(short_tmp / "tmp")) <= 72       # so the client's folder is in it, not in /tmp
         # the killed client cannot remove its multiprocessing folder (was pymp-*, now named
         # after it): nothing else is left, and the next sweep removes it
-        assert os.listdir(tmp_path / "tmp") == [f"cosim_mp_{proc.pid}"]
+        assert os.listdir(short_tmp / "tmp") == [f"cosim_mp_{proc.pid}"]
         p = run_cli(*SWEEP, "--grid", "plant.sigma0=250", "--stop-time", "0.2", "--window-start", "0.1",
-                    cwd=tmp_path, fmu_dir=fmu_dir, private_tmp=True, timeout=300)
+                    cwd=short_tmp, fmu_dir=fmu_dir, private_tmp=True, timeout=300)
         assert p.returncode == 0, p.stderr
-        assert os.listdir(tmp_path / "tmp") == []
+        assert os.listdir(short_tmp / "tmp") == []
     finally:
         for w in [proc.pid, *workers]:
             if _alive(w):

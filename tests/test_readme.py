@@ -34,6 +34,17 @@ def test_ci_runs_the_readme_test_command():
     assert out.stdout.strip() == quick_start_commands()[1]
 
 
+def test_the_suite_timer_runs_the_readme_test_command():
+    """benchmarks/suite_time.py times the command the README gives (and CI runs), so the
+    README's suite time is that command's."""
+    spec = importlib.util.spec_from_file_location("suite_time", ROOT / "benchmarks" / "suite_time.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    words = quick_start_commands()[1].split()
+    assert mod.readme_test_args() == words[words.index("pytest") + 1:]
+    assert "-n" in mod.readme_test_args()           # on every core (pytest-xdist)
+
+
 def test_readme_is_a_front_door():
     """What this is and the paper's figures 2 and 3 before anything else, then the two commands,
     then how to run one's own controller; the manual lives in docs/ and is linked."""

@@ -6,7 +6,10 @@ the process never outlives the sweep. The sweeps run in this process (what they 
 the point); DCMotor + the fakectrl PD fixture, 0.3 s cases."""
 import csv
 import json
+import os
 import re
+import subprocess
+import sys
 
 import pytest
 
@@ -57,17 +60,33 @@ def test_start_method_forks_only_where_safe(monkeypatch):
     assert execute.start_method() == "fork"
 
 
-def test_forked_and_fork_server_workers_write_the_same_bytes(tmp_path, fmus, monkeypatch, capsys):
-    # the client's own worker folder (as after an in-process case): a forked worker must
-    # neither use it nor remove it when it ends
+CLIENT = r"""
+import sys
+from pathlib import Path
+from cosim.cli import main
+from cosim.sweep import execute
+mine = Path(sys.argv[1])
+execute._WORKDIR[:] = [mine]          # the client's own worker folder (as after an in-process case)
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def test_forked_and_fork_server_workers_write_the_same_bytes(tmp_path, fmus):
+    # the client's own worker folder: a forked worker must neither use it nor remove it when it
+    # ends. The client is a process of its own, as cosim sweep is: this test's process may hold
+    # an earlier test's FMU code (pytest-xdist orders the tests as it likes), which a forced
+    # fork would hand to the workers and which cosim sweep never loads
     mine = tmp_path / "client_workdir"
     mine.mkdir()
-    monkeypatch.setattr(execute, "_WORKDIR", [mine])
     got = {}
     for method in ("fork", "forkserver"):
-        monkeypatch.setenv(execute.ENV_START, method)
         out = tmp_path / method
-        assert run(fmus, out, "--workers", "2", "--keep-runs", "--no-figures") == 0
+        p = subprocess.run([sys.executable, "-c", CLIENT, str(mine), "sweep", "--plant", fmus["plant"],
+                            "--controllers", fmus["ctrl"], "--stop-time", "0.3", "--window-start", "0.1",
+                            "--no-progress", "--out", str(out), "--grid", "plant.sigma0=200:320:3",
+                            "--workers", "2", "--keep-runs", "--no-figures"], capture_output=True, text=True,
+                           timeout=300, env={**os.environ, execute.ENV_START: method, "MPLBACKEND": "Agg"})
+        assert p.returncode == 0, p.stderr
         got[method] = results(out)
         assert mine.is_dir() and list(mine.iterdir()) == []
     rows, files = got["fork"]
