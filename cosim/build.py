@@ -251,6 +251,51 @@ def _compile_one(package_dir: Path, module: str, work: Path, cache: Optional[Pat
     cached = cache / f"{package_dir.name}.{module}.{key}{ext}" if cache else None
     if cached is not None and cached.is_file():
         return cached
+    with _compile_lock(cached):         # another process compiling the same inputs: wait, take its binary
+        if cached is not None and cached.is_file():
+            return cached
+        return _compile_new(package_dir, module, work, cached, ext)
+
+
+#: how long a build waits for another process compiling the same module before compiling it too [s]
+COMPILE_LOCK_WAIT_S = 300.0
+
+
+@contextlib.contextmanager
+def _compile_lock(cached: Optional[Path]):
+    """Hold the lock of the compile cache's entry ``cached`` (``.<name>.lock`` beside it,
+    ``fcntl.flock``: released when the holder ends, however it ends), so that processes
+    building the same FMUs at once (a sweep's first cases, the test suite's workers) compile
+    each module once. Without a cache, a writable cache folder or ``fcntl``, or after
+    :data:`COMPILE_LOCK_WAIT_S`, the module is compiled without it (as before: the same
+    binary, written by an atomic rename)."""
+    if cached is None:
+        yield
+        return
+    try:
+        import fcntl
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(cached.with_name(f".{cached.name}.lock"), os.O_RDWR | os.O_CREAT, 0o666)
+    except (ImportError, OSError):
+        yield
+        return
+    try:
+        deadline = time.monotonic() + COMPILE_LOCK_WAIT_S
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    break
+                time.sleep(0.05)
+        yield
+    finally:
+        os.close(fd)
+
+
+def _compile_new(package_dir: Path, module: str, work: Path, cached: Optional[Path], ext: str) -> Path:
+    """Cython and the C compiler on ``package_dir/<module>.py``; the binary kept as ``cached``."""
     c_file = work / f"{module}.c"
     directives = [arg for d in CYTHON_DIRECTIVES for arg in ("-X", d)]
     # the path relative to the stage: the C file (and so the binary) does not name the temporary folder
@@ -266,7 +311,7 @@ def _compile_one(package_dir: Path, module: str, work: Path, cache: Optional[Pat
         raise BuildError(f"compiling {module} failed: {' '.join(cmd)}\n{proc.stderr[-3000:]}")
     if cached is not None:
         try:
-            cache.mkdir(parents=True, exist_ok=True)
+            cached.parent.mkdir(parents=True, exist_ok=True)
             tmp = cached.with_name(f".{cached.name}.{os.getpid()}.tmp")
             shutil.copyfile(out, tmp)
             os.replace(tmp, cached)

@@ -1,5 +1,7 @@
 """build_fmus.py: reproducible, self-describing FMUs that pass fmpy's validation."""
 import hashlib
+import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -112,3 +114,42 @@ def test_the_shim_cache_gives_what_the_compiler_gives_and_only_for_the_same_inpu
     monkeypatch.setattr(build, "_runtime_flags", lambda: [*flags(), "-DSHIM_OTHER=1"])
     with pytest.raises(build.BuildError, match="compiled FMI shim"):
         build.compile_shim(tmp_path / "other.so")
+
+
+COMPILE_ONE = r"""
+import sys
+from pathlib import Path
+from cosim import build
+print(build.compile_modules(Path(sys.argv[1]), ["lugre"], cache=build.compile_cache_dir()), flush=True)
+"""
+
+
+def test_processes_compiling_the_same_module_at_once_compile_it_once(tmp_path):
+    """Two builds starting together on an empty compile cache (a sweep's first cases, the
+    suite's workers): one compiles, the other waits for its lock and takes the binary."""
+    log = tmp_path / "cc.log"
+    cc = tmp_path / "cc-logged"
+    real = _real_compiler()
+    cc.write_text(f"#!/bin/sh\necho run >> {log}\nsleep 1\nexec {real} \"$@\"\n")
+    cc.chmod(0o755)
+    for name in ("a", "b"):
+        shutil.copytree(ROOT / "fmu_sources" / "servo", tmp_path / name / "servo_lockcheck",
+                        ignore=shutil.ignore_patterns("__pycache__"))
+    env = {**os.environ, "CC": str(cc), "COSIM_COMPILE_CACHE": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT)}
+    procs = [subprocess.Popen([sys.executable, "-c", COMPILE_ONE, str(tmp_path / name / "servo_lockcheck")],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for name in ("a", "b")]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    assert [o.strip() for o, _ in outs] == ["['lugre']", "['lugre']"], outs
+    assert log.read_text().splitlines() == ["run"]                      # the C compiler ran once
+    for name in ("a", "b"):
+        assert (tmp_path / name / "servo_lockcheck" / "_compiled").is_dir()
+
+
+
+def _real_compiler() -> str:
+    from cosim import build
+    if build.compile_toolchain() is None:
+        pytest.skip("no C compiler or Cython here")
+    return build._c_compiler()
