@@ -73,9 +73,24 @@ def readme_test_args(readme: Path = ROOT / "README.md") -> list:
     raise SystemExit("suite_time: no pytest line in the README's quick start")
 
 
+def compile_cache_state() -> str:
+    """``"filled"`` when the models' compile cache (``cosim.build.compile_cache_dir``) holds
+    compiled modules already (the suite then compiles none of the built-in models' modules),
+    else ``"empty"`` (a fresh machine's first run: every module is compiled)."""
+    sys.path.insert(0, str(ROOT))
+    try:
+        from cosim.build import compile_cache_dir
+    finally:
+        sys.path.pop(0)
+    folder = compile_cache_dir()
+    return "filled" if folder.is_dir() and any(p.is_file() and not p.name.startswith(".") for p in folder.iterdir()) \
+        else "empty"
+
+
 def run_suite(test_args: list) -> dict:
     """The README's test command (:func:`readme_test_args`) with ``test_args``; the record of the run."""
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    cache = compile_cache_state()
     with tempfile.TemporaryDirectory(prefix="suite_time_") as tmp:
         xml = Path(tmp) / "junit.xml"
         start = time.perf_counter()
@@ -86,7 +101,7 @@ def run_suite(test_args: list) -> dict:
         if not xml.exists():
             raise SystemExit(f"suite_time: pytest exited {p.returncode} without a report")
         counts = junit_counts(xml)
-    return {**counts, "command": shlex.join(["python", "-m", "pytest", *readme_args]), "exit_code": p.returncode, "wall_s": round(wall, 1), "cores": os.cpu_count(),
+    return {**counts, "command": shlex.join(["python", "-m", "pytest", *readme_args]), "compile_cache": cache, "exit_code": p.returncode, "wall_s": round(wall, 1), "cores": os.cpu_count(),
             "load_before": None if load is None else round(load, 2), "commit": _commit(),
             "date": datetime.date.today().isoformat(), "python": sys.version.split()[0]}
 

@@ -213,8 +213,10 @@ def suite_section(record: dict) -> str:
     skipped = record["skipped"]
     n_skipped = sum(skipped.values())
     why = "; ".join(reason if n == n_skipped else f"{n}: {reason}" for reason, n in sorted(skipped.items()))
+    cache = {"empty": ", the first run of a fresh machine: every model's modules compiled",
+             "filled": ", after an earlier run had filled the compile cache"}.get(record.get("compile_cache"), "")
     return (f"{record['tests']} tests, {minutes} min {seconds:02d} s of wall time on {record['cores']} cores "
-            f"(load {record['load_before']:g} before the run), {record['passed']} passed"
+            f"(load {record['load_before']:g} before the run{cache}), {record['passed']} passed"
             + (f", {n_skipped} skipped ({why})" if n_skipped else "")
             + f"; measured at commit {record['commit']} on {record['date']} by `python benchmarks/suite_time.py`"
             + (f" (`{record['command']}`)." if record.get("command") else "."))
