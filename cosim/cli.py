@@ -179,7 +179,7 @@ def _bench_options(p: argparse.ArgumentParser) -> None:
                         f"[{PAPER_WINDOW[0]:g}, min(T, {PAPER_WINDOW[1]:g})] s, converged the last "
                         f"{CONVERGED_LENGTH:g} s (see the description)")
     p.add_argument("--baselines", default=",".join(BASELINES), metavar="LIST",
-                   help="comma-separated baselines the ratios refer to, run if not listed in --controller "
+                   help="comma-separated baselines the ratios refer to, run if not listed in --controllers "
                         "(default smc,pid; 'none' for none)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help=f"worker processes (default: the number of cores, {os.cpu_count()})")
