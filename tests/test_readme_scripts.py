@@ -47,6 +47,7 @@ QUICK = {
                                      "--fmu-dir", "{fmus}", "--out", "{out}/fuzz.md"], ["fuzz.md"]),
     "docs/api_reference.py": (["--check"], []),
     "benchmarks/suite_time.py": (["--quick", "--out", "{out}/suite.json"], ["suite.json"]),
+    "benchmarks/neighbour_load.py": (["--quick", "--out", "{out}/neighbour"], ["neighbour/neighbour_load.md"]),
     "benchmarks/fmi3_calls.py": (["--steps", "100", "--repeats", "1", "--models", "DCMotor"], []),
     "examples/api_tour.py": (["{out}/tour", "--stop-time", "2.05"],
                              ["tour/tour.txt", "tour/paper/fig2_friction.png", "tour/compare/compare_tracking_error.png"]),
