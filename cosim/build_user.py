@@ -37,7 +37,9 @@ The build (:func:`build_user_fmu`) gives the FMU what ours get (``cosim/build.py
    naming the last frame in the user's files by their own names
    (``Model.do_step at t = 0.5 s: ZeroDivisionError: float division by zero (Model.py:23 in
    law)``), so that any FMI master sees where; after a failed step or initialisation every
-   further ``do_step`` fails too (docs/user_fmus.md, tests/test_user_errors.py).
+   further ``do_step`` fails too; an exception of the user's ``__init__`` (no instance to
+   fail, pythonfmu reports it as fmi2Instantiate's failure) gets the place appended to its
+   message (docs/user_fmus.md, tests/test_user_errors.py).
 
 Refusals (one line, :class:`UserScriptError`, exit 2 from the command line) name the file:
 missing, not a ``.py`` file, not UTF-8 Python, a syntax error, an import that fails, no
@@ -186,6 +188,19 @@ def _report(slave, method, exc, at=""):
     return message
 
 
+def _name_the_place(exc):
+    # an exception of the user's __init__ reaches the master as pythonfmu's fmi2Instantiate
+    # reports it (its type and message: pythonfmu reads no log before the constructor returns),
+    # so the message itself ends with where it rose in the user's files; the FMI 3.0 bridge
+    # names the place itself
+    if not {init_place}:
+        return
+    try:
+        exc.args = (" ".join(str(exc).split()) + _where(exc),)
+    except Exception:
+        pass
+
+
 def _guarded(method, failed):
     inner = getattr(_UserSlave, method)
 
@@ -240,6 +255,13 @@ def _empty(args):
 class {model}(_UserSlave):
     __doc__ = _UserSlave.__doc__
     _cosim_failure = None
+
+    def __init__(self, *args, **kwargs):
+        try:
+            _UserSlave.__init__(self, *args, **kwargs)
+        except Exception as exc:
+            _name_the_place(exc)
+            raise
 
     def do_step(self, current_time, step_size):
         from pythonfmu.enums import Fmi2Status
@@ -333,7 +355,7 @@ def user_digest(script: Path, files: Sequence[Path], servo: bool) -> str:
     return h.hexdigest()
 
 
-def _stage(script: Path, files: Sequence[Path], texts: dict, digest: str, stage: Path) -> tuple:
+def _stage(script: Path, files: Sequence[Path], texts: dict, digest: str, stage: Path, fmi: int = 2) -> tuple:
     """Write the user's files and (if used) the servo package into ``stage``; returns (the
     entry module's text with ``{model}`` for the class name, [project folders], entry name)."""
     entry = f"cosim_user_{_identifier(script.stem)}_{digest[:12]}"
@@ -359,7 +381,7 @@ def _stage(script: Path, files: Sequence[Path], texts: dict, digest: str, stage:
         shutil.copytree(SHARED_PACKAGE, stage / servo, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
         project.append(stage / servo)
     entry_text = _ENTRY_TEMPLATE.format(model="{model}", script=script.name, files_dir=files_dir.name,
-                                        local=local, main=script.stem)
+                                        local=local, main=script.stem, init_place=fmi == 2)
     return entry_text, project, entry
 
 
@@ -530,7 +552,7 @@ def build_user_fmu(script: Path, out_dir: Path, files: Iterable[Path] = (), shim
         tmp = Path(tmp)
         stage = tmp / "stage"
         stage.mkdir()
-        entry_text, project, entry = _stage(script, files, texts, digest, stage)
+        entry_text, project, entry = _stage(script, files, texts, digest, stage, fmi)
         probe = stage / f"{entry}.py"
         probe.write_text(entry_text.replace("{model}", "_Slave"))
         names = [entry, *(p.name for p in project[1:])]      # the entry (user modules under it) and servo

@@ -21,7 +21,10 @@ import pytest
 from cli_helpers import copy_fmus, run_cli
 
 MODEL = '''"""A controller whose code raises: where = 0 in do_step from t = 0.5 s, 1 at initialisation,
-2 in a helper module, 3 inside numpy, 4 when an output is read from t = 0.5 s."""
+2 in a helper module, 3 inside numpy, 4 when an output is read from t = 0.5 s; its constructor
+raises where COSIM_TEST_RAISE_IN_INIT is set (a resource the machine lacks)."""
+import os
+
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
@@ -57,6 +60,8 @@ class Model(Fmi2Slave):
         self._t = 0.0
         self.register_variable(Real("u", causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
                                     getter=self._get_u))
+        if os.environ.get("COSIM_TEST_RAISE_IN_INIT"):
+            raise RuntimeError("no resource here")           # RAISE-CTOR
 
     def _get_u(self):
         if self.where == 4 and self._t >= 0.5:
@@ -142,6 +147,24 @@ def test_the_api_names_the_last_frame_in_the_users_files(model, fmu_dir, where, 
     assert err.status == "error" and err.instance == "controller" and err.time == pytest.approx(0.5, abs=2e-3)
     assert any(line.startswith("[ok/logAll] Traceback (most recent call last):") for line in err.log_lines)
     assert err.result is not None and len(err.result.trajectories["time"]) >= 499
+
+
+def test_an_exception_in_the_constructor_names_the_line(model, fmu_dir, tmp_path):
+    """pythonfmu's fmi2Instantiate reports a raising constructor by its type and message only
+    (it reads no log before the constructor returns): the message itself names the place, in
+    the master's one line and in what any master's logger gets (fmpy's simulate_fmu here)."""
+    where = at("RAISE-CTOR", "__init__")
+    p = run_cli("run", "--controller", str(model), "--stop-time", "1", "--no-figures", "--out", str(tmp_path / "run"),
+                cwd=tmp_path, fmu_dir=fmu_dir, COSIM_TEST_RAISE_IN_INIT=1)
+    assert p.returncode == 2
+    lines = p.stderr.splitlines()
+    assert len(lines) == 1, p.stderr
+    assert lines[0].startswith("cosim: error: instance 'controller' (Model): fmi2Instantiate returned status")
+    assert f"RuntimeError('no resource here {where}')" in lines[0]
+    r = subprocess.run([sys.executable, "-c", OTHER_MASTER, str(model)], capture_output=True, text=True,
+                       timeout=120, cwd=tmp_path, env={**os.environ, "COSIM_TEST_RAISE_IN_INIT": "1"})
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["raised"] and any(where in message for _, message in out["logged"]), out
 
 
 def test_an_exception_at_initialisation_names_the_line(model, fmu_dir, tmp_path):
