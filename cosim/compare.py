@@ -80,8 +80,12 @@ def _run_units(csv_path: Path) -> dict:
     return variable_units({inst: f["path"] for inst, f in _fmus(_run_record(csv_path)).items() if "path" in f})
 
 
-def _plots(spec, unit) -> list:
-    """(file, title, ylabel, series text, columns, value function) of each overlay figure."""
+def overlay_plots(spec, unit) -> list:
+    """(file, title, ylabel, series text, columns, value function) of each overlay figure of a
+    comparison: the tracking error (``spec.tracking``: the two columns it is the difference of)
+    and the control input (``spec.control``), for a ``MetricsSpec`` ``spec`` (None: none);
+    ``unit(column)`` gives the axis label's unit text. Shared by :func:`comparison_figures`
+    and a comparison's notebook display (cosim.notebook)."""
     plots = []
     if spec is not None and spec.tracking:
         what = f"{spec.tracking[0]} - {spec.tracking[1]}"
@@ -116,7 +120,7 @@ def comparison_figures(runs: Mapping[str, Path], system: System) -> list:
                                                    for inst, f in _fmus(r).items()}
                                            for label, r in records.items()})
     out = []
-    for file, title, ylabel, what, columns, value in _plots(spec, unit):
+    for file, title, ylabel, what, columns, value in overlay_plots(spec, unit):
         drawn = {label: p for label, p in runs.items() if set(columns) <= set(read_header(p))}
         if not drawn:
             continue

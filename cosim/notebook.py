@@ -266,7 +266,7 @@ def run_html(result) -> str:
 def _comparison_png(comparison):
     """The overlay of every controller's tracking error (cosim.compare's first overlay), from
     the trajectories (PNG bytes; None where the system defines no tracking)."""
-    from .compare import _plots
+    from .compare import overlay_plots
     from .plots import build_figure, runs_subtitle, with_measure_window
     from .system import FigureSpec, SeriesSpec
     results = comparison.results
@@ -274,7 +274,7 @@ def _comparison_png(comparison):
         return None
     system = comparison.system
     units = _units(next(iter(results.values())).metrics)
-    plots = _plots(system.metrics, lambda col: f" [{units[col]}]" if col in units else "")
+    plots = overlay_plots(system.metrics, lambda col: f" [{units[col]}]" if col in units else "")
     if not plots:
         return None
     file, title, ylabel, what, columns, value = plots[0]
