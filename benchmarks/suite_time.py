@@ -101,7 +101,8 @@ def run_suite(test_args: list) -> dict:
         if not xml.exists():
             raise SystemExit(f"suite_time: pytest exited {p.returncode} without a report")
         counts = junit_counts(xml)
-    return {**counts, "command": shlex.join(["python", "-m", "pytest", *readme_args]), "compile_cache": cache, "exit_code": p.returncode, "wall_s": round(wall, 1), "cores": os.cpu_count(),
+    return {**counts, "command": shlex.join(["python", "-m", "pytest", *readme_args]), "compile_cache": cache,
+            "exit_code": p.returncode, "wall_s": round(wall, 1), "cores": os.cpu_count(),
             "load_before": None if load is None else round(load, 2), "commit": _commit(),
             "date": datetime.date.today().isoformat(), "python": sys.version.split()[0]}
 

@@ -147,7 +147,6 @@ def test_processes_compiling_the_same_module_at_once_compile_it_once(tmp_path):
         assert (tmp_path / name / "servo_lockcheck" / "_compiled").is_dir()
 
 
-
 def _real_compiler() -> str:
     from cosim import build
     if build.compile_toolchain() is None:
