@@ -68,30 +68,18 @@ def results_file(folder: str | Path) -> Path:
     return folder / RESULTS_FILES["csv"]
 
 
-class CsvRecorder:
-    def __init__(self, path: str | Path, columns: list[str], block_rows: int = DEFAULT_BLOCK_ROWS,
-                 expected_rows: int | None = None):
-        self.path = Path(path)
+class RowBlock:
+    """The block a recorder fills (the module's contract): ``columns``, ``width``,
+    ``block_rows``, the flat list ``buf`` and the rows committed in it; a subclass writes a
+    full block in its ``flush()``. Shared by :class:`CsvRecorder` and
+    :class:`cosim.results_npz.NpzRecorder`."""
+
+    def __init__(self, columns: list[str], block_rows: int):
         self.columns = list(columns)
         self.width = len(self.columns)
         self.block_rows = max(1, int(block_rows))
         self.buf = [0.0] * (self.block_rows * self.width)
         self._n = 0
-        self._row_fmt = ",".join(["%.17g"] * self.width) + "\n"
-        self.rows_written = 0
-        #: called with (buf, n) for every block of n complete rows as it is written (see
-        #: cosim.metrics.RecordedMeasures), or None
-        self.tap = None
-        self._f = open(self.path, "w", newline="")
-        self._f.write(",".join(self.columns) + "\n")
-        self._f.flush()
-        self._writer = None
-        self._broken: OSError | None = None    # the writer's failure, raised once
-        self.writer_cpu_s = 0.0
-        if expected_rows is not None:
-            from .results_writer import ResultsWriter, use_writer
-            if use_writer(int(expected_rows), self.width):
-                self._writer = ResultsWriter.start(self.path, self.width)
 
     def next_row(self) -> int:
         """Offset in ``buf`` of the row being filled (overwritten until committed)."""
@@ -112,6 +100,31 @@ class CsvRecorder:
         self._n += n
         if self._n == self.block_rows:
             self.flush()
+
+    def flush(self) -> None:
+        raise NotImplementedError
+
+
+class CsvRecorder(RowBlock):
+    def __init__(self, path: str | Path, columns: list[str], block_rows: int = DEFAULT_BLOCK_ROWS,
+                 expected_rows: int | None = None):
+        super().__init__(columns, block_rows)
+        self.path = Path(path)
+        self._row_fmt = ",".join(["%.17g"] * self.width) + "\n"
+        self.rows_written = 0
+        #: called with (buf, n) for every block of n complete rows as it is written (see
+        #: cosim.metrics.RecordedMeasures), or None
+        self.tap = None
+        self._f = open(self.path, "w", newline="")
+        self._f.write(",".join(self.columns) + "\n")
+        self._f.flush()
+        self._writer = None
+        self._broken: OSError | None = None    # the writer's failure, raised once
+        self.writer_cpu_s = 0.0
+        if expected_rows is not None:
+            from .results_writer import ResultsWriter, use_writer
+            if use_writer(int(expected_rows), self.width):
+                self._writer = ResultsWriter.start(self.path, self.width)
 
     def flush(self) -> None:
         if self._f is None or self._broken is not None:

@@ -53,6 +53,7 @@ import numpy as np
 
 from .boundary import check_regular_file, quote, shown_path
 from .errors import ConfigError
+from .recorder import RowBlock
 
 #: the name of a run's binary results file
 FILE_NAME = "results.npz"
@@ -74,17 +75,13 @@ def _npy_header(rows: int) -> bytes:
     return buf.getvalue()
 
 
-class NpzRecorder:
+class NpzRecorder(RowBlock):
     """Rows recorded as float64 columns, packed into a results.npz on close (see the module)."""
 
     def __init__(self, path: str | Path, columns: list[str], block_rows: int = 500,
                  expected_rows: int | None = None):
+        super().__init__(columns, block_rows)
         self.path = Path(path)
-        self.columns = list(columns)
-        self.width = len(self.columns)
-        self.block_rows = max(1, int(block_rows))
-        self.buf = [0.0] * (self.block_rows * self.width)
-        self._n = 0
         self.rows_written = 0
         self.tap = None
         self.writer_cpu_s = 0.0
@@ -97,25 +94,6 @@ class NpzRecorder:
         except OSError:
             shutil.rmtree(self._parts, ignore_errors=True)
             raise
-
-    def next_row(self) -> int:
-        return self._n * self.width
-
-    def commit(self) -> None:
-        self._n += 1
-        if self._n == self.block_rows:
-            self.flush()
-
-    def commit_rows(self, n: int) -> None:
-        """``commit()`` of the ``n`` rows filled from ``next_row()`` on, one after the other
-        (at most the rows left in the block: the block is written once it is full)."""
-        if n <= 0:
-            return
-        if self._n + n > self.block_rows:
-            raise ValueError(f"commit_rows: {n} rows, {self.block_rows - self._n} left in the block")
-        self._n += n
-        if self._n == self.block_rows:
-            self.flush()
 
     def flush(self) -> None:
         """Append the complete rows of the block to the columns' file: column 0's values of
