@@ -204,24 +204,29 @@ static PyObject *Calls_set(Calls *self, PyObject *values) {
     return PyLong_FromLong(self->status);
 }
 
+/* a new list of the n floats v (NULL with an exception) */
+static PyObject *float_list(const double *v, Py_ssize_t n) {
+    PyObject *list = PyList_New(n);
+    if (list == NULL)
+        return NULL;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *f = PyFloat_FromDouble(v[i]);
+        if (f == NULL) {
+            Py_DECREF(list);
+            return NULL;
+        }
+        PyList_SET_ITEM(list, i, f);
+    }
+    return list;
+}
+
 static PyObject *Calls_get(Calls *self, PyObject *Py_UNUSED(ignored)) {
     call_get(self, self->out_buf);
     if (PyErr_Occurred())
         return NULL;
     if (self->status > 1)
         Py_RETURN_NONE;
-    PyObject *list = PyList_New(self->n_out);
-    if (list == NULL)
-        return NULL;
-    for (Py_ssize_t i = 0; i < self->n_out; i++) {
-        PyObject *v = PyFloat_FromDouble(self->out_buf[i]);
-        if (v == NULL) {
-            Py_DECREF(list);
-            return NULL;
-        }
-        PyList_SET_ITEM(list, i, v);
-    }
-    return list;
+    return float_list(self->out_buf, self->n_out);
 }
 
 static PyObject *Calls_step(Calls *self, PyObject *const *args, Py_ssize_t nargs) {
@@ -566,17 +571,9 @@ static int fail(Loop *L, Py_ssize_t k, Py_ssize_t i, int call, int status) {
     if (call == CALL_LIMIT) {
         Calls *c = L->inst[i].calls;
         Py_DECREF(values);
-        values = PyList_New(c->n_out);
+        values = float_list(c->out_buf, c->n_out);
         if (values == NULL)
             return -1;
-        for (Py_ssize_t j = 0; j < c->n_out; j++) {
-            PyObject *v = PyFloat_FromDouble(c->out_buf[j]);
-            if (v == NULL) {
-                Py_DECREF(values);
-                return -1;
-            }
-            PyList_SET_ITEM(values, j, v);
-        }
     }
     PyObject *f = Py_BuildValue("(nniiN)", k, i, call, status, values);
     if (f == NULL)
@@ -790,20 +787,7 @@ static LoopInst *loop_inst(Loop *self, PyObject *index) {
 
 static PyObject *Loop_latest(Loop *self, PyObject *index) {
     LoopInst *I = loop_inst(self, index);
-    if (I == NULL)
-        return NULL;
-    PyObject *list = PyList_New(I->n_out);
-    if (list == NULL)
-        return NULL;
-    for (Py_ssize_t j = 0; j < I->n_out; j++) {
-        PyObject *v = PyFloat_FromDouble(I->latest[j]);
-        if (v == NULL) {
-            Py_DECREF(list);
-            return NULL;
-        }
-        PyList_SET_ITEM(list, j, v);
-    }
-    return list;
+    return I == NULL ? NULL : float_list(I->latest, I->n_out);
 }
 
 static PyObject *Loop_set_latest(Loop *self, PyObject *const *args, Py_ssize_t nargs) {
