@@ -108,6 +108,10 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="one repeat of 0.5 s runs (needs --out)")
     ap.add_argument("--out", type=Path, help="folder of neighbour_load.json and .md (default benchmarks/results)")
     a = ap.parse_args(argv)
+    if a.repeats < 1:
+        ap.error(f"--repeats: must be an integer >= 1, got {a.repeats}")
+    if not (0 < a.stop_time < float("inf")):
+        ap.error(f"--stop-time: must be a finite number > 0 [s], got {a.stop_time:g}")
     if a.quick and a.out is None:
         ap.error("--quick needs --out (a quick run must not replace the committed record)")
     d = measure(1, 0.5) if a.quick else measure(a.repeats, a.stop_time)
