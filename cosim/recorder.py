@@ -36,6 +36,7 @@ from typing import Iterable, Iterator
 import numpy as np
 
 from .errors import ConfigError
+from .row_block import RowBlock
 
 DEFAULT_BLOCK_ROWS = 500
 #: rows per block when results are read back (a few MB whatever the run length)
@@ -66,43 +67,6 @@ def results_file(folder: str | Path) -> Path:
         if (folder / name).is_file():
             return folder / name
     return folder / RESULTS_FILES["csv"]
-
-
-class RowBlock:
-    """The block a recorder fills (the module's contract): ``columns``, ``width``,
-    ``block_rows``, the flat list ``buf`` and the rows committed in it; a subclass writes a
-    full block in its ``flush()``. Shared by :class:`CsvRecorder` and
-    :class:`cosim.results_npz.NpzRecorder`."""
-
-    def __init__(self, columns: list[str], block_rows: int):
-        self.columns = list(columns)
-        self.width = len(self.columns)
-        self.block_rows = max(1, int(block_rows))
-        self.buf = [0.0] * (self.block_rows * self.width)
-        self._n = 0
-
-    def next_row(self) -> int:
-        """Offset in ``buf`` of the row being filled (overwritten until committed)."""
-        return self._n * self.width
-
-    def commit(self) -> None:
-        self._n += 1
-        if self._n == self.block_rows:
-            self.flush()
-
-    def commit_rows(self, n: int) -> None:
-        """``commit()`` of the ``n`` rows filled from ``next_row()`` on, one after the other
-        (at most the rows left in the block: the block is written once it is full)."""
-        if n <= 0:
-            return
-        if self._n + n > self.block_rows:
-            raise ValueError(f"commit_rows: {n} rows, {self.block_rows - self._n} left in the block")
-        self._n += n
-        if self._n == self.block_rows:
-            self.flush()
-
-    def flush(self) -> None:
-        raise NotImplementedError
 
 
 class CsvRecorder(RowBlock):

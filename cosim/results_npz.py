@@ -53,7 +53,7 @@ import numpy as np
 
 from .boundary import check_regular_file, quote, shown_path
 from .errors import ConfigError
-from .recorder import RowBlock
+from .row_block import RowBlock
 
 #: the name of a run's binary results file
 FILE_NAME = "results.npz"
