@@ -7,6 +7,7 @@ Thin FMI wrapper around :mod:`fmu_sources.servo.control_laws` (``afsmc_evaluate`
 :mod:`fmu_sources.servo.controller_parameters`. Either way the FMU state (``state``) is the
 reference's state and held sample.
 """
+from fmu_sources.servo import afsmc_identified
 from fmu_sources.servo.afsmc_fast import AfsmcKernel
 from fmu_sources.servo.afsmc_identified import IdentifiedKernel, applies
 from fmu_sources.servo.control_laws import afsmc_initial_state
@@ -114,3 +115,11 @@ class AFSMC(ServoSlave):
             self.fast.advance(h)
             return
         self._state["law"] = self.kernel.advance(self._state["law"], self._state["held"], h)
+
+    def fast_path_model(self):
+        # afsmc_identified.fast_outputs/fast_advance: the kernel holds the whole state
+        return None if self.fast is None else (afsmc_identified, self.fast, [])
+
+    def fast_path_restore(self, state, sampled):
+        if sampled:
+            self._held = True

@@ -6,6 +6,7 @@ import math
 
 from pythonfmu.default_experiment import DefaultExperiment
 
+from fmu_sources.servo import plant_model
 from fmu_sources.servo.fmi_slave import InvalidValue, Port, ServoSlave
 from fmu_sources.servo.plant_model import (INITIAL_STATE_PARAMETERS, INTEGRATOR_PARAMETERS,
                                            PLANT_PARAMETERS, PlantParams, make_stepper,
@@ -64,3 +65,10 @@ class DCMotor(ServoSlave):
                                f"(theta, omega, i_a, z = {x})")
         self.state["x"] = x
         self.update_outputs()
+
+    def fast_path_model(self):
+        # plant_model.fast_outputs/fast_advance: the stepper's arithmetic on the state (theta, omega, i_a, z)
+        return plant_model, self._step, list(self.state["x"])
+
+    def fast_path_restore(self, state, sampled):
+        self.state["x"] = tuple(state)

@@ -24,11 +24,16 @@
  *     it and finalise it when that library is unloaded, which crashes every other live
  *     instance. The interpreter the shim starts belongs to no FMU and is never finalised.
  *  4. pythonfmu's exit-time double free of its interpreter holder (see release_inner).
+ *  5. Speed: for this project's models, fmi2SetReal of the inputs, fmi2GetReal of the
+ *     outputs and parameters and fmi2DoStep run in C on the compiled model once
+ *     initialisation has ended, without pythonfmu's lists of Python objects per value; any
+ *     other call first hands the instance back to the Python slave (fast_path.h).
  *
  * Every other call is forwarded unchanged; the component handed to the host is a small
  * struct holding the inner component and the host's callbacks.
  */
 #include "python_runtime.h" /* the Python runtime: found, loaded and started (item 2) */
+#include "fast_path.h"     /* the C per-step path of our models (item 5) */
 
 #define EXPORT __attribute__((visibility("default")))
 
@@ -66,6 +71,7 @@ typedef struct {
     fmi2CallbackFunctions mine;
     fmi2Status worst; /* worst status logged by the inner FMU during the current call */
     int host_logging;  /* whether the host asked for (debug) logging */
+    FastPath fast;     /* the C per-step path (item 5) */
 } Shim;
 
 /* ------------------------------------------------------------ inner library */
@@ -189,7 +195,9 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     s->host_logging = loggingOn;
     /* The inner FMU always logs, so that the shim sees every error it reports. */
     s->inner = p_fmi2Instantiate(instanceName, fmuType, guid, resourceLocation, &s->mine, visible, 1);
+    fp_take_slave(&s->fast); /* also when the constructor failed: the hand-off is emptied */
     if (s->inner == NULL) {
+        fp_drop(&s->fast);
         if (python_home_used[0] && functions->logger)
             functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError",
                               "the FMU's Python code did not load in the Python that the FMU started (home %s, "
@@ -207,22 +215,28 @@ EXPORT void fmi2FreeInstance(fmi2Component c)
     Shim* s = (Shim*)c;
     if (!s) return;
     INNER(fn, fmi2FreeInstance);
+    fp_drop(&s->fast);
     if (p_fmi2FreeInstance) p_fmi2FreeInstance(s->inner);
     free(s);
 }
 
 
-#define FORWARD_INNER(name, params, args) \
-    EXPORT fmi2Status name params { \
+/* name##_python: the call on the Python path (the instance handed back first, fast_path.h) */
+#define PYTHON_PATH(name, params, args) \
+    static fmi2Status name##_python params { \
         typedef fmi2Status (*fn) params; \
         Shim* s = (Shim*)c; \
         if (!s) return fmi2Error; \
         INNER(fn, name); \
         if (p_##name == NULL) return fmi2Error; \
+        fp_close(&s->fast); /* the Python slave takes the call: it gets the instance back */ \
         s->worst = fmi2OK; \
         c = s->inner; \
         return settle(s, p_##name args); \
     }
+#define FORWARD_INNER(name, params, args) \
+    PYTHON_PATH(name, params, args) \
+    EXPORT fmi2Status name params { return name##_python args; }
 
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[])
 {
@@ -239,12 +253,12 @@ FORWARD_INNER(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tolDef, fmi2Rea
 FORWARD_INNER(fmi2EnterInitializationMode, (fmi2Component c), (c))
 FORWARD_INNER(fmi2ExitInitializationMode, (fmi2Component c), (c))
 FORWARD_INNER(fmi2Terminate, (fmi2Component c), (c))
-FORWARD_INNER(fmi2Reset, (fmi2Component c), (c))
-FORWARD_INNER(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v))
+PYTHON_PATH(fmi2Reset, (fmi2Component c), (c))
+PYTHON_PATH(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v))
 FORWARD_INNER(fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), (c, vr, n, v))
 FORWARD_INNER(fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (c, vr, n, v))
 FORWARD_INNER(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (c, vr, n, v))
-FORWARD_INNER(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (c, vr, n, v))
+PYTHON_PATH(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (c, vr, n, v))
 FORWARD_INNER(fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), (c, vr, n, v))
 FORWARD_INNER(fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), (c, vr, n, v))
 FORWARD_INNER(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]), (c, vr, n, v))
@@ -257,10 +271,40 @@ FORWARD_INNER(fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte bytes[],
 FORWARD_INNER(fmi2GetDirectionalDerivative, (fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]), (c, u, nu, z, nz, dv, dz))
 FORWARD_INNER(fmi2SetRealInputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], const fmi2Real v[]), (c, vr, n, order, v))
 FORWARD_INNER(fmi2GetRealOutputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[], fmi2Real v[]), (c, vr, n, order, v))
-FORWARD_INNER(fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior), (c, t, h, noSetPrior))
+PYTHON_PATH(fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior), (c, t, h, noSetPrior))
 FORWARD_INNER(fmi2CancelStep, (fmi2Component c), (c))
 FORWARD_INNER(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status* v), (c, k, v))
 FORWARD_INNER(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real* v), (c, k, v))
 FORWARD_INNER(fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer* v), (c, k, v))
 FORWARD_INNER(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean* v), (c, k, v))
 FORWARD_INNER(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String* v), (c, k, v))
+
+/* ------------------------------------------------ the C per-step path (item 5) */
+EXPORT fmi2Status fmi2Reset(fmi2Component c)
+{
+    Shim* s = (Shim*)c;
+    fmi2Status r = fmi2Reset_python(c);
+    if (s) fp_take_slave(&s->fast); /* pythonfmu made a new Python instance */
+    return r;
+}
+
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
+{
+    Shim* s = (Shim*)c;
+    if (s && (n == 0 || (vr && v)) && fp_get_real(&s->fast, vr, n, v)) return fmi2OK;
+    return fmi2GetReal_python(c, vr, n, v);
+}
+
+EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[])
+{
+    Shim* s = (Shim*)c;
+    if (s && (n == 0 || (vr && v)) && fp_set_real(&s->fast, vr, n, v)) return fmi2OK;
+    return fmi2SetReal_python(c, vr, n, v);
+}
+
+EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
+{
+    Shim* s = (Shim*)c;
+    if (s && fp_do_step(&s->fast, t, h)) return fmi2OK;
+    return fmi2DoStep_python(c, t, h, noSetPrior);
+}

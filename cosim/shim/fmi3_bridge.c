@@ -48,6 +48,7 @@
 #include <strings.h>
 
 #include "fmi3_types.h"
+#include "fast_path.h" /* the C per-step path of our models, shared with the FMI 2.0 shim */
 
 #define EXPORT __attribute__((visibility("default")))
 #define BRIDGE(name) cosim_bridge_##name
@@ -170,6 +171,7 @@ typedef struct {
     char* kinds;  /* per value reference: R Real, I Integer, B Boolean, S String, E Enumeration, T time, ? none */
     char* causes; /* p parameter, c calculatedParameter, i input, o output, l local, t independent */
     char** names;
+    FastPath fast; /* fmi3SetFloat64 of inputs, fmi3GetFloat64 of outputs and parameters, fmi3DoStep in C */
 } Slave;
 
 #define STATE_MAGIC 0x33464d43u /* "CMF3" */
@@ -270,11 +272,14 @@ static fmi3Status finish(Slave* s, fmi3Status status)
     return status > s->worst ? status : s->worst;
 }
 
-#define ENTER(s) \
+/* ENTER_KEEP: the calls the C per-step path may serve; ENTER: every other call, which hands
+ * the instance back to the Python slave first (fast_path.h) */
+#define ENTER_KEEP(s) \
     if ((s) == NULL) return fmi3Error; \
     if (!Py_IsInitialized()) return fmi3Error; \
     PyGILState_STATE gil_ = PyGILState_Ensure(); \
     (s)->worst = fmi3OK;
+#define ENTER(s) ENTER_KEEP(s) fp_close(&(s)->fast);
 #define LEAVE(s, status) do { fmi3Status r_ = finish((s), (status)); PyGILState_Release(gil_); return r_; } while (0)
 
 /* Calls slave.<method>(*args) and drops the result; fmi3Error (logged) if it raised. */
@@ -387,6 +392,7 @@ static void clear_cache(VrCache* c)
 /* ------------------------------------------------------------- instantiation */
 static void free_slave_objects(Slave* s)
 {
+    fp_drop(&s->fast);
     Py_XDECREF(s->slave);
     Py_XDECREF(s->queue);
     Py_XDECREF(s->get_real);
@@ -414,6 +420,7 @@ static int new_slave(Slave* s, const char* where)
     }
     free_slave_objects(s);
     s->slave = slave;
+    fp_take_slave(&s->fast); /* the same object, from the hand-off its constructor filled */
     /* the slave runs as FMI 3.0: one whose class declares fmi_version (the project's ServoSlave)
      * names the FMI 3.0 functions in its messages (fmi3Reset, not fmi2Reset); nothing else is set
      * on a class of one's own */
@@ -685,7 +692,7 @@ EXPORT fmi3Status BRIDGE(fmi3DoStep)(fmi3Instance instance, fmi3Float64 currentC
     if (terminateSimulation) *terminateSimulation = false;
     if (earlyReturn) *earlyReturn = false;
     if (lastSuccessfulTime) *lastSuccessfulTime = currentCommunicationPoint;
-    ENTER(s);
+    ENTER_KEEP(s);
     if (!in_mode(s, where, M_STEP, "it follows fmi3ExitInitializationMode")) LEAVE(s, fmi3Error);
     double end = currentCommunicationPoint + communicationStepSize;
     if (s->stop_defined && end > s->stop_time + 1e-9 * fmax(1.0, fabs(s->stop_time))) {
@@ -693,6 +700,12 @@ EXPORT fmi3Status BRIDGE(fmi3DoStep)(fmi3Instance instance, fmi3Float64 currentC
               "fmi3EnterInitializationMode", where, currentCommunicationPoint, communicationStepSize, s->stop_time);
         LEAVE(s, fmi3Error);
     }
+    if (fp_do_step(&s->fast, currentCommunicationPoint, communicationStepSize)) {
+        s->time = end;
+        if (lastSuccessfulTime) *lastSuccessfulTime = end;
+        LEAVE(s, fmi3OK);
+    }
+    fp_close(&s->fast);
     PyObject* t = PyFloat_FromDouble(currentCommunicationPoint);
     PyObject* h = PyFloat_FromDouble(communicationStepSize);
     PyObject* r = t && h ? PyObject_CallFunctionObjArgs(s->do_step, t, h, NULL) : NULL;
@@ -724,13 +737,15 @@ EXPORT fmi3Status BRIDGE(fmi3GetFloat64)(FMI3_VR_PARAMS, fmi3Float64 values[], s
 {
     const char* where = "fmi3GetFloat64";
     Slave* s = (Slave*)instance;
-    ENTER(s);
+    ENTER_KEEP(s);
     if (!check_refs(s, where, valueReferences, nValueReferences, nValues, "RT", 0, "Float64")) LEAVE(s, fmi3Error);
     if (nValueReferences == 0) LEAVE(s, fmi3OK);
     if (values == NULL) {
         emitf(s, fmi3Error, "%s: values is NULL", where);
         LEAVE(s, fmi3Error);
     }
+    if (fp_get_real(&s->fast, valueReferences, nValueReferences, values)) LEAVE(s, fmi3OK);
+    fp_close(&s->fast);
     /* the model's variables, in request order, without time */
     size_t n = 0;
     fmi3ValueReference stack[64];
@@ -814,9 +829,11 @@ EXPORT fmi3Status BRIDGE(fmi3SetFloat64)(FMI3_VR_PARAMS, const fmi3Float64 value
 {
     const char* where = "fmi3SetFloat64";
     Slave* s = (Slave*)instance;
-    ENTER(s);
+    ENTER_KEEP(s);
     if (!check_refs(s, where, valueReferences, nValueReferences, nValues, "R", 1, "Float64")) LEAVE(s, fmi3Error);
     if (nValueReferences == 0) LEAVE(s, fmi3OK);
+    if (values != NULL && fp_set_real(&s->fast, valueReferences, nValueReferences, values)) LEAVE(s, fmi3OK);
+    fp_close(&s->fast);
     PyObject* list;
     MAKE_LIST(list, nValueReferences, PyFloat_FromDouble(values[i]));
     if (list == NULL) {

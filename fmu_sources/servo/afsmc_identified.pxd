@@ -50,9 +50,18 @@ cdef class IdentifiedKernel:
                    r=cython.double, width=cython.double, phi=cython.double, t=cython.double, sw=cython.double,
                    u_unsat=cython.double, u=cython.double, u_max=cython.double, i=cython.Py_ssize_t,
                    c=cython.double[::1], logs=cython.double[::1], xi=cython.double[::1])
+    cpdef int sample(self, double theta_ref, double omega_ref, double alpha_ref, double theta,
+                     double omega) except -1
     cpdef tuple evaluate(self, double theta_ref, double omega_ref, double alpha_ref, double theta, double omega)
 
     @cython.locals(alpha=cython.double, k=cython.double, b=cython.double, a=cython.double, u=cython.double,
                    omega=cython.double, q1=cython.double, y1=cython.double, n=cython.Py_ssize_t,
                    i=cython.Py_ssize_t, order=cython.Py_ssize_t)
     cpdef advance(self, double h)
+
+
+# the AFSMC FMU's C per-step path (cosim/shim/fast_path.h): exported to the shim in __pyx_capi__
+@cython.locals(k=IdentifiedKernel)
+cdef int fast_outputs(object model, const double* inputs, double* state, double* outputs) except -1
+@cython.locals(k=IdentifiedKernel)
+cdef int fast_advance(object model, const double* inputs, double* state, double* outputs, double h) except -1

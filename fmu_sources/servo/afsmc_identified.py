@@ -310,6 +310,12 @@ class IdentifiedKernel:
 
     def evaluate(self, theta_ref: float, omega_ref: float, alpha_ref: float, theta: float, omega: float) -> tuple:
         """The sample at ``t``: ``(u, s, f_hat, T_friction_hat, T_load_hat)`` (the state is kept)."""
+        self.sample(theta_ref, omega_ref, alpha_ref, theta, omega)
+        return self.s_u, self.s_s, self.s_f_hat, self.s_f_F / self.d, self.s_T_L
+
+    def sample(self, theta_ref: float, omega_ref: float, alpha_ref: float, theta: float, omega: float) -> int:
+        """:meth:`evaluate`, its sample left in the ``s_*`` attributes only (the form the
+        FMU's C per-step path calls, :func:`fast_outputs`). Returns 0."""
         zeta = self.zeta
         q1 = q = y1 = y = 0.0
         has = self.has_prev != 0.0
@@ -386,7 +392,7 @@ class IdentifiedKernel:
                 and math.isfinite(zeta) and math.isfinite(e) and math.isfinite(f_F) and math.isfinite(f_L)
                 and math.isfinite(theta) and math.isfinite(q) and math.isfinite(y)):
             _check_finite("AFSMC", {k: v for k, v in self.dump_sample().items() if isinstance(v, float)})
-        return u, s, f_hat, f_F / self.d, self.s_T_L
+        return 0
 
     # ------------------------------------------------------------------ advance
     def advance(self, h: float) -> None:
@@ -435,4 +441,31 @@ class IdentifiedKernel:
             self.hold = self.p_hold
 
 
-__all__ = ["applies", "IdentifiedKernel"]
+def fast_outputs(model, inputs, state, outputs) -> int:
+    """The AFSMC FMU's outputs on its C per-step path (``cosim/shim/fast_path.h``).
+
+    ``model``: the FMU's :class:`IdentifiedKernel`, which holds the whole state (``state`` is
+    empty); ``inputs`` (theta_ref, omega_ref, alpha_ref, theta, omega) and ``outputs`` (u,
+    s, f_hat, T_friction_hat, T_load_hat) are C arrays of doubles in the compiled twin (lists
+    here): the sample of :meth:`IdentifiedKernel.evaluate`. Returns 0; raises what
+    :meth:`~IdentifiedKernel.evaluate` raises, with ``outputs`` unchanged (the FMU then
+    replays the call on its Python path, which reports it)."""
+    k = model
+    k.sample(inputs[0], inputs[1], inputs[2], inputs[3], inputs[4])
+    outputs[0] = k.s_u
+    outputs[1] = k.s_s
+    outputs[2] = k.s_f_hat
+    outputs[3] = k.s_f_F / k.d
+    outputs[4] = k.s_T_L
+    return 0
+
+
+def fast_advance(model, inputs, state, outputs, h) -> int:
+    """The AFSMC FMU's step over ``h`` [s] on its C per-step path: :meth:`IdentifiedKernel.advance`
+    from the held sample; the outputs stay those sampled at ``t`` (held over the step). Returns 0."""
+    k = model
+    k.advance(h)
+    return 0
+
+
+__all__ = ["applies", "IdentifiedKernel", "fast_outputs", "fast_advance"]

@@ -55,8 +55,11 @@ import json
 import math
 import os
 import sys
+import threading
 import time
+import types
 import uuid
+import weakref
 from dataclasses import dataclass
 from typing import Optional, Sequence
 from xml.etree.ElementTree import Element, SubElement
@@ -81,6 +84,24 @@ STEP_TIME_TOLERANCE = 1e-9
 #: name of the SimpleType of Real parameters that take whole numbers only (see to_xml)
 INTEGER_VALUED_TYPE = "IntegerValuedReal"
 _GUID_NAMESPACE = uuid.UUID("6b3c2a64-6f1e-4d3c-9a57-5e1f0c7a9b21")
+#: set COSIM_FAST_PATH=0 to keep every FMI call of the FMUs on their Python path (the reference)
+FAST_PATH_ENV = "COSIM_FAST_PATH"
+#: module (in sys.modules) through which a new slave is handed to the FMU's C shim: its dict
+#: ``slaves`` maps the creating thread's ident to a weak reference (cosim/shim/fast_path.h)
+HANDOFF_MODULE = "servo_cosim_fast_path"
+#: names and C signatures (Cython's __pyx_capi__ capsule names) of a model's per-step functions
+FAST_PATH_FUNCTIONS = (("fast_outputs", "int (PyObject *, double const *, double *, double *)"),
+                       ("fast_advance", "int (PyObject *, double const *, double *, double *, double)"))
+
+
+def _hand_to_shim(slave) -> None:
+    """Leave ``slave`` where the FMU's C shim, which called its constructor on this thread, finds it."""
+    registry = sys.modules.get(HANDOFF_MODULE)
+    if registry is None:
+        registry = types.ModuleType(HANDOFF_MODULE, "new FMU slaves by thread, for the FMUs' C shim")
+        registry.slaves = {}
+        registry = sys.modules.setdefault(HANDOFF_MODULE, registry)
+    registry.slaves[threading.get_ident()] = weakref.ref(slave)
 
 
 @dataclass(frozen=True)
@@ -213,7 +234,9 @@ class ServoSlave(Fmi2Slave):
         self._in_vrs = [vr[p.name] for p in self.INPUTS]
         self._out_vrs = [vr[p.name] for p in self.OUTPUTS]
         self._out_pos = {vr[p.name]: i for i, p in enumerate(self.OUTPUTS)}
+        self._parameter_vrs = [vr[p.name] for p in self.PARAMETERS]
         self.guid = self._interface_guid()
+        _hand_to_shim(self)
         if type(self).__init__ is ServoSlave.__init__:   # else the subclass's __init__ calls it last
             self._check_model_description_guid()
 
@@ -416,6 +439,64 @@ class ServoSlave(Fmi2Slave):
         self.time = snapshot["time"]
         self.failure = snapshot["failure"]
         self._dirty = bool(snapshot["dirty"])
+
+    # ---------------------------------------------------- the C per-step path
+    def fast_path_model(self):
+        """``(module, model, state)`` for the C per-step path, or None (the default) where the
+        model has none: ``module`` exports ``fast_outputs`` and ``fast_advance``
+        (:data:`FAST_PATH_FUNCTIONS`) in its compiled twin's ``__pyx_capi__``; ``model`` is
+        the object they take; ``state`` the floats of the instance's state that they update
+        (empty where ``model`` holds the state itself). Subclasses override, with
+        :meth:`fast_path_restore`."""
+        return None
+
+    def fast_path_restore(self, state: list, sampled: bool) -> None:
+        """Take back ``state`` (the floats :meth:`fast_path_model` gave, as the C path left
+        them); ``sampled``: the C path computed the outputs at least once."""
+
+    def _fast_path_open(self):
+        """The C per-step path's view of this instance, for the FMU's shim (cosim/shim/fast_path.h),
+        or None where it does not apply: the compiled model's two functions (capsules), the
+        model object, the ports' value references, the time, the flags, the port values and
+        the state. From then on the shim answers fmi2SetReal of the inputs, fmi2GetReal of
+        the outputs and fmi2DoStep itself, with this class's semantics, until another call
+        comes or a check fails: it then calls :meth:`_fast_path_close` first, and the
+        Python path takes the call (which reports any failure, as without the C path). The
+        parameters' values go too: they are fixed once initialisation has ended, so the shim
+        answers fmi2GetReal of them. None: not now (before initialisation has ended, after a
+        failure); False: never for this instance (no compiled model functions here, or
+        :data:`FAST_PATH_ENV` is 0)."""
+        if os.environ.get(FAST_PATH_ENV, "") == "0":
+            return False
+        cls = type(self)
+        if any(getattr(cls, name) is not getattr(ServoSlave, name)
+               for name in ("do_step", "check_inputs", "get_real", "set_real", "_current_outputs")):
+            return False         # a subclass that changes the per-step semantics keeps them in Python
+        if not self._initialized or self.failure is not None:
+            return None
+        hooks = self.fast_path_model()
+        if hooks is None:
+            return False
+        module, model, state = hooks
+        capi = getattr(module, "__pyx_capi__", None)
+        if not isinstance(capi, dict) or any(name not in capi for name, _ in FAST_PATH_FUNCTIONS):
+            return False         # the pure module runs (no compiled twin here)
+        floats = lambda values: tuple(float(v) for v in values)  # noqa: E731
+        return (tuple(capi[name] for name, _ in FAST_PATH_FUNCTIONS),
+                tuple(signature for _, signature in FAST_PATH_FUNCTIONS), model,
+                (tuple(self._in_vrs), tuple(self._out_vrs), tuple(self._parameter_vrs)),
+                float(self.time), STEP_TIME_TOLERANCE, bool(self._dirty), bool(self.inputs_feed_outputs),
+                (floats(self.in_values), floats(self.out_values),
+                 floats(getattr(self, p.name) for p in self.PARAMETERS)),
+                floats(state))
+
+    def _fast_path_close(self, time_, dirty, in_values, out_values, state, sampled) -> None:
+        """Take the instance back from the C per-step path (see :meth:`_fast_path_open`)."""
+        self.time = time_
+        self._dirty = bool(dirty)
+        self.in_values[:] = in_values
+        self.out_values = list(out_values)
+        self.fast_path_restore(list(state), bool(sampled))
 
     # --------------------------------------------------------------- checks
     def check_parameters(self) -> None:

@@ -1,4 +1,5 @@
 # C types for the compiled twin of plant_model.py (cosim/build.py; the .py stays the source).
+cimport cython
 from . cimport libm as math
 
 
@@ -13,9 +14,21 @@ cdef class Stepper:
     cdef readonly double step_h, step_u, step_T
     cdef dict _cache
     cdef double c_dt, cE, cE2, cQ, cf1, cf2, cf3
+    cdef readonly double n_th, n_om, n_ia, n_z, o_th, o_om, o_ia, o_Tf
 
     cdef double _n_substeps(self, double om, double remaining) except? -1.0
     cdef _coefficients(self, double dt)
-    cdef tuple _step_reduced(self, object x, double u, double T_load, double h)
-    cdef tuple _step_rk4(self, object x, double u, double T_load, double h)
-    cdef tuple _step_exponential(self, object x, double u, double T_load, double h)
+    cpdef int run(self, double th, double om, double ia, double z, double u, double T_load, double h) except -1
+    cpdef int output_values(self, double th, double om, double ia, double z, double u) except -1
+    cdef int _step_reduced(self, double th, double om, double z, double u, double T_load, double h) except -1
+    cdef int _step_rk4(self, double th, double om, double ia, double z, double u, double T_load,
+                       double h) except -1
+    cdef int _step_exponential(self, double th, double om, double ia, double z, double u, double T_load,
+                               double h) except -1
+
+
+# the DCMotor FMU's C per-step path (cosim/shim/fast_path.h): exported to the shim in __pyx_capi__
+@cython.locals(st=Stepper)
+cdef int fast_outputs(object model, const double* inputs, double* state, double* outputs) except -1
+@cython.locals(st=Stepper)
+cdef int fast_advance(object model, const double* inputs, double* state, double* outputs, double h) except -1

@@ -307,28 +307,50 @@ class Stepper:
         self._cache = {}              # dt -> ETDRK4 coefficients
         self.c_dt = -1.0              # the dt of the coefficients below (none yet)
         self.cE = self.cE2 = self.cQ = self.cf1 = self.cf2 = self.cf3 = 0.0
+        self.n_th = self.n_om = self.n_ia = self.n_z = 0.0      # the state run() left
+        self.o_th = self.o_om = self.o_ia = self.o_Tf = 0.0     # the outputs output_values() left
 
     def __call__(self, x, u: float, T_load: float, h: float):
+        th: float; om: float; ia: float; z: float
+        th, om, ia, z = x
+        self.run(th, om, ia, z, u, T_load, h)
+        return self.n_th, self.n_om, self.n_ia, self.n_z
+
+    def run(self, th: float, om: float, ia: float, z: float, u: float, T_load: float, h: float):
+        """The step of :meth:`__call__` from the state ``(th, om, ia, z)``, which is left in
+        ``(n_th, n_om, n_ia, n_z)``: the form the FMU's C per-step path (:func:`fast_advance`)
+        calls without a Python object per value. Returns 0."""
         self.taken = 0
         self.step_h = h
         self.step_u = u
         self.step_T = T_load
         if self.kind == _EXPONENTIAL:
-            return self._step_exponential(x, u, T_load, h)
+            return self._step_exponential(th, om, ia, z, u, T_load, h)
         if self.kind == _RK4:
-            return self._step_rk4(x, u, T_load, h)
-        return self._step_reduced(x, u, T_load, h)
+            return self._step_rk4(th, om, ia, z, u, T_load, h)
+        return self._step_reduced(th, om, z, u, T_load, h)
 
     def outputs(self, x, u: float):
         """:func:`outputs` ``(x, u, p)``: the same operations on this stepper's parameters."""
-        th: float; om: float; ia: float; z: float; r: float; g: float; zdot: float
+        th: float; om: float; ia: float; z: float
         th, om, ia, z = x
+        self.output_values(th, om, ia, z, u)
+        return self.o_th, self.o_om, self.o_ia, self.o_Tf
+
+    def output_values(self, th: float, om: float, ia: float, z: float, u: float):
+        """:meth:`outputs` of the state ``(th, om, ia, z)``, left in ``(o_th, o_om, o_ia, o_Tf)``
+        (the C per-step path's form, see :meth:`run`). Returns 0."""
+        r: float; g: float; zdot: float
         if self.kind == _REDUCED:
             ia = (u - self.K_b * om) / self.R
         r = om / self.v_s
         g = self.F_c + self.dF * math.exp(-r * r)
         zdot = om - self.s0 * abs(om) * z / g
-        return th, om, ia, self.s0 * z + self.s1 * zdot + self.s2 * om
+        self.o_Tf = self.s0 * z + self.s1 * zdot + self.s2 * om
+        self.o_th = th
+        self.o_om = om
+        self.o_ia = ia
+        return 0
 
     def _n_substeps(self, om: float, remaining: float):
         """Equal internal steps left for ``remaining`` seconds at velocity ``om`` (counted;
@@ -363,8 +385,8 @@ class Stepper:
         self.cE, self.cE2, self.cQ, self.cf1, self.cf2, self.cf3 = c
         self.c_dt = dt
 
-    def _step_reduced(self, x, u: float, T_load: float, h: float):
-        th: float; om: float; z: float; dt: float; o: float; zz: float; r: float; g: float; half: float; sixth: float; remaining: float
+    def _step_reduced(self, th: float, om: float, z: float, u: float, T_load: float, h: float):
+        dt: float; o: float; zz: float; r: float; g: float; half: float; sixth: float; remaining: float
         a0: float; a1: float; a3: float; b0: float; b1: float; b3: float; c0: float; c1: float; c3: float
         d0: float; d1: float; d3: float; n_left: float
         K_b: float; beta: float; s0: float; s1: float; s2: float; F_c: float; dF: float; inv_vs: float
@@ -372,7 +394,6 @@ class Stepper:
         K_b, beta, s0, s1, s2 = self.K_b, self.beta, self.s0, self.s1, self.s2
         F_c, dF, inv_vs, inv_J, KmJ, inv_R = self.F_c, self.dF, self.inv_vs, self.inv_J, self.KmJ, self.inv_R
         exp = math.exp
-        th, om, _, z = x
         remaining = h
         while True:
             n_left = self._n_substeps(om, remaining)
@@ -407,11 +428,15 @@ class Stepper:
             om += sixth * (a1 + 2.0 * (b1 + c1) + d1)
             z += sixth * (a3 + 2.0 * (b3 + c3) + d3)
             if n_left == 1.0:
-                return th, om, 0.0, z
+                self.n_th = th
+                self.n_om = om
+                self.n_ia = 0.0
+                self.n_z = z
+                return 0
             remaining -= dt
 
-    def _step_rk4(self, x, u: float, T_load: float, h: float):
-        th: float; om: float; ia: float; z: float; dt: float; i: float; o: float; zz: float; r: float; g: float; half: float; sixth: float; remaining: float
+    def _step_rk4(self, th: float, om: float, ia: float, z: float, u: float, T_load: float, h: float):
+        dt: float; i: float; o: float; zz: float; r: float; g: float; half: float; sixth: float; remaining: float
         a0: float; a1: float; a2: float; a3: float; b0: float; b1: float; b2: float; b3: float
         c0: float; c1: float; c2: float; c3: float; d0: float; d1: float; d2: float; d3: float; n_left: float
         R: float; K_m: float; K_b: float; beta: float; s0: float; s1: float; s2: float; F_c: float; dF: float
@@ -419,7 +444,6 @@ class Stepper:
         R, K_m, K_b, beta, s0, s1, s2 = self.R, self.K_m, self.K_b, self.beta, self.s0, self.s1, self.s2
         F_c, dF, inv_vs, inv_J, inv_L = self.F_c, self.dF, self.inv_vs, self.inv_J, self.inv_L
         exp = math.exp
-        th, om, ia, z = x
         remaining = h
         while True:
             n_left = self._n_substeps(om, remaining)
@@ -455,13 +479,17 @@ class Stepper:
             ia += sixth * (a2 + 2.0 * (b2 + c2) + d2)
             z += sixth * (a3 + 2.0 * (b3 + c3) + d3)
             if n_left == 1.0:
-                return th, om, ia, z
+                self.n_th = th
+                self.n_om = om
+                self.n_ia = ia
+                self.n_z = z
+                return 0
             remaining -= dt
 
-    def _step_exponential(self, x, u: float, T_load: float, h: float):
+    def _step_exponential(self, th: float, om: float, ia: float, z: float, u: float, T_load: float, h: float):
         # ETDRK4 (Cox and Matthews 2002) with linear part -lam i_a on the current only:
         # N_i = (u - K_b omega) / L; the other components are classical RK4.
-        th: float; om: float; ia: float; z: float; dt: float
+        dt: float
         E: float; E2: float; Q: float; f1: float; f2: float; f3: float; o: float; zz: float; r: float; g: float; half: float; sixth: float; remaining: float; u_L: float
         a1: float; a2: float; a3: float; b0: float; b1: float; b2: float; b3: float; c0: float
         c1: float; c2: float; c3: float; d1: float; d2: float; d3: float; i_a: float; i_b: float; i_c: float
@@ -471,7 +499,6 @@ class Stepper:
         K_m, beta, s0, s1, s2 = self.K_m, self.beta, self.s0, self.s1, self.s2
         F_c, dF, inv_vs, inv_J, Kb_L = self.F_c, self.dF, self.inv_vs, self.inv_J, self.Kb_L
         exp = math.exp
-        th, om, ia, z = x
         remaining = h
         u_L = u * self.inv_L
         while True:
@@ -512,7 +539,11 @@ class Stepper:
             ia = E * ia + f1 * a2 + f2 * (b2 + c2) + f3 * d2
             z += sixth * (a3 + 2.0 * (b3 + c3) + d3)
             if n_left == 1.0:
-                return th, om, ia, z
+                self.n_th = th
+                self.n_om = om
+                self.n_ia = ia
+                self.n_z = z
+                return 0
             remaining -= dt
 
 
@@ -559,3 +590,43 @@ def outputs(x: tuple, u: float, p: PlantParams) -> tuple:
     g = p.F_c + (p.F_s - p.F_c) * math.exp(-r * r)
     zdot = om - p.sigma0 * abs(om) * z / g
     return th, om, ia, p.sigma0 * z + p.sigma1 * zdot + p.sigma2 * om
+
+
+def fast_outputs(model, inputs, state, outputs) -> int:
+    """The DCMotor FMU's outputs on its C per-step path (``cosim/shim/fast_path.h``).
+
+    ``model``: the FMU's :class:`Stepper`; ``inputs`` (u [V], T_load [N.m]), ``state``
+    (theta [rad], omega [rad/s], i_a [A], z [m]) and ``outputs`` (theta, omega, i_a,
+    T_friction [N.m]) are C arrays of doubles in the compiled twin (lists here, which is how
+    the tests run it): ``outputs`` = :meth:`Stepper.outputs` ``(state, u)``. Returns 0.
+    """
+    st = model
+    st.output_values(state[0], state[1], state[2], state[3], inputs[0])
+    outputs[0] = st.o_th
+    outputs[1] = st.o_om
+    outputs[2] = st.o_ia
+    outputs[3] = st.o_Tf
+    return 0
+
+
+def fast_advance(model, inputs, state, outputs, h) -> int:
+    """The DCMotor FMU's step from ``t`` to ``t + h`` [s] on its C per-step path (arrays as in
+    :func:`fast_outputs`): ``state`` = :meth:`Stepper.__call__` ``(state, u, T_load, h)``,
+    then ``outputs`` from it. Returns 0; 1 when the new state is not finite, and raises what
+    the stepper raises, in both cases with ``state`` and ``outputs`` unchanged, so that the
+    FMU can replay the step on its Python path, which reports the failure."""
+    st = model
+    st.run(state[0], state[1], state[2], state[3], inputs[0], inputs[1], h)
+    if not (math.isfinite(st.n_th) and math.isfinite(st.n_om) and math.isfinite(st.n_ia)
+            and math.isfinite(st.n_z)):
+        return 1
+    st.output_values(st.n_th, st.n_om, st.n_ia, st.n_z, inputs[0])
+    state[0] = st.n_th
+    state[1] = st.n_om
+    state[2] = st.n_ia
+    state[3] = st.n_z
+    outputs[0] = st.o_th
+    outputs[1] = st.o_om
+    outputs[2] = st.o_ia
+    outputs[3] = st.o_Tf
+    return 0
