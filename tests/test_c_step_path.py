@@ -1,4 +1,4 @@
-"""The C per-step path of our FMUs (cosim/shim/fast_path.h, issue 33 item 1).
+"""The C per-step path of our FMUs (cosim/shim/fast_path.h, issue 33 item 1), FMI 2.0 and 3.0.
 
 Once initialisation has ended, the FMI 2.0 shim answers fmi2SetReal of the inputs, fmi2GetReal
 of the outputs and parameters and fmi2DoStep itself, on C arrays, through the compiled model's
@@ -22,6 +22,7 @@ import sys
 
 import numpy as np
 import pytest
+from fmi3_driver import Fmu3Driver
 from fmpy.fmi1 import FMICallException
 
 from fmu_sources.servo import afsmc_identified, plant_model
@@ -105,9 +106,10 @@ CTRL_OUT = ["u", "s", "f_hat", "T_friction_hat", "T_load_hat"]
 class Loop:
     """Plant and AFSMC through fmpy, with the call pattern ``mixed`` adds to the plain loop."""
 
-    def __init__(self, driver, fmu_path, mixed=False):
-        self.plant = driver(fmu_path("DCMotor"), instance_name="plant")
-        self.ctrl = driver(fmu_path("AFSMC"), instance_name="controller")
+    def __init__(self, fmus, mixed=False):
+        self.plant = fmus.open("DCMotor", instance_name="plant")
+        self.ctrl = fmus.open("AFSMC", instance_name="controller")
+        self.get_state, self.set_state, self.free_state = fmus.state_calls
         self.plant.initialize()
         self.ctrl.initialize(inputs=reference(0.0))
         self.mixed = mixed
@@ -129,8 +131,8 @@ class Loop:
         u = self.ctrl.get(["u"])[0]
         self.plant.set({"u": u, "T_load": 10 * math.sin(2 * math.pi * t)})
         if self.mixed and k % 13 == 6:         # an FMU state taken and freed: the instance goes to Python
-            state = self.plant.fmu.getFMUstate()
-            self.plant.fmu.freeFMUstate(state)
+            state = getattr(self.plant.fmu, self.get_state)()
+            getattr(self.plant.fmu, self.free_state)(state)
         self.plant.step(t, H)
         return row + self.plant.get(PLANT_OUT) + self.ctrl.get(CTRL_OUT)
 
@@ -138,14 +140,39 @@ class Loop:
         rows = []
         for k in range(steps):
             if self.mixed and k == 120:
-                self.saved = (self.plant.fmu.getFMUstate(), self.ctrl.fmu.getFMUstate())
+                self.saved = [getattr(f.fmu, self.get_state)() for f in (self.plant, self.ctrl)]
             if self.mixed and k == 240:        # roll back to k = 120 and run that part again
-                self.plant.fmu.setFMUstate(self.saved[0])
-                self.ctrl.fmu.setFMUstate(self.saved[1])
+                getattr(self.plant.fmu, self.set_state)(self.saved[0])
+                getattr(self.ctrl.fmu, self.set_state)(self.saved[1])
                 for k2 in range(120, 240):
                     rows.append(self.step(k2))
             rows.append(self.step(k))
         return np.array([[float(v).hex() for v in row] for row in rows], dtype=object)
+
+
+class Fmus:
+    """Opens our FMUs of one FMI version (2: the shim, 3: the bridge) through fmpy."""
+
+    def __init__(self, version, driver, fmu_path, fmu3_path):
+        self.version, self.driver, self.opened = version, driver, []
+        self.path = fmu_path if version == 2 else fmu3_path
+        self.state_calls = (("getFMUstate", "setFMUstate", "freeFMUstate") if version == 2 else
+                            ("getFMUState", "setFMUState", "freeFMUState"))
+
+    def open(self, model, **kwargs):
+        if self.version == 2:
+            return self.driver(self.path(model), **kwargs)
+        d = Fmu3Driver(self.path(model), **kwargs)
+        self.opened.append(d)
+        return d
+
+
+@pytest.fixture(params=[2, 3], ids=["fmi2", "fmi3"])
+def fmus(request, driver, fmu_path, fmu3_path):
+    f = Fmus(request.param, driver, fmu_path, fmu3_path)
+    yield f
+    for d in f.opened:
+        d.close()
 
 
 def bundled_slave_classes():
@@ -167,35 +194,35 @@ def count_calls(monkeypatch, method="do_step"):
     return calls
 
 
-def test_a_plain_loop_steps_on_the_c_path(driver, fmu_path, monkeypatch):
+def test_a_plain_loop_steps_on_the_c_path(fmus, monkeypatch):
     monkeypatch.delenv(FAST_PATH_ENV, raising=False)
-    warm = Loop(driver, fmu_path)             # loads the bundled packages into this process
+    warm = Loop(fmus)                          # loads the bundled packages into this process
     warm.run(2)
     calls = count_calls(monkeypatch)
     assert bundled_slave_classes()
-    Loop(driver, fmu_path).run(50)
+    Loop(fmus).run(50)
     assert calls == []                         # no step reached the Python slave
 
     monkeypatch.setenv(FAST_PATH_ENV, "0")
-    Loop(driver, fmu_path).run(50)
+    Loop(fmus).run(50)
     assert len(calls) == 100                   # both instances, every step
 
 
-def test_mixed_calls_give_the_python_paths_values(driver, fmu_path, monkeypatch):
+def test_mixed_calls_give_the_python_paths_values(fmus, monkeypatch):
     monkeypatch.setenv(FAST_PATH_ENV, "0")
-    expected = Loop(driver, fmu_path, mixed=True).run(300)
+    expected = Loop(fmus, mixed=True).run(300)
     monkeypatch.delenv(FAST_PATH_ENV)
     steps, handed_back = count_calls(monkeypatch), count_calls(monkeypatch, "_fast_path_close")
-    got = Loop(driver, fmu_path, mixed=True).run(300)
+    got = Loop(fmus, mixed=True).run(300)
     assert got.shape == expected.shape
     assert (got == expected).all()
     assert steps == []                         # every step on the C path ...
     assert len(handed_back) > 25               # ... and the other calls on the Python path
 
 
-def failing_calls(driver, fmu_path, case):
+def failing_calls(fmus, case):
     """(status or 'ok', messages) of each call of ``case`` on a plant instance after 20 steps."""
-    plant = driver(fmu_path("DCMotor"), instance_name="plant")
+    plant = fmus.open("DCMotor", instance_name="plant")
     plant.initialize()
     for k in range(20):
         plant.set({"u": 1.0, "T_load": 0.0})
@@ -223,11 +250,11 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_failures_read_as_on_the_python_path(driver, fmu_path, monkeypatch, case):
+def test_failures_read_as_on_the_python_path(fmus, monkeypatch, case):
     monkeypatch.setenv(FAST_PATH_ENV, "0")
-    expected = failing_calls(driver, fmu_path, CASES[case])
+    expected = failing_calls(fmus, CASES[case])
     monkeypatch.delenv(FAST_PATH_ENV)
-    got = failing_calls(driver, fmu_path, CASES[case])
+    got = failing_calls(fmus, CASES[case])
     assert got == expected
     if case != "a part of the inputs":
         assert expected[1]                     # the case does fail, with a message
