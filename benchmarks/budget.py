@@ -30,7 +30,10 @@ The budget (us per macro step) then attributes, summing to the FMI loop by const
     slave     = slave_replay - physics_replay        (pythonfmu Fmi2Slave + ServoSlave layer)
     master    = direct_norec - slave_replay + skeleton
     recording = direct - direct_norec
-    fmi       = fmi_python_loop - direct             (the calls, C shim, pythonfmu's C++ wrapper)
+    fmi       = fmi_python_loop - direct             (the FMI calls against the direct backend's
+                                                      Python slave calls: the calls, the C shim and
+                                                      the FMUs' C per-step path, which skips the
+                                                      slave layer; negative: what that path saves)
     compiled_loop = fmi - fmi_python_loop            (the compiled loop in place of the Python one;
                                                       negative: what it saves)
 
@@ -250,7 +253,8 @@ def summarize(runs: dict, per_model: dict, n: int, repeats: int, order) -> dict:
 
 BUDGET_ROWS = (("physics", "physics: the models' arithmetic (update_outputs + advance)"),
                ("slave", "slave layer: pythonfmu Fmi2Slave + ServoSlave (get/set, checks, dirty flag)"),
-               ("fmi", "FMI layer: the calls (from C), C shim, pythonfmu's C++ wrapper"),
+               ("fmi", "FMI layer: the calls (from C) and the C shim, against the direct backend's slave calls "
+                       "(negative: what the FMUs' C per-step path saves)"),
                ("master", "master: cosim.loop (inputs, wiring, bound checks) and the backend calls"),
                ("recording", "recording: results.csv rows and their formatting"))
 #: the row of the compiled loop (a budget measured before it has none)

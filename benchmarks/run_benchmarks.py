@@ -513,6 +513,11 @@ def issue33_section(d):
     pt = json.loads(pt_file.read_text()) if pt_file.exists() else None
     rec = json.loads(rec_file.read_text()) if rec_file.exists() else None
     rows = []
+    b = d.get("backends", {})
+    if "rtf_fmi" in b:
+        rows.append(f"| real-time factor, paper scenario, FMI backend, results.csv recorded (item 1) | >= 100 "
+                    f"(<= 10 us/step) | {b['rtf_fmi']:.1f} ({b['us_per_step_fmi']:.1f} us/step) | "
+                    f"{_ok(b['rtf_fmi'] >= 100)} |")
     if pt is not None and "figures" in pt.get("loop_wall_s", {}).get("after", {}):
         a = pt["cosim_run"]["after"]
         lw = pt["loop_wall_s"]["after"]
@@ -630,9 +635,10 @@ def markdown(d):
     for k in [k for k in ("fmi", "direct", "fmi_no_writer", "fmi_ctypes") if k in b["median_s"]]:
         L.append(f"| {k} | {b['median_s'][k]:.3f} | {', '.join(f'{v:.3f}' for v in b['runs_s'][k])} | "
                  f"{b['simulated_s'] / b['median_s'][k]:.1f} | {b['median_s'][k] / b['steps'] * 1e6:.1f} |")
-    L += ["", f"FMI / direct = {b['fmi_over_direct']:.3f}: the FMI layer (the calls, made from C by cosim/fmi_calls.c, pythonfmu's C++ "
-          f"and the C shim) costs {(b['median_s']['fmi'] - b['median_s']['direct']) / b['steps'] * 1e6:.1f} us per macro "
-          "step here.", ""]
+    L += ["", f"FMI / direct = {b['fmi_over_direct']:.3f}: the FMI layer (the calls, made from C by cosim/fmi_calls.c, "
+          "and the FMUs' shim, whose per-step calls run the compiled models from C) costs "
+          f"{(b['median_s']['fmi'] - b['median_s']['direct']) / b['steps'] * 1e6:.1f} us per macro "
+          "step here against the direct backend's Python slave calls (negative: the FMI backend is the faster).", ""]
     if "ours_over_libcosim" in lc:
         L += ["## Our master against libcosim", "", lc["note"] + f"; {len(lc['ours_runs_s'])} interleaved runs.", "",
               "| master | median [s] | runs [s] | steps | us/step |", "| --- | --- | --- | --- | --- |",
@@ -731,9 +737,11 @@ def budget_section(d):
               "fmi2SetReal, fmi2DoStep and fmi2GetReal, and the plant's fmi2GetReal before its step for its "
               "output with direct feedthrough), about "
               f"{fmi_k / 7:.1f} k per call: the call itself (made from C, cosim/fmi_calls.c, where the "
-              "extension could be built; else through ctypes), the C shim and pythonfmu's C++ wrapper, which builds Python lists of "
-              "the value references and values and calls the slave's Python methods. The recording row is the "
-              "formatting in the loop's own process (the budget's runs do not use the results writer)."]
+              "extension could be built; else through ctypes) and the FMUs' C shim, whose per-step path "
+              "(cosim/shim/fast_path.h) runs the compiled models on C arrays without the slaves' Python layer; "
+              "against the direct backend, which calls those Python methods, it is negative: what that path saves. "
+              "The recording row is the formatting in the loop's own process (cosim/row_format.c where it "
+              "could be compiled; the budget's runs do not use the results writer)."]
     elif ins:
         L += ["", f"Instruction counts: {ins.get('skipped') or ins.get('error', '')[:300]}"]
     return L + [""]
@@ -772,13 +780,7 @@ def limits_text(d):
             f"{bud['loop_us_per_step'] - phys:.1f} us (slave layer "
             f"{bb['slave']:.1f}, FMI layer {bb['fmi']:.1f}, master {bb['master']:.1f}, recording "
             f"{bb['recording']:.1f} us, formatted in this process: the budget's runs do not use the results "
-            f"writer).{ins_text} What is left is Python around compiled arithmetic: seven FMI calls per step "
-            "(made from C, cosim/fmi_calls.c) through pythonfmu's C++ wrapper (which builds a Python list of the value references and "
-            "of the values, calls the slave's Python method and then its log queue), the slaves' Python layer, "
-            "the master's loop in Python, and '%.17g' of 17 values per row (about 0.5 us per value, the exact "
-            "17-digit conversion; a run on a machine with an idle core hands it to the results writer). "
-            "Reaching 50 needs an FMI layer without Python objects per value (not pythonfmu) and a compiled "
-            "master loop.")
+            f"writer).{ins_text}")
     else:
         L.append(f"* Real-time factor {b['rtf_fmi']:.1f}: not met ({per_step:.1f} us per step; "
                  f"direct {direct:.1f} us; models' arithmetic {models:.1f} us).")
@@ -797,9 +799,7 @@ def limits_text(d):
     else:
         L.append(f"* FMI / direct = {b['fmi_over_direct']:.2f} ({'met' if b['fmi_over_direct'] <= 1.5 else 'not met'} "
                  f"against 1.5, not met against 1.3): the FMI layer costs {per_step - direct:.1f} us per macro step; "
-                 f"{calls_text}.{ctypes_text} What is left of it is seven calls per step through the FMUs' shim and "
-                 "pythonfmu's C++ wrapper, which builds Python objects per value and calls the slave's Python "
-                 "methods: the master's side cannot remove that part.")
+                 f"{calls_text}.{ctypes_text}")
     lc = d.get("libcosim", {})
     if "ours_over_libcosim" in lc:
         L.append(f"* ours / libcosim = {lc['ours_over_libcosim']:.2f} "

@@ -54,7 +54,7 @@ def enabled() -> bool:
 
 def _extension():
     from . import fmi_calls
-    ext = fmi_calls._EXT[0]          # loaded by the instances' calls_for, if it could be
+    ext = fmi_calls.loaded_extension()     # loaded by the instances' calls_for, if it could be
     return ext if ext and hasattr(ext, "Loop") else None
 
 

@@ -28,14 +28,11 @@ Contract:
 """
 from __future__ import annotations
 
-import hashlib
 import os
-import subprocess
-import sys
-import sysconfig
-import threading
 from ctypes import PyDLL, byref, c_bool, c_double, c_int, c_size_t, c_uint, c_void_p, cast
 from pathlib import Path
+
+from .c_extension import CExtension
 
 SOURCE = Path(__file__).resolve().with_name("fmi_calls.c")
 MODULE = "_fmi_calls"
@@ -43,9 +40,7 @@ ENV = "COSIM_FMI_CALLS"
 COMPILE_FLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")   # no fused multiply-add: t_k as Python computes it
 #: FMI version -> the per-step functions (set the inputs, get the outputs, step)
 NAMES = {2: ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep"), 3: ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep")}
-#: the loaded extension module, False once it could not be had in this process, None before
-_EXT: list = [None]
-_LOCK = threading.Lock()
+_EXTENSION = CExtension(SOURCE, MODULE, COMPILE_FLAGS)
 
 
 def _c_function(dll, name: str):
@@ -139,59 +134,19 @@ def _requested() -> str:
 
 def extension_path() -> Path:
     """Where the compiled extension is kept (in the compile cache, keyed by what it is built from)."""
-    from .build import _c_compiler, compile_cache_dir
-    ext = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
-    key = hashlib.sha256(repr((SOURCE.read_bytes(), sys.version, ext, _c_compiler(), COMPILE_FLAGS)).encode())
-    return compile_cache_dir() / f"{MODULE}.{key.hexdigest()[:32]}{ext}"
-
-
-def _compile(target: Path) -> None:
-    """Compile :data:`SOURCE` into ``target`` (written under a temporary name, then renamed:
-    processes or threads compiling at once never see half a file). OSError or CalledProcessError."""
-    from .build import _c_compiler
-    cc = _c_compiler()
-    include = sysconfig.get_paths().get("include") or ""
-    if not cc or not os.path.isfile(os.path.join(include, "Python.h")):
-        raise OSError("no C compiler or no Python.h")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    try:
-        subprocess.run([cc, *COMPILE_FLAGS, f"-I{include}", "-o", str(tmp), str(SOURCE)],
-                       check=True, capture_output=True)
-        os.replace(tmp, target)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def _load(path: Path):
-    import importlib.machinery
-    import importlib.util
-    loader = importlib.machinery.ExtensionFileLoader(MODULE, str(path))
-    spec = importlib.util.spec_from_file_location(MODULE, str(path), loader=loader)
-    module = importlib.util.module_from_spec(spec)
-    loader.exec_module(module)
-    return module
+    return _EXTENSION.path()
 
 
 def extension():
     """The ``_fmi_calls`` module (compiled and cached on first use; a cached file that does
-    not load is compiled again once), or None where it cannot be had; tried once per process."""
-    with _LOCK:
-        if _EXT[0] is None:
-            _EXT[0] = False
-            try:
-                path = extension_path()
-                if not path.is_file():
-                    _compile(path)
-                try:
-                    _EXT[0] = _load(path)
-                except ImportError:           # a damaged cache entry
-                    _compile(path)
-                    _EXT[0] = _load(path)
-            except (OSError, ImportError, subprocess.CalledProcessError):
-                pass
-    return _EXT[0] or None
+    not load is compiled again once), or None where it cannot be had; tried once per process
+    (:class:`cosim.c_extension.CExtension`)."""
+    return _EXTENSION.load()
+
+
+def loaded_extension():
+    """The ``_fmi_calls`` module if :func:`extension` has loaded it in this process, else None."""
+    return _EXTENSION.loaded()
 
 
 def backend() -> str:
@@ -213,4 +168,4 @@ def calls_for(dll, component: int, in_vrs, out_vrs, fmi: int = 2):
     return (CtypesCalls3 if fmi == 3 else CtypesCalls)(dll, component, in_vrs, out_vrs)
 
 
-__all__ = ["CtypesCalls", "CtypesCalls3", "NAMES", "backend", "calls_for", "extension", "extension_path"]
+__all__ = ["CtypesCalls", "CtypesCalls3", "NAMES", "backend", "calls_for", "extension", "extension_path", "loaded_extension"]

@@ -7,7 +7,8 @@ Contract:
     offset in ``buf`` where the row being filled starts (column ``j`` is
     ``buf[offset + j]``), ``commit()`` marks it complete (``commit_rows(n)``: n rows
     filled one after the other, at most the rest of the block). A block of complete rows is
-    written with ``'%.17g'`` (round-trips every float exactly) and flushed when it is
+    written with ``'%.17g'`` (round-trips every float exactly; cosim.row_format, in C where
+    it can be) and flushed when it is
     full, on ``flush()`` and on ``close()``. An uncommitted (partly filled) row is never
     written, so the file never holds a truncated row. Memory: one block. ``tap``, if set,
     is called with ``(buf, n)`` for each block of ``n`` rows written (the measures of a run
@@ -37,6 +38,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .row_block import RowBlock
+from .row_format import format_rows
 
 DEFAULT_BLOCK_ROWS = 500
 #: rows per block when results are read back (a few MB whatever the run length)
@@ -74,7 +76,6 @@ class CsvRecorder(RowBlock):
                  expected_rows: int | None = None):
         super().__init__(columns, block_rows)
         self.path = Path(path)
-        self._row_fmt = ",".join(["%.17g"] * self.width) + "\n"
         self.rows_written = 0
         #: called with (buf, n) for every block of n complete rows as it is written (see
         #: cosim.metrics.RecordedMeasures), or None
@@ -102,9 +103,8 @@ class CsvRecorder(RowBlock):
                     self._writer, self._broken, self._n = None, exc, 0
                     raise
             else:
-                # the bytes np.savetxt(fmt="%.17g", delimiter=",") writes, formatted by one
-                # %-operation per block instead of one per row (about 10x less time per row)
-                self._f.write((self._row_fmt * self._n) % tuple(self.buf[: self._n * self.width]))
+                # the bytes np.savetxt(fmt="%.17g", delimiter=",") writes, a block at once
+                self._f.write(format_rows(self.buf, self._n, self.width))
             if self.tap is not None:
                 self.tap(self.buf, self._n)
             self.rows_written += self._n

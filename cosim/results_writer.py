@@ -1,11 +1,12 @@
 """results.csv rows formatted and written by a helper process on a core of its own.
 
 Writing a row costs the exact 17-digit decimal conversion of each of its values (about half
-a microsecond per value: Python's '%.17g' takes the multiple-precision path of the
-conversion for 17 digits), a fifth of a co-simulation step's CPU time. When a CPU is idle,
+a microsecond per value with Python's '%.17g', which takes the multiple-precision path of
+the conversion for 17 digits; about 0.1 us with cosim/row_format.c). When a CPU is idle,
 the recorder hands its blocks of rows to this writer as raw doubles instead, and the
 co-simulation goes on while the writer formats and appends them: the same bytes in
-results.csv (the same '%' operation on the same floats), on another core.
+results.csv (cosim.row_format's characters: the C conversion where its compiled file loads
+in the writer, else the same '%' operation on the same floats), on another core.
 
 Contract:
 
@@ -55,8 +56,18 @@ import os, signal, struct, sys, time
 from array import array
 for s in (signal.SIGINT, signal.SIGTERM):
     signal.signal(s, signal.SIG_IGN)
-path, width = sys.argv[1], int(sys.argv[2])
+path, width, fast = sys.argv[1], int(sys.argv[2]), None
 row = ",".join(["%.17g"] * width) + "\n"
+if len(sys.argv) > 3:          # cosim/row_format.c compiled: the same characters, faster
+    try:
+        import importlib.machinery, importlib.util
+        loader = importlib.machinery.ExtensionFileLoader("_row_format", sys.argv[3])
+        module = importlib.util.module_from_spec(
+            importlib.util.spec_from_file_location("_row_format", sys.argv[3], loader=loader))
+        loader.exec_module(module)
+        fast = module.format_rows
+    except Exception:
+        fast = None
 inp = sys.stdin.buffer
 try:
     with open(path, "a", newline="") as f:
@@ -70,7 +81,7 @@ try:
                 break
             values = array("d")
             values.frombytes(data)
-            f.write((row * n) % tuple(values))
+            f.write(fast(values, n, width) if fast is not None else (row * n) % tuple(values))
             f.flush()
 except OSError as e:
     sys.stderr.write(f"cannot write {path}: {e.strerror or e}\n")
@@ -108,8 +119,11 @@ class ResultsWriter:
         exe = python_executable()
         if exe is None:
             return None
+        from .row_format import extension_file
+        fast = extension_file()
         try:
-            proc = subprocess.Popen([exe, "-S", "-E", "-c", _CHILD, str(path), str(int(width))],
+            proc = subprocess.Popen([exe, "-S", "-E", "-c", _CHILD, str(path), str(int(width)),
+                                     *([fast] if fast else [])],
                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                     close_fds=True)
         except (OSError, ValueError):
