@@ -44,8 +44,12 @@ import sys
 from array import array
 
 ENV_WRITER = "COSIM_RESULTS_WRITER"
-#: below this many values (rows x columns) a run formats its rows itself
-MIN_VALUES = 40_000
+#: below this many values (rows x columns) a run formats its rows itself: with the C
+#: conversion (cosim/row_format.c, about 0.1 us per value) a writer's start and the pipe cost
+#: about what they save below some 60 000 rows of the paper system (a 60 s run at 1 ms), and a
+#: third process beside a figure worker slows a short run on two cores (measured: the paper
+#: run's loop 0.038 s without a writer, 0.043 to 0.068 s with one)
+MIN_VALUES = 1_000_000
 #: seconds ``close`` waits for the writer to finish before it is killed
 CLOSE_TIMEOUT_S = 300.0
 
