@@ -304,12 +304,10 @@ def bench_budget_instructions(short: float = 0.2, long: float = 1.2) -> dict:
     each part is run for ``short`` and ``long`` seconds of simulated time in a fresh
     process, and the difference is divided by the extra steps (start-up, imports and
     FMU loading cancel). Deterministic, so independent of the machine's load; the FMU
-    cache must be warm (a build inside a counted run would be counted)."""
+    cache must be warm (a build inside a counted run would be counted). The main thread's
+    instructions (:func:`_callgrind_main_thread`)."""
     import json
-    import os
-    import subprocess
-    import sys
-    if shutil.which("valgrind") is None:
+    if shutil.which("valgrind") is None or shutil.which("callgrind_annotate") is None:
         return {"skipped": "valgrind not found"}
     tmp = Path(tempfile.mkdtemp(prefix="perf_cg_"))
     try:
@@ -327,16 +325,14 @@ def bench_budget_instructions(short: float = 0.2, long: float = 1.2) -> dict:
             for stop in (short, long):
                 code = _CHILD.format(bench=str(Path(__file__).resolve().parent), part=part, stop=stop,
                                      out=str(tmp / "out"), inputs=str(tmp / "inputs.json"))
-                cp = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
-                                     sys.executable, "-c", code], capture_output=True, text=True,
-                                    env=os.environ.copy())
-                line = [ln for ln in cp.stderr.splitlines() if "Collected" in ln]
-                if cp.returncode != 0 or not line:
-                    return {"error": f"{part}: {cp.stderr[-1500:]}"}
-                got.append(int(line[-1].split()[-1]))
+                out = _callgrind_main_thread(code, tmp / f"cg.{part}.{stop}")
+                if isinstance(out, str):
+                    return {"error": f"{part}: {out}"}
+                got.append(_inclusive_counts(out).get("TOTALS", 0))
             counts[part] = (got[1] - got[0]) / round((long - short) / system.step)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    by_function = bench_fmi_run_by_function(short, long)
     budget = {"physics": counts["physics_replay"] - counts["skeleton"],
               "slave": counts["slave_replay"] - counts["physics_replay"],
               "master": counts["direct_norec"] - counts["slave_replay"] + counts["skeleton"],
@@ -346,4 +342,91 @@ def bench_budget_instructions(short: float = 0.2, long: float = 1.2) -> dict:
     return {"instructions_per_step": counts, "budget_instructions_per_step": budget,
             "loop_instructions_per_step": counts["fmi"],
             "outside_physics_over_physics": (counts["fmi"] - budget["physics"]) / budget["physics"],
+            "fmi_run_by_function": by_function, "short_s": short, "long_s": long}
+
+
+#: the parts of the FMI run's own instructions, by the functions callgrind attributes them to
+#: (inclusive counts; name patterns match the symbols whatever the FMU's module prefix)
+FUNCTION_PARTS = (
+    ("arithmetic", r"__pyx_f_\w*_(fast_outputs|fast_advance)$",
+     "the models' arithmetic (the compiled fast_outputs and fast_advance of the plant and the AFSMC)"),
+    ("fmi_calls", r"(fmi2SetReal|fmi2GetReal|fmi2DoStep)$",
+     "the FMI calls: the FMUs' C shim and its per-step path (cosim/shim/fast_path.h), without the arithmetic"),
+    ("compiled_loop", r"Loop_run$",
+     "the compiled loop (cosim/fmi_calls.c Loop.run: inputs, wiring, bound checks, rows), without the calls"),
+    ("formatting", r"format_rows$", "formatting results.csv rows (cosim/row_format.c)"),
+)
+
+
+def _callgrind_main_thread(code: str, out: Path) -> Path | str:
+    """Run ``python -c code`` under callgrind with one output file per thread; the main
+    thread's file, or the error text. Only the main thread counts: OpenBLAS's idle worker
+    threads spin for as long as the (slowed-down) run lasts, which is not work of the step.
+    PYTHONHASHSEED=0, so that two runs of one code take the same paths."""
+    import os
+    import subprocess
+    import sys
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    cp = subprocess.run(["valgrind", "--tool=callgrind", "--separate-threads=yes", f"--callgrind-out-file={out}",
+                         sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    main = Path(f"{out}-01")
+    if cp.returncode != 0 or not main.is_file():
+        return cp.stderr[-1500:] or "callgrind wrote no file for the main thread"
+    return main
+
+
+def _inclusive_counts(path: Path) -> dict:
+    """Inclusive instruction count per function name of a callgrind output file."""
+    import re
+    import subprocess
+    out = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", str(path)],
+                         capture_output=True, text=True, check=True).stdout
+    counts = {}
+    for line in out.splitlines():
+        m = re.match(r"\s*([\d,]+) \(\s*[\d.]+%\)\s+(?:[^:\s]*:)?(\S+)", line)
+        if m:
+            name = "TOTALS" if "PROGRAM TOTALS" in line else m.group(2)
+            counts[name] = counts.get(name, 0) + int(m.group(1).replace(",", ""))
+    return counts
+
+
+def bench_fmi_run_by_function(short: float = 0.2, long: float = 1.2) -> dict:
+    """The FMI run's own instructions per step, by function (``valgrind --tool=callgrind``
+    of the ``fmi`` part for ``short`` and ``long`` s, inclusive counts per function, the
+    difference over the extra steps): the arithmetic as the run executes it (called from C
+    by the FMUs' per-step path, which the replays of :func:`bench_budget_instructions`, made
+    from Python, cannot show), the FMI calls around it, the compiled loop around those, the
+    rows' formatting, and the rest of the run (Python between blocks: commits, progress,
+    the measures' tap); the parts sum to the total."""
+    import re
+    if shutil.which("valgrind") is None or shutil.which("callgrind_annotate") is None:
+        return {"skipped": "valgrind or callgrind_annotate not found"}
+    tmp = Path(tempfile.mkdtemp(prefix="perf_cgf_"))
+    try:
+        run_loop("fmi", True, tmp / "warm", 0.1)
+        per = {}
+        for stop in (short, long):
+            code = _CHILD.format(bench=str(Path(__file__).resolve().parent), part="fmi", stop=stop,
+                                 out=str(tmp / "out"), inputs="")
+            out = _callgrind_main_thread(code, tmp / f"cg.{stop}")
+            if isinstance(out, str):
+                return {"error": out}
+            counts = _inclusive_counts(out)
+            group = {key: sum(v for name, v in counts.items() if re.search(pattern, name))
+                     for key, pattern, _ in FUNCTION_PARTS}
+            group["total"] = counts.get("TOTALS", 0)      # the PROGRAM TOTALS line
+            per[stop] = group
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    steps = round((long - short) / _paper().step)
+    d = {k: (per[long][k] - per[short][k]) / steps for k in per[long]}
+    if d["arithmetic"] <= 0:
+        return {"skipped": "no compiled per-step functions (fast_outputs, fast_advance) ran in this tree"}
+    parts = {"arithmetic": d["arithmetic"],
+             "fmi_calls": d["fmi_calls"] - d["arithmetic"],
+             "compiled_loop": d["compiled_loop"] - d["fmi_calls"],
+             "formatting": d["formatting"]}
+    parts["rest"] = d["total"] - d["compiled_loop"] - d["formatting"]
+    return {"parts_per_step": parts, "total_per_step": d["total"],
+            "outside_arithmetic_over_arithmetic": (d["total"] - d["arithmetic"]) / d["arithmetic"],
             "short_s": short, "long_s": long}

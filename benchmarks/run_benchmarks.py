@@ -85,10 +85,14 @@ def run_paper(backend="fmi", stop=None, out=None):
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _writer(on: bool):
-    """results.csv written by a writer process on the other core (cosim.results_writer, what a
-    run does when a CPU is idle) or by the loop itself; ignored by a tree without it."""
-    os.environ["COSIM_RESULTS_WRITER"] = "1" if on else "0"
+def _writer(on: bool | None):
+    """results.csv written as a run decides (None: cosim.results_writer.use_writer, a writer
+    process for long runs when a CPU is idle), or by the loop itself (False); ignored by a
+    tree without a writer."""
+    if on is None:
+        os.environ.pop("COSIM_RESULTS_WRITER", None)
+    else:
+        os.environ["COSIM_RESULTS_WRITER"] = "1" if on else "0"
 
 
 def bench_backends(repeats, include_direct=True, stop=10.0):
@@ -97,7 +101,7 @@ def bench_backends(repeats, include_direct=True, stop=10.0):
     steps = 0
     try:
         for _ in range(repeats):
-            _writer(True)
+            _writer(None)
             w, steps = run_paper("fmi", stop=stop)
             walls["fmi"].append(w)
             if include_direct:
@@ -200,8 +204,8 @@ def bench_libcosim(repeats, stop=10.0):
     return {"ours_runs_s": ours, "libcosim_runs_s": lc, "ours_median_s": mo, "libcosim_median_s": ml,
             "steps": steps, "ours_over_libcosim": mo / ml,
             "us_per_step_ours": mo / steps["ours"] * 1e6, "us_per_step_libcosim": ml / steps["libcosim"] * 1e6,
-            "fmus": 4, "note": "plant + AFSMC + 2 SineSignal FMUs; ours: Jacobi, results.csv recorded (by the writer "
-                              "process when a CPU is idle, as a run does); "
+            "fmus": 4, "note": "plant + AFSMC + 2 SineSignal FMUs; ours: Jacobi, results.csv recorded (as a run "
+                              "records it); "
                               "libcosim: simulate_until, no observer"}
 
 
@@ -579,7 +583,12 @@ def markdown(d):
     if bud:
         r = bud["outside_physics_over_physics"]
         ins = d.get("budget_instructions", {})
-        if "outside_physics_over_physics" in ins:
+        fn = ins.get("fmi_run_by_function", {})
+        if "outside_arithmetic_over_arithmetic" in fn:
+            ri = fn["outside_arithmetic_over_arithmetic"]
+            L.append(f"| loop outside the models' arithmetic / the arithmetic (the FMI run's instructions by "
+                     f"function, [below](#budget)) | <= 1 | {ri:.2f} | {_ok(ri <= 1.0)} |")
+        elif "outside_physics_over_physics" in ins:
             ri = ins["outside_physics_over_physics"]
             verdict = ("met" if ri <= 1.0 and r <= 1.0 else
                        "met in instructions, **not met** in CPU time" if ri <= 1.0 else "**not met**")
@@ -627,9 +636,10 @@ def markdown(d):
     L += budget_section(d)
     L += ["## Paper scenario: FMI and direct backends", "",
           f"{b['simulated_s']:g} s at 1 ms ({b['steps']} steps), results.csv recorded, figures off; {len(b['runs_s']['fmi'])} interleaved runs "
-          "each in one process; loop wall time (metrics.json wall_time_s); results.csv written by a writer process "
-          "(cosim.results_writer, what a run does when a CPU is idle), except in `fmi_no_writer`, where the loop "
-          "formats its rows itself; `fmi_ctypes`: the FMI backend with its per-step calls through ctypes "
+          "each in one process; loop wall time (metrics.json wall_time_s); results.csv written as a run writes it "
+          "(cosim.results_writer.use_writer decides: a writer process on an idle core for runs of 1 000 000 "
+          "values or more, so for this one the loop's own process, through cosim/row_format.c), and in "
+          "`fmi_no_writer` by the loop's own process whatever the run's length; `fmi_ctypes`: the FMI backend with its per-step calls through ctypes "
           "(`COSIM_FMI_CALLS=ctypes`, the fallback where cosim/fmi_calls.c cannot be built).", "",
           "| backend | median [s] | runs [s] | real-time factor | us/step |", "| --- | --- | --- | --- | --- |"]
     for k in [k for k in ("fmi", "direct", "fmi_no_writer", "fmi_ctypes") if k in b["median_s"]]:
@@ -717,7 +727,7 @@ def budget_section(d):
               + ", ".join(f"{k} {v:.1f} us" for k, v in per.items()) + "."]
     ins, ins_b = d.get("budget_instructions", {}), bef.get("budget_instructions", {})
     if "budget_instructions_per_step" in ins:
-        L += ["", "The same budget in instructions per step (thousands), counted by `valgrind --tool=callgrind` "
+        L += ["", "The same budget in instructions per step (thousands), counted by `valgrind --tool=callgrind` in the main thread "
               f"(difference of {ins['long_s']:g} s and {ins['short_s']:g} s runs; deterministic, "
               "independent of the machine's load):", ""]
         have_b = "budget_instructions_per_step" in ins_b
@@ -742,6 +752,24 @@ def budget_section(d):
               "against the direct backend, which calls those Python methods, it is negative: what that path saves. "
               "The recording row is the formatting in the loop's own process (cosim/row_format.c where it "
               "could be compiled; the budget's runs do not use the results writer)."]
+        fn = ins.get("fmi_run_by_function", {})
+        if "parts_per_step" in fn:
+            import budget as budget_module
+            total = fn["total_per_step"]
+            L += ["", "The FMI run itself, by function (callgrind's inclusive counts of the main thread, "
+                  f"difference of {fn['short_s']:g} s and {fn['long_s']:g} s runs): the arithmetic as the run "
+                  "executes it, called from C by the FMUs' per-step path (the replays above call it from "
+                  "Python, which costs more than the arithmetic itself), and what surrounds it. Thousands of "
+                  "instructions per step:", "", "| part | instructions [k/step] | share |", "| --- | --- | --- |"]
+            texts = {k: t for k, _, t in budget_module.FUNCTION_PARTS}
+            texts["rest"] = ("the rest of the run: Python between blocks of steps (the recorder's commits, "
+                             "progress, the block of source values)")
+            for k, v in fn["parts_per_step"].items():
+                L.append(f"| {texts.get(k, k)} | {v / 1e3:.1f} | {v / total:.0%} |")
+            L.append(f"| **loop (sum)** | **{total / 1e3:.1f}** | |")
+            L += ["", f"Outside the arithmetic / the arithmetic: {fn['outside_arithmetic_over_arithmetic']:.2f}."]
+        elif fn:
+            L += ["", f"The FMI run by function: {fn.get('skipped') or fn.get('error', '')[:300]}"]
     elif ins:
         L += ["", f"Instruction counts: {ins.get('skipped') or ins.get('error', '')[:300]}"]
     return L + [""]

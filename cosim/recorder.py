@@ -22,6 +22,8 @@ Contract:
   * ``iter_column_blocks(path, names, rows)`` yields the same columns block by block
     (at most ``rows`` rows each), so a reader of a long run needs one block of memory;
     ``count_rows(path)`` counts the data rows without parsing them.
+  * ``TapRecorder(columns, block_rows, tap)`` fills the same block and hands it to ``tap``
+    only, with no file (a sweep case whose rows nobody reads).
   * The readers take a results.npz as well (a path ending in ``.npz``: cosim.results_npz,
     the binary format of ``--results npz``) and give the same arrays; ``recorder_for(path,
     ...)`` is the recorder of the format the path's name ends in, ``RESULTS_FILES`` the
@@ -69,6 +71,29 @@ def results_file(folder: str | Path) -> Path:
         if (folder / name).is_file():
             return folder / name
     return folder / RESULTS_FILES["csv"]
+
+
+class TapRecorder(RowBlock):
+    """A recorder without a file: each block of complete rows goes to ``tap`` only (``(buf,
+    n)``, as the file recorders call it), for a run whose rows nobody reads (a sweep case
+    that is not kept: its measures are accumulated by a :class:`cosim.metrics.RecordedMeasures`
+    tap, to the bit what they would be read back from a file)."""
+
+    def __init__(self, columns: list[str], block_rows: int = DEFAULT_BLOCK_ROWS, tap=None):
+        super().__init__(columns, block_rows)
+        self.tap = tap
+        self.rows_written = 0
+        self.writer_cpu_s = 0.0
+
+    def flush(self) -> None:
+        if self._n:
+            n, self._n = self._n, 0
+            if self.tap is not None:
+                self.tap(self.buf, n)
+            self.rows_written += n
+
+    def close(self) -> None:
+        self.flush()
 
 
 class CsvRecorder(RowBlock):

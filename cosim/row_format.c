@@ -72,7 +72,9 @@ static int exact_digits(double x, uint64_t *digits, int *exponent) {
         m |= 1ULL << 52;
         e = biased - 1075;
     }
-    int k = (int)floor(log10(x));       /* an estimate: corrected below on the exact value */
+    /* floor(log10 x) from the binary exponent: floor(log2 x) * log10(2) (78913 / 2^18) is
+     * k or k - 1 (corrected below on the exact value); cheaper than log10() */
+    int k = ((e + 52) * 78913) >> 18;
     for (int tries = 0; tries < 3; tries++) {
         int j = 16 - k;
         if (j < 0 || j > 27)

@@ -27,8 +27,7 @@ from .c_extension import CExtension
 ENV = "COSIM_ROW_FORMAT"
 SOURCE = Path(__file__).resolve().with_name("row_format.c")
 MODULE = "_row_format"
-#: no fused multiply-add or fast-math: the conversion is exact integer arithmetic, and log10
-#: only estimates the exponent (corrected on the exact value)
+#: the flags of cosim/fmi_calls.c (no fast-math: isfinite and signbit must keep their meaning)
 COMPILE_FLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
 _EXTENSION = CExtension(SOURCE, MODULE, COMPILE_FLAGS)
 

@@ -148,3 +148,17 @@ def test_keep_runs_one_dimensional_and_monte_carlo_figures(tmp_path, fmus, capsy
     rows = read_summary(out / "summary.csv")
     assert len(rows) == 4 and all(2 <= float(r["plant.F_c"]) <= 3 for r in rows)
     assert (out / "histograms.png").stat().st_size > 5000
+
+
+def test_cases_not_kept_give_the_measures_of_kept_ones_to_the_bit(tmp_path, fmus):
+    """A case whose rows nobody reads accumulates its measures as they are recorded, with no
+    results file (cosim.recorder.TapRecorder); a kept case reads them back from its file: the
+    same numbers, in every format of --keep-runs."""
+    grid = [*GRID, "--workers", "1"]
+    assert sweep_main(base_args(fmus, tmp_path / "tap", *grid)) == 0
+    tap = values(read_summary(tmp_path / "tap" / "summary.csv"))
+    assert all(row[-1] == "ok" for row in tap)
+    for fmt in ("csv", "npz"):
+        out = tmp_path / fmt
+        assert sweep_main(base_args(fmus, out, *grid, "--keep-runs", "--results", fmt)) == 0
+        assert values(read_summary(out / "summary.csv")) == tap

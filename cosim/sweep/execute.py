@@ -297,8 +297,8 @@ def run_case(blob: dict, task: dict) -> dict:
     """Run one case; never raises for a failing simulation (status 'failed' instead)."""
     from ..errors import CosimError, SimulationError
     from ..loop import CoSimulation
-    from ..metrics import compute_metrics, compute_metrics_windows, json_safe
-    from ..recorder import RESULTS_FILES, recorder_for
+    from ..metrics import RecordedMeasures, compute_metrics, compute_metrics_windows, json_safe
+    from ..recorder import RESULTS_FILES, TapRecorder, recorder_for
     from .design import apply_params
 
     t0 = time.perf_counter()
@@ -329,12 +329,18 @@ def run_case(blob: dict, task: dict) -> dict:
         try:
             instances = _instances(models)
             sim = CoSimulation(system, models, instances)
-            recorder = recorder_for(results, sim.columns, 500)
+            tap = None
+            if not blob.get("keep_runs") and not task.get("windows") and system.metrics is not None:
+                try:       # nobody reads the rows: the measures as they are recorded, no file
+                    tap = RecordedMeasures(system.metrics, sim.columns)
+                except KeyError:
+                    tap = None    # a column the measures need is not recorded: compute_metrics says so
+            recorder = TapRecorder(sim.columns, 500, tap) if tap is not None else recorder_for(results, sim.columns, 500)
             sim.recorder = recorder
             sim.run()
             recorder.close()
             recorder = None
-            measures = compute_metrics(system.metrics, results)
+            measures = tap.result() if tap is not None else compute_metrics(system.metrics, results)
             for key in skipped.get("measures", ()):   # as cosim run does (cosim.degrade)
                 measures.pop(key, None)
             result["measures"] = json_safe(measures)
