@@ -88,3 +88,33 @@ def interactive_sigint() -> None:
     SIGINT ignored, children inherit that, and Python then leaves it ignored."""
     import signal
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def start_held(args, ready, cwd, env, reset=None, attempts: int = 5) -> subprocess.Popen:
+    """``cosim ARGS`` started and stopped (SIGSTOP) as soon as ``ready()`` is true, so that a
+    test can look at a run in the middle of its loop however fast the loop is; ``release``
+    lets it go on. A run that ended before it could be stopped is started again, after
+    ``reset()`` (called before every start, if given: what the earlier run left); after
+    ``attempts`` such runs the test fails."""
+    import signal
+    import time
+    for _ in range(attempts):
+        if reset is not None:
+            reset()
+        proc = subprocess.Popen([*COSIM, *args], cwd=cwd, env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        deadline = time.time() + 120
+        while time.time() < deadline and proc.poll() is None and not ready():
+            time.sleep(0.002)
+        proc.send_signal(signal.SIGSTOP)
+        if proc.poll() is None:
+            return proc
+        proc.communicate(timeout=300)
+    raise AssertionError(f"cosim {' '.join(args)} ended before it could be stopped, {attempts} times")
+
+
+def release(proc: subprocess.Popen) -> None:
+    """Let a run stopped by :func:`start_held` go on."""
+    import signal
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGCONT)

@@ -13,7 +13,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from cli_helpers import COSIM, cli_env, copy_fmus, run_cli
+from cli_helpers import COSIM, cli_env, copy_fmus, release, run_cli, start_held
 
 
 @pytest.fixture(scope="module")
@@ -159,36 +159,23 @@ def test_compare_gets_a_new_folder_and_overwrite_leaves_no_stale_controller(fmu_
 def test_two_runs_at_once_into_one_new_out_folder_one_is_refused(fmu_dir, tmp_path):
     """The folder given with --out is claimed exclusively: the second run is refused in one
     line instead of writing into the same results.csv, even with --overwrite."""
-    import signal
-    import time
     env = cli_env(fmu_dir, tmp_path, private_tmp=True)
-    # the first run is stopped (SIGSTOP) as soon as its results.csv exists, so that it still
-    # holds the folder, however fast its loop, while the other two look; it goes on after
-    for _ in range(5):
-        shutil.rmtree(tmp_path / "same", ignore_errors=True)
-        first = subprocess.Popen([*COSIM, "run", "--stop-time", "60", "--no-figures", "--out", "same"],
-                                 cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        deadline = time.time() + 60
-        while time.time() < deadline and first.poll() is None and not (tmp_path / "same" / "results.csv").exists():
-            time.sleep(0.002)
-        first.send_signal(signal.SIGSTOP)
-        if first.poll() is None and not (tmp_path / "same" / "metrics.json").exists():
-            break
-        first.send_signal(signal.SIGCONT)
-        first.communicate(timeout=300)                      # it ended first: once more
-    else:
-        pytest.fail("the first run ended before it could be stopped, five times")
+    # the first run is stopped in its loop (however fast the loop) while the other two look
+    first = start_held(["run", "--stop-time", "60", "--no-figures", "--out", "same"],
+                       lambda: (tmp_path / "same" / "results.csv").exists()
+                       and not (tmp_path / "same" / "metrics.json").exists(), tmp_path, env,
+                       reset=lambda: shutil.rmtree(tmp_path / "same", ignore_errors=True))
     try:
         others = [subprocess.Popen([*COSIM, "run", "--stop-time", "2.2", "--no-figures", "--out", "same", *extra],
                                    cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                   for extra in ((), ("--overwrite",))]
         second, third = (subprocess.CompletedProcess(p.args, p.returncode, *o)
                          for p, o in [(p, p.communicate(timeout=300)) for p in others])
-        first.send_signal(signal.SIGCONT)
+        release(first)
         out, err = first.communicate(timeout=300)
     finally:
         if first.poll() is None:
-            first.send_signal(signal.SIGCONT)
+            release(first)
             first.kill()
     assert first.returncode == 0, err
     msg = one_error_line(second)

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cli_helpers import COSIM, cli_env, copy_fmus, run_cli
+from cli_helpers import COSIM, cli_env, copy_fmus, release, run_cli, start_held
 from cosim import output
 from cosim.errors import ConfigError
 from cosim.output import MANIFEST, OutputFolder, claimed, foreign_entries, read_record
@@ -265,16 +265,16 @@ def test_cli_overwrite_refuses_a_users_files_and_two_overwrites_at_once(fmu_dir,
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "holds NOTE.txt" in p.stderr, p.stderr
     assert (tmp_path / "run" / "NOTE.txt").read_text() == "mine"
     (tmp_path / "run" / "NOTE.txt").unlink()
-    first = subprocess.Popen([*COSIM, "run", "--stop-time", "60", "--no-figures", "--out", "run", "--overwrite"],
-                             cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the first is stopped in its loop (however fast the loop) while the second tries
+    first = start_held(["run", "--stop-time", "60", "--no-figures", "--out", "run", "--overwrite"],
+                       lambda: bool(list(tmp_path.glob(".run.new-*/results.csv"))), tmp_path, env)
     try:
-        deadline = time.time() + 120
-        while time.time() < deadline and not list(tmp_path.glob(".run.new-*/results.csv")):
-            time.sleep(0.05)
         second = run_cli("run", *QUICK, "--out", "run", "--overwrite", cwd=tmp_path, fmu_dir=fmu_dir)
+        release(first)
         out, err = first.communicate(timeout=300)
     finally:
         if first.poll() is None:
+            release(first)
             first.kill()
     assert first.returncode == 0, err
     assert second.returncode == 2 and second.stderr.count("\n") == 1, second.stderr
