@@ -6,7 +6,7 @@
 
 Runs the same 8-case sweep (paper scenario, DCMotor + AFSMC, or the fakectrl PD fixture
 if AFSMC does not build; plant.sigma0 varied) on 1 and on 2 workers, each case about
-``--case-seconds`` on its worker (the stop time is calibrated first by 2-case sweeps of 10 s and 60 s, as
+``--case-seconds`` on its worker (the stop time is calibrated first by 4-case sweeps of 10 s and 60 s, as
 the loop gets faster; ``--stop-time`` fixes it): with local worker processes, without and
 with the sweep's figures, ``--repeat`` times, interleaved (the median counts); once each on
 a Dask cluster that is already running (a scheduler and 1 or 2 worker processes started by
@@ -142,15 +142,16 @@ def run_sweep(plant, ctrl, out: Path, workers: int, engine: str, stop: float, ca
 
 
 def calibrate(plant, ctrl, tmp: Path, seconds: float) -> float:
-    """The stop time [s] of a case that takes about ``seconds`` on its worker: 2-case sweeps
-    of 10 s and of 60 s on 1 worker, their second cases (the first also loads the FMUs)
+    """The stop time [s] of a case that takes about ``seconds`` on its worker: 4-case sweeps
+    of 10 s and of 60 s on 1 worker, the fastest of their cases after the first (which also
+    loads the FMUs)
     through a straight line (a case's fixed cost, then its cost per simulated second: a
     single short case, scaled, would count its fixed cost per second and give cases far
     shorter than asked), rounded to 5 s."""
     walls = {}
-    for stop in (10.0, 60.0):
-        run_sweep(plant, ctrl, tmp / f"calibrate_{stop:g}", 1, "local", stop, 2)
-        walls[stop] = float(read_rows(tmp / f"calibrate_{stop:g}" / "summary.csv")[1]["wall_time_s"])
+    for stop in (10.0, 60.0):       # the fastest of cases 2..4: the least disturbed by other work
+        run_sweep(plant, ctrl, tmp / f"calibrate_{stop:g}", 1, "local", stop, 4)
+        walls[stop] = min(float(r["wall_time_s"]) for r in read_rows(tmp / f"calibrate_{stop:g}" / "summary.csv")[1:])
     per_second = max((walls[60.0] - walls[10.0]) / 50.0, 1e-6)
     fixed = max(walls[10.0] - 10.0 * per_second, 0.0)
     return max(5.0, 5.0 * round(max(seconds - fixed, per_second * 5.0) / per_second / 5.0))
