@@ -40,7 +40,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .row_block import RowBlock
-from .row_format import format_rows
+from .row_format import format_rows, formatter
 
 DEFAULT_BLOCK_ROWS = 500
 #: rows per block when results are read back (a few MB whatever the run length)
@@ -105,6 +105,7 @@ class CsvRecorder(RowBlock):
         #: called with (buf, n) for every block of n complete rows as it is written (see
         #: cosim.metrics.RecordedMeasures), or None
         self.tap = None
+        formatter()          # cosim/row_format.c compiled (first use) before a run's loop, not in it
         self._f = open(self.path, "w", newline="")
         self._f.write(",".join(self.columns) + "\n")
         self._f.flush()

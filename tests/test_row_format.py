@@ -173,3 +173,16 @@ def test_without_a_compiler_the_rows_are_the_same(tmp_path):
              "row_format.format_rows([0.1, 2.0, 1e-7], 1, 3), end='')")
     p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env)
     assert (p.stdout, p.stderr) == ("True 0.10000000000000001,2,9.9999999999999995e-08\n", "")
+
+
+@needs_extension
+def test_a_recorder_has_the_conversion_compiled_before_the_first_row(tmp_path):
+    """The first run with an empty compile cache compiles cosim/row_format.c when its recorder
+    is made, before the loop starts, not at the first block inside the timed loop."""
+    env = {**os.environ, "COSIM_COMPILE_CACHE": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT)}
+    env.pop(row_format.ENV, None)
+    probe = ("import glob, sys; from cosim.recorder import CsvRecorder; "
+             f"r = CsvRecorder({str(tmp_path / 'r.csv')!r}, ['time', 'a']); "
+             f"print(len(glob.glob({str(tmp_path / 'cache' / '_row_format.*')!r})), end=''); r.close()")
+    p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env)
+    assert (p.stdout, p.stderr) == ("1", "")
