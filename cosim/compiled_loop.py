@@ -29,7 +29,6 @@ Contract:
 """
 from __future__ import annotations
 
-import os
 
 from .fmu_loader import FmuInstance
 
@@ -42,14 +41,8 @@ _PER_STEP = ("set_inputs", "get_outputs", "do_step", "_status_failure", "output_
 
 def enabled() -> bool:
     """False when ``COSIM_COMPILED_LOOP=0`` asks for the Python loop."""
-    value = os.environ.get(ENV, "").strip()
-    if value in ("", "1"):
-        return True
-    if value == "0":
-        return False
-    from .processes import ignored_setting
-    ignored_setting(ENV, value, "0 or 1")
-    return True
+    from .processes import choice_setting
+    return choice_setting(ENV, ("0", "1"), "1") == "1"
 
 
 def _extension():

@@ -28,7 +28,6 @@ Contract:
 """
 from __future__ import annotations
 
-import os
 from ctypes import PyDLL, byref, c_bool, c_double, c_int, c_size_t, c_uint, c_void_p, cast
 from pathlib import Path
 
@@ -122,14 +121,8 @@ class CtypesCalls3(CtypesCalls):
 
 
 def _requested() -> str:
-    value = os.environ.get(ENV, "").strip().lower()
-    if value in ("", "c"):
-        return "c"
-    if value == "ctypes":
-        return "ctypes"
-    from .processes import ignored_setting
-    ignored_setting(ENV, value, "c or ctypes")
-    return "c"
+    from .processes import choice_setting
+    return choice_setting(ENV, ("c", "ctypes"), "c")
 
 
 def extension_path() -> Path:

@@ -92,6 +92,20 @@ def idle_cpus() -> float:
 _WARNED: set = set()
 
 
+def choice_setting(name: str, choices: tuple, default: str) -> str:
+    """The value of the environment variable ``name`` among ``choices`` (lower-case words,
+    matched without regard to case or surrounding blanks); ``default`` when it is unset or
+    empty, and when it is none of them, after one :func:`ignored_setting` line naming the
+    value as it was set."""
+    text = os.environ.get(name, "").strip()
+    if not text:
+        return default
+    if text.lower() in choices:
+        return text.lower()
+    ignored_setting(name, text, " or ".join(choices))
+    return default
+
+
 def ignored_setting(name: str, text: str, allowed: str) -> None:
     """One line on stderr, once per process and variable, for an environment variable whose
     value is not allowed: ``cosim: warning: $NAME = 'text' is not ALLOWED; ignored (the

@@ -37,7 +37,6 @@ writer writes what it got and exits.
 """
 from __future__ import annotations
 
-import os
 import struct
 import subprocess
 import sys
@@ -97,12 +96,10 @@ sys.stdout.write(repr(time.process_time()) + "\n")
 
 def use_writer(rows: int, width: int) -> bool:
     """Whether a run of about ``rows`` rows of ``width`` values uses a writer (see the module)."""
-    from .processes import idle_cpus, ignored_setting, python_executable
-    text = os.environ.get(ENV_WRITER, "").strip()
-    if text in ("0", "1"):
-        return text == "1"
+    from .processes import choice_setting, idle_cpus, python_executable
+    text = choice_setting(ENV_WRITER, ("0", "1"), "")
     if text:
-        ignored_setting(ENV_WRITER, text, "0 or 1")
+        return text == "1"
     if rows * width < MIN_VALUES or python_executable() is None:
         return False
     return idle_cpus() >= 1.0

@@ -19,7 +19,6 @@ Contract:
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from .c_extension import CExtension
@@ -37,14 +36,8 @@ def row_template(width: int) -> str:
 
 
 def _use_c() -> bool:
-    value = os.environ.get(ENV, "").strip().lower()
-    if value in ("", "c"):
-        return True
-    if value == "python":
-        return False
-    from .processes import ignored_setting
-    ignored_setting(ENV, value, "c or python")
-    return True
+    from .processes import choice_setting
+    return choice_setting(ENV, ("c", "python"), "c") == "c"
 
 
 def formatter():
