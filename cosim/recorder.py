@@ -40,7 +40,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .row_block import RowBlock
-from .row_format import format_rows, formatter
+from .row_format import row_formatter
 
 DEFAULT_BLOCK_ROWS = 500
 #: rows per block when results are read back (a few MB whatever the run length)
@@ -83,7 +83,6 @@ class TapRecorder(RowBlock):
         super().__init__(columns, block_rows)
         self.tap = tap
         self.rows_written = 0
-        self.writer_cpu_s = 0.0
 
     def flush(self) -> None:
         if self._n:
@@ -105,7 +104,8 @@ class CsvRecorder(RowBlock):
         #: called with (buf, n) for every block of n complete rows as it is written (see
         #: cosim.metrics.RecordedMeasures), or None
         self.tap = None
-        formatter()          # cosim/row_format.c compiled (first use) before a run's loop, not in it
+        # cosim/row_format.c compiled (first use) now, before a run's loop, not in it
+        self._format_rows = row_formatter()
         self._f = open(self.path, "w", newline="")
         self._f.write(",".join(self.columns) + "\n")
         self._f.flush()
@@ -130,7 +130,7 @@ class CsvRecorder(RowBlock):
                     raise
             else:
                 # the bytes np.savetxt(fmt="%.17g", delimiter=",") writes, a block at once
-                self._f.write(format_rows(self.buf, self._n, self.width))
+                self._f.write(self._format_rows(self.buf, self._n, self.width))
             if self.tap is not None:
                 self.tap(self.buf, self._n)
             self.rows_written += self._n

@@ -13,6 +13,8 @@ Contract:
   :class:`cosim.c_extension.CExtension`), or through the ``%`` operator itself where the
   extension cannot be had or ``$COSIM_ROW_FORMAT=python`` asks for it (``c``, the default,
   uses the extension where it can; any other value is ignored with one warning line).
+* ``row_formatter()`` is the function ``format_rows`` calls at this moment (the
+  extension's or the ``%`` operator's), for a caller that formats many blocks.
 * ``extension_file()`` is the extension's compiled file, or None where it cannot be had:
   the results writer (cosim.results_writer, a process that does not import this package)
   loads it from there.
@@ -48,12 +50,20 @@ def formatter():
     return ext.format_rows if ext is not None else None
 
 
+def _percent_rows(values, n: int, width: int) -> str:
+    return (row_template(width) * n) % tuple(values[: n * width])
+
+
+def row_formatter():
+    """The function ``format_rows`` uses now: the extension's (compiled and loaded here on
+    first use), else the ``%`` operator's; a recorder takes it once, before its run's loop."""
+    fast = formatter()
+    return fast if fast is not None else _percent_rows
+
+
 def format_rows(values, n: int, width: int) -> str:
     """The first ``n`` rows of ``values`` (``width`` values each) as results.csv text."""
-    fast = formatter()
-    if fast is not None:
-        return fast(values, n, width)
-    return (row_template(width) * n) % tuple(values[: n * width])
+    return row_formatter()(values, n, width)
 
 
 def extension_file() -> str | None:
@@ -63,4 +73,4 @@ def extension_file() -> str | None:
     return str(_EXTENSION.path())
 
 
-__all__ = ["ENV", "extension_file", "format_rows", "formatter", "row_template"]
+__all__ = ["ENV", "extension_file", "format_rows", "formatter", "row_formatter", "row_template"]
