@@ -23,6 +23,8 @@ from .system import System
 
 MEASURES = ("rms_tracking_error", "max_tracking_error", "control_tv_per_s",
             "friction_nrmse", "load_nrmse", "lumped_nrmse")
+#: resolution of the overlay figures [dots per inch]
+OVERLAY_DPI = 110
 
 
 def with_controller(system: System, fmu: str, instance: str = "controller") -> System:
@@ -132,7 +134,7 @@ def comparison_figures(runs: Mapping[str, Path], system: System) -> list:
         figure = FigureSpec(file=file, title=title, ylabel=ylabel,
                             series=[SeriesSpec(label=label, expr=what) for label in drawn])
         [figure] = with_measure_window([figure], spec)
-        out.append((file, build_figure(figure, parts, subtitle)))
+        out.append((file, build_figure(figure, parts, subtitle, dpi=OVERLAY_DPI)))
     return out
 
 
@@ -143,7 +145,7 @@ def overlay_figures(runs: Mapping[str, Path], system: System, out_dir: Path) -> 
     written = []
     for file, fig in comparison_figures(runs, system):
         path = Path(out_dir) / file
-        save_figure(fig, path, dpi=110, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+        save_figure(fig, path, dpi=OVERLAY_DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
         written.append(path)
     return written
 

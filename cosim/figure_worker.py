@@ -430,14 +430,14 @@ class FigureWorkers:
 
 
 def _warm_up() -> None:
-    """Draw a small figure into memory: matplotlib's modules, the font and its text layout
-    loaded before the job arrives."""
-    import io
-
+    """Draw a small figure into memory and encode it: matplotlib's modules, the font and its
+    text layout loaded before the job arrives."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(2, 1.5))
+    from .png import encode_rgba
+
+    fig = Figure(figsize=(2, 1.5), dpi=50)
     FigureCanvasAgg(fig)
     ax = fig.subplots()
     ax.plot([0.0, 1.0], [0.0, 1.0], label="x")
@@ -445,7 +445,8 @@ def _warm_up() -> None:
     ax.set_title("warm-up", fontsize=8)
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
-    fig.savefig(io.BytesIO(), format="png", dpi=50, pil_kwargs={"compress_level": 1})
+    fig.canvas.draw()
+    encode_rgba(fig.canvas.buffer_rgba())
 
 
 def _die_with_parent() -> None:
@@ -553,14 +554,20 @@ def restore_priority(tid: int, nice: int) -> bool:
 
 
 def _warm_up_all(job_arrived: threading.Event | None, job_in, answers) -> None:
-    """The worker's warm-up: :mod:`cosim.plots` (numpy, the readers), then matplotlib and a
-    throw-away figure unless the job is there already on ``job_in`` (then it would only
-    delay it); then the ready line on ``answers``. Never raises: the job's own drawing
-    reports what is wrong."""
+    """The worker's warm-up: :mod:`cosim.plots` (numpy, the readers), then matplotlib, then a
+    throw-away figure, each step only while the job is not there yet on ``job_in`` (a step
+    after it would only delay it: the job's own drawing imports what it needs); then the
+    ready line on ``answers``. Never raises: the job's own drawing reports what is wrong."""
+    def job_there() -> bool:
+        return (job_arrived is not None and job_arrived.is_set()) or _job_waiting(job_in)
+
     try:
         import cosim.plots  # noqa: F401
-        if not (job_arrived is not None and job_arrived.is_set()) and not _job_waiting(job_in):
-            _warm_up()
+        if not job_there():
+            from matplotlib.backends import backend_agg  # noqa: F401
+            from matplotlib import figure  # noqa: F401
+            if not job_there():
+                _warm_up()
     except Exception:
         pass
     try:

@@ -217,7 +217,7 @@ def _run_png(result):
         parts = [(c, d, None) for c, d, _ in parts]
     f = dataclasses.replace(f, series=drawn, title=f.title_of(drawn))
     [f] = with_measure_window([f], result.system.metrics)
-    return figure_png(build_figure(f, parts, run_subtitle(result.system.name, _models(result.metrics))))
+    return figure_png(build_figure(f, parts, run_subtitle(result.system.name, _models(result.metrics)), dpi=DPI))
 
 
 def _what_ran(system, metrics: dict) -> str:
@@ -286,7 +286,7 @@ def _comparison_png(comparison):
                         series=[SeriesSpec(label=label, expr=what) for label in drawn])
     [figure] = with_measure_window([figure], system.metrics)
     subtitle = runs_subtitle(system.name, {label: _models(r.metrics) for label, r in results.items()})
-    return figure_png(build_figure(figure, parts, subtitle))
+    return figure_png(build_figure(figure, parts, subtitle, dpi=DPI))
 
 
 @_shown

@@ -334,12 +334,19 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
 
 
 def save_figure(fig, path: str | Path, **kwargs) -> Path:
-    """``fig.savefig`` through a temporary name (PNG unless ``format`` is given). A figure
+    """``fig.savefig(path, **kwargs)`` through a temporary name (PNG unless ``format`` is
+    given); a PNG of an Agg figure with nothing but ``dpi`` and a zlib level is encoded by
+    :mod:`cosim.png` (the same pixels and metadata, in a fraction of Pillow's time). A figure
     drawn into a folder that has a record (a finished run or comparison: ``plot()``
     afterwards) is added to the record (:func:`note_written`)."""
+    from .png import save_options, write_figure
     kwargs.setdefault("format", Path(path).suffix.lstrip(".") or "png")
+    encoded_here = save_options(fig, kwargs)
     with atomic_target(path) as tmp:
-        fig.savefig(tmp, **kwargs)
+        if encoded_here is not None:
+            write_figure(fig, tmp, *encoded_here)
+        else:
+            fig.savefig(tmp, **kwargs)
     note_written(path)
     return Path(path)
 

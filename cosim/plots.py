@@ -314,8 +314,10 @@ def fit_text(text, width: float, renderer, min_size: float = MIN_TITLE_SIZE) -> 
     Returns True when the text or its size changed. The text as first given is kept
     (``fit_text`` again rewraps it, to another width).
 
-    Each word is measured once, at the text's own size (a width scales with the font size);
-    a line is the sum of its words and spaces, less 2 % for what kerning may add."""
+    The size is chosen on the words' widths at the text's own size, scaled (a width scales
+    with the font size, nearly: hinting rounds each glyph to whole pixels); the lines are then
+    made of the words as measured at that size (each word measured once per size); a line is
+    the sum of its words and spaces, less 2 % for what kerning may add."""
     source = getattr(text, "_cosim_source", None)
     if source is None:
         source = text._cosim_source = (text.get_text(), text.get_fontsize(), {})
@@ -323,19 +325,20 @@ def fit_text(text, width: float, renderer, min_size: float = MIN_TITLE_SIZE) -> 
     prop = text.get_fontproperties().copy()
     prop.set_size(size0)
 
-    def wide0(s: str) -> float:                      # at the text's own size
-        if s not in measured:
+    def measure(s: str, size: float) -> float:       # display units, at ``size``
+        key = (s, size)
+        if key not in measured:
             n = _dollars(s)
-            measured[s] = renderer.get_text_width_height_descent(s, prop, ismath=bool(n and n % 2 == 0))[0]
-        return measured[s]
+            prop.set_size(size)
+            measured[key] = renderer.get_text_width_height_descent(s, prop, ismath=bool(n and n % 2 == 0))[0]
+        return measured[key]
 
-    space0 = wide0("a a") - 2 * wide0("a")
     width = 0.98 * width
     size = size0
-    while size > min_size and any(wide0(w) * size / size0 > width for p in paragraphs for w in p.split()):
+    while size > min_size and any(measure(w, size0) * size / size0 > width for p in paragraphs for w in p.split()):
         size = max(min_size, size - 0.5)
-    scale = size / size0
-    wide = lambda s: wide0(s) * scale
+    wide = lambda s: measure(s, size)
+    space = wide("a a") - 2 * wide("a")
     lines = []
     for paragraph in paragraphs:
         line, line_width = "", 0.0
@@ -347,11 +350,11 @@ def fit_text(text, width: float, renderer, min_size: float = MIN_TITLE_SIZE) -> 
                         lines.append(line)
                     lines.append(w[:k])
                     line, line_width, w = "", 0.0, w[k:]
-                if line and line_width + space0 * scale + wide(w) > width:
+                if line and line_width + space + wide(w) > width:
                     lines.append(line)
                     line, line_width = w, wide(w)
                 elif line:
-                    line, line_width = f"{line} {w}", line_width + space0 * scale + wide(w)
+                    line, line_width = f"{line} {w}", line_width + space + wide(w)
                 else:
                     line, line_width = w, wide(w)
         lines.append(line)
@@ -461,7 +464,7 @@ def _legend_label(label: str, y: np.ndarray) -> str:
     return label
 
 
-def build_figure(f: FigureSpec, parts: list, subtitle: str = ""):
+def build_figure(f: FigureSpec, parts: list, subtitle: str = "", dpi: float = 120):
     """The matplotlib Figure (on an Agg canvas, laid out, not written) of one figure spec
     from its series' ``((t, y), dense, detail window)`` (:func:`prepare_figures`):
 
@@ -471,7 +474,10 @@ def build_figure(f: FigureSpec, parts: list, subtitle: str = ""):
       panel below: the measure window at its own scale;
     * title and subtitle wrapped or shrunk to the figure's width (:func:`fit_titles`), the
       legend where it covers no data (:func:`place_legend`), tick labels without an offset
-      (:func:`plain_tick_labels`)."""
+      (:func:`plain_tick_labels`).
+
+    ``dpi``: the resolution the figure will be written at; laid out at it, the figure is
+    not measured again when it is written."""
     # figures as objects of their own on the Agg canvas: no pyplot (its import and its global
     # figure registry are not needed to write PNG files)
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -481,7 +487,7 @@ def build_figure(f: FigureSpec, parts: list, subtitle: str = ""):
     windows = [w for _, _, w in parts]
     dense = any(d for _, d, _ in parts)
     zoom = _zoom(f, parts)
-    fig = Figure(figsize=(9.6 if dense else 7.0, 6.0 if zoom else 3.9))
+    fig = Figure(figsize=(9.6 if dense else 7.0, 6.0 if zoom else 3.9), dpi=dpi)
     grid = fig.add_gridspec(2 if zoom else 1, 2 if dense else 1,
                             width_ratios=[3, 1] if dense else None, height_ratios=[3, 2] if zoom else None)
     ax = fig.add_subplot(grid[0, 0])
@@ -538,7 +544,7 @@ def build_figure(f: FigureSpec, parts: list, subtitle: str = ""):
 
 def _draw_figure(f: FigureSpec, parts: list, path: Path, dpi: int, subtitle: str) -> Path:
     """Draw one figure (:func:`build_figure`) and write it to ``path``."""
-    save_figure(build_figure(f, parts, subtitle), path, dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    save_figure(build_figure(f, parts, subtitle, dpi), path, dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     return path
 
 

@@ -217,10 +217,13 @@ def test_a_long_controller_name_is_wrapped_into_the_figure_not_cut_off():
     assert box.x1 <= dax.get_window_extent().x0 and outside_figure(fig, [fig._suptitle, ax._left_title]) == []
 
 
-def test_a_word_wider_than_the_figure_shrinks_then_breaks():
+@pytest.mark.parametrize("dpi", [80, 100, 120, 150])
+def test_a_word_wider_than_the_figure_shrinks_then_breaks(dpi):
+    """At any resolution: hinting rounds each glyph to whole pixels, so a word's width at the
+    smaller size is measured, not scaled from its width at the title's own size."""
     from cosim.plots import MIN_TITLE_SIZE, build_figure
     t = np.linspace(0, 1, 50)
-    fig = build_figure(FigureSpec("x.png", [SeriesSpec("x", "p.x")], "X" * 150, "x"), _parts((t, t)))
+    fig = build_figure(FigureSpec("x.png", [SeriesSpec("x", "p.x")], "X" * 150, "x"), _parts((t, t)), dpi=dpi)
     title = fig._suptitle
     assert title.get_fontsize() == MIN_TITLE_SIZE and title.get_text().replace("\n", "") == "X" * 150
     assert outside_figure(fig, [title]) == []
