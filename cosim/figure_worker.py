@@ -9,9 +9,10 @@ Contract:
   :func:`default_workers`); with ``fork=True`` (the ``cosim`` command, a process of its
   own) they are forked from this process where that is safe (:func:`can_fork`: Linux, no
   other Python thread), after numpy and :mod:`cosim.plots` are imported here, so a worker
-  has only matplotlib to import (:func:`fork_worker`). Each imports matplotlib and :mod:`cosim.plots`, draws one
-  throw-away figure in memory (the font and text caches loaded) unless the job is waiting
-  already, says it is ready (a line ``READY_LINE`` on its stdout) and waits for one job on
+  has only matplotlib to import (:func:`fork_worker`). Each imports :mod:`cosim.plots`,
+  then matplotlib, then draws one throw-away figure in memory (the font and text caches
+  loaded), each step only while the job has not arrived (after it, a step would only delay
+  the job), says it is ready (a line ``READY_LINE`` on its stdout) and waits for one job on
   its stdin. On Linux that warm-up runs in a thread of its own at the lowest priority
   (nice 19: Linux keeps a nice value per thread), so that it only takes CPU time the run and
   its results writer leave idle; the thread that reads the job and draws keeps the priority
@@ -48,6 +49,7 @@ imported yet, on a platform other than Linux only when a CPU is idle as the run 
 """
 from __future__ import annotations
 
+import gc
 import json
 import os
 import subprocess
@@ -628,6 +630,10 @@ def serve(job_in, answers) -> None:
         if thread.is_alive() and job_arrived.nice is not None:     # the rest of it at the worker's priority
             restore_priority(thread.native_id, job_arrived.nice)
         thread.join()                        # its imports are the drawing's
+    # what is alive now (matplotlib's modules and caches) lives until the process ends:
+    # out of the collector's reach, its pages are not written by collections, neither here
+    # nor in the forked helper of draw_shared (copy-on-write), and no collection walks it
+    gc.freeze()
     try:
         job = json.loads(line)
         paths = draw_shared(_figure_specs(job["figures"]), job["csv"], job["out"], dpi=int(job["dpi"]),

@@ -409,13 +409,14 @@ def _data_paths(ax) -> list:
     return out
 
 
-def covers_data(legend, ax, renderer) -> bool:
-    """True when ``legend``'s box (with a small margin) meets a line or band drawn on ``ax``."""
+def covers_data(legend, ax, renderer, paths: list | None = None) -> bool:
+    """True when ``legend``'s box (with a small margin) meets a line or band drawn on ``ax``
+    (``paths``: :func:`_data_paths` of ``ax`` as it is now, if known already)."""
     from matplotlib.transforms import Bbox
     box = legend.get_window_extent(renderer)
     pad = 0.02 * ax.figure.dpi
     box = Bbox.from_extents(box.x0 - pad, box.y0 - pad, box.x1 + pad, box.y1 + pad)
-    return any(path.intersects_bbox(box, filled=filled) for path, filled in _data_paths(ax))
+    return any(path.intersects_bbox(box, filled=filled) for path, filled in (_data_paths(ax) if paths is None else paths))
 
 
 def _set_loc(legend, loc: str) -> None:
@@ -431,9 +432,10 @@ def place_legend(ax, renderer, **kwargs):
     the data (the data keep their shape; the axes get headroom). Call it once the layout is
     done (the places are measured in display units)."""
     legend = ax.legend(loc=LEGEND_PLACES[0], **kwargs)
+    paths = _data_paths(ax)                     # the same for every place, at these limits
     for loc in LEGEND_PLACES:
         _set_loc(legend, loc)
-        if not covers_data(legend, ax, renderer):
+        if not covers_data(legend, ax, renderer, paths):
             return legend
     lo, hi = ax.get_ylim()
     best = None

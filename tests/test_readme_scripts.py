@@ -49,6 +49,7 @@ QUICK = {
     "benchmarks/suite_time.py": (["--quick", "--out", "{out}/suite.json"], ["suite.json"]),
     "benchmarks/neighbour_load.py": (["--quick", "--out", "{out}/neighbour"], ["neighbour/neighbour_load.md"]),
     "benchmarks/fmi3_calls.py": (["--steps", "100", "--repeats", "1", "--models", "DCMotor"], []),
+    "benchmarks/figure_cost.py": (["--quick", "--out", "{out}/figures"], ["figures/figure_cost.md"]),
     "examples/api_tour.py": (["{out}/tour", "--stop-time", "2.05"],
                              ["tour/tour.txt", "tour/paper/fig2_friction.png", "tour/compare/compare_tracking_error.png"]),
 }
@@ -119,7 +120,7 @@ def test_every_named_script_runs_in_quick_mode(tmp_path, script_fmus):
 
 @pytest.mark.parametrize("script", ["benchmarks/run_benchmarks.py", "docs/sweep_report.py",
                                     "benchmarks/robustness_table.py", "benchmarks/sweep_scaling.py",
-                                    "benchmarks/bench_floors.py"])
+                                    "benchmarks/bench_floors.py", "benchmarks/figure_cost.py"])
 def test_quick_mode_refuses_to_replace_the_committed_results(script):
     p = subprocess.run([sys.executable, script, "--quick"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "--quick needs --out" in p.stderr
