@@ -19,9 +19,11 @@ Contract:
   the worker started with, so the drawing after the loop runs at once. Nothing is started
   when ``n`` is 0 or this process's interpreter is not a Python executable
   (:func:`cosim.processes.python_executable`: Python embedded in another program).
-* ``submit(figures, csv_path, out_dir, dpi, subtitle)`` sends each worker its share of the
-  figures (round robin, in order) and returns at once; ``wait()`` returns the written paths
-  in the order of ``figures``. A worker still warming up when the figures are submitted
+* ``submit(figures, csv_path, out_dir, dpi, subtitle)`` reads the figures' data
+  (:func:`cosim.plots.prepare_figures`, in this process: it waits for the workers anyway, and
+  a worker is often still importing matplotlib then), sends each worker its share of the
+  figures with their data (round robin, in order) and returns; ``wait()`` returns the
+  written paths in the order of ``figures``. A worker still warming up when the figures are submitted
   gives its warm-up thread its priority back as the job arrives, where the system lets a
   process raise a priority (root with CAP_SYS_NICE, or an RLIMIT_NICE that allows it:
   :func:`can_restore_priority`); where it does not, and no CPU would be left for the
@@ -38,7 +40,10 @@ Contract:
   or has no figures) and reaps them all. Always call it: no process is left behind.
 
 Protocol (one line each way, JSON): the job ``{"figures": [...], "csv": path, "out": dir,
-"dpi": n, "subtitle": text}`` (figures as in system.json); the answer ``{"ok": true,
+"dpi": n, "subtitle": text, "parts": path}`` (figures as in system.json; ``parts``, the
+file of the figures' data that ``submit`` read while the worker may still be importing
+matplotlib (:func:`write_parts`; removed by ``wait`` and ``close``); without it, the worker
+reads ``csv`` itself); the answer ``{"ok": true,
 "written": [paths]}`` or ``{"ok": false, "error": text}`` on the worker's stdout, prefixed
 by ``RESULT_PREFIX`` (anything else a library prints there is ignored).
 
@@ -117,6 +122,47 @@ def _figure_specs(dicts: list[dict]):
     return [FigureSpec(file=d["file"], title=d["title"], ylabel=d["ylabel"],
                        series=[SeriesSpec(label=s["label"], column=s.get("column"), expr=s.get("expr"))
                                for s in d["series"]], zoom_from=d.get("zoom_from")) for d in dicts]
+
+
+def write_parts(parts: list) -> Path:
+    """:func:`cosim.plots.prepare_figures` output (per figure, per series, ``((t, y), dense,
+    detail window)``) written to a new private temporary file (``mkstemp``: this user only) of
+    the system's temporary folder: the arrays and, as a JSON text array, the flags (per
+    figure, per series ``[dense, has a window]``) in one ``.npz`` archive. Through a file, not
+    the job's pipe: a pipe holds 64 KiB, and a worker that is stopped or stuck must not keep
+    this process waiting in ``submit``. :func:`read_parts` gives back the same arrays, bit
+    for bit. The caller removes the file."""
+    import tempfile
+
+    import numpy as np
+    arrays, series = {}, []
+    for i, figure in enumerate(parts):
+        flags = []
+        for j, ((t, y), dense, window) in enumerate(figure):
+            arrays[f"t{i}_{j}"], arrays[f"y{i}_{j}"] = np.asarray(t), np.asarray(y)
+            if window is not None:
+                arrays[f"wt{i}_{j}"], arrays[f"wy{i}_{j}"] = np.asarray(window[0]), np.asarray(window[1])
+            flags.append([bool(dense), window is not None])
+        series.append(flags)
+    arrays["series"] = np.array(json.dumps(series))
+    fd, name = tempfile.mkstemp(prefix="cosim-figure-data-", suffix=".npz")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+    except BaseException:
+        Path(name).unlink(missing_ok=True)
+        raise
+    return Path(name)
+
+
+def read_parts(path: str | Path) -> list:
+    """The parts :func:`write_parts` wrote to ``path`` (arrays only: nothing is unpickled)."""
+    import numpy as np
+    with np.load(path, allow_pickle=False) as a:
+        series = json.loads(str(a["series"]))
+        return [[((a[f"t{i}_{j}"], a[f"y{i}_{j}"]), bool(dense),
+                  (a[f"wt{i}_{j}"], a[f"wy{i}_{j}"]) if has_window else None)
+                 for j, (dense, has_window) in enumerate(flags)] for i, flags in enumerate(series)]
 
 
 def _ready(proc) -> bool | None:
@@ -311,6 +357,17 @@ def fork_worker() -> ForkedWorker | None:
     return worker
 
 
+def _prepared_here(figures, csv_path) -> list | None:
+    """The figures' data read here (:func:`cosim.plots.prepare_figures`; this process waits for
+    the workers anyway, and a worker is often still importing matplotlib when the job comes),
+    or None where reading fails: the worker then reads the file and reports what is wrong."""
+    from .plots import prepare_figures
+    try:
+        return prepare_figures(figures, csv_path)
+    except Exception:                       # noqa: BLE001  (reported by the worker, or drawn here)
+        return None
+
+
 class FigureWorkers:
     """Worker processes for one run's figures (see the module docstring)."""
 
@@ -320,6 +377,7 @@ class FigureWorkers:
         self._jobs: list = []           # (proc or None, [figure indices])
         self._figures: list = []
         self._args: tuple = ()
+        self._data_files: list[Path] = []     # the figures' data handed to the workers (write_parts)
         exe = python_executable()          # None where Python is embedded in another program
         if n == 0 or exe is None:
             return
@@ -349,7 +407,7 @@ class FigureWorkers:
         self.close()
 
     def submit(self, figures, csv_path, out_dir, dpi: int = 120, subtitle: str = "") -> None:
-        """Hand the figures to the workers (returns at once; :meth:`wait` collects them)."""
+        """Hand the figures and their data to the workers (:meth:`wait` collects them)."""
         self._figures = list(figures)
         self._args = (str(Path(csv_path).absolute()), str(Path(out_dir).absolute()), int(dpi), str(subtitle))
         procs = [p for p in self.procs if p.poll() is None]
@@ -359,12 +417,19 @@ class FigureWorkers:
                 p.kill()
             procs = [p for p in procs if p not in waiting]
         shares = [list(range(i, len(self._figures), len(procs))) for i in range(len(procs))] if procs else []
+        prepared = _prepared_here(self._figures, self._args[0]) if procs else None
         self._jobs = []
         for proc, share in zip(procs, shares):
             if not share:
                 continue
             job = {"figures": _figure_dicts([self._figures[i] for i in share]), "csv": self._args[0],
                    "out": self._args[1], "dpi": self._args[2], "subtitle": self._args[3]}
+            if prepared is not None:
+                try:
+                    self._data_files.append(write_parts([prepared[i] for i in share]))
+                    job["parts"] = str(self._data_files[-1])
+                except (OSError, ValueError):     # no temporary file: the worker reads the results
+                    pass
             try:
                 proc.stdin.write(json.dumps(job) + "\n")
                 proc.stdin.close()
@@ -393,7 +458,16 @@ class FigureWorkers:
             paths = make_figures([self._figures[i] for i in redo], csv, out, dpi=dpi, subtitle=subtitle)
             written.update(zip(redo, paths))
         self._jobs = []
+        self._remove_data_files()
         return [written[i] for i in range(len(self._figures))]
+
+    def _remove_data_files(self) -> None:
+        for path in self._data_files:
+            try:
+                path.unlink(missing_ok=True)
+            except OSError:
+                pass
+        self._data_files = []
 
     @staticmethod
     def _answer(proc) -> dict | None:
@@ -429,6 +503,7 @@ class FigureWorkers:
                 except OSError:
                     pass
         self.procs = []
+        self._remove_data_files()
 
 
 def _warm_up() -> None:
@@ -467,7 +542,7 @@ def _draw_share(figures, prepared, indices, out, dpi, subtitle) -> dict:
     return {i: draw_figure(figures[i], prepared[i], out, dpi, subtitle) for i in indices}
 
 
-def draw_shared(figures, csv_path, out_dir, dpi: int = 120, subtitle: str = "") -> list[Path]:
+def draw_shared(figures, csv_path, out_dir, dpi: int = 120, subtitle: str = "", prepared: list | None = None) -> list[Path]:
     """The files :func:`cosim.plots.make_figures` writes, drawn by this process and a forked
     helper at once where that can be faster.
 
@@ -476,12 +551,14 @@ def draw_shared(figures, csv_path, out_dir, dpi: int = 120, subtitle: str = "") 
     this process (matplotlib imported and warm) draws every second figure while this one draws
     the others; the same function on the same data, so the same bytes. A helper that fails or
     dies is reported by its exit status, and its figures are then drawn here: a figure is never
-    lost, and an error is raised here as ``make_figures`` raises it."""
+    lost, and an error is raised here as ``make_figures`` raises it. ``prepared``: the
+    figures' :func:`cosim.plots.prepare_figures` parts, if read already (the file is not read
+    then)."""
     from .plots import prepare_figures
     figures = list(figures)
     if not figures:
         return []
-    prepared = prepare_figures(figures, csv_path)
+    prepared = prepare_figures(figures, csv_path) if prepared is None else prepared
     everything = list(range(len(figures)))
     if len(figures) < 2 or not hasattr(os, "fork") or usable_cpus() < 2:
         done = _draw_share(figures, prepared, everything, out_dir, dpi, subtitle)
@@ -637,7 +714,7 @@ def serve(job_in, answers) -> None:
     try:
         job = json.loads(line)
         paths = draw_shared(_figure_specs(job["figures"]), job["csv"], job["out"], dpi=int(job["dpi"]),
-                            subtitle=job["subtitle"])
+                            subtitle=job["subtitle"], prepared=read_parts(job["parts"]) if job.get("parts") else None)
         answer = {"ok": True, "written": [str(p) for p in paths]}
     except BaseException as exc:             # noqa: BLE001  (reported; the parent draws it again)
         answer = {"ok": False, "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}

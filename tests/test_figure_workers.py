@@ -82,6 +82,69 @@ def test_workers_draw_what_make_figures_draws(runs, tmp_path):
         assert (out / name).read_bytes() == (ref / name).read_bytes(), name
 
 
+def test_the_workers_draw_from_the_data_read_here(runs, tmp_path, monkeypatch):
+    """submit reads the results here and hands each worker its figures' data in a private
+    temporary file: the worker does not read results.csv (moved away here once submitted),
+    draws the same bytes, and the files are gone after wait."""
+    import shutil
+    import tempfile
+    run, figures, ref, out = drawn_in_process(runs, tmp_path)
+    csv = tmp_path / "copy" / "results.csv"
+    csv.parent.mkdir()
+    shutil.copy(run / "results.csv", csv)
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    with FigureWorkers(2) as workers:
+        workers.submit(figures, csv, out, subtitle="what ran")
+        files = sorted(temp.iterdir())
+        csv.unlink()
+        paths = workers.wait()
+    assert [p.name for p in paths] == FIGURES
+    for name in FIGURES:
+        assert (out / name).read_bytes() == (ref / name).read_bytes(), name
+    assert len(files) == 2 and all(f.name.startswith("cosim-figure-data-") for f in files)
+    assert list(temp.iterdir()) == []
+
+
+def test_the_figures_data_comes_back_bit_for_bit(tmp_path):
+    import numpy as np
+    from cosim.figure_worker import read_parts, write_parts
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 1, 7)
+    parts = [[((t, rng.normal(size=7)), False, None), ((t, np.array([np.nan, -0.0, 1e-310, np.inf, 1, 2, 3])), True,
+                                                        (t[-3:], rng.normal(size=3)))],
+             [((np.zeros(0), np.zeros(0)), False, (np.zeros(0), np.zeros(0)))]]
+    path = write_parts(parts)
+    try:
+        assert path.stat().st_mode & 0o077 == 0                # this user's only (mkstemp)
+        back = read_parts(path)
+    finally:
+        path.unlink()
+    assert len(back) == 2 and [len(f) for f in back] == [2, 1]
+    for fa, fb in zip(parts, back):
+        for ((ta, ya), da, wa), ((tb, yb), db, wb) in zip(fa, fb):
+            assert da is db and ta.tobytes() == tb.tobytes() and ya.tobytes() == yb.tobytes()
+            assert (wa is None) == (wb is None)
+            if wa is not None:
+                assert wa[0].tobytes() == wb[0].tobytes() and wa[1].tobytes() == wb[1].tobytes()
+
+
+def test_a_worker_that_is_stopped_does_not_hold_up_submit(runs, tmp_path):
+    """The data goes through a file: submit returns though the worker reads nothing."""
+    import signal
+    run, figures, ref, out = drawn_in_process(runs, tmp_path)
+    with FigureWorkers(1) as workers:
+        wait_ready(workers)
+        workers.procs[0].send_signal(signal.SIGSTOP)
+        try:
+            workers.submit(figures, run / "results.csv", out, subtitle="what ran")
+        finally:
+            workers.procs[0].send_signal(signal.SIGCONT)
+        paths = workers.wait()
+    assert [p.name for p in paths] == FIGURES
+
+
 def test_a_dead_worker_leaves_its_figures_to_this_process(runs, tmp_path):
     run = runs / "w0"
     figures = system_of(run).figures
