@@ -21,10 +21,10 @@ Contract:
   level})`` writes, pixel for pixel, with its metadata (``Software``, ``dpi``). Call it
   where :func:`save_options` gave ``(dpi, level)``.
 
-Why: Pillow chooses a filter per row by trying four of them over the whole image; for a
-plot (a white ground, thin lines) "Up" alone compresses as well (the files are the same size
-within a few per cent), and encoding the paper's five figures took a fifth of their CPU
-time with Pillow and takes about a twentieth here (benchmarks/results/figure_cost.md).
+Why: Pillow chooses a filter per row by trying four of them on it; for a plot (a white
+ground, thin lines) "Up" alone compresses as well (the files are the same size within a few
+per cent), and encoding the paper's five figures took 55-73 ms of CPU with Pillow, about an
+eighth of drawing them, and takes 21-24 ms here (benchmarks/results/figure_cost.md).
 """
 from __future__ import annotations
 
