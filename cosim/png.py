@@ -39,6 +39,8 @@ import numpy as np
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: the PNG filter type "Up" (PNG specification, 9.2)
 FILTER_UP = 2
+#: rows are filtered and deflated in blocks of about this many bytes
+BLOCK_BYTES = 1 << 20
 #: the savefig options a save may carry and still be encoded here
 _OPTIONS = {"format", "dpi", "pil_kwargs"}
 #: matplotlib's savefig settings under which a save is the canvas's drawing as it is
@@ -58,18 +60,29 @@ def encode_rgba(pixels: np.ndarray, dpi: float | None = None, text: Mapping[str,
         raise ValueError(f"PNG pixels: a (height, width, 4) uint8 array is needed, not {pixels.dtype} {pixels.shape}")
     height, width, _ = pixels.shape
     rows = pixels.reshape(height, 4 * width)
-    filtered = np.empty((height, 4 * width + 1), dtype=np.uint8)
-    filtered[0, 0] = 0
-    filtered[0, 1:] = rows[0]
-    filtered[1:, 0] = FILTER_UP
-    np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])      # uint8: modulo 256
     parts = [SIGNATURE, _chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 6, 0, 0, 0))]
     for key, value in (text or {}).items():
         parts.append(_chunk(b"tEXt", key.encode("latin-1") + b"\0" + value.encode("latin-1")))
     if dpi is not None:
         per_metre = int(dpi / 0.0254 + 0.5)
         parts.append(_chunk(b"pHYs", struct.pack(">IIB", per_metre, per_metre, 1)))
-    parts += [_chunk(b"IDAT", zlib.compress(filtered.tobytes(), level)), _chunk(b"IEND", b"")]
+    # filtered and deflated a block of rows at a time: a large image is never copied whole
+    deflate = zlib.compressobj(level)
+    block = max(1, BLOCK_BYTES // (4 * width + 1))
+    data = []
+    for top in range(0, height, block):
+        bottom = min(height, top + block)
+        filtered = np.empty((bottom - top, 4 * width + 1), dtype=np.uint8)
+        filtered[:, 0] = FILTER_UP
+        first = top
+        if top == 0:                                            # the image's first row: unfiltered
+            filtered[0, 0] = 0
+            filtered[0, 1:] = rows[0]
+            first = 1
+        np.subtract(rows[first:bottom], rows[first - 1:bottom - 1], out=filtered[first - top:, 1:])  # modulo 256
+        data.append(deflate.compress(filtered.tobytes()))
+    data.append(deflate.flush())
+    parts += [_chunk(b"IDAT", b"".join(data)), _chunk(b"IEND", b"")]
     return b"".join(parts)
 
 
@@ -99,11 +112,13 @@ def write_figure(fig, path: str | Path, dpi: float, level: int = 1) -> None:
     """Draw ``fig`` at ``dpi`` and write it to ``path`` as PNG, as savefig does (see the
     module docstring)."""
     import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     before = fig.dpi
     if dpi != before:
         fig.dpi = dpi                           # as savefig: drawn at the file's dpi, then restored
     try:
-        fig.canvas.draw()
+        # the Agg drawing itself, as savefig does: a GUI canvas built on Agg is not refreshed
+        FigureCanvasAgg.draw(fig.canvas)
         data = encode_rgba(np.asarray(fig.canvas.buffer_rgba()), dpi=dpi,
                            text={"Software": f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/"},
                            level=level)

@@ -34,8 +34,11 @@ def _decoded(path) -> np.ndarray:
         return np.asarray(im)
 
 
+@pytest.mark.parametrize("block", [png.BLOCK_BYTES, 64, 1])
 @pytest.mark.parametrize("shape", [(1, 1), (1, 7), (5, 1), (37, 53), (200, 301)])
-def test_random_pixels_come_back_exactly(tmp_path, shape):
+def test_random_pixels_come_back_exactly(tmp_path, shape, block, monkeypatch):
+    """Whatever the image, and however its rows are cut into blocks (one row, a few, all)."""
+    monkeypatch.setattr(png, "BLOCK_BYTES", block)
     rng = np.random.default_rng(sum(shape))
     pixels = rng.integers(0, 256, size=(*shape, 4), dtype=np.uint8)
     path = tmp_path / "x.png"
@@ -133,3 +136,22 @@ def test_a_figure_of_another_canvas_goes_to_savefig(tmp_path):
     fig.add_subplot().plot([0, 1])
     assert png.save_options(fig, {"format": "png", "dpi": 50}) is None
     assert png.save_options(object(), {"format": "png", "dpi": 50}) is None
+
+
+def test_a_gui_canvas_built_on_agg_is_drawn_as_savefig_draws_it(tmp_path):
+    """A canvas of a GUI backend on Agg (TkAgg, QtAgg...): the file is the Agg drawing, and the
+    canvas's own draw (which would refresh a window) is not called, as with savefig."""
+    class GuiCanvas(FigureCanvasAgg):
+        refreshed = 0
+
+        def draw(self):
+            type(self).refreshed += 1
+            super().draw()
+
+    fig = _figure()
+    GuiCanvas(fig)
+    output.save_figure(fig, tmp_path / "ours.png", dpi=90, pil_kwargs={"compress_level": 1})
+    assert GuiCanvas.refreshed == 0
+    fig.savefig(tmp_path / "theirs.png", format="png", dpi=90)
+    assert GuiCanvas.refreshed == 0
+    assert np.array_equal(_decoded(tmp_path / "ours.png"), _decoded(tmp_path / "theirs.png"))
