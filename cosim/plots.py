@@ -314,10 +314,9 @@ def fit_text(text, width: float, renderer, min_size: float = MIN_TITLE_SIZE) -> 
     Returns True when the text or its size changed. The text as first given is kept
     (``fit_text`` again rewraps it, to another width).
 
-    The size is chosen on the words' widths at the text's own size, scaled (a width scales
-    with the font size, nearly: hinting rounds each glyph to whole pixels); the lines are then
-    made of the words as measured at that size (each word measured once per size); a line is
-    the sum of its words and spaces, less 2 % for what kerning may add."""
+    Words are measured at each size tried (a width does not scale with the font size:
+    hinting rounds each glyph to whole pixels), each once per size; a line is the sum of its
+    words and spaces, less 2 % for what kerning may add."""
     source = getattr(text, "_cosim_source", None)
     if source is None:
         source = text._cosim_source = (text.get_text(), text.get_fontsize(), {})
@@ -335,7 +334,7 @@ def fit_text(text, width: float, renderer, min_size: float = MIN_TITLE_SIZE) -> 
 
     width = 0.98 * width
     size = size0
-    while size > min_size and any(measure(w, size0) * size / size0 > width for p in paragraphs for w in p.split()):
+    while size > min_size and any(measure(w, size) > width for p in paragraphs for w in p.split()):
         size = max(min_size, size - 0.5)
     wide = lambda s: measure(s, size)
     space = wide("a a") - 2 * wide("a")
