@@ -417,7 +417,7 @@ class FigureWorkers:
                 p.kill()
             procs = [p for p in procs if p not in waiting]
         shares = [list(range(i, len(self._figures), len(procs))) for i in range(len(procs))] if procs else []
-        prepared = _prepared_here(self._figures, self._args[0]) if procs else None
+        prepared = _prepared_here(self._figures, self._args[0]) if procs and self._figures else None
         self._jobs = []
         for proc, share in zip(procs, shares):
             if not share:
