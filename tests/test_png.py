@@ -155,3 +155,14 @@ def test_a_gui_canvas_built_on_agg_is_drawn_as_savefig_draws_it(tmp_path):
     fig.savefig(tmp_path / "theirs.png", format="png", dpi=90)
     assert GuiCanvas.refreshed == 0
     assert np.array_equal(_decoded(tmp_path / "ours.png"), _decoded(tmp_path / "theirs.png"))
+
+
+@pytest.mark.skipif(__import__("shutil").which("pngcheck") is None, reason="pngcheck not installed (apt-get install pngcheck)")
+def test_pngcheck_finds_no_error(tmp_path):
+    """An independent PNG checker (libpng's rules: chunk order, CRCs, zlib stream, filters)."""
+    import subprocess
+    output.save_figure(_figure(), tmp_path / "a.png", dpi=120, pil_kwargs={"compress_level": 1})
+    (tmp_path / "b.png").write_bytes(png.encode_rgba(np.full((3, 2, 4), 7, np.uint8)))
+    cp = subprocess.run(["pngcheck", "-v", str(tmp_path / "a.png"), str(tmp_path / "b.png")],
+                        capture_output=True, text=True)
+    assert cp.returncode == 0 and "No errors were detected in 2 of the 2 files" in cp.stdout, cp.stdout
