@@ -118,7 +118,12 @@ def png_img(data: bytes, alt: str) -> str:
 
 
 def figure_png(fig) -> bytes:
-    """A matplotlib Figure (on its own Agg canvas) as PNG bytes, written to memory."""
+    """A matplotlib Figure (on its own Agg canvas) as PNG bytes, written to memory (by
+    :mod:`cosim.png` where it writes what savefig would, else by savefig)."""
+    from .png import figure_bytes, save_options
+    options = save_options(fig, {"format": "png", "dpi": DPI})
+    if options is not None:
+        return figure_bytes(fig, *options)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI)
     return buf.getvalue()

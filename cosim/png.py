@@ -16,10 +16,11 @@ Contract:
   (``level``; Pillow's default 6 without it), and
   matplotlib's ``savefig.*`` settings are their defaults (face and edge colour ``auto``,
   not transparent, no ``bbox`` cropping): then a save is the canvas's own drawing, encoded.
-* ``write_figure(fig, path, dpi, level=1)`` draws ``fig`` at ``dpi`` and writes to
-  ``path`` what ``fig.savefig(path, dpi=dpi, format="png", pil_kwargs={"compress_level":
-  level})`` writes, pixel for pixel, with its metadata (``Software``, ``dpi``). Call it
-  where :func:`save_options` gave ``(dpi, level)``.
+* ``figure_bytes(fig, dpi, level=1)`` draws ``fig`` at ``dpi`` and returns what
+  ``fig.savefig(path, dpi=dpi, format="png", pil_kwargs={"compress_level": level})`` writes,
+  pixel for pixel, with its metadata (``Software``, ``dpi``); ``write_figure(fig, path,
+  dpi, level=1)`` writes it to ``path``. Call them where :func:`save_options` gave
+  ``(dpi, level)``.
 
 Why: Pillow chooses a filter per row by trying four of them on it; for a plot (a white
 ground, thin lines) "Up" alone compresses as well (the files are the same size within a few
@@ -108,9 +109,9 @@ def save_options(fig, options: Mapping) -> tuple[float, int] | None:
     return float(dpi), level
 
 
-def write_figure(fig, path: str | Path, dpi: float, level: int = 1) -> None:
-    """Draw ``fig`` at ``dpi`` and write it to ``path`` as PNG, as savefig does (see the
-    module docstring)."""
+def figure_bytes(fig, dpi: float, level: int = 1) -> bytes:
+    """The PNG file, as bytes, of ``fig`` drawn at ``dpi``, as savefig writes it (see the
+    module docstring; call it where :func:`save_options` gave ``(dpi, level)``)."""
     import matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     before = fig.dpi
@@ -119,10 +120,14 @@ def write_figure(fig, path: str | Path, dpi: float, level: int = 1) -> None:
     try:
         # the Agg drawing itself, as savefig does: a GUI canvas built on Agg is not refreshed
         FigureCanvasAgg.draw(fig.canvas)
-        data = encode_rgba(np.asarray(fig.canvas.buffer_rgba()), dpi=dpi,
+        return encode_rgba(np.asarray(fig.canvas.buffer_rgba()), dpi=dpi,
                            text={"Software": f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/"},
                            level=level)
     finally:
         if fig.dpi != before:
             fig.dpi = before
-    Path(path).write_bytes(data)
+
+
+def write_figure(fig, path: str | Path, dpi: float, level: int = 1) -> None:
+    """:func:`figure_bytes` written to ``path``."""
+    Path(path).write_bytes(figure_bytes(fig, dpi, level))

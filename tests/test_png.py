@@ -166,3 +166,13 @@ def test_pngcheck_finds_no_error(tmp_path):
     cp = subprocess.run(["pngcheck", "-v", str(tmp_path / "a.png"), str(tmp_path / "b.png")],
                         capture_output=True, text=True)
     assert cp.returncode == 0 and "No errors were detected in 2 of the 2 files" in cp.stdout, cp.stdout
+
+
+def test_the_notebooks_figures_are_savefigs_pixels():
+    import io
+    from cosim.notebook import DPI, figure_png
+    ours, theirs = io.BytesIO(figure_png(_figure())), io.BytesIO()
+    _figure().savefig(theirs, format="png", dpi=DPI)
+    assert ours.getvalue()[:8] == png.SIGNATURE
+    theirs.seek(0)
+    assert np.array_equal(_decoded(ours), _decoded(theirs))
