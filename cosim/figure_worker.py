@@ -512,7 +512,7 @@ def _warm_up() -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .png import encode_rgba
+    from .png import figure_bytes
 
     fig = Figure(figsize=(2, 1.5), dpi=50)
     FigureCanvasAgg(fig)
@@ -522,8 +522,7 @@ def _warm_up() -> None:
     ax.set_title("warm-up", fontsize=8)
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
-    fig.canvas.draw()
-    encode_rgba(fig.canvas.buffer_rgba())
+    figure_bytes(fig, fig.dpi)              # drawn and encoded as a job's figure is
 
 
 def _die_with_parent() -> None:

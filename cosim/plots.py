@@ -322,7 +322,6 @@ def fit_text(text, width: float, renderer, min_size: float = MIN_TITLE_SIZE) -> 
         source = text._cosim_source = (text.get_text(), text.get_fontsize(), {})
     paragraphs, size0, measured = source[0].split("\n"), source[1], source[2]
     prop = text.get_fontproperties().copy()
-    prop.set_size(size0)
 
     def measure(s: str, size: float) -> float:       # display units, at ``size``
         key = (s, size)
